@@ -1,8 +1,14 @@
 """Replay logs in rerun.
 
-For now this is rerun's own MCAP importer (`rerun mcap convert`), which maps the Foxglove
-well-known streams (depth image, pinhole, transforms) natively. It exits 0 even when it fails and
-then writes an empty recording, so the output is checked here.
+:func:`replay` logs a whole session through the rerun SDK with a blueprint: the leg in 3-D from the
+logged joint angles and the model, the tracked foot and markers, measured and commanded force arrows,
+F/T and joint plots, the depth frames as ``DepthImage`` (with their meter scale) under the pinhole camera,
+the DEM as a height-coloured mesh with its point cloud, the probe targets coloured by μ_F (offline labels)
+and, given a prediction, the cluster and μ_F maps. The timeline ``time`` is the log's acquisition time.
+
+rerun's own MCAP importer (:func:`mcap_to_rrd`) stays available: it maps the Foxglove streams natively
+but shows our own messages only as opaque structs. It exits 0 even when it fails and then writes an
+empty recording, so its output is checked.
 """
 
 from __future__ import annotations
@@ -13,7 +19,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from analysis.log import Log, LogError
+
+TIMELINE = "time"
+FORCE_SCALE_M_PER_N = 0.002  # arrows: 25 N is 5 cm
+TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers are logged at this rate (plots at full rate)
 
 
 def rerun_executable() -> str:
@@ -35,3 +47,288 @@ def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str]) -> Pa
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
         raise LogError(f"rerun could not convert {mcap}: " + " | ".join(tail))
     return rrd
+
+
+# -- the SDK replay ------------------------------------------------------------------------------------
+def blueprint() -> object:
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="rig"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/plots/force", name="F/T force (sensor frame)"),
+                rrb.TimeSeriesView(origin="/plots/contact", name="contact force and command (world)"),
+                rrb.TimeSeriesView(origin="/plots/joints", name="joints"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/world/depth_camera", name="depth"),
+                rrb.Spatial2DView(origin="/maps", name="DEM, clusters and prediction"),
+            ),
+            column_shares=[3, 2, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+def replay(log_path: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
+           spawn: bool = False) -> Path | None:
+    """Log the session to rerun: into `save` (an .rrd), or to a spawned viewer."""
+    import rerun as rr
+
+    with Log.open(log_path) as log:  # a truncated or foreign file fails here, before any output exists
+        rec = rr.RecordingStream("footprobe", recording_id=Path(log_path).stem)
+        if save is not None:
+            save = Path(save)
+            save.parent.mkdir(parents=True, exist_ok=True)
+            rec.save(save, default_blueprint=blueprint())
+        elif spawn:
+            rec.spawn(default_blueprint=blueprint())
+        _log_session(rec, log, prediction)
+    rec.flush()
+    rec.disconnect()
+    return save
+
+
+def _times(t_ns: np.ndarray) -> object:
+    import rerun as rr
+
+    return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns, dtype="datetime64[ns]"))
+
+
+def _log_session(rec: object, log: Log, prediction: str | Path | None) -> None:
+    import rerun as rr
+
+    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    topics = log.topics
+    if "/ft/wrench" in topics:
+        _log_wrench(rec, log)
+    q_t, q = _joint_series(rec, log) if "/drives/state" in topics else (None, None)
+    if q is not None:
+        _log_leg(rec, log, q_t, q)
+    if "/tracker/markers" in topics:
+        _log_markers(rec, log)
+    if "/probe/force_command" in topics:
+        fc = log.series("/probe/force_command")
+        vec = np.stack([fc["fx"], fc["fy"], fc["fz"]], axis=-1)
+        rec.send_columns("/plots/contact/command", indexes=[_times(fc["t_ns"])],
+                         columns=rr.Scalars.columns(scalars=vec))
+        rec.log("/plots/contact/command", rr.SeriesLines(names=["cmd x", "cmd y", "cmd z"]), static=True)
+    if "/depth/image" in topics:
+        _log_depth(rec, log)
+    _log_probes(rec, log)
+    if prediction is not None:
+        _log_prediction(rec, Path(prediction))
+
+
+def _log_wrench(rec: object, log: Log) -> None:
+    import rerun as rr
+
+    ft = log.series("/ft/wrench")
+    t = _times(ft["t_ns"])
+    rec.send_columns("/plots/force", indexes=[t],
+                     columns=rr.Scalars.columns(scalars=np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)))
+    rec.log("/plots/force", rr.SeriesLines(names=["Fx", "Fy", "Fz"]), static=True)
+    rec.send_columns("/plots/torque", indexes=[t],
+                     columns=rr.Scalars.columns(scalars=np.stack([ft["tx"], ft["ty"], ft["tz"]], axis=-1)))
+    rec.log("/plots/torque", rr.SeriesLines(names=["Tx", "Ty", "Tz"]), static=True)
+
+
+def _joint_series(rec: object, log: Log) -> tuple[np.ndarray, np.ndarray]:
+    import rerun as rr
+
+    from rig.sim.world import JOINTS
+
+    st = log.series("/drives/state")
+    joints = st["joint"].astype(str)
+    t0 = st["t_ns"][joints == JOINTS[0]]
+    q = np.stack([np.interp(t0, st["t_ns"][joints == j], st["position"][joints == j]) for j in JOINTS], axis=-1)
+    for j in JOINTS:
+        m = joints == j
+        rec.send_columns(f"/plots/joints/{j}/position", indexes=[_times(st["t_ns"][m])],
+                         columns=rr.Scalars.columns(scalars=st["position"][m]))
+        rec.send_columns(f"/plots/joints/{j}/torque", indexes=[_times(st["t_ns"][m])],
+                         columns=rr.Scalars.columns(scalars=st["torque"][m]))
+    return t0, q
+
+
+def _decimate(t: np.ndarray, hz: float) -> np.ndarray:
+    if len(t) < 2:
+        return np.arange(len(t))
+    step = max(1, int(round(1e9 / hz / max(np.median(np.diff(t)), 1))))
+    return np.arange(0, len(t), step)
+
+
+def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
+    """The kinematic chain (base, hip, knee, F/T, foot) and the ball, from the joint angles and the model;
+    with the contact force measured by the F/T (world frame) as an arrow at the foot."""
+    import rerun as rr
+
+    from rig.kinematics import LegKinematics
+    from rig.sim.world import FOOT_RADIUS
+
+    kin = LegKinematics()
+    chain = [kin.model.body(b).id for b in ("base", "hip", "thigh", "shank", "lower_shank", "foot")]
+    idx = _decimate(t, TRAJECTORY_HZ)
+    strips, feet = [], []
+    for k in idx:
+        kin.update(q[k])
+        pts = kin.data.xpos[chain].copy()
+        strips.append(pts)
+        feet.append(pts[-1])
+    times = _times(t[idx])
+    rec.send_columns("/world/leg/links", indexes=[times],
+                     columns=rr.LineStrips3D.columns(strips=[[s] for s in strips]).partition([1] * len(strips)))
+    rec.send_columns("/world/leg/foot", indexes=[times],
+                     columns=rr.Points3D.columns(positions=np.array(feet)).partition([1] * len(feet)))
+    rec.log("/world/leg/foot", rr.Points3D.from_fields(radii=[FOOT_RADIUS], colors=[(40, 40, 40)]), static=True)
+    rec.log("/world/leg/links", rr.LineStrips3D.from_fields(radii=[0.006], colors=[(90, 120, 200)]), static=True)
+    if "/ft/wrench" not in log.topics:
+        return
+    ft = log.series("/ft/wrench")
+    ft_i = np.clip(np.searchsorted(ft["t_ns"], t[idx]), 0, len(ft["t_ns"]) - 1)
+    forces = np.array([kin.contact_force(q[k], np.array([ft["fx"][i], ft["fy"][i], ft["fz"][i]]))
+                       for k, i in zip(idx, ft_i, strict=True)])
+    rec.send_columns("/world/leg/contact_force", indexes=[times], columns=rr.Arrows3D.columns(
+        origins=np.array(feet) - [0, 0, FOOT_RADIUS], vectors=forces * FORCE_SCALE_M_PER_N).partition(
+        [1] * len(feet)))
+    rec.log("/world/leg/contact_force", rr.Arrows3D.from_fields(colors=[(220, 60, 60)]), static=True)
+    all_f = np.array([kin.contact_force(q[min(np.searchsorted(t, tt), len(t) - 1)],
+                                        np.array([ft["fx"][i], ft["fy"][i], ft["fz"][i]]))
+                      for i, tt in enumerate(ft["t_ns"][::5])])
+    rec.send_columns("/plots/contact/measured", indexes=[_times(ft["t_ns"][::5])],
+                     columns=rr.Scalars.columns(scalars=all_f))
+    rec.log("/plots/contact/measured", rr.SeriesLines(names=["F x", "F y", "F z"]), static=True)
+    if "/probe/force_command" in log.topics:
+        fc = log.series("/probe/force_command")
+        j = _decimate(fc["t_ns"], TRAJECTORY_HZ)
+        foot_at = np.array(feet)[np.clip(np.searchsorted(t[idx], fc["t_ns"][j]), 0, len(idx) - 1)]
+        # the command is the force the foot applies: the arrow shows the reaction it asks of the ground
+        cmd = -np.stack([fc["fx"][j], fc["fy"][j], fc["fz"][j]], axis=-1)
+        rec.send_columns("/world/leg/commanded_force", indexes=[_times(fc["t_ns"][j])], columns=rr.Arrows3D.columns(
+            origins=foot_at - [0, 0, FOOT_RADIUS], vectors=cmd * FORCE_SCALE_M_PER_N).partition([1] * len(j)))
+        rec.log("/world/leg/commanded_force", rr.Arrows3D.from_fields(colors=[(60, 180, 90)]), static=True)
+
+
+def _log_markers(rec: object, log: Log) -> None:
+    import rerun as rr
+
+    mk = log.series("/tracker/markers")
+    frames, start, count = np.unique(mk["t_ns"], return_index=True, return_counts=True)
+    pos = np.stack([mk["x"], mk["y"], mk["z"]], axis=-1)
+    keep = _decimate(frames, TRAJECTORY_HZ)
+    rows = np.concatenate([np.arange(start[k], start[k] + count[k]) for k in keep]) if len(keep) else np.empty(0, int)
+    rows = rows[mk["visible"][rows].astype(bool)]
+    lengths = np.bincount(np.searchsorted(frames[keep], mk["t_ns"][rows]), minlength=len(keep))
+    rec.send_columns("/world/tracker/markers", indexes=[_times(frames[keep])],
+                     columns=rr.Points3D.columns(positions=pos[rows]).partition(lengths))
+    rec.log("/world/tracker/markers", rr.Points3D.from_fields(radii=[0.003], colors=[(250, 200, 0)]), static=True)
+    full = count == int(mk["marker_id"].max()) + 1
+    centroid = np.add.reduceat(pos, start)[full] / count[full, None]
+    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([centroid], radii=[0.0008], colors=[(250, 140, 0)]),
+            static=True)
+
+
+def _log_depth(rec: object, log: Log) -> None:
+    """Depth frames as DepthImage in mm (meter = 1000) under the camera's pinhole and pose; the DEM built
+    from them as a mesh and its cells as a point cloud, and as a 2-D height map."""
+    import rerun as rr
+
+    from analysis.dem import dem_from_frames
+
+    frames = []
+    for frame in log.depth_frames():
+        frames.append(frame)
+        rec.set_time(TIMELINE, timestamp=np.datetime64(frame.t_ns, "ns"))
+        T = frame.T_world_camera
+        rec.log("/world/depth_camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+        h, w = frame.depth_m.shape
+        rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=frame.K, resolution=[w, h],
+                                                  camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))
+        mm = np.nan_to_num(frame.depth_m * 1000.0, nan=0.0).round().astype(np.uint16)
+        rec.log("/world/depth_camera/depth", rr.DepthImage(mm, meter=1000.0, point_fill_ratio=0.3))
+    rec.reset_time()
+    if frames:
+        _log_dem(rec, dem_from_frames(frames))
+
+
+def _log_dem(rec: object, dem: object) -> None:
+    import rerun as rr
+
+    X, Y = np.meshgrid(*dem.axes())
+    H = dem.heights
+    ok = np.isfinite(H)
+    stride = 2  # a 2 mm mesh is plenty to look at, and a quarter of the triangles
+    Hs, Xs, Ys = H[::stride, ::stride], X[::stride, ::stride], Y[::stride, ::stride]
+    ny, nx = Hs.shape
+    verts = np.stack([Xs, Ys, np.nan_to_num(Hs, nan=np.nanmin(H))], axis=-1).reshape(-1, 3)
+    i = np.arange(ny - 1)[:, None] * nx + np.arange(nx - 1)[None, :]
+    quads = np.stack([i, i + 1, i + nx, i + 1, i + nx + 1, i + nx], axis=-1).reshape(-1, 3)
+    valid = np.isfinite(Hs).ravel()
+    quads = quads[valid[quads].all(axis=1)]
+    rec.log("/world/dem/mesh", rr.Mesh3D(vertex_positions=verts, triangle_indices=quads,
+                                         vertex_colors=_colormap(Hs.ravel(), "terrain")), static=True)
+    pts = np.stack([X[ok], Y[ok], H[ok]], axis=-1)[::4]
+    rec.log("/world/dem/points", rr.Points3D(pts, radii=[0.0004], colors=[(120, 120, 120)]), static=True)
+    rec.log("/maps/dem", rr.Image(_colormap(H, "terrain").reshape(*H.shape, 4)[::-1]), static=True)
+
+
+def _log_probes(rec: object, log: Log) -> None:
+    """Probe targets at their contact height, coloured by the offline μ_F (grey: no label)."""
+    import rerun as rr
+
+    from analysis.labels import LABELLED, label_log
+
+    if "/probe/events" not in log.topics:
+        return
+    labels, _ = label_log(log.path)
+    if not labels:
+        return
+    pos = np.array([[lb.target_x, lb.target_y, lb.target_z] for lb in labels])
+    mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels])
+    text = [f"{lb.foothold_id}: {lb.outcome} μF={lb.mu_f:.2f}" for lb in labels]
+    rec.log("/world/probes", rr.Points3D(pos, radii=[0.003], colors=_colormap(mu, "RdYlGn", 0.0, 1.0), labels=text,
+                                         show_labels=False), static=True)
+    for lb in labels:
+        if lb.t_end_ns:
+            rec.set_time(TIMELINE, timestamp=np.datetime64(lb.t_end_ns, "ns"))
+            rec.log("/events", rr.TextLog(f"probe {lb.probe_id} {lb.foothold_id}: {lb.outcome}, μ_F {lb.mu_f:.3f}"
+                                          + (f" ({lb.note})" if lb.note else "")))
+    rec.reset_time()
+
+
+def _log_prediction(rec: object, path: Path) -> None:
+    import rerun as rr
+
+    if not path.exists():
+        raise LogError(f"no prediction file {path}")
+    with np.load(path) as d:
+        if "mu_map" not in d:
+            return
+        mu, cluster = d["mu_map"], d["cluster_map"]
+    rec.log("/maps/prediction", rr.Image(_colormap(mu, "RdYlGn", 0.0, 1.0).reshape(*mu.shape, 4)[::-1]), static=True)
+    rec.log("/maps/clusters", rr.SegmentationImage(np.where(cluster >= 0, cluster + 1, 0).astype(np.uint16)[::-1]),
+            static=True)
+
+
+def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float | None = None) -> np.ndarray:
+    """RGBA uint8 per value; NaN -> transparent grey."""
+    import matplotlib
+
+    v = np.asarray(values, dtype=float).ravel()
+    ok = np.isfinite(v)
+    lo = np.nanmin(v) if lo is None and ok.any() else (lo or 0.0)
+    hi = np.nanmax(v) if hi is None and ok.any() else (hi if hi is not None else 1.0)
+    norm = np.clip((np.nan_to_num(v, nan=lo) - lo) / max(hi - lo, 1e-12), 0, 1)
+    rgba = (matplotlib.colormaps[name](norm) * 255).astype(np.uint8)
+    rgba[~ok] = (128, 128, 128, 60)
+    return rgba
+
+
+def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090) -> subprocess.Popen:
+    """The rerun viewer on a recording, bound to localhost only (rerun's default is 0.0.0.0)."""
+    cmd = [rerun_executable(), str(rrd), "--bind", "127.0.0.1"]
+    if serve:
+        cmd += ["--serve-web", "--web-viewer-port", str(web_port)]
+    return subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"})

@@ -181,6 +181,91 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.out, footholds=args.footholds, incline_cycles=args.incline_cycles)
 
 
+def _cmd_dem(args: argparse.Namespace) -> int:
+    from analysis.dem import DemParams, dem_report
+
+    params = DemParams(cell_size_m=args.cell * 1e-3, extent_m=_extent(args.extent)) if args.extent else \
+        DemParams(cell_size_m=args.cell * 1e-3)
+    report = dem_report(args.log, args.output, params, png=args.png)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    d = report["dem"]
+    print(f"DEM {d['shape'][1]} x {d['shape'][0]} cells of {d['cell_size_m'] * 1e3:g} mm from {d['frames']} frames: "
+          f"{100 * d['measured_fraction']:.1f}% measured, {d['filled_cells']} cells filled, "
+          f"{100 * d['hole_fraction']:.2f}% holes -> {report['output']}")
+    e = report.get("error")
+    if e:
+        print(f"vs ground truth after ICP: RMSE {e['rmse_m'] * 1e3:.2f} mm "
+              f"(unaligned {e['rmse_unaligned_m'] * 1e3:.2f}), "
+              f"p95 {e['p95_abs_error_m'] * 1e3:.2f} mm, ICP shift {e['icp']['translation_mm']} mm"
+              + (f"; probed area: coverage {100 * e['coverage_probed']:.1f}%, RMSE {e['rmse_probed_m'] * 1e3:.2f} mm"
+                 if "coverage_probed" in e else ""))
+    return 0
+
+
+def _extent(text: str) -> tuple[float, float, float, float]:
+    try:
+        x0, x1, y0, y1 = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--extent is x_min,x_max,y_min,y_max in metres, got {text!r}") from None
+    return x0, x1, y0, y1
+
+
+def _cmd_label(args: argparse.Namespace) -> int:
+    from analysis.labels import format_labels, label_log, summary_json, write_labels
+
+    labels, summary = label_log(args.log, mu_tolerance=args.tolerance)
+    write_labels(labels, args.output)
+    summary["output"] = args.output
+    print(summary_json(summary) if args.json else format_labels(summary) + f"\n-> {args.output}")
+    return 0
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from analysis.predict import PredictParams, format_prediction, prediction_figure, run
+
+    k = None if args.k == "auto" else int(args.k)
+    params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
+                           split_seed=args.seed)
+    prediction, probes = run(args.train, args.target, params)
+    out = prediction.save(args.output)
+    png = prediction_figure(prediction, Path(args.png) if args.png else out.with_suffix(".png"), probes)
+    if args.json:
+        print(json.dumps(prediction.as_dict() | {"output": str(out), "png": str(png)}, indent=2))
+    else:
+        print(format_prediction(prediction) + f"\n-> {out}, {png}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    import os
+    from pathlib import Path
+
+    from analysis.replay import open_viewer, replay
+
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    rrd = Path(args.save) if args.save else Path(args.log).with_suffix(".rrd")
+    replay(args.log, save=rrd, prediction=args.prediction)
+    print(f"rerun recording -> {rrd}")
+    if args.save and not args.serve:
+        return 0
+    if not (args.serve or display):
+        print("no display: open the recording elsewhere with `rerun FILE.rrd`, or use --serve for the web viewer")
+        return 0
+    viewer = open_viewer(rrd, serve=args.serve, web_port=args.web_port)
+    if args.serve:
+        print(f"web viewer on http://127.0.0.1:{args.web_port} (localhost only); Ctrl-C stops", flush=True)
+    try:
+        return viewer.wait()
+    finally:  # Ctrl-C or SIGTERM: the viewer goes with us
+        if viewer.poll() is None:
+            viewer.terminate()
+            viewer.wait(timeout=10)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="footprobe", description="Haptic foothold probing toolkit.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -223,13 +308,13 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("twin", help="run the virtual rig in real time as its own process, serving every device")
     _add_virtual_rig_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks, natural or FILE.npz")
+    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     p.set_defaults(handler=_cmd_twin)
 
     p = sub.add_parser("probe", help="a probe session: scan, then probe every foothold")
     _add_virtual_rig_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks, natural or FILE.npz")
+    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
     p.add_argument("--scan-frames", type=int, default=10, help="depth frames first (0: no scan)")
@@ -240,7 +325,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scan", help="record a depth scan of the terrain")
     _add_virtual_rig_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks, natural or FILE.npz")
+    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--frames", type=int, default=30)
     p.add_argument("-o", "--output", default="logs/scan.mcap")
     p.add_argument("--json", action="store_true")
@@ -255,9 +340,46 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_incline)
 
+    p = sub.add_parser("dem", help="a 1 mm elevation map from a log's depth frames (and its error, if simulated)")
+    p.add_argument("log")
+    p.add_argument("-o", "--output", default="logs/dem.npz")
+    p.add_argument("--cell", type=float, default=1.0, help="cell size, mm")
+    p.add_argument("--extent", help="x_min,x_max,y_min,y_max in m (default: -0.15,0.15,-0.15,0.15)")
+    p.add_argument("--png", action="store_true", help="also write an image beside the .npz")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_dem)
+
+    p = sub.add_parser("label", help="offline mu_F labels of every probe, recomputed from the raw streams")
+    p.add_argument("log")
+    p.add_argument("-o", "--output", default="logs/labels.parquet")
+    p.add_argument("--tolerance", type=float, default=0.03, help="|offline - online| mu_F counted as agreeing")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_label)
+
+    p = sub.add_parser("predict", help="near-to-far: cluster footholds, label clusters, predict mu_F")
+    p.add_argument("--train", nargs="+", required=True, help="probe session logs whose labels are learnt")
+    p.add_argument("--target", required=True, help="a log (a training one: half split) or a dem.npz")
+    p.add_argument("--k", default="auto", help="cluster count, or auto (chosen by --index)")
+    p.add_argument("--features", default="F2", help="F1, F2, F3 or a comma list")
+    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
+    p.add_argument("--index", choices=("DI", "CH", "S", "DB"), default="DI", help="validity index choosing k")
+    p.add_argument("--seed", type=int, default=0, help="seed of the half split")
+    p.add_argument("-o", "--output", default="logs/prediction.npz")
+    p.add_argument("--png", help="figure path (default: beside the output)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_predict)
+
+    p = sub.add_parser("replay", help="replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)")
+    p.add_argument("log")
+    p.add_argument("--save", help="write this .rrd (and do not open a viewer)")
+    p.add_argument("--serve", action="store_true", help="serve the web viewer on 127.0.0.1")
+    p.add_argument("--web-port", type=int, default=9090)
+    p.add_argument("--prediction", help="a prediction.npz from `footprobe predict` to show beside the DEM")
+    p.set_defaults(handler=_cmd_replay)
+
     p = sub.add_parser("demo", help="the end-to-end demo on the virtual rig (what `make demo` runs)")
     p.add_argument("--out", default="logs/demo", help="report folder")
-    p.add_argument("--footholds", default="grid:3x3")
+    p.add_argument("--footholds", default="grid:10x10", help="the blocks session's footholds (grid:6x6 is quicker)")
     p.add_argument("--incline-cycles", type=int, default=2)
     p.set_defaults(handler=_cmd_demo)
     return parser

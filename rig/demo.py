@@ -1,70 +1,117 @@
 """`make demo`: the main job, end to end on the virtual rig, with defaults.
 
 1. a scan and a probe session on the `blocks` terrain (lock-step twin, everything logged to MCAP);
-2. the log read back (`footprobe info`) and replayed into a rerun recording;
-3. the incline experiment of Fig. 6 with a few cycles;
-4. the paper's Tables I/II and the Fig. 5 silhouette plots on the synthetic footholds.
+2. offline labels from the raw streams, the DEM from the depth frames (with its error against the
+   simulated ground truth), the near-to-far prediction with its cluster sweep and a baseline;
+3. the whole session replayed into a rerun recording, with the prediction;
+4. meanwhile, in a second process (this machine has two cores): the incline experiment of Fig. 6 with a
+   few cycles per angle, and the paper's Tables I/II and Fig. 5 on the synthetic footholds.
 
-The DEM, offline labels and near-to-far prediction of the paper's §IV.C are later work (issue #6).
+Everything lands in one report folder with a README.md that has the tables and figures.
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from analysis.info import format_info, log_info
-from analysis.replay import mcap_to_rrd
-from analysis.study import silhouette_figures, synthetic_study
-from analysis.tables import format_sweep
 from rig.config import RigConfig, SimConfig
-from rig.experiment import format_summary, incline_experiment, parse_footholds, probe_session
+
+FRICTION = 0.8
 
 
-def run_demo(out: str | Path, footholds: str = "grid:3x3", incline_cycles: int = 2) -> int:
+def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int = 2) -> int:
+    from analysis.info import format_info, log_info
+    from rig.experiment import format_summary, parse_footholds, probe_session
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    report = ["# footprobe demo", ""]
+    grid = parse_footholds(footholds)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        side = pool.submit(side_jobs, str(out), incline_cycles)
+        print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig, lock-step); the incline experiment "
+              "and the synthetic study run in a second process", flush=True)
+        log = out / "blocks.mcap"
+        summary, _ = probe_session(RigConfig(sim=SimConfig(terrain="blocks", friction=FRICTION)), grid, log,
+                                   scan_frames=10)
+        print(format_summary(summary))
+        info = log_info(log)
+        print(format_info(info))
+        report = ["# footprobe demo", "", f"Virtual rig, simulated friction {FRICTION}. Every file named here is in "
+                  "this folder.", "", "## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
+        report += analyse_session(log, out)
+        print("== waiting for the incline experiment and the synthetic study", flush=True)
+        report += side.result()
+    (out / "info.json").write_text(json.dumps(info, indent=2))
+    (out / "README.md").write_text("\n".join(report) + "\n")
+    files = sorted(p.name for p in out.iterdir() if p.is_file())
+    print(f"\ndone in {time.perf_counter() - t0:.0f} s: {out}/README.md\n  " + ", ".join(files))
+    print(f"  open the recording with: .venv/bin/footprobe replay {log}  (or .venv/bin/rerun {out / 'blocks.rrd'})")
+    return 0
 
-    print("== probe session on `blocks` (virtual rig, lock-step)", flush=True)
-    cfg = RigConfig(sim=SimConfig(terrain="blocks", friction=0.8))
-    session_log = out / "blocks.mcap"
-    summary, _ = probe_session(cfg, parse_footholds(footholds), session_log, scan_frames=10)
-    print(format_summary(summary))
-    info = log_info(session_log)
-    print(format_info(info))
-    rrd = mcap_to_rrd(session_log, out / "blocks.rrd")
-    print(f"rerun recording -> {rrd}  (open with: .venv/bin/rerun {rrd})")
-    report += ["## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
 
-    print("== incline experiment (Fig. 6)", flush=True)
-    incline = incline_experiment(RigConfig(sim=SimConfig(friction=0.8)), [0, 10, 20, 30, 40], incline_cycles,
-                                 out / "incline.mcap")
+def analyse_session(log: Path, out: Path) -> list[str]:
+    """Labels, DEM, prediction and the rerun recording of one session; the report's lines."""
+    from analysis.dem import dem_report
+    from analysis.labels import format_labels, label_log, write_labels
+    from analysis.predict import PredictParams, format_prediction, prediction_figure, run
+    from analysis.replay import replay
+
+    print("== offline labels", flush=True)
+    labels, lsum = label_log(log)
+    write_labels(labels, out / "labels.parquet")
+    print(format_labels(lsum))
+    print("== DEM from the depth frames", flush=True)
+    dem = dem_report(log, out / "dem.npz", png=True)
+    e = dem.get("error", {})
+    dem_line = (f"DEM {dem['dem']['shape'][1]} x {dem['dem']['shape'][0]} cells of 1 mm from {dem['dem']['frames']} "
+                f"frames; against the ground truth after ICP: RMSE {1e3 * e.get('rmse_m', float('nan')):.2f} mm, "
+                f"p95 {1e3 * e.get('p95_abs_error_m', float('nan')):.2f} mm, probed area covered "
+                f"{100 * e.get('coverage_probed', float('nan')):.1f}%")
+    print(dem_line)
+    print("== near-to-far prediction (K-means on F2, k by Dunn's index, half of the probes label the clusters)",
+          flush=True)
+    prediction, probes = run([log], log, PredictParams())
+    prediction.save(out / "prediction.npz")
+    prediction_figure(prediction, out / "prediction.png", probes)
+    text = format_prediction(prediction)
+    print(text)
+    print("== rerun recording", flush=True)
+    rrd = replay(log, save=out / "blocks.rrd", prediction=out / "prediction.npz")
+    print(f"rerun recording -> {rrd}")
+    return ["## Offline labels", "", "```", format_labels(lsum), "```", "", "`labels.parquet`", "",
+            "## DEM", "", dem_line, "", "![DEM](dem.png)", "",
+            "## Near-to-far prediction", "", "```", text, "```", "", "![prediction](prediction.png)", "",
+            "`prediction.npz`, and the session in rerun: `blocks.rrd`", ""]
+
+
+def side_jobs(out: str, incline_cycles: int) -> list[str]:
+    """The incline experiment and the synthetic study (run in their own process); the report's lines."""
+    from analysis.study import silhouette_figures, synthetic_study
+    from analysis.tables import format_sweep
+    from rig.experiment import incline_experiment
+
+    folder = Path(out)
+    incline = incline_experiment(RigConfig(sim=SimConfig(friction=FRICTION)), [0, 10, 20, 30, 40], incline_cycles,
+                                 folder / "incline.mcap", progress=False)
     rows = ["| angle | cycles | mu_F median | mu median | ideal mu_F | outcomes |",
             "| --- | --- | --- | --- | --- | --- |"]
     for a in incline["angles"]:
         rows.append(f"| {a['angle_deg']:g} | {a['cycles']} | {_num(a['mu_f_median'])} | {_num(a['mu_median'])} | "
                     f"{a['expected_mu_f']:.3f} | {a['outcomes']} |")
-    print("\n".join(rows))
-    plot = Path(incline["plot"]).name
-    report += ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({plot})", ""]
-
-    print("== synthetic footholds: Tables I/II and Fig. 5", flush=True)
+    print("== incline experiment (Fig. 6)\n" + "\n".join(rows), flush=True)
     sweeps = synthetic_study("F2", ("kmeans", "fcm"))
     tables = "\n\n".join(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, F2")
                          for name, sw in zip(("Table I", "Table II"), sweeps, strict=True))
-    print(tables)
-    figures = silhouette_figures(out)
-    report += ["## Synthetic footholds", "", "```", tables, "```", "",
-               *[f"![{f.stem}]({f.name})" for f in figures], ""]
-
-    (out / "info.json").write_text(json.dumps(info, indent=2))
-    (out / "README.md").write_text("\n".join(report) + "\n")
-    print(f"\ndone in {time.perf_counter() - t0:.0f} s: {out}/ (README.md, blocks.mcap, blocks.rrd, incline.mcap, "
-          f"incline.png, silhouette_F*.png)")
-    return 0
+    figures = silhouette_figures(folder)
+    print("== synthetic footholds: Tables I/II and Fig. 5\n" + tables, flush=True)
+    return ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({Path(incline['plot']).name})",
+            "", "## Synthetic footholds", "", "```", tables, "```", "",
+            *[f"![{f.stem}]({f.name})" for f in figures], ""]
 
 
 def _num(v: float | None) -> str:

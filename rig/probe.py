@@ -9,6 +9,7 @@ by about a millimetre.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,7 @@ class ProbeProtocol(BaseModel):
 
     contact_threshold_n: float = Field(3.0, gt=0, description="F_z that counts as contact")
     fz_max_n: float = Field(25.0, gt=0, description="normal force of the tangential phase (paper: 25 N)")
+    settle_s: float = Field(0.15, ge=0, description="hold the contact force this long before the normal ramp")
     normal_ramp_n_per_s: float = Field(60.0, gt=0)
     tangential_ramp_per_s: float = Field(0.25, gt=0, description="growth of |F_T|/F_z per second")
     rotation_hz: float = Field(5.0, ge=0, description="turns per second of the F_T direction")
@@ -72,6 +74,45 @@ class ProbeResult:
     t_end_ns: int = 0
     mu_trace: list[float] = field(default_factory=list, repr=False)
     dir_trace: list[float] = field(default_factory=list, repr=False)  # direction of F_T the foot applies, rad
+    t_trace: list[int] = field(default_factory=list, repr=False)  # times of the trace samples, ns
+
+
+SPEED_SPAN_NS = 20_000_000  # slip speed: tracked displacement over the latest >= 20 ms
+
+
+def is_slip(distance: float | np.ndarray, speed: float | np.ndarray, p: ProbeProtocol) -> bool | np.ndarray:
+    """The foot slid: further than the slip distance, or faster than the slip speed once half way there."""
+    return (distance > p.slip_distance_m) | ((speed > p.slip_speed_m_s) & (distance > 0.5 * p.slip_distance_m))
+
+
+def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direction: float, t_slip_ns: int,
+             rotation_hz: float, sector: float = np.radians(12)) -> float:
+    """μ_F at slip onset from the tangential ramp's |F_T|/F_z samples at times `t_ns` (NaN while unloaded) and
+    the directions the foot pushed in: the peak 10 ms mean over the last turn of the force before the
+    tracker frame that showed the slip (`t_slip_ns`, its exposure time), leaving out the final 30 ms, when
+    the foot was already sliding, and counting only the samples whose force pointed within ±12° of the
+    direction the foot then slid. On a slope the limit depends on the direction: uphill the foot holds
+    more than downhill, where it finally breaks. The probe and the offline labels both use this."""
+    t_ns = np.asarray(t_ns)
+    end = t_slip_ns - 30_000_000
+    keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))
+    window = np.array(mu, dtype=float)[keep]
+    off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
+    window[np.abs(off) > sector] = np.nan
+    period = float(np.median(np.diff(t_ns))) * 1e-9 if len(t_ns) > 1 else 1e-3
+    return peak_mu(window, max(1, int(round(0.01 / period))))
+
+
+def peak_mu(mu: np.ndarray, win: int) -> float:
+    """The peak of the `win`-sample means of |F_T|/F_z (NaN samples left out; a mean needs half its window)."""
+    mu = np.asarray(mu, dtype=float)
+    if len(mu) < win or np.all(np.isnan(mu)):
+        return float("nan")
+    valid = np.isfinite(mu)
+    num = np.convolve(np.where(valid, mu, 0.0), np.ones(win), mode="valid")
+    cnt = np.convolve(valid.astype(float), np.ones(win), mode="valid")
+    smooth = np.where(cnt >= 0.5 * win, num / np.maximum(cnt, 1), np.nan)
+    return float(np.nanmax(smooth)) if np.isfinite(smooth).any() else float("nan")
 
 
 _OUTCOME = {"slipped": ProbeOutcome.SLIPPED, "held": ProbeOutcome.HELD, "slipped_normal": ProbeOutcome.SLIPPED_NORMAL,
@@ -91,7 +132,7 @@ class Prober:
         self._last_ft_t = 0  # time of the latest F/T record, ns
         self._last_track_t = 0  # time of the latest frame with every marker visible, ns
         self._ft_lost_at_start = 0
-        self._prev_track: tuple[int, np.ndarray] | None = None  # (t_ns, centroid) of the speed estimate
+        self._track_history: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) for the speed
         self._slide = 0.0  # latest tracked displacement from the phase's reference, m
 
     # -- one probe ---------------------------------------------------------------------------
@@ -110,11 +151,13 @@ class Prober:
             self._phase(ProbePhase.SWING, res)
             here = self._foot()
             safe = min(max(here[2], hover) + self.p.swing_lift_m, self.p.hover_height_m + 0.04)
-            for waypoint in ((here[0], here[1], safe), (x, y, safe), (x, y, hover)):  # up, across, down
+            self._swing(np.array([here[0], here[1], safe]), lift_off=True)
+            for waypoint in ((x, y, safe), (x, y, hover)):  # across, down
                 self._swing(np.array(waypoint))
             self._phase(ProbePhase.APPROACH, res)
             res.target[2] = self._approach(np.array([x, y, hover])) - FOOT_RADIUS
             self._event(ProbeEvent.CONTACT, ProbePhase.APPROACH, res)
+            self._settle(res)
             self._phase(ProbePhase.NORMAL_RAMP, res)
             if self._normal_ramp(res):
                 self._phase(ProbePhase.TANGENTIAL_RAMP, res)
@@ -134,9 +177,13 @@ class Prober:
         return res
 
     # -- phases ------------------------------------------------------------------------------
-    def _swing(self, target: np.ndarray) -> None:
+    def _swing(self, target: np.ndarray, lift_off: bool = False) -> None:
         """Straight line in Cartesian space (a joint-space line sags between its ends and can hit a block),
-        smooth start and stop, tracked by the drives' position loops with gravity feed-forward."""
+        smooth start and stop, tracked by the drives' position loops with gravity feed-forward.
+
+        `lift_off`: the straight lift that starts a probe. After an abort the disabled leg may have come
+        to rest wedged against the terrain, loading the sensor beyond the force limit; lifting away is
+        what frees it, so the force limit applies at the end of this segment, not along it."""
         kin = self.rig.kinematics
         q = self._obs().q.copy()
         start = kin.foot_position(q)
@@ -149,7 +196,8 @@ class Prober:
             s = 0.5 - 0.5 * np.cos(np.pi * k / n)
             q = kin.inverse(start + s * (target - start), q, iterations=3)
             self.rig.drives.set_positions(q, kin.gravity_torques(q))
-            self._tick()
+            obs = self._tick(check=False)
+            self._safety(obs, force=not lift_off)
         for _ in range(int(0.05 / self.rig.period)):  # settle
             self._tick()
 
@@ -168,8 +216,15 @@ class Prober:
                 return float(self.rig.kinematics.foot_position(obs.q)[2])
         raise ProbeAbort(f"no contact within {self.p.max_approach_m} m of descent")
 
+    def _settle(self, res: ProbeResult) -> None:
+        """Hold the contact force a moment: the impact makes the ball bounce for tens of ms, and on a slope
+        each bounce lands it a little further downhill, which is not the foothold giving way."""
+        for _ in range(int(self.p.settle_s / self.rig.period)):
+            self._safety(self._force_tick(np.array([0.0, 0.0, -self.p.contact_threshold_n]), res))
+
     def _normal_ramp(self, res: ProbeResult) -> bool:
-        """b1: F_z up to F_zmax with zero tangential force. False if the foot slipped already."""
+        """b1: F_z up to F_zmax with zero tangential force. False if the foot slipped already.
+"""
         ref = self._tracked()
         fz = self.p.contact_threshold_n
         t = 0.0
@@ -180,10 +235,8 @@ class Prober:
             slip = self._slipped(ref, obs)
             if slip is None:
                 self._safety(obs)
-            else:
-                f = self._contact(obs)
-                res.outcome, res.mu_f = "slipped_normal", float(np.hypot(f[0], f[1]) / max(f[2], 1e-9))
-                res.slip_direction = slip
+            else:  # the foothold gave way before any tangential load: no margin at all
+                res.outcome, res.mu_f, res.slip_direction = "slipped_normal", 0.0, slip
                 self._event(ProbeEvent.SLIP, ProbePhase.NORMAL_RAMP, res)
                 return False
             if t > self.p.phase_timeout_s:
@@ -205,6 +258,7 @@ class Prober:
             # while the foot slides the normal force collapses and the ratio means nothing: NaN there
             res.mu_trace.append(float(np.hypot(f[0], f[1]) / f[2]) if f[2] > 0.5 * fz else np.nan)
             res.dir_trace.append(float(np.arctan2(-f[1], -f[0])))  # the foot pushes opposite to the reaction
+            res.t_trace.append(obs.t_ns)
             slip = self._slipped(ref, obs)
             if slip is None:
                 self._safety(obs)
@@ -268,31 +322,13 @@ class Prober:
             f = np.zeros(3) if w is None else self.rig.kinematics.contact_force(obs.q, w.force)
         return f
 
-    def onset_mu(self, res: ProbeResult, slip_direction: float, sector: float = np.radians(12)) -> float:
-        """μ_F at slip onset: the peak 10 ms mean of |F_T|/F_z over the last turn of the force before the slip
-        was detected (leaving out the final 30 ms, when the foot was already sliding), counting only the
-        samples whose force pointed within ±12° of the direction the foot then slid. On a slope the limit
-        depends on the direction: uphill the foot holds more than downhill, where it finally breaks."""
-        period = self.rig.period
-        turn = int(1.0 / max(self.p.rotation_hz, 1e-3) / period)
-        end = len(res.mu_trace) - int(0.03 / period)
-        lo = max(0, end - turn)
-        mu = np.asarray(res.mu_trace[lo:max(lo, end)], dtype=float)
-        off = np.angle(np.exp(1j * (np.asarray(res.dir_trace[lo:max(lo, end)]) - slip_direction)))
-        mu[np.abs(off) > sector] = np.nan
-        return self.peak_mu(list(mu))
+    def onset_mu(self, res: ProbeResult, slip_direction: float) -> float:
+        stamp = self._track_history[-1][0] if self._track_history else res.t_trace[-1]  # the frame that slid
+        return onset_mu(np.asarray(res.mu_trace), np.asarray(res.dir_trace), np.asarray(res.t_trace), slip_direction,
+                        stamp, self.p.rotation_hz)
 
     def peak_mu(self, trace: list[float]) -> float:
-        """The peak of the 10 ms means of |F_T|/F_z (NaN samples left out)."""
-        mu = np.asarray(trace, dtype=float)
-        win = max(1, int(0.01 / self.rig.period))
-        if len(mu) < win or np.all(np.isnan(mu)):
-            return float("nan")
-        valid = np.isfinite(mu)
-        num = np.convolve(np.where(valid, mu, 0.0), np.ones(win), mode="valid")
-        cnt = np.convolve(valid.astype(float), np.ones(win), mode="valid")
-        smooth = np.where(cnt >= 0.5 * win, num / np.maximum(cnt, 1), np.nan)
-        return float(np.nanmax(smooth)) if np.isfinite(smooth).any() else float("nan")
+        return peak_mu(np.asarray(trace, dtype=float), max(1, int(0.01 / self.rig.period)))
 
     @staticmethod
     def _marker_centroid(obs: Observation) -> np.ndarray | None:
@@ -304,37 +340,39 @@ class Prober:
         return m.positions.mean(axis=0)
 
     def _tracked(self) -> np.ndarray:
+        """The slip reference: the first complete tracker frame stamped at or after now. By stamp, not by
+        arrival (frames arrive a few ms after their exposure), so the offline labels find the same frame."""
+        since = self._obs().t_ns
         for _ in range(int(self.p.tracker_timeout_s / self.rig.period) + 1):
-            c = self._marker_centroid(self._obs())
-            if c is not None:
-                self._prev_track = None
+            m = self.rig.last_markers
+            if m is not None and m.t_ns >= since and m.visible.all():
+                self._track_history.clear()
                 self._slide = 0.0
-                return c
+                return m.positions.mean(axis=0)
             self._tick()
         raise ProbeAbort("tracker dropout: no foot position")
 
     def _slipped(self, ref: np.ndarray, obs: Observation) -> float | None:
-        """Slip direction (rad) if the tracked foot moved too far, or too fast over 20 ms, else None."""
+        """Slip direction (rad) if the tracked foot moved too far (or too fast while half way), else None."""
         c = self._marker_centroid(obs)
         if c is None:
             if obs.t_ns - self._last_track_t > self.p.tracker_timeout_s * 1e9:
                 raise ProbeAbort("tracker dropout during the probe")
             return None
+        t = obs.markers.t_ns  # type: ignore[union-attr]
+        hist = self._track_history
+        hist.append((t, c))
+        while len(hist) > 2 and t - hist[1][0] >= SPEED_SPAN_NS:
+            hist.popleft()
         d = c[:2] - ref[:2]
-        dist = float(np.hypot(*d))
-        self._slide = dist
-        speed = 0.0
-        if self._prev_track is None or obs.t_ns - self._prev_track[0] >= 20_000_000:
-            if self._prev_track is not None:
-                dt = (obs.t_ns - self._prev_track[0]) * 1e-9
-                speed = float(np.linalg.norm(c[:2] - self._prev_track[1][:2]) / dt)
-            self._prev_track = (obs.t_ns, c)
-        if dist > self.p.slip_distance_m or (speed > self.p.slip_speed_m_s and dist > 0.5 * self.p.slip_distance_m):
+        self._slide = float(np.hypot(*d))
+        speed = float(np.hypot(*(c[:2] - hist[0][1][:2])) / ((t - hist[0][0]) * 1e-9)) \
+            if t - hist[0][0] >= SPEED_SPAN_NS else 0.0
+        if is_slip(self._slide, speed, self.p):
             return float(np.arctan2(d[1], d[0]))
         return None
 
-
-    def _safety(self, obs: Observation) -> None:
+    def _safety(self, obs: Observation, force: bool = True) -> None:
         stale = [fb.joint for fb in self.rig.drives.feedback.values()
                  if obs.t_ns - fb.t_ns > self.p.can_timeout_s * 1e9]
         if stale:
@@ -348,7 +386,7 @@ class Prober:
         if obs.t_ns - self._last_ft_t > self.p.ft_timeout_s * 1e9 or lost > self.p.max_ft_lost:
             raise ProbeAbort(f"F/T stream lost ({lost} records missing in this probe)")
         w = obs.latest_wrench
-        if w is not None and (w.saturated or np.linalg.norm(w.force) > self.p.force_limit_n):
+        if force and w is not None and (w.saturated or np.linalg.norm(w.force) > self.p.force_limit_n):
             raise ProbeAbort(f"force limit: |F| = {np.linalg.norm(w.force):.1f} N"
                              + (" (sensor saturated)" if w.saturated else ""))
         self._check_joint_limits(obs.q)
@@ -365,7 +403,7 @@ class Prober:
             for _ in range(3):
                 self.rig.tick()
         self.rig.enable()
-        self._prev_track = None
+        self._track_history.clear()
 
     def _phase(self, phase: int, res: ProbeResult) -> None:
         self.current_phase = phase

@@ -50,7 +50,7 @@ class Terrain:
 
 
 def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: int = 0) -> Terrain:
-    """flat, incline:<deg>, blocks, natural, or a .npz file with `heights` (2-D, m) and `cell_size` (m)."""
+    """flat, incline:<deg>, blocks[:<cm>], natural, or a .npz with `heights` (2-D, m) and `cell_size` (m)."""
     if spec.endswith(".npz"):
         return _from_file(Path(spec))
     n = int(round(size_m / cell_size)) + 1
@@ -68,9 +68,15 @@ def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: 
             raise ValueError(f"incline angle must be in [0, 60) degrees, got {angle}")
         h = np.tan(np.radians(angle)) * X  # rises along +x
     elif name == "blocks":
-        h = _blocks(X, Y, np.random.default_rng(seed))
+        try:
+            block = float(arg) * 1e-2 if arg else 0.10
+        except ValueError:
+            raise ValueError(f"blocks takes the block size in cm, e.g. blocks:10 (got {spec!r})") from None
+        if not 0.02 <= block <= size_m:
+            raise ValueError(f"block size must be in [2, {size_m * 100:g}] cm, got {block * 100:g}")
+        h = _blocks(X, Y, np.random.default_rng(seed), block)
     elif name == "natural":
-        h = _natural(n, np.random.default_rng(seed))
+        h = _natural(n, np.random.default_rng(seed), cell_size)
     else:
         raise ValueError(f"unknown terrain {spec!r}: flat, incline:<deg>, blocks, natural or FILE.npz")
     return Terrain(spec, np.ascontiguousarray(h), cell_size)
@@ -94,8 +100,10 @@ def _from_file(path: Path) -> Terrain:
     return Terrain(path.stem, heights, cell)
 
 
-def _blocks(X: np.ndarray, Y: np.ndarray, rng: np.random.Generator, block: float = 0.06) -> np.ndarray:
-    """Wooden blocks of Fig. 4b: a grid of tiles, each flat, inclined (10-35°) or a ridge/groove."""
+def _blocks(X: np.ndarray, Y: np.ndarray, rng: np.random.Generator, block: float = 0.10) -> np.ndarray:
+    """Wooden blocks of Fig. 4b ("very simple geometry ... with different slope angles"): a grid of
+    `block`-wide tiles, each flat, inclined (10-35°) or a ridge/groove, on a random 0-1 cm base. 10 cm by
+    default: 2.5 foot diameters, so a block has footholds that touch no other block (at 6 cm most did)."""
     ix = np.floor((X - X.min()) / block).astype(int)
     iy = np.floor((Y - Y.min()) / block).astype(int)
     h = np.zeros_like(X)
@@ -120,14 +128,19 @@ def _blocks(X: np.ndarray, Y: np.ndarray, rng: np.random.Generator, block: float
     return h
 
 
-def _natural(n: int, rng: np.random.Generator, beta: float = 2.6, relief: float = 0.08) -> np.ndarray:
-    """Fractal (1/f^beta spectrum) relief scaled to `relief` = twice the foot diameter, as Fig. 4c."""
+def _natural(n: int, rng: np.random.Generator, cell: float = 1e-3, beta: float = 3.5, relief: float = 0.08,
+             finest_m: float = 0.04) -> np.ndarray:
+    """Fractal (1/f^beta spectrum) relief scaled to `relief` = twice the foot diameter, as Fig. 4c.
+
+    Nothing finer than `finest_m` (the foot's diameter): the paper's sample is SRTM elevation data shrunk
+    to a table top, smooth at the foot's scale, where finer noise makes pits that wedge the 4 cm ball
+    (with a 12 mm cut-off, 5% of the surface was steeper than 68°; now 48°, median 29°)."""
     k = np.fft.fftfreq(n)
     kr = np.hypot(*np.meshgrid(k, k))
     kr[0, 0] = 1.0
     spectrum = (rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))) / kr ** (beta / 2)
     spectrum[0, 0] = 0.0
-    spectrum[kr > 0.08] = 0.0  # no relief finer than ~1.2 cm: the 4 cm foot could not feel it
+    spectrum[kr > cell / finest_m] = 0.0
     h = np.real(np.fft.ifft2(spectrum))
     h -= h.min()
     return h * (relief / h.max())

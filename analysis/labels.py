@@ -1,0 +1,268 @@
+"""Offline μ_F labels: every probe re-measured from the raw streams of its log.
+
+Nothing the rig concluded online is used: the events only say *when* each phase began (and which
+foothold was meant), and the label comes from the logged F/T records (turned into the world contact
+force with the logged joint angles and the leg model), the tracked markers (slip) and the protocol's
+thresholds. The definition of μ_F at slip onset is the one the probe uses (:func:`rig.probe.onset_mu`).
+The online values are kept beside the offline ones, and every disagreement is reported.
+
+Outcomes: slipped, held, slipped_normal, aborted (the rig aborted the probe before it measured), and
+incomplete (the log lacks what a label needs: no result event, or no F/T or marker data in the ramp).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from analysis.log import Log, LogError
+from rig.kinematics import LegKinematics
+from rig.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
+from rig.probe import SPEED_SPAN_NS, ProbeProtocol, is_slip, onset_mu, peak_mu
+from rig.sim.world import JOINTS
+
+OUTCOME_NAMES = {ProbeOutcome.SLIPPED: "slipped", ProbeOutcome.HELD: "held",
+                 ProbeOutcome.SLIPPED_NORMAL: "slipped_normal", ProbeOutcome.ABORTED: "aborted",
+                 ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}
+LABELLED = ("slipped", "held", "slipped_normal")  # outcomes that measure the foothold (μ_F = 0 for the last)
+
+
+@dataclass
+class ProbeLabel:
+    probe_id: int
+    foothold_id: str
+    target_x: float
+    target_y: float
+    target_z: float
+    mu_f: float
+    outcome: str
+    slip_direction: float
+    t_start_ns: int
+    t_tangential_ns: int
+    t_slip_ns: int
+    t_end_ns: int
+    online_mu_f: float
+    online_outcome: str
+    agrees: bool
+    note: str = ""
+
+
+@dataclass
+class _Streams:
+    ft_t: np.ndarray
+    force: np.ndarray  # (N, 3) contact force, world
+    mk_t: np.ndarray
+    centroid: np.ndarray  # (M, 3), frames with every marker visible
+
+
+def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
+    """Labels of every probe in the log and a summary with the disagreements."""
+    with Log.open(path) as log:
+        protocol = _protocol(log)
+        probes = _probe_events(log)
+        streams = _streams(log, probes) if probes else None
+    labels = [_label(pid, evs, streams, protocol, mu_tolerance) for pid, evs in sorted(probes.items())]
+    disagreements = [{"probe_id": lb.probe_id, "foothold_id": lb.foothold_id, "offline": [lb.outcome, lb.mu_f],
+                      "online": [lb.online_outcome, lb.online_mu_f], "note": lb.note}
+                     for lb in labels if not lb.agrees]
+    counts = {k: sum(lb.outcome == k for lb in labels) for k in (*LABELLED, "aborted", "incomplete")}
+    return labels, {"probes": len(labels), "outcomes": counts, "agree": len(labels) - len(disagreements),
+                    "mu_tolerance": mu_tolerance, "disagreements": disagreements, "log": str(path)}
+
+
+def write_labels(labels: list[ProbeLabel], path: str | Path) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = [asdict(lb) for lb in labels]
+    fields = list(ProbeLabel.__dataclass_fields__)
+    table = pa.table({f: [r[f] for r in rows] for f in fields}) if rows else \
+        pa.table({f: pa.array([], type=pa.string()) for f in fields})
+    pq.write_table(table, path)
+    return path
+
+
+def read_labels(path: str | Path) -> list[ProbeLabel]:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path).to_pylist()
+    return [ProbeLabel(**row) for row in table]
+
+
+# -- reading the log --------------------------------------------------------------------------------
+def _protocol(log: Log) -> ProbeProtocol:
+    meta = log.metadata().get("footprobe.protocol")
+    return ProbeProtocol.model_validate_json(meta["json"]) if meta and "json" in meta else ProbeProtocol()
+
+
+def _probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
+    out: dict[int, list[tuple[int, ProbeEvent]]] = {}
+    if "/probe/events" not in log.topics:
+        return out
+    for _, t, ev in log.messages("/probe/events"):
+        out.setdefault(ev.probe_id, []).append((t, ev))
+    return out
+
+
+def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Streams:
+    log._require_topics(["/ft/wrench", "/drives/state", "/tracker/markers"])
+    windows = [(evs[0][0], evs[-1][0]) for evs in probes.values()]
+    ft = log.series("/ft/wrench")
+    keep = _in_windows(ft["t_ns"], windows)
+    ft_t = ft["t_ns"][keep]
+    q = _joint_angles(log, ft_t)
+    kin = LegKinematics()
+    sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)[keep]
+    force = np.array([kin.contact_force(qi, fi) for qi, fi in zip(q, sensor, strict=True)]).reshape(-1, 3)
+    mk_t, centroid = _centroids(log)
+    return _Streams(ft_t, force, mk_t, centroid)
+
+
+def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
+    keep = np.zeros(len(t), dtype=bool)
+    for a, b in windows:
+        keep[np.searchsorted(t, a):np.searchsorted(t, b, side="right")] = True
+    return keep
+
+
+def _joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
+    """Joint angles at times t (per joint, linear between the drives' feedback)."""
+    st = log.series("/drives/state")
+    joints = st["joint"].astype(str)
+    out = np.empty((len(t), len(JOINTS)))
+    for k, name in enumerate(JOINTS):
+        m = joints == name
+        if not m.any():
+            raise LogError(f"{log.path}: no /drives/state feedback from joint {name!r}")
+        out[:, k] = np.interp(t, st["t_ns"][m], st["position"][m])
+    return out
+
+
+def _centroids(log: Log) -> tuple[np.ndarray, np.ndarray]:
+    """Marker centroid per tracker frame in which every marker is visible (the probe's slip signal)."""
+    mk = log.series("/tracker/markers")
+    n = int(mk["marker_id"].max()) + 1 if len(mk) else 0
+    frames, inverse = np.unique(mk["t_ns"], return_inverse=True)
+    visible = np.bincount(inverse, weights=mk["visible"].astype(float), minlength=len(frames))
+    pos = np.stack([np.bincount(inverse, weights=mk[c], minlength=len(frames)) for c in "xyz"], axis=-1)
+    full = visible == n
+    return frames[full], pos[full] / n
+
+
+# -- one probe ----------------------------------------------------------------------------------------
+def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: ProbeProtocol,
+           tol: float) -> ProbeLabel:
+    first = evs[0][1]
+    phases = {ev.phase: t for t, ev in evs if ev.kind == ProbeEvent.PHASE}
+    result = next((ev for _, ev in evs if ev.kind == ProbeEvent.RESULT), None)
+    target = next((ev for _, ev in reversed(evs) if ev.kind in (ProbeEvent.RESULT, ProbeEvent.CONTACT)), first)
+    lb = ProbeLabel(pid, first.foothold_id, first.target_x, first.target_y, target.target_z, float("nan"),
+                    "incomplete", float("nan"), evs[0][0], phases.get(ProbePhase.TANGENTIAL_RAMP, 0), 0, evs[-1][0],
+                    float(result.mu_f) if result and result.outcome in (ProbeOutcome.SLIPPED, ProbeOutcome.HELD,
+                                                                         ProbeOutcome.SLIPPED_NORMAL) else float("nan"),
+                    OUTCOME_NAMES[result.outcome] if result else "incomplete", False)
+    abort = next(((t, ev) for t, ev in evs if ev.kind == ProbeEvent.ABORT), None)
+    measured_until = min(abort[0] if abort else lb.t_end_ns, phases.get(ProbePhase.RETRACT, lb.t_end_ns))
+    if result is None:
+        lb.note = "no RESULT event: the log ends inside this probe"
+    elif s is None:
+        lb.note = "no streams"
+    else:
+        _measure(lb, phases, measured_until, s, p)
+        if abort and not (phases.get(ProbePhase.RETRACT, np.inf) <= abort[0] and lb.outcome != "incomplete"):
+            lb.outcome, lb.mu_f, lb.note = "aborted", float("nan"), f"aborted: {abort[1].reason}"
+        elif abort:
+            lb.note = f"aborted after the measurement: {abort[1].reason}"
+    lb.agrees = _agree(lb, tol)
+    return lb
+
+
+def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p: ProbeProtocol) -> None:
+    normal, tangential = phases.get(ProbePhase.NORMAL_RAMP), phases.get(ProbePhase.TANGENTIAL_RAMP)
+    if normal is None:
+        lb.note = "the probe never reached the normal ramp"
+        return
+    slip = _slip(s, normal, tangential if tangential is not None else until, p)
+    if slip is not None:  # gave way under the normal load alone: μ_F = 0, as the probe defines it
+        lb.outcome, lb.mu_f, lb.t_slip_ns, lb.slip_direction = "slipped_normal", 0.0, *slip
+        return
+    if tangential is None:
+        lb.note = "no tangential ramp and no slip in the normal ramp"
+        return
+    slip = _slip(s, tangential, until, p)
+    end = slip[0] + 10_000_000 if slip else until  # the onset window ends before the slip frame anyway
+    f, t, period = _forces(s, tangential, end)
+    if len(f) < 10:
+        lb.note = f"only {len(f)} F/T records in the tangential ramp"
+        return
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu = np.where(f[:, 2] > 0.5 * p.fz_max_n, np.hypot(f[:, 0], f[:, 1]) / f[:, 2], np.nan)
+    if slip is None:
+        lb.outcome, lb.mu_f = "held", peak_mu(mu, max(1, round(0.01 / period)))
+        return
+    direction = np.arctan2(-f[:, 1], -f[:, 0])  # the foot pushes opposite to the ground's reaction
+    lb.outcome, lb.t_slip_ns, lb.slip_direction = "slipped", slip[0], slip[1]
+    lb.mu_f = onset_mu(mu, direction, t, slip[1], slip[0], p.rotation_hz)
+
+
+def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
+    """First tracker frame up to `end` where the foot has slid from where it was at `start`
+    (:func:`rig.probe.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it did not."""
+    # a frame is stamped with its exposure time and reaches the rig a tick or so later: the frame that
+    # showed the slip can carry a time just after the phase ended
+    end += int(np.median(np.diff(s.mk_t))) if len(s.mk_t) > 1 else 0
+    a, b = np.searchsorted(s.mk_t, start), np.searchsorted(s.mk_t, end, side="right")  # reference: first at start
+    t, c = s.mk_t[a:b], s.centroid[a:b, :2]
+    if len(t) < 2:
+        return None
+    d = c - c[0]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
+    ok = old >= 0
+    j = np.maximum(old, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.where(ok, np.hypot(*(c - c[j]).T) / ((t - t[j]) * 1e-9), 0.0)
+    hit = np.flatnonzero(is_slip(dist, speed, p))
+    if not len(hit):
+        return None
+    k = hit[0]
+    return int(t[k]), float(np.arctan2(d[k, 1], d[k, 0]))
+
+
+def _forces(s: _Streams, start: int, end: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Contact forces recorded in (start, end], their times and their sample period, s."""
+    a, b = np.searchsorted(s.ft_t, start, side="right"), np.searchsorted(s.ft_t, end, side="right")
+    period = float(np.median(np.diff(s.ft_t[a:b]))) * 1e-9 if b - a > 1 else 1e-3
+    return s.force[a:b], s.ft_t[a:b], period
+
+
+def _agree(lb: ProbeLabel, tol: float) -> bool:
+    if lb.outcome != lb.online_outcome:
+        return False
+    if lb.outcome in ("slipped", "held", "slipped_normal"):
+        return bool(abs(lb.mu_f - lb.online_mu_f) <= tol)
+    return True
+
+
+def format_labels(summary: dict) -> str:
+    lines = [f"{summary['probes']} probes: " + ", ".join(f"{v} {k}" for k, v in summary["outcomes"].items() if v),
+             f"offline and online agree on {summary['agree']} of {summary['probes']} "
+             f"(outcome, and mu_F within {summary['mu_tolerance']})"]
+    for d in summary["disagreements"]:
+        lines.append(f"  probe {d['probe_id']} ({d['foothold_id']}): offline {d['offline'][0]} "
+                     f"{_fmt(d['offline'][1])}, online {d['online'][0]} {_fmt(d['online'][1])}"
+                     + (f"  [{d['note']}]" if d["note"] else ""))
+    return "\n".join(lines)
+
+
+def _fmt(v: float) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.3f}"
+
+
+def summary_json(summary: dict) -> str:
+    return json.dumps(summary, indent=2, default=lambda v: None)

@@ -1,0 +1,225 @@
+"""From a recorded session to predictions: DEM, offline labels, near-to-far, rerun replay (issue #6).
+
+One small session is recorded on the virtual rig for the whole module: a scan and 16 probes on a terrain
+made for the test, flat where x < 0 and a 25° incline where x > 0, so that geometry decides μ_F.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.dem import Dem, DemParams, dem_error, dem_from_log, fill_small_holes, ground_truth, remove_spikes
+from analysis.features import foothold_features
+from analysis.labels import label_log, read_labels, write_labels
+from analysis.log import Log, LogError, TruncatedLogError
+from analysis.predict import PredictParams, run
+from analysis.replay import replay
+from rig.config import RigConfig, SimConfig
+from rig.experiment import parse_footholds, probe_session
+from tests.conftest import REPO, run_cli
+
+SLOPE_DEG = 25.0
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("pipeline")
+    c = (np.arange(301) - 150) * 1e-3
+    X, _ = np.meshgrid(c, c)
+    terrain = folder / "flat_and_slope.npz"
+    np.savez(terrain, heights=np.tan(np.radians(SLOPE_DEG)) * np.maximum(X, 0.0), cell_size=1e-3)
+    log = folder / "session.mcap"
+    cfg = RigConfig(sim=SimConfig(terrain=str(terrain), friction=0.8))
+    probe_session(cfg, parse_footholds("grid:4x4"), log, scan_frames=10, progress=False)
+    return log
+
+
+def test_dem_matches_the_ground_truth(session: Path) -> None:
+    dem = dem_from_log(session)
+    with Log.open(session) as log:
+        truth = ground_truth(log)
+    assert truth is not None
+    xy = np.array([[-0.1, -0.1], [0.1, 0.1]])
+    err = dem_error(dem, truth, xy)
+    # The Kinect model at 0.75 m: sigma 1.4 mm and 1.6 mm disparity steps per frame; 10 fused frames leave
+    # ~0.4 mm on smooth ground (measured 0.34 mm on the blocks' faces). The bound leaves room for the kink.
+    assert err["rmse_m"] < 1.0e-3, err
+    assert err["coverage_probed"] > 0.99, err
+    # the simulated camera pose is exact, so ICP has nothing to correct across the slope and in height;
+    # along y this terrain has no feature at all, and ICP may slide there freely (measured: 4 mm)
+    tx, _, tz = err["icp"]["translation_mm"]
+    assert abs(tx) < 1.0 and abs(tz) < 1.0, err["icp"]
+    assert err["rmse_unaligned_m"] < 1.0e-3, err
+    assert dem.info["frames"] == 10
+
+
+def test_dem_cli_writes_a_loadable_map(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "dem.npz"
+    proc = run_cli("dem", str(session), "-o", str(out), "--png", "--json", check=True)
+    assert '"rmse_m"' in proc.stdout
+    dem = Dem.load(out)
+    assert dem.shape == (301, 301) and dem.cell_size == pytest.approx(1e-3)
+    assert (tmp_path / "dem.png").stat().st_size > 10_000
+    x, y = dem.axes()
+    assert x[0] == pytest.approx(-0.15) and y[-1] == pytest.approx(0.15)
+
+
+def test_dem_filters() -> None:
+    params = DemParams(max_fill_width_m=0.004)
+    h = np.zeros((60, 60))
+    h[:, 10] = np.nan  # a one-cell gap: filled
+    h[30:45, 30:45] = np.nan  # a 15 mm hole: kept
+    filled, mask = fill_small_holes(h, params)
+    assert np.isfinite(filled[:, 10]).all() and mask[:, 10].all()
+    assert np.isnan(filled[33:42, 33:42]).all()
+    spiky = np.zeros((20, 20))
+    spiky[5, 5] = 0.05
+    assert np.isnan(remove_spikes(spiky, params)[5, 5]) and np.isfinite(remove_spikes(spiky, params)[6, 6])
+
+
+def test_nan_in_a_dem_gives_no_features_for_that_foothold() -> None:
+    dem = Dem(np.zeros((100, 100)), 1e-3, (0.0, 0.0))
+    dem.heights[50, 50] = np.nan
+    X, _ = foothold_features(dem.patches(np.array([[0.05, 0.05], [0.02, 0.02]])))
+    assert np.isnan(X[0]).all() and np.isfinite(X[1]).all()
+
+
+def test_bad_dem_file_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, something=np.zeros(3))
+    with pytest.raises(LogError, match="not a footprobe DEM"):
+        Dem.load(bad)
+
+
+def test_offline_labels_equal_the_online_ones(session: Path, tmp_path: Path) -> None:
+    labels, summary = label_log(session)
+    assert len(labels) == 16 and summary["disagreements"] == [], summary["disagreements"]
+    for lb in labels:
+        assert lb.outcome == lb.online_outcome
+        if lb.outcome in ("slipped", "held"):
+            assert lb.mu_f == pytest.approx(lb.online_mu_f, abs=0.03)
+    flat = [lb.mu_f for lb in labels if lb.target_x < 0 and lb.outcome == "slipped"]
+    slope = [lb.mu_f for lb in labels if lb.target_x > 0 and lb.outcome == "slipped"]
+    assert np.median(flat) > np.median(slope) + 0.3  # the physics, not the bookkeeping
+    out = write_labels(labels, tmp_path / "labels.parquet")
+    back = read_labels(out)
+    assert [b.probe_id for b in back] == [lb.probe_id for lb in labels]
+    assert back[0].target_x == pytest.approx(labels[0].target_x)
+
+
+def test_label_cli(session: Path, tmp_path: Path) -> None:
+    proc = run_cli("label", str(session), "-o", str(tmp_path / "l.parquet"), "--json", check=True)
+    assert '"agree": 16' in proc.stdout
+
+
+def test_prediction_beats_the_global_mean(session: Path) -> None:
+    prediction, _ = run([session], session, PredictParams(ks=tuple(range(2, 7))))
+    assert prediction.n_train + prediction.n_test >= 14
+    assert prediction.mae < 0.6 * prediction.global_mean_mae, prediction.as_dict()
+    assert prediction.mu_map is not None and prediction.mu_map.shape == (301, 301)
+    # the map: flat ground predicted more robust than the slope
+    X, _ = np.meshgrid(*prediction.dem.axes())
+    flat = np.nanmedian(prediction.mu_map[(X < -0.03) & (X > -0.12)])
+    slope = np.nanmedian(prediction.mu_map[(X > 0.03) & (X < 0.12)])
+    assert flat > slope + 0.3
+
+
+def test_predict_cli_json(session: Path, tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "p.npz"
+    proc = run_cli("predict", "--train", str(session), "--target", str(session), "--k", "2", "-o", str(out),
+                   "--json", check=True)
+    d = json.loads(proc.stdout)
+    assert {"k", "k_rule", "mae", "unknown_fraction", "n_train", "n_test", "sweep", "baseline"} <= set(d)
+    assert d["k"] == 2 and d["k_rule"] == "given" and d["baseline"]["name"].startswith("knn")
+    with np.load(out) as p:
+        assert p["mu_map"].shape == p["unknown"].shape == (301, 301)
+    assert out.with_suffix(".png").exists()
+
+
+def test_predict_on_a_dem_target(session: Path, tmp_path: Path) -> None:
+    dem = tmp_path / "dem.npz"
+    run_cli("dem", str(session), "-o", str(dem), check=True)
+    proc = run_cli("predict", "--train", str(session), "--target", str(dem), "--k", "2", "-o",
+                   str(tmp_path / "p.npz"), "--json", check=True)
+    assert '"n_test": 0' in proc.stdout
+
+
+def test_truncated_log_is_a_clear_error_then_recover_works(session: Path, tmp_path: Path) -> None:
+    data = session.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    with pytest.raises(TruncatedLogError, match="recover"):
+        Log.open(cut)
+    proc = run_cli("label", str(cut), "-o", str(tmp_path / "x.parquet"))
+    assert proc.returncode == 2 and "footprobe recover" in proc.stderr and "Traceback" not in proc.stderr
+    fixed = tmp_path / "fixed.mcap"
+    run_cli("recover", str(cut), "-o", str(fixed), check=True)
+    labels, _ = label_log(fixed)
+    assert 1 <= len(labels) < 16
+    # the probe the cut went through is kept, as incomplete, not dropped
+    assert labels[-1].outcome == "incomplete" or labels[-1].t_end_ns > 0
+    assert all(lb.outcome in ("slipped", "held", "slipped_normal", "aborted", "incomplete") for lb in labels)
+    assert any(lb.outcome == "incomplete" for lb in labels)
+
+
+def test_replay_writes_a_recording_with_the_blueprinted_entities(session: Path, tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    rrd = replay(session, save=tmp_path / "s.rrd")
+    comps: dict[str, set[str]] = {}
+    for col in RrdReader(str(rrd)).store().schema().component_columns():
+        comps.setdefault(col.entity_path, set()).add(col.component)
+    assert "DepthImage:meter" in comps["/world/depth_camera/depth"]
+    assert {"Pinhole:image_from_camera", "Transform3D:translation"} <= comps["/world/depth_camera"]
+    assert "LineStrips3D:strips" in comps["/world/leg/links"]
+    assert "Arrows3D:vectors" in comps["/world/leg/contact_force"]
+    assert "Arrows3D:vectors" in comps["/world/leg/commanded_force"]
+    assert "Points3D:colors" in comps["/world/probes"]
+    assert "Mesh3D:triangle_indices" in comps["/world/dem/mesh"]
+    assert "Scalars:scalars" in comps["/plots/force"]
+    assert "Points3D:positions" in comps["/world/tracker/markers"]
+
+
+def _listening(port: int) -> list[str]:
+    """Local addresses listening on `port` (IPv4), from /proc/net/tcp."""
+    out = []
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        ip_hex, port_hex = local.split(":")
+        if state == "0A" and int(port_hex, 16) == port:
+            out.append(socket.inet_ntoa(bytes.fromhex(ip_hex)[::-1]))
+    return out
+
+
+def test_replay_serves_on_localhost_only(session: Path, tmp_path: Path) -> None:
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exe = Path(sys.executable).with_name("footprobe")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "rig.cli"]
+    proc = subprocess.Popen([*cmd, "replay", str(session), "--save", str(tmp_path / "r.rrd"), "--serve",
+                             "--web-port", str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not _listening(port) and proc.poll() is None:
+            time.sleep(0.5)
+        assert _listening(port) == ["127.0.0.1"], proc.stderr.read() if proc.poll() is not None else ""
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        with contextlib.suppress(ProcessLookupError):  # nothing of the viewer may outlive the command
+            os.killpg(proc.pid, signal.SIGKILL)
