@@ -22,6 +22,8 @@ cell ``[i, j]`` is centred at ``(x0 + j * cell, y0 + i * cell)``.
 
 from __future__ import annotations
 
+import copy
+import functools
 import io
 import json
 import warnings
@@ -283,9 +285,16 @@ def dem_from_frames(frames: Iterable[DepthFrame], params: DemParams | None = Non
 
 
 def dem_from_log(path: str | Path, params: DemParams | None = None) -> Dem:
+    st = Path(path).stat() if Path(path).exists() else None
+    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size) if st else (str(path), 0, 0)
+    return copy.deepcopy(_dem_from_log(*key, params or DemParams()))  # the demo asks twice for the same DEM
+
+
+@functools.lru_cache(maxsize=2)
+def _dem_from_log(path: str, _mtime: int, _size: int, params: DemParams) -> Dem:
     with Log.open(path) as log:
         dem = dem_from_frames(log.depth_frames(), params)
-    dem.info["log"] = str(path)
+    dem.info["log"] = path
     return dem
 
 

@@ -12,6 +12,8 @@ incomplete (the log lacks what a label needs: no result event, or no F/T or mark
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -60,6 +62,14 @@ class _Streams:
 
 def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
     """Labels of every probe in the log and a summary with the disagreements."""
+    st = Path(path).stat() if Path(path).exists() else None
+    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size) if st else (str(path), 0, 0)
+    labels, summary = _label_log(*key, mu_tolerance)  # the demo and replay ask again for the same log
+    return copy.deepcopy(labels), copy.deepcopy(summary)
+
+
+@functools.lru_cache(maxsize=4)
+def _label_log(path: str, _mtime: int, _size: int, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
     with Log.open(path) as log:
         protocol = _protocol(log)
         probes = _probe_events(log)
@@ -111,8 +121,8 @@ def _probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
 
 def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Streams:
     log._require_topics(["/ft/wrench", "/drives/state", "/tracker/markers"])
-    windows = [(evs[0][0], evs[-1][0]) for evs in probes.values()]
-    ft = log.series("/ft/wrench")
+    windows = [_ramps(evs) for evs in probes.values()]
+    ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     keep = _in_windows(ft["t_ns"], windows)
     ft_t = ft["t_ns"][keep]
     q = _joint_angles(log, ft_t)
@@ -121,6 +131,13 @@ def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Stre
     force = np.array([kin.contact_force(qi, fi) for qi, fi in zip(q, sensor, strict=True)]).reshape(-1, 3)
     mk_t, centroid = _centroids(log)
     return _Streams(ft_t, force, mk_t, centroid)
+
+
+def _ramps(evs: list[tuple[int, ProbeEvent]]) -> tuple[int, int]:
+    """From the normal ramp's start (else the probe's) to the probe's end: where forces matter."""
+    start = next((t for t, ev in evs if ev.kind == ProbeEvent.PHASE and ev.phase == ProbePhase.NORMAL_RAMP),
+                 evs[0][0])
+    return start, evs[-1][0]
 
 
 def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
@@ -132,7 +149,7 @@ def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
 
 def _joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
     """Joint angles at times t (per joint, linear between the drives' feedback)."""
-    st = log.series("/drives/state")
+    st = log.series("/drives/state", ("joint", "position"))
     joints = st["joint"].astype(str)
     out = np.empty((len(t), len(JOINTS)))
     for k, name in enumerate(JOINTS):
@@ -145,7 +162,7 @@ def _joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
 
 def _centroids(log: Log) -> tuple[np.ndarray, np.ndarray]:
     """Marker centroid per tracker frame in which every marker is visible (the probe's slip signal)."""
-    mk = log.series("/tracker/markers")
+    mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
     n = int(mk["marker_id"].max()) + 1 if len(mk) else 0
     frames, inverse = np.unique(mk["t_ns"], return_inverse=True)
     visible = np.bincount(inverse, weights=mk["visible"].astype(float), minlength=len(frames))
@@ -250,6 +267,8 @@ def _agree(lb: ProbeLabel, tol: float) -> bool:
 
 
 def format_labels(summary: dict) -> str:
+    if not summary["probes"]:
+        return f"no probe events in {summary['log']}: nothing to label"
     lines = [f"{summary['probes']} probes: " + ", ".join(f"{v} {k}" for k, v in summary["outcomes"].items() if v),
              f"offline and online agree on {summary['agree']} of {summary['probes']} "
              f"(outcome, and mu_F within {summary['mu_tolerance']})"]

@@ -214,15 +214,28 @@ class Log:
                 (size,) = _U64.unpack_from(data, offset + 1)
                 yield t_ns, data[offset + 31: offset + 9 + size]
 
-    def series(self, topic: str) -> TimeSeries:
-        """All messages of one topic as numpy columns."""
+    def series(self, topic: str, fields: Iterable[str] | None = None) -> TimeSeries:
+        """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
+        million-message topics, where reading each field is the cost)."""
         cls = self._message_type(topic)
-        fields = _scalar_descriptors(cls.DESCRIPTOR)
+        every = _scalar_descriptors(cls.DESCRIPTOR)
+        if fields is not None:
+            wanted = list(fields)
+            unknown = sorted(set(wanted) - {name for name, _ in every})
+            if unknown:
+                raise LogError(f"{topic} has no field {', '.join(unknown)}")
+            every = [f for f in every if f[0] in wanted]
+        fields = every
         paths = [tuple(name.split(".")) for name, _ in fields]
+        flat = all(len(p) == 1 for p in paths)
         values: list[list] = [[] for _ in fields]
         times: list[int] = []
         for _, t_ns, msg in self.messages(topic):
             times.append(t_ns)
+            if flat:
+                for column, (name,) in zip(values, paths, strict=True):
+                    column.append(getattr(msg, name))
+                continue
             for column, path in zip(values, paths, strict=True):
                 column.append(_get_path(msg, path))
         columns = {"t_ns": np.asarray(times, dtype=np.int64)}

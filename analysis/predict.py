@@ -25,7 +25,7 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.cluster import make_estimator
 from analysis.dem import Dem, DemParams, dem_from_log
-from analysis.features import FeatureParams, FeatureSet, feature_maps, foothold_features
+from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.labels import LABELLED, ProbeLabel, label_log
 from analysis.log import LogError
 from analysis.validity import INDICES, evaluate, partition_of
@@ -255,6 +255,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
         target_fh, target_dem, _ = log_footholds(target, params.features, dem_params)
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
     prediction, estimator, scaler = near_to_far(split, params)
+    prediction.features = feature_names(params.features)
     predict_map(prediction, estimator, scaler, target_dem, params.features)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes

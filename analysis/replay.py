@@ -125,7 +125,7 @@ def _log_session(rec: object, log: Log, prediction: str | Path | None) -> None:
 def _log_wrench(rec: object, log: Log) -> None:
     import rerun as rr
 
-    ft = log.series("/ft/wrench")
+    ft = log.series("/ft/wrench", ("fx", "fy", "fz", "tx", "ty", "tz"))
     t = _times(ft["t_ns"])
     rec.send_columns("/plots/force", indexes=[t],
                      columns=rr.Scalars.columns(scalars=np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)))
@@ -140,7 +140,7 @@ def _joint_series(rec: object, log: Log) -> tuple[np.ndarray, np.ndarray]:
 
     from rig.sim.world import JOINTS
 
-    st = log.series("/drives/state")
+    st = log.series("/drives/state", ("joint", "position", "torque"))
     joints = st["joint"].astype(str)
     t0 = st["t_ns"][joints == JOINTS[0]]
     q = np.stack([np.interp(t0, st["t_ns"][joints == j], st["position"][joints == j]) for j in JOINTS], axis=-1)
@@ -186,7 +186,7 @@ def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
     rec.log("/world/leg/links", rr.LineStrips3D.from_fields(radii=[0.006], colors=[(90, 120, 200)]), static=True)
     if "/ft/wrench" not in log.topics:
         return
-    ft = log.series("/ft/wrench")
+    ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     ft_i = np.clip(np.searchsorted(ft["t_ns"], t[idx]), 0, len(ft["t_ns"]) - 1)
     forces = np.array([kin.contact_force(q[k], np.array([ft["fx"][i], ft["fy"][i], ft["fz"][i]]))
                        for k, i in zip(idx, ft_i, strict=True)])
@@ -214,7 +214,7 @@ def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
 def _log_markers(rec: object, log: Log) -> None:
     import rerun as rr
 
-    mk = log.series("/tracker/markers")
+    mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
     frames, start, count = np.unique(mk["t_ns"], return_index=True, return_counts=True)
     pos = np.stack([mk["x"], mk["y"], mk["z"]], axis=-1)
     keep = _decimate(frames, TRAJECTORY_HZ)
@@ -235,11 +235,11 @@ def _log_depth(rec: object, log: Log) -> None:
     from them as a mesh and its cells as a point cloud, and as a 2-D height map."""
     import rerun as rr
 
-    from analysis.dem import dem_from_frames
+    from analysis.dem import dem_from_log
 
-    frames = []
+    frames = 0
     for frame in log.depth_frames():
-        frames.append(frame)
+        frames += 1
         rec.set_time(TIMELINE, timestamp=np.datetime64(frame.t_ns, "ns"))
         T = frame.T_world_camera
         rec.log("/world/depth_camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
@@ -250,7 +250,7 @@ def _log_depth(rec: object, log: Log) -> None:
         rec.log("/world/depth_camera/depth", rr.DepthImage(mm, meter=1000.0, point_fill_ratio=0.3))
     rec.reset_time()
     if frames:
-        _log_dem(rec, dem_from_frames(frames))
+        _log_dem(rec, dem_from_log(log.path))
 
 
 def _log_dem(rec: object, dem: object) -> None:

@@ -403,8 +403,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _sigterm)
     try:
         return args.handler(args)
-    except (LogError, ValidationError, ValueError, OSError, DeviceError, DriveError, RecorderError,
-            TimeoutError) as exc:
+    except ValidationError as exc:
+        from rig.config import describe
+
+        print(f"footprobe {args.command}: error: {describe(exc)}", file=sys.stderr)
+        return 2
+    except (LogError, ValueError, OSError, DeviceError, DriveError, RecorderError, TimeoutError) as exc:
         print(f"footprobe {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

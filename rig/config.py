@@ -161,4 +161,8 @@ class ConfigError(ValueError):
 
 def describe(exc: ValidationError, prefix: str = "") -> str:
     """Field-level, one line per problem."""
-    return "; ".join(f"{prefix}{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
+    def one(e: dict) -> str:
+        loc, msg = ".".join(str(p) for p in e["loc"]), e["msg"].removeprefix("Value error, ")
+        return f"{prefix}{loc}: {msg}" if loc else f"{prefix}{msg}"
+
+    return "; ".join(one(e) for e in exc.errors())

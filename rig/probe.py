@@ -98,9 +98,11 @@ def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direc
     keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))
     window = np.array(mu, dtype=float)[keep]
     off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
-    window[np.abs(off) > sector] = np.nan
     period = float(np.median(np.diff(t_ns))) * 1e-9 if len(t_ns) > 1 else 1e-3
-    return peak_mu(window, max(1, int(round(0.01 / period))))
+    win = max(1, int(round(0.01 / period)))
+    aimed = peak_mu(np.where(np.abs(off) <= sector, window, np.nan), win)
+    # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
+    return aimed if np.isfinite(aimed) else peak_mu(window, win)
 
 
 def peak_mu(mu: np.ndarray, win: int) -> float:
