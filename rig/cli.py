@@ -401,6 +401,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for noisy in ("matplotlib", "OpenGL"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     signal.signal(signal.SIGTERM, _sigterm)
+    # started in the background (`&`, nohup), a process inherits SIGINT ignored: footprobe still stops cleanly
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return args.handler(args)
     except ValidationError as exc:

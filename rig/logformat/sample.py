@@ -10,6 +10,7 @@ what the crash test needs: 1 kHz wrench + drive streams and 30 Hz depth, then SI
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--realtime", action="store_true")
     parser.add_argument("--progress", action="store_true", help="print the time of every 100th tick")
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with SIGINT ignored (`&`)
     rec = record_sample_session(args.output, args.seconds, args.rate, realtime=args.realtime,
                                 progress=args.progress)
     print(f"wrote {rec.written.total()} messages to {args.output}")
