@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sklearn.neighbors import KNeighborsRegressor
 from sklearn.preprocessing import MinMaxScaler
 
@@ -32,21 +32,30 @@ from analysis.validity import INDICES, evaluate, partition_of
 
 
 class PredictParams(BaseModel):
+    """Everything the near-to-far prediction depends on."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     features: tuple[FeatureSet, ...] = ("F2",)
     method: str = "kmeans"
     k: int | None = Field(None, ge=2, description="None: chosen by `index` over `ks`")
     ks: tuple[int, ...] = tuple(range(2, 31))
-    index: str = "DI"
+    index: str = Field("DI", description="validity index choosing k (analysis.validity.INDICES)")
     split_seed: int = 0
     random_state: int = 0
     knn_neighbours: int = Field(5, ge=1)
 
+    @field_validator("index")
+    @classmethod
+    def _known_index(cls, v: str) -> str:
+        if v not in INDICES or INDICES[v].fuzzy_only:
+            raise ValueError(f"index must be one of {', '.join(k for k, i in INDICES.items() if not i.fuzzy_only)}")
+        return v
+
 
 @dataclass
 class Footholds:
-    """Probed footholds of one or more logs: where, their features and (offline) labels."""
+    """The probed footholds of one log: where, their patch features and their offline labels."""
 
     xy: np.ndarray  # (n, 2)
     X: np.ndarray  # (n, F) features, NaN rows = the patch has holes
