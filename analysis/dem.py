@@ -16,6 +16,9 @@ The pipeline is a chain of small filters sharing one parameter object, :class:`D
    pixels are ~1.3 mm apart at 0.75 m, so a 1 mm grid has single-cell gaps everywhere); larger holes
    (occlusion behind steps, no return) stay NaN, so no foothold is ever described by invented terrain.
 
+``foot_surface`` (used by the prediction, not by the DEM itself) turns the DEM into the surface the 4 cm
+ball foot meets.
+
 Heights are world z. Rows run along +y and columns along +x, as in the terrain and feature conventions;
 cell ``[i, j]`` is centred at ``(x0 + j * cell, y0 + i * cell)``.
 """
@@ -247,6 +250,34 @@ def fill_small_holes(heights: np.ndarray, params: DemParams) -> tuple[np.ndarray
         ready = pending & (n > 0)
         out[ready] = total[ready] / n[ready]
     return out, todo & np.isfinite(out)
+
+
+def foot_surface(dem: Dem, radius_m: float = 0.02) -> Dem:
+    """The terrain as the ball foot meets it: per cell, the height of the ball's lowest point when it rests
+    on the terrain with its centre above the cell (a grey dilation by the ball's cap).
+
+    A ball descending into a valley touches both flanks and holds; on a crest or a slope it touches a
+    single point whose normal is the slope of this surface, not of the terrain under the centre. On the
+    `natural` terrain, tan(atan μ - α) with α this surface's slope at the target is off the measured μ_F
+    by 0.078 on average, with α the slope of the terrain's 40 mm plane fit by 0.132.
+
+    Holes do not hold the ball up: the camera looks down, so what it misses inside the DEM lies in the
+    shadow of higher terrain it did see, which is in the footprint too (making holes poison every cell
+    within a radius lost 10% of the `natural` footholds near the camera's blind corners). A cell is
+    unknown where its own height is, and where its footprint leaves the DEM."""
+    r = int(round(radius_m / dem.cell_size))
+    if r < 1:
+        return dem
+    u = np.arange(-r, r + 1) * dem.cell_size
+    d2 = u[:, None] ** 2 + u[None, :] ** 2
+    disc = d2 <= radius_m ** 2
+    cap = np.where(disc, np.sqrt(np.maximum(radius_m ** 2 - d2, 0.0)) - radius_m, 0.0)
+    holes = ~np.isfinite(dem.heights)
+    lifted = ndimage.grey_dilation(np.where(holes, -np.inf, dem.heights), footprint=disc, structure=cap,
+                                   mode="constant", cval=-np.inf)
+    lifted[holes | ndimage.binary_dilation(np.zeros_like(holes), structure=disc, border_value=1)] = np.nan
+    lifted[np.isinf(lifted)] = np.nan
+    return Dem(lifted, dem.cell_size, dem.origin, dem.counts, dem.filled, dem.info | {"foot_radius_m": radius_m})
 
 
 def _nanmedian5(a: np.ndarray) -> np.ndarray:

@@ -1,7 +1,10 @@
 """Near-to-far prediction of foothold robustness (paper §IV.C, Figs. 7-9).
 
 The footholds of the training logs (probed) and of the target (probed or only seen) are described by
-their DEM patch's features and clustered without their labels. Each cluster is labelled with the mean
+the features of their 40 mm patch and clustered without their labels. The patch is cut from the DEM as
+the ball foot meets it (`analysis.dem.foot_surface`, the default) or from the bare DEM (`surface =
+"terrain"`, the paper's choice): μ_F follows the contact slope the ball finds, and on the `natural`
+terrain the foot surface took the MAE at Dunn's k from 0.131 to 0.106 (F2). Each cluster is labelled with the mean
 offline μ_F of its labelled training members; every other foothold in the cluster gets that prediction.
 A cluster without a labelled member predicts "unknown". The cluster count is the one an internal
 validity index prefers (Dunn, as in the paper), and the whole sweep is reported with it.
@@ -17,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -24,7 +28,7 @@ from sklearn.neighbors import KNeighborsRegressor
 from sklearn.preprocessing import MinMaxScaler
 
 from analysis.cluster import make_estimator
-from analysis.dem import Dem, DemParams, dem_from_log
+from analysis.dem import Dem, DemParams, dem_from_log, foot_surface
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.labels import LABELLED, ProbeLabel, label_log
 from analysis.log import LogError
@@ -44,6 +48,10 @@ class PredictParams(BaseModel):
     split_seed: int = 0
     random_state: int = 0
     knn_neighbours: int = Field(5, ge=1)
+    surface: Literal["foot", "terrain"] = Field(
+        "foot", description="features of the DEM as the ball foot meets it (analysis.dem.foot_surface), "
+                            "or of the bare DEM as in the paper")
+    foot_radius_m: float = Field(0.02, gt=0, description="the ball foot's radius (4 cm diameter)")
 
     @field_validator("index")
     @classmethod
@@ -105,13 +113,19 @@ class Prediction:
 
 
 # -- footholds from logs ------------------------------------------------------------------------------
-def log_footholds(path: str | Path, sets: Sequence[FeatureSet], dem_params: DemParams | None = None,
+def described_surface(dem: Dem, params: PredictParams) -> Dem:
+    """The surface whose patches the features describe."""
+    return foot_surface(dem, params.foot_radius_m) if params.surface == "foot" else dem
+
+
+def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,
                   feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, list[ProbeLabel]]:
+    """The probed footholds of a log (features of `described_surface`), its DEM and its labels."""
     labels, _ = label_log(path)
     dem = dem_from_log(path, dem_params)
     xy = np.array([[lb.target_x, lb.target_y] for lb in labels]).reshape(-1, 2)
-    X, _ = foothold_features(dem.patches(xy, (feature_params or FeatureParams()).patch_cells), sets, feature_params) \
-        if len(xy) else (np.empty((0, 0)), [])
+    patches = described_surface(dem, params).patches(xy, (feature_params or FeatureParams()).patch_cells)
+    X, _ = foothold_features(patches, params.features, feature_params) if len(xy) else (np.empty((0, 0)), [])
     mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels], dtype=float)
     return Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels]), dem, labels
 
@@ -204,9 +218,9 @@ def _unknown(pred: np.ndarray) -> float:
 
 
 def predict_map(prediction: Prediction, estimator: object, scaler: MinMaxScaler, dem: Dem,
-                sets: Sequence[FeatureSet], feature_params: FeatureParams | None = None) -> None:
+                params: PredictParams, feature_params: FeatureParams | None = None) -> None:
     """μ_F of every cell's foothold on the DEM (Fig. 9); NaN where unknown (no labelled cluster, or holes)."""
-    maps, _ = feature_maps(dem.heights, sets, feature_params)
+    maps, _ = feature_maps(described_surface(dem, params).heights, params.features, feature_params)
     F = maps.reshape(maps.shape[0], -1).T
     ok = np.isfinite(F).all(axis=1)
     cluster = np.full(len(F), -1, dtype=np.int32)
@@ -250,7 +264,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     train = [Path(p) for p in train]
     parts, dems = [], []
     for path in train:
-        fh, dem, _ = log_footholds(path, params.features, dem_params)
+        fh, dem, _ = log_footholds(path, params, dem_params)
         parts.append(fh)
         dems.append(dem)
     target = Path(target)
@@ -261,11 +275,11 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     elif target.suffix == ".npz":
         target_dem = Dem.load(target)
     else:
-        target_fh, target_dem, _ = log_footholds(target, params.features, dem_params)
+        target_fh, target_dem, _ = log_footholds(target, params, dem_params)
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
     prediction, estimator, scaler = near_to_far(split, params)
     prediction.features = feature_names(params.features)
-    predict_map(prediction, estimator, scaler, target_dem, params.features)
+    predict_map(prediction, estimator, scaler, target_dem, params)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
 

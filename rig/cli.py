@@ -229,7 +229,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
     k = None if args.k == "auto" else int(args.k)
     params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
-                           split_seed=args.seed)
+                           split_seed=args.seed, surface=args.surface)
     prediction, probes = run(args.train, args.target, params)
     out = prediction.save(args.output)
     png = prediction_figure(prediction, Path(args.png) if args.png else out.with_suffix(".png"), probes)
@@ -364,6 +364,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
     p.add_argument("--index", choices=("DI", "CH", "S", "DB"), default="DI", help="validity index choosing k")
     p.add_argument("--seed", type=int, default=0, help="seed of the half split")
+    p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
+                   help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
     p.add_argument("-o", "--output", default="logs/prediction.npz")
     p.add_argument("--png", help="figure path (default: beside the output)")
     p.add_argument("--json", action="store_true")

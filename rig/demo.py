@@ -73,8 +73,8 @@ def analyse_session(log: Path, out: Path) -> list[str]:
                 f"p95 {1e3 * e.get('p95_abs_error_m', float('nan')):.2f} mm, probed area covered "
                 f"{100 * e.get('coverage_probed', float('nan')):.1f}%")
     print(dem_line)
-    print("== near-to-far prediction (K-means on F2, k by Dunn's index, half of the probes label the clusters)",
-          flush=True)
+    print("== near-to-far prediction (K-means on F2 of the surface the foot meets, k by Dunn's index, "
+          "half of the probes label the clusters)", flush=True)
     prediction, probes = run([log], log, PredictParams())
     prediction.save(out / "prediction.npz")
     prediction_figure(prediction, out / "prediction.png", probes)

@@ -17,7 +17,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.dem import Dem, DemParams, dem_error, dem_from_log, fill_small_holes, ground_truth, remove_spikes
+from analysis.dem import (
+    Dem,
+    DemParams,
+    dem_error,
+    dem_from_log,
+    fill_small_holes,
+    foot_surface,
+    ground_truth,
+    remove_spikes,
+)
 from analysis.features import foothold_features
 from analysis.labels import label_log, read_labels, write_labels
 from analysis.log import Log, LogError, TruncatedLogError
@@ -84,6 +93,31 @@ def test_dem_filters() -> None:
     spiky = np.zeros((20, 20))
     spiky[5, 5] = 0.05
     assert np.isnan(remove_spikes(spiky, params)[5, 5]) and np.isfinite(remove_spikes(spiky, params)[6, 6])
+
+
+def test_foot_surface_is_where_the_ball_rests() -> None:
+    R, c = 0.02, 1e-3
+    x = np.arange(200) * c
+    alpha = np.radians(25)
+    slope = Dem(np.tile(x * np.tan(alpha), (120, 1)), c, (0.0, 0.0))
+    foot = foot_surface(slope, R).heights
+    inner = foot[30:90, 30:170]
+    assert np.isnan(foot[:, :20]).all() and np.isnan(foot[:20]).all()  # the footprint leaves the DEM
+    # on a plane the ball touches one point: same slope, lifted by R (1/cos α - 1)
+    np.testing.assert_allclose(np.diff(inner, axis=1), np.tan(alpha) * c, rtol=0.02)
+    np.testing.assert_allclose(inner - slope.heights[30:90, 30:170], R * (1 / np.cos(alpha) - 1), atol=2e-4)
+    # a groove narrower than the ball is bridged: it dips by R - sqrt(R^2 - 5^2 mm^2) only
+    grooved = Dem(np.zeros((100, 100)), c, (0.0, 0.0))
+    grooved.heights[:, 45:55] = -0.01
+    dip = -np.nanmin(foot_surface(grooved, R).heights)
+    assert dip == pytest.approx(R - np.sqrt(R ** 2 - 0.005 ** 2), abs=3e-4)
+    # a hole is unknown itself and does not hold the ball up: a pillar seen only at its rim still does
+    holed = Dem(np.zeros((100, 100)), c, (0.0, 0.0))
+    holed.heights[45:56, 45:56] = 0.01
+    holed.heights[48:53, 48:53] = np.nan
+    foot = foot_surface(holed, R).heights
+    assert np.isnan(foot[48:53, 48:53]).all() and np.isfinite(foot[20:80, 20:48]).all()
+    assert foot[50, 44] == pytest.approx(0.01 - (R - np.sqrt(R ** 2 - 0.001 ** 2)), abs=1e-4)
 
 
 def test_nan_in_a_dem_gives_no_features_for_that_foothold() -> None:
