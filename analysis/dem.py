@@ -262,9 +262,9 @@ def foot_surface(dem: Dem, radius_m: float = 0.02) -> Dem:
     by 0.078 on average, with α the slope of the terrain's 40 mm plane fit by 0.132.
 
     Holes do not hold the ball up: the camera looks down, so what it misses inside the DEM lies in the
-    shadow of higher terrain it did see, which is in the footprint too (making holes poison every cell
-    within a radius lost 10% of the `natural` footholds near the camera's blind corners). A cell is
-    unknown where its own height is, and where its footprint leaves the DEM."""
+    shadow of higher terrain it did see, which is in the footprint too. (Marking every cell within a
+    radius of a hole unknown lost 10% of the `natural` footholds, near the camera's blind corners.) A cell
+    is unknown where its own height is, and where its footprint leaves the DEM."""
     r = int(round(radius_m / dem.cell_size))
     if r < 1:
         return dem
@@ -275,8 +275,8 @@ def foot_surface(dem: Dem, radius_m: float = 0.02) -> Dem:
     holes = ~np.isfinite(dem.heights)
     lifted = ndimage.grey_dilation(np.where(holes, -np.inf, dem.heights), footprint=disc, structure=cap,
                                    mode="constant", cval=-np.inf)
-    lifted[holes | ndimage.binary_dilation(np.zeros_like(holes), structure=disc, border_value=1)] = np.nan
-    lifted[np.isinf(lifted)] = np.nan
+    lifted[holes] = np.nan  # every other cell lies in its own footprint, so it is finite
+    lifted[:r], lifted[-r:], lifted[:, :r], lifted[:, -r:] = np.nan, np.nan, np.nan, np.nan
     return Dem(lifted, dem.cell_size, dem.origin, dem.counts, dem.filled, dem.info | {"foot_radius_m": radius_m})
 
 

@@ -4,8 +4,9 @@ The footholds of the training logs (probed) and of the target (probed or only se
 the features of their 40 mm patch and clustered without their labels. The patch is cut from the DEM as
 the ball foot meets it (`analysis.dem.foot_surface`, the default) or from the bare DEM (`surface =
 "terrain"`, the paper's choice): μ_F follows the contact slope the ball finds, and on the `natural`
-terrain the foot surface took the MAE at Dunn's k from 0.131 to 0.106 (F2). Each cluster is labelled with the mean
-offline μ_F of its labelled training members; every other foothold in the cluster gets that prediction.
+terrain the foot surface took the MAE at Dunn's k from 0.131 to 0.106 (F2). Each cluster is labelled
+with the mean offline μ_F of its labelled training members; every other foothold in the cluster gets
+that prediction.
 A cluster without a labelled member predicts "unknown". The cluster count is the one an internal
 validity index prefers (Dunn, as in the paper), and the whole sweep is reported with it.
 
@@ -30,7 +31,7 @@ from sklearn.preprocessing import MinMaxScaler
 from analysis.cluster import make_estimator
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
-from analysis.labels import LABELLED, ProbeLabel, label_log
+from analysis.labels import LABELLED, label_log
 from analysis.log import LogError
 from analysis.validity import INDICES, evaluate, partition_of
 
@@ -119,15 +120,16 @@ def described_surface(dem: Dem, params: PredictParams) -> Dem:
 
 
 def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,
-                  feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, list[ProbeLabel]]:
-    """The probed footholds of a log (features of `described_surface`), its DEM and its labels."""
+                  feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, Dem]:
+    """The probed footholds of a log, its DEM, and the `described_surface` their features describe."""
     labels, _ = label_log(path)
     dem = dem_from_log(path, dem_params)
+    surface = described_surface(dem, params)
     xy = np.array([[lb.target_x, lb.target_y] for lb in labels]).reshape(-1, 2)
-    patches = described_surface(dem, params).patches(xy, (feature_params or FeatureParams()).patch_cells)
+    patches = surface.patches(xy, (feature_params or FeatureParams()).patch_cells)
     X, _ = foothold_features(patches, params.features, feature_params) if len(xy) else (np.empty((0, 0)), [])
     mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels], dtype=float)
-    return Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels]), dem, labels
+    return Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels]), dem, surface
 
 
 def half_split(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,10 +219,11 @@ def _unknown(pred: np.ndarray) -> float:
     return float(np.mean(~np.isfinite(pred))) if len(pred) else float("nan")
 
 
-def predict_map(prediction: Prediction, estimator: object, scaler: MinMaxScaler, dem: Dem,
-                params: PredictParams, feature_params: FeatureParams | None = None) -> None:
-    """μ_F of every cell's foothold on the DEM (Fig. 9); NaN where unknown (no labelled cluster, or holes)."""
-    maps, _ = feature_maps(described_surface(dem, params).heights, params.features, feature_params)
+def predict_map(prediction: Prediction, estimator: object, scaler: MinMaxScaler, dem: Dem, surface: Dem,
+                sets: Sequence[FeatureSet], feature_params: FeatureParams | None = None) -> None:
+    """μ_F of every cell's foothold on the DEM (Fig. 9), from the features of `surface` (the DEM as
+    described, see `described_surface`); NaN where unknown (no labelled cluster, or holes)."""
+    maps, _ = feature_maps(surface.heights, sets, feature_params)
     F = maps.reshape(maps.shape[0], -1).T
     ok = np.isfinite(F).all(axis=1)
     cluster = np.full(len(F), -1, dtype=np.int32)
@@ -264,22 +267,23 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     train = [Path(p) for p in train]
     parts, dems = [], []
     for path in train:
-        fh, dem, _ = log_footholds(path, params, dem_params)
+        fh, dem, surface = log_footholds(path, params, dem_params)
         parts.append(fh)
-        dems.append(dem)
+        dems.append((dem, surface))
     target = Path(target)
     same = [n for n, p in enumerate(train) if p.resolve() == target.resolve()]
     target_fh = None
     if same:
-        target_dem = dems[same[0]]
+        target_dem, target_surface = dems[same[0]]
     elif target.suffix == ".npz":
         target_dem = Dem.load(target)
+        target_surface = described_surface(target_dem, params)
     else:
-        target_fh, target_dem, _ = log_footholds(target, params, dem_params)
+        target_fh, target_dem, target_surface = log_footholds(target, params, dem_params)
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
     prediction, estimator, scaler = near_to_far(split, params)
     prediction.features = feature_names(params.features)
-    predict_map(prediction, estimator, scaler, target_dem, params)
+    predict_map(prediction, estimator, scaler, target_dem, target_surface, params.features)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
 
