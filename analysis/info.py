@@ -12,6 +12,7 @@ def log_info(path: str | os.PathLike[str]) -> dict:
     with Log.open(path) as log:
         metadata = log.metadata()
         config = metadata.get("footprobe.config", {})
+        mode = _mode(config)
         if "json" in config:  # the full config is in the attachment; keep the summary readable
             metadata["footprobe.config"] = {"model": config.get("model", ""), "summary": _config_summary(config)}
         return {
@@ -19,6 +20,7 @@ def log_info(path: str | os.PathLike[str]) -> dict:
             "duration_s": round(log.duration_s, 6),
             "start_ns": log.start_ns,
             "end_ns": log.end_ns,
+            "mode": mode,
             "topics": [
                 {"topic": t.topic, "schema": t.schema, "count": t.count, "rate_hz": round(t.rate_hz, 3)}
                 for t in log.topics.values()
@@ -26,6 +28,15 @@ def log_info(path: str | os.PathLike[str]) -> dict:
             "metadata": metadata,
             "attachments": log.attachment_names(),
         }
+
+
+def _mode(config: dict[str, str]) -> str | None:
+    """The rig's mode (hardware, twin, sim); logs written before modes existed say virtual or real per device."""
+    try:
+        data = json.loads(config.get("json", "null"))
+    except json.JSONDecodeError:
+        return None
+    return data.get("mode") if isinstance(data, dict) else None
 
 
 def _config_summary(config: dict[str, str]) -> str:
@@ -46,7 +57,8 @@ def _config_summary(config: dict[str, str]) -> str:
 
 
 def format_info(info: dict) -> str:
-    lines = [f"{info['path']}: {info['duration_s']:.3f} s, {len(info['topics'])} topics"]
+    mode = f", rig mode {info['mode']}" if info.get("mode") else ""
+    lines = [f"{info['path']}: {info['duration_s']:.3f} s, {len(info['topics'])} topics{mode}"]
     width = max((len(t["topic"]) for t in info["topics"]), default=5)
     swidth = max((len(t["schema"]) for t in info["topics"]), default=6)
     lines.append(f"  {'topic':<{width}}  {'schema':<{swidth}}  {'count':>9}  {'rate Hz':>9}")

@@ -1,9 +1,10 @@
-"""Rig-layer benchmarks: lock-step real-time factor of the full stack against the raw MuJoCo step rate
-of the same model (the limit), and real-time mode timing at a 1 kHz control rate.
+"""Rig-layer benchmarks: the real-time factor of a probe session in each simulated mode against the raw MuJoCo
+step rate of the same model (the limit), and real-time mode timing at a 1 kHz control rate.
 
     .venv/bin/python bench/bench_rig.py [--quick]
 
-Goal (issue #4): lock-step full stack (drives over CAN, RDT over UDP, tracker, logging) >= 10x real time.
+Goals (the rig-modes issue): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds grid:3x3`,
+full logging) at >= 10x real time in sim mode and >= 3x in twin mode.
 """
 
 from __future__ import annotations
@@ -16,14 +17,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from rig.camera.depth import NoDepthCamera
-from rig.clock import LockstepClock, WallClock
+from rig.clock import WallClock
 from rig.config import RigConfig
 from rig.control import FootController
+from rig.devices import make_devices
+from rig.experiment import parse_footholds, probe_session
 from rig.logformat.recorder import Recorder
 from rig.rig import Rig
-from rig.session import twin_process
-from rig.twin import VirtualRig
+from rig.session import apply_overrides, open_rig, twin_process
 
 
 def probe_motion(rig: Rig, ticks: int) -> None:
@@ -42,41 +43,42 @@ def probe_motion(rig: Rig, ticks: int) -> None:
         obs = rig.tick()
 
 
-def lockstep(seconds: float, tmp: Path) -> None:
-    cfg = RigConfig()
-    with VirtualRig(cfg) as twin:
-        m, d = twin.sim.model, twin.sim.data
-        snapshot = mujoco.MjData(m)
-        rig = Rig(twin.config, LockstepClock(twin), None, camera=twin.camera)
-        rig.connect()
+def mj_step_limit(cfg: RigConfig, seconds: float) -> float:
+    """Raw mj_step rate on the session's model with the foot pressed into the terrain: the ceiling."""
+    with open_rig(cfg.model_copy(update={"depth": cfg.depth.model_copy(update={"kind": "none"})})) as (rig, bench):
         rig.enable()
-        probe_motion(rig, 300)  # in contact
+        probe_motion(rig, 400)
+        m, d = bench.sim.model, bench.sim.data
+        snapshot = mujoco.MjData(m)
         mujoco.mj_copyData(snapshot, m, d)
-        n = int(seconds / twin.sim.timestep)
+        n = int(seconds / bench.sim.timestep)
         start = time.perf_counter()
         for _ in range(n):
             mujoco.mj_step(m, snapshot)
-        raw = n * twin.sim.timestep / (time.perf_counter() - start)
-        ticks = int(seconds / rig.period)
+        return n * bench.sim.timestep / (time.perf_counter() - start)
+
+
+def sessions(tmp: Path, grid: str) -> None:
+    base = apply_overrides(RigConfig.load("virtual"), terrain="blocks")
+    limit = mj_step_limit(base, 2.0)
+    print(f"raw mj_step on the bench model (blocks, foot in contact): {limit:.1f}x real time (the limit)")
+    for mode, goal in (("sim", 10.0), ("twin", 3.0)):
+        cfg = base.with_mode(mode)
         start = time.perf_counter()
-        probe_motion(rig, ticks)
-        bare = seconds / (time.perf_counter() - start)
-        with Recorder(tmp / "bench.mcap", handle_sigterm=False) as rec:
-            rig.recorder = rec
-            start = time.perf_counter()
-            probe_motion(rig, ticks)
-            logged = seconds / (time.perf_counter() - start)
-        rig.recorder = None
-        rig.close()
-    print(f"lock-step: raw MuJoCo step rate {raw:.1f}x real time (the limit); full stack without logging "
-          f"{bare:.2f}x, with logging {logged:.2f}x real time (goal >= 10x) -> {logged / raw:.2f} of the limit")
+        summary, _ = probe_session(cfg, parse_footholds(grid), tmp / f"{mode}.mcap", progress=False)
+        wall = time.perf_counter() - start
+        rtf = summary["realtime_factor"]
+        print(f"{mode:>4} mode, blocks {grid}, full logging: {rtf:.2f}x real time (goal >= {goal:g}x), "
+              f"{rtf / limit:.2f} of the mj_step limit; {summary['sim_time_s']:.1f} s simulated in {wall:.1f} s, "
+              f"mu_F median {summary['mu_f']['median']:.3f}")
 
 
 def realtime(seconds: float, tmp: Path, logging: bool = True) -> None:
     with twin_process(tmp, duration_s=seconds + 60) as toml:
         cfg = RigConfig.load(toml)
+        cfg.depth.kind = "none"
         clock = WallClock()
-        rig = Rig(cfg, clock, None, camera=NoDepthCamera(cfg.depth))
+        rig = Rig(cfg, clock, make_devices(cfg))
         rig.connect(10.0)
         rig.enable(2.0)
         clock.lateness.clear()
@@ -100,7 +102,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     q = parser.parse_args().quick
     with tempfile.TemporaryDirectory() as d:
-        lockstep(2.0 if q else 5.0, Path(d))
+        sessions(Path(d), "grid:2x2" if q else "grid:3x3")
         realtime(3.0 if q else 10.0, Path(d), logging=False)
         realtime(3.0 if q else 10.0, Path(d))
 

@@ -94,7 +94,10 @@ def _cmd_twin(args: argparse.Namespace) -> int:
     from rig.session import twin_transports
     from rig.twin import VirtualRig
 
-    cfg = twin_transports(_rig_config(args))
+    cfg = _rig_config(args)
+    # the twin serves emulated devices whatever mode the file is for: a hardware file's addresses are what a
+    # hardware-in-the-loop test wants it to serve
+    cfg = twin_transports(cfg if cfg.mode == "twin" else cfg.with_mode("twin"))
     d, f, t = cfg.drives, cfg.forcetorque, cfg.tracker
     with VirtualRig(cfg, lockstep=False) as twin:
         print(f"twin: terrain {twin.terrain.name}, friction {cfg.sim.friction}, drives {[n.node_id for n in d.nodes]} "
@@ -107,7 +110,9 @@ def _cmd_twin(args: argparse.Namespace) -> int:
 
 
 def _add_virtual_rig_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rig", default="virtual", help="'virtual' or a RIG.toml")
+    p.add_argument("--rig", default="virtual",
+                   help="'virtual' (in-process simulation, mode sim), 'twin' (the wire-level twin) or a RIG.toml "
+                        "(its mode: hardware, twin or sim)")
     p.add_argument("--friction", type=float, help="override the simulated friction coefficient")
     p.add_argument("--seed", type=int, help="noise seeds, for reproducible runs")
 
@@ -318,7 +323,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
     p.add_argument("--scan-frames", type=int, default=10, help="depth frames first (0: no scan)")
-    p.add_argument("--realtime", action="store_true", help="paced to the wall clock (twin in another process)")
+    p.add_argument("--realtime", action="store_true",
+                   help="paced to the wall clock: sim runs no faster than real time; twin connects to a "
+                        "`footprobe twin` process; hardware is always real time")
     p.add_argument("-o", "--output", default="logs/probe.mcap")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_probe)

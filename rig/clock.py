@@ -47,13 +47,24 @@ class WallClock(Clock):
 
 
 class LockstepClock(Clock):
-    """Simulated time: advancing the clock steps the twin, as fast as the machine allows."""
+    """Simulated time: advancing the clock steps the simulation, as fast as the machine allows, or with
+    `paced` no faster than the wall clock (to watch a simulated session as it would run)."""
 
-    def __init__(self, twin: object) -> None:
+    def __init__(self, twin: object, paced: bool = False) -> None:
         self.twin = twin
+        self.paced = paced
+        self._start: float | None = None
+        self._elapsed = 0.0
 
     def now_ns(self) -> int:
         return self.twin.now_ns()  # type: ignore[attr-defined]
 
     def advance(self, dt: float) -> None:
         self.twin.step(dt)  # type: ignore[attr-defined]
+        if self.paced:
+            if self._start is None:
+                self._start = time.monotonic()
+            self._elapsed += dt
+            delay = self._start + self._elapsed - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)

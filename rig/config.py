@@ -1,7 +1,20 @@
-"""Rig configuration: one pydantic model per device, chosen real or virtual, loaded from TOML.
+"""Rig configuration: one pydantic model per device, one explicit mode for the whole rig, loaded from TOML.
 
-    cfg = RigConfig.load("virtual")        # the complete built-in virtual rig
-    cfg = RigConfig.load("myrig.toml")     # a real rig (or a tuned twin)
+    cfg = RigConfig.load("virtual")        # the built-in virtual rig: mode "sim" (in-process, fast)
+    cfg = RigConfig.load("twin")           # the wire-level twin: CANopen, RDT and NatNet emulated from MuJoCo
+    cfg = RigConfig.load("myrig.toml")     # a real rig: mode = "hardware"
+
+The mode decides what runs; each device's ``kind`` names its implementation and defaults from the mode:
+
+| mode       | drives  | forcetorque | tracker | depth                                   |
+|------------|---------|-------------|---------|-----------------------------------------|
+| `hardware` | canopen | netft       | natnet  | realsense, azure_kinect or none         |
+| `twin`     | canopen | netft       | natnet  | mujoco (default), raycast or none       |
+| `sim`      | sim     | sim         | sim     | mujoco (default), raycast or none       |
+
+A kind the mode cannot run (a simulated device in hardware mode, a protocol client in sim mode) or a
+hardware address in sim mode is refused with one line naming the fields: a config never silently turns
+into something else, and hardware mode never starts a simulation or rewrites an address.
 
 Invalid files fail with field-level messages (``drives.nodes.0.gear_ratio: Input should be greater
 than 0``), never with a traceback from deep inside a driver.
@@ -15,11 +28,28 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-DeviceKind = Literal["virtual", "real"]
+Mode = Literal["hardware", "twin", "sim"]
+DrivesKind = Literal["canopen", "sim"]
+ForceTorqueKind = Literal["netft", "sim"]
+TrackerKind = Literal["natnet", "sim"]
+DepthKind = Literal["mujoco", "raycast", "realsense", "azure_kinect", "none"]
+SIMULATED_DEPTH = ("mujoco", "raycast")
+REAL_DEPTH = ("realsense", "azure_kinect")
+_LEGACY_KINDS = ("virtual", "real")  # before modes: each device was "real" or "virtual"
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class _Device(_Model):
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_kind(cls, data: object) -> object:
+        if isinstance(data, dict) and data.get("kind") in _LEGACY_KINDS:
+            raise ValueError(f"kind = {data['kind']!r} is gone: set the rig's mode (top-level mode = \"hardware\", "
+                             "\"twin\" or \"sim\") and leave kind out, or name the implementation")
+        return data
 
 
 class JointDrive(_Model):
@@ -55,9 +85,9 @@ class CanBusConfig(_Model):
     receive_own_messages: bool = False
 
 
-class DrivesConfig(_Model):
-    kind: DeviceKind = "virtual"
-    bus: CanBusConfig = CanBusConfig()
+class DrivesConfig(_Device):
+    kind: DrivesKind | None = Field(None, description="canopen (hardware, twin) or sim; default: from the mode")
+    bus: CanBusConfig = Field(default_factory=CanBusConfig)
     nodes: list[JointDrive] = Field(default_factory=lambda: [
         JointDrive(joint="hip_abduction", node_id=1),
         JointDrive(joint="hip_flexion", node_id=2),
@@ -77,14 +107,14 @@ class DrivesConfig(_Model):
         return self
 
 
-class ForceTorqueConfig(_Model):
-    kind: DeviceKind = "virtual"
+class ForceTorqueConfig(_Device):
+    kind: ForceTorqueKind | None = Field(None, description="netft (hardware, twin) or sim; default: from the mode")
     host: str = "127.0.0.1"
     port: int = Field(49152, ge=1, le=65535, description="Net F/T RDT port")
     counts_per_force: float = Field(1_000_000.0, gt=0)
     counts_per_torque: float = Field(1_000_000.0, gt=0)
     rate_hz: float = Field(1000.0, gt=0, le=7000.0)
-    # twin only: the sensor's imperfections (ATI Mini45: resolution ~1/16 N, range 290 N)
+    # twin and sim only: the sensor's imperfections (ATI Mini45: resolution ~1/16 N, range 290 N)
     noise_force: float = Field(0.06, ge=0, description="N, std")
     noise_torque: float = Field(0.002, ge=0, description="N m, std")
     offset_force: tuple[float, float, float] = (0.4, -0.3, 0.8)
@@ -92,8 +122,8 @@ class ForceTorqueConfig(_Model):
     range_torque: float = Field(10.0, gt=0, description="|T| per axis that saturates, N m")
 
 
-class TrackerConfig(_Model):
-    kind: DeviceKind = "virtual"
+class TrackerConfig(_Device):
+    kind: TrackerKind | None = Field(None, description="natnet (hardware, twin) or sim; default: from the mode")
     protocol: Literal["natnet"] = "natnet"
     host: str = "127.0.0.1"
     port: int = Field(1511, ge=1, le=65535, description="NatNet data port the client listens on")
@@ -103,9 +133,9 @@ class TrackerConfig(_Model):
     dropout_probability: float = Field(0.0, ge=0, le=1, description="per marker per frame (occlusion)")
 
 
-class DepthConfig(_Model):
-    kind: DeviceKind = "virtual"
-    device: Literal["mujoco", "raycast", "realsense", "azure_kinect"] = "mujoco"
+class DepthConfig(_Device):
+    kind: DepthKind | None = Field(None, description="mujoco, raycast, realsense, azure_kinect or none; "
+                                                     "default: mujoco when simulated, none on hardware")
     width: int = Field(640, gt=0)
     height: int = Field(480, gt=0)
     fx: float = Field(580.0, gt=0)
@@ -125,28 +155,80 @@ class SimConfig(_Model):
     realtime: bool = False
 
 
+_PROTOCOL_KINDS = {"drives": "canopen", "forcetorque": "netft", "tracker": "natnet"}
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
 class RigConfig(_Model):
     name: str = "virtual"
-    drives: DrivesConfig = DrivesConfig()
-    forcetorque: ForceTorqueConfig = ForceTorqueConfig()
-    tracker: TrackerConfig = TrackerConfig()
-    depth: DepthConfig = DepthConfig()
-    sim: SimConfig = SimConfig()
+    mode: Mode = Field("sim", description="hardware: real devices only; twin: MuJoCo behind the real protocols; "
+                                          "sim: MuJoCo in-process, no wire")
+    # factories, not shared instances: the validator below fills in each device's kind
+    drives: DrivesConfig = Field(default_factory=DrivesConfig)
+    forcetorque: ForceTorqueConfig = Field(default_factory=ForceTorqueConfig)
+    tracker: TrackerConfig = Field(default_factory=TrackerConfig)
+    depth: DepthConfig = Field(default_factory=DepthConfig)
+    sim: SimConfig = Field(default_factory=SimConfig)
+
+    @model_validator(mode="after")
+    def _kinds_follow_the_mode(self) -> RigConfig:
+        """Fill each device's kind from the mode; refuse what the mode cannot run, naming every field."""
+        bad: list[str] = []
+        for name, protocol in _PROTOCOL_KINDS.items():
+            dev = getattr(self, name)
+            want = "sim" if self.mode == "sim" else protocol
+            if dev.kind is None:
+                dev.kind = want
+            elif dev.kind != want:
+                bad.append(f"{name}.kind = {dev.kind!r} (mode {self.mode!r} needs {want!r})")
+        allowed = (*REAL_DEPTH, "none") if self.mode == "hardware" else (*SIMULATED_DEPTH, "none")
+        if self.depth.kind is None:
+            self.depth.kind = "none" if self.mode == "hardware" else "mujoco"
+        elif self.depth.kind not in allowed:
+            bad.append(f"depth.kind = {self.depth.kind!r} (mode {self.mode!r} takes {' or '.join(allowed)})")
+        if self.mode == "sim":
+            bad += self._hardware_addresses()
+        if bad:
+            hint = "; a real rig needs mode = \"hardware\"" if self.mode == "sim" else ""
+            raise ValueError(f"mode {self.mode!r} cannot run: " + "; ".join(bad) + hint)
+        return self
+
+    def _hardware_addresses(self) -> list[str]:
+        out = []
+        if self.drives.bus.interface == "socketcan":
+            out.append(f"drives.bus.interface = 'socketcan' (channel {self.drives.bus.channel!r}) is a hardware bus")
+        for name in ("forcetorque", "tracker"):
+            host = getattr(self, name).host
+            if host not in _LOOPBACK:
+                out.append(f"{name}.host = {host!r} is a hardware address")
+        return out
 
     @property
     def virtual(self) -> bool:
-        return any(d.kind == "virtual" for d in (self.drives, self.forcetorque, self.tracker, self.depth))
+        """True when nothing here touches hardware (twin or sim)."""
+        return self.mode != "hardware"
+
+    def with_mode(self, mode: Mode) -> RigConfig:
+        """The same rig in another mode, each device's kind chosen afresh from it."""
+        data = self.model_dump()
+        data["mode"] = mode
+        for name in ("drives", "forcetorque", "tracker", "depth"):
+            data[name]["kind"] = None
+        return RigConfig.model_validate(data)
 
     @classmethod
     def load(cls, source: str | Path) -> RigConfig:
-        """'virtual' (built in) or a TOML file."""
-        if str(source) == "virtual":
+        """'virtual' (built in, sim mode), 'twin' (built in, twin mode) or a TOML file."""
+        if str(source) in ("virtual", "sim"):
             return cls()
+        if str(source) == "twin":
+            return cls(mode="twin")
         path = Path(source)
         try:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
-            raise ConfigError(f"no rig config {path} (use 'virtual' for the built-in twin)") from None
+            raise ConfigError(f"no rig config {path} (use 'virtual' for the built-in simulated rig, "
+                              "'twin' for the wire-level twin)") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path} is not valid TOML: {exc}") from None
         try:

@@ -28,14 +28,16 @@ class FootController:
         self.period = period
         self.integral = np.zeros(3)
         self.integral_limit = 8.0  # N
+        self.last_force = np.zeros(3)  # the foot force of the latest command, N
 
     def reset(self) -> None:
         self.integral[:] = 0.0
 
     def torques(self, q: np.ndarray, qd: np.ndarray, position: np.ndarray, force: np.ndarray | None = None,
                 force_axes: tuple[bool, bool, bool] = (False, False, False),
-                measured: np.ndarray | None = None) -> np.ndarray:
-        """`force` is what the foot should apply to the ground; `measured` the F/T's estimate of the same."""
+                measured: np.ndarray | None = None, force_bound: float | None = None) -> np.ndarray:
+        """`force` is what the foot should apply to the ground; `measured` the F/T's estimate of the same.
+        `force_bound` caps |f|: a foot that meets resistance pushes with at most that much."""
         J = self.kin.jacobian(q)
         p = self.kin.foot_position(q)  # same q as the Jacobian: no second kinematics pass
         v = J @ qd
@@ -47,4 +49,9 @@ class FootController:
                 # anti-windup: a sliding foot stops feeding the error back, the integral must not grow with it
                 self.integral = np.where(mask, np.clip(step, -self.integral_limit, self.integral_limit), 0.0)
             f = np.where(mask, force + self.integral - self.kd_force * v, f)
+        if force_bound is not None:
+            norm = float(np.sqrt(f @ f))
+            if norm > force_bound:
+                f = f * (force_bound / norm)
+        self.last_force = f
         return self.kin.gravity_torques(q) + J.T @ f

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from rig.camera.depth import DepthObservation
 from rig.config import RigConfig
 from rig.logformat.messages.session_pb2 import SessionInfo
-from rig.logformat.recorder import Recorder
+from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.rig import Rig
 from rig.session import open_rig
@@ -85,7 +85,11 @@ def summary(results: list[ProbeResult], sim_time_s: float, wall_time_s: float, l
     outcomes = {k: sum(r.outcome == k for r in results) for k in ("slipped", "held", "slipped_normal", "aborted")}
     stats = {"mean": float(mu.mean()), "median": float(np.median(mu)), "min": float(mu.min()),
              "max": float(mu.max())} if len(mu) else {"mean": None, "median": None, "min": None, "max": None}
-    return {"probes": len(results), "outcomes": outcomes, "mu_f": stats, "sim_time_s": round(sim_time_s, 3),
+    retract = max((r.retract_force_max for r in results), default=0.0)
+    impact = max((r.slip_impact_force_max for r in results), default=0.0)
+    return {"probes": len(results), "outcomes": outcomes, "mu_f": stats, "max_retract_force_n": round(retract, 2),
+            "max_slip_impact_force_n": round(impact, 2),
+            "sim_time_s": round(sim_time_s, 3),
             "wall_time_s": round(wall_time_s, 3),
             "realtime_factor": round(sim_time_s / wall_time_s, 3) if wall_time_s > 0 else None, "log": str(log_path)}
 
@@ -101,8 +105,14 @@ def format_summary(s: dict) -> str:
 
 
 def _session_info(cfg: RigConfig, command: str) -> SessionInfo:
-    return SessionInfo(rig_kind="virtual" if cfg.virtual else "real", terrain=cfg.sim.terrain, command=command,
+    return SessionInfo(rig_kind=cfg.mode, terrain=cfg.sim.terrain if cfg.virtual else "", command=command,
                        seed=cfg.sim.seed)
+
+
+def recorder_config(cfg: RigConfig, realtime: bool) -> RecorderConfig:
+    """A loop paced to the wall clock sleeps between ticks: its log is written on a thread meanwhile. In
+    simulated time the loop never waits, and writing on its own thread spares both the GIL hand-overs."""
+    return RecorderConfig(threaded=realtime or cfg.mode == "hardware")
 
 
 def _prepare(rig: Rig) -> None:
@@ -117,7 +127,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     results: list[ProbeResult] = []
-    with Recorder(out, rig_config=cfg, session=_session_info(cfg, "probe")) as rec, \
+    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe")) as rec, \
             open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         t0 = rig.clock.now_ns()
@@ -139,7 +149,8 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
 
 def scan_session(cfg: RigConfig, out: Path, frames: int = 30) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
-    with Recorder(out, rig_config=cfg, session=_session_info(cfg, "scan")) as rec, open_rig(cfg, rec) as (rig, _):
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan")) as rec, \
+            open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
     valid = float(np.mean([np.mean(f.depth_mm > 0) for f in got])) if got else 0.0
     return {"frames": len(got), "valid_fraction": round(valid, 4), "log": str(out)}
@@ -157,7 +168,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
     out.parent.mkdir(parents=True, exist_ok=True)
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
-    with Recorder(out, rig_config=cfg, session=_session_info(cfg, "incline")) as rec:
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline")) as rec:
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for angle in angles_deg:
             c = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"terrain": f"incline:{angle:g}"})})

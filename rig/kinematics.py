@@ -28,14 +28,17 @@ class LegKinematics:
         below = [self.model.body(b).id for b in ("lower_shank", "foot")]
         self.mass_below_sensor = float(sum(self.model.body_mass[b] for b in below))
         self.marker_model = np.asarray(MARKERS)
-        self._q = np.full(len(JOINTS), np.nan)
+        self._q = b""
         self._bias = np.zeros(self.model.nv)
+        self._jacp = np.zeros((3, self.model.nv))
+        self._weight = np.array([0.0, 0.0, -self.mass_below_sensor * GRAVITY])
 
     def update(self, q: np.ndarray) -> None:
         """Kinematics at q; the control loop asks several questions per tick at the same q: computed once."""
-        if np.array_equal(q, self._q):
+        key = np.asarray(q, dtype=float).tobytes()  # bytes compare: a tenth of np.array_equal's cost
+        if key == self._q:
             return
-        self._q = np.array(q, dtype=float)
+        self._q = key
         self.data.qpos[self._qpos] = q
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
@@ -47,9 +50,8 @@ class LegKinematics:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """3 x 3: d(foot centre)/dq."""
         self.update(q)
-        jacp = np.zeros((3, self.model.nv))
-        mujoco.mj_jac(self.model, self.data, jacp, None, self.data.xpos[self._foot], self._foot)
-        return jacp[:, self._dof]
+        mujoco.mj_jac(self.model, self.data, self._jacp, None, self.data.xpos[self._foot], self._foot)
+        return self._jacp[:, self._dof]  # a copy (fancy index): the buffer is reused
 
     def sensor_rotation(self, q: np.ndarray) -> np.ndarray:
         self.update(q)
@@ -76,9 +78,9 @@ class LegKinematics:
         """Force the ground applies to the foot (world frame) from the sensor's force reading.
 
         The sensor carries the lower shank and the foot: F_sensor = R^T (-F_contact - m g)."""
-        R = self.sensor_rotation(q)
-        weight = np.array([0.0, 0.0, -self.mass_below_sensor * GRAVITY])
-        return -R @ force_sensor - weight
+        self.update(q)
+        R = self.data.site_xmat[self._site].reshape(3, 3)
+        return -(R @ force_sensor) - self._weight
 
     def expected_unloaded_reading(self, q: np.ndarray) -> np.ndarray:
         """What an ideal sensor reads in the air: only the weight below it."""

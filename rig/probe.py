@@ -13,7 +13,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rig.control import FootController
 from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
@@ -50,8 +50,26 @@ class ProbeProtocol(BaseModel):
     max_ft_lost: int = Field(20, ge=0, description="F/T records missing (sequence gaps) in one probe before aborting")
     tracker_timeout_s: float = Field(0.05, gt=0, description="tangential phase without tracking for this long")
     phase_timeout_s: float = Field(15.0, gt=0)
+    retract_force_limit_n: float | None = Field(
+        None, gt=0, description="bound on the foot force while retracting (default and maximum: 2 F_zmax)")
+    retract_clearance_m: float = Field(0.01, gt=0, description="lift this far along the contact normal first")
+    retract_speed_m_s: float = Field(0.05, gt=0)
+    retract_timeout_s: float = Field(3.0, gt=0, description="the foot must be clear within this long")
+    retract_takeover_s: float = Field(0.01, ge=0, le=0.05, description="a foot falling or bouncing when the slip "
+                                      "was detected lands within this long: its impact belongs to the slip")
     joint_limit_margin_rad: float = Field(0.02, ge=0)
     on_abort: str = Field("continue", pattern="^(continue|stop)$")
+
+    @model_validator(mode="after")
+    def _retract_bound(self) -> ProbeProtocol:
+        if self.retract_force_limit_n is not None and self.retract_force_limit_n > 2 * self.fz_max_n:
+            raise ValueError(f"retract_force_limit_n = {self.retract_force_limit_n} N is more than 2 fz_max_n "
+                             f"({2 * self.fz_max_n} N): the retract must never load the leg beyond twice the probe")
+        return self
+
+    @property
+    def retract_bound_n(self) -> float:
+        return self.retract_force_limit_n if self.retract_force_limit_n is not None else 2 * self.fz_max_n
 
 
 class ProbeAbort(Exception):
@@ -75,6 +93,8 @@ class ProbeResult:
     mu_trace: list[float] = field(default_factory=list, repr=False)
     dir_trace: list[float] = field(default_factory=list, repr=False)  # direction of F_T the foot applies, rad
     t_trace: list[int] = field(default_factory=list, repr=False)  # times of the trace samples, ns
+    retract_force_max: float = 0.0  # largest |F| measured while retracting, N (after the takeover)
+    slip_impact_force_max: float = 0.0  # largest |F| in the retract's takeover: the slip's own momentum landing
 
 
 SPEED_SPAN_NS = 20_000_000  # slip speed: tracked displacement over the latest >= 20 ms
@@ -105,6 +125,21 @@ def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direc
     return aimed if np.isfinite(aimed) else peak_mu(window, win)
 
 
+def lift_direction(contact: np.ndarray, threshold: float, min_up: float = 0.5) -> np.ndarray:
+    """Unit direction to lift a foot off its foothold: the contact normal, i.e. the direction of the ground's
+    force on the foot (in a groove, the sum of both flanks' pushes). Tilted no further than 60 deg from
+    vertical, and straight up when there is no contact to tell."""
+    norm = float(np.linalg.norm(contact))
+    if norm < threshold:
+        return np.array([0.0, 0.0, 1.0])
+    n = contact / norm
+    if n[2] < min_up:
+        horizontal = float(np.hypot(n[0], n[1]))
+        scale = np.sqrt(1 - min_up**2) / horizontal if horizontal > 0 else 0.0
+        n = np.array([n[0] * scale, n[1] * scale, min_up])
+    return n / np.linalg.norm(n)
+
+
 def peak_mu(mu: np.ndarray, win: int) -> float:
     """The peak of the `win`-sample means of |F_T|/F_z (NaN samples left out; a mean needs half its window)."""
     mu = np.asarray(mu, dtype=float)
@@ -129,6 +164,11 @@ class Prober:
         self.obs: Observation | None = None
         kin = rig.kinematics
         self.joint_ranges = np.array([kin.model.joint(j).range for j in ("hip_abduction", "hip_flexion", "knee")])
+        m = self.p.joint_limit_margin_rad
+        self._q_low = (self.joint_ranges[:, 0] + m).tolist()
+        self._q_high = (self.joint_ranges[:, 1] - m).tolist()
+        self._can_timeout_ns = int(self.p.can_timeout_s * 1e9)
+        self._feedback = list(rig.drives.feedback.values())
         self.current_phase = ProbePhase.SWING
         self._probe = 0
         self._last_ft_t = 0  # time of the latest F/T record, ns
@@ -136,6 +176,7 @@ class Prober:
         self._ft_lost_at_start = 0
         self._track_history: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) for the speed
         self._slide = 0.0  # latest tracked displacement from the phase's reference, m
+        self._retract_measured_from = 0  # ns: the retract's force bound holds from here on
 
     # -- one probe ---------------------------------------------------------------------------
     def probe(self, x: float, y: float, surface_z: float | None = None, foothold_id: str = "") -> ProbeResult:
@@ -165,7 +206,7 @@ class Prober:
                 self._phase(ProbePhase.TANGENTIAL_RAMP, res)
                 self._tangential_ramp(res)
             self._phase(ProbePhase.RETRACT, res)
-            self._retract(hover)
+            self._retract(hover, res)
         except ProbeAbort as abort:
             reason = f"{ProbePhase.Name(self.current_phase).lower()}: {abort.reason}"
             # a fault while retracting does not undo the measurement the probe already made
@@ -275,18 +316,72 @@ class Prober:
             if t > self.p.phase_timeout_s:
                 raise ProbeAbort("tangential ramp timed out")
 
-    def _retract(self, hover: float) -> None:
-        """Unload in force control (the foot is wherever the slip left it), then lift along z."""
+    def _retract(self, hover: float, res: ProbeResult) -> None:
+        """Unload in force control, then lift the foot off along the contact normal and up to the swing height,
+        in force control too: the force the foot may apply is bounded (2 F_zmax by default). A foot that slid
+        into a groove is wedged between two flanks; lifting it straight up on the position loops pulled
+        166-275 N there, ten times F_zmax. Along the normal, under the bound, it comes out or the probe stops."""
+        bound = self.p.retract_bound_n
         self.ctl.reset()
-        f = np.clip(self._contact(self._obs()), -self.p.fz_max_n, self.p.fz_max_n)
-        n = int(0.1 / self.rig.period)
-        for k in range(n):
+        self._retract_measured_from = self._obs().t_ns + int(self.p.retract_takeover_s * 1e9)
+        contact = self._contact(self._obs())
+        normal = lift_direction(contact, self.p.contact_threshold_n)
+        # unload along the normal only: the tangential push that made the foot slide stops at once, so a foot
+        # that slid does not keep driving into the next flank while it unloads
+        # Unload by holding the foot where it is, on a bounded stiffness: pressed on the ground, that leaves
+        # no force; sliding or bouncing (the force control drove it down whenever it lost the surface), it is
+        # braked instead of pushed into the next flank. The tangential push that made it slide stops too.
+        here = self._foot()
+        for _ in range(int(0.05 / self.rig.period)):
             obs = self._obs()
-            self.rig.drives.set_torques(self.ctl.torques(obs.q, obs.qd, self._foot(), -f * (1 - (k + 1) / n),
-                                                         (True, True, True)))
+            self._bounded_tick(self.ctl.torques(obs.q, obs.qd, here, force_bound=bound), res, bound)
+        start = self._foot()
+        off = start + self.p.retract_clearance_m * normal
+        self._lift_along([off, np.array([off[0], off[1], max(hover, off[2] + 0.01)])], res, bound)
+        q = self._obs().q
+        self.rig.drives.set_positions(q, self.rig.kinematics.gravity_torques(q))  # hold there, on the position loops
+        for _ in range(int(0.05 / self.rig.period)):
             self._tick()
-        p = self._foot()
-        self._swing(np.array([p[0], p[1], max(hover, p[2] + 0.02)]))
+
+    def _lift_along(self, waypoints: list[np.ndarray], res: ProbeResult, bound: float) -> None:
+        """Move a Cartesian target along the waypoints at the retract speed; the foot follows it with the
+        bounded force. Gives up (an abort, drives off) if the foot is not where the target is in time."""
+        step = self.p.retract_speed_m_s * self.rig.period
+        target = self._foot()
+        t, limit = 0.0, self.p.retract_timeout_s
+        for waypoint in waypoints:
+            while True:
+                gap = waypoint - target
+                dist = float(np.linalg.norm(gap))
+                target = waypoint if dist <= step else target + gap * (step / dist)
+                obs = self._obs()
+                self._bounded_tick(self.ctl.torques(obs.q, obs.qd, target, force_bound=bound), res, bound)
+                t += self.rig.period
+                if dist <= step and np.linalg.norm(self._foot() - waypoint) < 0.003:
+                    break
+                if t > limit:
+                    raise ProbeAbort(f"foot stuck: {1e3 * np.linalg.norm(self._foot() - waypoint):.0f} mm from "
+                                     f"its retract path after {limit:g} s under the {bound:g} N bound")
+
+    def _bounded_tick(self, torques: np.ndarray, res: ProbeResult, bound: float) -> Observation:
+        self.rig.drives.set_torques(torques)
+        if self.rig.recorder is not None:
+            f = self.ctl.last_force
+            self.rig.recorder.write("/probe/force_command", ForceCommand(frame_id="world", probe_id=res.probe_id,
+                                                                         fx=f[0], fy=f[1], fz=f[2]),
+                                    self.rig.clock.now_ns())
+        obs = self._tick(check=False)
+        w = obs.latest_wrench
+        if w is not None:
+            magnitude = float(np.linalg.norm(self.rig.kinematics.contact_force(obs.q, w.force)))
+            if obs.t_ns < self._retract_measured_from:
+                res.slip_impact_force_max = max(res.slip_impact_force_max, magnitude)
+            else:
+                res.retract_force_max = max(res.retract_force_max, magnitude)
+                if magnitude > bound:
+                    raise ProbeAbort(f"retract force {magnitude:.1f} N over its {bound:g} N bound")
+        self._safety(obs, force=False)  # the bound above is tighter than the force limit
+        return obs
 
     # -- helpers ------------------------------------------------------------------------------
     def _force_tick(self, force: np.ndarray, res: ProbeResult) -> Observation:
@@ -375,8 +470,8 @@ class Prober:
         return None
 
     def _safety(self, obs: Observation, force: bool = True) -> None:
-        stale = [fb.joint for fb in self.rig.drives.feedback.values()
-                 if obs.t_ns - fb.t_ns > self.p.can_timeout_s * 1e9]
+        oldest = obs.t_ns - self._can_timeout_ns
+        stale = [fb.joint for fb in self._feedback if fb.t_ns < oldest]
         if stale:
             ms = self.p.can_timeout_s * 1e3
             raise ProbeAbort(f"CAN feedback lost: no TPDO from {', '.join(stale)} for {ms:.0f} ms")
@@ -388,16 +483,17 @@ class Prober:
         if obs.t_ns - self._last_ft_t > self.p.ft_timeout_s * 1e9 or lost > self.p.max_ft_lost:
             raise ProbeAbort(f"F/T stream lost ({lost} records missing in this probe)")
         w = obs.latest_wrench
-        if force and w is not None and (w.saturated or np.linalg.norm(w.force) > self.p.force_limit_n):
-            raise ProbeAbort(f"force limit: |F| = {np.linalg.norm(w.force):.1f} N"
-                             + (" (sensor saturated)" if w.saturated else ""))
+        if force and w is not None:
+            fx, fy, fz = w.force.tolist()
+            if w.saturated or fx * fx + fy * fy + fz * fz > self.p.force_limit_n ** 2:
+                raise ProbeAbort(f"force limit: |F| = {np.linalg.norm(w.force):.1f} N"
+                                 + (" (sensor saturated)" if w.saturated else ""))
         self._check_joint_limits(obs.q)
 
     def _check_joint_limits(self, q: np.ndarray) -> None:
-        m = self.p.joint_limit_margin_rad
-        bad = (q < self.joint_ranges[:, 0] + m) | (q > self.joint_ranges[:, 1] - m)
-        if np.any(bad):
-            raise ProbeAbort(f"joint limit: q = {np.round(q, 3)}")
+        for v, lo, hi in zip(q.tolist(), self._q_low, self._q_high, strict=True):
+            if v < lo or v > hi:
+                raise ProbeAbort(f"joint limit: q = {np.round(q, 3)}")
 
     def _ensure_enabled(self) -> None:
         if self.rig.drives.faulted():
@@ -423,4 +519,7 @@ class Prober:
                         mu_f=float(np.nan_to_num(res.mu_f)), slip_direction=float(np.nan_to_num(res.slip_direction)),
                         outcome=_OUTCOME[res.outcome] if kind in (ProbeEvent.RESULT, ProbeEvent.ABORT)
                         else ProbeOutcome.OUTCOME_UNSPECIFIED, held=res.held, reason=res.reason)
+        if kind == ProbeEvent.RESULT:
+            ev.retract_force_max, ev.retract_force_bound = res.retract_force_max, self.p.retract_bound_n
+            ev.slip_impact_force_max = res.slip_impact_force_max
         rec.write("/probe/events", ev, self.rig.clock.now_ns())

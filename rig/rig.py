@@ -1,10 +1,11 @@
-"""The rig as the control code sees it: drives, F/T, tracker and depth camera behind their clients.
+"""The rig as the control code sees it: drives, F/T, tracker and depth camera behind their interfaces.
 
-The same object runs a real bench and the twin: the devices are reached through their protocols
-(CANopen, RDT, NatNet), and the only difference is the clock (lock-step or wall clock) and, for the
-depth camera, which implementation the config selects. Everything read and sent goes to the recorder.
+The same object runs a real bench, the twin and the in-process simulation: it receives its devices
+(``rig.devices.make_devices`` builds them from the config) and a clock (lock-step or wall clock), and
+cannot tell which implementation is behind each. Everything read and sent goes to the recorder.
 
-    with Rig(cfg, clock, recorder) as rig:   # connects; on exit (also on errors, Ctrl-C) drives off
+    devices = make_devices(cfg, bench)
+    with Rig(cfg, clock, devices, recorder) as rig:   # connects; on exit (errors, Ctrl-C too) drives off
         rig.enable()
         obs = rig.tick()
 """
@@ -14,14 +15,14 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-import can
 import numpy as np
 
-from rig.camera.depth import DepthCamera, DepthObservation, Open3DDepthCamera
+from rig.camera.depth import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
-from rig.drives.master import DriveChain, DriveError
-from rig.forcetorque.rdt import NetFTClient, WrenchSample
+from rig.devices import DeviceError, Devices
+from rig.drives.base import DriveError
+from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
 from rig.logformat import wellknown as wk
 from rig.logformat.messages.can_pb2 import CanFrameBatch
@@ -29,14 +30,12 @@ from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
 from rig.logformat.messages.markers_pb2 import MarkerSample
 from rig.logformat.messages.wrench_pb2 import Wrench
 from rig.logformat.recorder import Recorder
-from rig.tracker.natnet import MarkerObservation, NatNetClient, foot_from_markers
-from rig.twin import camera_pose
+from rig.tracker.base import MarkerObservation
+from rig.tracker.natnet import foot_from_markers
+
+__all__ = ["DeviceError", "Observation", "Rig"]
 
 log = logging.getLogger(__name__)
-
-
-class DeviceError(RuntimeError):
-    """A device did not answer, or answered wrongly."""
 
 
 @dataclass
@@ -55,17 +54,16 @@ class Observation:
 
 
 class Rig:
-    def __init__(self, cfg: RigConfig, clock: Clock, recorder: Recorder | None = None,
-                 camera: DepthCamera | None = None) -> None:
+    def __init__(self, cfg: RigConfig, clock: Clock, devices: Devices, recorder: Recorder | None = None) -> None:
         self.cfg = cfg
         self.clock = clock
         self.recorder = recorder
         self.period = cfg.drives.sync_period_s
         self.kinematics = LegKinematics()
-        self.drives = DriveChain(cfg.drives, on_frame=self._on_frame)
-        self.ft = NetFTClient(cfg.forcetorque)
-        self.tracker = NatNetClient(cfg.tracker, n_markers=len(self.kinematics.marker_model))
-        self.camera = camera or _real_camera(cfg)
+        self.devices = devices
+        self.drives, self.ft, self.tracker, self.camera = devices.all()
+        if recorder is not None:
+            self.drives.on_frame = self._on_frame
         self._frames: list[tuple] = []
         self.last_markers: MarkerObservation | None = None
         self.connected = False
@@ -90,9 +88,9 @@ class Rig:
     def _missing(self) -> list[str]:
         missing = [f"drive {fb.node_id} ({fb.joint})" for fb in self.drives.feedback.values() if fb.t_ns == 0]
         if self.ft.latest is None:
-            missing.append(f"F/T at {self.cfg.forcetorque.host}:{self.cfg.forcetorque.port}")
+            missing.append(self.ft.describe())
         if self.tracker.last_frame is None:
-            missing.append(f"tracker on port {self.cfg.tracker.port}")
+            missing.append(self.tracker.describe())
         return missing
 
     def close(self) -> None:
@@ -204,7 +202,7 @@ class Rig:
     # -- logging ------------------------------------------------------------------------------
     # The messages are built on the recorder's thread (write_deferred) from plain values captured here:
     # at 1 kHz, building ~20 protobuf messages per tick would take a fifth of the real-time budget.
-    def _on_frame(self, msg: can.Message, sent: bool) -> None:
+    def _on_frame(self, msg: object, sent: bool) -> None:  # a can.Message
         if self.recorder is not None:
             self._frames.append((self.clock.now_ns(), msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
                                  msg.is_error_frame, msg.dlc, bytes(msg.data), sent))
@@ -250,14 +248,6 @@ class Rig:
         rec.write("/tf", wk.frame_transforms(t, [tf]), t)
         rec.write("/depth/calibration", wk.camera_calibration(t, frame.K, cfg.width, cfg.height, "depth_camera"), t)
         rec.write("/depth/image", wk.depth_image(t, frame.depth_mm, "depth_camera"), t)
-
-
-def _real_camera(cfg: RigConfig) -> DepthCamera:
-    if cfg.depth.kind == "virtual":
-        raise DeviceError("a virtual depth camera renders the twin's scene: pass `camera=twin.camera`, "
-                          "or use rig.session.open_rig() which wires it")
-    return Open3DDepthCamera(cfg.depth, camera_pose(cfg.depth.height_above_terrain_m))
-
 
 
 def _can_batch(frames: list[tuple], channel: str) -> CanFrameBatch:

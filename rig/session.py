@@ -1,5 +1,12 @@
-"""Opening a rig for a session: the twin in-process (lock-step), the twin in another process
-(real-time), or hardware - one call, and always closed safely."""
+"""Opening a rig for a session, by the config's mode - one call, and always closed safely:
+
+- ``sim``: the in-process bench, its devices read and write MuJoCo directly (lock-step, or paced to the
+  wall clock with ``realtime``);
+- ``twin``: the wire-level twin in-process (lock-step, on private transports), or with ``realtime`` a
+  ``footprobe twin`` in another process, reached on the configured transports;
+- ``hardware``: the protocol clients on the configured transports, unchanged, on the wall clock. Nothing
+  is simulated and no address is rewritten.
+"""
 
 from __future__ import annotations
 
@@ -15,14 +22,14 @@ from pathlib import Path
 from can.interfaces.udp_multicast import UdpMulticastBus
 from pydantic import ValidationError
 
-from rig.camera.depth import VirtualDepthCamera
 from rig.clock import LockstepClock, WallClock
-from rig.config import ConfigError, RigConfig, SimConfig, describe
+from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
+from rig.devices import make_devices
 from rig.logformat.recorder import Recorder
 from rig.rig import Rig
+from rig.sim.bench import Faults, SimBench
 from rig.sim.terrain import Terrain, load_terrain
 from rig.sim.world import Simulation
-from rig.twin import Faults, VirtualRig, camera_pose
 
 log = logging.getLogger(__name__)
 
@@ -57,27 +64,42 @@ def attach_ground_truth(recorder: Recorder, terrain: Terrain) -> None:
 @contextlib.contextmanager
 def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool = False,
              faults: Faults | None = None, connect_timeout_s: float = 5.0,
-             epoch_ns: int | None = None) -> Iterator[tuple[Rig, VirtualRig | None]]:
-    """(rig, twin): twin is the in-process VirtualRig in lock-step, None in real-time or on hardware.
+             epoch_ns: int | None = None) -> Iterator[tuple[Rig, SimBench | None]]:
+    """(rig, bench): bench is the in-process simulation (sim, or the lock-step twin), None when the devices
+    are elsewhere (a twin process, hardware).
 
     On exit - normal, exception or Ctrl-C - the drives are disabled and every device closed.
     """
-    twin: VirtualRig | None = None
     with contextlib.ExitStack() as stack:
-        if cfg.virtual and not realtime:
-            twin = stack.enter_context(VirtualRig(cfg, faults=faults, epoch_ns=epoch_ns))
-            rig_cfg, clock, camera = twin.config, LockstepClock(twin), twin.camera
-            if recorder is not None:
-                attach_ground_truth(recorder, twin.terrain)
-        else:
-            rig_cfg, clock = (twin_transports(cfg) if cfg.virtual else cfg), WallClock()
-            camera = _render_only_camera(rig_cfg, recorder) if cfg.depth.kind == "virtual" else None
-        rig = Rig(rig_cfg, clock, recorder, camera)
+        bench, rig_cfg, scene = _simulation(cfg, stack, realtime, faults, epoch_ns)
+        if recorder is not None and bench is not None:
+            attach_ground_truth(recorder, bench.terrain)
+        if bench is None and scene is not None and recorder is not None:
+            attach_ground_truth(recorder, scene.terrain)
+        clock = LockstepClock(bench, paced=realtime) if bench is not None else WallClock()
+        rig = Rig(rig_cfg, clock, make_devices(rig_cfg, bench, scene), recorder)
         stack.callback(rig.close)
         start = time.monotonic()
         rig.connect(connect_timeout_s)
-        log.info("rig connected in %.2f s", time.monotonic() - start)
-        yield rig, twin
+        log.info("%s rig connected in %.2f s", cfg.mode, time.monotonic() - start)
+        yield rig, bench
+
+
+def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, faults: Faults | None,
+                epoch_ns: int | None) -> tuple[SimBench | None, RigConfig, Simulation | None]:
+    """(bench, the config the devices use, a render-only scene for a depth camera whose twin runs elsewhere)."""
+    if cfg.mode == "hardware":
+        return None, cfg, None
+    if cfg.mode == "sim":
+        bench = stack.enter_context(SimBench(cfg, faults=faults, epoch_ns=epoch_ns))
+        return bench, cfg, None
+    if not realtime:
+        from rig.twin import VirtualRig
+
+        twin = stack.enter_context(VirtualRig(cfg, faults=faults, epoch_ns=epoch_ns))
+        return twin, twin.config, None
+    rig_cfg = twin_transports(cfg)
+    return None, rig_cfg, _render_only_scene(rig_cfg) if cfg.depth.kind in SIMULATED_DEPTH else None
 
 
 @contextlib.contextmanager
@@ -90,7 +112,7 @@ def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
 
     can_port, ft_port, trk_port = free_udp_port(), free_udp_port(), free_udp_port()
     toml = Path(directory) / "twin.toml"
-    toml.write_text(f"[drives]\n{drives_toml}"
+    toml.write_text(f'mode = "twin"\n[drives]\n{drives_toml}'
                     f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.2"\nport = {can_port}\n'
                     f"[forcetorque]\nport = {ft_port}\n[tracker]\nport = {trk_port}\n{sim_toml}")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "twin", "--rig", str(toml), "--duration",
@@ -110,12 +132,8 @@ def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
             proc.kill()
 
 
-def _render_only_camera(cfg: RigConfig, recorder: Recorder | None) -> VirtualDepthCamera:
-    """The twin's depth camera when the twin runs elsewhere: the terrain is static and built from the same
-    config and seed, so a local render-only copy of the scene sees exactly what the twin would."""
+def _render_only_scene(cfg: RigConfig) -> Simulation:
+    """What the twin's depth camera sees when the twin runs elsewhere: the terrain is static and built from the
+    same config and seed, so a local render-only copy of the scene sees exactly what the twin would."""
     s = cfg.sim
-    terrain = load_terrain(s.terrain, s.terrain_size_m, seed=s.seed)
-    if recorder is not None:
-        attach_ground_truth(recorder, terrain)
-    sim = Simulation(terrain, s, cfg.depth)
-    return VirtualDepthCamera(cfg.depth, sim, camera_pose(cfg.depth.height_above_terrain_m), s.seed)
+    return Simulation(load_terrain(s.terrain, s.terrain_size_m, seed=s.seed), s, cfg.depth)

@@ -1,7 +1,8 @@
-"""The virtual rig: one MuJoCo simulation behind device emulators that speak the real protocols.
+"""The twin: the simulated bench behind device emulators that speak the real protocols.
 
 The drives answer CANopen on a python-can bus, the F/T streams ATI RDT over UDP, the tracker sends
-NatNet frames over UDP. The rig's code talks to them through the same clients it uses on hardware.
+NatNet frames over UDP. The rig's code talks to them through the same clients it uses on hardware
+(``mode = "twin"``); ``mode = "sim"`` skips the wire and reads the same bench directly.
 
 Two time modes, the same protocol stack:
 - lock-step (default): the rig's clock steps the twin (``LockstepClock``), simulated time, as fast as
@@ -16,28 +17,21 @@ import logging
 import socket
 import time
 import uuid
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.camera.depth import VirtualDepthCamera
 from rig.config import RigConfig
-from rig.drives.emulator import DriveNetwork, FaultInjection
+from rig.drives import canopen as co
+from rig.drives.emulator import DriveNetwork
 from rig.drives.master import open_bus
 from rig.forcetorque.rdt import NetFTEmulator
-from rig.sim.terrain import Terrain, load_terrain
-from rig.sim.world import Simulation
+from rig.sim.bench import Faults, SimBench
+from rig.sim.terrain import Terrain
 from rig.tracker.natnet import NatNetEmulator
 
+__all__ = ["Faults", "VirtualRig", "free_udp_port"]
+
 log = logging.getLogger(__name__)
-
-
-def camera_pose(height: float) -> np.ndarray:
-    """The depth camera's optical frame in the world: straight down from `height`."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[2, 3] = height
-    return T
 
 
 def free_udp_port() -> int:
@@ -46,78 +40,48 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-@dataclass
-class Faults:
-    """Everything the tests can break on purpose."""
-
-    can: FaultInjection = field(default_factory=FaultInjection)
-    ft_drop_probability: float = 0.0
-    ft_saturate: bool = False
-    tracker_dropout: float | None = None
-    depth_drop_probability: float = 0.0
-
-
-class VirtualRig:
+class VirtualRig(SimBench):
     def __init__(self, cfg: RigConfig, *, lockstep: bool = True, terrain: Terrain | None = None,
                  faults: Faults | None = None, epoch_ns: int | None = None) -> None:
         if lockstep:
             cfg = _lockstep_transports(cfg)
-        self.config = cfg
+        super().__init__(cfg, terrain=terrain, faults=faults, epoch_ns=epoch_ns)
         self.lockstep = lockstep
-        s = cfg.sim
-        self.terrain = terrain or load_terrain(s.terrain, s.terrain_size_m, seed=s.seed)
-        self.sim = Simulation(self.terrain, s, cfg.depth)
-        self.faults = faults or Faults()
-        self.bus = open_bus(cfg.drives.bus)
-        self.drives = DriveNetwork(self.bus, cfg.drives, self.faults.can)
-        self.ft = NetFTEmulator(cfg.forcetorque, seed=s.seed)
-        self.tracker = NatNetEmulator(cfg.tracker, seed=s.seed)
-        self.camera = VirtualDepthCamera(cfg.depth, self.sim, camera_pose(cfg.depth.height_above_terrain_m), s.seed)
-        self.epoch_ns = epoch_ns or time.time_ns()  # log time of simulated t = 0
-        self._ft_due = 0.0
-        self._tracker_due = 0.0
-        self._torques = np.zeros(3)
-        self.steps = 0
+        self.ft = NetFTEmulator(cfg.forcetorque, seed=cfg.sim.seed)
+        self.ft.gauge = self.gauge
+        self.ft.rng = self.gauge.rng
+        try:
+            self.bus = open_bus(cfg.drives.bus)
+        except Exception:
+            self.ft.close()
+            raise
+        try:
+            if not lockstep:
+                _refuse_a_second_twin(self.bus, cfg)
+        except Exception:
+            self.bus.shutdown()
+            self.ft.close()
+            raise
+        self.drives = DriveNetwork(self.bus, cfg.drives, self.faults.can, drives=self.drive_models)
+        self.tracker = NatNetEmulator(cfg.tracker, seed=cfg.sim.seed)
+        self.tracker.model = self.markers
 
-    # -- time -------------------------------------------------------------------------------
-    def now_ns(self) -> int:
-        return self.epoch_ns + int(round(self.sim.time * 1e9))
-
-    def step(self, dt: float) -> None:
-        """Advance the bench by `dt` (a whole number of physics steps)."""
-        n = max(1, int(round(dt / self.sim.timestep)))
-        self._apply_faults()
-        for _ in range(n):
-            self._substep()
-
-    def _substep(self) -> None:
-        sim = self.sim
-        t = sim.time
-        q, qd = sim.joint_positions(), sim.joint_velocities()
+    def _exchange(self, t: float, q: list[float], qd: list[float]) -> None:
         self.ft.poll_requests()
-        self.drives.poll(t, q, qd)
-        self._torques = self.drives.torques(q, qd)
-        sim.step(self._torques)
-        self.steps += 1
-        self._emit_sensors(sim.time)
+        self.drives.poll(t, np.asarray(q), np.asarray(qd))
 
     def _apply_faults(self) -> None:
-        """Hand the fault switches (set by tests between steps) to the device emulators."""
-        f = self.faults
-        self.ft.drop_probability = f.ft_drop_probability
-        self.ft.force_saturation = f.ft_saturate
-        self.tracker.dropout_override = f.tracker_dropout
-        self.camera.drop_probability = f.depth_drop_probability
+        super()._apply_faults()
+        self.ft.drop_probability = self.faults.ft_drop_probability
 
-    def _emit_sensors(self, t: float) -> None:
-        ft_period = 1.0 / self.config.forcetorque.rate_hz
-        while self._ft_due <= t + 1e-12:
-            force, torque = self.sim.wrench_at_sensor()
-            self.ft.emit(force, torque)
-            self._ft_due += ft_period
-        if t + 1e-12 >= self._tracker_due:
-            self.tracker.emit(t, self.sim.marker_positions())
-            self._tracker_due += 1.0 / self.config.tracker.rate_hz
+    def _emit_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
+        self.ft.emit(force, torque)
+
+    def _emit_markers(self, t: float, markers: np.ndarray) -> None:
+        self.tracker.emit(t, markers)
+
+    def ft_delivery(self) -> tuple[int, int]:
+        return self.ft.rdt_sequence, self.ft.sent
 
     # -- real-time --------------------------------------------------------------------------
     def serve_forever(self, duration_s: float | None = None) -> dict[str, float]:
@@ -143,16 +107,10 @@ class VirtualRig:
                 "p99_late_ms": float(np.percentile(late, 99) * 1e3) if late else 0.0}
 
     def close(self) -> None:
-        self.camera.disconnect()
+        super().close()
         self.ft.close()
         self.tracker.close()
         self.bus.shutdown()
-
-    def __enter__(self) -> VirtualRig:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _lockstep_transports(cfg: RigConfig) -> RigConfig:
@@ -162,3 +120,17 @@ def _lockstep_transports(cfg: RigConfig) -> RigConfig:
     ft = cfg.forcetorque.model_copy(update={"host": "127.0.0.1", "port": free_udp_port()})
     tracker = cfg.tracker.model_copy(update={"host": "127.0.0.1", "port": free_udp_port()})
     return cfg.model_copy(update={"drives": drives, "forcetorque": ft, "tracker": tracker})
+
+
+def _refuse_a_second_twin(bus: object, cfg: RigConfig, listen_s: float = 0.3) -> None:
+    """Drives answering on this bus already (heartbeats every 0.1 s): another twin, or real drives, serve it.
+    The F/T port catches a second twin on the same ports; this catches one that only shares the CAN group."""
+    ids = {n.node_id for n in cfg.drives.nodes}
+    deadline = time.monotonic() + listen_s
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(left)  # type: ignore[attr-defined]
+        if msg is not None and (msg.arbitration_id & 0x780) == co.HEARTBEAT_BASE and (msg.arbitration_id & 0x7F) in ids:
+            b = cfg.drives.bus
+            raise OSError(f"drive {msg.arbitration_id & 0x7F} already answers on CAN {b.interface}:{b.channel} "
+                          f"port {b.port}: another twin (or real drives) serves this bus; stop it or choose "
+                          "[drives.bus] port")

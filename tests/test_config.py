@@ -9,17 +9,47 @@ from rig.config import ConfigError, RigConfig
 
 def test_virtual_is_complete() -> None:
     cfg = RigConfig.load("virtual")
-    assert cfg.virtual and [n.node_id for n in cfg.drives.nodes] == [1, 2, 3]
+    assert cfg.mode == "sim" and cfg.virtual and [n.node_id for n in cfg.drives.nodes] == [1, 2, 3]
+    assert (cfg.drives.kind, cfg.forcetorque.kind, cfg.tracker.kind, cfg.depth.kind) == ("sim", "sim", "sim", "mujoco")
     assert cfg.forcetorque.port == 49152 and cfg.forcetorque.counts_per_force == 1_000_000
-    assert cfg.drives.bus.interface == "virtual"
+    twin = RigConfig.load("twin")
+    assert (twin.mode, twin.drives.kind, twin.forcetorque.kind, twin.tracker.kind) == ("twin", "canopen", "netft",
+                                                                                       "natnet")
 
 
 def test_toml_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "rig.toml"
-    path.write_text('name = "bench"\n[sim]\nfriction = 0.6\nterrain = "incline:10"\n'
-                    '[drives.bus]\ninterface = "socketcan"\nchannel = "can0"\n')
+    path.write_text('name = "bench"\nmode = "hardware"\n[sim]\nfriction = 0.6\nterrain = "incline:10"\n'
+                    '[drives.bus]\ninterface = "socketcan"\nchannel = "can0"\n[forcetorque]\nhost = "192.168.1.1"\n')
     cfg = RigConfig.load(path)
     assert cfg.sim.friction == 0.6 and cfg.drives.bus.interface == "socketcan" and cfg.name == "bench"
+    assert cfg.mode == "hardware" and not cfg.virtual and cfg.depth.kind == "none"
+    assert RigConfig.model_validate_json(cfg.model_dump_json()) == cfg  # what a log embeds loads back unchanged
+
+
+@pytest.mark.parametrize("text, fields", [
+    # a real rig's file that forgot its mode: refused, not silently simulated
+    ('[drives.bus]\ninterface = "socketcan"\nchannel = "can0"\n[forcetorque]\nhost = "192.168.1.1"\n',
+     ["mode 'sim'", "drives.bus.interface", "forcetorque.host", 'mode = "hardware"']),
+    ('mode = "hardware"\n[depth]\nkind = "mujoco"\n[drives]\nkind = "sim"\n', ["depth.kind", "drives.kind"]),
+    ('mode = "sim"\n[tracker]\nkind = "natnet"\n', ["tracker.kind"]),
+    ('mode = "twin"\n[depth]\nkind = "realsense"\n', ["depth.kind"]),
+    ('[drives]\nkind = "real"\n', ["drives", "mode"]),  # the old per-device kinds say what replaced them
+    ('mode = "lab"\n', ["mode"]),
+])
+def test_modes_refuse_what_they_cannot_run(tmp_path: Path, text: str, fields: list[str]) -> None:
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        RigConfig.load(path)
+    message = str(err.value)
+    assert "\n" not in message and all(f in message for f in fields), message
+
+
+def test_with_mode_chooses_the_kinds_afresh() -> None:
+    hw = RigConfig(mode="hardware")
+    assert hw.with_mode("twin").drives.kind == "canopen" and hw.with_mode("sim").forcetorque.kind == "sim"
+    assert hw.with_mode("sim").depth.kind == "mujoco"
 
 
 @pytest.mark.parametrize("text, field", [

@@ -7,11 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.camera.depth import VirtualDepthCamera, intrinsics, kinect_noise
+from rig.camera.depth import VirtualDepthCamera, camera_pose, intrinsics, kinect_noise
 from rig.config import DepthConfig, SimConfig
 from rig.sim.terrain import load_terrain
 from rig.sim.world import Simulation
-from rig.twin import camera_pose
 
 
 def back_project(z: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -23,7 +22,7 @@ def back_project(z: np.ndarray, K: np.ndarray, T: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("device", ["mujoco", "raycast"])
 def test_rendered_depth_lies_on_the_terrain(device: str) -> None:
     terrain = load_terrain("blocks", seed=3)
-    cfg = DepthConfig(device=device)
+    cfg = DepthConfig(kind=device)
     sim = Simulation(terrain, SimConfig(), cfg)
     cam = VirtualDepthCamera(cfg, sim, camera_pose(cfg.height_above_terrain_m))
     cam.connect()

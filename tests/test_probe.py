@@ -19,7 +19,7 @@ from rig.logformat.messages.probe_pb2 import ProbeEvent
 from rig.logformat.recorder import Recorder
 from rig.probe import Prober
 from rig.session import open_rig
-from rig.twin import Faults
+from rig.sim.bench import Faults
 from tests.conftest import REPO, run_cli
 
 
@@ -97,9 +97,10 @@ def test_sensor_faults_abort_safely(fault: Faults, reason: str, tmp_path: Path) 
         assert len(aborts) == 1 and reason in aborts[0].reason
 
 
-@pytest.mark.parametrize("what, reason", [("drive", "drive fault"), ("can", "CAN feedback lost")])
-def test_drive_and_bus_faults_abort_safely(what: str, reason: str) -> None:
-    cfg = RigConfig(sim=SimConfig(friction=0.8))
+@pytest.mark.parametrize("mode, what, reason", [("sim", "drive", "drive fault"), ("twin", "drive", "drive fault"),
+                                                ("twin", "can", "CAN feedback lost")])
+def test_drive_and_bus_faults_abort_safely(mode: str, what: str, reason: str) -> None:
+    cfg = RigConfig(mode=mode, sim=SimConfig(friction=0.8))
     with open_rig(cfg) as (rig, twin):
         rig.enable()
         rig.tare(50)
@@ -115,7 +116,7 @@ def test_drive_and_bus_faults_abort_safely(what: str, reason: str) -> None:
         assert rig.drives.all_disabled() or what == "can"
         # the twin's drives stopped pushing: faulted, disabled, or tripped by the watchdog
         twin.step(0.1)
-        assert all(d.torque == 0.0 for d in twin.drives.drives.values())
+        assert all(d.torque == 0.0 for d in twin.drive_models.values())
 
 
 def test_probe_cli_json_and_log(tmp_path: Path) -> None:
@@ -128,8 +129,9 @@ def test_probe_cli_json_and_log(tmp_path: Path) -> None:
     assert {"sim_time_s", "wall_time_s", "realtime_factor"} <= set(s)
     with Log.open(log) as lg:
         topics = set(lg.topics)
-        assert {"/probe/events", "/ft/wrench", "/drives/state", "/can/frames", "/tracker/markers", "/depth/image",
+        assert {"/probe/events", "/ft/wrench", "/drives/state", "/tracker/markers", "/depth/image",
                 "/probe/force_command"} <= topics
+        assert "/can/frames" not in topics  # sim mode has no bus: no raw frames (twin mode logs them)
         assert "terrain_ground_truth.npz" in lg.attachment_names() and lg.config()["sim"]["friction"] == 0.6
         result = next(e for e in lg.events() if e.kind == ProbeEvent.RESULT)
         assert result.mu_f == pytest.approx(s["mu_f"]["median"]) and result.target_x == 0.0

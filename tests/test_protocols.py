@@ -138,7 +138,7 @@ def test_tracker_client_and_emulator() -> None:
     try:
         pts = np.array([[0.0, 0.0, 0.1], [0.01, 0.0, 0.1], [0.0, 0.01, 0.1]])
         emu.emit(0.0, pts)
-        emu.frame += 3  # three frames lost on the way
+        emu.model.frame += 3  # three frames lost on the way
         emu.emit(0.005, pts + 0.001)
         time.sleep(0.01)
         obs = client.receive(1_000_000_000)

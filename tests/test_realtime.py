@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.camera.depth import NoDepthCamera
 from rig.clock import WallClock
 from rig.config import RigConfig
+from rig.devices import make_devices
 from rig.drives import canopen as co
 from rig.rig import Rig
 from rig.session import twin_process
@@ -19,8 +19,9 @@ from rig.session import twin_process
 def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
     with twin_process(tmp_path) as toml:
         cfg = RigConfig.load(toml)
+        cfg.depth.kind = "none"
         clock = WallClock()
-        rig = Rig(cfg, clock, camera=NoDepthCamera(cfg.depth))
+        rig = Rig(cfg, clock, make_devices(cfg))
         rig.connect(timeout_s=10.0)
         try:
             rig.enable(timeout_s=2.0)

@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -71,11 +70,27 @@ def test_signal_closes_the_log_cleanly(tmp_path: Path, sig: signal.Signals) -> N
         assert "footprobe.recorder" in log.metadata()
 
 
-def test_writer_failure_is_reported_at_close(tmp_path: Path) -> None:
-    rec = Recorder(tmp_path / "x.mcap").open()
-    rec.write("/ft/wrench", Wrench(), 1)
-    time.sleep(0.05)
-    rec._file.close()  # the disk "goes away" under the writer
-    rec.write("/ft/wrench", Wrench(), 2)
-    with pytest.raises((RecorderError, ValueError)):
-        rec.close()
+_FULL_DISK = """
+import resource, signal, sys
+from rig.logformat.messages.wrench_pb2 import Wrench
+from rig.logformat.recorder import Recorder, RecorderConfig, RecorderError
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead of killing us
+resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))  # the disk is full at 200 kB
+rec = Recorder(sys.argv[1], RecorderConfig(threaded=sys.argv[2] == "thread", flush_interval_s=0.05)).open()
+for i in range(300_000):
+    rec.write("/ft/wrench", Wrench(fx=i, fy=2 * i), 10**18 + i)
+try:
+    rec.close()
+except RecorderError as exc:
+    print("RecorderError:", exc)
+"""
+
+
+@pytest.mark.parametrize("writer", ["thread", "inline"])
+def test_writer_failure_is_reported_at_close(tmp_path: Path, writer: str) -> None:
+    path = tmp_path / "x.mcap"
+    proc = subprocess.run([sys.executable, "-c", _FULL_DISK, str(path), writer], capture_output=True, text=True,
+                          cwd=REPO, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "RecorderError" in proc.stdout and str(path) in proc.stdout
+    assert path.exists() and path.stat().st_size <= 200_000  # what fit is still there

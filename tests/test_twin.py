@@ -1,4 +1,5 @@
-"""The virtual rig through the protocol clients only: drives, F/T, tracker, depth, faults, friction."""
+"""The virtual rig in both its modes - the twin through the protocol clients, and the in-process simulation -
+through the device interfaces only: drives, F/T, tracker, depth, faults, friction."""
 
 from __future__ import annotations
 
@@ -10,16 +11,23 @@ import pytest
 from rig.clock import LockstepClock
 from rig.config import RigConfig, SimConfig
 from rig.control import FootController
+from rig.devices import make_devices
 from rig.drives import canopen as co
-from rig.drives.master import DriveError
+from rig.drives.base import DriveError
 from rig.rig import DeviceError, Observation, Rig
+from rig.sim.bench import SimBench
 from rig.twin import VirtualRig
 
 
-@pytest.fixture
-def bench() -> Iterator[tuple[VirtualRig, Rig]]:
-    twin = VirtualRig(RigConfig(sim=SimConfig(friction=0.8)))
-    rig = Rig(twin.config, LockstepClock(twin), camera=twin.camera)
+def open_bench(mode: str, sim: SimConfig) -> tuple[SimBench, Rig]:
+    cfg = RigConfig(mode=mode, sim=sim)
+    twin = VirtualRig(cfg) if mode == "twin" else SimBench(cfg)
+    return twin, Rig(twin.config, LockstepClock(twin), make_devices(twin.config, twin))
+
+
+@pytest.fixture(params=["twin", "sim"])
+def bench(request: pytest.FixtureRequest) -> Iterator[tuple[SimBench, Rig]]:
+    twin, rig = open_bench(request.param, SimConfig(friction=0.8))
     rig.connect()
     yield twin, rig
     rig.close()
@@ -52,7 +60,7 @@ def lower_foot(rig: Rig, height: float = 0.03, ticks: int = 400) -> None:
         obs = rig.tick()
 
 
-def test_drives_enable_and_follow_torque_commands(bench: tuple[VirtualRig, Rig]) -> None:
+def test_drives_enable_and_follow_torque_commands(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     assert all(fb.state == co.State.SWITCH_ON_DISABLED for fb in rig.drives.feedback.values())
     rig.enable()
@@ -65,10 +73,10 @@ def test_drives_enable_and_follow_torque_commands(bench: tuple[VirtualRig, Rig])
     assert twin.sim.foot_position()[2] == pytest.approx(0.06, abs=0.005)
     rig.disable()
     assert rig.drives.all_disabled()
-    assert np.all(twin.drives.torques(twin.sim.joint_positions(), twin.sim.joint_velocities()) == 0)
+    assert all(d.torque == 0.0 for d in twin.drive_models.values())
 
 
-def test_ft_reads_the_static_contact_force(bench: tuple[VirtualRig, Rig]) -> None:
+def test_ft_reads_the_static_contact_force(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     with pytest.raises(DeviceError, match="enable"):
         rig.tare(100)  # drives off: nothing holds the leg in the air
@@ -86,14 +94,14 @@ def test_ft_reads_the_static_contact_force(bench: tuple[VirtualRig, Rig]) -> Non
     assert measured.std(axis=0)[2] < 0.5
 
 
-def test_watchdog_faults_a_silent_master(bench: tuple[VirtualRig, Rig]) -> None:
+def test_watchdog_faults_a_silent_master(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     rig.enable()
     twin.step(0.2)  # the master sends nothing for 200 ms
     rig.drives.receive(twin.now_ns())
     assert sorted(rig.drives.faulted()) == [1, 2, 3]
     assert {code for _, code in rig.drives.emcy} == {co.EMCY_WATCHDOG}
-    assert all(d.torque == 0.0 for d in twin.drives.drives.values())
+    assert all(d.torque == 0.0 for d in twin.drive_models.values())
     with pytest.raises(DriveError, match="FAULT"):
         rig.enable()
     rig.drives.fault_reset()
@@ -102,7 +110,7 @@ def test_watchdog_faults_a_silent_master(bench: tuple[VirtualRig, Rig]) -> None:
     rig.enable()
 
 
-def test_injected_drive_fault_is_reported(bench: tuple[VirtualRig, Rig]) -> None:
+def test_injected_drive_fault_is_reported(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     rig.enable()
     twin.faults.can.fault_node = 2
@@ -111,19 +119,20 @@ def test_injected_drive_fault_is_reported(bench: tuple[VirtualRig, Rig]) -> None
     assert rig.drives.faulted() == [2] and rig.drives.emcy[-1] == (2, co.EMCY_GENERIC)
 
 
-def test_ft_packet_loss_and_saturation_are_detected(bench: tuple[VirtualRig, Rig]) -> None:
+def test_ft_packet_loss_and_saturation_are_detected(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     twin.faults.ft_drop_probability = 0.2
     for _ in range(500):
         rig.tick()
-    dropped = twin.ft.rdt_sequence - twin.ft.sent
-    assert dropped > 50 and rig.ft.lost == dropped - (twin.ft.rdt_sequence - rig.ft.last_rdt)
+    numbered, sent = twin.ft_delivery()
+    dropped = numbered - sent
+    assert dropped > 50 and rig.ft.lost == dropped - (numbered - rig.ft.last_rdt)
     twin.faults.ft_drop_probability = 0.0
     twin.faults.ft_saturate = True
     assert all(w.saturated for w in rig.tick().wrench)
 
 
-def test_tracker_follows_the_markers(bench: tuple[VirtualRig, Rig]) -> None:
+def test_tracker_follows_the_markers(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     tracked = [o for o in (rig.tick() for _ in range(100)) if o.foot_tracked is not None]
     assert len(tracked) >= 15  # 200 Hz of 1 kHz ticks
@@ -135,7 +144,7 @@ def test_tracker_follows_the_markers(bench: tuple[VirtualRig, Rig]) -> None:
     assert all(o.foot_tracked is None for o in obs)
 
 
-def test_depth_frames_see_the_terrain(bench: tuple[VirtualRig, Rig]) -> None:
+def test_depth_frames_see_the_terrain(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     frames = rig.scan(2)
     assert len(frames) == 2 and frames[0].depth_mm.shape == (480, 640) and frames[0].depth_mm.dtype == np.uint16
@@ -157,8 +166,7 @@ def _recording(advance, probe):
 @pytest.mark.parametrize("ratio, slides", [(0.95, False), (1.05, True)])
 def test_friction_is_coulomb(ratio: float, slides: bool) -> None:
     mu = 0.6
-    twin = VirtualRig(RigConfig(sim=SimConfig(friction=mu)))
-    rig = Rig(twin.config, LockstepClock(twin), camera=twin.camera)
+    twin, rig = open_bench("sim", SimConfig(friction=mu))  # the physics: one mode is enough
     with twin, rig:
         rig.enable()
         lower_foot(rig, 0.05)
@@ -178,7 +186,7 @@ def test_friction_is_coulomb(ratio: float, slides: bool) -> None:
         assert len(obs) == 700
 
 
-def test_depth_frame_drops_are_survived_and_bounded(bench: tuple[VirtualRig, Rig]) -> None:
+def test_depth_frame_drops_are_survived_and_bounded(bench: tuple[SimBench, Rig]) -> None:
     twin, rig = bench
     twin.faults.depth_drop_probability = 0.5
     assert len(rig.scan(3)) == 3  # some frames lost on the way, the scan still completes

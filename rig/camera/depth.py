@@ -24,6 +24,7 @@ log = logging.getLogger(__name__)
 
 BASELINE_M = 0.075
 SUBPIXEL = 8.0
+_MUJOCO_GL_FAILED = False  # once per process: MuJoCo cannot make a GL context here
 
 
 @dataclass
@@ -32,6 +33,14 @@ class DepthObservation:
     depth_mm: np.ndarray  # (H, W) uint16, 0 = no return
     K: np.ndarray  # (3, 3)
     T_world_camera: np.ndarray  # (4, 4), optical frame
+
+
+def camera_pose(height: float) -> np.ndarray:
+    """The depth camera's optical frame in the world: straight down from `height`."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = height
+    return T
 
 
 def intrinsics(cfg: DepthConfig) -> np.ndarray:
@@ -92,14 +101,18 @@ class VirtualDepthCamera(DepthCamera):
         self.drop_probability = 0.0  # fault injection: frames that never arrive
 
     def connect(self) -> None:
-        device = self.cfg.device
-        if device == "mujoco":
+        global _MUJOCO_GL_FAILED
+        if self.cfg.kind == "mujoco" and not _MUJOCO_GL_FAILED:
             try:
                 self._renderer = _mujoco_renderer(self.sim, self.cfg)
                 self.backend = f"mujoco ({os.environ.get('MUJOCO_GL', 'default GL')})"
                 return
             except Exception as exc:  # any GL failure: no display, no EGL, no OSMesa
-                log.warning("MuJoCo offscreen rendering unavailable (%s); using open3d ray casting instead", exc)
+                # a second GL context attempt after a failed one aborts the process inside MuJoCo
+                # (libc++ "__cxa_guard_acquire detected recursive initialization"): never try again
+                _MUJOCO_GL_FAILED = True
+                log.warning("MuJoCo offscreen rendering unavailable (%s); using open3d ray casting instead "
+                            "(set MUJOCO_GL=egl on a machine without a display)", exc)
         self._raycaster = _Raycaster(self.sim.terrain, self.cfg, self.T)  # type: ignore[attr-defined]
         self.backend = "open3d RaycastingScene"
 
@@ -187,18 +200,18 @@ class Open3DDepthCamera(DepthCamera):
     def connect(self) -> None:
         import open3d as o3d
 
-        if self.cfg.device == "realsense":
+        if self.cfg.kind == "realsense":
             if not o3d.t.io.RealSenseSensor.list_devices():
                 raise RuntimeError("no RealSense camera found (open3d RealSenseSensor.list_devices() is empty)")
             self._sensor = o3d.t.io.RealSenseSensor()
             self._sensor.init_sensor(o3d.t.io.RealSenseSensorConfig(), 0)
             self._sensor.start_capture()
-        elif self.cfg.device == "azure_kinect":
+        elif self.cfg.kind == "azure_kinect":
             self._sensor = o3d.io.AzureKinectSensor(o3d.io.AzureKinectSensorConfig())
             if not self._sensor.connect(0):
                 raise RuntimeError("no Azure Kinect found (open3d AzureKinectSensor.connect(0) failed)")
         else:
-            raise ValueError(f"depth device {self.cfg.device!r} is not a real camera")
+            raise ValueError(f"depth device {self.cfg.kind!r} is not a real camera")
 
     def disconnect(self) -> None:
         if self._sensor is not None and hasattr(self._sensor, "stop_capture"):
@@ -208,7 +221,7 @@ class Open3DDepthCamera(DepthCamera):
     def grab(self, t_ns: int) -> DepthObservation:
         if self._sensor is None:
             raise RuntimeError("connect() the camera first")
-        if self.cfg.device == "realsense":
+        if self.cfg.kind == "realsense":
             frame = self._sensor.capture_frame(True, True)
             depth = np.asarray(frame.depth.to_legacy())
         else:

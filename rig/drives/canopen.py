@@ -21,6 +21,7 @@ RPDOs are latched on SYNC (transmission type 1); the TPDOs answer every SYNC.
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -203,6 +204,7 @@ CW_QUICK_STOP = 0x0002
 CW_FAULT_RESET = 0x0080
 
 
+@functools.cache  # pure, and asked several times per drive and tick
 def statusword(state: State, voltage: bool = True) -> int:
     sw = _STATUS[state] | SW_REMOTE
     if voltage and state not in (State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED):
@@ -210,6 +212,7 @@ def statusword(state: State, voltage: bool = True) -> int:
     return sw
 
 
+@functools.cache
 def state_from_statusword(sw: int) -> State:
     for state, mask in ((State.FAULT_REACTION_ACTIVE, 0x4F), (State.FAULT, 0x4F), (State.SWITCH_ON_DISABLED, 0x4F),
                         (State.NOT_READY_TO_SWITCH_ON, 0x4F), (State.READY_TO_SWITCH_ON, 0x6F),
@@ -273,16 +276,16 @@ def _check(msg: can.Message, size: int, what: str) -> None:
                                f"expected {size}")
 
 
-def _i16(v: float) -> int:
+def i16(v: float) -> int:
     return int(max(-32768, min(32767, round(v))))
 
 
-def _i32(v: float) -> int:
+def i32(v: float) -> int:
     return int(max(-(2**31), min(2**31 - 1, round(v))))
 
 
 def encode_rpdo1(node_id: int, p: Rpdo1) -> can.Message:
-    data = struct.pack("<Hbxhh", p.controlword & 0xFFFF, p.mode, _i16(p.target_torque), _i16(p.torque_offset))
+    data = struct.pack("<Hbxhh", p.controlword & 0xFFFF, p.mode, i16(p.target_torque), i16(p.torque_offset))
     return can.Message(arbitration_id=RPDO1_BASE + node_id, data=data, is_extended_id=False)
 
 
@@ -293,8 +296,8 @@ def decode_rpdo1(msg: can.Message) -> Rpdo1:
 
 
 def encode_rpdo2(node_id: int, target_position: float, velocity_offset: float = 0.0) -> can.Message:
-    return can.Message(arbitration_id=RPDO2_BASE + node_id, data=_RPDO2.pack(_i32(target_position),
-                                                                               _i32(velocity_offset)),
+    return can.Message(arbitration_id=RPDO2_BASE + node_id, data=_RPDO2.pack(i32(target_position),
+                                                                               i32(velocity_offset)),
                        is_extended_id=False)
 
 
@@ -305,7 +308,7 @@ def decode_rpdo2(msg: can.Message) -> tuple[int, int]:
 
 def encode_tpdo1(node_id: int, p: Tpdo1) -> can.Message:
     return can.Message(arbitration_id=TPDO1_BASE + node_id,
-                       data=_TPDO1.pack(p.statusword, p.mode, _i16(p.torque), _i16(p.current)), is_extended_id=False)
+                       data=_TPDO1.pack(p.statusword, p.mode, i16(p.torque), i16(p.current)), is_extended_id=False)
 
 
 def decode_tpdo1(msg: can.Message) -> Tpdo1:
@@ -314,7 +317,7 @@ def decode_tpdo1(msg: can.Message) -> Tpdo1:
 
 
 def encode_tpdo2(node_id: int, position: float, velocity: float) -> can.Message:
-    return can.Message(arbitration_id=TPDO2_BASE + node_id, data=_TPDO2.pack(_i32(position), _i32(velocity)),
+    return can.Message(arbitration_id=TPDO2_BASE + node_id, data=_TPDO2.pack(i32(position), i32(velocity)),
                        is_extended_id=False)
 
 

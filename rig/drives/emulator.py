@@ -25,6 +25,7 @@ from rig.drives import canopen as co
 log = logging.getLogger(__name__)
 
 DEVICE_TYPE = 0x00020192  # CiA 402 servo drive
+_ENABLED, _CSP, _CST = co.State.OPERATION_ENABLED, int(co.Mode.CSP), int(co.Mode.CST)
 
 
 @dataclass
@@ -59,50 +60,58 @@ class EmulatedDrive:
         self.torque = 0.0  # applied, N m
         self.current = 0.0
         self._gap = 0.0  # motor - link angle inside the backlash, rad
+        # the model's constants, read once: this runs every physics step
+        self.counts_per_rad = cfg.counts_per_rad
+        self.rated_torque = cfg.rated_torque
+        self._k = cfg.torque_constant * cfg.gear_ratio
+        self._half_backlash = cfg.backlash / 2.0
 
     # -- motor model ------------------------------------------------------------------------
     def compute_torque(self, q: float, qd: float) -> float:
         self.q, self.qd = q, qd
-        if self.state != co.State.OPERATION_ENABLED:
+        cfg = self.cfg
+        if self.state != _ENABLED:
             demand = 0.0
-        elif self.mode == co.Mode.CSP:
-            demand = self.cfg.position_gain * (self.target_position - self.encoder_position()) \
-                - self.cfg.velocity_gain * qd + self.torque_offset
-        elif self.mode == co.Mode.CST:
+        elif self.mode == _CSP:
+            demand = cfg.position_gain * (self.target_position - self.encoder_position()) \
+                - cfg.velocity_gain * qd + self.torque_offset
+        elif self.mode == _CST:
             demand = self.target_torque + self.torque_offset
         else:
             demand = 0.0
-        k = self.cfg.torque_constant * self.cfg.gear_ratio
-        limit = self.cfg.max_current
+        k, limit = self._k, cfg.max_current
         current = max(-limit, min(limit, demand / k))
         torque = current * k
-        if abs(qd) > self.cfg.max_velocity and torque * qd > 0:
-            torque *= max(0.0, 2.0 - abs(qd) / self.cfg.max_velocity)  # the drive's speed limiter
+        if abs(qd) > cfg.max_velocity and torque * qd > 0:
+            torque *= max(0.0, 2.0 - abs(qd) / cfg.max_velocity)  # the drive's speed limiter
         self.current, self.torque = torque / k, torque
-        b = self.cfg.backlash / 2.0
+        b = self._half_backlash
         self._gap = b * math.tanh(torque / 0.05) if b > 0 else 0.0
         return torque
 
     def encoder_position(self) -> float:
-        counts = round((self.q + self._gap) * self.cfg.counts_per_rad)
-        return counts / self.cfg.counts_per_rad
+        return round((self.q + self._gap) * self.counts_per_rad) / self.counts_per_rad
 
     # -- protocol ---------------------------------------------------------------------------
-    def statusword(self) -> int:
+    def statusword(self, encoder: float | None = None) -> int:
         sw = co.statusword(self.state)
-        if self.state == co.State.OPERATION_ENABLED and self.mode == co.Mode.CSP and \
-                abs(self.target_position - self.encoder_position()) < 0.01:
-            sw |= co.SW_TARGET_REACHED
+        if self.state == _ENABLED and self.mode == _CSP:
+            position = self.encoder_position() if encoder is None else encoder
+            if abs(self.target_position - position) < 0.01:
+                sw |= co.SW_TARGET_REACHED
         return sw
 
+    def tpdo_values(self) -> tuple[int, int, int, int, int, int]:
+        """What TPDO1 and TPDO2 carry: statusword, mode, torque and current (per mille of rated),
+        position and velocity (encoder counts) - quantised exactly as on the wire."""
+        cpr, encoder = self.counts_per_rad, self.encoder_position()
+        return (self.statusword(encoder), self.mode, co.i16(1000 * self.torque / self.rated_torque),
+                co.i16(1000 * self.current / self.cfg.rated_current), co.i32(encoder * cpr), co.i32(self.qd * cpr))
+
     def tpdos(self) -> list[can.Message]:
-        rated_t, rated_i = self.cfg.rated_torque, self.cfg.rated_current
-        return [
-            co.encode_tpdo1(self.node_id, co.Tpdo1(self.statusword(), self.mode, 1000 * self.torque / rated_t,
-                                                    1000 * self.current / rated_i)),
-            co.encode_tpdo2(self.node_id, self.encoder_position() * self.cfg.counts_per_rad,
-                            self.qd * self.cfg.counts_per_rad),
-        ]
+        sw, mode, torque, current, pos, vel = self.tpdo_values()
+        return [co.encode_tpdo1(self.node_id, co.Tpdo1(sw, mode, torque, current)),
+                co.encode_tpdo2(self.node_id, pos, vel)]
 
     def on_rpdo1(self, msg: can.Message, now: float) -> None:
         self.pending["rpdo1"] = co.decode_rpdo1(msg)
@@ -114,22 +123,26 @@ class EmulatedDrive:
 
     def on_sync(self) -> list[can.Message]:
         """Latch the RPDOs; returns an EMCY 0x0000 (error reset) when a fault was just cleared."""
-        out = []
         r1 = self.pending.pop("rpdo1", None)
-        if isinstance(r1, co.Rpdo1):
-            was_fault = self.state == co.State.FAULT
-            self.state = co.next_state(self.state, r1.controlword, self.controlword)
-            if was_fault and self.state != co.State.FAULT:
-                self.error_code = 0
-                out.append(co.emcy_frame(self.node_id, co.EMCY_NO_ERROR, 0))
-            self.controlword = r1.controlword
-            self.mode = r1.mode
-            rated = self.cfg.rated_torque
-            self.target_torque, self.torque_offset = r1.target_torque * rated / 1000, r1.torque_offset * rated / 1000
         r2 = self.pending.pop("rpdo2", None)
+        cleared = False
+        if isinstance(r1, co.Rpdo1):
+            cleared = self.latch(r1.controlword, r1.mode, r1.target_torque, r1.torque_offset)
         if isinstance(r2, tuple):
-            self.target_position = r2[0] / self.cfg.counts_per_rad
-        return out
+            self.target_position = r2[0] / self.counts_per_rad
+        return [co.emcy_frame(self.node_id, co.EMCY_NO_ERROR, 0)] if cleared else []
+
+    def latch(self, controlword: int, mode: int, torque_pm: int, offset_pm: int) -> bool:
+        """What a SYNC does with a received RPDO1 (torques in per mille of rated); True if it cleared a fault."""
+        was_fault = self.state == co.State.FAULT
+        self.state = co.next_state(self.state, controlword, self.controlword)
+        cleared = was_fault and self.state != co.State.FAULT
+        if cleared:
+            self.error_code = 0
+        self.controlword, self.mode = controlword, mode
+        rated = self.rated_torque
+        self.target_torque, self.torque_offset = torque_pm * rated / 1000, offset_pm * rated / 1000
+        return cleared
 
     def fault(self, code: int) -> can.Message:
         self.state = co.State.FAULT
@@ -216,14 +229,19 @@ class EmulatedDrive:
         return co.sdo_download_response(self.node_id, req.index, req.subindex)
 
 
+def emulated_drives(cfg: DrivesConfig) -> dict[int, EmulatedDrive]:
+    return {n.node_id: EmulatedDrive(n, cfg.watchdog_s, cfg.heartbeat_s) for n in cfg.nodes}
+
+
 class DriveNetwork:
     """All emulated nodes on one bus, as they would share a real CAN bus."""
 
-    def __init__(self, bus: can.BusABC, cfg: DrivesConfig, faults: FaultInjection | None = None) -> None:
+    def __init__(self, bus: can.BusABC, cfg: DrivesConfig, faults: FaultInjection | None = None,
+                 drives: dict[int, EmulatedDrive] | None = None) -> None:
         self.bus = bus
         self.cfg = cfg
         self.faults = faults or FaultInjection()
-        self.drives = {n.node_id: EmulatedDrive(n, cfg.watchdog_s, cfg.heartbeat_s) for n in cfg.nodes}
+        self.drives = drives if drives is not None else emulated_drives(cfg)
         self.order = [n.node_id for n in cfg.nodes]
         self.protocol_errors = 0
         self._booted = False

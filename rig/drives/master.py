@@ -14,24 +14,17 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 
 import can
-import numpy as np
 from can.interfaces.virtual import VirtualBus
 
-from rig.config import CanBusConfig, DrivesConfig, JointDrive
+from rig.config import CanBusConfig, DrivesConfig
 from rig.drives import canopen as co
+from rig.drives.base import DriveError, Drives, FrameHook, JointCommand, JointFeedback
+
+__all__ = ["DriveChain", "DriveError", "JointCommand", "JointFeedback", "open_bus"]
 
 log = logging.getLogger(__name__)
-
-FrameHook = Callable[[can.Message, bool], None]  # (frame, sent) -> log it
-
-
-class DriveError(RuntimeError):
-    """A drive faulted, stopped answering, or refused a command."""
-
 
 class _FrameQueue:
     """The part of queue.Queue that VirtualBus uses, on a deque: append/popleft are atomic under the GIL,
@@ -118,56 +111,27 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
         raise DriveError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}{hint}") from exc
 
 
-@dataclass
-class JointFeedback:
-    node_id: int
-    joint: str
-    position: float = float("nan")  # rad, joint side, from the motor encoder
-    velocity: float = 0.0
-    torque: float = 0.0  # N m
-    current: float = 0.0  # A
-    statusword: int = 0
-    mode: int = 0
-    error_code: int = 0
-    t_ns: int = 0
+class DriveChain(Drives):
+    """The three leg drives on a CAN bus: RPDOs + SYNC out, TPDOs/EMCY/heartbeats in, once per tick."""
 
-    @property
-    def state(self) -> co.State:
-        return co.state_from_statusword(self.statusword)
-
-
-@dataclass
-class JointCommand:
-    controlword: int = co.CW_DISABLE_VOLTAGE
-    mode: int = int(co.Mode.CST)
-    torque: float = 0.0  # N m
-    position: float = 0.0  # rad
-    torque_offset: float = 0.0
-
-
-class DriveChain:
-    """The three leg drives: one cyclic exchange per control tick."""
+    name = "CANopen drives"
 
     def __init__(self, cfg: DrivesConfig, bus: can.BusABC | None = None, on_frame: FrameHook | None = None) -> None:
-        self.cfg = cfg
+        super().__init__(cfg)
         self._own_bus = bus is None
         self.bus = bus
         self.on_frame = on_frame
-        self.nodes: list[JointDrive] = list(cfg.nodes)
-        self._node_cfg = {n.node_id: n for n in self.nodes}
-        self.feedback = {n.node_id: JointFeedback(n.node_id, n.joint) for n in self.nodes}
-        self.commands = {n.node_id: JointCommand() for n in self.nodes}
         self.last_heartbeat: dict[int, tuple[int, float]] = {}
-        self.protocol_errors = 0
-        self.emcy: list[tuple[int, int]] = []
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self) -> None:
         if self.bus is None:
             self.bus = open_bus(self.cfg.bus)
+        self.connected = True
         self.send(co.nmt_frame(co.Nmt.START, 0))
 
     def disconnect(self) -> None:
+        self.connected = False
         if self.bus is not None and self._own_bus:
             self.bus.shutdown()
             self.bus = None
@@ -186,8 +150,8 @@ class DriveChain:
 
     def receive(self, t_ns: int) -> None:
         """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped."""
-        assert self.bus is not None
-        while (msg := self.bus.recv(0.0)) is not None:
+        self.check_connected()
+        while (msg := self.bus.recv(0.0)) is not None:  # type: ignore[union-attr]
             if self.on_frame:
                 self.on_frame(msg, False)
             try:
@@ -197,8 +161,8 @@ class DriveChain:
                 log.warning("CAN: %s", exc)
 
     def send(self, msg: can.Message) -> None:
-        assert self.bus is not None, "connect() first"
-        self.bus.send(msg)
+        self.check_connected()
+        self.bus.send(msg)  # type: ignore[union-attr]
         if self.on_frame:
             self.on_frame(msg, True)
 
@@ -219,88 +183,10 @@ class DriveChain:
             fb.t_ns = t_ns
         elif base == co.EMCY_BASE:  # SYNC shares the base with node 0, which has no feedback
             code, _ = co.decode_emcy(msg)
-            fb.error_code = code
-            self.emcy.append((node, code))
+            self._record_error(node, code)
             if code != co.EMCY_NO_ERROR:
                 log.error("drive %d (%s): EMCY 0x%04X", node, cfg.joint, code)
         elif base == co.HEARTBEAT_BASE:
             if len(msg.data) != 1:
                 raise co.CanProtocolError(f"heartbeat of node {node} has {len(msg.data)} bytes")
             self.last_heartbeat[node] = (msg.data[0], time.monotonic())
-
-    # -- commands -------------------------------------------------------------------------------
-    def set_torques(self, torques: np.ndarray) -> None:
-        for n, tau in zip(self.nodes, torques, strict=True):
-            c = self.commands[n.node_id]
-            c.mode, c.torque, c.torque_offset = int(co.Mode.CST), float(tau), 0.0
-
-    def set_positions(self, positions: np.ndarray, torque_offsets: np.ndarray | None = None) -> None:
-        offsets = np.zeros(len(self.nodes)) if torque_offsets is None else torque_offsets
-        for n, q, off in zip(self.nodes, positions, offsets, strict=True):
-            c = self.commands[n.node_id]
-            c.mode, c.position, c.torque_offset = int(co.Mode.CSP), float(q), float(off)
-
-    def request_enable(self) -> bool:
-        """Advance each drive one step along shutdown -> switch on -> enable; True once all are enabled."""
-        done = True
-        for n in self.nodes:
-            fb, c = self.feedback[n.node_id], self.commands[n.node_id]
-            try:
-                state = fb.state
-            except co.CanProtocolError:
-                state = co.State.NOT_READY_TO_SWITCH_ON
-            if state == co.State.FAULT or fb.error_code != co.EMCY_NO_ERROR:
-                raise DriveError(f"drive {n.node_id} ({n.joint}) is in FAULT (EMCY 0x{fb.error_code:04X}); "
-                                 "reset it with fault_reset()")
-            c.controlword = {co.State.SWITCH_ON_DISABLED: co.CW_SHUTDOWN,
-                             co.State.READY_TO_SWITCH_ON: co.CW_SWITCH_ON,
-                             co.State.SWITCHED_ON: co.CW_ENABLE_OPERATION,
-                             co.State.OPERATION_ENABLED: co.CW_ENABLE_OPERATION}.get(state, co.CW_SHUTDOWN)
-            done &= state == co.State.OPERATION_ENABLED
-        return done
-
-    def disable(self) -> None:
-        for c in self.commands.values():
-            c.controlword, c.torque, c.torque_offset = co.CW_DISABLE_VOLTAGE, 0.0, 0.0
-            c.mode = int(co.Mode.CST)
-
-    def fault_reset(self) -> None:
-        for c in self.commands.values():
-            c.controlword = co.CW_FAULT_RESET
-
-    def faulted(self) -> list[int]:
-        """Nodes in FAULT, by their statusword or by an EMCY not yet followed by an error reset."""
-        out = []
-        for n in self.nodes:
-            fb = self.feedback[n.node_id]
-            try:
-                in_fault = fb.state in (co.State.FAULT, co.State.FAULT_REACTION_ACTIVE)
-            except co.CanProtocolError:
-                in_fault = False
-            if in_fault or fb.error_code != co.EMCY_NO_ERROR:
-                out.append(n.node_id)
-        return out
-
-    def all_disabled(self) -> bool:
-        states = []
-        for fb in self.feedback.values():
-            try:
-                states.append(fb.state)
-            except co.CanProtocolError:
-                return False
-        return all(s != co.State.OPERATION_ENABLED for s in states)
-
-    def all_enabled(self) -> bool:
-        try:
-            return all(fb.state == co.State.OPERATION_ENABLED for fb in self.feedback.values())
-        except co.CanProtocolError:
-            return False
-
-    def positions(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].position for n in self.nodes])
-
-    def velocities(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].velocity for n in self.nodes])
-
-    def torques(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].torque for n in self.nodes])

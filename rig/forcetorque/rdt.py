@@ -23,6 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.config import ForceTorqueConfig
+from rig.devices import drain_datagrams
+from rig.forcetorque.base import STATUS_ERROR, STATUS_SATURATED, ForceTorqueSensor, WrenchSample
+from rig.forcetorque.sim import GaugeModel
+
+__all__ = ["STATUS_ERROR", "STATUS_SATURATED", "NetFTClient", "NetFTEmulator", "RdtError", "RdtRecord",
+           "WrenchSample", "decode_record", "decode_request", "encode_record", "encode_request"]
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +38,6 @@ CMD_START_REALTIME = 0x0002
 CMD_SET_BIAS = 0x0042
 REQUEST = struct.Struct(">HHI")
 RECORD = struct.Struct(">III6i")
-STATUS_SATURATED = 0x00020000
-STATUS_ERROR = 0x80000000
 
 
 class RdtError(ValueError):
@@ -75,33 +79,17 @@ def decode_record(data: bytes) -> RdtRecord:
     return RdtRecord(rdt, ft, status, tuple(counts))  # type: ignore[arg-type]
 
 
-@dataclass
-class WrenchSample:
-    t_ns: int
-    force: np.ndarray  # N, sensor frame, bias removed
-    torque: np.ndarray  # N m
-    status: int
-    rdt_sequence: int
-    ft_sequence: int
-
-    @property
-    def saturated(self) -> bool:
-        return bool(self.status & STATUS_SATURATED)
-
-
-class NetFTClient:
+class NetFTClient(ForceTorqueSensor):
     """Streams records from a Net F/T (or its twin), with loss and reordering accounting."""
 
+    name = "Net F/T"
+
     def __init__(self, cfg: ForceTorqueConfig) -> None:
-        self.cfg = cfg
+        super().__init__(cfg)
         self.sock: socket.socket | None = None
-        self.bias = np.zeros(6)
-        self.last_rdt: int | None = None
-        self.lost = 0
-        self.out_of_order = 0
-        self.malformed = 0
-        self.received = 0
-        self.latest: WrenchSample | None = None
+
+    def describe(self) -> str:
+        return f"F/T at {self.cfg.host}:{self.cfg.port}"
 
     def connect(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -109,8 +97,10 @@ class NetFTClient:
         self.sock.bind(("0.0.0.0" if self.cfg.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
         self.sock.setblocking(False)
         self.sock.sendto(encode_request(CMD_START_REALTIME, 0), (self.cfg.host, self.cfg.port))
+        self.connected = True
 
     def disconnect(self) -> None:
+        self.connected = False
         if self.sock is not None:
             with contextlib.suppress(OSError):  # the device may be gone already
                 self.sock.sendto(encode_request(CMD_STOP, 0), (self.cfg.host, self.cfg.port))
@@ -119,68 +109,47 @@ class NetFTClient:
 
     def receive(self, t_ns: int) -> list[WrenchSample]:
         """Every record waiting in the socket, in arrival order."""
-        assert self.sock is not None, "connect() first"
+        self.check_connected()
         out = []
-        while True:
-            try:
-                data = self.sock.recv(64)
-            except BlockingIOError:
-                break
+        for data in drain_datagrams(self.sock, 64):  # type: ignore[arg-type]
             try:
                 rec = decode_record(data)
             except RdtError as exc:
                 self.malformed += 1
                 log.warning("F/T: %s", exc)
                 continue
-            out.append(self._sample(rec, t_ns))
+            out.append(self._sample(rec.rdt_sequence, rec.ft_sequence, rec.status, rec.counts, t_ns))
         return out
-
-    def _sample(self, rec: RdtRecord, t_ns: int) -> WrenchSample:
-        if self.last_rdt is not None:
-            gap = (rec.rdt_sequence - self.last_rdt) & 0xFFFFFFFF
-            if gap == 0 or gap > 0x7FFFFFFF:
-                self.out_of_order += 1
-            elif gap > 1:
-                self.lost += gap - 1
-        if self.last_rdt is None or 0 < ((rec.rdt_sequence - self.last_rdt) & 0xFFFFFFFF) <= 0x7FFFFFFF:
-            self.last_rdt = rec.rdt_sequence
-        self.received += 1
-        c = np.asarray(rec.counts, dtype=np.float64)
-        raw = np.concatenate([c[:3] / self.cfg.counts_per_force, c[3:] / self.cfg.counts_per_torque])
-        w = raw - self.bias
-        sample = WrenchSample(t_ns, w[:3], w[3:], rec.status, rec.rdt_sequence, rec.ft_sequence)
-        self.latest = sample
-        return sample
-
-    def tare(self, samples: list[WrenchSample]) -> None:
-        """Software bias: subtract the mean of `samples` (taken unloaded) from every later sample."""
-        if not samples:
-            raise RdtError("tare needs at least one sample")
-        self.bias = self.bias + np.mean([np.concatenate([s.force, s.torque]) for s in samples], axis=0)
 
 
 class NetFTEmulator:
-    """The twin's Net F/T: answers RDT requests on UDP and streams records of the simulated sensor."""
+    """The twin's Net F/T: answers RDT requests on UDP and streams records of the simulated gauge."""
 
     def __init__(self, cfg: ForceTorqueConfig, seed: int = 0) -> None:
         self.cfg = cfg
-        self.rng = np.random.default_rng(seed)
+        self.gauge = GaugeModel(cfg, seed)
+        self.rng = self.gauge.rng
+        # no SO_REUSEADDR: on UDP it would let a second twin bind the same port and split the clients
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((cfg.host, cfg.port))
+        try:
+            self.sock.bind((cfg.host, cfg.port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(f"F/T port {cfg.host}:{cfg.port} is taken ({exc.strerror}): another twin or Net F/T "
+                          "emulator is running there; stop it or choose [forcetorque] port") from None
         self.sock.setblocking(False)
         self.client: tuple[str, int] | None = None
         self.rdt_sequence = 0
-        self.ft_sequence = 0
         self.drop_probability = 0.0  # fault injection: UDP loss
-        self.force_saturation = False
         self.sent = 0
-        self._noise_block: list[list[float]] = []
-        self._offset = [*cfg.offset_force, 0.0, 0.0, 0.0]
-        self._limits = [cfg.range_force] * 3 + [cfg.range_torque] * 3
-        self._scale = [cfg.counts_per_force] * 3 + [cfg.counts_per_torque] * 3
-        self._last_raw = [0.0] * 6
-        self.device_bias = [0.0] * 6
+
+    @property
+    def force_saturation(self) -> bool:
+        return self.gauge.force_saturation
+
+    @force_saturation.setter
+    def force_saturation(self, value: bool) -> None:
+        self.gauge.force_saturation = value
 
     @property
     def address(self) -> tuple[str, int]:
@@ -205,38 +174,19 @@ class NetFTEmulator:
             elif command == CMD_STOP and addr == self.client:
                 self.client = None
             elif command == CMD_SET_BIAS:
-                self.device_bias = list(self._last_raw)
+                self.gauge.device_bias = list(self.gauge.last_raw)
 
     def emit(self, force: np.ndarray, torque: np.ndarray) -> None:
         """One sensor sample: noise, offset, saturation, quantisation to counts, sent if streaming."""
-        self.ft_sequence += 1
-        raw = [float(v) for v in force] + [float(v) for v in torque]
-        noise = self._noise()
-        for i in range(6):
-            raw[i] += noise[i] + self._offset[i]
-        self._last_raw = raw
-        counts, saturated = [], self.force_saturation
-        for i in range(6):
-            v, lim = raw[i] - self.device_bias[i], self._limits[i]
-            if v > lim or v < -lim:
-                saturated, v = True, max(-lim, min(lim, v))
-            counts.append(int(round(v * self._scale[i])))
+        ft_sequence, status, counts = self.gauge.sample(force, torque)
         if self.client is None:
             return
         self.rdt_sequence += 1
         if self.drop_probability and self.rng.random() < self.drop_probability:
             return
-        record = RdtRecord(self.rdt_sequence, self.ft_sequence, STATUS_SATURATED if saturated else 0, tuple(counts))
+        record = RdtRecord(self.rdt_sequence, ft_sequence, status, tuple(counts))  # type: ignore[arg-type]
         self.sock.sendto(encode_record(record), self.client)
         self.sent += 1
-
-    def _noise(self) -> list[float]:
-        # drawn in blocks: per-sample numpy calls on 6 values cost more than the physics step
-        if not self._noise_block:
-            cfg = self.cfg
-            block = self.rng.normal(size=(4096, 6)) * np.array([cfg.noise_force] * 3 + [cfg.noise_torque] * 3)
-            self._noise_block = block.tolist()[::-1]
-        return self._noise_block.pop()
 
 
 def wait_for_stream(client: NetFTClient, timeout_s: float = 2.0) -> None:

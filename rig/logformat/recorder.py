@@ -5,9 +5,11 @@ message on a bounded queue. One writer thread serializes, chunks, compresses and
 the current chunk at least every ``flush_interval_s`` so that a crash (SIGKILL, power loss of the
 process) loses at most that much data; ``footprobe recover`` reads the rest back.
 
-Why not write inline: closing a 1 MiB zstd chunk stalls the caller for 8-36 ms (measured), far
-more than a 1 kHz control tick. zstandard releases the GIL while it compresses, so the writer
-thread does not stall the producers either.
+The MCAP framing, chunking, compression and index are Foxglove's own writer (foxglove-sdk, MIT, Rust):
+it writes a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us, all of it holding the
+GIL the control loop needs. ``mcap`` stays the reader. Why still a writer thread: closing a zstd chunk
+takes 0.4-4 ms (measured), longer than a 1 kHz control tick, and the deferred builds run there while a
+real-time loop sleeps.
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Literal
 
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from google.protobuf.message import Message
-from mcap.well_known import MessageEncoding
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 from pydantic import BaseModel, ConfigDict, Field
 
 from rig.logformat.messages.session_pb2 import SessionInfo
@@ -41,7 +43,7 @@ from rig.version import git_commit, software_version
 log = logging.getLogger(__name__)
 
 PROFILE = "footprobe"
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 
 class RecorderConfig(BaseModel):
@@ -55,6 +57,9 @@ class RecorderConfig(BaseModel):
         0.5, gt=0.0, le=1.0, description="close the open chunk and flush to the OS at least this often"
     )
     queue_size: int = Field(200_000, gt=0, description="messages buffered before new ones are dropped")
+    threaded: bool = Field(True, description="write on a background thread, off a real-time loop that sleeps "
+                                             "between ticks; False writes on the caller's thread, the cheapest for "
+                                             "a loop that never waits (simulated time)")
 
 
 class RecorderError(RuntimeError):
@@ -67,10 +72,10 @@ SWITCH_INTERVAL_S = 0.0002
 
 
 class _Channel:
-    __slots__ = ("count", "has_timestamp", "id")
+    __slots__ = ("count", "has_timestamp", "log")
 
-    def __init__(self, channel_id: int, has_timestamp: bool) -> None:
-        self.id = channel_id
+    def __init__(self, channel: foxglove.Channel, has_timestamp: bool) -> None:
+        self.log = channel.base.log  # (data, log_time, sink_id): the Rust call itself, without a Python wrapper
         self.has_timestamp = has_timestamp
         self.count = 0
 
@@ -104,6 +109,9 @@ class Recorder:
         # deque append/popleft are atomic and lock-free under the GIL: the cheapest hand-over there is.
         self._queue: deque[tuple] = deque()
         self._thread: threading.Thread | None = None
+        self._open = False
+        self._inline = not self.config.threaded
+        self._next_flush = 0.0
         self._error: BaseException | None = None
         self._closed = False
         self._stopping = False
@@ -115,41 +123,47 @@ class Recorder:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def open(self) -> Recorder:
-        if self._thread is not None:
+        if self._open or self._closed:
             raise RecorderError("recorder already open")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(
-            self._file,
-            chunk_size=self.config.chunk_size,
-            compression=_COMPRESSION[self.config.compression],
-        )
-        self._writer.start(profile=PROFILE, library=f"footprobe/{software_version()}")
+        self._context = foxglove.Context()  # this log's own channels: recorders (and live views) never mix
+        options = MCAPWriteOptions(compression=_COMPRESSION[self.config.compression], chunk_size=self.config.chunk_size,
+                                   profile=PROFILE, compression_threads=0)
+        try:
+            self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context,
+                                              writer_options=options)
+        except RuntimeError as exc:
+            raise RecorderError(f"cannot write {self.path}: {exc}") from None
         self._write_header_records()
-        # The writer thread is CPU-bound Python between compressions; with the default 5 ms GIL switch
-        # interval it would hold a sleeping 1 kHz control loop off the interpreter for up to 5 ms.
+        self._open = True
+        self._next_flush = time.monotonic() + self.config.flush_interval_s
         self._old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL_S))
-        self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
-        self._thread.start()
+        if not self._inline:
+            # The writer thread is CPU-bound Python between compressions; with the default 5 ms GIL switch
+            # interval it would hold a sleeping 1 kHz control loop off the interpreter for up to 5 ms.
+            sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL_S))
+            self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
+            self._thread.start()
         self._install_sigterm()
         return self
 
     def close(self) -> None:
         """Drain the queue, write the summary metadata and the index, close the file."""
-        if self._closed or self._thread is None:
+        if self._closed or not self._open:
             return
         self._closed = True
         self._stopping = True
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
         try:
             if self.dropped:
                 log.warning("recorder dropped %d messages (queue full): %s", self.dropped.total(),
                             dict(self.dropped))
-            self._writer.add_metadata("footprobe.recorder", self.summary())
-            self._writer.finish()
+            self._writer.write_metadata("footprobe.recorder", self.summary())
+            self._writer.close()
+        except RuntimeError as exc:  # the Rust writer reports a failed write here (disk full, file gone)
+            self._error = self._error or exc
         finally:
-            self._file.close()
             self._restore_sigterm()
             sys.setswitchinterval(self._old_switch)
         if self._error is not None:
@@ -165,11 +179,14 @@ class Recorder:
     # -- producer side -----------------------------------------------------------------------
     def write(self, topic: str, message: Message, t_ns: int | None = None) -> bool:
         """Queue one message. Returns False (and counts it) when the queue is full."""
-        if self._closed or self._thread is None:
+        if self._closed or not self._open:
             raise RecorderError(f"recorder for {self.path} is not open")
         expected = self._types.get(topic)
         if expected is not type(message):
             self._check_type(topic, message)
+        if self._inline:
+            self._write_inline(topic, message, t_ns)
+            return True
         depth = len(self._queue)
         if depth >= self.config.queue_size:
             self._drop(topic)
@@ -184,8 +201,13 @@ class Recorder:
 
         For a real-time control loop: building protobuf messages costs the loop ~5 us each; deferred, it
         runs while the loop sleeps. `build` must only read values captured when it was made."""
-        if self._closed or self._thread is None:
+        if self._closed or not self._open:
             raise RecorderError(f"recorder for {self.path} is not open")
+        if self._inline:
+            for message in build():
+                self._check_type(topic, message)
+                self._write_inline(topic, message, t_ns)
+            return True
         if len(self._queue) >= self.config.queue_size:
             self._drop(topic, count)
             return False
@@ -193,11 +215,33 @@ class Recorder:
         return True
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        self._queue.append((_METADATA, name, {k: str(v) for k, v in data.items()}))
+        self._submit((_METADATA, name, {k: str(v) for k, v in data.items()}))
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream",
                t_ns: int | None = None) -> None:
-        self._queue.append((_ATTACHMENT, name, (bytes(data), media_type, t_ns or time.time_ns())))
+        self._submit((_ATTACHMENT, name, (bytes(data), media_type, t_ns or time.time_ns())))
+
+    def _submit(self, item: tuple) -> None:
+        if self._inline and self._open:
+            self._handle(item)
+        else:
+            self._queue.append(item)
+
+    def _write_inline(self, topic: str, message: Message, t_ns: int | None) -> None:
+        if self._error is not None:
+            return
+        self._write_message(topic, message, t_ns)
+        now = time.monotonic()
+        if now >= self._next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
+            self._next_flush = now + self.config.flush_interval_s
+            self._flush()
+
+    def _flush(self) -> None:
+        try:
+            self._writer.flush()
+        except RuntimeError as exc:  # the Rust writer reports failed writes on flush
+            log.error("recorder: writing %s failed: %s", self.path, exc)
+            self._error = exc
 
     @property
     def written(self) -> Counter[str]:
@@ -252,7 +296,7 @@ class Recorder:
             now = time.monotonic()
             if now >= next_flush:
                 if pending and self._error is None:
-                    self._writer.flush()
+                    self._flush()
                     pending = False
                 next_flush = now + interval
 
@@ -264,37 +308,37 @@ class Recorder:
                 self._check_type(item[1], message)
                 self._write_message(item[1], message, t_ns)
         elif kind is _METADATA:
-            self._writer.add_metadata(item[1], item[2])
+            self._writer.write_metadata(item[1], item[2])
         elif kind is _ATTACHMENT:
             data, media_type, t_ns = item[2]
-            self._writer.add_attachment(t_ns, t_ns, item[1], media_type, data)
+            self._writer.attach(log_time=t_ns, create_time=t_ns, name=item[1], media_type=media_type, data=data)
         else:
             self._write_message(*item)
 
     def _write_message(self, topic: str, message: Message, t_ns: int | None) -> None:
-        now = time.time_ns()
-        ch = self._channels.get(topic)
-        if ch is None:
-            ch = self._register(topic, type(message))
+        ch = self._channels.get(topic) or self._register(topic, type(message))
         if ch.has_timestamp:
             if not message.HasField("timestamp"):
-                message.timestamp.FromNanoseconds(now if t_ns is None else t_ns)  # type: ignore[attr-defined]
+                if t_ns is None:
+                    t_ns = time.time_ns()
+                message.timestamp.FromNanoseconds(t_ns)  # type: ignore[attr-defined]
             elif t_ns is None:
                 t_ns = message.timestamp.ToNanoseconds()  # type: ignore[attr-defined]
         if t_ns is None:
-            t_ns = now  # e.g. foxglove.FrameTransforms: its items carry their own timestamps
+            t_ns = time.time_ns()  # e.g. foxglove.FrameTransforms: its items carry their own timestamps
         ch.count += 1
-        self._writer.add_message(ch.id, t_ns, message.SerializeToString(), now, ch.count)
+        ch.log(message.SerializeToString(), t_ns, None)
 
     def _register(self, topic: str, cls: type[Message]) -> _Channel:
-        schema_id = register_schema(self._writer, cls)
-        channel = self._writer.register_channel(topic, MessageEncoding.Protobuf, schema_id)
+        schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
+                                 data=build_file_descriptor_set(message_class=cls).SerializeToString())
+        channel = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=self._context)
         ch = self._channels[topic] = _Channel(channel, "timestamp" in cls.DESCRIPTOR.fields_by_name)
         return ch
 
     def _write_header_records(self) -> None:
         now = time.time_ns()
-        self._writer.add_metadata("footprobe.software", {
+        self._writer.write_metadata("footprobe.software", {
             "version": software_version(),
             "git_commit": git_commit(),
             "schema_package": SCHEMA_PACKAGE,
@@ -304,10 +348,11 @@ class Recorder:
         })
         if self._rig_config is not None:
             text = self._rig_config.model_dump_json(indent=2)
-            self._writer.add_metadata("footprobe.config", {
+            self._writer.write_metadata("footprobe.config", {
                 "model": type(self._rig_config).__name__, "json": text,
             })
-            self._writer.add_attachment(now, now, "rig_config.json", "application/json", text.encode())
+            self._writer.attach(log_time=now, create_time=now, name="rig_config.json", media_type="application/json",
+                                data=text.encode())
         session = self._session or SessionInfo()
         if not session.session_id:
             session.session_id = uuid.uuid4().hex

@@ -40,10 +40,14 @@ def camera_calibration(t_ns: int, K: np.ndarray, width: int, height: int, frame_
 
 
 def _rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    from scipy.spatial.transform import Rotation
+    """(x, y, z, w). MuJoCo's conversion: 1 us, where scipy's Rotation.from_matrix takes ~100 us per call
+    (it ran for every tracker frame)."""
+    import mujoco
 
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return float(x), float(y), float(z), float(w)
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    w, x, y, z = q.tolist()
+    return x, y, z, w
 
 
 def frame_transform(t_ns: int, parent: str, child: str, T_parent_child: np.ndarray) -> FrameTransform:

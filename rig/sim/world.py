@@ -121,6 +121,11 @@ def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
 """
 
 
+def _as_slice(index: list[int]) -> slice | list[int]:
+    """A run of consecutive addresses as a slice: reading it is a view, not a fancy-index copy."""
+    return slice(index[0], index[-1] + 1) if index == list(range(index[0], index[0] + len(index))) else index
+
+
 @dataclass
 class FootContact:
     force_world: np.ndarray  # force the terrain applies to the foot, N
@@ -136,8 +141,8 @@ class Simulation:
         self.model = mujoco.MjModel.from_xml_string(bench_xml(terrain, sim, depth))
         self._load_heights(terrain)
         self.data = mujoco.MjData(self.model)
-        self._joint_qpos = [self.model.joint(j).qposadr[0] for j in JOINTS]
-        self._joint_dof = [self.model.joint(j).dofadr[0] for j in JOINTS]
+        self._joint_qpos = _as_slice([self.model.joint(j).qposadr[0] for j in JOINTS])
+        self._joint_dof = _as_slice([self.model.joint(j).dofadr[0] for j in JOINTS])
         self._foot_geom = self.model.geom("foot").id
         self._markers = [self.model.site(f"marker{i}").id for i in range(len(MARKERS))]
         self._ft_site = self.model.site("ft").id

@@ -23,11 +23,16 @@ from __future__ import annotations
 import logging
 import socket
 import struct
-from dataclasses import dataclass
 
 import numpy as np
 
 from rig.config import TrackerConfig
+from rig.devices import drain_datagrams
+from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, Tracker
+from rig.tracker.sim import MarkerModel
+
+__all__ = ["LabeledMarker", "MarkerObservation", "MocapFrame", "NatNetClient", "NatNetEmulator", "NatNetError",
+           "decode_frame", "encode_frame", "foot_from_markers"]
 
 log = logging.getLogger(__name__)
 
@@ -37,21 +42,6 @@ PARAM_OCCLUDED = 0x01
 
 class NatNetError(ValueError):
     """A datagram that is not a decodable NatNet frame of data."""
-
-
-@dataclass(frozen=True)
-class LabeledMarker:
-    marker_id: int
-    position: tuple[float, float, float]
-    occluded: bool
-    residual: float = 0.0
-
-
-@dataclass(frozen=True)
-class MocapFrame:
-    frame_number: int
-    timestamp: float  # s, tracker clock
-    markers: tuple[LabeledMarker, ...]
 
 
 class _Reader:
@@ -122,46 +112,35 @@ def encode_frame(frame: MocapFrame) -> bytes:
     return struct.pack("<HH", NAT_FRAMEOFDATA, len(body)) + body
 
 
-@dataclass
-class MarkerObservation:
-    t_ns: int  # acquisition (mid-exposure) time on the rig clock
-    frame_number: int
-    positions: np.ndarray  # (n, 3) world, m; last known where occluded
-    visible: np.ndarray  # (n,) bool
-
-
-class NatNetClient:
+class NatNetClient(Tracker):
     """Listens for NatNet frames on the data port; keeps the latest position of every marker id."""
 
+    name = "NatNet tracker"
+
     def __init__(self, cfg: TrackerConfig, n_markers: int = 3) -> None:
-        self.cfg = cfg
-        self.n_markers = n_markers
+        super().__init__(cfg, n_markers)
         self.sock: socket.socket | None = None
-        self.positions = np.full((n_markers, 3), np.nan)
-        self.visible = np.zeros(n_markers, dtype=bool)
-        self.last_frame: int | None = None
-        self.frames_lost = 0
-        self.malformed = 0
+
+    def describe(self) -> str:
+        return f"tracker on port {self.cfg.port}"
 
     def connect(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((self.cfg.host, self.cfg.port))
         self.sock.setblocking(False)
+        self.connected = True
 
     def disconnect(self) -> None:
+        self.connected = False
         if self.sock is not None:
             self.sock.close()
             self.sock = None
 
     def receive(self, t_ns: int) -> list[MarkerObservation]:
-        assert self.sock is not None, "connect() first"
+        self.check_connected()
         out = []
-        while True:
-            try:
-                data = self.sock.recv(65536)
-            except BlockingIOError:
-                return out
+        for data in drain_datagrams(self.sock, 65536):  # type: ignore[arg-type]
             try:
                 frame = decode_frame(data)
             except NatNetError as exc:
@@ -169,42 +148,30 @@ class NatNetClient:
                 log.warning("tracker: %s", exc)
                 continue
             out.append(self._observe(frame, t_ns))
-
-    def _observe(self, frame: MocapFrame, t_ns: int) -> MarkerObservation:
-        if self.last_frame is not None and frame.frame_number > self.last_frame + 1:
-            self.frames_lost += frame.frame_number - self.last_frame - 1
-        self.last_frame = frame.frame_number
-        self.visible[:] = False
-        for m in frame.markers:
-            if 0 <= m.marker_id < self.n_markers and not m.occluded:
-                self.positions[m.marker_id] = m.position
-                self.visible[m.marker_id] = True
-        latency_ns = int(self.cfg.latency_s * 1e9)
-        return MarkerObservation(t_ns - latency_ns, frame.frame_number, self.positions.copy(), self.visible.copy())
+        return out
 
 
 class NatNetEmulator:
-    """The twin's tracker: samples the marker sites, adds noise and occlusions, sends NatNet frames."""
+    """The twin's tracker: samples the marker sites through the marker model, sends NatNet frames."""
 
     def __init__(self, cfg: TrackerConfig, seed: int = 0) -> None:
         self.cfg = cfg
-        self.rng = np.random.default_rng(seed + 1)
+        self.model = MarkerModel(cfg, seed)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.frame = 0
-        self.dropout_override: float | None = None  # fault injection
+
+    @property
+    def dropout_override(self) -> float | None:
+        return self.model.dropout_override
+
+    @dropout_override.setter
+    def dropout_override(self, value: float | None) -> None:
+        self.model.dropout_override = value
 
     def close(self) -> None:
         self.sock.close()
 
     def emit(self, t: float, markers: np.ndarray) -> None:
-        self.frame += 1
-        p_drop = self.cfg.dropout_probability if self.dropout_override is None else self.dropout_override
-        noisy = markers + self.rng.normal(0.0, self.cfg.noise_m, markers.shape)
-        occluded = self.rng.random(len(markers)) < p_drop
-        frame = MocapFrame(self.frame, t, tuple(
-            LabeledMarker(i, tuple(float(v) for v in p), bool(o)) for i, (p, o) in enumerate(zip(noisy, occluded,
-                                                                                                  strict=True))))
-        self.sock.sendto(encode_frame(frame), (self.cfg.host, self.cfg.port))
+        self.sock.sendto(encode_frame(self.model.frame_of(t, markers)), (self.cfg.host, self.cfg.port))
 
 
 def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:

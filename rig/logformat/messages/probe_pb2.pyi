@@ -40,7 +40,7 @@ SLIPPED_NORMAL: ProbeOutcome
 ABORTED: ProbeOutcome
 
 class ProbeEvent(_message.Message):
-    __slots__ = ("timestamp", "kind", "probe_id", "foothold_id", "phase", "target_x", "target_y", "target_z", "fx", "fy", "fz", "mu_f", "slip_direction", "outcome", "held", "reason")
+    __slots__ = ("timestamp", "kind", "probe_id", "foothold_id", "phase", "target_x", "target_y", "target_z", "fx", "fy", "fz", "mu_f", "slip_direction", "outcome", "held", "reason", "retract_force_max", "retract_force_bound", "slip_impact_force_max")
     class Kind(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
         __slots__ = ()
         KIND_UNSPECIFIED: _ClassVar[ProbeEvent.Kind]
@@ -73,6 +73,9 @@ class ProbeEvent(_message.Message):
     OUTCOME_FIELD_NUMBER: _ClassVar[int]
     HELD_FIELD_NUMBER: _ClassVar[int]
     REASON_FIELD_NUMBER: _ClassVar[int]
+    RETRACT_FORCE_MAX_FIELD_NUMBER: _ClassVar[int]
+    RETRACT_FORCE_BOUND_FIELD_NUMBER: _ClassVar[int]
+    SLIP_IMPACT_FORCE_MAX_FIELD_NUMBER: _ClassVar[int]
     timestamp: _timestamp_pb2.Timestamp
     kind: ProbeEvent.Kind
     probe_id: int
@@ -89,7 +92,10 @@ class ProbeEvent(_message.Message):
     outcome: ProbeOutcome
     held: bool
     reason: str
-    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., kind: _Optional[_Union[ProbeEvent.Kind, str]] = ..., probe_id: _Optional[int] = ..., foothold_id: _Optional[str] = ..., phase: _Optional[_Union[ProbePhase, str]] = ..., target_x: _Optional[float] = ..., target_y: _Optional[float] = ..., target_z: _Optional[float] = ..., fx: _Optional[float] = ..., fy: _Optional[float] = ..., fz: _Optional[float] = ..., mu_f: _Optional[float] = ..., slip_direction: _Optional[float] = ..., outcome: _Optional[_Union[ProbeOutcome, str]] = ..., held: _Optional[bool] = ..., reason: _Optional[str] = ...) -> None: ...
+    retract_force_max: float
+    retract_force_bound: float
+    slip_impact_force_max: float
+    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., kind: _Optional[_Union[ProbeEvent.Kind, str]] = ..., probe_id: _Optional[int] = ..., foothold_id: _Optional[str] = ..., phase: _Optional[_Union[ProbePhase, str]] = ..., target_x: _Optional[float] = ..., target_y: _Optional[float] = ..., target_z: _Optional[float] = ..., fx: _Optional[float] = ..., fy: _Optional[float] = ..., fz: _Optional[float] = ..., mu_f: _Optional[float] = ..., slip_direction: _Optional[float] = ..., outcome: _Optional[_Union[ProbeOutcome, str]] = ..., held: _Optional[bool] = ..., reason: _Optional[str] = ..., retract_force_max: _Optional[float] = ..., retract_force_bound: _Optional[float] = ..., slip_impact_force_max: _Optional[float] = ...) -> None: ...
 
 class ForceCommand(_message.Message):
     __slots__ = ("timestamp", "frame_id", "probe_id", "fx", "fy", "fz")

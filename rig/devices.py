@@ -1,0 +1,123 @@
+"""The rig's devices: one small interface per kind, several implementations behind each, chosen by config.
+
+Like python-can's ``BusABC``: the control code sees ``Drives``, ``ForceTorqueSensor``, ``Tracker`` and
+``DepthCamera``; the config's ``kind`` of each device picks the implementation, and :func:`make_devices`
+builds them. ``Rig`` receives the devices, so a test or a new sensor hands it its own.
+
+- drives: ``rig.drives.base.Drives``; ``canopen`` (CiA 402 over python-can), ``sim``;
+- force/torque: ``rig.forcetorque.base.ForceTorqueSensor``; ``netft`` (ATI RDT over UDP), ``sim``;
+- tracker: ``rig.tracker.base.Tracker``; ``natnet`` (OptiTrack NatNet over UDP), ``sim``;
+- depth camera: ``rig.camera.depth.DepthCamera``; ``mujoco``, ``raycast``, ``realsense``, ``azure_kinect``, ``none``.
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rig.camera.depth import DepthCamera
+    from rig.config import RigConfig
+    from rig.drives.base import Drives
+    from rig.forcetorque.base import ForceTorqueSensor
+    from rig.sim.bench import SimBench
+    from rig.tracker.base import Tracker
+
+
+class DeviceError(RuntimeError):
+    """A device did not answer, or answered wrongly."""
+
+
+class NotConnectedError(DeviceError):
+    """A device was used before connect() or after disconnect()."""
+
+
+class Device:
+    """What every device has: a name for messages and a connection that calls check before use."""
+
+    name = "device"
+    connected = False
+
+    def check_connected(self) -> None:
+        if not self.connected:
+            raise NotConnectedError(f"{self.name} is not connected: call connect() first")
+
+
+def drain_datagrams(sock: socket.socket, size: int) -> list[bytes]:
+    """Every datagram waiting on a non-blocking UDP socket (the RDT and NatNet clients' receive)."""
+    out = []
+    while True:
+        try:
+            out.append(sock.recv(size))
+        except BlockingIOError:
+            return out
+
+
+@dataclass
+class Devices:
+    drives: Drives
+    forcetorque: ForceTorqueSensor
+    tracker: Tracker
+    camera: DepthCamera
+
+    def all(self) -> tuple:
+        return self.drives, self.forcetorque, self.tracker, self.camera
+
+
+def make_devices(cfg: RigConfig, bench: SimBench | None = None, scene: object | None = None) -> Devices:
+    """The devices the config names. `bench`: the in-process simulation behind ``sim`` devices; `scene`: the
+    simulation a ``mujoco``/``raycast`` depth camera renders (default: the bench's)."""
+    camera = bench.camera if bench is not None and scene is None else _camera(cfg, scene)
+    return Devices(_drives(cfg, bench), _forcetorque(cfg, bench), _tracker(cfg, bench), camera)
+
+
+def _need_bench(kind: str, bench: SimBench | None) -> SimBench:
+    if bench is None:
+        raise DeviceError(f"a {kind} 'sim' device needs the in-process simulation (rig.sim.bench.SimBench)")
+    return bench
+
+
+def _drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
+    if cfg.drives.kind == "sim":
+        from rig.drives.sim import SimDrives
+
+        return SimDrives(cfg.drives, _need_bench("drives", bench))
+    from rig.drives.master import DriveChain
+
+    return DriveChain(cfg.drives)
+
+
+def _forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
+    if cfg.forcetorque.kind == "sim":
+        from rig.forcetorque.sim import SimForceTorque
+
+        return SimForceTorque(cfg.forcetorque, _need_bench("forcetorque", bench))
+    from rig.forcetorque.rdt import NetFTClient
+
+    return NetFTClient(cfg.forcetorque)
+
+
+def _tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
+    from rig.sim.world import MARKERS
+
+    if cfg.tracker.kind == "sim":
+        from rig.tracker.sim import SimTracker
+
+        return SimTracker(cfg.tracker, _need_bench("tracker", bench), n_markers=len(MARKERS))
+    from rig.tracker.natnet import NatNetClient
+
+    return NatNetClient(cfg.tracker, n_markers=len(MARKERS))
+
+
+def _camera(cfg: RigConfig, scene: object | None) -> DepthCamera:
+    from rig.camera.depth import NoDepthCamera, Open3DDepthCamera, VirtualDepthCamera, camera_pose
+
+    kind, pose = cfg.depth.kind, camera_pose(cfg.depth.height_above_terrain_m)
+    if kind == "none":
+        return NoDepthCamera(cfg.depth)
+    if kind in ("realsense", "azure_kinect"):
+        return Open3DDepthCamera(cfg.depth, pose)
+    if scene is None:
+        raise DeviceError(f"depth.kind = {kind!r} renders a simulated scene, and none was given")
+    return VirtualDepthCamera(cfg.depth, scene, pose, cfg.sim.seed)

@@ -1,0 +1,85 @@
+"""The simulated Mini45: the gauge model the twin's Net F/T emulator and the in-process sensor share, and the
+in-process sensor itself.
+
+The gauge model adds white noise and a fixed offset, saturates per axis at the sensor's range and quantises
+to counts, as the real sensor's DSP hands its records to the Net F/T box.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rig.config import ForceTorqueConfig
+from rig.forcetorque.base import STATUS_SATURATED, ForceTorqueSensor, WrenchSample
+
+if TYPE_CHECKING:
+    from rig.sim.bench import SimBench
+
+
+class GaugeModel:
+    """Noise, offset, saturation and quantisation of one simulated F/T sensor."""
+
+    def __init__(self, cfg: ForceTorqueConfig, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+        self.ft_sequence = 0
+        self.force_saturation = False  # fault injection
+        self.device_bias = [0.0] * 6
+        self.last_raw = [0.0] * 6
+        self._noise_block: list[list[float]] = []
+        self._offset = [*cfg.offset_force, 0.0, 0.0, 0.0]
+        self._limits = [cfg.range_force] * 3 + [cfg.range_torque] * 3
+        self._scale = [cfg.counts_per_force] * 3 + [cfg.counts_per_torque] * 3
+
+    def sample(self, force: np.ndarray, torque: np.ndarray) -> tuple[int, int, list[int]]:
+        """(ft_sequence, status, counts) of one sensor sample."""
+        self.ft_sequence += 1
+        raw = [v + n + o for v, n, o in zip(force.tolist() + torque.tolist(), self._noise(), self._offset,
+                                            strict=True)]
+        self.last_raw = raw
+        counts, saturated = [], self.force_saturation
+        for v, b, lim, scale in zip(raw, self.device_bias, self._limits, self._scale, strict=True):
+            v -= b
+            if v > lim or v < -lim:
+                saturated, v = True, max(-lim, min(lim, v))
+            counts.append(round(v * scale))
+        return self.ft_sequence, STATUS_SATURATED if saturated else 0, counts
+
+    def _noise(self) -> list[float]:
+        # drawn in blocks: per-sample numpy calls on 6 values cost more than the physics step
+        if not self._noise_block:
+            cfg = self.cfg
+            block = self.rng.normal(size=(4096, 6)) * np.array([cfg.noise_force] * 3 + [cfg.noise_torque] * 3)
+            self._noise_block = block.tolist()[::-1]
+        return self._noise_block.pop()
+
+
+class SimForceTorque(ForceTorqueSensor):
+    """The sensor in-process: the bench hands it (rdt_sequence, ft_sequence, status, counts) records."""
+
+    name = "simulated force/torque sensor"
+
+    def __init__(self, cfg: ForceTorqueConfig, bench: SimBench) -> None:
+        super().__init__(cfg)
+        self.bench = bench
+        self.records: deque[tuple[int, int, int, list[int]]] = deque()
+
+    def connect(self) -> None:
+        self.bench.ft_sink = self.records  # streaming starts, as RDT's start command does
+        self.connected = True
+
+    def disconnect(self) -> None:
+        if self.bench.ft_sink is self.records:
+            self.bench.ft_sink = None
+        self.connected = False
+
+    def receive(self, t_ns: int) -> list[WrenchSample]:
+        self.check_connected()
+        out = []
+        records = self.records
+        while records:
+            out.append(self._sample(*records.popleft(), t_ns))
+        return out
