@@ -1,18 +1,23 @@
-"""Recorder and reader against the bare `mcap` library doing the same work, in the same run.
+"""Recorder and reader against the bare `mcap` and foxglove-sdk writers doing the same work, in the same run.
 
     .venv/bin/python bench/bench_recorder.py [--quick]
 
-Goals (issue #2): recorder throughput >= 0.8x the bare writer for small 1 kHz-style messages and for
-640x480 16UC1 zstd depth frames; producer stall p99 <= 0.2 ms while the writer compresses.
+Goals: recorder throughput >= 0.8x the bare writer for small 1 kHz-style messages and for 640x480 16UC1 zstd
+depth frames; producer stall p99 <= 0.2 ms while the writer compresses (threaded); and the recorder's cost on
+a control loop of ~40 us of work plus the rig's 8 messages per tick <= 3 us per message, counting its writer's
+share of the GIL, against the design before (a pure-Python `mcap` writer on a writer thread).
 """
 
 from __future__ import annotations
 
 import argparse
 import tempfile
+import threading
 import time
+from collections import deque
 from pathlib import Path
 
+import foxglove
 import numpy as np
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding
@@ -21,8 +26,10 @@ from mcap_protobuf.schema import register_schema
 
 from analysis.log import Log
 from rig.logformat import wellknown as wk
+from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from rig.logformat.messages.probe_pb2 import ForceCommand
 from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder
+from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.logformat.sample import camera_pose, plane_depth
 
 T0 = 1_700_000_000_000_000_000
@@ -58,17 +65,120 @@ def recorder_write(path: Path, topic: str, msgs: list) -> float:
     return time.perf_counter() - start
 
 
+def foxglove_write(path: Path, topic: str, msgs: list) -> float:
+    """foxglove-sdk's writer on the calling thread: the Rust framing the recorder uses, without the recorder."""
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    start = time.perf_counter()
+    ctx = foxglove.Context()
+    cls = type(msgs[0])
+    schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
+                             data=build_file_descriptor_set(message_class=cls).SerializeToString())
+    with foxglove.open_mcap(str(path), allow_overwrite=True, context=ctx,
+                            writer_options=foxglove.mcap.MCAPWriteOptions(chunk_size=1 << 20, compression_threads=0)):
+        log = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=ctx).base.log
+        for m in msgs:
+            log(m.SerializeToString(), m.timestamp.ToNanoseconds(), None)
+    return time.perf_counter() - start
+
+
 def throughput(name: str, topic: str, make: callable, n: int, tmp: Path, repeats: int = 3) -> float:
-    bare, ours = [], []
+    bare, fox, ours = [], [], []
     for _ in range(repeats):
-        msgs = [make(i) for i in range(n)]
-        bare.append(bare_write(tmp / "bare.mcap", topic, msgs))
-        msgs = [make(i) for i in range(n)]
-        ours.append(recorder_write(tmp / "rec.mcap", topic, msgs))
-    b, r = min(bare), min(ours)
+        bare.append(bare_write(tmp / "bare.mcap", topic, [make(i) for i in range(n)]))
+        fox.append(foxglove_write(tmp / "fox.mcap", topic, [make(i) for i in range(n)]))
+        ours.append(recorder_write(tmp / "rec.mcap", topic, [make(i) for i in range(n)]))
+    b, f, r = min(bare), min(fox), min(ours)
     ratio = b / r
-    print(f"{name}: bare {n / b:,.0f} msg/s, recorder {n / r:,.0f} msg/s -> ratio {ratio:.2f}x (goal >= 0.8x)")
+    print(f"{name}: bare mcap {n / b:,.0f} msg/s, bare foxglove-sdk {n / f:,.0f} msg/s, recorder {n / r:,.0f} msg/s "
+          f"-> {ratio:.2f}x mcap's (goal >= 0.8x), {f / r:.2f}x foxglove-sdk's")
     return ratio
+
+
+class PythonMcapThread:
+    """The recorder's design before foxglove-sdk: a queue and a writer thread framing with `mcap` in Python."""
+
+    def __init__(self, path: Path) -> None:
+        self.queue: deque = deque()
+        self.file = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self.writer = Writer(self.file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        self.writer.start()
+        self.channels: dict[str, int] = {}
+        self.stop = False
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.thread.start()
+
+    def write(self, topic: str, message: object, t_ns: int) -> None:
+        self.queue.append((topic, message, t_ns))
+
+    def run(self) -> None:
+        while True:
+            try:
+                topic, m, t = self.queue.popleft()
+            except IndexError:
+                if self.stop:
+                    return
+                time.sleep(0.002)
+                continue
+            if topic not in self.channels:
+                self.channels[topic] = self.writer.register_channel(topic, MessageEncoding.Protobuf,
+                                                                    register_schema(self.writer, type(m)))
+            self.writer.add_message(self.channels[topic], t, m.SerializeToString(), time.time_ns())
+
+    def close(self) -> None:
+        self.stop = True
+        self.thread.join()
+        self.writer.finish()
+        self.file.close()
+
+
+def _work() -> None:
+    """~40 us of the small numpy work a control tick does (kinematics, controller, checks)."""
+    a = np.zeros(3)
+    for _ in range(40):
+        a = a + 1.0
+
+
+def _tick_messages(i: int, t: int) -> list[tuple[str, object]]:
+    out: list[tuple[str, object]] = [
+        ("/ft/wrench", Wrench(frame_id="ft_sensor", fx=0.1 * i, fy=0.2, fz=25.0, rdt_sequence=i, ft_sequence=i)),
+        ("/probe/force_command", ForceCommand(frame_id="world", probe_id=1, fx=1.0, fy=2.0, fz=-25.0))]
+    for node, joint in enumerate(("hip_abduction", "hip_flexion", "knee"), start=1):
+        out.append(("/drives/state", DriveState(node_id=node, joint=joint, position=0.1 * i, velocity=0.2, torque=0.3,
+                                                current=0.4, statusword=0x1237, mode=10)))
+        out.append(("/drives/command", DriveCommand(node_id=node, joint=joint, target_torque=0.3, controlword=0x0F,
+                                                    mode=10)))
+    return out
+
+
+def loop_cost(tmp: Path, ticks: int) -> None:
+    """Per-message cost on a lock-step loop (never sleeping): each writer's time per tick beyond the bare loop,
+    building the messages included, divided by the 8 messages."""
+    def run(write: callable | None) -> float:
+        start = time.perf_counter()
+        for i in range(ticks):
+            _work()
+            if write is not None:
+                t = T0 + i * 1_000_000
+                for topic, m in _tick_messages(i, t):
+                    write(topic, m, t)
+        return (time.perf_counter() - start) / ticks
+
+    base = min(run(None) for _ in range(2))
+    results = {}
+    old = PythonMcapThread(tmp / "old.mcap")
+    results["before: Python mcap writer on a thread"] = run(old.write)
+    old.close()
+    for name, threaded in (("recorder, threaded", True), ("recorder, inline", False)):
+        with Recorder(tmp / "loop.mcap", RecorderConfig(threaded=threaded), handle_sigterm=False) as rec:
+            results[name] = run(rec.write)
+    print(f"control-loop cost per message (40 us of work + 8 messages per tick, bare loop {base * 1e6:.1f} us):")
+    before = (results["before: Python mcap writer on a thread"] - base) / 8
+    for name, per_tick in results.items():
+        per_msg = (per_tick - base) / 8
+        print(f"  {name}: {per_msg * 1e6:.2f} us per message ({before / per_msg:.1f}x cheaper than before)"
+              if not name.startswith("before") else f"  {name}: {per_msg * 1e6:.2f} us per message")
+    print("  goal: <= 3 us per message")
 
 
 def stall(tmp: Path, seconds: float) -> None:
@@ -94,7 +204,7 @@ def stall(tmp: Path, seconds: float) -> None:
                 calls.append(time.perf_counter_ns() - c0)
         return np.asarray(calls) * 1e-6
 
-    with Recorder(tmp / "stall.mcap", handle_sigterm=False) as rec:
+    with Recorder(tmp / "stall.mcap", RecorderConfig(threaded=True), handle_sigterm=False) as rec:
         ours = session(rec.write)
     with open(tmp / "inline.mcap", "wb") as f:
         w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
@@ -152,6 +262,7 @@ def main() -> None:
         throughput("small messages (Wrench)", "/ft/wrench", wrench, int(200_000 * scale), tmp)
         throughput("depth frames 640x480 16UC1 zstd", "/depth/image",
                    lambda i: wk.depth_image(T0 + i * 33_000_000, depth, "depth_camera"), int(150 * scale), tmp)
+        loop_cost(tmp, int(20_000 * scale))
         stall(tmp, seconds=5.0 * scale)
         read(tmp)
 

@@ -14,7 +14,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from rig.clock import WallClock
@@ -25,6 +24,7 @@ from rig.experiment import parse_footholds, probe_session
 from rig.logformat.recorder import Recorder
 from rig.rig import Rig
 from rig.session import apply_overrides, open_rig, twin_process
+from rig.sim.world import mujoco  # through rig: importing rig first picks MuJoCo's headless GL backend
 
 
 def probe_motion(rig: Rig, ticks: int) -> None:

@@ -55,9 +55,13 @@ class LockstepClock(Clock):
         self.paced = paced
         self._start: float | None = None
         self._elapsed = 0.0
+        self._now = (-1, 0)  # (steps, ns): simulated time moves only when the simulation steps
 
     def now_ns(self) -> int:
-        return self.twin.now_ns()  # type: ignore[attr-defined]
+        steps = self.twin.steps  # type: ignore[attr-defined]
+        if self._now[0] != steps:  # asked ~15 times per tick, computed once
+            self._now = (steps, self.twin.now_ns())  # type: ignore[attr-defined]
+        return self._now[1]
 
     def advance(self, dt: float) -> None:
         self.twin.step(dt)  # type: ignore[attr-defined]

@@ -269,6 +269,7 @@ def _wrench_messages(obs: Observation, rate_hz: float) -> list[Wrench]:
         msg = Wrench(frame_id="ft_sensor", fx=w.force[0], fy=w.force[1], fz=w.force[2], tx=w.torque[0],
                      ty=w.torque[1], tz=w.torque[2], status=w.status, rdt_sequence=w.rdt_sequence,
                      ft_sequence=w.ft_sequence, saturated=w.saturated)
-        msg.timestamp.FromNanoseconds(obs.t_ns - int((n - 1 - k) * 1e9 / rate_hz))
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(obs.t_ns - int((n - 1 - k) * 1e9 / rate_hz),
+                                                            1_000_000_000)
         out.append(msg)
     return out

@@ -87,7 +87,8 @@ def test_no_timestamp_left_unset(roundtrip: tuple[Path, dict[str, list[Message]]
     with open(path, "rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages():
             assert msg.log_time >= T0 or channel.topic == "/session"
-            assert 0 < msg.publish_time <= before, "publish_time is the write time"
+            assert msg.publish_time == msg.log_time <= before or channel.topic == "/session", \
+                "Foxglove's writer sets publish_time to the acquisition time too"
     with Log.open(path) as log:
         (session,) = [m for _, _, m in log.messages("/session")]
         assert session.timestamp.ToNanoseconds() > 0 and session.session_id and session.software_version

@@ -186,3 +186,45 @@ def test_protocol_file_errors_name_the_field(tmp_path: Path) -> None:
     bad.write_text('fz_max_n = "heavy"\n')
     proc = run_cli("probe", "--protocol", str(bad), "-o", str(tmp_path / "x.mcap"))
     assert proc.returncode == 2 and "fz_max_n" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _rough_terrain(path: Path) -> Path:
+    """12 mm of smooth random relief at a ~2 cm scale: pits and ridges the size of the 4 cm ball."""
+    from scipy.ndimage import gaussian_filter
+
+    h = gaussian_filter(np.random.default_rng(11).standard_normal((301, 301)), 8)
+    np.savez(path, heights=0.012 * (h - h.min()) / np.ptp(h), cell_size=1e-3)
+    return path
+
+
+@pytest.mark.parametrize("terrain", ["natural", "rough"])
+def test_retract_stays_under_its_force_bound(terrain: str, tmp_path: Path) -> None:
+    """Lifting a foot that slid into a pit straight up on the position loops pulled 166-275 N (ten times
+    F_zmax); along the contact normal under the bound, every retract of the session stays below it."""
+    from rig.experiment import parse_footholds, probe_session
+    from rig.session import apply_overrides
+
+    name = str(_rough_terrain(tmp_path / "rough.npz")) if terrain == "rough" else terrain
+    cfg = apply_overrides(RigConfig.load("virtual"), terrain=name)
+    log = tmp_path / "s.mcap"
+    summary, results = probe_session(cfg, parse_footholds("grid:4x4"), log, scan_frames=2, progress=False)
+    bound = 2 * 25.0
+    print(f"{terrain}: max retract |F| {summary['max_retract_force_n']} N (bound {bound:g}), slip impacts up to "
+          f"{summary['max_slip_impact_force_n']} N; outcomes {summary['outcomes']}")
+    assert 0 < summary["max_retract_force_n"] < bound
+    assert not [r.reason for r in results if "retract" in r.reason]
+    with Log.open(log) as lg:
+        result_events = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
+        assert len(result_events) == 16 and all(e.retract_force_bound == bound for e in result_events)
+        assert max(e.retract_force_max for e in result_events) == pytest.approx(summary["max_retract_force_n"],
+                                                                                 abs=0.01)
+
+
+def test_retract_bound_is_at_most_twice_the_probe_force() -> None:
+    from pydantic import ValidationError
+
+    from rig.probe import ProbeProtocol
+
+    assert ProbeProtocol().retract_bound_n == 50.0 and ProbeProtocol(fz_max_n=10).retract_bound_n == 20.0
+    with pytest.raises(ValidationError, match="retract_force_limit_n"):
+        ProbeProtocol(fz_max_n=25.0, retract_force_limit_n=60.0)

@@ -193,3 +193,15 @@ def test_depth_frame_drops_are_survived_and_bounded(bench: tuple[SimBench, Rig])
     twin.faults.depth_drop_probability = 1.0
     with pytest.raises(DeviceError, match="dropped"):
         rig.scan(2)
+
+
+@pytest.mark.parametrize("mode", ["twin", "sim"])
+def test_devices_used_before_connect_raise_a_named_error(mode: str) -> None:
+    from rig.devices import NotConnectedError
+
+    twin, rig = open_bench(mode, SimConfig())
+    with twin:
+        for call in (rig.drives.send_commands, lambda: rig.drives.receive(0), lambda: rig.ft.receive(0),
+                     lambda: rig.tracker.receive(0), rig.camera.true_depth):
+            with pytest.raises(NotConnectedError, match="not connected"):
+                call()

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.config import DepthConfig
+from rig.devices import NotConnectedError
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +137,7 @@ class VirtualDepthCamera(DepthCamera):
             z[z >= 0.999 * m.vis.map.zfar * m.stat.extent] = np.nan  # the far plane: nothing there
             return z
         if self._raycaster is None:
-            raise RuntimeError("connect() the camera first")
+            raise NotConnectedError(f"depth camera ({self.cfg.kind}) is not connected: call connect() first")
         return self._raycaster.depth()
 
     def grab(self, t_ns: int) -> DepthObservation | None:
@@ -220,7 +221,7 @@ class Open3DDepthCamera(DepthCamera):
 
     def grab(self, t_ns: int) -> DepthObservation:
         if self._sensor is None:
-            raise RuntimeError("connect() the camera first")
+            raise NotConnectedError(f"depth camera ({self.cfg.kind}) is not connected: call connect() first")
         if self.cfg.kind == "realsense":
             frame = self._sensor.capture_frame(True, True)
             depth = np.asarray(frame.depth.to_legacy())

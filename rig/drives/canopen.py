@@ -277,11 +277,13 @@ def _check(msg: can.Message, size: int, what: str) -> None:
 
 
 def i16(v: float) -> int:
-    return int(max(-32768, min(32767, round(v))))
+    r = round(v)  # an int already; the clamp is only taken when it saturates
+    return r if -32768 <= r <= 32767 else (32767 if r > 0 else -32768)
 
 
 def i32(v: float) -> int:
-    return int(max(-(2**31), min(2**31 - 1, round(v))))
+    r = round(v)
+    return r if -(2**31) <= r <= 2**31 - 1 else (2**31 - 1 if r > 0 else -(2**31))
 
 
 def encode_rpdo1(node_id: int, p: Rpdo1) -> can.Message:

@@ -78,9 +78,27 @@ class FastVirtualBus(VirtualBus):
             index = next(i for i, q in enumerate(self.channel) if q is self.queue)
             self.queue = self.channel[index] = _FrameQueue()  # type: ignore[assignment]
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # The control loop drains the bus with recv(0.0) ~15 times per tick; BusABC.recv's filter and timeout
+        # loop around the queue costs more than the frame. Without filters, a poll is the deque's popleft.
+        if timeout == 0.0 and not self._filters and not self._is_shutdown:
+            try:
+                return self.queue._items.popleft()  # type: ignore[attr-defined]
+            except IndexError:
+                return None
+        return super().recv(timeout)
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
         stamp = msg.timestamp if self.preserve_timestamps else time.time()
+        channel = self.channel
+        if len(channel) == 2 and not self.receive_own_messages and isinstance(channel[0], _FrameQueue) \
+                and isinstance(channel[1], _FrameQueue):
+            # one receiver, ours (the twin's drives, or the master): hand over the frame itself. footprobe's
+            # senders build a fresh Message per frame and never change it after sending.
+            msg.timestamp, msg.channel, msg.is_rx = stamp, self.channel_id, True
+            (channel[1] if channel[0] is self.queue else channel[0]).put(msg)
+            return
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue

@@ -89,7 +89,7 @@ class Recorder:
     ``write`` hands the message over: do not mutate it afterwards. Timestamps: ``t_ns`` (acquisition
     time, ns since the Unix epoch) becomes the MCAP log_time and, when the message's ``timestamp``
     is unset, its timestamp; without ``t_ns`` the message's timestamp is used, and without either
-    the time of the call. publish_time is the time the writer thread wrote the message.
+    the time of the call. publish_time equals log_time (Foxglove's writer sets it so).
     """
 
     def __init__(
@@ -204,8 +204,11 @@ class Recorder:
         if self._closed or not self._open:
             raise RecorderError(f"recorder for {self.path} is not open")
         if self._inline:
+            expected = self._types.get(topic)
             for message in build():
-                self._check_type(topic, message)
+                if type(message) is not expected:
+                    self._check_type(topic, message)
+                    expected = self._types[topic]
                 self._write_inline(topic, message, t_ns)
             return True
         if len(self._queue) >= self.config.queue_size:
@@ -321,7 +324,8 @@ class Recorder:
             if not message.HasField("timestamp"):
                 if t_ns is None:
                     t_ns = time.time_ns()
-                message.timestamp.FromNanoseconds(t_ns)  # type: ignore[attr-defined]
+                ts = message.timestamp  # type: ignore[attr-defined]
+                ts.seconds, ts.nanos = divmod(t_ns, 1_000_000_000)  # FromNanoseconds is Python, 3x slower
             elif t_ns is None:
                 t_ns = message.timestamp.ToNanoseconds()  # type: ignore[attr-defined]
         if t_ns is None:
