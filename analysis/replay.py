@@ -37,6 +37,17 @@ def rerun_executable() -> str:
     return found
 
 
+def rerun_binary() -> str:
+    """The viewer binary itself. The `rerun` console script is a Python wrapper that runs it as a child and
+    waits: terminating the wrapper leaves the viewer running, so processes we must stop start the binary."""
+    try:
+        import rerun_cli
+    except ImportError:
+        return rerun_executable()
+    binary = Path(rerun_cli.__file__).with_name("rerun")
+    return str(binary) if binary.exists() else rerun_executable()
+
+
 def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str]) -> Path:
     Log.open(mcap).close()  # a clear error for truncated or foreign files before rerun sees them
     rrd = Path(rrd)
@@ -328,7 +339,7 @@ def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float 
 
 def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090) -> subprocess.Popen:
     """The rerun viewer on a recording, bound to localhost only (rerun's default is 0.0.0.0)."""
-    cmd = [rerun_executable(), str(rrd), "--bind", "127.0.0.1"]
+    cmd = [rerun_binary(), str(rrd), "--bind", "127.0.0.1"]
     if serve:
         cmd += ["--serve-web", "--web-viewer-port", str(web_port)]
     return subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"})

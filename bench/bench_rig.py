@@ -10,6 +10,8 @@ full logging) at >= 10x real time in sim mode and >= 3x in twin mode.
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -73,6 +75,55 @@ def sessions(tmp: Path, grid: str) -> None:
               f"mu_F median {summary['mu_f']['median']:.3f}")
 
 
+_CLIENT = """
+import asyncio, json, sys, time
+import websockets
+
+async def run(port: int) -> None:
+    count, deadline = 0, time.monotonic() + 600
+    while time.monotonic() < deadline:
+        try:
+            url = f"ws://127.0.0.1:{port}"
+            async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+                async for raw in ws:
+                    if isinstance(raw, str):
+                        msg = json.loads(raw)
+                        if msg["op"] == "advertise":
+                            subs = [{"id": c["id"], "channelId": c["id"]} for c in msg["channels"]]
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    else:
+                        count += 1
+                print(count, flush=True)
+                return
+        except (OSError, websockets.WebSocketException):
+            await asyncio.sleep(0.05)
+
+asyncio.run(run(int(sys.argv[1])))
+"""
+
+
+def live_overhead(tmp: Path, grid: str) -> None:
+    """The same sim session without a live view, with Foxglove's server and a client subscribed to every
+    channel, and with the rerun live view (its viewer serving the web viewer). Goal: >= 0.9x the factor."""
+    from rig.live import LiveConfig
+
+    cfg = apply_overrides(RigConfig.load("virtual"), terrain="blocks")
+    footholds = parse_footholds(grid)
+    base, _ = probe_session(cfg, footholds, tmp / "nolive.mcap", progress=False)
+    port = 18765
+    # the client is its own process, as the Foxglove app is: it decodes nothing, it only counts frames
+    client = subprocess.Popen([sys.executable, "-c", _CLIENT, str(port)], stdout=subprocess.PIPE, text=True)
+    fox, _ = probe_session(cfg, footholds, tmp / "fox.mcap", progress=False, live=LiveConfig(port=port))
+    out, _ = client.communicate(timeout=60)
+    counts = [int(out.strip() or 0)]
+    rer, _ = probe_session(cfg, footholds, tmp / "rerun.mcap", progress=False,
+                           live=LiveConfig(kind="rerun", port=19090, grpc_port=19876))
+    b = base["realtime_factor"]
+    print(f"live view, sim blocks {grid}: without {b:.2f}x; --live foxglove with a client on every channel "
+          f"{fox['realtime_factor']:.2f}x ({fox['realtime_factor'] / b:.2f} of it, {counts[0]:,} messages "
+          f"streamed); --live rerun {rer['realtime_factor']:.2f}x ({rer['realtime_factor'] / b:.2f}) (goal >= 0.9)")
+
+
 def realtime(seconds: float, tmp: Path, logging: bool = True) -> None:
     with twin_process(tmp, duration_s=seconds + 60) as toml:
         cfg = RigConfig.load(toml)
@@ -103,6 +154,7 @@ def main() -> None:
     q = parser.parse_args().quick
     with tempfile.TemporaryDirectory() as d:
         sessions(Path(d), "grid:2x2" if q else "grid:3x3")
+        live_overhead(Path(d), "grid:2x2")
         realtime(3.0 if q else 10.0, Path(d), logging=False)
         realtime(3.0 if q else 10.0, Path(d))
 

@@ -109,6 +109,26 @@ def _cmd_twin(args: argparse.Namespace) -> int:
     return 0
 
 
+def _live(args: argparse.Namespace) -> object:
+    if not args.live:
+        return None
+    from rig.live import LiveConfig
+
+    ports = {"port": args.live_port} if args.live_port is not None else ({} if args.live == "foxglove" else
+                                                                         {"port": 9090})
+    if args.live_grpc_port is not None:
+        ports["grpc_port"] = args.live_grpc_port
+    return LiveConfig(kind=args.live, **ports)
+
+
+def _add_live_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--live", nargs="?", const="foxglove", choices=("foxglove", "rerun"),
+                   help="watch the session as it runs: Foxglove's WebSocket server (ws://127.0.0.1:8765, the "
+                        "default) or rerun (a viewer, or the web viewer on 127.0.0.1:9090 without a display)")
+    p.add_argument("--live-port", type=int, help="port of the live view (foxglove 8765, rerun web viewer 9090)")
+    p.add_argument("--live-grpc-port", type=int, help="rerun: the gRPC port its viewers connect to (9876)")
+
+
 def _add_virtual_rig_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", default="virtual",
                    help="'virtual' (in-process simulation, mode sim), 'twin' (the wire-level twin) or a RIG.toml "
@@ -142,7 +162,8 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 
     cfg = _rig_config(args)
     result, _ = probe_session(cfg, parse_footholds(args.footholds), Path(args.output), _protocol(args),
-                              scan_frames=args.scan_frames, realtime=args.realtime, progress=not args.json)
+                              scan_frames=args.scan_frames, realtime=args.realtime, progress=not args.json,
+                              live=_live(args))
     print(json.dumps(result, indent=2) if args.json else format_summary(result))
     return 0
 
@@ -152,7 +173,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
 
     from rig.experiment import scan_session
 
-    result = scan_session(_rig_config(args), Path(args.output), args.frames)
+    result = scan_session(_rig_config(args), Path(args.output), args.frames, live=_live(args))
     print(json.dumps(result, indent=2) if args.json else
           f"{result['frames']} depth frames ({100 * result['valid_fraction']:.1f}% of pixels see terrain) -> "
           f"{result['log']}")
@@ -166,7 +187,8 @@ def _cmd_incline(args: argparse.Namespace) -> int:
 
     cfg = _rig_config(args)
     angles = [float(a) for a in args.angles.split(",") if a.strip()]
-    result = incline_experiment(cfg, angles, args.cycles, Path(args.output), _protocol(args), progress=not args.json)
+    result = incline_experiment(cfg, angles, args.cycles, Path(args.output), _protocol(args), progress=not args.json,
+                                live=_live(args))
     if args.json:
         print(json.dumps({k: v for k, v in result.items()} | {"angles": [
             {k: v for k, v in a.items() if k != "mu_f_values"} for a in result["angles"]]}, indent=2))
@@ -319,6 +341,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("probe", help="a probe session: scan, then probe every foothold")
     _add_virtual_rig_options(p)
+    _add_live_options(p)
     p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
@@ -332,6 +355,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scan", help="record a depth scan of the terrain")
     _add_virtual_rig_options(p)
+    _add_live_options(p)
     p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--frames", type=int, default=30)
     p.add_argument("-o", "--output", default="logs/scan.mcap")
@@ -340,6 +364,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("incline", help="the incline experiment of Fig. 6")
     _add_virtual_rig_options(p)
+    _add_live_options(p)
     p.add_argument("--angles", default="0,10,20,30,40")
     p.add_argument("--cycles", type=int, default=100)
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from rig.camera.depth import DepthObservation
 from rig.config import RigConfig
+from rig.live import LiveConfig, check_ports, live_view
 from rig.logformat.messages.session_pb2 import SessionInfo
 from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.probe import ProbeProtocol, Prober, ProbeResult
@@ -121,14 +122,16 @@ def _prepare(rig: Rig) -> None:
 
 
 def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol: ProbeProtocol | None = None,
-                  scan_frames: int = 10, realtime: bool = False, progress: bool = True) -> tuple[dict,
-                                                                                                 list[ProbeResult]]:
+                  scan_frames: int = 10, realtime: bool = False, progress: bool = True,
+                  live: LiveConfig | None = None) -> tuple[dict, list[ProbeResult]]:
     protocol = protocol or ProbeProtocol()
+    if live is not None:
+        check_ports(live)
     out.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     results: list[ProbeResult] = []
     with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe")) as rec, \
-            open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
+            live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         t0 = rig.clock.now_ns()
         # scan first, drives off: rendering or grabbing a frame takes longer than the drives' watchdog
@@ -147,10 +150,12 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     return summary(results, sim_time, time.perf_counter() - start, out), results
 
 
-def scan_session(cfg: RigConfig, out: Path, frames: int = 30) -> dict:
+def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig | None = None) -> dict:
+    if live is not None:
+        check_ports(live)
     out.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan")) as rec, \
-            open_rig(cfg, rec) as (rig, _):
+            live_view(live, rec), open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
     valid = float(np.mean([np.mean(f.depth_mm > 0) for f in got])) if got else 0.0
     return {"frames": len(got), "valid_fraction": round(valid, 4), "log": str(out)}
@@ -162,13 +167,17 @@ def incline_mu(alpha_rad: float, mu_f: np.ndarray) -> np.ndarray:
 
 
 def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out: Path,
-                       protocol: ProbeProtocol | None = None, progress: bool = True) -> dict:
+                       protocol: ProbeProtocol | None = None, progress: bool = True,
+                       live: LiveConfig | None = None) -> dict:
     """Fig. 6: the probe repeated `cycles` times on an incline per angle; μ recovered per angle."""
     protocol = protocol or ProbeProtocol()
+    if live is not None:
+        check_ports(live)
     out.parent.mkdir(parents=True, exist_ok=True)
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline")) as rec:
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline")) as rec, \
+            live_view(live, rec):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for angle in angles_deg:
             c = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"terrain": f"incline:{angle:g}"})})

@@ -119,6 +119,7 @@ class Recorder:
         self._channels: dict[str, _Channel] = {}
         self.dropped: Counter[str] = Counter()
         self.max_queue_depth = 0
+        self._taps: list[Callable[[str, Message, int], None]] = []
         self._old_sigterm: object = None
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -247,6 +248,18 @@ class Recorder:
             self._error = exc
 
     @property
+    def context(self) -> foxglove.Context:
+        """The log's foxglove context: a Foxglove WebSocket server started on it streams every channel live."""
+        if not self._open:
+            raise RecorderError(f"recorder for {self.path} is not open")
+        return self._context
+
+    def add_tap(self, tap: Callable[[str, Message, int], None]) -> None:
+        """Call `tap(topic, message, log_time_ns)` with every message as it is written (a live view). It runs
+        on the writing thread: it must only hand the message on, never block."""
+        self._taps.append(tap)
+
+    @property
     def written(self) -> Counter[str]:
         """Messages written so far, per topic."""
         return Counter({topic: ch.count for topic, ch in list(self._channels.items())})
@@ -332,11 +345,11 @@ class Recorder:
             t_ns = time.time_ns()  # e.g. foxglove.FrameTransforms: its items carry their own timestamps
         ch.count += 1
         ch.log(message.SerializeToString(), t_ns, None)
+        for tap in self._taps:
+            tap(topic, message, t_ns)
 
     def _register(self, topic: str, cls: type[Message]) -> _Channel:
-        schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
-                                 data=build_file_descriptor_set(message_class=cls).SerializeToString())
-        channel = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=self._context)
+        channel = protobuf_channel(topic, cls, self._context)
         ch = self._channels[topic] = _Channel(channel, "timestamp" in cls.DESCRIPTOR.fields_by_name)
         return ch
 
@@ -380,6 +393,13 @@ class Recorder:
         if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, self._old_sigterm)  # type: ignore[arg-type]
             self._old_sigterm = None
+
+
+def protobuf_channel(topic: str, cls: type[Message], context: foxglove.Context) -> foxglove.Channel:
+    """A foxglove channel for protobuf messages of `cls`, its schema the file descriptor set readers expect."""
+    schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
+                             data=build_file_descriptor_set(message_class=cls).SerializeToString())
+    return foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=context)
 
 
 def _raise_system_exit(signum: int, frame: FrameType | None) -> None:

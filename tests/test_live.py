@@ -1,0 +1,141 @@
+"""Live view of a running session, watched by clients footprobe did not write: a WebSocket client speaking the
+published Foxglove WebSocket protocol (foxglove.sdk.v1), and rerun's own viewer executable saving the stream."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from analysis.log import Log
+from rig.logformat.messages.wrench_pb2 import Wrench
+from tests.conftest import REPO
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def start_session(tmp_path: Path, *live: str) -> tuple[subprocess.Popen, Path]:
+    log = tmp_path / "live.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "probe", "--footholds", "grid:2x2", "--scan-frames", "3",
+                             "-o", str(log), "--json", *live], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=os.environ | {"RERUN_ANALYTICS": "false"})
+    return proc, log
+
+
+def wait_for_url(proc: subprocess.Popen) -> str:
+    assert proc.stderr is not None
+    while line := proc.stderr.readline():
+        if line.startswith("live view"):
+            return line.split(": ", 1)[1].strip()
+    raise AssertionError(f"no live view announced (exit {proc.wait()})")
+
+
+async def foxglove_count(url: str, topic: str, seconds: float) -> tuple[dict, list[bytes]]:
+    """Subscribe to `topic` per the Foxglove WebSocket protocol; the channel and the payloads received."""
+    import websockets
+
+    payloads: list[bytes] = []
+    channel: dict = {}
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
+                break
+            if isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg["op"] == "advertise" and not channel:
+                    for c in msg["channels"]:
+                        if c["topic"] == topic:
+                            channel = c
+                            await ws.send(json.dumps({"op": "subscribe",
+                                                      "subscriptions": [{"id": 1, "channelId": c["id"]}]}))
+            elif raw[0] == 0x01:  # message data: opcode, subscription id, log time, payload
+                _, subscription, _t = struct.unpack_from("<BIQ", raw)
+                if subscription == 1:
+                    payloads.append(raw[13:])
+    return channel, payloads
+
+
+def test_foxglove_live_view_streams_the_log_channels(tmp_path: Path) -> None:
+    port = free_port()
+    proc, log = start_session(tmp_path, "--live", "foxglove", "--live-port", str(port))
+    try:
+        url = wait_for_url(proc)
+        assert url == f"ws://127.0.0.1:{port}"
+        channel, payloads = asyncio.run(foxglove_count(url, "/ft/wrench", 5.0))
+    finally:
+        out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    print(f"live: {len(payloads)} /ft/wrench messages in 5 s; session {json.loads(out)['realtime_factor']}x")
+    assert channel["schemaName"] == "footprobe.v1.Wrench" and channel["encoding"] == "protobuf"
+    assert len(payloads) > 200  # at most 200 ticks per second and topic (LiveConfig.foxglove_rate_hz)
+    wrench = Wrench.FromString(payloads[-1])
+    assert wrench.frame_id == "ft_sensor" and wrench.rdt_sequence > 0  # the log's own messages, decodable
+    assert not listening(port)  # the server stopped with the session
+    with Log.open(log) as lg:
+        assert lg.topics["/ft/wrench"].count > len(payloads)  # the log has everything, live or not
+
+
+def test_rerun_live_view_streams_the_replay_entities(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    from analysis.replay import rerun_binary
+
+    web, grpc = free_port(), free_port()
+    proc, _ = start_session(tmp_path, "--live", "rerun", "--live-port", str(web), "--live-grpc-port", str(grpc))
+    saved = tmp_path / "live.rrd"
+    try:
+        url = wait_for_url(proc)
+        assert url.startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}")
+        assert listening(web) and listening(grpc)
+        # rerun's viewer as the client: it saves what the stream carries, and stops when the stream ends
+        client = subprocess.run([rerun_binary(), f"rerun+http://127.0.0.1:{grpc}/proxy", "--port", "auto",
+                                 "--save", str(saved)], capture_output=True, text=True, timeout=300)
+    finally:
+        _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert client.returncode == 0, client.stderr[-2000:]
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(saved)).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    print("live rerun entities:", rows)
+    for entity in ("/plots/force", "/world/leg/links", "/world/leg/contact_force", "/plots/joints/knee/position",
+                   "/world/tracker/markers", "/events"):
+        assert rows.get(entity, 0) > 0, entity
+    assert not listening(web) and not listening(grpc)  # the viewer's servers went with the session
+
+
+@pytest.mark.parametrize("kind", ["foxglove", "rerun"])
+def test_live_view_on_a_taken_port_is_one_clear_line(kind: str, tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = subprocess.run([sys.executable, "-m", "rig.cli", "probe", "--footholds", "grid:1x1", "--scan-frames",
+                               "0", "-o", str(tmp_path / "x.mcap"), "--live", kind, "--live-port", str(port)],
+                              cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert str(port) in proc.stderr and "live view" in proc.stderr
+    assert not (tmp_path / "x.mcap").exists()  # refused before the session opened its log
