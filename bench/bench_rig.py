@@ -23,7 +23,7 @@ from rig.config import RigConfig
 from rig.control import FootController
 from rig.devices import make_devices
 from rig.experiment import parse_footholds, probe_session
-from rig.logformat.recorder import Recorder
+from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.rig import Rig
 from rig.session import apply_overrides, open_rig, twin_process
 from rig.sim.world import mujoco  # through rig: importing rig first picks MuJoCo's headless GL backend
@@ -124,7 +124,9 @@ def live_overhead(tmp: Path, grid: str) -> None:
           f"streamed); --live rerun {rer['realtime_factor']:.2f}x ({rer['realtime_factor'] / b:.2f}) (goal >= 0.9)")
 
 
-def realtime(seconds: float, tmp: Path, logging: bool = True) -> None:
+def realtime(seconds: float, tmp: Path, logging: str = "threaded") -> None:
+    """1 kHz on the wall clock against a twin process; `logging`: off, threaded (the writer thread builds and
+    writes while the loop sleeps) or inline (the loop writes its own messages)."""
     with twin_process(tmp, duration_s=seconds + 60) as toml:
         cfg = RigConfig.load(toml)
         cfg.depth.kind = "none"
@@ -133,8 +135,9 @@ def realtime(seconds: float, tmp: Path, logging: bool = True) -> None:
         rig.connect(10.0)
         rig.enable(2.0)
         clock.lateness.clear()
-        if logging:
-            with Recorder(tmp / "rt.mcap", handle_sigterm=False) as rec:
+        if logging != "off":
+            config = RecorderConfig(threaded=logging == "threaded")
+            with Recorder(tmp / "rt.mcap", config, handle_sigterm=False) as rec:
                 rig.recorder = rec
                 probe_motion(rig, int(seconds / rig.period))
                 rig.recorder = None
@@ -142,7 +145,7 @@ def realtime(seconds: float, tmp: Path, logging: bool = True) -> None:
             probe_motion(rig, int(seconds / rig.period))
         late = np.asarray(clock.lateness)
         rig.close()
-    state = "on" if logging else "off"
+    state = "off" if logging == "off" else f"on ({logging})"
     print(f"real-time 1 kHz control, twin in its own process, logging {state}: {len(late)} ticks, late > 0.5 ms "
           f"{100 * np.mean(late > 5e-4):.2f}%, late > 1 ms {100 * np.mean(late > 1e-3):.2f}%, p99 lateness "
           f"{np.percentile(late, 99) * 1e3:.3f} ms, max {late.max() * 1e3:.2f} ms")
@@ -155,8 +158,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         sessions(Path(d), "grid:2x2" if q else "grid:3x3")
         live_overhead(Path(d), "grid:2x2")
-        realtime(3.0 if q else 10.0, Path(d), logging=False)
-        realtime(3.0 if q else 10.0, Path(d))
+        for logging in ("off", "threaded", "inline"):
+            realtime(3.0 if q else 10.0, Path(d), logging)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """`make demo`: the main job, end to end on the virtual rig, with defaults.
 
-1. a scan and a probe session on the `blocks` terrain (lock-step twin, everything logged to MCAP);
+1. a scan and a probe session on the `blocks` terrain (`--rig virtual`: the in-process simulation, sim mode,
+   lock-step; everything logged to MCAP);
 2. offline labels from the raw streams, the DEM from the depth frames (with its error against the
    simulated ground truth), the near-to-far prediction with its cluster sweep and a baseline;
 3. the whole session replayed into a rerun recording, with the prediction;
@@ -33,8 +34,8 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
     grid = parse_footholds(footholds)
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         side = pool.submit(side_jobs, str(out), incline_cycles)
-        print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig, lock-step); the incline experiment "
-              "and the synthetic study run in a second process", flush=True)
+        print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the incline "
+              "experiment and the synthetic study run in a second process", flush=True)
         log = out / "blocks.mcap"
         summary, _ = probe_session(RigConfig(sim=SimConfig(terrain="blocks", friction=FRICTION)), grid, log,
                                    scan_frames=10)

@@ -57,16 +57,24 @@ class Rig:
     def __init__(self, cfg: RigConfig, clock: Clock, devices: Devices, recorder: Recorder | None = None) -> None:
         self.cfg = cfg
         self.clock = clock
-        self.recorder = recorder
         self.period = cfg.drives.sync_period_s
         self.kinematics = LegKinematics()
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
-        if recorder is not None:
-            self.drives.on_frame = self._on_frame
         self._frames: list[tuple] = []
+        self.recorder = recorder
         self.last_markers: MarkerObservation | None = None
         self.connected = False
+
+    @property
+    def recorder(self) -> Recorder | None:
+        return self._recorder
+
+    @recorder.setter
+    def recorder(self, recorder: Recorder | None) -> None:
+        """Where everything read and sent goes (None: nowhere); the raw bus frames too, where there is a bus."""
+        self._recorder = recorder
+        self.drives.on_frame = self._on_frame if recorder is not None else None
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self, timeout_s: float = 2.0) -> None:

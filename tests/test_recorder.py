@@ -94,3 +94,18 @@ def test_writer_failure_is_reported_at_close(tmp_path: Path, writer: str) -> Non
     assert proc.returncode == 0, proc.stderr
     assert "RecorderError" in proc.stdout and str(path) in proc.stdout
     assert path.exists() and path.stat().st_size <= 200_000  # what fit is still there
+
+
+def test_chunks_close_at_the_configured_size(sample_log: Path) -> None:
+    """A chunk closes once it reaches chunk_size: it holds at most that plus the message that crossed it."""
+    from mcap.reader import make_reader
+
+    with open(sample_log, "rb") as f:
+        reader = make_reader(f)
+        largest = max(len(m.data) for _, _, m in reader.iter_messages())
+        chunks = reader.get_summary().chunk_indexes
+    limit = RecorderConfig().chunk_size
+    sizes = [c.uncompressed_size for c in chunks]
+    print(f"{len(sizes)} chunks, largest {max(sizes)} bytes; chunk_size {limit}, largest message {largest}")
+    assert len(sizes) > 1 and all(c.compression == "zstd" for c in chunks)
+    assert max(sizes) <= limit + largest + 1024  # + the message's record header and index
