@@ -3,8 +3,9 @@ step rate of the same model (the limit), and real-time mode timing at a 1 kHz co
 
     .venv/bin/python bench/bench_rig.py [--quick]
 
-Goals (the rig-modes issue): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds grid:3x3`,
-full logging) at >= 10x real time in sim mode and >= 3x in twin mode.
+Goals: the blocks 3x3 session (`footprobe probe --terrain blocks --footholds grid:3x3`, full logging) at
+>= 10x real time in sim mode and >= 3x in twin mode; a live view keeps >= 0.9 of that; 1 kHz real-time control
+against a twin process with logging at p99 lateness <= 0.5 ms.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ def live_overhead(tmp: Path, grid: str) -> None:
           f"streamed); --live rerun {rer['realtime_factor']:.2f}x ({rer['realtime_factor'] / b:.2f}) (goal >= 0.9)")
 
 
-def realtime(seconds: float, tmp: Path, logging: str = "threaded") -> None:
+def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: str = "zstd") -> None:
     """1 kHz on the wall clock against a twin process; `logging`: off, threaded (the writer thread builds and
     writes while the loop sleeps) or inline (the loop writes its own messages)."""
     with twin_process(tmp, duration_s=seconds + 60) as toml:
@@ -136,7 +137,7 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded") -> None:
         rig.enable(2.0)
         clock.lateness.clear()
         if logging != "off":
-            config = RecorderConfig(threaded=logging == "threaded")
+            config = RecorderConfig(threaded=logging == "threaded", compression=compression)
             with Recorder(tmp / "rt.mcap", config, handle_sigterm=False) as rec:
                 rig.recorder = rec
                 probe_motion(rig, int(seconds / rig.period))
@@ -145,7 +146,7 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded") -> None:
             probe_motion(rig, int(seconds / rig.period))
         late = np.asarray(clock.lateness)
         rig.close()
-    state = "off" if logging == "off" else f"on ({logging})"
+    state = "off" if logging == "off" else f"on ({logging}, {compression})"
     print(f"real-time 1 kHz control, twin in its own process, logging {state}: {len(late)} ticks, late > 0.5 ms "
           f"{100 * np.mean(late > 5e-4):.2f}%, late > 1 ms {100 * np.mean(late > 1e-3):.2f}%, p99 lateness "
           f"{np.percentile(late, 99) * 1e3:.3f} ms, max {late.max() * 1e3:.2f} ms")
@@ -158,8 +159,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         sessions(Path(d), "grid:2x2" if q else "grid:3x3")
         live_overhead(Path(d), "grid:2x2")
-        for logging in ("off", "threaded", "inline"):
-            realtime(3.0 if q else 10.0, Path(d), logging)
+        for logging, compression in (("off", "zstd"), ("inline", "lz4"), ("inline", "zstd"), ("threaded", "lz4")):
+            realtime(3.0 if q else 10.0, Path(d), logging, compression)  # inline lz4: what sessions use
 
 
 if __name__ == "__main__":

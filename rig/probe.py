@@ -355,13 +355,17 @@ class Prober:
                 dist = float(np.linalg.norm(gap))
                 target = waypoint if dist <= step else target + gap * (step / dist)
                 obs = self._obs()
-                self._bounded_tick(self.ctl.torques(obs.q, obs.qd, target, force_bound=bound), res, bound)
+                obs = self._bounded_tick(self.ctl.torques(obs.q, obs.qd, target, force_bound=bound), res, bound)
                 t += self.rig.period
-                if dist <= step and np.linalg.norm(self._foot() - waypoint) < 0.003:
+                # there once the target is: on the path, or off the ground and lagging it a little (the soft
+                # position loop sags a few mm under model error; the swing that follows lifts it anyway)
+                err = float(np.linalg.norm(self._foot() - waypoint))
+                free = float(np.linalg.norm(self._contact(obs))) < self.p.contact_threshold_n
+                if dist <= step and (err < 0.003 or (free and err < 0.015)):
                     break
                 if t > limit:
-                    raise ProbeAbort(f"foot stuck: {1e3 * np.linalg.norm(self._foot() - waypoint):.0f} mm from "
-                                     f"its retract path after {limit:g} s under the {bound:g} N bound")
+                    raise ProbeAbort(f"foot stuck: {1e3 * err:.0f} mm from its retract path after {limit:g} s "
+                                     f"under the {bound:g} N bound" + ("" if free else ", still in contact"))
 
     def _bounded_tick(self, torques: np.ndarray, res: ProbeResult, bound: float) -> Observation:
         self.rig.drives.set_torques(torques)

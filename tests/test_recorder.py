@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_queue_overflow_is_counted_and_logged(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     path = tmp_path / "overflow.mcap"
-    rec = Recorder(path, RecorderConfig(queue_size=50))
+    rec = Recorder(path, RecorderConfig(queue_size=50, threaded=True))
     with rec:
         accepted = sum(rec.write("/ft/wrench", Wrench(fz=float(i)), 10**18 + i) for i in range(20_000))
     assert rec.dropped["/ft/wrench"] == 20_000 - accepted > 0

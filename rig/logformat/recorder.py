@@ -7,9 +7,13 @@ process) loses at most that much data; ``footprobe recover`` reads the rest back
 
 The MCAP framing, chunking, compression and index are Foxglove's own writer (foxglove-sdk, MIT, Rust):
 it writes a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us, all of it holding the
-GIL the control loop needs. ``mcap`` stays the reader. Why still a writer thread: closing a zstd chunk
-takes 0.4-4 ms (measured), longer than a 1 kHz control tick, and the deferred builds run there while a
-real-time loop sleeps.
+GIL the control loop needs. ``mcap`` stays the reader.
+
+Where to write (measured with bench/bench_rig.py, 1 kHz against a twin process on 2 cores): on the caller's
+thread with lz4 chunks, the control loop's p99 lateness is 0.2-0.4 ms; with zstd chunks 1.0-1.7 ms (a zstd
+chunk close holds the GIL 2-4 ms); from a writer thread 1.3-3.5 ms, because Foxglove's writer never releases
+the GIL either and the thread's Python work contends with the loop. So sessions write inline, with lz4 in
+real time and zstd (a third smaller) in simulated time; the writer thread stays for many producers.
 """
 
 from __future__ import annotations
@@ -57,9 +61,9 @@ class RecorderConfig(BaseModel):
         0.5, gt=0.0, le=1.0, description="close the open chunk and flush to the OS at least this often"
     )
     queue_size: int = Field(200_000, gt=0, description="messages buffered before new ones are dropped")
-    threaded: bool = Field(True, description="write on a background thread, off a real-time loop that sleeps "
-                                             "between ticks; False writes on the caller's thread, the cheapest for "
-                                             "a loop that never waits (simulated time)")
+    threaded: bool = Field(False, description="write from a bounded queue on a background thread (for many "
+                                              "producer threads); the default writes on the caller's thread, the "
+                                              "cheapest and, measured, the least late at 1 kHz as well")
 
 
 class RecorderError(RuntimeError):
