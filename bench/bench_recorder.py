@@ -135,7 +135,7 @@ class PythonMcapThread:
 def _work() -> None:
     """~40 us of the small numpy work a control tick does (kinematics, controller, checks)."""
     a = np.zeros(3)
-    for _ in range(40):
+    for _ in range(90):
         a = a + 1.0
 
 
@@ -152,8 +152,9 @@ def _tick_messages(i: int, t: int) -> list[tuple[str, object]]:
 
 
 def loop_cost(tmp: Path, ticks: int) -> None:
-    """Per-message cost on a lock-step loop (never sleeping): each writer's time per tick beyond the bare loop,
-    building the messages included, divided by the 8 messages."""
+    """Per-message cost on a lock-step loop (never sleeping): each writer's time per tick beyond the same loop
+    that builds the messages and drops them, divided by the 8 messages; the writer thread's share of the GIL
+    is in it. Building a message (~1.5 us) is the producer's cost, printed on its own."""
     def run(write: callable | None) -> float:
         start = time.perf_counter()
         for i in range(ticks):
@@ -164,15 +165,17 @@ def loop_cost(tmp: Path, ticks: int) -> None:
                     write(topic, m, t)
         return (time.perf_counter() - start) / ticks
 
-    base = min(run(None) for _ in range(2))
+    bare = min(run(None) for _ in range(2))
+    base = min(run(lambda topic, m, t: None) for _ in range(2))
     results = {}
     old = PythonMcapThread(tmp / "old.mcap")
     results["before: Python mcap writer on a thread"] = run(old.write)
     old.close()
-    for name, threaded in (("recorder, threaded", True), ("recorder, inline", False)):
+    for name, threaded in (("recorder, threaded", True), ("recorder, inline (what sessions use)", False)):
         with Recorder(tmp / "loop.mcap", RecorderConfig(threaded=threaded), handle_sigterm=False) as rec:
             results[name] = run(rec.write)
-    print(f"control-loop cost per message (40 us of work + 8 messages per tick, bare loop {base * 1e6:.1f} us):")
+    print(f"control-loop cost per message ({bare * 1e6:.1f} us of work + 8 messages per tick; building them "
+          f"{(base - bare) / 8 * 1e6:.2f} us each):")
     before = (results["before: Python mcap writer on a thread"] - base) / 8
     for name, per_tick in results.items():
         per_msg = (per_tick - base) / 8
