@@ -17,10 +17,8 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import logging
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -305,8 +303,10 @@ def _start_viewer(cfg: LiveConfig, web: bool, timeout_s: float = 20.0) -> subpro
     for port in (cfg.grpc_port, cfg.port) if web else (cfg.grpc_port,):
         if _listening(cfg.host, port):
             raise OSError(f"cannot serve the rerun live view: {cfg.host}:{port} is taken (--live-port)")
+    from rig.session import die_with_parent
+
     proc = subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"}, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+                            stderr=subprocess.DEVNULL, preexec_fn=die_with_parent)
     deadline = time.monotonic() + timeout_s
     while not _listening(cfg.host, cfg.grpc_port):
         if proc.poll() is not None or time.monotonic() > deadline:
@@ -322,16 +322,6 @@ def _listening(host: str, port: int) -> bool:
     with socket.socket() as s:
         s.settimeout(0.2)
         return s.connect_ex((host, port)) == 0
-
-
-_LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None  # loaded here, not in a forked child
-_PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the parent dies, even by SIGKILL (Linux prctl)."""
-    if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _event_text(ev: object) -> str:

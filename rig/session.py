@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import signal
 import subprocess
@@ -102,6 +103,16 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
     return None, rig_cfg, _render_only_scene(rig_cfg) if cfg.depth.kind in SIMULATED_DEPTH else None
 
 
+_LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None  # loaded here, never in a forked child
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """preexec_fn for the processes footprobe starts (twins, viewers): SIGTERM when we die, even by SIGKILL."""
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 @contextlib.contextmanager
 def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
                  drives_toml: str = "") -> Iterator[Path]:
@@ -117,7 +128,7 @@ def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
                     f"[forcetorque]\nport = {ft_port}\n[tracker]\nport = {trk_port}\n{sim_toml}")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "twin", "--rig", str(toml), "--duration",
                              str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=Path(__file__).resolve().parents[1])
+                            cwd=Path(__file__).resolve().parents[1], preexec_fn=die_with_parent)
     try:
         assert proc.stdout is not None
         while "twin:" not in (line := proc.stdout.readline()):

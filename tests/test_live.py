@@ -4,6 +4,7 @@ published Foxglove WebSocket protocol (foxglove.sdk.v1), and rerun's own viewer 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import socket
@@ -139,3 +140,50 @@ def test_live_view_on_a_taken_port_is_one_clear_line(kind: str, tmp_path: Path) 
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert str(port) in proc.stderr and "live view" in proc.stderr
     assert not (tmp_path / "x.mcap").exists()  # refused before the session opened its log
+
+
+def _gone(pid: int, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+        time.sleep(0.1)
+    return False
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def test_a_killed_session_takes_its_viewer_along(tmp_path: Path) -> None:
+    """SIGKILL leaves no handler to run: the viewer must still go (it is started with PR_SET_PDEATHSIG)."""
+    web, grpc = free_port(), free_port()
+    proc, _ = start_session(tmp_path, "--live", "rerun", "--live-port", str(web), "--live-grpc-port", str(grpc))
+    try:
+        wait_for_url(proc)
+        viewers = _children(proc.pid)
+        assert viewers and listening(grpc)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert all(_gone(pid) for pid in viewers) and not listening(grpc)
+
+
+def test_a_killed_parent_takes_its_twin_along(tmp_path: Path) -> None:
+    script = ("import sys, time\nfrom pathlib import Path\nfrom rig.session import twin_process\n"
+              "with twin_process(Path(sys.argv[1])):\n    print('up', flush=True)\n    time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script, str(tmp_path)], cwd=REPO, stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert parent.stdout is not None and parent.stdout.readline().strip() == "up"
+        twins = _children(parent.pid)
+        assert twins
+    finally:
+        parent.kill()
+        parent.wait(timeout=30)
+    assert all(_gone(pid) for pid in twins)
