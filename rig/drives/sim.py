@@ -59,7 +59,7 @@ class SimDrives(Drives):
         self.check_connected()
         for n in self.nodes:
             fb, d = self.feedback[n.node_id], self.bench.drive_models[n.node_id]
-            if d.error_code != fb.error_code and (d.error_code or fb.error_code):
+            if d.error_code != fb.error_code:
                 self._record_error(n.node_id, d.error_code)  # what an EMCY (or its reset) reports
             values = self._latched.pop(n.node_id, None)
             if values is None:
