@@ -114,11 +114,8 @@ def _live(args: argparse.Namespace) -> object:
         return None
     from rig.live import LiveConfig
 
-    ports = {"port": args.live_port} if args.live_port is not None else ({} if args.live == "foxglove" else
-                                                                         {"port": 9090})
-    if args.live_grpc_port is not None:
-        ports["grpc_port"] = args.live_grpc_port
-    return LiveConfig(kind=args.live, **ports)
+    ports = {"port": args.live_port, "grpc_port": args.live_grpc_port}
+    return LiveConfig(kind=args.live, **{k: v for k, v in ports.items() if v is not None})
 
 
 def _add_live_options(p: argparse.ArgumentParser) -> None:

@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rig.logformat.recorder import Recorder, protobuf_channel
 
@@ -41,13 +41,20 @@ class LiveConfig(BaseModel):
 
     kind: Literal["foxglove", "rerun"] = "foxglove"
     host: str = Field("127.0.0.1", description="bind address; loopback unless you mean to share the session")
-    port: int = Field(8765, ge=0, le=65535, description="foxglove: the WebSocket port; rerun: the web viewer port")
+    port: int | None = Field(None, ge=0, le=65535, description="foxglove: the WebSocket port (default 8765); "
+                                                              "rerun: the web viewer port (default 9090)")
     grpc_port: int = Field(9876, ge=0, le=65535, description="rerun: the gRPC port viewers connect to")
     rate_hz: float = Field(10.0, gt=0, le=100, description="rerun: 3-D scene updates per wall-clock second")
     plot_rate_hz: float = Field(50.0, gt=0, le=1000, description="rerun: plot samples per wall-clock second")
     foxglove_rate_hz: float = Field(200.0, ge=0, description="foxglove: ticks per wall-clock second and topic "
                                                              "(0: every message)")
     queue_size: int = Field(2048, gt=0, description="rerun: messages waiting for the viewer before the oldest go")
+
+    @model_validator(mode="after")
+    def _default_port(self) -> LiveConfig:
+        if self.port is None:
+            self.port = 8765 if self.kind == "foxglove" else 9090
+        return self
 
 
 def check_ports(cfg: LiveConfig) -> None:
@@ -300,9 +307,7 @@ def _start_viewer(cfg: LiveConfig, web: bool, timeout_s: float = 20.0) -> subpro
     cmd = [rerun_binary(), "--bind", cfg.host, "--port", str(cfg.grpc_port)]
     if web:
         cmd += ["--serve-web", "--web-viewer-port", str(cfg.port)]
-    for port in (cfg.grpc_port, cfg.port) if web else (cfg.grpc_port,):
-        if _listening(cfg.host, port):
-            raise OSError(f"cannot serve the rerun live view: {cfg.host}:{port} is taken (--live-port)")
+    check_ports(cfg)
     from rig.session import die_with_parent
 
     proc = subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"}, stdout=subprocess.DEVNULL,

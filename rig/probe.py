@@ -324,10 +324,7 @@ class Prober:
         bound = self.p.retract_bound_n
         self.ctl.reset()
         self._retract_measured_from = self._obs().t_ns + int(self.p.retract_takeover_s * 1e9)
-        contact = self._contact(self._obs())
-        normal = lift_direction(contact, self.p.contact_threshold_n)
-        # unload along the normal only: the tangential push that made the foot slide stops at once, so a foot
-        # that slid does not keep driving into the next flank while it unloads
+        normal = lift_direction(self._contact(self._obs()), self.p.contact_threshold_n)
         # Unload by holding the foot where it is, on a bounded stiffness: pressed on the ground, that leaves
         # no force; sliding or bouncing (the force control drove it down whenever it lost the surface), it is
         # braked instead of pushed into the next flank. The tangential push that made it slide stops too.
@@ -355,19 +352,20 @@ class Prober:
                 dist = float(np.linalg.norm(gap))
                 target = waypoint if dist <= step else target + gap * (step / dist)
                 obs = self._obs()
-                obs = self._bounded_tick(self.ctl.torques(obs.q, obs.qd, target, force_bound=bound), res, bound)
+                force = self._bounded_tick(self.ctl.torques(obs.q, obs.qd, target, force_bound=bound), res, bound)
                 t += self.rig.period
                 # there once the target is: on the path, or off the ground and lagging it a little (the soft
                 # position loop sags a few mm under model error; the swing that follows lifts it anyway)
                 err = float(np.linalg.norm(self._foot() - waypoint))
-                free = float(np.linalg.norm(self._contact(obs))) < self.p.contact_threshold_n
+                free = force < self.p.contact_threshold_n
                 if dist <= step and (err < 0.003 or (free and err < 0.015)):
                     break
                 if t > limit:
                     raise ProbeAbort(f"foot stuck: {1e3 * err:.0f} mm from its retract path after {limit:g} s "
                                      f"under the {bound:g} N bound" + ("" if free else ", still in contact"))
 
-    def _bounded_tick(self, torques: np.ndarray, res: ProbeResult, bound: float) -> Observation:
+    def _bounded_tick(self, torques: np.ndarray, res: ProbeResult, bound: float) -> float:
+        """One retract tick under the force bound; returns |F| of the contact force (the latest F/T record)."""
         self.rig.drives.set_torques(torques)
         if self.rig.recorder is not None:
             f = self.ctl.last_force
@@ -375,9 +373,8 @@ class Prober:
                                                                          fx=f[0], fy=f[1], fz=f[2]),
                                     self.rig.clock.now_ns())
         obs = self._tick(check=False)
-        w = obs.latest_wrench
-        if w is not None:
-            magnitude = float(np.linalg.norm(self.rig.kinematics.contact_force(obs.q, w.force)))
+        magnitude = float(np.linalg.norm(self._contact(obs)))
+        if obs.wrench:  # the bound is checked on each new record
             if obs.t_ns < self._retract_measured_from:
                 res.slip_impact_force_max = max(res.slip_impact_force_max, magnitude)
             else:
@@ -385,7 +382,7 @@ class Prober:
                 if magnitude > bound:
                     raise ProbeAbort(f"retract force {magnitude:.1f} N over its {bound:g} N bound")
         self._safety(obs, force=False)  # the bound above is tighter than the force limit
-        return obs
+        return magnitude
 
     # -- helpers ------------------------------------------------------------------------------
     def _force_tick(self, force: np.ndarray, res: ProbeResult) -> Observation:

@@ -208,12 +208,11 @@ class Rig:
         return out
 
     # -- logging ------------------------------------------------------------------------------
-    # The messages are built on the recorder's thread (write_deferred) from plain values captured here:
-    # at 1 kHz, building ~20 protobuf messages per tick would take a fifth of the real-time budget.
-    def _on_frame(self, msg: object, sent: bool) -> None:  # a can.Message
-        if self.recorder is not None:
-            self._frames.append((self.clock.now_ns(), msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
-                                 msg.is_error_frame, msg.dlc, bytes(msg.data), sent))
+    # write_deferred: with a threaded recorder the messages are built on its thread from the plain values
+    # captured here; inline (what sessions use) they are built at once.
+    def _on_frame(self, msg: object, sent: bool) -> None:  # a can.Message; installed only with a recorder
+        self._frames.append((self.clock.now_ns(), msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
+                             msg.is_error_frame, msg.dlc, bytes(msg.data), sent))
 
     def _log_commands(self) -> None:
         if self.recorder is None:

@@ -73,10 +73,9 @@ def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool
     """
     with contextlib.ExitStack() as stack:
         bench, rig_cfg, scene = _simulation(cfg, stack, realtime, faults, epoch_ns)
-        if recorder is not None and bench is not None:
-            attach_ground_truth(recorder, bench.terrain)
-        if bench is None and scene is not None and recorder is not None:
-            attach_ground_truth(recorder, scene.terrain)
+        simulated = bench if bench is not None else scene  # what holds the terrain; hardware: nothing
+        if recorder is not None and simulated is not None:
+            attach_ground_truth(recorder, simulated.terrain)
         clock = LockstepClock(bench, paced=realtime) if bench is not None else WallClock()
         rig = Rig(rig_cfg, clock, make_devices(rig_cfg, bench, scene), recorder)
         stack.callback(rig.close)

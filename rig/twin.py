@@ -13,6 +13,7 @@ Two time modes, the same protocol stack:
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import time
@@ -47,28 +48,20 @@ class VirtualRig(SimBench):
             cfg = _lockstep_transports(cfg)
         super().__init__(cfg, terrain=terrain, faults=faults, epoch_ns=epoch_ns)
         self.lockstep = lockstep
-        self.ft = NetFTEmulator(cfg.forcetorque, seed=cfg.sim.seed)
-        self.ft.gauge = self.gauge
-        self.ft.rng = self.gauge.rng
-        try:
+        with contextlib.ExitStack() as undo:  # a taken port or bus: close what was opened, then refuse
+            self.ft = NetFTEmulator(cfg.forcetorque, gauge=self.gauge)
+            undo.callback(self.ft.close)
             self.bus = open_bus(cfg.drives.bus)
-        except Exception:
-            self.ft.close()
-            raise
-        try:
+            undo.callback(self.bus.shutdown)
             if not lockstep:
                 _refuse_a_second_twin(self.bus, cfg)
-        except Exception:
-            self.bus.shutdown()
-            self.ft.close()
-            raise
+            undo.pop_all()
         self.drives = DriveNetwork(self.bus, cfg.drives, self.faults.can, drives=self.drive_models)
-        self.tracker = NatNetEmulator(cfg.tracker, seed=cfg.sim.seed)
-        self.tracker.model = self.markers
+        self.tracker = NatNetEmulator(cfg.tracker, model=self.markers)
 
     def _exchange(self, t: float, q: list[float], qd: list[float]) -> None:
         self.ft.poll_requests()
-        self.drives.poll(t, np.asarray(q), np.asarray(qd))
+        self.drives.poll(t, q, qd)
 
     def _apply_faults(self) -> None:
         super()._apply_faults()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import can
@@ -246,14 +246,14 @@ class DriveNetwork:
         self.protocol_errors = 0
         self._booted = False
 
-    def poll(self, now: float, q: np.ndarray, qd: np.ndarray) -> None:
+    def poll(self, now: float, q: Sequence[float], qd: Sequence[float]) -> None:
         """Handle every frame waiting on the bus; answer SYNCs with the state at time `now`."""
         if not self._booted:  # power-on: boot-up messages
             self._booted = True
             for d in self.drives.values():
                 self._send(co.heartbeat_frame(d.node_id, co.NmtState.BOOTUP))
                 d.nmt = co.NmtState.PRE_OPERATIONAL
-        for node, qi, qdi in zip(self.order, q.tolist(), qd.tolist(), strict=True):
+        for node, qi, qdi in zip(self.order, q, qd, strict=True):  # floats or arrays: both iterate
             self.drives[node].q, self.drives[node].qd = qi, qdi
         while (msg := self.bus.recv(0.0)) is not None:
             try:

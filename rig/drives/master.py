@@ -26,6 +26,7 @@ __all__ = ["DriveChain", "DriveError", "JointCommand", "JointFeedback", "open_bu
 
 log = logging.getLogger(__name__)
 
+
 class _FrameQueue:
     """The part of queue.Queue that VirtualBus uses, on a deque: append/popleft are atomic under the GIL,
     so a non-blocking receive takes no lock at all (queue.Queue takes two per frame)."""

@@ -125,9 +125,9 @@ class NetFTClient(ForceTorqueSensor):
 class NetFTEmulator:
     """The twin's Net F/T: answers RDT requests on UDP and streams records of the simulated gauge."""
 
-    def __init__(self, cfg: ForceTorqueConfig, seed: int = 0) -> None:
+    def __init__(self, cfg: ForceTorqueConfig, seed: int = 0, gauge: GaugeModel | None = None) -> None:
         self.cfg = cfg
-        self.gauge = GaugeModel(cfg, seed)
+        self.gauge = gauge or GaugeModel(cfg, seed)  # the twin hands in its bench's, shared with sim mode
         self.rng = self.gauge.rng
         # no SO_REUSEADDR: on UDP it would let a second twin bind the same port and split the clients
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -142,14 +142,6 @@ class NetFTEmulator:
         self.rdt_sequence = 0
         self.drop_probability = 0.0  # fault injection: UDP loss
         self.sent = 0
-
-    @property
-    def force_saturation(self) -> bool:
-        return self.gauge.force_saturation
-
-    @force_saturation.setter
-    def force_saturation(self, value: bool) -> None:
-        self.gauge.force_saturation = value
 
     @property
     def address(self) -> tuple[str, int]:

@@ -143,7 +143,10 @@ class Recorder:
         self._open = True
         self._next_flush = time.monotonic() + self.config.flush_interval_s
         self._old_switch = sys.getswitchinterval()
-        if not self._inline:
+        if self._inline:
+            while self._queue:  # metadata or attachments added before open(): the thread would drain them
+                self._handle(self._queue.popleft())
+        else:
             # The writer thread is CPU-bound Python between compressions; with the default 5 ms GIL switch
             # interval it would hold a sleeping 1 kHz control loop off the interpreter for up to 5 ms.
             sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL_S))

@@ -154,18 +154,10 @@ class NatNetClient(Tracker):
 class NatNetEmulator:
     """The twin's tracker: samples the marker sites through the marker model, sends NatNet frames."""
 
-    def __init__(self, cfg: TrackerConfig, seed: int = 0) -> None:
+    def __init__(self, cfg: TrackerConfig, seed: int = 0, model: MarkerModel | None = None) -> None:
         self.cfg = cfg
-        self.model = MarkerModel(cfg, seed)
+        self.model = model or MarkerModel(cfg, seed)  # the twin hands in its bench's, shared with sim mode
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-
-    @property
-    def dropout_override(self) -> float | None:
-        return self.model.dropout_override
-
-    @dropout_override.setter
-    def dropout_override(self, value: float | None) -> None:
-        self.model.dropout_override = value
 
     def close(self) -> None:
         self.sock.close()
