@@ -112,7 +112,7 @@ def _session_info(cfg: RigConfig, command: str) -> SessionInfo:
 
 def recorder_config(cfg: RigConfig, realtime: bool) -> RecorderConfig:
     """The loop writes its own log. On the wall clock with lz4 chunks: closing a zstd chunk holds the GIL
-    2-4 ms, lz4 a fraction of that (p99 lateness at 1 kHz 0.2-0.4 ms against 1.0-1.7 ms). In simulated time a
+    2-4 ms, lz4 a fraction of that (p99 lateness at 1 kHz 0.22-0.59 ms against 0.87-1.7 ms). In simulated time a
     chunk close costs no deadline, so zstd's smaller files win."""
     wall_clock = realtime or cfg.mode == "hardware"
     return RecorderConfig(compression="lz4" if wall_clock else "zstd")

@@ -10,8 +10,8 @@ it writes a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us,
 GIL the control loop needs. ``mcap`` stays the reader.
 
 Where to write (measured with bench/bench_rig.py, 1 kHz against a twin process on 2 cores): on the caller's
-thread with lz4 chunks, the control loop's p99 lateness is 0.2-0.4 ms; with zstd chunks 1.0-1.7 ms (a zstd
-chunk close holds the GIL 2-4 ms); from a writer thread 1.3-3.5 ms, because Foxglove's writer never releases
+thread with lz4 chunks, the control loop's p99 lateness is 0.22-0.59 ms; with zstd chunks 0.87-1.7 ms (a zstd
+chunk close holds the GIL 2-4 ms); from a writer thread 0.48-3.5 ms, because Foxglove's writer never releases
 the GIL either and the thread's Python work contends with the loop. So sessions write inline, with lz4 in
 real time and zstd (a third smaller) in simulated time; the writer thread stays for many producers.
 """
