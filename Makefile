@@ -11,7 +11,7 @@ export RERUN_ANALYTICS := false
 .PHONY: demo test lint bench schemas setup system-libs clean
 
 demo: $(STAMP)
-	$(BIN)/footprobe demo
+	$(BIN)/footprobe demo --force
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -30,7 +30,7 @@ import functools
 import io
 import json
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -40,13 +40,16 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
 from analysis.log import DepthFrame, Log, LogError
+from rig.output import save_figure
 from rig.sim.terrain import Terrain
+
+MAX_DEM_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: ~1.6 GiB while the filters run
 
 
 class DemParams(BaseModel):
     """Every setting of the DEM pipeline."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     cell_size_m: float = Field(1e-3, gt=0, le=0.05)
     extent_m: tuple[float, float, float, float] = Field(
@@ -69,6 +72,11 @@ class DemParams(BaseModel):
             raise ValueError(f"extent_m must be (x_min, x_max, y_min, y_max) with max > min, got {self.extent_m}")
         if self.max_range_m <= self.min_range_m:
             raise ValueError("max_range_m must exceed min_range_m")
+        cells = (x1 - x0) / self.cell_size_m * (y1 - y0) / self.cell_size_m
+        if cells > MAX_DEM_CELLS:  # checked before anything is allocated: the filters hold ~8 such grids
+            raise ValueError(f"a DEM of {x1 - x0:g} m x {y1 - y0:g} m in {self.cell_size_m * 1e3:g} mm cells has "
+                             f"{cells:.3g} cells (~{cells * 64 / 2**30:.3g} GiB to build); at most "
+                             f"{MAX_DEM_CELLS:.3g}: use larger cells or a smaller extent")
         return self
 
     def grid(self) -> tuple[float, float, int, int]:
@@ -110,31 +118,31 @@ class Dem:
         return np.stack([padded[a:a + cells, b:b + cells] for a, b in zip(i, j, strict=True)]) if len(xy) else \
             np.empty((0, cells, cells))
 
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+    def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
+        """Written whole or not at all; `out` becomes out.npz (the path returned)."""
+        from rig.output import atomic_output, npz_path
+
+        path = npz_path(path)
         extra = {k: v for k, v in (("counts", self.counts), ("filled", self.filled)) if v is not None}
-        np.savez_compressed(path, heights=self.heights.astype(np.float32), cell_size=self.cell_size,
-                            origin=np.asarray(self.origin), frame="world", info=json.dumps(self.info), **extra)
+        with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, heights=self.heights.astype(np.float32), cell_size=self.cell_size,
+                                origin=np.asarray(self.origin), frame="world", info=json.dumps(self.info), **extra)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Dem:
-        path = Path(path)
-        if not path.exists():
-            raise LogError(f"no DEM file {path}")
+        from rig.npz import NpzError, grid, read_npz, scalar
+
         try:
-            with np.load(path) as d:
-                heights = np.asarray(d["heights"], dtype=np.float64)
-                cell, origin = float(d["cell_size"]), tuple(float(v) for v in d["origin"])
-                counts = d.get("counts")
-                filled = d.get("filled")
-                info = json.loads(str(d["info"])) if "info" in d else {}
-        except (KeyError, ValueError, OSError) as exc:
-            raise LogError(f"{path} is not a footprobe DEM (heights, cell_size, origin): {exc}") from None
-        if heights.ndim != 2:
-            raise LogError(f"{path}: heights must be 2-D, got {heights.shape}")
-        return cls(heights, cell, origin, counts, filled, info)  # type: ignore[arg-type]
+            d = read_npz(path, ("heights", "cell_size", "origin"), "DEM")
+            heights, cell = grid(d, "heights", path), scalar(d, "cell_size", path)
+            origin = np.asarray(d["origin"], dtype=float).ravel()
+            if origin.shape != (2,) or not np.isfinite(origin).all() or cell <= 0:
+                raise NpzError(f"{path}: origin must be 2 finite numbers and cell_size > 0")
+            info = json.loads(str(d["info"])) if "info" in d else {}
+        except (NpzError, json.JSONDecodeError) as exc:
+            raise LogError(str(exc)) from None
+        return cls(heights, cell, (float(origin[0]), float(origin[1])), d.get("counts"), d.get("filled"), info)
 
 
 # -- the filters ------------------------------------------------------------------------------------
@@ -397,8 +405,16 @@ def probe_targets(log: Log) -> np.ndarray:
     return np.array(list(seen.values()), dtype=float).reshape(-1, 2)
 
 
-def dem_report(path: str | Path, out: str | Path, params: DemParams | None = None, png: bool = False) -> dict:
+def dem_report(path: str | Path, out: str | Path, params: DemParams | None = None, png: bool = False,
+               force: bool = False) -> dict:
     """`footprobe dem`: the DEM saved, with its error against the ground truth when the log carries one."""
+    from rig.output import check_output, npz_path
+
+    out = npz_path(out)
+    figure = out.with_suffix(".png")
+    for target in [out] + ([figure] if png else []):
+        check_output(target, [path], force)  # before the work, not after it
+    Log.open(path).close()
     dem = dem_from_log(path, params)
     with Log.open(path) as log:
         truth, targets = ground_truth(log), probe_targets(log)
@@ -407,13 +423,13 @@ def dem_report(path: str | Path, out: str | Path, params: DemParams | None = Non
     if truth is not None:
         report["error"] = dem_error(dem, truth, targets if len(targets) else None)
         dem.info["error"] = report["error"]
-    report["output"] = str(dem.save(out))
+    report["output"] = str(dem.save(out, [path], force))
     if png:
-        report["png"] = str(dem_figure(dem, Path(out).with_suffix(".png"), targets))
+        report["png"] = str(dem_figure(dem, figure, targets, force))
     return report
 
 
-def dem_figure(dem: Dem, png: Path, targets: np.ndarray | None = None) -> Path:
+def dem_figure(dem: Dem, png: Path, targets: np.ndarray | None = None, force: bool = False) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -429,6 +445,4 @@ def dem_figure(dem: Dem, png: Path, targets: np.ndarray | None = None) -> Path:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     fig.tight_layout()
-    fig.savefig(png)
-    plt.close(fig)
-    return png
+    return save_figure(fig, png, force=force)

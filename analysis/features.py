@@ -53,7 +53,7 @@ SET_NAMES: dict[str, tuple[str, ...]] = {"F1": F1_NAMES, "F2": F2_NAMES, "F3": F
 class FeatureParams(BaseModel):
     """Everything the features depend on (one parameter object, as in a DEM filter chain)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     cell_size_m: float = Field(1e-3, gt=0)
     patch_cells: int = Field(40, gt=0, description="foothold patch edge, cells (4 cm at 1 mm)")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import functools
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -83,18 +84,21 @@ def _label_log(path: str, _mtime: int, _size: int, mu_tolerance: float) -> tuple
                     "mu_tolerance": mu_tolerance, "disagreements": disagreements, "log": str(path)}
 
 
-def write_labels(labels: list[ProbeLabel], path: str | Path) -> Path:
+def write_labels(labels: list[ProbeLabel], path: str | Path, inputs: Sequence[str | Path] = (),
+                 force: bool = False) -> Path:
+    """The labels as parquet, written whole or not at all (pyarrow deletes a path whose write failed)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from rig.output import atomic_output
+
     rows = [asdict(lb) for lb in labels]
     fields = list(ProbeLabel.__dataclass_fields__)
     table = pa.table({f: [r[f] for r in rows] for f in fields}) if rows else \
         pa.table({f: pa.array([], type=pa.string()) for f in fields})
-    pq.write_table(table, path)
-    return path
+    with atomic_output(path, inputs, force) as tmp:
+        pq.write_table(table, tmp)
+    return Path(path)
 
 
 def read_labels(path: str | Path) -> list[ProbeLabel]:

@@ -10,10 +10,12 @@
 from __future__ import annotations
 
 import bisect
+import contextlib
 import io
 import json
 import os
 import struct
+import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +31,7 @@ from mcap.records import Message as McapMessage
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory
 
+from rig.logformat.checksum import CRC_KEY, crc_matches
 from rig.logformat.messages.probe_pb2 import ProbeEvent
 from rig.logformat.topics import MESSAGE_TYPES
 from rig.logformat.wellknown import depth_from_message, transform_matrix
@@ -104,10 +107,31 @@ class Log:
     def __init__(self, path: Path, stream: io.BufferedReader, summary: Summary) -> None:
         self.path = path
         self._stream = stream
-        self._reader = SeekingReader(stream, decoder_factories=[DecoderFactory()])
+        # validate_crcs: a chunk whose bytes changed on disk is an error, never different values
+        self._reader = SeekingReader(stream, validate_crcs=True, decoder_factories=[DecoderFactory()],
+                                     record_size_limit=_RECORD_LIMIT)
         self.summary = summary
         self._decoders: dict[int, type[Message]] = {}
-        self._spans = _channel_time_spans(stream, summary)
+        self._span_cache: dict[int, tuple[int, int]] | None = None
+
+    @property
+    def _spans(self) -> dict[int, tuple[int, int]]:
+        if self._span_cache is None:
+            with self._damage_is_an_error():
+                self._span_cache = _channel_time_spans(self._stream, self.summary)
+        return self._span_cache
+
+    @contextlib.contextmanager
+    def _damage_is_an_error(self) -> Iterator[None]:
+        """Whatever a damaged byte makes the parsers raise becomes the one LogError that names `recover`."""
+        try:
+            yield
+        except LogError:
+            raise
+        except _DAMAGE as exc:
+            what = str(exc) if isinstance(exc, _BadBytes) else f"{type(exc).__name__}: {exc}"
+            raise LogError(f"{self.path} is damaged ({what}); try "
+                           f"`footprobe recover {self.path} -o FIXED.mcap`") from exc
 
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> Log:
@@ -158,22 +182,34 @@ class Log:
         return (self.end_ns - self.start_ns) * 1e-9
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+        """Every metadata record by name, checked against its index entry and its CRC (footprobe's writers)."""
+        with self._damage_is_an_error():
+            records = list(zip(self.summary.metadata_indexes, self._reader.iter_metadata(), strict=True))
+        signed = any(CRC_KEY in m.metadata for _, m in records)  # footprobe's writers sign every record
+        out = {}
+        for index, m in records:
+            if m.name != index.name or not crc_matches(m.name, m.metadata) or (signed and CRC_KEY not in m.metadata):
+                raise LogError(f"{self.path}: metadata record {index.name!r} is damaged; try "
+                               f"`footprobe recover {self.path} -o FIXED.mcap`")
+            out[m.name] = {k: v for k, v in m.metadata.items() if k != CRC_KEY}
+        return out
 
     def attachment_names(self) -> list[str]:
         return [a.name for a in self.summary.attachment_indexes]
 
     def attachment(self, name: str) -> bytes:
-        for a in self._reader.iter_attachments():
-            if a.name == name:
-                return a.data
+        with self._damage_is_an_error():
+            for index in self.summary.attachment_indexes:
+                if index.name == name:
+                    return _attachment_data(self._stream, index.offset, index.length)
         raise LogError(f"{self.path} has no attachment {name!r}; it has: {self.attachment_names()}")
 
     def config(self) -> dict | None:
         """The rig configuration the log was recorded with (None for logs without one)."""
         if "rig_config.json" not in self.attachment_names():
             return None
-        return json.loads(self.attachment("rig_config.json"))
+        with self._damage_is_an_error():
+            return json.loads(self.attachment("rig_config.json"))
 
     # -- messages --------------------------------------------------------------------------
     def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[tuple[str, int, Message]]:
@@ -181,7 +217,7 @@ class Log:
         wanted = [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
         if wanted is not None:
             self._require_topics(wanted)
-        try:
+        with self._damage_is_an_error():
             if wanted is not None and len(wanted) == 1 and self.summary.chunk_indexes:
                 cls = self._message_type(wanted[0])
                 for t_ns, data in self._raw_messages(wanted[0]):
@@ -191,9 +227,6 @@ class Log:
                 return
             for schema, channel, msg in self._reader.iter_messages(topics=wanted, log_time_order=True):
                 yield channel.topic, msg.log_time, self._decode(schema, channel, msg)
-        except (McapError, DecodeError, ValueError, EOFError, zstandard.ZstdError) as exc:
-            raise LogError(f"{self.path} is damaged ({exc}); try `footprobe recover {self.path} -o FIXED.mcap`") \
-                from exc
 
     def _raw_messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
         """One channel's (log_time, payload), using the message indexes to skip other channels' records.
@@ -206,12 +239,9 @@ class Log:
                         key=lambda c: c.message_start_time)
         for chunk in chunks:
             data = _chunk_data(self._stream, chunk)
-            self._stream.seek(chunk.message_index_offsets[cid] + 1 + 8 + 2)
-            (length,) = struct.unpack("<I", self._stream.read(4))
-            index = np.frombuffer(self._stream.read(length), dtype="<u8").reshape(-1, 2)
+            index, sizes = _message_index(self._stream, chunk, cid, data)
             order = np.lexsort((index[:, 1], index[:, 0]))
-            for t_ns, offset in index[order].tolist():
-                (size,) = _U64.unpack_from(data, offset + 1)
+            for (t_ns, offset), size in zip(index[order].tolist(), sizes[order].tolist(), strict=True):
                 yield t_ns, data[offset + 31: offset + 9 + size]
 
     def series(self, topic: str, fields: Iterable[str] | None = None) -> TimeSeries:
@@ -302,8 +332,12 @@ def _read_summary(path: Path, stream: io.BufferedReader) -> Summary:
         )
     stream.seek(0)
     try:
-        summary = SeekingReader(stream).get_summary()
-    except (McapError, ValueError, EOFError, KeyError) as exc:
+        _check_summary_crc(path, stream, size)
+        stream.seek(0)
+        summary = SeekingReader(stream, record_size_limit=_RECORD_LIMIT).get_summary()
+    except LogError:
+        raise
+    except _DAMAGE as exc:
         raise TruncatedLogError(
             f"{path} has a damaged index ({exc}). Run `footprobe recover {path} -o FIXED.mcap`."
         ) from exc
@@ -313,34 +347,112 @@ def _read_summary(path: Path, stream: io.BufferedReader) -> Summary:
 
 
 _U64 = struct.Struct("<Q")
-_CHUNK_HEADER = 8 + 8 + 8 + 4  # start, end, uncompressed size, crc
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, crc
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, summary offset start, summary crc
+_RECORD_LIMIT = 1 << 31  # a damaged length field must not become a 4 GiB read
+class _BadBytes(Exception):
+    """A record that is not what its index says; the caller names the file and `recover`."""
+
+
+# what mcap's reader, the decompressors, protobuf and numpy raise on bytes that are not what they should be
+_DAMAGE = (_BadBytes, McapError, DecodeError, ValueError, EOFError, KeyError, IndexError, struct.error,
+           zstandard.ZstdError, RuntimeError, OverflowError, MemoryError, TypeError)
+
+
+def _check_summary_crc(path: Path, stream: io.BufferedReader, size: int) -> None:
+    """The footer's CRC of the summary section (the index, the statistics), when the writer set one."""
+    if size < 8 + _FOOTER.size + 8:
+        raise LogError(f"{path} is too short to be an indexed log; run `footprobe recover {path} -o FIXED.mcap`")
+    footer_at = size - 8 - _FOOTER.size
+    stream.seek(footer_at)
+    opcode, length, start, _, crc = _FOOTER.unpack(stream.read(_FOOTER.size))
+    if opcode != 0x02 or length != 20 or start > footer_at:
+        raise LogError(f"{path} has a damaged footer; run `footprobe recover {path} -o FIXED.mcap`")
+    if start == 0 or crc == 0:
+        return
+    stream.seek(start)
+    covered = stream.read(footer_at + _FOOTER.size - 4 - start)
+    if zlib.crc32(covered) != crc:
+        raise LogError(f"{path} has a damaged index (summary CRC mismatch); run "
+                       f"`footprobe recover {path} -o FIXED.mcap`")
+
+
+def _attachment_data(stream: io.BufferedReader, offset: int, length: int) -> bytes:
+    """An attachment's bytes, after its CRC (mcap's reader does not check it)."""
+    if length > _RECORD_LIMIT:
+        raise _BadBytes(f"the attachment at byte {offset} claims {length} bytes")
+    stream.seek(offset)
+    record = stream.read(length)
+    (crc,) = struct.unpack_from("<I", record, len(record) - 4)
+    if record[0] != 0x09 or (crc and zlib.crc32(record[9:-4]) != crc):
+        raise _BadBytes(f"the attachment at byte {offset} fails its CRC")
+    at = 9 + 16
+    for _ in range(2):  # name, media type
+        (n,) = struct.unpack_from("<I", record, at)
+        at += 4 + n
+    (size,) = _U64.unpack_from(record, at)
+    if at + 8 + size + 4 != len(record):
+        raise _BadBytes(f"the attachment at byte {offset} does not match its index entry")
+    return record[at + 8: at + 8 + size]
 
 
 def _chunk_data(stream: io.BufferedReader, chunk: ChunkIndex) -> bytes:
-    """The uncompressed records of one chunk."""
-    stream.seek(chunk.chunk_start_offset + 1 + 8 + _CHUNK_HEADER)
+    """The uncompressed records of one chunk, checked against its index entry and its CRC."""
+    stream.seek(chunk.chunk_start_offset)
+    opcode, _, start, end, size, crc = _CHUNK_HEAD.unpack(stream.read(_CHUNK_HEAD.size))
     (n,) = struct.unpack("<I", stream.read(4))
-    stream.seek(n + 8, io.SEEK_CUR)  # compression name, records length
-    blob = stream.read(chunk.compressed_size)
+    compression = stream.read(n).decode()
+    (blob_size,) = _U64.unpack(stream.read(8))
+    if (opcode, start, end, size, compression, blob_size) != (
+            0x06, chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size, chunk.compression,
+            chunk.compressed_size):
+        raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} does not match its index entry")
+    blob = stream.read(blob_size)
     if chunk.compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(blob, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
+        data = zstandard.ZstdDecompressor().decompress(blob, max_output_size=size)
+    elif chunk.compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(blob)
-    if chunk.compression == "":
-        return blob
-    raise LogError(f"unsupported chunk compression {chunk.compression!r}")
+        data = lz4.frame.decompress(blob)
+    elif chunk.compression == "":
+        data = blob
+    else:
+        raise _BadBytes(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != size or (crc and zlib.crc32(data) != crc):
+        raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} fails its CRC")
+    return data
+
+
+def _message_index(stream: io.BufferedReader, chunk: ChunkIndex, cid: int, data: bytes) -> tuple[np.ndarray,
+                                                                                              np.ndarray]:
+    """One channel's (log_time, offset) entries in a chunk, and each message's record size, after checking that
+    every entry points at a message record of that channel with that log time (the index has no CRC)."""
+    stream.seek(chunk.message_index_offsets[cid])
+    opcode, length, channel, n = struct.unpack("<BQHI", stream.read(15))
+    if opcode != 0x07 or channel != cid or n % 16 or length != 2 + 4 + n:
+        raise _BadBytes(f"the message index of channel {cid} at byte {chunk.message_index_offsets[cid]} is damaged")
+    index = np.frombuffer(stream.read(n), dtype="<u8").reshape(-1, 2)
+    raw = np.frombuffer(data, dtype=np.uint8)
+    offsets = index[:, 1]
+    if len(index) and (offsets.max() + 31 > len(raw)):
+        raise _BadBytes(f"the message index of channel {cid} points outside its chunk")
+    at = offsets.astype(np.int64)[:, None]
+    field = lambda start, width: raw[at + np.arange(start, start + width)].copy().view(f"<u{width}")[:, 0]  # noqa: E731
+    sizes = field(1, 8)
+    ok = (raw[at[:, 0]] == 0x05) & (field(9, 2) == cid) & (field(15, 8) == index[:, 0]) & (sizes >= 22) & \
+        (offsets + 9 + sizes <= len(raw))
+    if not ok.all():
+        raise _BadBytes(f"the message index of channel {cid} does not match its chunk's records")
+    return index, sizes
 
 
 def _channel_time_spans(stream: io.BufferedReader, summary: Summary) -> dict[int, tuple[int, int]]:
-    """Per-channel first/last log time from the message index records (no chunk is decompressed)."""
+    """Per-channel first/last log time from the message index records, each checked against its chunk."""
     spans: dict[int, tuple[int, int]] = {}
     for chunk in summary.chunk_indexes:
-        for cid, offset in chunk.message_index_offsets.items():
-            stream.seek(offset + 1 + 8 + 2)  # opcode, record length, channel id
-            (length,) = struct.unpack("<I", stream.read(4))
-            entries = np.frombuffer(stream.read(length), dtype="<u8").reshape(-1, 2)
+        data = _chunk_data(stream, chunk) if chunk.message_index_offsets else b""
+        for cid in chunk.message_index_offsets:
+            entries, _ = _message_index(stream, chunk, cid, data)
             if not len(entries):
                 continue
             lo, hi = int(entries[:, 0].min()), int(entries[:, 0].max())

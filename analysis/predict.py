@@ -34,12 +34,13 @@ from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_n
 from analysis.labels import LABELLED, label_log
 from analysis.log import LogError
 from analysis.validity import INDICES, evaluate, partition_of
+from rig.output import same_file, save_figure
 
 
 class PredictParams(BaseModel):
     """Everything the near-to-far prediction depends on."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     features: tuple[FeatureSet, ...] = ("F2",)
     method: str = "kmeans"
@@ -98,9 +99,11 @@ class Prediction:
                        "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
                        "cluster_mu": self.cluster_mu.tolist(), "features": self.features})
 
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+    def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
+        """Written whole or not at all; `out` becomes out.npz (the path returned)."""
+        from rig.output import atomic_output, npz_path
+
+        path = npz_path(path)
         extra = {}
         if self.mu_map is not None and self.dem is not None:
             extra = {"mu_map": self.mu_map.astype(np.float32), "unknown": ~np.isfinite(self.mu_map),
@@ -108,8 +111,9 @@ class Prediction:
                      "cell_size": self.dem.cell_size, "origin": np.asarray(self.dem.origin)}
         import json
 
-        np.savez_compressed(path, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
-                            test_pred=self.test_pred, summary=json.dumps(self.as_dict()), **extra)
+        with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
+                                test_pred=self.test_pred, summary=json.dumps(self.as_dict()), **extra)
         return path
 
 
@@ -260,6 +264,21 @@ def _clean(v: object) -> object:
 
 
 
+def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of a `footprobe predict` output, checked (a one-line LogError otherwise)."""
+    from rig.npz import NpzError, read_npz
+
+    try:
+        d = read_npz(path, ("k", "cluster_mu"), "prediction")
+    except NpzError as exc:
+        raise LogError(str(exc)) from None
+    if "mu_map" in d:
+        shapes = {k: d[k].shape for k in ("mu_map", "cluster_map", "heights") if k in d}
+        if len(shapes) != 3 or len(set(shapes.values())) != 1 or d["mu_map"].ndim != 2:
+            raise LogError(f"{path}: mu_map, cluster_map and heights must be 2-D grids of one shape, got {shapes}")
+    return d
+
+
 def run(train: Sequence[str | Path], target: str | Path, params: PredictParams | None = None,
         dem_params: DemParams | None = None) -> tuple[Prediction, list[Footholds]]:
     """The `footprobe predict` pipeline: footholds of every log, the split, the sweep and the target's map."""
@@ -271,7 +290,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
         parts.append(fh)
         dems.append((dem, surface))
     target = Path(target)
-    same = [n for n, p in enumerate(train) if p.resolve() == target.resolve()]
+    same = [n for n, p in enumerate(train) if same_file(p, target)]
     target_fh = None
     if same:
         target_dem, target_surface = dems[same[0]]
@@ -288,7 +307,8 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     return prediction, probes
 
 
-def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[Footholds] = ()) -> Path:
+def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[Footholds] = (),
+                      force: bool = False) -> Path:
     """Fig. 9: the target DEM, the predicted μ_F of every cell's foothold (unknown in grey) and the probes."""
     import matplotlib
 
@@ -317,11 +337,7 @@ def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     fig.tight_layout()
-    png = Path(png)
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png)
-    plt.close(fig)
-    return png
+    return save_figure(fig, png, force=force)
 
 
 def format_prediction(p: Prediction) -> str:

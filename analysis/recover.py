@@ -18,6 +18,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from analysis.log import MAGIC, LogError
+from rig.logformat.checksum import crc_matches, with_crc
 
 
 @dataclass
@@ -67,7 +68,10 @@ class _Copier:
         elif isinstance(rec, McapMessage):
             self.message(rec)
         elif isinstance(rec, Metadata):
-            self.writer.add_metadata(rec.name, dict(rec.metadata))
+            if not crc_matches(rec.name, rec.metadata):
+                self.report.stop_reason = self.report.stop_reason or f"metadata {rec.name!r} failed its CRC"
+                return  # a damaged record is left out, not signed
+            self.writer.add_metadata(rec.name, with_crc(rec.name, rec.metadata))  # the copy signs every record
             self.report.metadata += 1
         elif isinstance(rec, Attachment):
             self.writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
@@ -86,10 +90,12 @@ class _Copier:
         r.last_log_time_ns = max(r.last_log_time_ns, msg.log_time)
 
 
-def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RecoveryReport:
+def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], force: bool = False) -> RecoveryReport:
+    """An indexed copy of what is readable in `source`; the copy is written whole or not at all."""
+    from rig.output import atomic_output, check_output
+
     source, output = Path(source), Path(output)
-    if source.resolve() == output.resolve():
-        raise LogError("recover writes a new file: give an output path other than the input")
+    check_output(output, [source], force)  # never its input, by inode; never an existing file unless forced
     try:
         src = open(source, "rb")  # noqa: SIM115
     except OSError as exc:
@@ -99,15 +105,15 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> R
             raise LogError(f"{source} is not an MCAP file; there is nothing to recover")
         src.seek(0)
         report = RecoveryReport(str(source), str(output), file_size=os.fstat(src.fileno()).st_size)
-        with open(output, "wb") as dst:
+        with atomic_output(output, [source], force) as tmp, open(tmp, "wb") as dst:
             writer = Writer(dst, compression=CompressionType.ZSTD)
             writer.start(profile="footprobe", library="footprobe recover")
             _copy(StreamReader(src, emit_chunks=True), src, _Copier(writer, report))
-            writer.add_metadata("footprobe.recovered", {
+            writer.add_metadata("footprobe.recovered", with_crc("footprobe.recovered", {
                 "source": str(source), "recovered_at_ns": str(time.time_ns()),
                 "messages": str(report.messages), "dropped_bytes": str(report.dropped_bytes),
                 "bad_chunks": str(report.bad_chunks), "stop_reason": report.stop_reason,
-            })
+            }))
             writer.finish()
     return report
 

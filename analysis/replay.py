@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.log import Log, LogError
+from analysis.predict import read_prediction
 
 TIMELINE = "time"
 FORCE_SCALE_M_PER_N = 0.002  # arrows: 25 N is 5 cm
@@ -48,15 +49,19 @@ def rerun_binary() -> str:
     return str(binary) if binary.exists() else rerun_executable()
 
 
-def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str]) -> Path:
+def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force: bool = False) -> Path:
+    """rerun's own MCAP importer; the .rrd is written whole or not at all."""
+    from rig.output import atomic_output, check_output
+
     Log.open(mcap).close()  # a clear error for truncated or foreign files before rerun sees them
-    rrd = Path(rrd)
+    rrd = check_output(rrd, [mcap], force)
     env = os.environ | {"RERUN_ANALYTICS": "false"}
-    proc = subprocess.run([rerun_executable(), "mcap", "convert", str(mcap), "-o", str(rrd)],
-                          capture_output=True, text=True, env=env, timeout=600)
-    if proc.returncode != 0 or not rrd.exists() or rrd.stat().st_size < 1024:
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
-        raise LogError(f"rerun could not convert {mcap}: " + " | ".join(tail))
+    with atomic_output(rrd, [mcap], force) as tmp:
+        cmd = [rerun_executable(), "mcap", "convert", "-o", str(tmp.resolve()), "--", str(Path(mcap).resolve())]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+        if proc.returncode != 0 or tmp.stat().st_size < 1024:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
+            raise LogError(f"rerun could not convert {mcap}: " + " | ".join(tail))
     return rrd
 
 
@@ -74,7 +79,12 @@ def blueprint() -> object:
             ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/world/depth_camera", name="depth"),
-                rrb.Spatial2DView(origin="/maps", name="DEM, clusters and prediction"),
+                # one image per view: in one view the three maps would be drawn over each other
+                rrb.Spatial2DView(origin="/maps/dem", name="DEM"),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin="/maps/clusters", name="clusters"),
+                    rrb.Spatial2DView(origin="/maps/prediction", name="μ_F prediction (grey: unknown)"),
+                ),
             ),
             column_shares=[3, 2, 2],
         ),
@@ -84,22 +94,37 @@ def blueprint() -> object:
 
 
 def replay(log_path: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
-           spawn: bool = False) -> Path | None:
-    """Log the session to rerun: into `save` (an .rrd), or to a spawned viewer."""
+           spawn: bool = False, force: bool = False) -> Path | None:
+    """Log the session to rerun: into `save` (an .rrd, written whole or not at all), or to a spawned viewer."""
     import rerun as rr
 
-    with Log.open(log_path) as log:  # a truncated or foreign file fails here, before any output exists
+    from rig.output import atomic_output, check_output
+
+    with Log.open(log_path) as log:  # every input is checked before an output exists
+        maps = read_prediction(prediction) if prediction is not None else None
+        inputs = [log_path] + ([prediction] if prediction is not None else [])
         rec = rr.RecordingStream("footprobe", recording_id=Path(log_path).stem)
-        if save is not None:
-            save = Path(save)
-            save.parent.mkdir(parents=True, exist_ok=True)
-            rec.save(save, default_blueprint=blueprint())
-        elif spawn:
-            rec.spawn(default_blueprint=blueprint())
-        _log_session(rec, log, prediction)
+        if save is None:
+            if spawn:
+                rec.spawn(default_blueprint=blueprint())
+            _stream(rec, log, maps)
+            return None
+        save = check_output(save, inputs, force)
+        with atomic_output(save, inputs, force) as tmp:
+            try:
+                rec.save(tmp, default_blueprint=blueprint())
+            except RuntimeError as exc:  # rerun's error names the OS error
+                raise LogError(f"cannot write {save}: {exc}") from None
+            _stream(rec, log, maps)
+            if tmp.stat().st_size == 0:
+                raise LogError(f"rerun wrote nothing to {save}")
+    return save
+
+
+def _stream(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> None:
+    _log_session(rec, log, maps)
     rec.flush()
     rec.disconnect()
-    return save
 
 
 def _times(t_ns: np.ndarray) -> object:
@@ -108,7 +133,7 @@ def _times(t_ns: np.ndarray) -> object:
     return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns, dtype="datetime64[ns]"))
 
 
-def _log_session(rec: object, log: Log, prediction: str | Path | None) -> None:
+def _log_session(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> None:
     import rerun as rr
 
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -129,8 +154,8 @@ def _log_session(rec: object, log: Log, prediction: str | Path | None) -> None:
     if "/depth/image" in topics:
         _log_depth(rec, log)
     _log_probes(rec, log)
-    if prediction is not None:
-        _log_prediction(rec, Path(prediction))
+    if maps is not None:
+        _log_prediction(rec, maps)
 
 
 def _log_wrench(rec: object, log: Log) -> None:
@@ -309,16 +334,17 @@ def _log_probes(rec: object, log: Log) -> None:
     rec.reset_time()
 
 
-def _log_prediction(rec: object, path: Path) -> None:
+def _log_prediction(rec: object, d: dict[str, np.ndarray]) -> None:
     import rerun as rr
 
-    if not path.exists():
-        raise LogError(f"no prediction file {path}")
-    with np.load(path) as d:
-        if "mu_map" not in d:
-            return
-        mu, cluster = d["mu_map"], d["cluster_map"]
+    if "mu_map" not in d:
+        return
+    mu, cluster = d["mu_map"], d["cluster_map"]
     rec.log("/maps/prediction", rr.Image(_colormap(mu, "RdYlGn", 0.0, 1.0).reshape(*mu.shape, 4)[::-1]), static=True)
+    unknown = d["unknown"] if "unknown" in d else ~np.isfinite(mu)
+    rec.log("/maps/prediction/unknown", rr.AnnotationContext([(1, "unknown", (90, 90, 90, 255))]), static=True)
+    rec.log("/maps/prediction/unknown", rr.SegmentationImage(unknown.astype(np.uint8)[::-1], opacity=0.6),
+            static=True)
     rec.log("/maps/clusters", rr.SegmentationImage(np.where(cluster >= 0, cluster + 1, 0).astype(np.uint16)[::-1]),
             static=True)
 
@@ -337,9 +363,8 @@ def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float 
     return rgba
 
 
-def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090) -> subprocess.Popen:
-    """The rerun viewer on a recording, bound to localhost only (rerun's default is 0.0.0.0)."""
-    cmd = [rerun_binary(), str(rrd), "--bind", "127.0.0.1"]
-    if serve:
-        cmd += ["--serve-web", "--web-viewer-port", str(web_port)]
-    return subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"})
+def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090, grpc_port: int = 9876) -> subprocess.Popen:
+    """The rerun viewer on a recording, bound to localhost only (rerun's default is 0.0.0.0); it dies with us."""
+    from rig.live import LiveConfig, start_viewer
+
+    return start_viewer(LiveConfig(kind="rerun", port=web_port, grpc_port=grpc_port), web=serve, files=[rrd])

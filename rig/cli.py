@@ -9,14 +9,47 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 from collections.abc import Callable, Sequence
 from types import FrameType
+from typing import NoReturn
 
 from pydantic import ValidationError
 
 Handler = Callable[[argparse.Namespace], int]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors in footprobe's one line (argparse prints the usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}; see `{self.prog} --help`\n")
+
+
+def _number(kind: type, low: float | None = None, high: float | None = None, low_open: bool = False) -> Callable:
+    """An argparse type for a finite number in [low, high] (or (low, high]); inf and nan are refused."""
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a{'n integer' if kind is int else ' number'}") \
+                from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        if low is not None and (value <= low if low_open else value < low):
+            raise argparse.ArgumentTypeError(f"{text} must be {'>' if low_open else '>='} {low:g}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{text} must be <= {high:g}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+_POSITIVE = _number(float, 0, low_open=True)
+_PORT = _number(int, 1, 65535)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -30,7 +63,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 def _cmd_recover(args: argparse.Namespace) -> int:
     from analysis.recover import recover
 
-    report = recover(args.log, args.output)
+    report = recover(args.log, args.output, force=args.force)
     if args.json:
         print(json.dumps(report.as_dict(), indent=2))
         return 0
@@ -122,15 +155,24 @@ def _add_live_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live", nargs="?", const="foxglove", choices=("foxglove", "rerun"),
                    help="watch the session as it runs: Foxglove's WebSocket server (ws://127.0.0.1:8765, the "
                         "default) or rerun (a viewer, or the web viewer on 127.0.0.1:9090 without a display)")
-    p.add_argument("--live-port", type=int, help="port of the live view (foxglove 8765, rerun web viewer 9090)")
-    p.add_argument("--live-grpc-port", type=int, help="rerun: the gRPC port its viewers connect to (9876)")
+    p.add_argument("--live-port", type=_PORT, help="port of the live view (foxglove 8765, rerun web viewer 9090)")
+    p.add_argument("--live-grpc-port", type=_PORT, help="rerun: the gRPC port its viewers connect to (9876)")
+
+
+def _add_force(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true", help="replace an existing output (never an input)")
+
+
+def _add_max_hours(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-hours", type=_POSITIVE, default=2.0,
+                   help="refuse a session whose probes could take longer than this in rig time (default 2)")
 
 
 def _add_virtual_rig_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", default="virtual",
                    help="'virtual' (in-process simulation, mode sim), 'twin' (the wire-level twin) or a RIG.toml "
                         "(its mode: hardware, twin or sim)")
-    p.add_argument("--friction", type=float, help="override the simulated friction coefficient")
+    p.add_argument("--friction", type=_POSITIVE, help="override the simulated friction coefficient")
     p.add_argument("--seed", type=int, help="noise seeds, for reproducible runs")
 
 
@@ -160,7 +202,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     cfg = _rig_config(args)
     result, _ = probe_session(cfg, parse_footholds(args.footholds), Path(args.output), _protocol(args),
                               scan_frames=args.scan_frames, realtime=args.realtime, progress=not args.json,
-                              live=_live(args))
+                              live=_live(args), force=args.force, max_hours=args.max_hours)
     print(json.dumps(result, indent=2) if args.json else format_summary(result))
     return 0
 
@@ -170,7 +212,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
 
     from rig.experiment import scan_session
 
-    result = scan_session(_rig_config(args), Path(args.output), args.frames, live=_live(args))
+    result = scan_session(_rig_config(args), Path(args.output), args.frames, live=_live(args), force=args.force)
     print(json.dumps(result, indent=2) if args.json else
           f"{result['frames']} depth frames ({100 * result['valid_fraction']:.1f}% of pixels see terrain) -> "
           f"{result['log']}")
@@ -183,9 +225,12 @@ def _cmd_incline(args: argparse.Namespace) -> int:
     from rig.experiment import incline_experiment
 
     cfg = _rig_config(args)
-    angles = [float(a) for a in args.angles.split(",") if a.strip()]
+    try:
+        angles = [float(a) for a in args.angles.split(",") if a.strip()]
+    except ValueError:
+        raise ValueError(f"--angles is a comma list of degrees, got {args.angles!r}") from None
     result = incline_experiment(cfg, angles, args.cycles, Path(args.output), _protocol(args), progress=not args.json,
-                                live=_live(args))
+                                live=_live(args), force=args.force, max_hours=args.max_hours)
     if args.json:
         print(json.dumps({k: v for k, v in result.items()} | {"angles": [
             {k: v for k, v in a.items() if k != "mu_f_values"} for a in result["angles"]]}, indent=2))
@@ -202,7 +247,7 @@ def _cmd_incline(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from rig.demo import run_demo
 
-    return run_demo(args.out, footholds=args.footholds, incline_cycles=args.incline_cycles)
+    return run_demo(args.out, footholds=args.footholds, incline_cycles=args.incline_cycles, force=args.force)
 
 
 def _cmd_dem(args: argparse.Namespace) -> int:
@@ -210,7 +255,7 @@ def _cmd_dem(args: argparse.Namespace) -> int:
 
     params = DemParams(cell_size_m=args.cell * 1e-3, extent_m=_extent(args.extent)) if args.extent else \
         DemParams(cell_size_m=args.cell * 1e-3)
-    report = dem_report(args.log, args.output, params, png=args.png)
+    report = dem_report(args.log, args.output, params, png=args.png, force=args.force)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -233,14 +278,18 @@ def _extent(text: str) -> tuple[float, float, float, float]:
         x0, x1, y0, y1 = (float(v) for v in text.split(","))
     except ValueError:
         raise ValueError(f"--extent is x_min,x_max,y_min,y_max in metres, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x0, x1, y0, y1)):
+        raise ValueError(f"--extent must be finite, got {text!r}")
     return x0, x1, y0, y1
 
 
 def _cmd_label(args: argparse.Namespace) -> int:
     from analysis.labels import format_labels, label_log, summary_json, write_labels
+    from rig.output import check_output
 
+    check_output(args.output, [args.log], args.force)  # before reading: a refused output costs no time
     labels, summary = label_log(args.log, mu_tolerance=args.tolerance)
-    write_labels(labels, args.output)
+    write_labels(labels, args.output, [args.log], args.force)
     summary["output"] = args.output
     print(summary_json(summary) if args.json else format_labels(summary) + f"\n-> {args.output}")
     return 0
@@ -250,13 +299,24 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.predict import PredictParams, format_prediction, prediction_figure, run
+    from rig.output import check_output, npz_path
 
-    k = None if args.k == "auto" else int(args.k)
+    try:
+        k = None if args.k == "auto" else int(args.k)
+    except ValueError:
+        raise ValueError(f"--k is a cluster count or auto, got {args.k!r}") from None
     params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
                            split_seed=args.seed, surface=args.surface)
+    out = npz_path(args.output)
+    png = Path(args.png) if args.png else out.with_suffix(".png")
+    inputs = [*args.train, args.target]
+    if npz_path(png) == out or png == out:
+        raise ValueError(f"--png {png} is the prediction's own output")
+    for target in (out, png):
+        check_output(target, inputs, args.force)
     prediction, probes = run(args.train, args.target, params)
-    out = prediction.save(args.output)
-    png = prediction_figure(prediction, Path(args.png) if args.png else out.with_suffix(".png"), probes)
+    out = prediction.save(out, inputs, args.force)
+    png = prediction_figure(prediction, png, probes, args.force)
     if args.json:
         print(json.dumps(prediction.as_dict() | {"output": str(out), "png": str(png)}, indent=2))
     else:
@@ -266,32 +326,47 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     import os
+    import tempfile
     from pathlib import Path
 
     from analysis.replay import open_viewer, replay
+    from rig.live import LiveConfig, check_ports, web_viewer_url
 
     display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    rrd = Path(args.save) if args.save else Path(args.log).with_suffix(".rrd")
-    replay(args.log, save=rrd, prediction=args.prediction)
-    print(f"rerun recording -> {rrd}")
-    if args.save and not args.serve:
-        return 0
-    if not (args.serve or display):
-        print("no display: open the recording elsewhere with `rerun FILE.rrd`, or use --serve for the web viewer")
-        return 0
-    viewer = open_viewer(rrd, serve=args.serve, web_port=args.web_port)
+    viewing = args.serve or (display and not args.save)
+    if not (viewing or args.save):
+        raise ValueError("no display: write the recording with --save FILE.rrd (then `rerun FILE.rrd` where there "
+                         "is one), or use --serve for the web viewer")
+    view = LiveConfig(kind="rerun", port=args.web_port, grpc_port=args.grpc_port)
     if args.serve:
-        print(f"web viewer on http://127.0.0.1:{args.web_port} (localhost only); Ctrl-C stops", flush=True)
-    try:
-        return viewer.wait()
-    finally:  # Ctrl-C or SIGTERM: the viewer goes with us
-        if viewer.poll() is None:
-            viewer.terminate()
-            viewer.wait(timeout=10)
+        check_ports(view)  # before the replay's minutes of work, not after
+    with tempfile.TemporaryDirectory(prefix="footprobe-replay-") as scratch:
+        # without --save the recording is only for the viewer: it lives as long as the viewer does
+        rrd = Path(args.save) if args.save else Path(scratch) / (Path(args.log).stem + ".rrd")
+        replay(args.log, save=rrd, prediction=args.prediction, force=args.force)
+        if args.save:
+            print(f"rerun recording -> {rrd}", flush=True)
+        if not viewing:
+            return 0
+        viewer = open_viewer(rrd, serve=args.serve, web_port=view.port, grpc_port=view.grpc_port)
+        if args.serve:
+            print(f"web viewer (localhost only): {web_viewer_url(view)}\nCtrl-C stops", flush=True)
+        try:
+            return viewer.wait()
+        finally:  # Ctrl-C or SIGTERM: the viewer goes with us (and with SIGKILL: PR_SET_PDEATHSIG)
+            if viewer.poll() is None:
+                viewer.terminate()
+                try:
+                    viewer.wait(timeout=10)
+                except Exception:
+                    viewer.kill()
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="footprobe", description="Haptic foothold probing toolkit.")
+    parser = _Parser(prog="footprobe", description="Haptic foothold probing toolkit.",
+                     epilog="Outputs: no command replaces an existing file without --force, or ever writes over one "
+                            "of its inputs; every output is written to a temporary file and renamed into place "
+                            "once complete. A session's log is NAME.partial until it is closed.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -303,6 +378,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("recover", help="save what is readable from a truncated log into an indexed copy")
     p.add_argument("log")
     p.add_argument("-o", "--output", required=True)
+    _add_force(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_recover)
 
@@ -311,8 +387,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"),
                    help="one method only (default: kmeans for Table I and fcm for Table II)")
     p.add_argument("--k", default="3..9", help="cluster counts: 3..9, 3,5,7 or 6")
-    p.add_argument("--variations", type=int, default=8, help="variations per shape")
-    p.add_argument("--noise", type=float, default=0.2, help="white noise, mm")
+    p.add_argument("--variations", type=_number(int, 1, 1000), default=8, help="variations per shape")
+    p.add_argument("--noise", type=_number(float, 0, 100), default=0.2, help="white noise, mm")
     p.add_argument("--rotation", choices=("any", "quarter", "none"), default="any")
     p.add_argument("--scale", choices=("range", "standard", "none"), default="range",
                    help="feature scaling before clustering (range: as the MATLAB toolbox)")
@@ -333,7 +409,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("twin", help="run the virtual rig in real time as its own process, serving every device")
     _add_virtual_rig_options(p)
     p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--duration", type=_POSITIVE, help="stop after this many seconds (default: until Ctrl-C)")
     p.set_defaults(handler=_cmd_twin)
 
     p = sub.add_parser("probe", help="a probe session: scan, then probe every foothold")
@@ -342,11 +418,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
     p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
-    p.add_argument("--scan-frames", type=int, default=10, help="depth frames first (0: no scan)")
+    p.add_argument("--scan-frames", type=_number(int, 0, 10_000), default=10, help="depth frames first (0: no scan)")
     p.add_argument("--realtime", action="store_true",
                    help="paced to the wall clock: sim runs no faster than real time; twin connects to a "
                         "`footprobe twin` process; hardware is always real time")
     p.add_argument("-o", "--output", default="logs/probe.mcap")
+    _add_force(p)
+    _add_max_hours(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_probe)
 
@@ -354,8 +432,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_virtual_rig_options(p)
     _add_live_options(p)
     p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
-    p.add_argument("--frames", type=int, default=30)
+    p.add_argument("--frames", type=_number(int, 1, 10_000), default=30)
     p.add_argument("-o", "--output", default="logs/scan.mcap")
+    _add_force(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_scan)
 
@@ -363,16 +442,19 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_virtual_rig_options(p)
     _add_live_options(p)
     p.add_argument("--angles", default="0,10,20,30,40")
-    p.add_argument("--cycles", type=int, default=100)
+    p.add_argument("--cycles", type=_number(int, 1), default=100)
     p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
-    p.add_argument("-o", "--output", default="logs/incline.mcap")
+    p.add_argument("-o", "--output", default="logs/incline.mcap", help="the log; the box plot is beside it (.png)")
+    _add_force(p)
+    _add_max_hours(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_incline)
 
     p = sub.add_parser("dem", help="a 1 mm elevation map from a log's depth frames (and its error, if simulated)")
     p.add_argument("log")
-    p.add_argument("-o", "--output", default="logs/dem.npz")
-    p.add_argument("--cell", type=float, default=1.0, help="cell size, mm")
+    p.add_argument("-o", "--output", default="logs/dem.npz", help="the DEM (.npz is added if missing)")
+    _add_force(p)
+    p.add_argument("--cell", type=_POSITIVE, default=1.0, help="cell size, mm")
     p.add_argument("--extent", help="x_min,x_max,y_min,y_max in m (default: -0.15,0.15,-0.15,0.15)")
     p.add_argument("--png", action="store_true", help="also write an image beside the .npz")
     p.add_argument("--json", action="store_true")
@@ -381,7 +463,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("label", help="offline mu_F labels of every probe, recomputed from the raw streams")
     p.add_argument("log")
     p.add_argument("-o", "--output", default="logs/labels.parquet")
-    p.add_argument("--tolerance", type=float, default=0.03, help="|offline - online| mu_F counted as agreeing")
+    _add_force(p)
+    p.add_argument("--tolerance", type=_number(float, 0), default=0.03,
+                   help="|offline - online| mu_F counted as agreeing")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_label)
 
@@ -395,29 +479,37 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the half split")
     p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
                    help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
-    p.add_argument("-o", "--output", default="logs/prediction.npz")
+    p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
     p.add_argument("--png", help="figure path (default: beside the output)")
+    _add_force(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=_cmd_predict)
 
     p = sub.add_parser("replay", help="replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)")
     p.add_argument("log")
     p.add_argument("--save", help="write this .rrd (and do not open a viewer)")
-    p.add_argument("--serve", action="store_true", help="serve the web viewer on 127.0.0.1")
-    p.add_argument("--web-port", type=int, default=9090)
+    _add_force(p)
+    p.add_argument("--serve", action="store_true", help="serve the web viewer on 127.0.0.1 and print its URL")
+    p.add_argument("--web-port", type=_PORT, default=9090, help="the web viewer's page")
+    p.add_argument("--grpc-port", type=_PORT, default=9876, help="the port the page reads the recording from")
     p.add_argument("--prediction", help="a prediction.npz from `footprobe predict` to show beside the DEM")
     p.set_defaults(handler=_cmd_replay)
 
     p = sub.add_parser("demo", help="the end-to-end demo on the virtual rig (what `make demo` runs)")
     p.add_argument("--out", default="logs/demo", help="report folder")
     p.add_argument("--footholds", default="grid:10x10", help="the blocks session's footholds (grid:6x6 is quicker)")
-    p.add_argument("--incline-cycles", type=int, default=2)
+    p.add_argument("--incline-cycles", type=_number(int, 1), default=2)
+    p.add_argument("--force", action="store_true", help="replace an earlier demo's report in --out")
     p.set_defaults(handler=_cmd_demo)
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: it unwinds through every context manager (logs close, drives disable)."""
+
+
 def _sigterm(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(128 + signum)  # unwinds through context managers: logs close, drives disable
+    raise Terminated(signum)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -444,9 +536,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (LogError, ValueError, OSError, DeviceError, DriveError, RecorderError, TimeoutError) as exc:
         print(f"footprobe {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"footprobe {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        sigterm = isinstance(exc, Terminated)
+        print(f"footprobe {args.command}: interrupted" + (" (SIGTERM)" if sigterm else ""), file=sys.stderr)
+        return 128 + (signal.SIGTERM if sigterm else signal.SIGINT)
 
 
 if __name__ == "__main__":

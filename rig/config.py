@@ -39,7 +39,7 @@ _LEGACY_KINDS = ("virtual", "real")  # before modes: each device was "real" or "
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class _Device(_Model):
@@ -136,8 +136,9 @@ class TrackerConfig(_Device):
 class DepthConfig(_Device):
     kind: DepthKind | None = Field(None, description="mujoco, raycast, realsense, azure_kinect or none; "
                                                      "default: mujoco when simulated, none on hardware")
-    width: int = Field(640, gt=0)
-    height: int = Field(480, gt=0)
+    # 4096 a side bounds a frame to 64 MiB of float32; the largest depth cameras give 1024 x 1024
+    width: int = Field(640, gt=0, le=4096)
+    height: int = Field(480, gt=0, le=4096)
     fx: float = Field(580.0, gt=0)
     fy: float = Field(580.0, gt=0)
     rate_hz: float = Field(30.0, gt=0)
@@ -153,6 +154,16 @@ class SimConfig(_Model):
     terrain_size_m: float = Field(0.3, gt=0.05, le=1.0)
     seed: int = 0
     realtime: bool = False
+
+    @model_validator(mode="after")
+    def _terrain_is_known(self) -> SimConfig:
+        from rig.sim.terrain import parse_terrain
+
+        try:  # a bad terrain fails with the config, before any output
+            parse_terrain(self.terrain, self.terrain_size_m)
+        except ValueError as exc:
+            raise ValueError(f"terrain {self.terrain!r}: {exc}") from None
+        return self
 
 
 _PROTOCOL_KINDS = {"drives": "canopen", "forcetorque": "netft", "tracker": "natnet"}
@@ -245,6 +256,6 @@ def describe(exc: ValidationError, prefix: str = "") -> str:
     """Field-level, one line per problem."""
     def one(e: dict) -> str:
         loc, msg = ".".join(str(p) for p in e["loc"]), e["msg"].removeprefix("Value error, ")
-        return f"{prefix}{loc}: {msg}" if loc else f"{prefix}{msg}"
+        return f"{prefix}{loc}: {msg}" if loc else f"{prefix.removesuffix('.')}: {msg}" if prefix else msg
 
     return "; ".join(one(e) for e in exc.errors())

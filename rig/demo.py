@@ -24,38 +24,47 @@ from rig.config import RigConfig, SimConfig
 FRICTION = 0.8
 
 
-def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int = 2) -> int:
+def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int = 2, force: bool = False) -> int:
+    """The demo into the folder `out`; an earlier demo's files there are replaced only with `force`."""
     from analysis.info import format_info, log_info
     from rig.experiment import format_summary, parse_footholds, probe_session
+    from rig.output import OutputError, write_text
 
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file; the demo writes a folder")
+    earlier = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if earlier and not force:
+        listed = ", ".join(earlier[:4]) + (", ..." if len(earlier) > 4 else "")
+        raise OutputError(f"{out} holds an earlier demo ({listed}); pass --force to replace it (`make demo` does), "
+                          "or choose another --out")
+    grid = parse_footholds(footholds)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    grid = parse_footholds(footholds)
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        side = pool.submit(side_jobs, str(out), incline_cycles)
+        side = pool.submit(side_jobs, str(out), incline_cycles, force)
         print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the incline "
               "experiment and the synthetic study run in a second process", flush=True)
         log = out / "blocks.mcap"
         summary, _ = probe_session(RigConfig(sim=SimConfig(terrain="blocks", friction=FRICTION)), grid, log,
-                                   scan_frames=10)
+                                   scan_frames=10, force=force)
         print(format_summary(summary))
         info = log_info(log)
         print(format_info(info))
         report = ["# footprobe demo", "", f"Virtual rig, simulated friction {FRICTION}. Every file named here is in "
                   "this folder.", "", "## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
-        report += analyse_session(log, out)
+        report += analyse_session(log, out, force)
         print("== waiting for the incline experiment and the synthetic study", flush=True)
         report += side.result()
-    (out / "info.json").write_text(json.dumps(info, indent=2))
-    (out / "README.md").write_text("\n".join(report) + "\n")
+    write_text(out / "info.json", json.dumps(info, indent=2), force=force)
+    write_text(out / "README.md", "\n".join(report) + "\n", force=force)
     files = sorted(p.name for p in out.iterdir() if p.is_file())
     print(f"\ndone in {time.perf_counter() - t0:.0f} s: {out}/README.md\n  " + ", ".join(files))
     print(f"  open the recording with: .venv/bin/footprobe replay {log}  (or .venv/bin/rerun {out / 'blocks.rrd'})")
     return 0
 
 
-def analyse_session(log: Path, out: Path) -> list[str]:
+def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
     """Labels, DEM, prediction and the rerun recording of one session; the report's lines."""
     from analysis.dem import dem_report
     from analysis.labels import format_labels, label_log, write_labels
@@ -64,10 +73,10 @@ def analyse_session(log: Path, out: Path) -> list[str]:
 
     print("== offline labels", flush=True)
     labels, lsum = label_log(log)
-    write_labels(labels, out / "labels.parquet")
+    write_labels(labels, out / "labels.parquet", [log], force)
     print(format_labels(lsum))
     print("== DEM from the depth frames", flush=True)
-    dem = dem_report(log, out / "dem.npz", png=True)
+    dem = dem_report(log, out / "dem.npz", png=True, force=force)
     e = dem.get("error", {})
     dem_line = (f"DEM {dem['dem']['shape'][1]} x {dem['dem']['shape'][0]} cells of 1 mm from {dem['dem']['frames']} "
                 f"frames; against the ground truth after ICP: RMSE {1e3 * e.get('rmse_m', float('nan')):.2f} mm, "
@@ -77,12 +86,12 @@ def analyse_session(log: Path, out: Path) -> list[str]:
     print("== near-to-far prediction (K-means on F2 of the surface the foot meets, k by Dunn's index, "
           "half of the probes label the clusters)", flush=True)
     prediction, probes = run([log], log, PredictParams())
-    prediction.save(out / "prediction.npz")
-    prediction_figure(prediction, out / "prediction.png", probes)
+    prediction.save(out / "prediction.npz", [log], force)
+    prediction_figure(prediction, out / "prediction.png", probes, force)
     text = format_prediction(prediction)
     print(text)
     print("== rerun recording", flush=True)
-    rrd = replay(log, save=out / "blocks.rrd", prediction=out / "prediction.npz")
+    rrd = replay(log, save=out / "blocks.rrd", prediction=out / "prediction.npz", force=force)
     print(f"rerun recording -> {rrd}")
     return ["## Offline labels", "", "```", format_labels(lsum), "```", "", "`labels.parquet`", "",
             "## DEM", "", dem_line, "", "![DEM](dem.png)", "",
@@ -90,7 +99,7 @@ def analyse_session(log: Path, out: Path) -> list[str]:
             "`prediction.npz`, and the session in rerun: `blocks.rrd`", ""]
 
 
-def side_jobs(out: str, incline_cycles: int) -> list[str]:
+def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
     """The incline experiment and the synthetic study (run in their own process); the report's lines."""
     from analysis.study import silhouette_figures, synthetic_study
     from analysis.tables import format_sweep
@@ -98,7 +107,7 @@ def side_jobs(out: str, incline_cycles: int) -> list[str]:
 
     folder = Path(out)
     incline = incline_experiment(RigConfig(sim=SimConfig(friction=FRICTION)), [0, 10, 20, 30, 40], incline_cycles,
-                                 folder / "incline.mcap", progress=False)
+                                 folder / "incline.mcap", progress=False, force=force)
     rows = ["| angle | cycles | mu_F median | mu median | ideal mu_F | outcomes |",
             "| --- | --- | --- | --- | --- | --- |"]
     for a in incline["angles"]:

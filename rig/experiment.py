@@ -21,6 +21,7 @@ from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
 from rig.logformat.messages.session_pb2 import SessionInfo
 from rig.logformat.recorder import Recorder, RecorderConfig
+from rig.output import check_output, check_recording, save_figure
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.rig import Rig
 from rig.session import open_rig
@@ -118,6 +119,30 @@ def recorder_config(cfg: RigConfig, realtime: bool) -> RecorderConfig:
     return RecorderConfig(compression="lz4" if wall_clock else "zstd")
 
 
+MAX_SESSION_HOURS = 2.0
+
+
+def check_session_length(probes: int, protocol: ProbeProtocol, max_hours: float = MAX_SESSION_HOURS) -> float:
+    """The session's rig time if every probe holds (seconds); refused above `max_hours` with the estimate."""
+    if not max_hours > 0:
+        raise ValueError(f"the session limit must be a positive number of hours, got {max_hours}")
+    estimate = probes * protocol.nominal_probe_s
+    if estimate > max_hours * 3600:
+        each = protocol.nominal_probe_s
+        raise ValueError(f"{probes} probes take up to {estimate / 3600:,.1f} h of rig time ({each:.1f} s each if "
+                         f"they hold), more than --max-hours {max_hours:g}; pass a larger --max-hours to run it")
+    return estimate
+
+
+def _check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = ()) -> None:
+    """The session's outputs and live-view ports, checked before anything is opened."""
+    check_recording(log_path, force)
+    for path in also:
+        check_output(path, (), force)
+    if live is not None:
+        check_ports(live)
+
+
 def _prepare(rig: Rig) -> None:
     rig.enable()
     rig.tare(100)
@@ -125,14 +150,16 @@ def _prepare(rig: Rig) -> None:
 
 def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol: ProbeProtocol | None = None,
                   scan_frames: int = 10, realtime: bool = False, progress: bool = True,
-                  live: LiveConfig | None = None) -> tuple[dict, list[ProbeResult]]:
+                  live: LiveConfig | None = None, force: bool = False,
+                  max_hours: float = MAX_SESSION_HOURS) -> tuple[dict, list[ProbeResult]]:
+    """Scan, then probe every foothold, into one log. Everything is checked before the log is opened."""
     protocol = protocol or ProbeProtocol()
-    if live is not None:
-        check_ports(live)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_session_length(len(footholds), protocol, max_hours)
+    _check_outputs(out, force, live)
     start = time.perf_counter()
     results: list[ProbeResult] = []
-    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe")) as rec, \
+    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe"),
+                  force=force) as rec, \
             live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         t0 = rig.clock.now_ns()
@@ -152,11 +179,13 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     return summary(results, sim_time, time.perf_counter() - start, out), results
 
 
-def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig | None = None) -> dict:
-    if live is not None:
-        check_ports(live)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan")) as rec, \
+def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig | None = None,
+                 force: bool = False) -> dict:
+    if not 1 <= frames <= 10_000:
+        raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
+    _check_outputs(out, force, live)
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan"),
+                  force=force) as rec, \
             live_view(live, rec), open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
     valid = float(np.mean([np.mean(f.depth_mm > 0) for f in got])) if got else 0.0
@@ -170,15 +199,23 @@ def incline_mu(alpha_rad: float, mu_f: np.ndarray) -> np.ndarray:
 
 def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out: Path,
                        protocol: ProbeProtocol | None = None, progress: bool = True,
-                       live: LiveConfig | None = None) -> dict:
+                       live: LiveConfig | None = None, force: bool = False,
+                       max_hours: float = MAX_SESSION_HOURS) -> dict:
     """Fig. 6: the probe repeated `cycles` times on an incline per angle; μ recovered per angle."""
+    from rig.sim.terrain import parse_terrain
+
     protocol = protocol or ProbeProtocol()
-    if live is not None:
-        check_ports(live)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if not angles_deg or cycles < 1:
+        raise ValueError("the incline experiment needs at least one angle and one cycle")
+    for angle in angles_deg:
+        parse_terrain(f"incline:{angle:g}")
+    check_session_length(len(angles_deg) * cycles, protocol, max_hours)
+    png = out.with_suffix(".png")
+    _check_outputs(out, force, live, also=[png])
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline")) as rec, \
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline"),
+                  force=force) as rec, \
             live_view(live, rec):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for angle in angles_deg:
@@ -191,10 +228,10 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
                            file=sys.stderr)
                 per_angle[angle] = [prober.probe(0.0, 0.0, 0.0, f"incline{angle:g}_{k:03d}") for k in bar]
                 epoch = rig.clock.now_ns() + 1_000_000
-    return _incline_report(cfg.sim.friction, per_angle, out.with_suffix(".png"))
+    return _incline_report(cfg.sim.friction, per_angle, png, force)
 
 
-def _incline_report(friction: float, per_angle: dict[float, list[ProbeResult]], png: Path) -> dict:
+def _incline_report(friction: float, per_angle: dict[float, list[ProbeResult]], png: Path, force: bool) -> dict:
     angles = []
     for angle, results in per_angle.items():
         mu_f = np.array([r.mu_f for r in results if r.outcome in ("slipped", "held") and np.isfinite(r.mu_f)])
@@ -210,11 +247,11 @@ def _incline_report(friction: float, per_angle: dict[float, list[ProbeResult]], 
                        "outcomes": {k: sum(r.outcome == k for r in results)
                                     for k in ("slipped", "held", "slipped_normal", "aborted")},
                        "mu_f_values": mu_f.round(4).tolist()})
-    _boxplot(friction, angles, png)
+    _boxplot(friction, angles, png, force)
     return {"friction": friction, "angles": angles, "plot": str(png)}
 
 
-def _boxplot(friction: float, angles: list[dict], png: Path) -> None:
+def _boxplot(friction: float, angles: list[dict], png: Path, force: bool) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,5 +268,4 @@ def _boxplot(friction: float, angles: list[dict], png: Path) -> None:
     ax.set_ylabel("μ_F")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(png)
-    plt.close(fig)
+    save_figure(fig, png, force=force)

@@ -25,7 +25,8 @@ import threading
 import time
 import urllib.parse
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -37,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 class LiveConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     kind: Literal["foxglove", "rerun"] = "foxglove"
     host: str = Field("127.0.0.1", description="bind address; loopback unless you mean to share the session")
@@ -129,10 +130,9 @@ class RerunLive(LiveView):
         # The viewer's servers are the rerun executable's, on loopback: the SDK's own serve_grpc and
         # serve_web_viewer bind 0.0.0.0 with no option to choose (rerun 0.41).
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-        self.viewer = _start_viewer(cfg, web=not display)
+        self.viewer = start_viewer(cfg, web=not display)
         self.grpc_url = f"rerun+http://{cfg.host}:{cfg.grpc_port}/proxy"
-        self.url = self.grpc_url if display else \
-            f"http://{cfg.host}:{cfg.port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
+        self.url = self.grpc_url if display else web_viewer_url(cfg)
         self.rec = rr.RecordingStream("footprobe", recording_id=recorder.path.stem)
         self.rec.connect_grpc(self.grpc_url, default_blueprint=blueprint())
         self.queue: deque[tuple] = deque(maxlen=cfg.queue_size)
@@ -300,13 +300,23 @@ class RerunLive(LiveView):
                 self.viewer.kill()
 
 
-def _start_viewer(cfg: LiveConfig, web: bool, timeout_s: float = 20.0) -> subprocess.Popen:
-    """The rerun executable as the live view's server (and, with a display, its window); dies with us."""
+def web_viewer_url(cfg: LiveConfig) -> str:
+    """The page that opens the served recording (the bare port shows rerun's welcome screen, no data)."""
+    grpc_url = f"rerun+http://{cfg.host}:{cfg.grpc_port}/proxy"
+    return f"http://{cfg.host}:{cfg.port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+
+
+def start_viewer(cfg: LiveConfig, web: bool, files: Sequence[str | os.PathLike[str]] = (),
+                 timeout_s: float = 20.0) -> subprocess.Popen:
+    """The rerun executable as a server (and, with a display, its window) of `files` and what is sent to its
+    gRPC port. It is the viewer binary itself, not the Python wrapper, so that it dies with us."""
     from analysis.replay import rerun_binary
 
     cmd = [rerun_binary(), "--bind", cfg.host, "--port", str(cfg.grpc_port)]
     if web:
         cmd += ["--serve-web", "--web-viewer-port", str(cfg.port)]
+    if files:  # after "--": a file named like an option stays a file
+        cmd += ["--", *(str(Path(f).resolve()) for f in files)]
     check_ports(cfg)
     from rig.session import die_with_parent
 

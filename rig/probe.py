@@ -26,11 +26,11 @@ log = logging.getLogger(__name__)
 class ProbeProtocol(BaseModel):
     """Every threshold and rate of a probe; the paper's values where it gives them (F_zmax = 25 N)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     contact_threshold_n: float = Field(3.0, gt=0, description="F_z that counts as contact")
     fz_max_n: float = Field(25.0, gt=0, description="normal force of the tangential phase (paper: 25 N)")
-    settle_s: float = Field(0.15, ge=0, description="hold the contact force this long before the normal ramp")
+    settle_s: float = Field(0.15, ge=0, le=10, description="hold the contact force this long before the normal ramp")
     normal_ramp_n_per_s: float = Field(60.0, gt=0)
     tangential_ramp_per_s: float = Field(0.25, gt=0, description="growth of |F_T|/F_z per second")
     rotation_hz: float = Field(5.0, ge=0, description="turns per second of the F_T direction")
@@ -49,12 +49,12 @@ class ProbeProtocol(BaseModel):
     can_timeout_s: float = Field(0.05, gt=0, description="no TPDO from a drive for this long: the bus is lost")
     max_ft_lost: int = Field(20, ge=0, description="F/T records missing (sequence gaps) in one probe before aborting")
     tracker_timeout_s: float = Field(0.05, gt=0, description="tangential phase without tracking for this long")
-    phase_timeout_s: float = Field(15.0, gt=0)
+    phase_timeout_s: float = Field(15.0, gt=0, le=120, description="no phase of a probe lasts longer")
     retract_force_limit_n: float | None = Field(
         None, gt=0, description="bound on the foot force while retracting (default and maximum: 2 F_zmax)")
     retract_clearance_m: float = Field(0.01, gt=0, description="lift this far along the contact normal first")
     retract_speed_m_s: float = Field(0.05, gt=0)
-    retract_timeout_s: float = Field(3.0, gt=0, description="the foot must be clear within this long")
+    retract_timeout_s: float = Field(3.0, gt=0, le=30, description="the foot must be clear within this long")
     retract_takeover_s: float = Field(0.01, ge=0, le=0.05, description="a foot falling or bouncing when the slip "
                                       "was detected lands within this long: its impact belongs to the slip")
     joint_limit_margin_rad: float = Field(0.02, ge=0)
@@ -66,6 +66,36 @@ class ProbeProtocol(BaseModel):
             raise ValueError(f"retract_force_limit_n = {self.retract_force_limit_n} N is more than 2 fz_max_n "
                              f"({2 * self.fz_max_n} N): the retract must never load the leg beyond twice the probe")
         return self
+
+    @model_validator(mode="after")
+    def _bounded_phases(self) -> ProbeProtocol:
+        """Every phase ends within phase_timeout_s (the retract within retract_timeout_s), by construction."""
+        slow = {name: s for name, s, limit in self._phase_durations() if s > limit}
+        if slow:
+            raise ValueError("phases that could not finish in time: " + ", ".join(
+                f"{name} takes {s:.3g} s" for name, s in slow.items())
+                + f" (phase_timeout_s = {self.phase_timeout_s:g}, retract_timeout_s = {self.retract_timeout_s:g})")
+        return self
+
+    def _phase_durations(self) -> list[tuple[str, float, float]]:
+        """(phase, its longest nominal duration in s, the time it may take)."""
+        t, r = self.phase_timeout_s, self.retract_timeout_s
+        return [("swing (pi rad at swing_speed_rad_s)", np.pi / self.swing_speed_rad_s, t),
+                ("approach (max_approach_m at approach_speed_m_s)", self.max_approach_m / self.approach_speed_m_s, t),
+                ("settle (settle_s)", self.settle_s, t),
+                ("normal ramp (fz_max_n at normal_ramp_n_per_s)", self.fz_max_n / self.normal_ramp_n_per_s, t),
+                ("tangential ramp (max_mu at tangential_ramp_per_s)", self.max_mu / self.tangential_ramp_per_s + 0.2,
+                 t),
+                ("retract (retract_clearance_m at retract_speed_m_s)",
+                 self.retract_clearance_m / self.retract_speed_m_s, r)]
+
+    @property
+    def nominal_probe_s(self) -> float:
+        """Rig time of one probe that holds (the longest outcome without a timeout), for session estimates:
+        a typical swing, the approach from the clearance, settle, both ramps and the retract."""
+        swing = 1.0 / self.swing_speed_rad_s
+        return swing + self.approach_clearance_m / self.approach_speed_m_s + sum(
+            s for name, s, _ in self._phase_durations()[2:])
 
     @property
     def retract_bound_n(self) -> float:

@@ -58,8 +58,9 @@ def twin_transports(cfg: RigConfig) -> RigConfig:
 
 def attach_ground_truth(recorder: Recorder, terrain: Terrain) -> None:
     recorder.attach("terrain_ground_truth.npz", terrain.to_npz(), "application/x-npz")
-    recorder.add_metadata("footprobe.terrain", {"name": terrain.name, "cell_size_m": str(terrain.cell_size),
-                                                "shape": f"{terrain.shape[0]}x{terrain.shape[1]}"})
+    # one record per simulation (the incline runs one per angle): unique names, as readers key records by name
+    recorder.add_metadata(recorder.unique_metadata_name("footprobe.terrain"), {
+        "name": terrain.name, "cell_size_m": str(terrain.cell_size), "shape": f"{terrain.shape[0]}x{terrain.shape[1]}"})
 
 
 @contextlib.contextmanager

@@ -32,7 +32,8 @@ def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int
     child.wait(timeout=10)
     killed_at = time.time_ns()
     assert last <= killed_at
-    return path, first, killed_at
+    assert not path.exists()  # the log is NAME.partial until it is closed: the target never holds half a log
+    return path.with_name(path.name + ".partial"), first, killed_at
 
 
 def test_truncated_log_names_recover(killed_log: tuple[Path, int, int]) -> None:

@@ -92,8 +92,10 @@ def test_writer_failure_is_reported_at_close(tmp_path: Path, writer: str) -> Non
     proc = subprocess.run([sys.executable, "-c", _FULL_DISK, str(path), writer], capture_output=True, text=True,
                           cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "RecorderError" in proc.stdout and str(path) in proc.stdout
-    assert path.exists() and path.stat().st_size <= 200_000  # what fit is still there
+    partial = path.with_name("x.mcap.partial")
+    assert "RecorderError" in proc.stdout and f"footprobe recover {partial}" in proc.stdout
+    assert not path.exists()  # no half-written log under the name asked for
+    assert partial.exists() and partial.stat().st_size <= 200_000  # what fit is still there, to recover
 
 
 def test_chunks_close_at_the_configured_size(sample_log: Path) -> None:

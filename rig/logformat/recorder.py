@@ -40,8 +40,10 @@ from google.protobuf.message import Message
 from mcap_protobuf.schema import build_file_descriptor_set
 from pydantic import BaseModel, ConfigDict, Field
 
+from rig.logformat.checksum import with_crc
 from rig.logformat.messages.session_pb2 import SessionInfo
 from rig.logformat.topics import BY_NAME, SCHEMA_PACKAGE
+from rig.output import check_recording, partial_path, publish
 from rig.version import git_commit, software_version
 
 log = logging.getLogger(__name__)
@@ -53,7 +55,7 @@ _COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none"
 class RecorderConfig(BaseModel):
     """How logs are written."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     chunk_size: int = Field(1 << 20, gt=0, le=1 << 20, description="max uncompressed chunk size, bytes")
     compression: Literal["zstd", "lz4", "none"] = "zstd"
@@ -104,8 +106,11 @@ class Recorder:
         rig_config: BaseModel | None = None,
         session: SessionInfo | None = None,
         handle_sigterm: bool = True,
+        force: bool = False,
     ) -> None:
         self.path = Path(path)
+        self.partial = partial_path(self.path)  # where the log is until it is closed
+        self.force = force
         self.config = config or RecorderConfig()
         self._rig_config = rig_config
         self._session = session
@@ -125,17 +130,19 @@ class Recorder:
         self.max_queue_depth = 0
         self._taps: list[Callable[[str, Message, int], None]] = []
         self._old_sigterm: object = None
+        self._metadata_names = {"footprobe.recorder", "footprobe.software", "footprobe.config"}
 
     # -- lifecycle ---------------------------------------------------------------------------
     def open(self) -> Recorder:
         if self._open or self._closed:
             raise RecorderError("recorder already open")
+        check_recording(self.path, self.force)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._context = foxglove.Context()  # this log's own channels: recorders (and live views) never mix
         options = MCAPWriteOptions(compression=_COMPRESSION[self.config.compression], chunk_size=self.config.chunk_size,
                                    profile=PROFILE, compression_threads=0)
         try:
-            self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=True, context=self._context,
+            self._writer = foxglove.open_mcap(str(self.partial), allow_overwrite=False, context=self._context,
                                               writer_options=options)
         except RuntimeError as exc:
             raise RecorderError(f"cannot write {self.path}: {exc}") from None
@@ -167,7 +174,7 @@ class Recorder:
             if self.dropped:
                 log.warning("recorder dropped %d messages (queue full): %s", self.dropped.total(),
                             dict(self.dropped))
-            self._writer.write_metadata("footprobe.recorder", self.summary())
+            self._write_metadata("footprobe.recorder", self.summary())
             self._writer.close()
         except RuntimeError as exc:  # the Rust writer reports a failed write here (disk full, file gone)
             self._error = self._error or exc
@@ -175,7 +182,9 @@ class Recorder:
             self._restore_sigterm()
             sys.setswitchinterval(self._old_switch)
         if self._error is not None:
-            raise RecorderError(f"writing {self.path} failed: {self._error}") from self._error
+            raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
+                                f"`footprobe recover {self.partial} -o FIXED.mcap`") from self._error
+        publish(self.partial, self.path, self.force)
 
     def __enter__(self) -> Recorder:
         return self.open()
@@ -226,7 +235,24 @@ class Recorder:
         return True
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """One metadata record. Names are unique in a log (readers key records by name): a second record of a
+        name is refused."""
+        if name in self._metadata_names:
+            raise RecorderError(f"{self.path} already has a metadata record {name!r}")
+        self._metadata_names.add(name)
         self._submit((_METADATA, name, {k: str(v) for k, v in data.items()}))
+
+    def unique_metadata_name(self, name: str) -> str:
+        """`name`, or `name.2`, `name.3`, ... when it is taken (e.g. one terrain record per incline angle)."""
+        k = 1
+        candidate = name
+        while candidate in self._metadata_names:
+            k += 1
+            candidate = f"{name}.{k}"
+        return candidate
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.write_metadata(name, with_crc(name, data))
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream",
                t_ns: int | None = None) -> None:
@@ -331,7 +357,7 @@ class Recorder:
                 self._check_type(item[1], message)
                 self._write_message(item[1], message, t_ns)
         elif kind is _METADATA:
-            self._writer.write_metadata(item[1], item[2])
+            self._write_metadata(item[1], item[2])
         elif kind is _ATTACHMENT:
             data, media_type, t_ns = item[2]
             self._writer.attach(log_time=t_ns, create_time=t_ns, name=item[1], media_type=media_type, data=data)
@@ -362,7 +388,7 @@ class Recorder:
 
     def _write_header_records(self) -> None:
         now = time.time_ns()
-        self._writer.write_metadata("footprobe.software", {
+        self._write_metadata("footprobe.software", {
             "version": software_version(),
             "git_commit": git_commit(),
             "schema_package": SCHEMA_PACKAGE,
@@ -372,7 +398,7 @@ class Recorder:
         })
         if self._rig_config is not None:
             text = self._rig_config.model_dump_json(indent=2)
-            self._writer.write_metadata("footprobe.config", {
+            self._write_metadata("footprobe.config", {
                 "model": type(self._rig_config).__name__, "json": text,
             })
             self._writer.attach(log_time=now, create_time=now, name="rig_config.json", media_type="application/json",

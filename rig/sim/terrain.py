@@ -49,50 +49,60 @@ class Terrain:
         return buf.getvalue()
 
 
-def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: int = 0) -> Terrain:
-    """flat, incline:<deg>, blocks[:<cm>], natural, or a .npz with `heights` (2-D, m) and `cell_size` (m)."""
+def parse_terrain(spec: str, size_m: float = 0.3) -> tuple[str, float | None]:
+    """The terrain's kind and its one argument (incline angle in degrees, block size in m), checked;
+    a file terrain is read to check it. Cheap enough for a config validator."""
     if spec.endswith(".npz"):
-        return _from_file(Path(spec))
-    n = int(round(size_m / cell_size)) + 1
-    c = (np.arange(n) - (n - 1) / 2) * cell_size
-    X, Y = np.meshgrid(c, c)
+        _from_file(Path(spec))
+        return "file", None
     name, _, arg = spec.partition(":")
-    if name == "flat":
-        h = np.zeros_like(X)
-    elif name == "incline":
+    if name in ("flat", "natural"):
+        if arg:
+            raise ValueError(f"terrain {name} takes no argument, got {spec!r}")
+        return name, None
+    if name == "incline":
         try:
             angle = float(arg)
         except ValueError:
             raise ValueError(f"incline needs an angle in degrees, e.g. incline:20 (got {spec!r})") from None
-        if not 0 <= angle < 60:
+        if not 0 <= angle < 60:  # NaN fails this too
             raise ValueError(f"incline angle must be in [0, 60) degrees, got {angle}")
-        h = np.tan(np.radians(angle)) * X  # rises along +x
-    elif name == "blocks":
+        return name, angle
+    if name == "blocks":
         try:
             block = float(arg) * 1e-2 if arg else 0.10
         except ValueError:
             raise ValueError(f"blocks takes the block size in cm, e.g. blocks:10 (got {spec!r})") from None
         if not 0.02 <= block <= size_m:
             raise ValueError(f"block size must be in [2, {size_m * 100:g}] cm, got {block * 100:g}")
-        h = _blocks(X, Y, np.random.default_rng(seed), block)
-    elif name == "natural":
-        h = _natural(n, np.random.default_rng(seed), cell_size)
+        return name, block
+    raise ValueError(f"unknown terrain {spec!r}: flat, incline:<deg>, blocks, natural or FILE.npz")
+
+
+def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: int = 0) -> Terrain:
+    """flat, incline:<deg>, blocks[:<cm>], natural, or a .npz with `heights` (2-D, m) and `cell_size` (m)."""
+    if spec.endswith(".npz"):
+        return _from_file(Path(spec))
+    name, arg = parse_terrain(spec, size_m)
+    n = int(round(size_m / cell_size)) + 1
+    c = (np.arange(n) - (n - 1) / 2) * cell_size
+    X, Y = np.meshgrid(c, c)
+    if name == "flat":
+        h = np.zeros_like(X)
+    elif name == "incline":
+        h = np.tan(np.radians(arg)) * X  # rises along +x
+    elif name == "blocks":
+        h = _blocks(X, Y, np.random.default_rng(seed), arg)
     else:
-        raise ValueError(f"unknown terrain {spec!r}: flat, incline:<deg>, blocks, natural or FILE.npz")
+        h = _natural(n, np.random.default_rng(seed), cell_size)
     return Terrain(spec, np.ascontiguousarray(h), cell_size)
 
 
 def _from_file(path: Path) -> Terrain:
-    if not path.exists():
-        raise ValueError(f"no terrain file {path}")
-    try:
-        with np.load(path) as data:
-            heights = np.asarray(data["heights"], dtype=np.float64)
-            cell = float(data["cell_size"])
-    except (KeyError, ValueError, OSError) as exc:
-        raise ValueError(f"{path}: a terrain .npz holds `heights` (2-D, m) and `cell_size` (m): {exc}") from None
-    if heights.ndim != 2 or min(heights.shape) < 8:
-        raise ValueError(f"{path}: heights must be a 2-D grid of at least 8 x 8, got {heights.shape}")
+    from rig.npz import grid, read_npz, scalar
+
+    data = read_npz(path, ("heights", "cell_size"), "terrain")
+    heights, cell = grid(data, "heights", path, min_side=8), scalar(data, "cell_size", path)
     if not np.isfinite(heights).all():
         raise ValueError(f"{path}: heights contain NaN or inf; fill the holes first")
     if not 1e-4 <= cell <= 0.05:

@@ -1,0 +1,136 @@
+"""The one output policy of every command that writes a file.
+
+- every input is validated before an output is opened (the commands do that; these helpers never open early);
+- an output that is the same file as an input is refused, by device and inode (hard links, symlinks,
+  ``./x`` against ``x``), whatever ``--force`` says;
+- an existing output is refused unless ``force``;
+- the data goes to a temporary file beside the target, renamed into place only once it is complete: a failed
+  write leaves neither a partial file at the target nor a deleted path;
+- the path reported is the path written.
+
+A recording (an MCAP log) is the one exception to "a failed write leaves nothing": what was recorded is data.
+It is written to ``NAME.partial`` and renamed once the log is closed; a process killed mid-session leaves
+``NAME.partial``, which ``footprobe recover`` turns into an indexed log.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+PathLike = str | os.PathLike[str]
+
+
+class OutputError(ValueError):
+    """An output the policy refuses; the message names the path and what to do."""
+
+
+def same_file(a: PathLike, b: PathLike) -> bool:
+    """True when both paths name one existing file (device and inode)."""
+    try:
+        sa, sb = os.stat(a), os.stat(b)
+    except OSError:
+        return False
+    return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def check_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
+    """The output path if the policy allows writing it; OutputError otherwise. Opens nothing."""
+    path = Path(path)
+    for source in inputs:
+        if same_file(path, source):
+            raise OutputError(f"{path} is the input {source}: write the output somewhere else")
+    if path.is_dir():
+        raise OutputError(f"{path} is a folder; give a file name")
+    if path.exists() or path.is_symlink():
+        if not force:
+            raise OutputError(f"{path} exists; pass --force to replace it, or choose another output")
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise OutputError(f"{path} is not a regular file; it is never replaced")
+    parent = path.parent
+    while not parent.exists():  # the folder is made at write time; what exists above it must be a folder
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"cannot write {path}: {parent} is not a folder")
+    return path
+
+
+def publish(tmp: Path, path: Path, force: bool) -> None:
+    """Move a complete temporary file into place. Without force, a file that appeared meanwhile is kept."""
+    if force:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)  # atomic and never clobbers, unlike rename
+    except FileExistsError:
+        raise OutputError(f"{path} appeared while writing; the result is kept in {tmp}") from None
+    except OSError:  # file systems without hard links
+        if path.exists():
+            raise OutputError(f"{path} appeared while writing; the result is kept in {tmp}") from None
+        os.replace(tmp, path)
+        return
+    tmp.unlink()
+
+
+@contextmanager
+def atomic_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside `path` to write; on success it becomes `path`, on failure it is removed.
+
+    >>> with atomic_output("labels.parquet", inputs=[log], force=args.force) as tmp:
+    ...     table.to_parquet(tmp)
+    """
+    path = check_output(path, inputs, force)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    publish(tmp, path, force)
+
+
+def partial_path(path: PathLike) -> Path:
+    """Where a recording is written until it is closed."""
+    path = Path(path)
+    return path.with_name(path.name + ".partial")
+
+
+def check_recording(path: PathLike, force: bool = False) -> Path:
+    """check_output for a log, plus: an earlier killed session's NAME.partial is never overwritten."""
+    path = check_output(path, (), force)
+    partial = partial_path(path)
+    if partial.exists():
+        raise OutputError(f"{partial} exists, left by a session that did not finish: save it with "
+                          f"`footprobe recover {partial} -o FIXED.mcap`, or remove it")
+    return path
+
+
+def npz_path(path: PathLike) -> Path:
+    """numpy's own rule made visible: an .npz output without the suffix gets it (`-o out` writes out.npz)."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
+def save_figure(fig: object, png: PathLike, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
+    """A matplotlib figure written whole or not at all, then closed."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_output(png, inputs, force) as tmp:
+            fig.savefig(tmp, format=Path(png).suffix.lstrip(".") or "png")  # type: ignore[attr-defined]
+    finally:
+        plt.close(fig)  # type: ignore[arg-type]
+    return Path(png)
+
+
+def write_text(path: PathLike, text: str, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
+    with atomic_output(path, inputs, force) as tmp:
+        tmp.write_text(text)
+    return Path(path)
