@@ -8,12 +8,12 @@ STAMP := $(VENV)/.footprobe-installed
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
-.PHONY: demo test lint bench schemas setup system-libs clean
+.PHONY: demo test lint bench schemas setup system-libs browser clean
 
 demo: $(STAMP)
 	$(BIN)/footprobe demo --force
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/python -m rig.logformat.codegen --check
 	$(BIN)/python -m pytest
@@ -46,6 +46,16 @@ system-libs:
 	  if command -v apt-get >/dev/null; then \
 	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libusb-1.0-0; \
 	  else echo "error: install libusb-1.0 with your system's package manager" >&2; exit 1; fi; \
+	fi
+
+# The replay viewer's test opens the web viewer in a real browser: Debian's chromium, headless.
+browser:
+	@if ! command -v chromium >/dev/null; then \
+	  echo "installing chromium (the web viewer's browser test)"; \
+	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
+	  if command -v apt-get >/dev/null; then \
+	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; \
+	  else echo "chromium not installed: the browser test will be skipped" >&2; fi; \
 	fi
 
 clean:

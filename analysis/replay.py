@@ -96,6 +96,7 @@ def blueprint() -> object:
 def replay(log_path: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
            spawn: bool = False, force: bool = False) -> Path | None:
     """Log the session to rerun: into `save` (an .rrd, written whole or not at all), or to a spawned viewer."""
+    os.environ.setdefault("RUST_LOG", "off")  # rerun's own error lines would repeat what LogError says in one
     import rerun as rr
 
     from rig.output import atomic_output, check_output
@@ -123,8 +124,12 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
 
 def _stream(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> None:
     _log_session(rec, log, maps)
-    rec.flush()
-    rec.disconnect()
+    try:
+        rec.flush()  # a failed write (full disk, file gone) surfaces here
+    except RuntimeError as exc:
+        raise LogError(f"rerun could not write the recording: {exc}") from None
+    finally:
+        rec.disconnect()
 
 
 def _times(t_ns: np.ndarray) -> object:

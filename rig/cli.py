@@ -501,6 +501,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--incline-cycles", type=_number(int, 1), default=2)
     p.add_argument("--force", action="store_true", help="replace an earlier demo's report in --out")
     p.set_defaults(handler=_cmd_demo)
+    parser.commands = sub.choices  # type: ignore[attr-defined]
     return parser
 
 
@@ -518,7 +519,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rig.logformat.recorder import RecorderError
     from rig.rig import DeviceError
 
-    args = _build_parser().parse_args(argv)
+    parser = _build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # argparse leaves these to the top-level parser; the command's own help is the one to point to
+        parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     for noisy in ("matplotlib", "OpenGL"):

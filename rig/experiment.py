@@ -61,9 +61,12 @@ def parse_footholds(spec: str, half_extent: float = REACH_M) -> list[Foothold]:
     out = []
     for k, r in enumerate(rows):
         try:
-            out.append(Foothold(r.get("id") or f"f{k:03d}", float(r["x"]), float(r["y"])))
-        except ValueError:
-            raise ValueError(f"{path} row {k + 2}: x and y must be numbers, got {r}") from None
+            x, y = float(r["x"]), float(r["y"])  # a short row gives None: TypeError
+        except (ValueError, TypeError):
+            raise ValueError(f"{path} row {k + 2}: x and y must be numbers, got {dict(r)}") from None
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise ValueError(f"{path} row {k + 2}: x and y must be finite, got {x}, {y}")
+        out.append(Foothold(r.get("id") or f"f{k:03d}", x, y))
     return out
 
 
@@ -169,6 +172,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
         prober = Prober(rig, protocol)
         bar = tqdm(footholds, desc="probing", unit="probe", disable=not progress, file=sys.stderr)
         for fh in bar:
+            rec.check()  # a full disk stops the session between probes, the foot retracted
             res = prober.probe(fh.x, fh.y, surface_height(frames, fh.x, fh.y), fh.id)
             results.append(res)
             bar.set_postfix_str(f"{res.outcome} mu_F={res.mu_f:.2f}")
@@ -188,6 +192,7 @@ def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig |
                   force=force) as rec, \
             live_view(live, rec), open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
+        rec.check()
     valid = float(np.mean([np.mean(f.depth_mm > 0) for f in got])) if got else 0.0
     return {"frames": len(got), "valid_fraction": round(valid, 4), "log": str(out)}
 
@@ -226,7 +231,10 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
                 prober = Prober(rig, protocol)
                 bar = tqdm(range(cycles), desc=f"incline {angle:g} deg", unit="probe", disable=not progress,
                            file=sys.stderr)
-                per_angle[angle] = [prober.probe(0.0, 0.0, 0.0, f"incline{angle:g}_{k:03d}") for k in bar]
+                per_angle[angle] = []
+                for k in bar:
+                    rec.check()
+                    per_angle[angle].append(prober.probe(0.0, 0.0, 0.0, f"incline{angle:g}_{k:03d}"))
                 epoch = rig.clock.now_ns() + 1_000_000
     return _incline_report(cfg.sim.friction, per_angle, png, force)
 

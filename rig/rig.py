@@ -62,6 +62,7 @@ class Rig:
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
         self._frames: list[tuple] = []
+        self._last_wrench_ns = 0  # the last /ft/wrench stamp: a stamp never repeats or goes back
         self.recorder = recorder
         self.last_markers: MarkerObservation | None = None
         self.connected = False
@@ -236,8 +237,9 @@ class Rig:
             DriveState(node_id=i, joint=j, position=p, velocity=v, torque=t, current=c, statusword=sw, mode=m,
                        error_code=e) for i, j, p, v, t, c, sw, m, e in states], obs.t_ns, len(states))
         if obs.wrench:
-            rec.write_deferred("/ft/wrench", lambda: _wrench_messages(obs, self.cfg.forcetorque.rate_hz), obs.t_ns,
-                               len(obs.wrench))
+            stamps = wrench_stamps(len(obs.wrench), obs.t_ns, self.cfg.forcetorque.rate_hz, self._last_wrench_ns)
+            self._last_wrench_ns = stamps[-1]
+            rec.write_deferred("/ft/wrench", lambda: _wrench_messages(obs, stamps), obs.t_ns, len(obs.wrench))
         for m in markers:
             rec.write_deferred("/tracker/markers", lambda m=m: [
                 MarkerSample(frame_id="world", marker_id=i, x=p[0], y=p[1], z=p[2], visible=bool(vis),
@@ -269,14 +271,23 @@ def _can_batch(frames: list[tuple], channel: str) -> CanFrameBatch:
     return batch
 
 
-def _wrench_messages(obs: Observation, rate_hz: float) -> list[Wrench]:
+def wrench_stamps(n: int, t_ns: int, rate_hz: float, previous_ns: int) -> list[int]:
+    """Times of `n` records that arrived together at `t_ns`: one sample period apart, ending at `t_ns`, and
+    always after the previous record's (a restarted stream's backlog is spread over the time since it)."""
+    period = 1e9 / rate_hz
+    first = t_ns - (n - 1) * period
+    if first <= previous_ns:
+        period = (t_ns - previous_ns) / n
+        first = previous_ns + period
+    return [int(first + k * period) for k in range(n)]
+
+
+def _wrench_messages(obs: Observation, stamps: list[int]) -> list[Wrench]:
     out = []
-    n = len(obs.wrench)
-    for k, w in enumerate(obs.wrench):  # records of one tick arrived together: spread them over it
+    for w, t_ns in zip(obs.wrench, stamps, strict=True):
         msg = Wrench(frame_id="ft_sensor", fx=w.force[0], fy=w.force[1], fz=w.force[2], tx=w.torque[0],
                      ty=w.torque[1], tz=w.torque[2], status=w.status, rdt_sequence=w.rdt_sequence,
                      ft_sequence=w.ft_sequence, saturated=w.saturated)
-        msg.timestamp.seconds, msg.timestamp.nanos = divmod(obs.t_ns - int((n - 1 - k) * 1e9 / rate_hz),
-                                                            1_000_000_000)
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
         out.append(msg)
     return out

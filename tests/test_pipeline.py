@@ -130,7 +130,7 @@ def test_nan_in_a_dem_gives_no_features_for_that_foothold() -> None:
 def test_bad_dem_file_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "bad.npz"
     np.savez(bad, something=np.zeros(3))
-    with pytest.raises(LogError, match="not a footprobe DEM"):
+    with pytest.raises(LogError, match="is not a DEM: it has no heights"):
         Dem.load(bad)
 
 

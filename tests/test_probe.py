@@ -174,7 +174,7 @@ def test_incline_cli(tmp_path: Path) -> None:
     (["probe", "--rig", "/nonexistent.toml"], "no rig config"),
     (["probe", "--footholds", "grid:0x3"], "at least 1 x 1"),
     (["probe", "--footholds", "nope.csv"], "no file"),
-    (["incline", "--friction", "-1", "--cycles", "1", "--angles", "0"], "sim.friction"),
+    (["incline", "--friction", "-1", "--cycles", "1", "--angles", "0"], "--friction: -1 must be > 0"),
 ])
 def test_probe_commands_refuse_bad_input_clearly(args: list[str], message: str, tmp_path: Path) -> None:
     proc = run_cli(*args, "-o", str(tmp_path / "x.mcap"))

@@ -146,6 +146,7 @@ class Recorder:
                                               writer_options=options)
         except RuntimeError as exc:
             raise RecorderError(f"cannot write {self.path}: {exc}") from None
+        logging.getLogger("foxglove.log_sink_set").addFilter(self._sink_failed)
         self._write_header_records()
         self._open = True
         self._next_flush = time.monotonic() + self.config.flush_interval_s
@@ -171,16 +172,21 @@ class Recorder:
         if self._thread is not None:
             self._thread.join()
         try:
-            if self.dropped:
+            if self.dropped and self._error is None:
                 log.warning("recorder dropped %d messages (queue full): %s", self.dropped.total(),
                             dict(self.dropped))
-            self._write_metadata("footprobe.recorder", self.summary())
+            if self._error is None:  # after a failed write the writer takes nothing more
+                self._write_metadata("footprobe.recorder", self.summary())
             self._writer.close()
         except RuntimeError as exc:  # the Rust writer reports a failed write here (disk full, file gone)
             self._error = self._error or exc
         finally:
             self._restore_sigterm()
             sys.setswitchinterval(self._old_switch)
+            logging.getLogger("foxglove.log_sink_set").removeFilter(self._sink_failed)
+            # the Rust objects go now, while Python runs: a failed writer dropped at interpreter exit panics
+            self._writer = self._context = None
+            self._channels.clear()
         if self._error is not None:
             raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
                                 f"`footprobe recover {self.partial} -o FIXED.mcap`") from self._error
@@ -198,6 +204,9 @@ class Recorder:
         """Queue one message. Returns False (and counts it) when the queue is full."""
         if self._closed or not self._open:
             raise RecorderError(f"recorder for {self.path} is not open")
+        if self._error is not None:  # the writer failed: keep the loop running, the session stops at check()
+            self.dropped[topic] += 1
+            return False
         expected = self._types.get(topic)
         if expected is not type(message):
             self._check_type(topic, message)
@@ -213,6 +222,21 @@ class Recorder:
         self._queue.append((topic, message, t_ns))
         return True
 
+    def check(self) -> None:
+        """RecorderError once the writer has failed (a full disk, the file gone). Sessions call it between
+        probes: a failed write never raises inside the control loop, where it could skip the retract."""
+        if self._error is not None:
+            raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
+                                f"`footprobe recover {self.partial} -o FIXED.mcap`")
+
+    def _sink_failed(self, record: logging.LogRecord) -> bool:
+        """Foxglove's writer reports a failed write only as a log record per message: the first is the error."""
+        if "McapError" in record.getMessage():
+            if self._error is None:
+                self._error = OSError(record.getMessage().removeprefix("error logging message: "))
+            return False
+        return True
+
     def write_deferred(self, topic: str, build: Callable[[], list[Message]], t_ns: int, count: int = 1) -> bool:
         """Queue a function that builds the messages on the writer thread.
 
@@ -220,6 +244,9 @@ class Recorder:
         runs while the loop sleeps. `build` must only read values captured when it was made."""
         if self._closed or not self._open:
             raise RecorderError(f"recorder for {self.path} is not open")
+        if self._error is not None:
+            self.dropped[topic] += count
+            return False
         if self._inline:
             expected = self._types.get(topic)
             for message in build():

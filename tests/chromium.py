@@ -1,0 +1,115 @@
+"""Headless Chromium driven over the DevTools protocol: what a user's browser fetches from a page.
+
+Small on purpose: launch, open a URL, watch the network for a while, take a screenshot.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--window-size=1400,900"]
+
+
+def chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@dataclass
+class PageVisit:
+    requests: dict[str, str] = field(default_factory=dict)  # request id -> URL
+    received: dict[str, int] = field(default_factory=dict)  # request id -> bytes
+
+    def bytes_from(self, port: int) -> int:
+        return sum(n for rid, n in self.received.items() if f":{port}/" in self.requests.get(rid, ""))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def visit(url: str, seconds: float, screenshot: Path | None = None) -> PageVisit:
+    """Open `url` in a fresh headless Chromium for `seconds`, recording every response's bytes."""
+    port = _free_port()
+    with tempfile.TemporaryDirectory(prefix="footprobe-chromium-") as profile:
+        proc = subprocess.Popen([chromium(), *FLAGS, f"--user-data-dir={profile}", f"--remote-debugging-port={port}",
+                                 "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            ws = _page_socket(port)
+            return asyncio.run(_drive(ws, url, seconds, screenshot))
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _page_socket(port: int, timeout_s: float = 30.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=2) as r:
+                pages = [t for t in json.load(r) if t["type"] == "page"]
+            if pages:
+                return pages[0]["webSocketDebuggerUrl"]
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            raise TimeoutError("chromium did not open its DevTools port")
+        time.sleep(0.2)
+
+
+async def _drive(ws_url: str, url: str, seconds: float, screenshot: Path | None) -> PageVisit:
+    import websockets
+
+    seen = PageVisit()
+    async with websockets.connect(ws_url, max_size=None) as ws:
+        ids = iter(range(1, 1_000_000))
+
+        async def call(method: str, **params: object) -> int:
+            n = next(ids)
+            await ws.send(json.dumps({"id": n, "method": method, "params": params}))
+            return n
+
+        await call("Network.enable")
+        await call("Page.enable")
+        await call("Page.navigate", url=url)
+        shot_id = None
+        deadline = time.monotonic() + seconds
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 and shot_id is None:
+                if screenshot is None:
+                    break
+                shot_id = await call("Page.captureScreenshot", format="png")
+                left = 30.0
+            try:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), timeout=max(left, 0.1)))
+            except TimeoutError:
+                if shot_id is None:
+                    continue
+                break
+            params = msg.get("params", {})
+            if msg.get("method") == "Network.requestWillBeSent":
+                seen.requests[params["requestId"]] = params["request"]["url"]
+            elif msg.get("method") == "Network.dataReceived":
+                rid = params["requestId"]
+                seen.received[rid] = seen.received.get(rid, 0) + params["dataLength"]
+            elif shot_id is not None and msg.get("id") == shot_id:
+                screenshot.write_bytes(base64.b64decode(msg["result"]["data"]))  # type: ignore[union-attr]
+                break
+    return seen
