@@ -162,7 +162,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     start = time.perf_counter()
     results: list[ProbeResult] = []
     with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe"),
-                  force=force) as rec, \
+                  force=force, await_connect=True) as rec, \
             live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         t0 = rig.clock.now_ns()
@@ -189,7 +189,7 @@ def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig |
         raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
     _check_outputs(out, force, live)
     with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan"),
-                  force=force) as rec, \
+                  force=force, await_connect=True) as rec, \
             live_view(live, rec), open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
         rec.check()
@@ -220,7 +220,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
     with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline"),
-                  force=force) as rec, \
+                  force=force, await_connect=True) as rec, \
             live_view(live, rec):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for angle in angles_deg:

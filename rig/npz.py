@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+MAX_NPZ_BYTES = 4 << 30  # a 1 m terrain at 0.1 mm is 0.8 GB of float64
+
 
 class NpzError(ValueError):
     """An input .npz that is missing, foreign or malformed; the message names the file and what it lacks."""
@@ -23,6 +25,11 @@ def read_npz(path: str | os.PathLike[str], required: Iterable[str], what: str) -
     if not zipfile.is_zipfile(path):
         kind = "a .npy array" if path.read_bytes()[:6] == b"\x93NUMPY" else "not an .npz archive"
         raise NpzError(f"{path} is {kind}; a {what} .npz holds {', '.join(need)}")
+    with zipfile.ZipFile(path) as archive:  # sizes from the archive's directory, before anything is unpacked
+        size = sum(info.file_size for info in archive.infolist())
+    if size > MAX_NPZ_BYTES:
+        raise NpzError(f"{path} unpacks to {size / 2**30:.1f} GiB; a {what} file is at most "
+                       f"{MAX_NPZ_BYTES / 2**30:.0f} GiB")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}

@@ -82,6 +82,8 @@ def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool
         stack.callback(rig.close)
         start = time.monotonic()
         rig.connect(connect_timeout_s)
+        if recorder is not None:
+            recorder.session_started = True
         log.info("%s rig connected in %.2f s", cfg.mode, time.monotonic() - start)
         yield rig, bench
 

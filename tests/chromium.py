@@ -8,7 +8,9 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -44,18 +46,21 @@ def _free_port() -> int:
 def visit(url: str, seconds: float, screenshot: Path | None = None) -> PageVisit:
     """Open `url` in a fresh headless Chromium for `seconds`, recording every response's bytes."""
     port = _free_port()
-    with tempfile.TemporaryDirectory(prefix="footprobe-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="footprobe-chromium-", ignore_cleanup_errors=True) as profile:
+        # its own process group: the renderers and the GPU process go with it
         proc = subprocess.Popen([chromium(), *FLAGS, f"--user-data-dir={profile}", f"--remote-debugging-port={port}",
-                                 "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                 "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
         try:
             ws = _page_socket(port)
             return asyncio.run(_drive(ws, url, seconds, screenshot))
         finally:
-            proc.terminate()
+            os.killpg(proc.pid, signal.SIGTERM)
             try:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                proc.kill()
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
 
 
 def _page_socket(port: int, timeout_s: float = 30.0) -> str:

@@ -64,6 +64,20 @@ def test_existing_outputs_need_force(probe_log: Path, tmp_path: Path) -> None:
     assert "exists" in line and "--force" in line and out.read_bytes() == b"precious"
     proc = run_cli("scan", "--frames", "1", "-o", str(out), "--force", check=True)
     assert str(out) in proc.stdout and out.read_bytes()[:5] == b"\x89MCAP" and leftovers(tmp_path) == []
+    kept = tmp_path / "kept.npz"
+    kept.write_bytes(b"an earlier prediction")
+    for args in (["predict", "--train", str(probe_log), "--target", str(probe_log), "-o", str(kept)],
+                 ["predict", "--train", str(probe_log), "--target", str(probe_log), "-o", str(tmp_path / "p.npz"),
+                  "--png", str(kept)],
+                 ["dem", str(probe_log), "-o", str(kept)], ["label", str(probe_log), "-o", str(kept)],
+                 ["recover", str(probe_log), "-o", str(kept)], ["replay", str(probe_log), "--save", str(kept)]):
+        assert "exists" in one_line_error(run_cli(*args), args[0])
+    assert kept.read_bytes() == b"an earlier prediction"
+    demo = tmp_path / "demo"
+    demo.mkdir()
+    (demo / "README.md").write_text("an earlier demo")
+    assert "--force" in one_line_error(run_cli("demo", "--out", str(demo)), "demo")
+    assert (demo / "README.md").read_text() == "an earlier demo"
 
 
 @pytest.mark.parametrize("command", ["label", "replay", "recover"])
@@ -111,6 +125,10 @@ def test_replay_save_failures_are_one_line_and_leave_nothing(probe_log: Path, tm
     folder = tmp_path / "adir"
     folder.mkdir()
     assert "is a folder" in one_line_error(run_cli("replay", str(probe_log), "--save", str(folder)), "replay")
+    below_a_file = tmp_path / "afile" / "r.rrd"
+    below_a_file.parent.write_text("")
+    assert "not a folder" in one_line_error(run_cli("replay", str(probe_log), "--save", str(below_a_file)),
+                                            "replay")
     full = tmp_path / "full.rrd"
     one_line_error(_run_limited(["replay", str(probe_log), "--save", str(full)], 200_000), "replay")
     assert not full.exists() and leftovers(tmp_path) == []
@@ -261,3 +279,13 @@ def test_wrench_stamps_never_repeat_or_go_back(probe_log: Path) -> None:
         seq = log.series("/ft/wrench", ["rdt_sequence"])["rdt_sequence"]
     assert np.all(np.diff(stamps) > 0)
     assert np.sum(seq == 1) >= 1  # the session restarted the stream at least once (after the scan)
+
+
+def test_a_rig_that_never_answers_leaves_the_old_log(probe_log: Path, tmp_path: Path) -> None:
+    rig = tmp_path / "rig.toml"  # a real rig's config, with nothing behind its addresses
+    rig.write_text('mode = "hardware"\n[drives.bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.2"\n')
+    out = tmp_path / "kept.mcap"
+    out.write_bytes(probe_log.read_bytes())
+    line = one_line_error(run_cli("probe", "--rig", str(rig), "--scan-frames", "0", "--footholds", "grid:1x1",
+                                  "-o", str(out), "--force"), "probe")
+    assert "no answer" in line and digest(out) == digest(probe_log) and leftovers(tmp_path) == []

@@ -75,3 +75,43 @@ def test_a_busy_web_port_is_said_before_any_work(sample_log: Path, tmp_path: Pat
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert f"127.0.0.1:{port}" in proc.stderr and "web viewer" not in proc.stdout
     print(f"refused in {time.monotonic() - started:.1f} s")
+
+
+def _views(container: object) -> list[object]:
+    import rerun.blueprint as rrb
+
+    out = []
+    for item in getattr(container, "contents", None) or []:
+        if isinstance(item, rrb.SpaceView if hasattr(rrb, "SpaceView") else rrb.View):
+            out.append(item)
+        elif not isinstance(item, str):
+            out += _views(item)
+    return out
+
+
+def test_each_map_has_its_own_view() -> None:
+    from analysis.replay import blueprint
+
+    origins = [str(v.origin) for v in _views(blueprint().root_container)]
+    for entity in ("/maps/dem", "/maps/clusters", "/maps/prediction"):
+        assert origins.count(entity) == 1, origins
+    assert "/maps" not in origins  # one view over all three maps drew them on top of each other
+
+
+def test_sigint_stops_the_viewer_too(sample_log: Path) -> None:
+    web, grpc = _free_port(), _free_port()
+    exe = Path(sys.executable).with_name("footprobe")
+    proc = subprocess.Popen([str(exe), "replay", str(sample_log), "--serve", "--web-port", str(web), "--grpc-port",
+                             str(grpc)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                            env=os.environ | {"RERUN_ANALYTICS": "false"})
+    assert proc.stdout is not None
+    while "http://" not in (line := proc.stdout.readline()):
+        assert line, proc.stderr.read() if proc.stderr else "footprobe ended"
+    assert _listening(web) and _listening(grpc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "footprobe replay: interrupted" in err
+    deadline = time.monotonic() + 10
+    while (_listening(web) or _listening(grpc)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _listening(web) and not _listening(grpc)

@@ -107,10 +107,15 @@ class Recorder:
         session: SessionInfo | None = None,
         handle_sigterm: bool = True,
         force: bool = False,
+        await_connect: bool = False,
     ) -> None:
         self.path = Path(path)
         self.partial = partial_path(self.path)  # where the log is until it is closed
         self.force = force
+        self._publish = True
+        # await_connect: a session's log, kept on failure only once open_rig found the devices answering
+        # (a rig that never connected leaves no log, and an existing one in place under --force)
+        self.session_started = not await_connect
         self.config = config or RecorderConfig()
         self._rig_config = rig_config
         self._session = session
@@ -190,14 +195,26 @@ class Recorder:
         if self._error is not None:
             raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
                                 f"`footprobe recover {self.partial} -o FIXED.mcap`") from self._error
-        publish(self.partial, self.path, self.force)
+        if self._publish:
+            publish(self.partial, self.path, self.force)
 
     def __enter__(self) -> Recorder:
         return self.open()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
+        if exc_type is not None and self._open and not self._closed and not self.session_started:
+            self.discard()  # the rig never connected: nothing to keep, and the target stays as it was
+            return
         self.close()
+
+    def discard(self) -> None:
+        """Close without publishing: the partial file goes, the target stays as it was."""
+        self._publish = False
+        try:
+            self.close()
+        finally:
+            self.partial.unlink(missing_ok=True)
 
     # -- producer side -----------------------------------------------------------------------
     def write(self, topic: str, message: Message, t_ns: int | None = None) -> bool:
