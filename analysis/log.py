@@ -447,17 +447,35 @@ def _message_index(stream: io.BufferedReader, chunk: ChunkIndex, cid: int, data:
 
 
 def _channel_time_spans(stream: io.BufferedReader, summary: Summary) -> dict[int, tuple[int, int]]:
-    """Per-channel first/last log time from the message index records, each checked against its chunk."""
+    """Per-channel first/last log time from the message index records, each checked against its chunk.
+
+    Only the chunks that can hold a channel's extremes are read: a chunk's time range (from the summary, which
+    has a CRC) bounds every entry in it, so once a chunk starts after the earliest time found, none later can
+    beat it. On the demo's 131 MB log that is a few chunks per channel instead of all of them."""
+    cache: dict[int, bytes] = {}
+
+    def entries(chunk: ChunkIndex, cid: int) -> np.ndarray:
+        if chunk.chunk_start_offset not in cache:
+            cache[chunk.chunk_start_offset] = _chunk_data(stream, chunk)
+        index, _ = _message_index(stream, chunk, cid, cache[chunk.chunk_start_offset])
+        return index[:, 0]
+
     spans: dict[int, tuple[int, int]] = {}
-    for chunk in summary.chunk_indexes:
-        data = _chunk_data(stream, chunk) if chunk.message_index_offsets else b""
-        for cid in chunk.message_index_offsets:
-            entries, _ = _message_index(stream, chunk, cid, data)
-            if not len(entries):
-                continue
-            lo, hi = int(entries[:, 0].min()), int(entries[:, 0].max())
-            old = spans.get(cid)
-            spans[cid] = (min(lo, old[0]), max(hi, old[1])) if old else (lo, hi)
+    for cid in summary.channels:
+        holding = [c for c in summary.chunk_indexes if cid in c.message_index_offsets]
+        lo = hi = None
+        for chunk in sorted(holding, key=lambda c: c.message_start_time):
+            if lo is not None and chunk.message_start_time > lo:
+                break
+            t = entries(chunk, cid)
+            lo = int(t.min()) if len(t) and (lo is None or t.min() < lo) else lo
+        for chunk in sorted(holding, key=lambda c: c.message_end_time, reverse=True):
+            if hi is not None and chunk.message_end_time < hi:
+                break
+            t = entries(chunk, cid)
+            hi = int(t.max()) if len(t) and (hi is None or t.max() > hi) else hi
+        if lo is not None and hi is not None:
+            spans[cid] = (lo, hi)
     return spans
 
 
