@@ -350,6 +350,7 @@ def _log_prediction(rec: object, d: dict[str, np.ndarray]) -> None:
     rec.log("/maps/prediction/unknown", rr.AnnotationContext([(1, "unknown", (90, 90, 90, 255))]), static=True)
     rec.log("/maps/prediction/unknown", rr.SegmentationImage(unknown.astype(np.uint8)[::-1], opacity=0.6),
             static=True)
+    rec.log("/maps/clusters", rr.AnnotationContext([(0, "unknown", (90, 90, 90, 255))]), static=True)
     rec.log("/maps/clusters", rr.SegmentationImage(np.where(cluster >= 0, cluster + 1, 0).astype(np.uint16)[::-1]),
             static=True)
 
