@@ -15,6 +15,7 @@ demo: $(STAMP)
 
 test: $(STAMP) browser
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 	$(BIN)/python -m rig.logformat.codegen --check
 	$(BIN)/python -m pytest
 

@@ -22,14 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from analysis.log import Log, LogError
-from rig.kinematics import LegKinematics
+from rig.leg import JOINTS, contact_force
 from rig.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
-from rig.probe import SPEED_SPAN_NS, ProbeProtocol, is_slip, onset_mu, peak_mu
-from rig.sim.world import JOINTS
+from rig.probemaths import OUTCOME_NAMES, ProbeProtocol, force_ratio, is_slip, onset_mu, peak_mu, push_direction, slide
 
-OUTCOME_NAMES = {ProbeOutcome.SLIPPED: "slipped", ProbeOutcome.HELD: "held",
-                 ProbeOutcome.SLIPPED_NORMAL: "slipped_normal", ProbeOutcome.ABORTED: "aborted",
-                 ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}
 LABELLED = ("slipped", "held", "slipped_normal")  # outcomes that measure the foothold (μ_F = 0 for the last)
 
 
@@ -129,11 +125,10 @@ def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Stre
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     keep = _in_windows(ft["t_ns"], windows)
     ft_t = ft["t_ns"][keep]
-    q = _joint_angles(log, ft_t)
-    kin = LegKinematics()
+    q = joint_angles(log, ft_t)
     sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)[keep]
-    force = np.array([kin.contact_force(qi, fi) for qi, fi in zip(q, sensor, strict=True)]).reshape(-1, 3)
-    mk_t, centroid = _centroids(log)
+    force = contact_force(q, sensor).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
+    mk_t, centroid = marker_centroids(log)
     return _Streams(ft_t, force, mk_t, centroid)
 
 
@@ -151,7 +146,7 @@ def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
     return keep
 
 
-def _joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
+def joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
     """Joint angles at times t (per joint, linear between the drives' feedback)."""
     st = log.series("/drives/state", ("joint", "position"))
     joints = st["joint"].astype(str)
@@ -164,7 +159,7 @@ def _joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
     return out
 
 
-def _centroids(log: Log) -> tuple[np.ndarray, np.ndarray]:
+def marker_centroids(log: Log) -> tuple[np.ndarray, np.ndarray]:
     """Marker centroid per tracker frame in which every marker is visible (the probe's slip signal)."""
     mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
     n = int(mk["marker_id"].max()) + 1 if len(mk) else 0
@@ -221,12 +216,11 @@ def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p:
     if len(f) < 10:
         lb.note = f"only {len(f)} F/T records in the tangential ramp"
         return
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mu = np.where(f[:, 2] > 0.5 * p.fz_max_n, np.hypot(f[:, 0], f[:, 1]) / f[:, 2], np.nan)
+    mu = force_ratio(f, 0.5 * p.fz_max_n)
     if slip is None:
         lb.outcome, lb.mu_f = "held", peak_mu(mu, max(1, round(0.01 / period)))
         return
-    direction = np.arctan2(-f[:, 1], -f[:, 0])  # the foot pushes opposite to the ground's reaction
+    direction = push_direction(f)
     lb.outcome, lb.t_slip_ns, lb.slip_direction = "slipped", slip[0], slip[1]
     lb.mu_f = onset_mu(mu, direction, t, slip[1], slip[0], p.rotation_hz)
 
@@ -241,18 +235,11 @@ def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, flo
     t, c = s.mk_t[a:b], s.centroid[a:b, :2]
     if len(t) < 2:
         return None
-    d = c - c[0]
-    dist = np.hypot(d[:, 0], d[:, 1])
-    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
-    ok = old >= 0
-    j = np.maximum(old, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        speed = np.where(ok, np.hypot(*(c - c[j]).T) / ((t - t[j]) * 1e-9), 0.0)
+    dist, speed, direction = slide(t, c, c[0])  # the prober's own function
     hit = np.flatnonzero(is_slip(dist, speed, p))
     if not len(hit):
         return None
-    k = hit[0]
-    return int(t[k]), float(np.arctan2(d[k, 1], d[k, 0]))
+    return int(t[hit[0]]), float(direction[hit[0]])
 
 
 def _forces(s: _Streams, start: int, end: int) -> tuple[np.ndarray, np.ndarray, float]:

@@ -14,39 +14,16 @@ empty recording, so its output is checked.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from analysis.log import Log, LogError
 from analysis.predict import read_prediction
+from rig.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
 
-TIMELINE = "time"
-FORCE_SCALE_M_PER_N = 0.002  # arrows: 25 N is 5 cm
 TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers are logged at this rate (plots at full rate)
-
-
-def rerun_executable() -> str:
-    beside = Path(sys.executable).with_name("rerun")
-    found = str(beside) if beside.exists() else shutil.which("rerun")
-    if not found:
-        raise LogError("the `rerun` executable (from rerun-sdk) was not found; run `make test` or `make demo` "
-                       "once to set up the venv")
-    return found
-
-
-def rerun_binary() -> str:
-    """The viewer binary itself. The `rerun` console script is a Python wrapper that runs it as a child and
-    waits: terminating the wrapper leaves the viewer running, so processes we must stop start the binary."""
-    try:
-        import rerun_cli
-    except ImportError:
-        return rerun_executable()
-    binary = Path(rerun_cli.__file__).with_name("rerun")
-    return str(binary) if binary.exists() else rerun_executable()
 
 
 def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force: bool = False) -> Path:
@@ -66,33 +43,6 @@ def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force
 
 
 # -- the SDK replay ------------------------------------------------------------------------------------
-def blueprint() -> object:
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="rig"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="/plots/force", name="F/T force (sensor frame)"),
-                rrb.TimeSeriesView(origin="/plots/contact", name="contact force and command (world)"),
-                rrb.TimeSeriesView(origin="/plots/joints", name="joints"),
-            ),
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="/world/depth_camera", name="depth"),
-                # one image per view: in one view the three maps would be drawn over each other
-                rrb.Spatial2DView(origin="/maps/dem", name="DEM"),
-                rrb.Horizontal(
-                    rrb.Spatial2DView(origin="/maps/clusters", name="clusters"),
-                    rrb.Spatial2DView(origin="/maps/prediction", name="μ_F prediction (grey: unknown)"),
-                ),
-            ),
-            column_shares=[3, 2, 2],
-        ),
-        rrb.TimePanel(state="collapsed"),
-        collapse_panels=False,
-    )
-
-
 def replay(log_path: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
            spawn: bool = False, force: bool = False) -> Path | None:
     """Log the session to rerun: into `save` (an .rrd, written whole or not at all), or to a spawned viewer."""
@@ -179,12 +129,13 @@ def _log_wrench(rec: object, log: Log) -> None:
 def _joint_series(rec: object, log: Log) -> tuple[np.ndarray, np.ndarray]:
     import rerun as rr
 
-    from rig.sim.world import JOINTS
+    from analysis.labels import joint_angles
+    from rig.leg import JOINTS
 
     st = log.series("/drives/state", ("joint", "position", "torque"))
     joints = st["joint"].astype(str)
     t0 = st["t_ns"][joints == JOINTS[0]]
-    q = np.stack([np.interp(t0, st["t_ns"][joints == j], st["position"][joints == j]) for j in JOINTS], axis=-1)
+    q = joint_angles(log, t0)
     for j in JOINTS:
         m = joints == j
         rec.send_columns(f"/plots/joints/{j}/position", indexes=[_times(st["t_ns"][m])],
@@ -206,18 +157,11 @@ def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
     with the contact force measured by the F/T (world frame) as an arrow at the foot."""
     import rerun as rr
 
-    from rig.kinematics import LegKinematics
-    from rig.sim.world import FOOT_RADIUS
+    from rig.leg import FOOT_RADIUS, chain_points, contact_force
 
-    kin = LegKinematics()
-    chain = [kin.model.body(b).id for b in ("base", "hip", "thigh", "shank", "lower_shank", "foot")]
     idx = _decimate(t, TRAJECTORY_HZ)
-    strips, feet = [], []
-    for k in idx:
-        kin.update(q[k])
-        pts = kin.data.xpos[chain].copy()
-        strips.append(pts)
-        feet.append(pts[-1])
+    strips = chain_points(q[idx])
+    feet = list(strips[:, -1])
     times = _times(t[idx])
     rec.send_columns("/world/leg/links", indexes=[times],
                      columns=rr.LineStrips3D.columns(strips=[[s] for s in strips]).partition([1] * len(strips)))
@@ -229,15 +173,13 @@ def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
         return
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     ft_i = np.clip(np.searchsorted(ft["t_ns"], t[idx]), 0, len(ft["t_ns"]) - 1)
-    forces = np.array([kin.contact_force(q[k], np.array([ft["fx"][i], ft["fy"][i], ft["fz"][i]]))
-                       for k, i in zip(idx, ft_i, strict=True)])
+    sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)
+    forces = contact_force(q[idx], sensor[ft_i])
     rec.send_columns("/world/leg/contact_force", indexes=[times], columns=rr.Arrows3D.columns(
         origins=np.array(feet) - [0, 0, FOOT_RADIUS], vectors=forces * FORCE_SCALE_M_PER_N).partition(
         [1] * len(feet)))
     rec.log("/world/leg/contact_force", rr.Arrows3D.from_fields(colors=[(220, 60, 60)]), static=True)
-    all_f = np.array([kin.contact_force(q[min(np.searchsorted(t, tt), len(t) - 1)],
-                                        np.array([ft["fx"][i], ft["fy"][i], ft["fz"][i]]))
-                      for i, tt in enumerate(ft["t_ns"][::5])])
+    all_f = contact_force(q[np.minimum(np.searchsorted(t, ft["t_ns"][::5]), len(t) - 1)], sensor[::5])
     rec.send_columns("/plots/contact/measured", indexes=[_times(ft["t_ns"][::5])],
                      columns=rr.Scalars.columns(scalars=all_f))
     rec.log("/plots/contact/measured", rr.SeriesLines(names=["F x", "F y", "F z"]), static=True)
@@ -265,10 +207,16 @@ def _log_markers(rec: object, log: Log) -> None:
     rec.send_columns("/world/tracker/markers", indexes=[_times(frames[keep])],
                      columns=rr.Points3D.columns(positions=pos[rows]).partition(lengths))
     rec.log("/world/tracker/markers", rr.Points3D.from_fields(radii=[0.003], colors=[(250, 200, 0)]), static=True)
-    full = count == int(mk["marker_id"].max()) + 1
-    centroid = np.add.reduceat(pos, start)[full] / count[full, None]
-    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([centroid], radii=[0.0008], colors=[(250, 140, 0)]),
-            static=True)
+    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([foot_trajectory(log)], radii=[0.0008],
+                                                              colors=[(250, 140, 0)]), static=True)
+
+
+def foot_trajectory(log: Log) -> np.ndarray:
+    """The tracked foot's path: the marker centroid of every frame in which all markers are visible, as the
+    probe and the labels use it (an occluded marker's row carries a stale position)."""
+    from analysis.labels import marker_centroids
+
+    return marker_centroids(log)[1]
 
 
 def _log_depth(rec: object, log: Log) -> None:
@@ -371,6 +319,4 @@ def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float 
 
 def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090, grpc_port: int = 9876) -> subprocess.Popen:
     """The rerun viewer on a recording, bound to localhost only (rerun's default is 0.0.0.0); it dies with us."""
-    from rig.live import LiveConfig, start_viewer
-
-    return start_viewer(LiveConfig(kind="rerun", port=web_port, grpc_port=grpc_port), web=serve, files=[rrd])
+    return start_viewer("127.0.0.1", grpc_port, web_port if serve else None, files=[rrd])

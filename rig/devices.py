@@ -99,7 +99,7 @@ def _forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
 
 
 def _tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
-    from rig.sim.world import MARKERS
+    from rig.leg import MARKERS
 
     if cfg.tracker.kind == "sim":
         from rig.tracker.sim import SimTracker

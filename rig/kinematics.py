@@ -10,10 +10,9 @@ import mujoco
 import numpy as np
 
 from rig.config import DepthConfig, SimConfig
+from rig.leg import GRAVITY, JOINTS, MARKERS
 from rig.sim.terrain import Terrain
-from rig.sim.world import JOINTS, MARKERS, bench_xml
-
-GRAVITY = 9.81
+from rig.sim.world import bench_xml
 
 
 class LegKinematics:

@@ -23,15 +23,14 @@ import subprocess
 import sys
 import threading
 import time
-import urllib.parse
 from collections import deque
-from collections.abc import Iterator, Sequence
-from pathlib import Path
+from collections.abc import Iterator
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from rig import viewer
 from rig.logformat.recorder import Recorder, protobuf_channel
 
 log = logging.getLogger(__name__)
@@ -60,18 +59,8 @@ class LiveConfig(BaseModel):
 
 def check_ports(cfg: LiveConfig) -> None:
     """Refuse a taken port before the session opens anything (the log included)."""
-    import socket
-
-    ports = [cfg.port] + ([cfg.grpc_port] if cfg.kind == "rerun" else [])
-    for port in ports:
-        if port == 0:
-            continue
-        with socket.socket() as s:
-            try:
-                s.bind((cfg.host, port))
-            except OSError as exc:
-                raise OSError(f"cannot serve the {cfg.kind} live view on {cfg.host}:{port}: {exc.strerror} "
-                              "(--live-port, --live-grpc-port)") from None
+    ports = {"--live-port": cfg.port} | ({"--live-grpc-port": cfg.grpc_port} if cfg.kind == "rerun" else {})
+    viewer.check_ports(cfg.host, ports, f"{cfg.kind} live view")
 
 
 class LiveView:
@@ -124,17 +113,16 @@ class RerunLive(LiveView):
     def __init__(self, cfg: LiveConfig, recorder: Recorder) -> None:
         import rerun as rr
 
-        from analysis.replay import blueprint
-
         self.cfg = cfg
         # The viewer's servers are the rerun executable's, on loopback: the SDK's own serve_grpc and
         # serve_web_viewer bind 0.0.0.0 with no option to choose (rerun 0.41).
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-        self.viewer = start_viewer(cfg, web=not display)
+        check_ports(cfg)
+        self.viewer = viewer.start_viewer(cfg.host, cfg.grpc_port, None if display else cfg.port)
         self.grpc_url = f"rerun+http://{cfg.host}:{cfg.grpc_port}/proxy"
-        self.url = self.grpc_url if display else web_viewer_url(cfg)
+        self.url = self.grpc_url if display else viewer.web_viewer_url(cfg.host, cfg.port, cfg.grpc_port)
         self.rec = rr.RecordingStream("footprobe", recording_id=recorder.path.stem)
-        self.rec.connect_grpc(self.grpc_url, default_blueprint=blueprint())
+        self.rec.connect_grpc(self.grpc_url, default_blueprint=viewer.blueprint())
         self.queue: deque[tuple] = deque(maxlen=cfg.queue_size)
         self.dropped = 0
         self._periods = {"/ft/wrench": 1 / cfg.plot_rate_hz, "/probe/force_command": 1 / cfg.plot_rate_hz,
@@ -216,18 +204,16 @@ class RerunLive(LiveView):
     def _flush(self) -> None:
         import rerun as rr
 
-        from analysis.replay import TIMELINE
 
         rows, self._rows = self._rows, {}
         for path, (times, values) in rows.items():
-            self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, timestamp=np.array(times, "datetime64[ns]"))],
-                                  columns=rr.Scalars.columns(scalars=np.array(values)))
+            stamps = rr.TimeColumn(viewer.TIMELINE, timestamp=np.array(times, "datetime64[ns]"))
+            self.rec.send_columns(path, indexes=[stamps], columns=rr.Scalars.columns(scalars=np.array(values)))
 
     def _handle(self, topic: str, msg: object, t_ns: int, scene: bool) -> None:
         import rerun as rr
 
-        from analysis.replay import FORCE_SCALE_M_PER_N, TIMELINE
-        from rig.sim.world import FOOT_RADIUS, JOINTS
+        from rig.leg import FOOT_RADIUS, JOINTS
 
         rec, kin = self.rec, self._kin
         if topic == "/ft/wrench":
@@ -248,20 +234,20 @@ class RerunLive(LiveView):
                 kin.update(q)
                 pts = kin.data.xpos[self._chain].copy()
                 self._foot = pts[-1]
-                rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
+                rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
                 rec.log("/world/leg/links", rr.LineStrips3D([pts], radii=[0.006], colors=[(90, 120, 200)]))
                 rec.log("/world/leg/foot", rr.Points3D([pts[-1]], radii=[FOOT_RADIUS], colors=[(40, 40, 40)]))
                 f = getattr(self, "_contact", np.zeros(3))
                 rec.log("/world/leg/contact_force", rr.Arrows3D(origins=[self._foot - [0, 0, FOOT_RADIUS]],
-                                                                vectors=[f * FORCE_SCALE_M_PER_N],
+                                                                vectors=[f * viewer.FORCE_SCALE_M_PER_N],
                                                                 colors=[(220, 60, 60)]))
         elif topic == "/tracker/markers":
             if scene:
-                rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
+                rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
                 pts = [p[:3] for p in msg.values() if p[3]]  # type: ignore[attr-defined]
                 rec.log("/world/tracker/markers", rr.Points3D(pts, radii=[0.003], colors=[(250, 200, 0)]))
         else:
-            rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
+            rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
             self._log_other(topic, msg)
 
     def _log_other(self, topic: str, msg: object) -> None:
@@ -298,45 +284,6 @@ class RerunLive(LiveView):
                 self.viewer.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 self.viewer.kill()
-
-
-def web_viewer_url(cfg: LiveConfig) -> str:
-    """The page that opens the served recording (the bare port shows rerun's welcome screen, no data)."""
-    grpc_url = f"rerun+http://{cfg.host}:{cfg.grpc_port}/proxy"
-    return f"http://{cfg.host}:{cfg.port}/?url={urllib.parse.quote(grpc_url, safe='')}"
-
-
-def start_viewer(cfg: LiveConfig, web: bool, files: Sequence[str | os.PathLike[str]] = (),
-                 timeout_s: float = 20.0) -> subprocess.Popen:
-    """The rerun executable as a server (and, with a display, its window) of `files` and what is sent to its
-    gRPC port. It is the viewer binary itself, not the Python wrapper, so that it dies with us."""
-    from analysis.replay import rerun_binary
-
-    cmd = [rerun_binary(), "--bind", cfg.host, "--port", str(cfg.grpc_port)]
-    if web:
-        cmd += ["--serve-web", "--web-viewer-port", str(cfg.port)]
-    if files:  # after "--": a file named like an option stays a file
-        cmd += ["--", *(str(Path(f).resolve()) for f in files)]
-    check_ports(cfg)
-    from rig.session import die_with_parent
-
-    proc = subprocess.Popen(cmd, env=os.environ | {"RERUN_ANALYTICS": "false"}, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, preexec_fn=die_with_parent)
-    deadline = time.monotonic() + timeout_s
-    while not _listening(cfg.host, cfg.grpc_port):
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            raise OSError(f"the rerun viewer did not start serving on {cfg.host}:{cfg.grpc_port}")
-        time.sleep(0.1)
-    return proc
-
-
-def _listening(host: str, port: int) -> bool:
-    import socket
-
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex((host, port)) == 0
 
 
 def _event_text(ev: object) -> str:

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import logging
 import signal
 import subprocess
@@ -31,6 +30,7 @@ from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench
 from rig.sim.terrain import Terrain, load_terrain
 from rig.sim.world import Simulation
+from rig.viewer import die_with_parent
 
 log = logging.getLogger(__name__)
 
@@ -105,16 +105,6 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
     return None, rig_cfg, _render_only_scene(rig_cfg) if cfg.depth.kind in SIMULATED_DEPTH else None
 
 
-_LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None  # loaded here, never in a forked child
-_PR_SET_PDEATHSIG = 1
-
-
-def die_with_parent() -> None:
-    """preexec_fn for the processes footprobe starts (twins, viewers): SIGTERM when we die, even by SIGKILL."""
-    if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
 @contextlib.contextmanager
 def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
                  drives_toml: str = "") -> Iterator[Path]:
@@ -128,7 +118,7 @@ def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
     toml.write_text(f'mode = "twin"\n[drives]\n{drives_toml}'
                     f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.2"\nport = {can_port}\n'
                     f"[forcetorque]\nport = {ft_port}\n[tracker]\nport = {trk_port}\n{sim_toml}")
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "twin", "--rig", str(toml), "--duration",
+    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "twin", "--rig", str(toml), "--duration",
                              str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=Path(__file__).resolve().parents[1], preexec_fn=die_with_parent)
     try:

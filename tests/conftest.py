@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 def run_cli(*args: str, timeout: float = 300, check: bool = False) -> subprocess.CompletedProcess[str]:
     """Run the installed `footprobe` console script as a user would."""
     exe = Path(sys.executable).with_name("footprobe")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "rig.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "footprobe"]
     proc = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO,
                           env=os.environ | {"RERUN_ANALYTICS": "false"})
     if check and proc.returncode != 0:

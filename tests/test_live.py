@@ -35,8 +35,8 @@ def listening(port: int) -> bool:
 
 def start_session(tmp_path: Path, *live: str) -> tuple[subprocess.Popen, Path]:
     log = tmp_path / "live.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "probe", "--footholds", "grid:2x2", "--scan-frames", "3",
-                             "-o", str(log), "--json", *live], cwd=REPO, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "probe", "--footholds", "grid:2x2", "--scan-frames",
+                             "3", "-o", str(log), "--json", *live], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=os.environ | {"RERUN_ANALYTICS": "false"})
     return proc, log
 
@@ -102,7 +102,7 @@ def test_foxglove_live_view_streams_the_log_channels(tmp_path: Path) -> None:
 def test_rerun_live_view_streams_the_replay_entities(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
-    from analysis.replay import rerun_binary
+    from rig.viewer import rerun_binary
 
     web, grpc = free_port(), free_port()
     proc, _ = start_session(tmp_path, "--live", "rerun", "--live-port", str(web), "--live-grpc-port", str(grpc))
@@ -134,7 +134,7 @@ def test_live_view_on_a_taken_port_is_one_clear_line(kind: str, tmp_path: Path) 
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        proc = subprocess.run([sys.executable, "-m", "rig.cli", "probe", "--footholds", "grid:1x1", "--scan-frames",
+        proc = subprocess.run([sys.executable, "-m", "footprobe", "probe", "--footholds", "grid:1x1", "--scan-frames",
                                "0", "-o", str(tmp_path / "x.mcap"), "--live", kind, "--live-port", str(port)],
                               cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr

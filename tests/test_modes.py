@@ -95,7 +95,7 @@ def _headless_env(**extra: str) -> dict[str, str]:
 
 
 def test_incline_runs_headless_with_no_gl_setting(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "rig.cli", "incline", "--angles", "0", "--cycles", "1", "-o",
+    proc = subprocess.run([sys.executable, "-m", "footprobe", "incline", "--angles", "0", "--cycles", "1", "-o",
                            str(tmp_path / "i.mcap"), "--json"], capture_output=True, text=True, cwd=REPO,
                           env=_headless_env(), timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -106,7 +106,7 @@ def test_incline_runs_headless_with_no_gl_setting(tmp_path: Path) -> None:
 def test_open3d_fallback_survives_several_rigs(tmp_path: Path) -> None:
     """A GL backend that cannot work here (GLFW without a display): every rig after the first used to abort
     the process inside MuJoCo; now the ray-casting fallback serves them all."""
-    proc = subprocess.run([sys.executable, "-m", "rig.cli", "incline", "--angles", "0,10", "--cycles", "1", "-o",
+    proc = subprocess.run([sys.executable, "-m", "footprobe", "incline", "--angles", "0,10", "--cycles", "1", "-o",
                            str(tmp_path / "i.mcap"), "--json"], capture_output=True, text=True, cwd=REPO,
                           env=_headless_env(MUJOCO_GL="glfw"), timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -109,7 +109,7 @@ def _run_limited(args: list[str], limit_bytes: int) -> subprocess.CompletedProce
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    return subprocess.run([sys.executable, "-m", "rig.cli", *args], capture_output=True, text=True, cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "footprobe", *args], capture_output=True, text=True, cwd=REPO,
                           preexec_fn=limit, timeout=300, env=os.environ | {"RERUN_ANALYTICS": "false"})
 
 

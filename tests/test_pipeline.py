@@ -243,7 +243,7 @@ def test_replay_serves_on_localhost_only(session: Path, tmp_path: Path) -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     exe = Path(sys.executable).with_name("footprobe")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "rig.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "footprobe"]
     proc = subprocess.Popen([*cmd, "replay", str(session), "--save", str(tmp_path / "r.rrd"), "--serve",
                              "--web-port", str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, cwd=REPO)

@@ -139,7 +139,7 @@ def test_probe_cli_json_and_log(tmp_path: Path) -> None:
 
 def test_ctrl_c_leaves_a_readable_log(tmp_path: Path) -> None:
     log = tmp_path / "int.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "probe", "--footholds", "grid:3x3", "-o", str(log)],
+    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "probe", "--footholds", "grid:3x3", "-o", str(log)],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(8)
     proc.send_signal(signal.SIGINT)

@@ -6,6 +6,8 @@ submessage they read is set; these builders always set them.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -40,14 +42,27 @@ def camera_calibration(t_ns: int, K: np.ndarray, width: int, height: int, frame_
 
 
 def _rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w). MuJoCo's conversion: 1 us, where scipy's Rotation.from_matrix takes ~100 us per call
-    (it ran for every tracker frame)."""
-    import mujoco
-
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    w, x, y, z = q.tolist()
-    return x, y, z, w
+    """(x, y, z, w), w >= 0: Shepperd's method on Python floats, a few us per call where scipy's
+    Rotation.from_matrix takes ~100 us (it runs for every tracker frame). Written out so that the log format
+    needs no MuJoCo."""
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(R, dtype=float).tolist()
+    trace = a + e + i
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        w, x, y, z = 0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        w, x, y, z = (h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        w, x, y, z = (c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        w, x, y, z = (d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return x / n, y / n, z / n, w / n
 
 
 def frame_transform(t_ns: int, parent: str, child: str, T_parent_child: np.ndarray) -> FrameTransform:

@@ -20,17 +20,21 @@ import mujoco
 import numpy as np
 
 from rig.config import DepthConfig, SimConfig
+from rig.leg import (
+    FOOT_MASS,
+    FOOT_RADIUS,
+    FT_BELOW_KNEE,
+    HIP_HEIGHT,
+    HOME,
+    JOINTS,
+    LOWER_SHANK_MASS,
+    MARKERS,
+    SHANK,
+    THIGH,
+)
 from rig.sim.terrain import Terrain
 
-HIP_HEIGHT = 0.45
-THIGH = 0.25
-SHANK = 0.25
-FT_BELOW_KNEE = 0.08
-FOOT_RADIUS = 0.02
-JOINTS = ("hip_abduction", "hip_flexion", "knee")
-MARKERS = ((0.018, 0.0, 0.05), (-0.009, 0.0156, 0.05), (-0.009, -0.0156, 0.05))  # in the foot frame
 LEG_GROUP = 1
-HOME = np.array([0.0, 0.8, -1.6])  # foot 0.1 m above the datum, below the hip
 
 
 def collision_terrain(terrain: Terrain, cell: float) -> Terrain:
@@ -98,9 +102,9 @@ def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
             <body name="lower_shank" pos="0 0 -{FT_BELOW_KNEE}">
               <site name="ft" size="0.01" group="{LEG_GROUP}"/>
               <geom type="capsule" fromto="0 0 0 0 0 -{SHANK - FT_BELOW_KNEE - FOOT_RADIUS}" size="0.012"
-                    mass="0.15" group="{LEG_GROUP}" contype="0" conaffinity="0"/>
+                    mass="{LOWER_SHANK_MASS}" group="{LEG_GROUP}" contype="0" conaffinity="0"/>
               <body name="foot" pos="0 0 -{SHANK - FT_BELOW_KNEE}">
-                <geom name="foot" type="sphere" size="{FOOT_RADIUS}" mass="0.05" group="{LEG_GROUP}"
+                <geom name="foot" type="sphere" size="{FOOT_RADIUS}" mass="{FOOT_MASS}" group="{LEG_GROUP}"
                       condim="3" rgba="0.1 0.1 0.1 1"/>
                 {markers}
               </body>

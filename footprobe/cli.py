@@ -245,7 +245,7 @@ def _cmd_incline(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from rig.demo import run_demo
+    from footprobe.demo import run_demo
 
     return run_demo(args.out, footholds=args.footholds, incline_cycles=args.incline_cycles, force=args.force)
 
@@ -330,16 +330,15 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.replay import open_viewer, replay
-    from rig.live import LiveConfig, check_ports, web_viewer_url
+    from rig.viewer import check_ports, web_viewer_url
 
     display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     viewing = args.serve or (display and not args.save)
     if not (viewing or args.save):
         raise ValueError("no display: write the recording with --save FILE.rrd (then `rerun FILE.rrd` where there "
                          "is one), or use --serve for the web viewer")
-    view = LiveConfig(kind="rerun", port=args.web_port, grpc_port=args.grpc_port)
-    if args.serve:
-        check_ports(view)  # before the replay's minutes of work, not after
+    if args.serve:  # before the replay's minutes of work, not after
+        check_ports("127.0.0.1", {"--web-port": args.web_port, "--grpc-port": args.grpc_port}, "web viewer")
     with tempfile.TemporaryDirectory(prefix="footprobe-replay-") as scratch:
         # without --save the recording is only for the viewer: it lives as long as the viewer does
         rrd = Path(args.save) if args.save else Path(scratch) / (Path(args.log).stem + ".rrd")
@@ -348,9 +347,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             print(f"rerun recording -> {rrd}", flush=True)
         if not viewing:
             return 0
-        viewer = open_viewer(rrd, serve=args.serve, web_port=view.port, grpc_port=view.grpc_port)
+        viewer = open_viewer(rrd, serve=args.serve, web_port=args.web_port, grpc_port=args.grpc_port)
         if args.serve:
-            print(f"web viewer (localhost only): {web_viewer_url(view)}\nCtrl-C stops", flush=True)
+            url = web_viewer_url("127.0.0.1", args.web_port, args.grpc_port)
+            print(f"web viewer (localhost only): {url}\nCtrl-C stops", flush=True)
         try:
             return viewer.wait()
         finally:  # Ctrl-C or SIGTERM: the viewer goes with us (and with SIGKILL: PR_SET_PDEATHSIG)

@@ -1,0 +1,5 @@
+import sys
+
+from footprobe.cli import main
+
+sys.exit(main())

@@ -1,0 +1,83 @@
+"""The leg itself: dimensions, joints, markers, and its kinematics in closed form (numpy only).
+
+The bench's MJCF (`rig.sim.world`) is built from these constants, and `rig.kinematics.LegKinematics` answers
+the control loop's questions (Jacobian, gravity torques) from that model. The offline analysis needs only where
+the foot and the sensor are: this module answers that without MuJoCo, vectorised over many joint states, and a
+test holds it equal to the MuJoCo model.
+
+Chain: base at (0, 0, HIP_HEIGHT); hip abduction about x; hip flexion about y; thigh down THIGH; knee about y;
+the F/T sensor FT_BELOW_KNEE below the knee; the foot centre SHANK below the knee.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+HIP_HEIGHT = 0.45
+THIGH = 0.25
+SHANK = 0.25
+FT_BELOW_KNEE = 0.08
+FOOT_RADIUS = 0.02
+JOINTS = ("hip_abduction", "hip_flexion", "knee")
+MARKERS = ((0.018, 0.0, 0.05), (-0.009, 0.0156, 0.05), (-0.009, -0.0156, 0.05))  # in the foot frame
+HOME = np.array([0.0, 0.8, -1.6])  # foot 0.1 m above the datum, below the hip
+LOWER_SHANK_MASS = 0.15  # kg, the shank below the sensor
+FOOT_MASS = 0.05  # kg, the rubber ball
+MASS_BELOW_SENSOR = LOWER_SHANK_MASS + FOOT_MASS
+GRAVITY = 9.81
+
+
+def _rx(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([one, zero, zero], -1), np.stack([zero, c, -s], -1), np.stack([zero, s, c], -1)], -2)
+
+
+def _ry(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1), np.stack([-s, zero, c], -1)], -2)
+
+
+def _down(R: np.ndarray, length: float) -> np.ndarray:
+    return -length * R[..., :, 2]
+
+
+def shank_rotation(q: np.ndarray) -> np.ndarray:
+    """(..., 3, 3): the lower shank's (and the sensor's, and the foot's) orientation in the world."""
+    q = np.asarray(q, dtype=float)
+    return _rx(q[..., 0]) @ _ry(q[..., 1] + q[..., 2])  # both pitch joints turn about the same y axis
+
+
+def foot_position(q: np.ndarray) -> np.ndarray:
+    """(..., 3): the foot centre in the world."""
+    q = np.asarray(q, dtype=float)
+    thigh = _rx(q[..., 0]) @ _ry(q[..., 1])
+    knee = np.array([0.0, 0.0, HIP_HEIGHT]) + _down(thigh, THIGH)
+    return knee + _down(shank_rotation(q), SHANK)
+
+
+def chain_points(q: np.ndarray) -> np.ndarray:
+    """(..., 5, 3): hip, knee, F/T sensor and foot centre (the hip twice: the base and the hip joint coincide),
+    for drawing the leg."""
+    q = np.asarray(q, dtype=float)
+    thigh = _rx(q[..., 0]) @ _ry(q[..., 1])
+    hip = np.broadcast_to(np.array([0.0, 0.0, HIP_HEIGHT]), q.shape)
+    knee = hip + _down(thigh, THIGH)
+    shank = shank_rotation(q)
+    return np.stack([hip, hip, knee, knee + _down(shank, FT_BELOW_KNEE), knee + _down(shank, SHANK)], axis=-2)
+
+
+def marker_positions(q: np.ndarray) -> np.ndarray:
+    """(..., n, 3): the tracking markers in the world."""
+    R = shank_rotation(q)
+    return foot_position(q)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(MARKERS))
+
+
+def contact_force(q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
+    """(..., 3): the force the ground applies to the foot (world frame) from the sensor's force reading.
+
+    The sensor carries the lower shank and the foot: F_sensor = R^T (-F_contact - m g)."""
+    R = shank_rotation(q)
+    weight = np.array([0.0, 0.0, -MASS_BELOW_SENSOR * GRAVITY])
+    return -np.einsum("...ij,...j->...i", R, np.asarray(force_sensor, dtype=float)) - weight

@@ -1,0 +1,179 @@
+"""The probe's maths, shared by the online prober (`rig.probe`) and the offline labeller (`analysis.labels`):
+the protocol's thresholds, μ_F from contact forces, slip from tracked positions, the outcome names.
+
+numpy, pydantic and the log's message types only: the analysis imports it without the device stack.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from rig.logformat.messages.probe_pb2 import ProbeOutcome
+
+
+class ProbeProtocol(BaseModel):
+    """Every threshold and rate of a probe; the paper's values where it gives them (F_zmax = 25 N)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    contact_threshold_n: float = Field(3.0, gt=0, description="F_z that counts as contact")
+    fz_max_n: float = Field(25.0, gt=0, description="normal force of the tangential phase (paper: 25 N)")
+    settle_s: float = Field(0.15, ge=0, le=10, description="hold the contact force this long before the normal ramp")
+    normal_ramp_n_per_s: float = Field(60.0, gt=0)
+    tangential_ramp_per_s: float = Field(0.25, gt=0, description="growth of |F_T|/F_z per second")
+    rotation_hz: float = Field(5.0, ge=0, description="turns per second of the F_T direction")
+    start_direction_rad: float = 0.0
+    max_mu: float = Field(1.2, gt=0, description="the foothold held if |F_T|/F_z reaches this")
+    slip_distance_m: float = Field(0.003, gt=0, description="tracked foot displacement that is a slip")
+    slip_speed_m_s: float = Field(0.03, gt=0, description="tracked foot speed that is a slip")
+    approach_speed_m_s: float = Field(0.04, gt=0)
+    approach_clearance_m: float = Field(0.015, gt=0, description="start the approach this far above the surface")
+    hover_height_m: float = Field(0.14, description="swing height (world z of the foot centre) without a map")
+    max_approach_m: float = Field(0.16, gt=0, description="descent without contact before giving up")
+    swing_speed_rad_s: float = Field(3.0, gt=0)
+    swing_lift_m: float = Field(0.03, ge=0, description="the swing rises this much above start and target")
+    force_limit_n: float = Field(150.0, gt=0, description="any |F| above this aborts (Mini45: 290 N range)")
+    ft_timeout_s: float = Field(0.05, gt=0, description="no F/T record for this long: the stream is lost")
+    can_timeout_s: float = Field(0.05, gt=0, description="no TPDO from a drive for this long: the bus is lost")
+    max_ft_lost: int = Field(20, ge=0, description="F/T records missing (sequence gaps) in one probe before aborting")
+    tracker_timeout_s: float = Field(0.05, gt=0, description="tangential phase without tracking for this long")
+    phase_timeout_s: float = Field(15.0, gt=0, le=120, description="no phase of a probe lasts longer")
+    retract_force_limit_n: float | None = Field(
+        None, gt=0, description="bound on the foot force while retracting (default and maximum: 2 F_zmax)")
+    retract_clearance_m: float = Field(0.01, gt=0, description="lift this far along the contact normal first")
+    retract_speed_m_s: float = Field(0.05, gt=0)
+    retract_timeout_s: float = Field(3.0, gt=0, le=30, description="the foot must be clear within this long")
+    retract_takeover_s: float = Field(0.01, ge=0, le=0.05, description="a foot falling or bouncing when the slip "
+                                      "was detected lands within this long: its impact belongs to the slip")
+    joint_limit_margin_rad: float = Field(0.02, ge=0)
+    on_abort: str = Field("continue", pattern="^(continue|stop)$")
+
+    @model_validator(mode="after")
+    def _retract_bound(self) -> ProbeProtocol:
+        if self.retract_force_limit_n is not None and self.retract_force_limit_n > 2 * self.fz_max_n:
+            raise ValueError(f"retract_force_limit_n = {self.retract_force_limit_n} N is more than 2 fz_max_n "
+                             f"({2 * self.fz_max_n} N): the retract must never load the leg beyond twice the probe")
+        return self
+
+    @model_validator(mode="after")
+    def _bounded_phases(self) -> ProbeProtocol:
+        """Every phase ends within phase_timeout_s (the retract within retract_timeout_s), by construction."""
+        slow = {name: s for name, s, limit in self._phase_durations() if s > limit}
+        if slow:
+            raise ValueError("phases that could not finish in time: " + ", ".join(
+                f"{name} takes {s:.3g} s" for name, s in slow.items())
+                + f" (phase_timeout_s = {self.phase_timeout_s:g}, retract_timeout_s = {self.retract_timeout_s:g})")
+        return self
+
+    def _phase_durations(self) -> list[tuple[str, float, float]]:
+        """(phase, its longest nominal duration in s, the time it may take)."""
+        t, r = self.phase_timeout_s, self.retract_timeout_s
+        return [("swing (pi rad at swing_speed_rad_s)", np.pi / self.swing_speed_rad_s, t),
+                ("approach (max_approach_m at approach_speed_m_s)", self.max_approach_m / self.approach_speed_m_s, t),
+                ("settle (settle_s)", self.settle_s, t),
+                ("normal ramp (fz_max_n at normal_ramp_n_per_s)", self.fz_max_n / self.normal_ramp_n_per_s, t),
+                ("tangential ramp (max_mu at tangential_ramp_per_s)", self.max_mu / self.tangential_ramp_per_s + 0.2,
+                 t),
+                ("retract (retract_clearance_m at retract_speed_m_s)",
+                 self.retract_clearance_m / self.retract_speed_m_s, r)]
+
+    @property
+    def nominal_probe_s(self) -> float:
+        """Rig time of one probe that holds (the longest outcome without a timeout), for session estimates:
+        a typical swing, the approach from the clearance, settle, both ramps and the retract."""
+        swing = 1.0 / self.swing_speed_rad_s
+        return swing + self.approach_clearance_m / self.approach_speed_m_s + sum(
+            s for name, s, _ in self._phase_durations()[2:])
+
+    @property
+    def retract_bound_n(self) -> float:
+        return self.retract_force_limit_n if self.retract_force_limit_n is not None else 2 * self.fz_max_n
+
+
+
+SPEED_SPAN_NS = 20_000_000  # slip speed: tracked displacement over the latest >= 20 ms
+
+
+def is_slip(distance: float | np.ndarray, speed: float | np.ndarray, p: ProbeProtocol) -> bool | np.ndarray:
+    """The foot slid: further than the slip distance, or faster than the slip speed once half way there."""
+    return (distance > p.slip_distance_m) | ((speed > p.slip_speed_m_s) & (distance > 0.5 * p.slip_distance_m))
+
+
+def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direction: float, t_slip_ns: int,
+             rotation_hz: float, sector: float = np.radians(12)) -> float:
+    """μ_F at slip onset from the tangential ramp's |F_T|/F_z samples at times `t_ns` (NaN while unloaded) and
+    the directions the foot pushed in: the peak 10 ms mean over the last turn of the force before the
+    tracker frame that showed the slip (`t_slip_ns`, its exposure time), leaving out the final 30 ms, when
+    the foot was already sliding, and counting only the samples whose force pointed within ±12° of the
+    direction the foot then slid. On a slope the limit depends on the direction: uphill the foot holds
+    more than downhill, where it finally breaks. The probe and the offline labels both use this."""
+    t_ns = np.asarray(t_ns)
+    end = t_slip_ns - 30_000_000
+    keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))
+    window = np.array(mu, dtype=float)[keep]
+    off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
+    period = float(np.median(np.diff(t_ns))) * 1e-9 if len(t_ns) > 1 else 1e-3
+    win = max(1, int(round(0.01 / period)))
+    aimed = peak_mu(np.where(np.abs(off) <= sector, window, np.nan), win)
+    # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
+    return aimed if np.isfinite(aimed) else peak_mu(window, win)
+
+
+def lift_direction(contact: np.ndarray, threshold: float, min_up: float = 0.5) -> np.ndarray:
+    """Unit direction to lift a foot off its foothold: the contact normal, i.e. the direction of the ground's
+    force on the foot (in a groove, the sum of both flanks' pushes). Tilted no further than 60 deg from
+    vertical, and straight up when there is no contact to tell."""
+    norm = float(np.linalg.norm(contact))
+    if norm < threshold:
+        return np.array([0.0, 0.0, 1.0])
+    n = contact / norm
+    if n[2] < min_up:
+        horizontal = float(np.hypot(n[0], n[1]))
+        scale = np.sqrt(1 - min_up**2) / horizontal if horizontal > 0 else 0.0
+        n = np.array([n[0] * scale, n[1] * scale, min_up])
+    return n / np.linalg.norm(n)
+
+
+def peak_mu(mu: np.ndarray, win: int) -> float:
+    """The peak of the `win`-sample means of |F_T|/F_z (NaN samples left out; a mean needs half its window)."""
+    mu = np.asarray(mu, dtype=float)
+    if len(mu) < win or np.all(np.isnan(mu)):
+        return float("nan")
+    valid = np.isfinite(mu)
+    num = np.convolve(np.where(valid, mu, 0.0), np.ones(win), mode="valid")
+    cnt = np.convolve(valid.astype(float), np.ones(win), mode="valid")
+    smooth = np.where(cnt >= 0.5 * win, num / np.maximum(cnt, 1), np.nan)
+    return float(np.nanmax(smooth)) if np.isfinite(smooth).any() else float("nan")
+
+
+def force_ratio(force: np.ndarray, fz_min: float) -> np.ndarray:
+    """|F_T| / F_z of contact forces (..., 3); NaN where F_z <= fz_min (a sliding foot's normal force collapses
+    and the ratio means nothing)."""
+    f = np.asarray(force, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(f[..., 2] > fz_min, np.hypot(f[..., 0], f[..., 1]) / f[..., 2], np.nan)
+
+
+def push_direction(force: np.ndarray) -> np.ndarray:
+    """Direction (rad) of the tangential force the foot applies: opposite to the ground's reaction."""
+    f = np.asarray(force, dtype=float)
+    return np.arctan2(-f[..., 1], -f[..., 0])
+
+
+def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tracked frame: distance from the reference, speed over the latest >= SPEED_SPAN_NS (0 before there
+    is such a frame), and the direction of the slide (rad)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    d = xy - np.asarray(reference, dtype=float)[:2]
+    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
+    j = np.maximum(old, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.where(old >= 0, np.hypot(*(xy - xy[j]).T) / ((t - t[j]) * 1e-9), 0.0)
+    return np.hypot(d[:, 0], d[:, 1]), speed, np.arctan2(d[:, 1], d[:, 0])
+
+
+OUTCOMES = {"slipped": ProbeOutcome.SLIPPED, "held": ProbeOutcome.HELD, "slipped_normal": ProbeOutcome.SLIPPED_NORMAL,
+            "aborted": ProbeOutcome.ABORTED}
+OUTCOME_NAMES = {v: k for k, v in OUTCOMES.items()} | {ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}

@@ -1,0 +1,61 @@
+"""One-way layers: the analysis reads logs with the log format, the leg model and the probe maths only."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from tests.conftest import REPO
+
+
+def _loaded_after(module: str) -> set[str]:
+    code = f"import sys, json, {module}; print(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    return set(json.loads(out.stdout))
+
+
+def test_the_analysis_loads_no_device_stack() -> None:
+    for module in ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem"):
+        loaded = _loaded_after(module)
+        heavy = sorted(m for m in loaded if m.split(".")[0] in ("can", "mujoco", "foxglove")
+                       or m.startswith(("rig.drives", "rig.twin", "rig.rig", "rig.probe.", "rig.sim.world",
+                                        "rig.logformat.recorder", "rig.session", "rig.devices", "rig.live")))
+        assert heavy == [], f"{module} loads {heavy}"
+
+
+def test_the_import_contracts_hold() -> None:
+    proc = subprocess.run([str(REPO / ".venv" / "bin" / "lint-imports")] if (REPO / ".venv" / "bin").exists()
+                          else ["lint-imports"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0 and "0 broken" in proc.stdout, proc.stdout
+
+
+def test_the_closed_form_leg_is_the_mujoco_model() -> None:
+    from rig import leg
+    from rig.kinematics import LegKinematics
+
+    kin = LegKinematics()
+    rng = np.random.default_rng(0)
+    q = rng.uniform([-0.8, -2.2, -2.6], [0.8, 2.2, 0.05], size=(200, 3))
+    f = rng.normal(0, 20, size=(200, 3))
+    np.testing.assert_allclose(leg.foot_position(q), [kin.foot_position(qi) for qi in q], atol=1e-12)
+    np.testing.assert_allclose(leg.shank_rotation(q), [kin.sensor_rotation(qi) for qi in q], atol=1e-12)
+    expected = [kin.contact_force(qi, fi) for qi, fi in zip(q, f, strict=True)]
+    np.testing.assert_allclose(leg.contact_force(q, f), expected, atol=1e-9)
+    assert kin.mass_below_sensor == leg.MASS_BELOW_SENSOR
+
+
+def test_the_log_formats_quaternions_are_mujocos() -> None:
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    from rig.logformat.wellknown import _rotation_to_quaternion
+
+    for R in Rotation.random(500, random_state=1).as_matrix():
+        ours = np.array(_rotation_to_quaternion(R))
+        theirs = np.empty(4)
+        mujoco.mju_mat2Quat(theirs, R.ravel())
+        theirs = np.roll(theirs, -1) * np.sign(theirs[0] or 1.0)  # (w, x, y, z) -> (x, y, z, w), w >= 0
+        np.testing.assert_allclose(ours, theirs, atol=1e-12)
