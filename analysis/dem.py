@@ -40,6 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
 from analysis.log import DepthFrame, Log, LogError
+from rig import pinhole
 from rig.output import save_figure
 from rig.sim.terrain import Terrain
 
@@ -175,21 +176,16 @@ def interquartile_mean(a: np.ndarray, axis: int = 0) -> np.ndarray:
 
 
 def back_project(frame: DepthFrame, params: DemParams) -> np.ndarray:
-    """(N, 3) world points of one depth frame, inside the DEM extent (open3d does the pinhole model)."""
-    import open3d as o3d
-
-    h, w = frame.depth_m.shape
-    K = frame.K
-    intrinsic = o3d.camera.PinholeCameraIntrinsic(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
-    depth = np.where(np.isfinite(frame.depth_m), frame.depth_m, 0.0).astype(np.float32)
-    depth[(depth < params.min_range_m) | (depth > params.max_range_m)] = 0.0
-    cloud = o3d.geometry.PointCloud.create_from_depth_image(
-        o3d.geometry.Image(depth), intrinsic, np.linalg.inv(frame.T_world_camera), depth_scale=1.0,
-        depth_trunc=params.max_range_m)
+    """(N, 3) world points of one depth frame within the camera's range, inside the DEM extent (the pinhole
+    model the rig's own targeting uses: `rig.pinhole`)."""
+    depth = frame.depth_m.astype(np.float32)  # the sensor's precision: float32, as the frames are stored
+    ok = np.isfinite(depth) & (depth >= params.min_range_m) & (depth <= params.max_range_m) & (depth > 0)
+    points = pinhole.back_project(depth, frame.K, frame.T_world_camera)[ok]
     x0, x1, y0, y1 = params.extent_m
     half = 0.5 * params.cell_size_m
-    box = o3d.geometry.AxisAlignedBoundingBox([x0 - half, y0 - half, -1e3], [x1 + half, y1 + half, 1e3])
-    return np.asarray(cloud.crop(box).points)
+    inside = (points[:, 0] >= x0 - half) & (points[:, 0] <= x1 + half) & (points[:, 1] >= y0 - half) & \
+        (points[:, 1] <= y1 + half)
+    return points[inside]
 
 
 def drop_outliers(points: np.ndarray, params: DemParams) -> np.ndarray:

@@ -12,9 +12,11 @@ builds them. ``Rig`` receives the devices, so a test or a new sensor hands it it
 
 from __future__ import annotations
 
+import logging
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 if TYPE_CHECKING:
     from rig.camera.depth import DepthCamera
@@ -23,6 +25,9 @@ if TYPE_CHECKING:
     from rig.forcetorque.base import ForceTorqueSensor
     from rig.sim.bench import SimBench
     from rig.tracker.base import Tracker
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 class DeviceError(RuntimeError):
@@ -45,13 +50,49 @@ class Device:
 
 
 def drain_datagrams(sock: socket.socket, size: int) -> list[bytes]:
-    """Every datagram waiting on a non-blocking UDP socket (the RDT and NatNet clients' receive)."""
+    """Every datagram waiting on a non-blocking UDP socket."""
     out = []
     while True:
         try:
             out.append(sock.recv(size))
         except BlockingIOError:
             return out
+
+
+class UdpClient:
+    """The receive side the Net F/T (RDT) and NatNet clients share: a non-blocking UDP socket, read to the end
+    each tick; a datagram that does not decode is counted in `malformed` and logged, never fatal."""
+
+    name = "UDP device"
+    sock: socket.socket | None = None
+    malformed = 0
+
+    def _open_socket(self, bind: tuple[str, int], reuse_address: bool = False,
+                     receive_buffer: int | None = None) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if reuse_address:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if receive_buffer:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
+        sock.bind(bind)
+        sock.setblocking(False)
+        self.sock = sock
+        return sock
+
+    def _close_socket(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def _datagrams(self, size: int, decode: Callable[[bytes], T], error: type[Exception]) -> list[T]:
+        out = []
+        for data in drain_datagrams(self.sock, size):  # type: ignore[arg-type]
+            try:
+                out.append(decode(data))
+            except error as exc:
+                self.malformed += 1
+                log.warning("%s: %s", self.name, exc)
+        return out
 
 
 @dataclass

@@ -22,6 +22,7 @@ from rig.live import LiveConfig, check_ports, live_view
 from rig.logformat.messages.session_pb2 import SessionInfo
 from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.output import check_output, check_recording, save_figure
+from rig.pinhole import back_project
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.rig import Rig
 from rig.session import open_rig
@@ -73,11 +74,8 @@ def parse_footholds(spec: str, half_extent: float = REACH_M) -> list[Foothold]:
 def surface_height(frames: list[DepthObservation], x: float, y: float, radius: float = 0.02) -> float | None:
     """Highest surface point under the foot from the scan (the foot first touches the top)."""
     for frame in frames[:1]:
-        z = frame.depth_mm.astype(np.float64) * 1e-3
-        z[frame.depth_mm == 0] = np.nan
-        K, T = frame.K, frame.T_world_camera
-        v, u = np.mgrid[0:z.shape[0], 0:z.shape[1]]
-        pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1) @ T[:3, :3].T + T[:3, 3]
+        z = np.where(frame.depth_mm == 0, np.nan, frame.depth_mm * 1e-3)
+        pts = back_project(z, frame.K, frame.T_world_camera)
         near = np.hypot(pts[..., 0] - x, pts[..., 1] - y) < radius
         near &= np.isfinite(pts[..., 2])
         if near.sum() > 10:

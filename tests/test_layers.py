@@ -59,3 +59,27 @@ def test_the_log_formats_quaternions_are_mujocos() -> None:
         mujoco.mju_mat2Quat(theirs, R.ravel())
         theirs = np.roll(theirs, -1) * np.sign(theirs[0] or 1.0)  # (w, x, y, z) -> (x, y, z, w), w >= 0
         np.testing.assert_allclose(ours, theirs, atol=1e-12)
+
+
+def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -> None:
+    from analysis.labels import marker_centroids
+    from analysis.log import Log
+    from analysis.replay import foot_trajectory
+    from rig.logformat.messages.markers_pb2 import MarkerSample
+    from rig.logformat.recorder import Recorder
+
+    path = tmp_path / "occluded.mcap"
+    with Recorder(path, handle_sigterm=False) as rec:
+        for frame in range(5):
+            t = 10**18 + frame * 5_000_000
+            for m in range(3):
+                occluded = frame == 2 and m == 1  # its row carries the stale position (9, 9, 9)
+                x = 9.0 if occluded else 0.001 * frame + 0.01 * m
+                rec.write("/tracker/markers", MarkerSample(marker_id=m, x=x, y=9.0 if occluded else 0.0,
+                                                           z=9.0 if occluded else 0.05, visible=not occluded), t)
+    with Log.open(path) as log:
+        path_xyz = foot_trajectory(log)
+        frames, centroid = marker_centroids(log)
+    assert len(path_xyz) == 4 and np.all(np.abs(path_xyz) < 1)  # not the stale row's 9 m
+    np.testing.assert_allclose(path_xyz, centroid)
+    assert 10**18 + 2 * 5_000_000 not in frames

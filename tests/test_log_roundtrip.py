@@ -13,8 +13,9 @@ from mcap.reader import make_reader
 
 from analysis.log import Log
 from rig.logformat.recorder import Recorder
-from rig.logformat.sample import K, camera_pose, plane_depth
+from rig.logformat.sample import CAMERA_HEIGHT_M, K, plane_depth
 from rig.logformat.topics import TOPICS
+from rig.pinhole import camera_pose
 
 T0 = 1_700_000_000_000_000_000
 
@@ -113,9 +114,9 @@ def test_depth_frames_carry_intrinsics_and_pose(sample_log: Path) -> None:
         frame = next(frames)
         assert frame.depth_m.shape == (480, 640) and frame.depth_m.dtype == np.float32
         np.testing.assert_allclose(frame.K, K)
-        np.testing.assert_allclose(frame.T_world_camera, camera_pose(), atol=1e-12)
+        np.testing.assert_allclose(frame.T_world_camera, camera_pose(CAMERA_HEIGHT_M), atol=1e-12)
         # the decoded depth is the plane the sample rendered, to the mm quantisation and the noise
-        truth = plane_depth(camera_pose()) * 1e-3
+        truth = plane_depth(camera_pose(CAMERA_HEIGHT_M)) * 1e-3
         assert np.nanmedian(np.abs(frame.depth_m - truth)) < 3e-3
         assert sum(1 for _ in frames) + 1 == log.topics["/depth/image"].count
 

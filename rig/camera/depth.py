@@ -18,7 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig import pinhole
 from rig.config import DepthConfig
+from rig.pinhole import camera_pose
+
+__all__ = ["DepthCamera", "DepthObservation", "NoDepthCamera", "Open3DDepthCamera", "VirtualDepthCamera",
+           "camera_pose", "intrinsics", "kinect_noise"]
 from rig.devices import NotConnectedError
 
 log = logging.getLogger(__name__)
@@ -36,16 +41,8 @@ class DepthObservation:
     T_world_camera: np.ndarray  # (4, 4), optical frame
 
 
-def camera_pose(height: float) -> np.ndarray:
-    """The depth camera's optical frame in the world: straight down from `height`."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[2, 3] = height
-    return T
-
-
 def intrinsics(cfg: DepthConfig) -> np.ndarray:
-    return np.array([[cfg.fx, 0.0, (cfg.width - 1) / 2], [0.0, cfg.fy, (cfg.height - 1) / 2], [0.0, 0.0, 1.0]])
+    return pinhole.intrinsics(cfg.width, cfg.height, cfg.fx, cfg.fy)
 
 
 def kinect_noise(z: np.ndarray, rng: np.random.Generator, fx: float = 580.0) -> np.ndarray:

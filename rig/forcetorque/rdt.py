@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.config import ForceTorqueConfig
-from rig.devices import drain_datagrams
+from rig.devices import UdpClient
 from rig.forcetorque.base import STATUS_ERROR, STATUS_SATURATED, ForceTorqueSensor, WrenchSample
 from rig.forcetorque.sim import GaugeModel
 
@@ -79,24 +79,18 @@ def decode_record(data: bytes) -> RdtRecord:
     return RdtRecord(rdt, ft, status, tuple(counts))  # type: ignore[arg-type]
 
 
-class NetFTClient(ForceTorqueSensor):
+class NetFTClient(UdpClient, ForceTorqueSensor):
     """Streams records from a Net F/T (or its twin), with loss and reordering accounting."""
 
     name = "Net F/T"
-
-    def __init__(self, cfg: ForceTorqueConfig) -> None:
-        super().__init__(cfg)
-        self.sock: socket.socket | None = None
 
     def describe(self) -> str:
         return f"F/T at {self.cfg.host}:{self.cfg.port}"
 
     def connect(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        self.sock.bind(("0.0.0.0" if self.cfg.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-        self.sock.setblocking(False)
-        self.sock.sendto(encode_request(CMD_START_REALTIME, 0), (self.cfg.host, self.cfg.port))
+        local = "0.0.0.0" if self.cfg.host not in ("127.0.0.1", "localhost") else "127.0.0.1"
+        sock = self._open_socket((local, 0), receive_buffer=1 << 22)
+        sock.sendto(encode_request(CMD_START_REALTIME, 0), (self.cfg.host, self.cfg.port))
         self.connected = True
 
     def disconnect(self) -> None:
@@ -104,22 +98,13 @@ class NetFTClient(ForceTorqueSensor):
         if self.sock is not None:
             with contextlib.suppress(OSError):  # the device may be gone already
                 self.sock.sendto(encode_request(CMD_STOP, 0), (self.cfg.host, self.cfg.port))
-            self.sock.close()
-            self.sock = None
+        self._close_socket()
 
     def receive(self, t_ns: int) -> list[WrenchSample]:
         """Every record waiting in the socket, in arrival order."""
         self.check_connected()
-        out = []
-        for data in drain_datagrams(self.sock, 64):  # type: ignore[arg-type]
-            try:
-                rec = decode_record(data)
-            except RdtError as exc:
-                self.malformed += 1
-                log.warning("F/T: %s", exc)
-                continue
-            out.append(self._sample(rec.rdt_sequence, rec.ft_sequence, rec.status, rec.counts, t_ns))
-        return out
+        return [self._sample(rec.rdt_sequence, rec.ft_sequence, rec.status, rec.counts, t_ns)
+                for rec in self._datagrams(64, decode_record, RdtError)]
 
 
 class NetFTEmulator:

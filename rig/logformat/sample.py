@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.leg import JOINTS
 from rig.logformat import wellknown as wk
 from rig.logformat.messages.can_pb2 import CanFrameBatch
 from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
@@ -25,18 +26,11 @@ from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhas
 from rig.logformat.messages.session_pb2 import SessionInfo
 from rig.logformat.messages.wrench_pb2 import Wrench
 from rig.logformat.recorder import Recorder, RecorderConfig
+from rig.pinhole import camera_pose, intrinsics
 
-JOINTS = ("hip_abduction", "hip_flexion", "knee")
 WIDTH, HEIGHT, FOCAL = 640, 480, 580.0
-K = np.array([[FOCAL, 0.0, (WIDTH - 1) / 2], [0.0, FOCAL, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
-
-
-def camera_pose(height_m: float = 0.8) -> np.ndarray:
-    """Camera looking straight down from `height_m`: optical z = world -z."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[2, 3] = height_m
-    return T
+K = intrinsics(WIDTH, HEIGHT, FOCAL, FOCAL)
+CAMERA_HEIGHT_M = 0.8
 
 
 def plane_depth(T_world_cam: np.ndarray, slope: float = 0.1, rng: np.random.Generator | None = None) -> np.ndarray:
@@ -56,7 +50,7 @@ def record_sample_session(path: str | Path, seconds: float = 3.0, rate_hz: float
                           depth_hz: float = 30.0, realtime: bool = False, seed: int = 0,
                           config: RecorderConfig | None = None, progress: bool = False) -> Recorder:
     rng = np.random.default_rng(seed)
-    T_cam = camera_pose()
+    T_cam = camera_pose(CAMERA_HEIGHT_M)
     depth_frame = plane_depth(T_cam, rng=rng)
     session = SessionInfo(rig_kind="synthetic", terrain="plane:slope=0.1", command="sample", seed=seed)
     rec = Recorder(path, config, session=session)

@@ -27,7 +27,7 @@ import struct
 import numpy as np
 
 from rig.config import TrackerConfig
-from rig.devices import drain_datagrams
+from rig.devices import UdpClient
 from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, Tracker
 from rig.tracker.sim import MarkerModel
 
@@ -112,43 +112,25 @@ def encode_frame(frame: MocapFrame) -> bytes:
     return struct.pack("<HH", NAT_FRAMEOFDATA, len(body)) + body
 
 
-class NatNetClient(Tracker):
+class NatNetClient(UdpClient, Tracker):
     """Listens for NatNet frames on the data port; keeps the latest position of every marker id."""
 
     name = "NatNet tracker"
-
-    def __init__(self, cfg: TrackerConfig, n_markers: int = 3) -> None:
-        super().__init__(cfg, n_markers)
-        self.sock: socket.socket | None = None
 
     def describe(self) -> str:
         return f"tracker on port {self.cfg.port}"
 
     def connect(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((self.cfg.host, self.cfg.port))
-        self.sock.setblocking(False)
+        self._open_socket((self.cfg.host, self.cfg.port), reuse_address=True)
         self.connected = True
 
     def disconnect(self) -> None:
         self.connected = False
-        if self.sock is not None:
-            self.sock.close()
-            self.sock = None
+        self._close_socket()
 
     def receive(self, t_ns: int) -> list[MarkerObservation]:
         self.check_connected()
-        out = []
-        for data in drain_datagrams(self.sock, 65536):  # type: ignore[arg-type]
-            try:
-                frame = decode_frame(data)
-            except NatNetError as exc:
-                self.malformed += 1
-                log.warning("tracker: %s", exc)
-                continue
-            out.append(self._observe(frame, t_ns))
-        return out
+        return [self._observe(frame, t_ns) for frame in self._datagrams(65536, decode_frame, NatNetError)]
 
 
 class NatNetEmulator:
