@@ -15,7 +15,6 @@ import io
 import json
 import os
 import struct
-import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,11 +23,14 @@ import numpy as np
 import zstandard
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from google.protobuf.message import DecodeError, Message
+from isal.isal_zlib import crc32
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex, Schema
 from mcap.records import Message as McapMessage
 from mcap.summary import Summary
+from mcap.writer import MCAP0_MAGIC
 from mcap_protobuf.decoder import DecoderFactory
 
 from rig.logformat.checksum import CRC_KEY, crc_matches
@@ -36,7 +38,7 @@ from rig.logformat.messages.probe_pb2 import ProbeEvent
 from rig.logformat.topics import MESSAGE_TYPES
 from rig.logformat.wellknown import depth_from_message, transform_matrix
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP0_MAGIC
 
 
 class LogError(Exception):
@@ -113,12 +115,13 @@ class Log:
         self.summary = summary
         self._decoders: dict[int, type[Message]] = {}
         self._span_cache: dict[int, tuple[int, int]] | None = None
+        self._verified: set[int] = set()  # chunks whose CRC has been checked
 
     @property
     def _spans(self) -> dict[int, tuple[int, int]]:
         if self._span_cache is None:
             with self._damage_is_an_error():
-                self._span_cache = _channel_time_spans(self._stream, self.summary)
+                self._span_cache = _channel_time_spans(self._stream, self.summary, self._verified)
         return self._span_cache
 
     @contextlib.contextmanager
@@ -238,11 +241,11 @@ class Log:
         chunks = sorted((c for c in self.summary.chunk_indexes if cid in c.message_index_offsets),
                         key=lambda c: c.message_start_time)
         for chunk in chunks:
-            data = _chunk_data(self._stream, chunk)
+            data = _chunk_data(self._stream, chunk, self._verified)
             index, sizes = _message_index(self._stream, chunk, cid, data)
             order = np.lexsort((index[:, 1], index[:, 0]))
             for (t_ns, offset), size in zip(index[order].tolist(), sizes[order].tolist(), strict=True):
-                yield t_ns, data[offset + 31: offset + 9 + size]
+                yield t_ns, data[offset + _MESSAGE_DATA: offset + _RECORD_HEAD + size]
 
     def series(self, topic: str, fields: Iterable[str] | None = None) -> TimeSeries:
         """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
@@ -346,9 +349,16 @@ def _read_summary(path: Path, stream: io.BufferedReader) -> Summary:
     return summary
 
 
+# The byte layout the fast paths read, named after the MCAP specification (https://mcap.dev/spec). Every record
+# is opcode (u8), record length (u64), then its fields; integers little-endian.
 _U64 = struct.Struct("<Q")
+_RECORD_HEAD = 1 + 8  # opcode, record length
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, crc
 _FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, summary offset start, summary crc
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, entries' byte length
+# a Message record: head, channel id (u16) at 9, sequence (u32) at 11, log time (u64) at 15, publish time (u64)
+# at 23, then the payload from 31 to the record's end
+_MESSAGE_CHANNEL, _MESSAGE_LOG_TIME, _MESSAGE_DATA = 9, 15, 31
 _RECORD_LIMIT = 1 << 31  # a damaged length field must not become a 4 GiB read
 class _BadBytes(Exception):
     """A record that is not what its index says; the caller names the file and `recover`."""
@@ -366,13 +376,13 @@ def _check_summary_crc(path: Path, stream: io.BufferedReader, size: int) -> None
     footer_at = size - 8 - _FOOTER.size
     stream.seek(footer_at)
     opcode, length, start, _, crc = _FOOTER.unpack(stream.read(_FOOTER.size))
-    if opcode != 0x02 or length != 20 or start > footer_at:
+    if opcode != Opcode.FOOTER or length != _FOOTER.size - _RECORD_HEAD or start > footer_at:
         raise LogError(f"{path} has a damaged footer; run `footprobe recover {path} -o FIXED.mcap`")
     if start == 0 or crc == 0:
         return
     stream.seek(start)
     covered = stream.read(footer_at + _FOOTER.size - 4 - start)
-    if zlib.crc32(covered) != crc:
+    if crc32(covered) != crc:
         raise LogError(f"{path} has a damaged index (summary CRC mismatch); run "
                        f"`footprobe recover {path} -o FIXED.mcap`")
 
@@ -384,9 +394,9 @@ def _attachment_data(stream: io.BufferedReader, offset: int, length: int) -> byt
     stream.seek(offset)
     record = stream.read(length)
     (crc,) = struct.unpack_from("<I", record, len(record) - 4)
-    if record[0] != 0x09 or (crc and zlib.crc32(record[9:-4]) != crc):
+    if record[0] != Opcode.ATTACHMENT or (crc and crc32(record[_RECORD_HEAD:-4]) != crc):
         raise _BadBytes(f"the attachment at byte {offset} fails its CRC")
-    at = 9 + 16
+    at = _RECORD_HEAD + 16  # log time, create time
     for _ in range(2):  # name, media type
         (n,) = struct.unpack_from("<I", record, at)
         at += 4 + n
@@ -396,15 +406,17 @@ def _attachment_data(stream: io.BufferedReader, offset: int, length: int) -> byt
     return record[at + 8: at + 8 + size]
 
 
-def _chunk_data(stream: io.BufferedReader, chunk: ChunkIndex) -> bytes:
-    """The uncompressed records of one chunk, checked against its index entry and its CRC."""
+def _chunk_data(stream: io.BufferedReader, chunk: ChunkIndex, verified: set[int]) -> bytes:
+    """The uncompressed records of one chunk, checked against its index entry and its CRC. Offsets in `verified`
+    passed the CRC before: the same compressed bytes decompress to the same records, so it is not repeated
+    (reading several topics of one log decompresses a chunk once per topic)."""
     stream.seek(chunk.chunk_start_offset)
     opcode, _, start, end, size, crc = _CHUNK_HEAD.unpack(stream.read(_CHUNK_HEAD.size))
     (n,) = struct.unpack("<I", stream.read(4))
     compression = stream.read(n).decode()
     (blob_size,) = _U64.unpack(stream.read(8))
     if (opcode, start, end, size, compression, blob_size) != (
-            0x06, chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size, chunk.compression,
+            Opcode.CHUNK, chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size, chunk.compression,
             chunk.compressed_size):
         raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} does not match its index entry")
     blob = stream.read(blob_size)
@@ -418,8 +430,12 @@ def _chunk_data(stream: io.BufferedReader, chunk: ChunkIndex) -> bytes:
         data = blob
     else:
         raise _BadBytes(f"unsupported chunk compression {chunk.compression!r}")
-    if len(data) != size or (crc and zlib.crc32(data) != crc):
-        raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} fails its CRC")
+    if len(data) != size:
+        raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} does not have the size its index gives")
+    if crc and chunk.chunk_start_offset not in verified:
+        if crc32(data) != crc:
+            raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} fails its CRC")
+        verified.add(chunk.chunk_start_offset)
     return data
 
 
@@ -428,25 +444,26 @@ def _message_index(stream: io.BufferedReader, chunk: ChunkIndex, cid: int, data:
     """One channel's (log_time, offset) entries in a chunk, and each message's record size, after checking that
     every entry points at a message record of that channel with that log time (the index has no CRC)."""
     stream.seek(chunk.message_index_offsets[cid])
-    opcode, length, channel, n = struct.unpack("<BQHI", stream.read(15))
-    if opcode != 0x07 or channel != cid or n % 16 or length != 2 + 4 + n:
+    opcode, length, channel, n = _MESSAGE_INDEX_HEAD.unpack(stream.read(_MESSAGE_INDEX_HEAD.size))
+    if opcode != Opcode.MESSAGE_INDEX or channel != cid or n % 16 or length != 2 + 4 + n:
         raise _BadBytes(f"the message index of channel {cid} at byte {chunk.message_index_offsets[cid]} is damaged")
     index = np.frombuffer(stream.read(n), dtype="<u8").reshape(-1, 2)
     raw = np.frombuffer(data, dtype=np.uint8)
     offsets = index[:, 1]
-    if len(index) and (offsets.max() + 31 > len(raw)):
+    if len(index) and (offsets.max() + _MESSAGE_DATA > len(raw)):
         raise _BadBytes(f"the message index of channel {cid} points outside its chunk")
     at = offsets.astype(np.int64)[:, None]
     field = lambda start, width: raw[at + np.arange(start, start + width)].copy().view(f"<u{width}")[:, 0]  # noqa: E731
     sizes = field(1, 8)
-    ok = (raw[at[:, 0]] == 0x05) & (field(9, 2) == cid) & (field(15, 8) == index[:, 0]) & (sizes >= 22) & \
-        (offsets + 9 + sizes <= len(raw))
+    ok = (raw[at[:, 0]] == Opcode.MESSAGE) & (field(_MESSAGE_CHANNEL, 2) == cid) & \
+        (field(_MESSAGE_LOG_TIME, 8) == index[:, 0]) & (sizes >= _MESSAGE_DATA - _RECORD_HEAD) & \
+        (offsets + _RECORD_HEAD + sizes <= len(raw))
     if not ok.all():
         raise _BadBytes(f"the message index of channel {cid} does not match its chunk's records")
     return index, sizes
 
 
-def _channel_time_spans(stream: io.BufferedReader, summary: Summary) -> dict[int, tuple[int, int]]:
+def _channel_time_spans(stream: io.BufferedReader, summary: Summary, verified: set[int]) -> dict[int, tuple[int, int]]:
     """Per-channel first/last log time from the message index records, each checked against its chunk.
 
     Only the chunks that can hold a channel's extremes are read: a chunk's time range (from the summary, which
@@ -456,7 +473,7 @@ def _channel_time_spans(stream: io.BufferedReader, summary: Summary) -> dict[int
 
     def entries(chunk: ChunkIndex, cid: int) -> np.ndarray:
         if chunk.chunk_start_offset not in cache:
-            cache[chunk.chunk_start_offset] = _chunk_data(stream, chunk)
+            cache[chunk.chunk_start_offset] = _chunk_data(stream, chunk, verified)
         index, _ = _message_index(stream, chunk, cid, cache[chunk.chunk_start_offset])
         return index[:, 0]
 

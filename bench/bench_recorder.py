@@ -30,7 +30,8 @@ from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
 from rig.logformat.messages.probe_pb2 import ForceCommand
 from rig.logformat.messages.wrench_pb2 import Wrench
 from rig.logformat.recorder import Recorder, RecorderConfig
-from rig.logformat.sample import camera_pose, plane_depth
+from rig.logformat.sample import CAMERA_HEIGHT_M, plane_depth
+from rig.pinhole import camera_pose
 
 T0 = 1_700_000_000_000_000_000
 
@@ -186,8 +187,8 @@ def loop_cost(tmp: Path, ticks: int) -> None:
 
 def stall(tmp: Path, seconds: float) -> None:
     """Duration of each producer call at 1 kHz wrench + 30 Hz depth, paced to the wall clock."""
-    depth = plane_depth(camera_pose(), rng=np.random.default_rng(0))
-    T = camera_pose()
+    depth = plane_depth(camera_pose(CAMERA_HEIGHT_M), rng=np.random.default_rng(0))
+    T = camera_pose(CAMERA_HEIGHT_M)
 
     def session(write: callable) -> np.ndarray:
         calls = []
@@ -259,7 +260,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     scale = 0.2 if args.quick else 1.0
-    depth = plane_depth(camera_pose(), rng=np.random.default_rng(0))
+    depth = plane_depth(camera_pose(CAMERA_HEIGHT_M), rng=np.random.default_rng(0))
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         throughput("small messages (Wrench)", "/ft/wrench", wrench, int(200_000 * scale), tmp)
