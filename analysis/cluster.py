@@ -37,7 +37,8 @@ class KMedoids(ClusterMixin, BaseEstimator):
       - ``"alternate"``: Voronoi iteration, each medoid the member minimising the within-cluster sum;
       - ``"pam"``: PAM quality, FasterPAM swaps (Schubert & Rousseeuw 2021) from a k-means++ or BUILD
         start. It holds an n x n distance matrix (n = 5000: 200 MB).
-    ``inertia_`` is the sum of distances of the points to their medoid (the K-medoids loss).
+    ``loss_`` is the K-medoids objective, the sum of distances of the points to their medoid; ``inertia_`` is
+    the sum of *squared* distances, as sklearn's ``KMeans.inertia_``, so the two compare.
     """
 
     def __init__(self, n_clusters: int = 8, method: Literal["paper", "alternate", "pam"] = "pam",
@@ -74,7 +75,9 @@ class KMedoids(ClusterMixin, BaseEstimator):
         self.cluster_centers_ = X[self.medoid_indices_].copy()
         d = np.sqrt(_sq_dists(X, self.cluster_centers_))
         self.labels_ = np.argmin(d, axis=1)
-        self.inertia_ = float(d[np.arange(len(X)), self.labels_].sum())
+        nearest = d[np.arange(len(X)), self.labels_]
+        self.loss_ = float(nearest.sum())
+        self.inertia_ = float((nearest**2).sum())
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:

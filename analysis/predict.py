@@ -33,7 +33,7 @@ from analysis.dem import Dem, DemParams, dem_from_log, foot_surface
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.labels import LABELLED, label_log
 from analysis.log import LogError
-from analysis.validity import INDICES, evaluate, partition_of
+from analysis.validity import INDICES, best_k, evaluate, partition_of
 from rig.output import same_file, save_figure
 
 
@@ -214,9 +214,9 @@ def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Pred
 
 def _choose(ks: list[int], rows: list[dict], index: str) -> int:
     values = np.array([r[index] for r in rows], dtype=float)
-    if not np.isfinite(values).any():
-        return ks[0]
-    return ks[int(np.nanargmax(values) if INDICES[index].best == "max" else np.nanargmin(values))]
+    values[~np.isfinite(values)] = np.nan
+    k = best_k(ks, values, INDICES[index].best)
+    return ks[0] if k is None else k
 
 
 def _unknown(pred: np.ndarray) -> float:

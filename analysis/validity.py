@@ -291,16 +291,15 @@ Scale = Literal["range", "standard", "none"]
 def scale_features(X: np.ndarray, scale: Scale = "range") -> np.ndarray:
     """Feature scaling before clustering. "range" maps each column to [0, 1], as the MATLAB toolbox's
     clustering functions do internally; "standard" is the z-score; constant columns become 0."""
+    from sklearn.preprocessing import MinMaxScaler, StandardScaler
+
     X = np.asarray(X, dtype=np.float64)
+    scalers = {"range": MinMaxScaler, "standard": StandardScaler}
     if scale == "none":
         return X
-    if scale == "range":
-        lo, span = X.min(axis=0), np.ptp(X, axis=0)
-    elif scale == "standard":
-        lo, span = X.mean(axis=0), X.std(axis=0)
-    else:
+    if scale not in scalers:
         raise ValueError(f"unknown scale {scale!r}: range, standard or none")
-    return np.divide(X - lo, span, out=np.zeros_like(X), where=span > 0)
+    return scalers[scale]().fit_transform(X)
 
 
 @dataclass

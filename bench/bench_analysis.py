@@ -95,8 +95,8 @@ def bench_kmedoids(n: int) -> None:
     D = cdist(X, X)
     t_ref, ref = timed(lambda: kmedoids.fasterpam(D, 8, random_state=0))
     t_ours, ours = timed(lambda: KMedoids(8, method="pam", random_state=0).fit(X))
-    print(f"K-medoids n={n} k=8: loss ours {ours.inertia_:.2f} vs FasterPAM {float(ref.loss):.2f} "
-          f"({(ours.inertia_ / float(ref.loss) - 1) * 100:+.2f}%, goal within 1%); time ours {t_ours:.2f} s, "
+    print(f"K-medoids n={n} k=8: loss ours {ours.loss_:.2f} vs FasterPAM {float(ref.loss):.2f} "
+          f"({(ours.loss_ / float(ref.loss) - 1) * 100:+.2f}%, goal within 1%); time ours {t_ours:.2f} s, "
           f"FasterPAM (Rust, distances precomputed) {t_ref:.2f} s -> {t_ref / t_ours:.2f}x")
 
 

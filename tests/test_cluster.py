@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.distance import cdist
 from sklearn.base import clone
 from sklearn.datasets import make_blobs
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from analysis.cluster import FuzzyCMeans, KMeans, KMedoids
 
@@ -36,14 +37,14 @@ def test_pam_finds_the_optimal_medoids_on_small_data() -> None:
     best = min(D[:, list(c)].min(axis=1).sum() for c in itertools.combinations(range(len(X)), 3))
     for init in ("k-means++", "build", "random"):
         km = KMedoids(3, method="pam", init=init, random_state=1).fit(X)
-        assert km.inertia_ == pytest.approx(best, rel=1e-12), init
+        assert km.loss_ == pytest.approx(best, rel=1e-12), init
 
 
 def test_pam_is_at_least_as_good_as_alternate(blobs: tuple[np.ndarray, np.ndarray]) -> None:
     X, _ = blobs
     pam = KMedoids(6, method="pam", random_state=0).fit(X)
     alt = KMedoids(6, method="alternate", random_state=0).fit(X)
-    assert pam.inertia_ <= alt.inertia_ + 1e-9
+    assert pam.loss_ <= alt.loss_ + 1e-9
     assert set(pam.medoid_indices_) <= set(range(len(X))) and len(set(pam.medoid_indices_)) == 6
 
 
@@ -93,3 +94,16 @@ def test_fcm_init_and_errors(blobs: tuple[np.ndarray, np.ndarray]) -> None:
         FuzzyCMeans(3, init=np.zeros((2, 2))).fit(X)
     with pytest.raises(ValueError, match="n_clusters"):
         KMedoids(500).fit(X)
+
+
+@parametrize_with_checks([KMedoids(3, random_state=0), KMedoids(3, method="paper", random_state=0),
+                          KMedoids(3, method="alternate", random_state=0), FuzzyCMeans(3, random_state=0)])
+def test_the_estimators_pass_sklearns_checks(estimator: object, check: object) -> None:
+    check(estimator)
+
+
+def test_kmedoids_inertia_is_squared_like_kmeans(blobs: tuple[np.ndarray, np.ndarray]) -> None:
+    X, _ = blobs
+    km = KMedoids(4, random_state=0).fit(X)
+    d = np.linalg.norm(X - km.cluster_centers_[km.labels_], axis=1)
+    assert km.inertia_ == pytest.approx((d**2).sum()) and km.loss_ == pytest.approx(d.sum())
