@@ -20,4 +20,8 @@ def test_info_json_has_the_documented_keys(sample_log: Path) -> None:
 
 def test_info_text(sample_log: Path) -> None:
     out = run_cli("info", str(sample_log), check=True).stdout
-    assert "/ft/wrench" in out and "foxglove.RawImage" in out
+    info = json.loads(run_cli("info", str(sample_log), "--json", check=True).stdout)
+    rows = {line.split()[0]: line.split() for line in out.splitlines() if line.startswith("  /")}
+    assert set(rows) == {t["topic"] for t in info["topics"]}
+    for t in info["topics"]:  # the table says what --json says
+        assert rows[t["topic"]][1] == t["schema"] and int(rows[t["topic"]][2]) == t["count"], t

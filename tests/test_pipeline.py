@@ -7,6 +7,7 @@ made for the test, flat where x < 0 and a 25° incline where x > 0, so that geom
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -186,7 +187,14 @@ def test_predict_on_a_dem_target(session: Path, tmp_path: Path) -> None:
     run_cli("dem", str(session), "-o", str(dem), check=True)
     proc = run_cli("predict", "--train", str(session), "--target", str(dem), "--k", "2", "-o",
                    str(tmp_path / "p.npz"), "--json", check=True)
-    assert '"n_test": 0' in proc.stdout
+    d = json.loads(proc.stdout)
+    assert d["n_test"] == 0 and d["k"] == 2  # a DEM has no probes to test: only the map
+    with np.load(dem) as terrain, np.load(tmp_path / "p.npz") as p:
+        mu, unknown = p["mu_map"], p["unknown"]
+        assert mu.shape == terrain["heights"].shape
+        assert np.array_equal(unknown, ~np.isfinite(mu)) and 0.1 < np.mean(~unknown) <= 1
+        values = np.unique(mu[~unknown])  # every known cell carries its cluster's label (float32 in the file)
+        assert np.abs(values[:, None] - np.asarray(d["cluster_mu"])[None]).min(axis=1).max() < 1e-6
 
 
 def test_truncated_log_is_a_clear_error_then_recover_works(session: Path, tmp_path: Path) -> None:

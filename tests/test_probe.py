@@ -14,6 +14,7 @@ import pytest
 
 from analysis.log import Log
 from rig.config import RigConfig, SimConfig
+from rig.drives import canopen as co
 from rig.experiment import incline_mu
 from rig.logformat.messages.probe_pb2 import ProbeEvent
 from rig.logformat.recorder import Recorder
@@ -113,10 +114,12 @@ def test_drive_and_bus_faults_abort_safely(mode: str, what: str, reason: str) ->
         twin.faults.can.drop_probability = 0.0
         rig.tick()
         rig.tick()
-        assert rig.drives.all_disabled() or what == "can"
-        # the twin's drives stopped pushing: faulted, disabled, or tripped by the watchdog
+        if what == "drive":  # the bus still works: the rig disabled every drive
+            assert rig.drives.all_disabled()
+        # the twin's drives stopped pushing: faulted, disabled, or (the bus lost) tripped by their watchdog
         twin.step(0.1)
         assert all(d.torque == 0.0 for d in twin.drive_models.values())
+        assert all(d.state != co.State.OPERATION_ENABLED for d in twin.drive_models.values())
 
 
 def test_probe_cli_json_and_log(tmp_path: Path) -> None:

@@ -24,8 +24,9 @@ def test_rerun_convert_produces_expected_entities(sample_log: Path, tmp_path: Pa
     assert {"Pinhole:image_from_camera", "Pinhole:resolution"} <= comps["/depth/calibration"]
     assert {"Transform3D:translation", "Transform3D:quaternion"} <= comps["/tf"]
     assert {"Image:buffer", "Image:format"} <= comps["/depth/image"]
-    assert any(c.endswith("PoseInFrame:message") or c.startswith("Transform3D") or "Pose" in c
-               for c in comps["/foot/pose"])
+    # rerun maps foxglove.PoseInFrame to a pose in its frame
+    assert {"InstancePoses3D:translations", "InstancePoses3D:quaternions", "CoordinateFrame:frame"} <= \
+        comps["/foot/pose"]
     assert "footprobe.v1.Wrench:message" in comps["/ft/wrench"]
 
 

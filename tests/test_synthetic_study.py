@@ -47,7 +47,7 @@ def test_synthetic_json(tmp_path: Path) -> None:
     assert km["features"] == "F2" and km["k"] == list(range(3, 10))
     assert list(km["indices"])[:4] == ["XB", "CH", "DI", "S"]  # Table I
     assert list(fcm["indices"])[:5] == ["PC", "CE", "XB", "DI", "S"]  # Table II
-    assert km["indices"]["PC"]["best_k"] is None if "PC" in km["indices"] else True
+    assert "PC" not in km["indices"] and "CE" not in km["indices"]  # fuzzy indices: Table II only
     for t in tables:
         for key, idx in t["indices"].items():
             assert idx["best"] in ("max", "min") and len(idx["values"]) == 7, key
@@ -57,9 +57,16 @@ def test_synthetic_json(tmp_path: Path) -> None:
 
 
 def test_synthetic_text_and_options(tmp_path: Path) -> None:
-    proc = run_cli("synthetic", "--method", "kmedoids", "--features", "F3", "--k", "4,6", "--out", str(tmp_path),
-                   check=True)
-    assert "kmedoids on the synthetic footholds, F3" in proc.stdout and "k*" in proc.stdout
+    args = ("synthetic", "--method", "kmedoids", "--features", "F3", "--k", "4,6", "--out", str(tmp_path))
+    text = run_cli(*args, check=True).stdout
+    (table,) = json.loads(run_cli(*args, "--json", check=True).stdout)["tables"]
+    assert "kmedoids on the synthetic footholds, F3" in text and table["k"] == [4, 6]
+    lines = text.splitlines()
+    header = lines[1].split()
+    assert [line.split()[0] for line in lines[2:4]] == ["4", "6"]  # one row per k asked for
+    best = dict(zip(header[1:], next(line for line in lines if line.startswith("  k*")).split()[1:], strict=True))
+    for key, idx in table["indices"].items():  # the text's k* row is the JSON's choice
+        assert best[key] == ("-" if idx["best_k"] is None else str(idx["best_k"])), key
 
 
 def test_cluster_on_a_feature_table(tmp_path: Path) -> None:

@@ -175,7 +175,7 @@ def test_friction_is_coulomb(ratio: float, slides: bool) -> None:
         press(rig, 400, fz=20.0)
         track = []
         rig.clock.advance = _recording(rig.clock.advance, lambda: track.append(twin.sim.foot_position()[0]))
-        obs = press(rig, 700, fz=20.0, fx=ratio * mu * 20.0)
+        press(rig, 700, fz=20.0, fx=ratio * mu * 20.0)
         moved = track[-1] - track[400]  # creep once the tangential force has ramped up and settled
         contact = twin.sim.foot_contact().force_world
         print(f"tangential {ratio:.2f} mu Fz: foot moved {moved * 1e3:.2f} mm, contact {contact.round(2)}")
@@ -183,7 +183,6 @@ def test_friction_is_coulomb(ratio: float, slides: bool) -> None:
             assert moved > 0.01
         else:
             assert abs(moved) < 0.0005 and np.hypot(*contact[:2]) / contact[2] == pytest.approx(ratio * mu, abs=0.02)
-        assert len(obs) == 700
 
 
 def test_depth_frame_drops_are_survived_and_bounded(bench: tuple[SimBench, Rig]) -> None:
