@@ -6,8 +6,8 @@ The pipeline is a chain of small filters sharing one parameter object, :class:`D
    depths over the frames (robust like a median; unlike the median of mm-rounded, disparity-quantised
    depths it does not stick to the quantisation steps). Fusing per pixel before back-projecting matters:
    a noisy depth also moves its point sideways, so a cell at the edge of a pixel's footprint would only
-   collect that pixel's deeper samples (a 3 mm bias measured on cells with few points);
-2. ``back_project``   the fused image -> open3d point cloud in the world frame, cropped to the extent;
+   collect that pixel's deeper samples (a bias on cells with few points; the README has the measurements);
+2. ``back_project``   the fused image -> points in the world frame (`rig.pinhole`), cropped to the extent;
 3. ``drop_outliers``  open3d's statistical outlier removal (flying pixels, specks);
 4. ``fuse``           points into 1 mm cells, again the interquartile mean per cell (poses differ between
    groups of frames); cells with fewer than ``min_points`` are holes;
@@ -199,7 +199,7 @@ def drop_outliers(points: np.ndarray, params: DemParams) -> np.ndarray:
 
 
 def fuse(points: np.ndarray, params: DemParams) -> tuple[np.ndarray, np.ndarray]:
-    """Median height and point count per cell."""
+    """Height per cell (``params.fusion``: the interquartile mean by default, or the median) and point count."""
     x0, y0, nx, ny = params.grid()
     c = params.cell_size_m
     j = np.round((points[:, 0] - x0) / c).astype(np.int64)
@@ -261,13 +261,12 @@ def foot_surface(dem: Dem, radius_m: float = 0.02) -> Dem:
     on the terrain with its centre above the cell (a grey dilation by the ball's cap).
 
     A ball descending into a valley touches both flanks and holds; on a crest or a slope it touches a
-    single point whose normal is the slope of this surface, not of the terrain under the centre. On the
-    `natural` terrain, tan(atan μ - α) with α this surface's slope at the target is off the measured μ_F
-    by 0.078 on average, with α the slope of the terrain's 40 mm plane fit by 0.132.
+    single point whose normal is the slope of this surface, not of the terrain under the centre (the
+    README's prediction section has the measured difference on the `natural` terrain).
 
     Holes do not hold the ball up: the camera looks down, so what it misses inside the DEM lies in the
     shadow of higher terrain it did see, which is in the footprint too. (Marking every cell within a
-    radius of a hole unknown lost 10% of the `natural` footholds, near the camera's blind corners.) A cell
+    radius of a hole unknown lost many `natural` footholds, near the camera's blind corners.) A cell
     is unknown where its own height is, and where its footprint leaves the DEM."""
     r = int(round(radius_m / dem.cell_size))
     if r < 1:

@@ -3,8 +3,8 @@
 The footholds of the training logs (probed) and of the target (probed or only seen) are described by
 the features of their 40 mm patch and clustered without their labels. The patch is cut from the DEM as
 the ball foot meets it (`analysis.dem.foot_surface`, the default) or from the bare DEM (`surface =
-"terrain"`, the paper's choice): μ_F follows the contact slope the ball finds, and on the `natural`
-terrain the foot surface took the MAE at Dunn's k from 0.131 to 0.106 (F2). Each cluster is labelled
+"terrain"`, the paper's choice): μ_F follows the contact slope the ball finds (the README has the
+measured difference). Each cluster is labelled
 with the mean offline μ_F of its labelled training members; every other foothold in the cluster gets
 that prediction.
 A cluster without a labelled member predicts "unknown". The cluster count is the one an internal

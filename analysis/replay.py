@@ -16,12 +16,18 @@ from __future__ import annotations
 import os
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from analysis.log import Log, LogError
 from analysis.predict import read_prediction
 from rig.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
+
+if TYPE_CHECKING:
+    from rerun import RecordingStream
+
+    from analysis.dem import Dem
 
 TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers are logged at this rate (plots at full rate)
 
@@ -72,7 +78,7 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
     return save
 
 
-def _stream(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> None:
+def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None) -> None:
     _log_session(rec, log, maps)
     try:
         rec.flush()  # a failed write (full disk, file gone) surfaces here
@@ -88,7 +94,7 @@ def _times(t_ns: np.ndarray) -> object:
     return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns, dtype="datetime64[ns]"))
 
 
-def _log_session(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> None:
+def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None) -> None:
     import rerun as rr
 
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -113,7 +119,7 @@ def _log_session(rec: object, log: Log, maps: dict[str, np.ndarray] | None) -> N
         _log_prediction(rec, maps)
 
 
-def _log_wrench(rec: object, log: Log) -> None:
+def _log_wrench(rec: RecordingStream, log: Log) -> None:
     import rerun as rr
 
     ft = log.series("/ft/wrench", ("fx", "fy", "fz", "tx", "ty", "tz"))
@@ -126,7 +132,7 @@ def _log_wrench(rec: object, log: Log) -> None:
     rec.log("/plots/torque", rr.SeriesLines(names=["Tx", "Ty", "Tz"]), static=True)
 
 
-def _joint_series(rec: object, log: Log) -> tuple[np.ndarray, np.ndarray]:
+def _joint_series(rec: RecordingStream, log: Log) -> tuple[np.ndarray, np.ndarray]:
     import rerun as rr
 
     from analysis.labels import joint_angles
@@ -152,7 +158,7 @@ def _decimate(t: np.ndarray, hz: float) -> np.ndarray:
     return np.arange(0, len(t), step)
 
 
-def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
+def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> None:
     """The kinematic chain (base, hip, knee, F/T, foot) and the ball, from the joint angles and the model;
     with the contact force measured by the F/T (world frame) as an arrow at the foot."""
     import rerun as rr
@@ -194,7 +200,7 @@ def _log_leg(rec: object, log: Log, t: np.ndarray, q: np.ndarray) -> None:
         rec.log("/world/leg/commanded_force", rr.Arrows3D.from_fields(colors=[(60, 180, 90)]), static=True)
 
 
-def _log_markers(rec: object, log: Log) -> None:
+def _log_markers(rec: RecordingStream, log: Log) -> None:
     import rerun as rr
 
     mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
@@ -219,7 +225,7 @@ def foot_trajectory(log: Log) -> np.ndarray:
     return marker_centroids(log)[1]
 
 
-def _log_depth(rec: object, log: Log) -> None:
+def _log_depth(rec: RecordingStream, log: Log) -> None:
     """Depth frames as DepthImage in mm (meter = 1000) under the camera's pinhole and pose; the DEM built
     from them as a mesh and its cells as a point cloud, and as a 2-D height map."""
     import rerun as rr
@@ -242,7 +248,7 @@ def _log_depth(rec: object, log: Log) -> None:
         _log_dem(rec, dem_from_log(log.path))
 
 
-def _log_dem(rec: object, dem: object) -> None:
+def _log_dem(rec: RecordingStream, dem: Dem) -> None:
     import rerun as rr
 
     X, Y = np.meshgrid(*dem.axes())
@@ -263,7 +269,7 @@ def _log_dem(rec: object, dem: object) -> None:
     rec.log("/maps/dem", rr.Image(_colormap(H, "terrain").reshape(*H.shape, 4)[::-1]), static=True)
 
 
-def _log_probes(rec: object, log: Log) -> None:
+def _log_probes(rec: RecordingStream, log: Log) -> None:
     """Probe targets at their contact height, coloured by the offline μ_F (grey: no label)."""
     import rerun as rr
 
@@ -287,7 +293,7 @@ def _log_probes(rec: object, log: Log) -> None:
     rec.reset_time()
 
 
-def _log_prediction(rec: object, d: dict[str, np.ndarray]) -> None:
+def _log_prediction(rec: RecordingStream, d: dict[str, np.ndarray]) -> None:
     import rerun as rr
 
     if "mu_map" not in d:

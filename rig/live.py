@@ -25,13 +25,18 @@ import threading
 import time
 from collections import deque
 from collections.abc import Iterator
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rig import viewer
 from rig.logformat.recorder import Recorder, protobuf_channel
+
+if TYPE_CHECKING:
+    from google.protobuf.message import Message
+
+    from rig.logformat.messages.probe_pb2 import ProbeEvent
 
 log = logging.getLogger(__name__)
 
@@ -91,7 +96,7 @@ class FoxgloveLive(LiveView):
         self._tick: dict[str, int] = {}
         recorder.add_tap(self.tap)
 
-    def tap(self, topic: str, message: object, t_ns: int) -> None:
+    def tap(self, topic: str, message: Message, t_ns: int) -> None:
         # a tick's messages share their log time (three joints, a batch of F/T records): all or none of them
         if self._period and self._tick.get(topic) != t_ns:
             now = time.monotonic()
@@ -101,7 +106,7 @@ class FoxgloveLive(LiveView):
         log_to = self._channels.get(topic)
         if log_to is None:
             log_to = self._channels[topic] = protobuf_channel(topic, type(message), self.context).base.log
-        log_to(message.SerializeToString(), t_ns, None)  # type: ignore[attr-defined]
+        log_to(message.SerializeToString(), t_ns, None)
 
     def stop(self) -> None:
         self.server.stop()
@@ -137,16 +142,16 @@ class RerunLive(LiveView):
         recorder.add_tap(self.tap)
 
     # -- the recorder's side: cheap, never blocking -------------------------------------------------------
-    def tap(self, topic: str, message: object, t_ns: int) -> None:
+    def tap(self, topic: str, message: Message, t_ns: int) -> None:
         period = self._periods.get(topic)
         if period is None:
             return
         payload = message
         if topic == "/drives/state":  # one message per joint: keep the latest of each, hand them on together
-            self._q[message.joint] = message.position  # type: ignore[attr-defined]
+            self._q[message.joint] = message.position
         elif topic == "/tracker/markers":
             m = message
-            self._markers[m.marker_id] = (m.x, m.y, m.z, m.visible)  # type: ignore[attr-defined]
+            self._markers[m.marker_id] = (m.x, m.y, m.z, m.visible)
         now = time.monotonic()
         if now < self._due.get(topic, 0.0):
             return
@@ -210,23 +215,23 @@ class RerunLive(LiveView):
             stamps = rr.TimeColumn(viewer.TIMELINE, timestamp=np.array(times, "datetime64[ns]"))
             self.rec.send_columns(path, indexes=[stamps], columns=rr.Scalars.columns(scalars=np.array(values)))
 
-    def _handle(self, topic: str, msg: object, t_ns: int, scene: bool) -> None:
+    def _handle(self, topic: str, msg: Any, t_ns: int, scene: bool) -> None:  # a message, or the rig state
         import rerun as rr
 
         from rig.leg import FOOT_RADIUS, JOINTS
 
         rec, kin = self.rec, self._kin
         if topic == "/ft/wrench":
-            f_sensor = np.array([msg.fx, msg.fy, msg.fz])  # type: ignore[attr-defined]
+            f_sensor = np.array([msg.fx, msg.fy, msg.fz])
             self._row("/plots/force", t_ns, f_sensor.tolist())
             if self._last_q is not None:
                 f = kin.contact_force(self._last_q, f_sensor)
                 self._row("/plots/contact/measured", t_ns, f.tolist())
                 self._contact = f
         elif topic == "/probe/force_command":
-            self._row("/plots/contact/command", t_ns, [msg.fx, msg.fy, msg.fz])  # type: ignore[attr-defined]
+            self._row("/plots/contact/command", t_ns, [msg.fx, msg.fy, msg.fz])
         elif topic == "/drives/state":
-            q = np.array([msg[j] for j in JOINTS])  # type: ignore[index]
+            q = np.array([msg[j] for j in JOINTS])
             for j, v in zip(JOINTS, q.tolist(), strict=True):
                 self._row(f"/plots/joints/{j}/position", t_ns, [v])
             self._last_q = q
@@ -244,27 +249,27 @@ class RerunLive(LiveView):
         elif topic == "/tracker/markers":
             if scene:
                 rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
-                pts = [p[:3] for p in msg.values() if p[3]]  # type: ignore[attr-defined]
+                pts = [p[:3] for p in msg.values() if p[3]]
                 rec.log("/world/tracker/markers", rr.Points3D(pts, radii=[0.003], colors=[(250, 200, 0)]))
         else:
             rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
             self._log_other(topic, msg)
 
-    def _log_other(self, topic: str, msg: object) -> None:
+    def _log_other(self, topic: str, msg: Any) -> None:
         import rerun as rr
 
         rec = self.rec
         if topic == "/probe/events":
             rec.log("/events", rr.TextLog(_event_text(msg)))
         elif topic == "/depth/image":
-            depth = np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)  # type: ignore[attr-defined]
+            depth = np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)
             rec.log("/world/depth_camera/depth", rr.DepthImage(depth, meter=1000.0, point_fill_ratio=0.3))
         elif topic == "/depth/calibration":
-            rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=np.reshape(msg.K, (3, 3)),  # type: ignore[attr-defined]
-                                                      resolution=[msg.width, msg.height],  # type: ignore[attr-defined]
+            rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=np.reshape(msg.K, (3, 3)),
+                                                      resolution=[msg.width, msg.height],
                                                       camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))
         elif topic == "/tf":
-            for tf in msg.transforms:  # type: ignore[attr-defined]
+            for tf in msg.transforms:
                 if tf.child_frame_id == "depth_camera":
                     r, p = tf.rotation, tf.translation
                     rec.log("/world/depth_camera", rr.Transform3D(translation=[p.x, p.y, p.z],
@@ -286,14 +291,14 @@ class RerunLive(LiveView):
                 self.viewer.kill()
 
 
-def _event_text(ev: object) -> str:
+def _event_text(ev: ProbeEvent) -> str:
     from rig.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 
-    kind = ProbeEvent.Kind.Name(ev.kind)  # type: ignore[attr-defined]
-    text = f"probe {ev.probe_id} {ev.foothold_id}: {kind.lower()} {ProbePhase.Name(ev.phase).lower()}"  # type: ignore[attr-defined]
-    if ev.kind in (ProbeEvent.RESULT, ProbeEvent.ABORT):  # type: ignore[attr-defined]
-        text += f", {ProbeOutcome.Name(ev.outcome).lower()}, μ_F {ev.mu_f:.3f}"  # type: ignore[attr-defined]
-    return text + (f" ({ev.reason})" if ev.reason else "")  # type: ignore[attr-defined]
+    kind = ProbeEvent.Kind.Name(ev.kind)
+    text = f"probe {ev.probe_id} {ev.foothold_id}: {kind.lower()} {ProbePhase.Name(ev.phase).lower()}"
+    if ev.kind in (ProbeEvent.RESULT, ProbeEvent.ABORT):
+        text += f", {ProbeOutcome.Name(ev.outcome).lower()}, μ_F {ev.mu_f:.3f}"
+    return text + (f" ({ev.reason})" if ev.reason else "")
 
 
 def open_live(cfg: LiveConfig, recorder: Recorder) -> LiveView:

@@ -21,6 +21,10 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PathLike = str | os.PathLike[str]
 
@@ -118,15 +122,15 @@ def npz_path(path: PathLike) -> Path:
     return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
 
 
-def save_figure(fig: object, png: PathLike, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
+def save_figure(fig: Figure, png: PathLike, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
     """A matplotlib figure written whole or not at all, then closed."""
     import matplotlib.pyplot as plt
 
     try:
         with atomic_output(png, inputs, force) as tmp:
-            fig.savefig(tmp, format=Path(png).suffix.lstrip(".") or "png")  # type: ignore[attr-defined]
+            fig.savefig(tmp, format=Path(png).suffix.lstrip(".") or "png")
     finally:
-        plt.close(fig)  # type: ignore[arg-type]
+        plt.close(fig)
     return Path(png)
 
 

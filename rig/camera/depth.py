@@ -15,12 +15,19 @@ import logging
 import os
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rig import pinhole
 from rig.config import DepthConfig
 from rig.pinhole import camera_pose
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from rig.sim.terrain import Terrain
+    from rig.sim.world import Simulation
 
 __all__ = ["DepthCamera", "DepthObservation", "NoDepthCamera", "Open3DDepthCamera", "VirtualDepthCamera",
            "camera_pose", "intrinsics", "kinect_noise"]
@@ -87,7 +94,7 @@ class VirtualDepthCamera(DepthCamera):
     """Renders the simulated terrain with MuJoCo (EGL, on the CPU here); falls back to open3d ray casting
     when no GL context can be made. Only geom group 0 (the terrain) is drawn: the leg is not scanned."""
 
-    def __init__(self, cfg: DepthConfig, sim: object, T_world_camera: np.ndarray, seed: int = 0) -> None:
+    def __init__(self, cfg: DepthConfig, sim: Simulation, T_world_camera: np.ndarray, seed: int = 0) -> None:
         super().__init__(cfg)
         self.sim = sim
         self.T = T_world_camera
@@ -111,7 +118,7 @@ class VirtualDepthCamera(DepthCamera):
                 _MUJOCO_GL_FAILED = True
                 log.warning("MuJoCo offscreen rendering unavailable (%s); using open3d ray casting instead "
                             "(set MUJOCO_GL=egl on a machine without a display)", exc)
-        self._raycaster = _Raycaster(self.sim.terrain, self.cfg, self.T)  # type: ignore[attr-defined]
+        self._raycaster = _Raycaster(self.sim.terrain, self.cfg, self.T)
         self.backend = "open3d RaycastingScene"
 
     def disconnect(self) -> None:
@@ -128,9 +135,9 @@ class VirtualDepthCamera(DepthCamera):
             opt.geomgroup[:] = 0
             opt.geomgroup[0] = 1  # the terrain only
             opt.sitegroup[:] = 0  # sites (the markers, the F/T) are drawn by group too
-            self._renderer.update_scene(self.sim.data, camera="depth", scene_option=opt)  # type: ignore[attr-defined]
+            self._renderer.update_scene(self.sim.data, camera="depth", scene_option=opt)
             z = self._renderer.render().astype(np.float64)
-            m = self.sim.model  # type: ignore[attr-defined]
+            m = self.sim.model
             z[z >= 0.999 * m.vis.map.zfar * m.stat.extent] = np.nan  # the far plane: nothing there
             return z
         if self._raycaster is None:
@@ -146,10 +153,10 @@ class VirtualDepthCamera(DepthCamera):
         return DepthObservation(t_ns, to_millimetres(z), self.K, self.T)
 
 
-def _mujoco_renderer(sim: object, cfg: DepthConfig) -> object:
+def _mujoco_renderer(sim: Simulation, cfg: DepthConfig) -> mujoco.Renderer:
     import mujoco
 
-    renderer = mujoco.Renderer(sim.model, cfg.height, cfg.width)  # type: ignore[attr-defined]
+    renderer = mujoco.Renderer(sim.model, cfg.height, cfg.width)
     renderer.enable_depth_rendering()
     return renderer
 
@@ -157,12 +164,12 @@ def _mujoco_renderer(sim: object, cfg: DepthConfig) -> object:
 class _Raycaster:
     """open3d RaycastingScene on the terrain mesh: the same pinhole, without GL."""
 
-    def __init__(self, terrain: object, cfg: DepthConfig, T: np.ndarray) -> None:
+    def __init__(self, terrain: Terrain, cfg: DepthConfig, T: np.ndarray) -> None:
         import open3d as o3d
 
-        xs, ys = terrain.axes()  # type: ignore[attr-defined]
+        xs, ys = terrain.axes()
         X, Y = np.meshgrid(xs, ys)
-        verts = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], axis=1)  # type: ignore[attr-defined]
+        verts = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], axis=1)
         ny, nx = X.shape
         i = np.arange((ny - 1) * (nx - 1))
         r, c = np.divmod(i, nx - 1)

@@ -13,7 +13,8 @@ Decoded subset of NatNet 4.x "frame of data" (message id 7), little-endian:
     uint32 timecode, uint32 timecode sub, float64 timestamp (s), uint64 mid-exposure, uint64 data
     received, uint64 transmit (camera clock ticks), int16 params, int32 end-of-data tag (0)
 
-Positions are metres in the tracker's frame; the client applies the configured world transform.
+Positions are metres in the tracker's frame, which footprobe takes as its world frame: set the tracker's
+ground plane to the terrain's (Motive: "Set Ground Plane"). There is no transform in the config.
 Rigid bodies, skeletons, force plates and devices are refused with a clear error rather than
 guessed at: footprobe tracks labeled markers and fits the foot itself.
 """
