@@ -19,6 +19,17 @@ from typing import NoReturn
 from pydantic import ValidationError
 
 Handler = Callable[[argparse.Namespace], int]
+Arguments = Callable[[argparse.ArgumentParser], None]
+_COMMANDS: list[tuple[str, str, Arguments, Handler]] = []
+
+
+def command(name: str, help_text: str, arguments: Arguments) -> Callable[[Handler], Handler]:
+    """Register a subcommand: its options (`arguments`) are defined beside its handler."""
+    def register(handler: Handler) -> Handler:
+        _COMMANDS.append((name, help_text, arguments, handler))
+        return handler
+
+    return register
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +63,12 @@ _POSITIVE = _number(float, 0, low_open=True)
 _PORT = _number(int, 1, 65535)
 
 
+def _info_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log")
+    _add_json(p)
+
+
+@command("info", "topics, rates, duration and embedded config of a log", _info_arguments)
 def _cmd_info(args: argparse.Namespace) -> int:
     from analysis.info import format_info, log_info
 
@@ -60,6 +77,14 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recover_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log")
+    p.add_argument("-o", "--output", required=True)
+    _add_force(p)
+    _add_json(p)
+
+
+@command("recover", "save what is readable from a truncated log into an indexed copy", _recover_arguments)
 def _cmd_recover(args: argparse.Namespace) -> int:
     from analysis.recover import recover
 
@@ -75,6 +100,22 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _synthetic_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--features", choices=("F1", "F2", "F3"), default="F2")
+    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"),
+                   help="one method only (default: kmeans for Table I and fcm for Table II)")
+    p.add_argument("--k", default="3..9", help="cluster counts: 3..9, 3,5,7 or 6")
+    p.add_argument("--variations", type=_number(int, 1, 1000), default=8, help="variations per shape")
+    p.add_argument("--noise", type=_number(float, 0, 100), default=0.2, help="white noise, mm")
+    p.add_argument("--rotation", choices=("any", "quarter", "none"), default="any")
+    p.add_argument("--scale", choices=("range", "standard", "none"), default="range",
+                   help="feature scaling before clustering (range: as the MATLAB toolbox)")
+    p.add_argument("--seed", type=int, default=0)
+    _add_json(p)
+    p.add_argument("--out", default="logs/synthetic", help="folder for the silhouette plots")
+
+
+@command("synthetic", "the paper's Tables I/II and Fig. 5 on the synthetic footholds", _synthetic_arguments)
 def _cmd_synthetic(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -98,6 +139,16 @@ def _cmd_synthetic(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cluster_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("table")
+    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
+    p.add_argument("--k", default="3..9")
+    p.add_argument("--scale", choices=("range", "standard", "none"), default="range")
+    p.add_argument("--seed", type=int, default=0)
+    _add_json(p)
+
+
+@command("cluster", "validity sweep over k on any feature table (.csv or .parquet)", _cluster_arguments)
 def _cmd_cluster(args: argparse.Namespace) -> int:
     from analysis.study import paper_indices, parse_ks, read_feature_table
     from analysis.tables import format_sweep
@@ -123,6 +174,13 @@ def _rig_config(args: argparse.Namespace) -> object:
                            terrain=getattr(args, "terrain", None))
 
 
+def _twin_arguments(p: argparse.ArgumentParser) -> None:
+    _add_virtual_rig_options(p)
+    _add_terrain(p)
+    p.add_argument("--duration", type=_POSITIVE, help="stop after this many seconds (default: until Ctrl-C)")
+
+
+@command("twin", "run the virtual rig in real time as its own process, serving every device", _twin_arguments)
 def _cmd_twin(args: argparse.Namespace) -> int:
     from rig.session import twin_transports
     from rig.twin import VirtualRig
@@ -157,6 +215,14 @@ def _add_live_options(p: argparse.ArgumentParser) -> None:
                         "default) or rerun (a viewer, or the web viewer on 127.0.0.1:9090 without a display)")
     p.add_argument("--live-port", type=_PORT, help="port of the live view (foxglove 8765, rerun web viewer 9090)")
     p.add_argument("--live-grpc-port", type=_PORT, help="rerun: the gRPC port its viewers connect to (9876)")
+
+
+def _add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+def _add_terrain(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
 
 
 def _add_force(p: argparse.ArgumentParser) -> None:
@@ -194,6 +260,23 @@ def _protocol(args: argparse.Namespace) -> object:
         raise ValueError(f"{args.protocol}: {describe(exc)}") from None
 
 
+def _probe_arguments(p: argparse.ArgumentParser) -> None:
+    _add_virtual_rig_options(p)
+    _add_live_options(p)
+    _add_terrain(p)
+    p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
+    p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
+    p.add_argument("--scan-frames", type=_number(int, 0, 10_000), default=10, help="depth frames first (0: no scan)")
+    p.add_argument("--realtime", action="store_true",
+                   help="paced to the wall clock: sim runs no faster than real time; twin connects to a "
+                        "`footprobe twin` process; hardware is always real time")
+    p.add_argument("-o", "--output", default="logs/probe.mcap")
+    _add_force(p)
+    _add_max_hours(p)
+    _add_json(p)
+
+
+@command("probe", "a probe session: scan, then probe every foothold", _probe_arguments)
 def _cmd_probe(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -207,6 +290,17 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scan_arguments(p: argparse.ArgumentParser) -> None:
+    _add_virtual_rig_options(p)
+    _add_live_options(p)
+    _add_terrain(p)
+    p.add_argument("--frames", type=_number(int, 1, 10_000), default=30)
+    p.add_argument("-o", "--output", default="logs/scan.mcap")
+    _add_force(p)
+    _add_json(p)
+
+
+@command("scan", "record a depth scan of the terrain", _scan_arguments)
 def _cmd_scan(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -219,6 +313,19 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _incline_arguments(p: argparse.ArgumentParser) -> None:
+    _add_virtual_rig_options(p)
+    _add_live_options(p)
+    p.add_argument("--angles", default="0,10,20,30,40")
+    p.add_argument("--cycles", type=_number(int, 1), default=100)
+    p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
+    p.add_argument("-o", "--output", default="logs/incline.mcap", help="the log; the box plot is beside it (.png)")
+    _add_force(p)
+    _add_max_hours(p)
+    _add_json(p)
+
+
+@command("incline", "the incline experiment of Fig. 6", _incline_arguments)
 def _cmd_incline(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -244,12 +351,31 @@ def _cmd_incline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="logs/demo", help="report folder")
+    p.add_argument("--footholds", default="grid:10x10", help="the blocks session's footholds (grid:6x6 is quicker)")
+    p.add_argument("--incline-cycles", type=_number(int, 1), default=2)
+    p.add_argument("--force", action="store_true", help="replace an earlier demo's report in --out")
+
+
+@command("demo", "the end-to-end demo on the virtual rig (what `make demo` runs)", _demo_arguments)
 def _cmd_demo(args: argparse.Namespace) -> int:
     from footprobe.demo import run_demo
 
     return run_demo(args.out, footholds=args.footholds, incline_cycles=args.incline_cycles, force=args.force)
 
 
+def _dem_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log")
+    p.add_argument("-o", "--output", default="logs/dem.npz", help="the DEM (.npz is added if missing)")
+    _add_force(p)
+    p.add_argument("--cell", type=_POSITIVE, default=1.0, help="cell size, mm")
+    p.add_argument("--extent", help="x_min,x_max,y_min,y_max in m (default: -0.15,0.15,-0.15,0.15)")
+    p.add_argument("--png", action="store_true", help="also write an image beside the .npz")
+    _add_json(p)
+
+
+@command("dem", "a 1 mm elevation map from a log's depth frames (and its error, if simulated)", _dem_arguments)
 def _cmd_dem(args: argparse.Namespace) -> int:
     from analysis.dem import DemParams, dem_report
 
@@ -283,6 +409,16 @@ def _extent(text: str) -> tuple[float, float, float, float]:
     return x0, x1, y0, y1
 
 
+def _label_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log")
+    p.add_argument("-o", "--output", default="logs/labels.parquet")
+    _add_force(p)
+    p.add_argument("--tolerance", type=_number(float, 0), default=0.03,
+                   help="|offline - online| mu_F counted as agreeing")
+    _add_json(p)
+
+
+@command("label", "offline mu_F labels of every probe, recomputed from the raw streams", _label_arguments)
 def _cmd_label(args: argparse.Namespace) -> int:
     from analysis.labels import format_labels, label_log, summary_json, write_labels
     from rig.output import check_output
@@ -295,6 +431,23 @@ def _cmd_label(args: argparse.Namespace) -> int:
     return 0
 
 
+def _predict_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--train", nargs="+", required=True, help="probe session logs whose labels are learnt")
+    p.add_argument("--target", required=True, help="a log (a training one: half split) or a dem.npz")
+    p.add_argument("--k", default="auto", help="cluster count, or auto (chosen by --index)")
+    p.add_argument("--features", default="F2", help="F1, F2, F3 or a comma list")
+    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
+    p.add_argument("--index", choices=("DI", "CH", "S", "DB"), default="DI", help="validity index choosing k")
+    p.add_argument("--seed", type=int, default=0, help="seed of the half split")
+    p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
+                   help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
+    p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
+    p.add_argument("--png", help="figure path (default: beside the output)")
+    _add_force(p)
+    _add_json(p)
+
+
+@command("predict", "near-to-far: cluster footholds, label clusters, predict mu_F", _predict_arguments)
 def _cmd_predict(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -324,6 +477,17 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log")
+    p.add_argument("--save", help="write this .rrd (and do not open a viewer)")
+    _add_force(p)
+    p.add_argument("--serve", action="store_true", help="serve the web viewer on 127.0.0.1 and print its URL")
+    p.add_argument("--web-port", type=_PORT, default=9090, help="the web viewer's page")
+    p.add_argument("--grpc-port", type=_PORT, default=9876, help="the port the page reads the recording from")
+    p.add_argument("--prediction", help="a prediction.npz from `footprobe predict` to show beside the DEM")
+
+
+@command("replay", "replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)", _replay_arguments)
 def _cmd_replay(args: argparse.Namespace) -> int:
     import os
     import tempfile
@@ -370,137 +534,10 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("info", help="topics, rates, duration and embedded config of a log")
-    p.add_argument("log")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.set_defaults(handler=_cmd_info)
-
-    p = sub.add_parser("recover", help="save what is readable from a truncated log into an indexed copy")
-    p.add_argument("log")
-    p.add_argument("-o", "--output", required=True)
-    _add_force(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_recover)
-
-    p = sub.add_parser("synthetic", help="the paper's Tables I/II and Fig. 5 on the synthetic footholds")
-    p.add_argument("--features", choices=("F1", "F2", "F3"), default="F2")
-    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"),
-                   help="one method only (default: kmeans for Table I and fcm for Table II)")
-    p.add_argument("--k", default="3..9", help="cluster counts: 3..9, 3,5,7 or 6")
-    p.add_argument("--variations", type=_number(int, 1, 1000), default=8, help="variations per shape")
-    p.add_argument("--noise", type=_number(float, 0, 100), default=0.2, help="white noise, mm")
-    p.add_argument("--rotation", choices=("any", "quarter", "none"), default="any")
-    p.add_argument("--scale", choices=("range", "standard", "none"), default="range",
-                   help="feature scaling before clustering (range: as the MATLAB toolbox)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--out", default="logs/synthetic", help="folder for the silhouette plots")
-    p.set_defaults(handler=_cmd_synthetic)
-
-    p = sub.add_parser("cluster", help="validity sweep over k on any feature table (.csv or .parquet)")
-    p.add_argument("table")
-    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
-    p.add_argument("--k", default="3..9")
-    p.add_argument("--scale", choices=("range", "standard", "none"), default="range")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_cluster)
-
-    p = sub.add_parser("twin", help="run the virtual rig in real time as its own process, serving every device")
-    _add_virtual_rig_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
-    p.add_argument("--duration", type=_POSITIVE, help="stop after this many seconds (default: until Ctrl-C)")
-    p.set_defaults(handler=_cmd_twin)
-
-    p = sub.add_parser("probe", help="a probe session: scan, then probe every foothold")
-    _add_virtual_rig_options(p)
-    _add_live_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
-    p.add_argument("--footholds", default="grid:3x3", help="grid:NxM or FILE.csv (x, y in m, terrain frame)")
-    p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
-    p.add_argument("--scan-frames", type=_number(int, 0, 10_000), default=10, help="depth frames first (0: no scan)")
-    p.add_argument("--realtime", action="store_true",
-                   help="paced to the wall clock: sim runs no faster than real time; twin connects to a "
-                        "`footprobe twin` process; hardware is always real time")
-    p.add_argument("-o", "--output", default="logs/probe.mcap")
-    _add_force(p)
-    _add_max_hours(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_probe)
-
-    p = sub.add_parser("scan", help="record a depth scan of the terrain")
-    _add_virtual_rig_options(p)
-    _add_live_options(p)
-    p.add_argument("--terrain", help="flat, incline:<deg>, blocks[:<cm>], natural or FILE.npz")
-    p.add_argument("--frames", type=_number(int, 1, 10_000), default=30)
-    p.add_argument("-o", "--output", default="logs/scan.mcap")
-    _add_force(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_scan)
-
-    p = sub.add_parser("incline", help="the incline experiment of Fig. 6")
-    _add_virtual_rig_options(p)
-    _add_live_options(p)
-    p.add_argument("--angles", default="0,10,20,30,40")
-    p.add_argument("--cycles", type=_number(int, 1), default=100)
-    p.add_argument("--protocol", help="PROTOCOL.toml with ProbeProtocol fields")
-    p.add_argument("-o", "--output", default="logs/incline.mcap", help="the log; the box plot is beside it (.png)")
-    _add_force(p)
-    _add_max_hours(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_incline)
-
-    p = sub.add_parser("dem", help="a 1 mm elevation map from a log's depth frames (and its error, if simulated)")
-    p.add_argument("log")
-    p.add_argument("-o", "--output", default="logs/dem.npz", help="the DEM (.npz is added if missing)")
-    _add_force(p)
-    p.add_argument("--cell", type=_POSITIVE, default=1.0, help="cell size, mm")
-    p.add_argument("--extent", help="x_min,x_max,y_min,y_max in m (default: -0.15,0.15,-0.15,0.15)")
-    p.add_argument("--png", action="store_true", help="also write an image beside the .npz")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_dem)
-
-    p = sub.add_parser("label", help="offline mu_F labels of every probe, recomputed from the raw streams")
-    p.add_argument("log")
-    p.add_argument("-o", "--output", default="logs/labels.parquet")
-    _add_force(p)
-    p.add_argument("--tolerance", type=_number(float, 0), default=0.03,
-                   help="|offline - online| mu_F counted as agreeing")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_label)
-
-    p = sub.add_parser("predict", help="near-to-far: cluster footholds, label clusters, predict mu_F")
-    p.add_argument("--train", nargs="+", required=True, help="probe session logs whose labels are learnt")
-    p.add_argument("--target", required=True, help="a log (a training one: half split) or a dem.npz")
-    p.add_argument("--k", default="auto", help="cluster count, or auto (chosen by --index)")
-    p.add_argument("--features", default="F2", help="F1, F2, F3 or a comma list")
-    p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"), default="kmeans")
-    p.add_argument("--index", choices=("DI", "CH", "S", "DB"), default="DI", help="validity index choosing k")
-    p.add_argument("--seed", type=int, default=0, help="seed of the half split")
-    p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
-                   help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
-    p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
-    p.add_argument("--png", help="figure path (default: beside the output)")
-    _add_force(p)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(handler=_cmd_predict)
-
-    p = sub.add_parser("replay", help="replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)")
-    p.add_argument("log")
-    p.add_argument("--save", help="write this .rrd (and do not open a viewer)")
-    _add_force(p)
-    p.add_argument("--serve", action="store_true", help="serve the web viewer on 127.0.0.1 and print its URL")
-    p.add_argument("--web-port", type=_PORT, default=9090, help="the web viewer's page")
-    p.add_argument("--grpc-port", type=_PORT, default=9876, help="the port the page reads the recording from")
-    p.add_argument("--prediction", help="a prediction.npz from `footprobe predict` to show beside the DEM")
-    p.set_defaults(handler=_cmd_replay)
-
-    p = sub.add_parser("demo", help="the end-to-end demo on the virtual rig (what `make demo` runs)")
-    p.add_argument("--out", default="logs/demo", help="report folder")
-    p.add_argument("--footholds", default="grid:10x10", help="the blocks session's footholds (grid:6x6 is quicker)")
-    p.add_argument("--incline-cycles", type=_number(int, 1), default=2)
-    p.add_argument("--force", action="store_true", help="replace an earlier demo's report in --out")
-    p.set_defaults(handler=_cmd_demo)
+    for name, help_text, arguments, handler in _COMMANDS:
+        p = sub.add_parser(name, help=help_text)
+        arguments(p)
+        p.set_defaults(handler=handler)
     parser.commands = sub.choices  # type: ignore[attr-defined]
     return parser
 
