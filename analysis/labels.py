@@ -3,7 +3,7 @@
 Nothing the rig concluded online is used: the events only say *when* each phase began (and which
 foothold was meant), and the label comes from the logged F/T records (turned into the world contact
 force with the logged joint angles and the leg model), the tracked markers (slip) and the protocol's
-thresholds. The definition of μ_F at slip onset is the one the probe uses (:func:`rig.probe.onset_mu`).
+thresholds. The definition of μ_F at slip onset is the one the probe uses (:func:`rig.probemaths.onset_mu`).
 The online values are kept beside the offline ones, and every disagreement is reported.
 
 Outcomes: slipped, held, slipped_normal, aborted (the rig aborted the probe before it measured), and
@@ -227,7 +227,7 @@ def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p:
 
 def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
     """First tracker frame up to `end` where the foot has slid from where it was at `start`
-    (:func:`rig.probe.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it did not."""
+    (:func:`rig.probemaths.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it did not."""
     # a frame is stamped with its exposure time and reaches the rig a tick or so later: the frame that
     # showed the slip can carry a time just after the phase ended
     end += int(np.median(np.diff(s.mk_t))) if len(s.mk_t) > 1 else 0
