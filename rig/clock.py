@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rig.sim.bench import SimBench
 
 
 class Clock(ABC):
@@ -50,7 +54,7 @@ class LockstepClock(Clock):
     """Simulated time: advancing the clock steps the simulation, as fast as the machine allows, or with
     `paced` no faster than the wall clock (to watch a simulated session as it would run)."""
 
-    def __init__(self, twin: object, paced: bool = False) -> None:
+    def __init__(self, twin: SimBench, paced: bool = False) -> None:
         self.twin = twin
         self.paced = paced
         self._start: float | None = None
@@ -58,13 +62,13 @@ class LockstepClock(Clock):
         self._now = (-1, 0)  # (steps, ns): simulated time moves only when the simulation steps
 
     def now_ns(self) -> int:
-        steps = self.twin.steps  # type: ignore[attr-defined]
+        steps = self.twin.steps
         if self._now[0] != steps:  # asked ~15 times per tick, computed once
-            self._now = (steps, self.twin.now_ns())  # type: ignore[attr-defined]
+            self._now = (steps, self.twin.now_ns())
         return self._now[1]
 
     def advance(self, dt: float) -> None:
-        self.twin.step(dt)  # type: ignore[attr-defined]
+        self.twin.step(dt)
         if self.paced:
             if self._start is None:
                 self._start = time.monotonic()

@@ -81,3 +81,16 @@ def contact_force(q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
     R = shank_rotation(q)
     weight = np.array([0.0, 0.0, -MASS_BELOW_SENSOR * GRAVITY])
     return -np.einsum("...ij,...j->...i", R, np.asarray(force_sensor, dtype=float)) - weight
+
+
+def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:
+    """Foot centre from >= 3 visible markers by a rigid (Kabsch) fit of their known foot-frame positions."""
+    idx = np.flatnonzero(visible)
+    if len(idx) < 3:
+        return None
+    P, Q = model[idx], observed[idx]
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd((P - pc).T @ (Q - qc))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return qc - R @ pc  # the foot frame's origin (model point 0, 0, 0) in the world

@@ -24,6 +24,7 @@ from rig.devices import DeviceError, Devices
 from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
+from rig.leg import foot_from_markers
 from rig.logformat import wellknown as wk
 from rig.logformat.messages.can_pb2 import CanFrameBatch
 from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
@@ -31,7 +32,6 @@ from rig.logformat.messages.markers_pb2 import MarkerSample
 from rig.logformat.messages.wrench_pb2 import Wrench
 from rig.logformat.recorder import Recorder
 from rig.tracker.base import MarkerObservation
-from rig.tracker.natnet import foot_from_markers
 
 __all__ = ["DeviceError", "Observation", "Rig"]
 

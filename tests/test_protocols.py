@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rig import leg
 from rig.config import ForceTorqueConfig, TrackerConfig
 from rig.forcetorque import rdt
 from rig.tracker import natnet
@@ -157,5 +158,5 @@ def test_foot_fit_recovers_a_rigid_motion() -> None:
     R = Rotation.from_euler("xyz", [0.3, -0.2, 1.0]).as_matrix()
     origin = np.array([0.1, -0.05, 0.02])
     observed = model @ R.T + origin
-    np.testing.assert_allclose(natnet.foot_from_markers(observed, np.ones(3, bool), model), origin, atol=1e-12)
-    assert natnet.foot_from_markers(observed, np.array([True, True, False]), model) is None
+    np.testing.assert_allclose(leg.foot_from_markers(observed, np.ones(3, bool), model), origin, atol=1e-12)
+    assert leg.foot_from_markers(observed, np.array([True, True, False]), model) is None

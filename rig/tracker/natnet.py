@@ -33,7 +33,7 @@ from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, Track
 from rig.tracker.sim import MarkerModel
 
 __all__ = ["LabeledMarker", "MarkerObservation", "MocapFrame", "NatNetClient", "NatNetEmulator", "NatNetError",
-           "decode_frame", "encode_frame", "foot_from_markers"]
+           "decode_frame", "encode_frame"]
 
 log = logging.getLogger(__name__)
 
@@ -147,16 +147,3 @@ class NatNetEmulator:
 
     def emit(self, t: float, markers: np.ndarray) -> None:
         self.sock.sendto(encode_frame(self.model.frame_of(t, markers)), (self.cfg.host, self.cfg.port))
-
-
-def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:
-    """Foot centre from >= 3 visible markers by a rigid (Kabsch) fit of their known foot-frame positions."""
-    idx = np.flatnonzero(visible)
-    if len(idx) < 3:
-        return None
-    P, Q = model[idx], observed[idx]
-    pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    U, _, Vt = np.linalg.svd((P - pc).T @ (Q - qc))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return qc - R @ pc  # the foot frame's origin (model point 0, 0, 0) in the world
