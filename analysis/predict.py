@@ -18,8 +18,9 @@ features and split is the baseline.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Literal
 
@@ -280,15 +281,15 @@ def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def run(train: Sequence[str | Path], target: str | Path, params: PredictParams | None = None,
-        dem_params: DemParams | None = None) -> tuple[Prediction, list[Footholds]]:
-    """The `footprobe predict` pipeline: footholds of every log, the split, the sweep and the target's map."""
+        dem_params: DemParams | None = None, mapper: Callable | None = None) -> tuple[Prediction, list[Footholds]]:
+    """The `footprobe predict` pipeline: footholds of every log, the split, the sweep and the target's map.
+    `mapper(func, paths)` computes the training logs' footholds (a campaign fans them out on Dask); the
+    default is the built-in map, in this process."""
     params = params or PredictParams()
     train = [Path(p) for p in train]
-    parts, dems = [], []
-    for path in train:
-        fh, dem, surface = log_footholds(path, params, dem_params)
-        parts.append(fh)
-        dems.append((dem, surface))
+    per_log = list((mapper or map)(partial(log_footholds, params=params, dem_params=dem_params), train))
+    parts = [fh for fh, _, _ in per_log]
+    dems = [(dem, surface) for _, dem, surface in per_log]
     target = Path(target)
     same = [n for n, p in enumerate(train) if same_file(p, target)]
     target_fh = None

@@ -217,6 +217,21 @@ def _add_live_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live-grpc-port", type=_PORT, help="rerun: the gRPC port its viewers connect to (9876)")
 
 
+def _add_engine(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=_number(int, 1, 1024), help="Dask worker processes (default: one per core)")
+    p.add_argument("--scheduler", help="a running Dask scheduler, tcp://HOST:8786 (default: a local cluster)")
+
+
+def _print_fan_out(args: argparse.Namespace, results: list[dict], describe: Callable[[dict], str]) -> int:
+    if args.json:
+        print(json.dumps(results, indent=2, default=str))
+        return 0
+    for r in results:
+        print(f"{describe(r)} -> {r['output']}")
+    print(f"{len(results)} logs")
+    return 0
+
+
 def _add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -351,6 +366,40 @@ def _cmd_incline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("campaign", nargs="?", help="CAMPAIGN.toml: terrains, frictions, seeds, footholds, protocol, mode")
+    p.add_argument("-o", "--output", help="the campaign folder: one log per session and manifest.parquet")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the sessions the manifest says failed")
+    p.add_argument("--report", metavar="DIR", help="write DIR/report.md (and report.png) from its manifest")
+    _add_force(p)
+    _add_engine(p)
+    _add_json(p)
+
+
+@command("campaign", "many probe sessions on Dask (local by default), resumable, with a manifest",
+         _campaign_arguments)
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from footprobe.campaign import MANIFEST, CampaignConfig, run_campaign, write_report
+
+    if args.report:
+        print(f"campaign report -> {write_report(Path(args.report), force=args.force)}")
+        return 0
+    if not args.campaign or not args.output:
+        raise ValueError("give CAMPAIGN.toml and -o DIR (or --report DIR)")
+    campaign, out = CampaignConfig.load(args.campaign), Path(args.output)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).exists())):
+        raise ValueError(f"{out} is not a campaign folder (no {MANIFEST}); choose a new or an earlier campaign's -o")
+    result = run_campaign(campaign, out, args.workers, args.scheduler, args.retry_failed, progress=not args.json)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        print(f"{result.sessions} sessions: {result.done} done, {result.failed} failed, {result.skipped} skipped "
+              f"(done before) in {result.wall_time_s:.1f} s -> {result.manifest}")
+    return 0 if result.failed == 0 else 1
+
+
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="logs/demo", help="report folder")
     p.add_argument("--footholds", default="grid:10x10", help="the blocks session's footholds (grid:6x6 is quicker)")
@@ -366,9 +415,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _dem_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log")
-    p.add_argument("-o", "--output", default="logs/dem.npz", help="the DEM (.npz is added if missing)")
+    p.add_argument("log", help="a log, or a campaign folder (one DEM per session)")
+    p.add_argument("-o", "--output", help="the DEM (.npz is added if missing; default logs/dem.npz); for a "
+                                          "campaign, the folder (default DIR/dem)")
     _add_force(p)
+    _add_engine(p)
     p.add_argument("--cell", type=_POSITIVE, default=1.0, help="cell size, mm")
     p.add_argument("--extent", help="x_min,x_max,y_min,y_max in m (default: -0.15,0.15,-0.15,0.15)")
     p.add_argument("--png", action="store_true", help="also write an image beside the .npz")
@@ -377,11 +428,23 @@ def _dem_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("dem", "a 1 mm elevation map from a log's depth frames (and its error, if simulated)", _dem_arguments)
 def _cmd_dem(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from analysis.dem import DemParams, dem_report
 
     params = DemParams(cell_size_m=args.cell * 1e-3, extent_m=_extent(args.extent)) if args.extent else \
         DemParams(cell_size_m=args.cell * 1e-3)
-    report = dem_report(args.log, args.output, params, png=args.png, force=args.force)
+    if Path(args.log).is_dir():
+        from functools import partial
+
+        from footprobe.campaign import campaign_logs, dem_one, fan_out, per_log_outputs
+
+        logs, out = campaign_logs(Path(args.log)), Path(args.output or Path(args.log) / "dem")
+        per_log_outputs(logs, out, ".npz", args.force)
+        done = fan_out(partial(dem_one, out_dir=out, params=params, png=args.png, force=args.force), logs,
+                       args.workers, args.scheduler)
+        return _print_fan_out(args, done, lambda r: f"DEM {r['dem']['shape'][1]} x {r['dem']['shape'][0]}")
+    report = dem_report(args.log, args.output or "logs/dem.npz", params, png=args.png, force=args.force)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -410,19 +473,32 @@ def _extent(text: str) -> tuple[float, float, float, float]:
 
 
 def _label_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log")
-    p.add_argument("-o", "--output", default="logs/labels.parquet")
+    p.add_argument("log", help="a log, or a campaign folder (one labels file per session)")
+    p.add_argument("-o", "--output", help="default logs/labels.parquet; for a campaign, the folder DIR/labels")
     _add_force(p)
     p.add_argument("--tolerance", type=_number(float, 0), default=0.03,
                    help="|offline - online| mu_F counted as agreeing")
+    _add_engine(p)
     _add_json(p)
 
 
 @command("label", "offline mu_F labels of every probe, recomputed from the raw streams", _label_arguments)
 def _cmd_label(args: argparse.Namespace) -> int:
+    from functools import partial
+    from pathlib import Path
+
     from analysis.labels import format_labels, label_log, summary_json, write_labels
     from rig.output import check_output
 
+    if Path(args.log).is_dir():
+        from footprobe.campaign import campaign_logs, fan_out, label_one, per_log_outputs
+
+        logs, out = campaign_logs(Path(args.log)), Path(args.output or Path(args.log) / "labels")
+        per_log_outputs(logs, out, ".parquet", args.force)
+        done = fan_out(partial(label_one, out_dir=out, tolerance=args.tolerance, force=args.force), logs,
+                       args.workers, args.scheduler)
+        return _print_fan_out(args, done, lambda s: f"{s['probes']} probes, {len(s['disagreements'])} disagree")
+    args.output = args.output or "logs/labels.parquet"
     check_output(args.output, [args.log], args.force)  # before reading: a refused output costs no time
     labels, summary = label_log(args.log, mu_tolerance=args.tolerance)
     write_labels(labels, args.output, [args.log], args.force)
@@ -432,7 +508,8 @@ def _cmd_label(args: argparse.Namespace) -> int:
 
 
 def _predict_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--train", nargs="+", required=True, help="probe session logs whose labels are learnt")
+    p.add_argument("--train", nargs="+", required=True,
+                   help="probe session logs whose labels are learnt, or campaign folders (their done sessions)")
     p.add_argument("--target", required=True, help="a log (a training one: half split) or a dem.npz")
     p.add_argument("--k", default="auto", help="cluster count, or auto (chosen by --index)")
     p.add_argument("--features", default="F2", help="F1, F2, F3 or a comma list")
@@ -444,6 +521,7 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
     p.add_argument("--png", help="figure path (default: beside the output)")
     _add_force(p)
+    _add_engine(p)
     _add_json(p)
 
 
@@ -462,12 +540,24 @@ def _cmd_predict(args: argparse.Namespace) -> int:
                            split_seed=args.seed, surface=args.surface)
     out = npz_path(args.output)
     png = Path(args.png) if args.png else out.with_suffix(".png")
+    campaigns = [Path(t) for t in args.train if Path(t).is_dir()]
+    if campaigns:
+        from footprobe.campaign import campaign_logs
+
+        args.train = [log for t in args.train for log in (campaign_logs(Path(t)) if Path(t).is_dir() else [t])]
     inputs = [*args.train, args.target]
     if npz_path(png) == out or png == out:
         raise ValueError(f"--png {png} is the prediction's own output")
     for target in (out, png):
         check_output(target, inputs, args.force)
-    prediction, probes = run(args.train, args.target, params)
+    if campaigns:  # the training logs' footholds on the campaign's engine
+        from footprobe.campaign import engine
+
+        with engine(args.workers, args.scheduler) as client:
+            prediction, probes = run(args.train, args.target, params,
+                                     mapper=lambda f, xs: client.gather(client.map(f, xs, pure=False)))
+    else:
+        prediction, probes = run(args.train, args.target, params)
     out = prediction.save(out, inputs, args.force)
     png = prediction_figure(prediction, png, probes, args.force)
     if args.json:
@@ -575,7 +665,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"footprobe {args.command}: error: {describe(exc)}", file=sys.stderr)
         return 2
     except (LogError, ValueError, OSError, DeviceError, DriveError, RecorderError, TimeoutError) as exc:
-        print(f"footprobe {args.command}: error: {exc}", file=sys.stderr)
+        message = " ".join(str(exc).split())  # one line, whatever a library put in its message
+        print(f"footprobe {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         sigterm = isinstance(exc, Terminated)

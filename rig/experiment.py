@@ -152,8 +152,10 @@ def _prepare(rig: Rig) -> None:
 def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol: ProbeProtocol | None = None,
                   scan_frames: int = 10, realtime: bool = False, progress: bool = True,
                   live: LiveConfig | None = None, force: bool = False,
-                  max_hours: float = MAX_SESSION_HOURS) -> tuple[dict, list[ProbeResult]]:
-    """Scan, then probe every foothold, into one log. Everything is checked before the log is opened."""
+                  max_hours: float = MAX_SESSION_HOURS,
+                  metadata: dict[str, dict[str, str]] | None = None) -> tuple[dict, list[ProbeResult]]:
+    """Scan, then probe every foothold, into one log. Everything is checked before the log is opened.
+    `metadata`: extra records for the log (a campaign's session parameters)."""
     protocol = protocol or ProbeProtocol()
     check_session_length(len(footholds), protocol, max_hours)
     _check_outputs(out, force, live)
@@ -163,6 +165,8 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
                   force=force, await_connect=True) as rec, \
             live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
+        for name, data in (metadata or {}).items():
+            rec.add_metadata(name, data)
         t0 = rig.clock.now_ns()
         # scan first, drives off: rendering or grabbing a frame takes longer than the drives' watchdog
         frames = rig.scan(scan_frames) if scan_frames else []

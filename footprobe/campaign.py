@@ -1,0 +1,432 @@
+"""Campaigns: many probe sessions on Dask's distributed engine, a manifest, resume, and the analysis fanned out.
+
+A campaign is the product of terrains x frictions x seeds x foothold sets, one probe session (one MCAP log) per
+combination. Sessions are Dask tasks: on an embedded `LocalCluster` (one worker process per core) by default, or
+on a running cluster (`--scheduler tcp://HOST:8786`) unchanged. `DIR/manifest.parquet` gets one row per session,
+rewritten atomically as each one finishes; running the same command again skips what is done.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from rig.probemaths import ProbeProtocol
+
+CAMPAIGN_METADATA = "footprobe.campaign"
+MANIFEST = "manifest.parquet"
+
+
+class CampaignConfig(BaseModel):
+    """CAMPAIGN.toml: the sessions are the product of the lists."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    terrains: list[str] = Field(["flat"], min_length=1, description="flat, incline:<deg>, blocks, natural or FILE.npz")
+    frictions: list[float] = Field([0.8], min_length=1)
+    seeds: list[int] = Field([0], min_length=1)
+    footholds: list[str] = Field(["grid:2x2"], min_length=1, description="grid:NxM or FILE.csv")
+    protocol: ProbeProtocol = Field(default_factory=ProbeProtocol)
+    mode: Literal["sim", "twin"] = Field("sim", description="the virtual rig's mode (a real rig is one rig)")
+    scan_frames: int = Field(10, ge=0, le=10_000)
+    max_sessions: int | None = Field(None, ge=1, description="run at most this many of the product")
+
+    @field_validator("frictions")
+    @classmethod
+    def _positive(cls, v: list[float]) -> list[float]:
+        if any(f <= 0 for f in v):
+            raise ValueError("every friction must be > 0")
+        return v
+
+    @field_validator("terrains")
+    @classmethod
+    def _terrains_exist(cls, v: list[str]) -> list[str]:
+        from rig.sim.terrain import parse_terrain
+
+        for spec in v:
+            parse_terrain(spec)
+        return v
+
+    @field_validator("footholds")
+    @classmethod
+    def _footholds_exist(cls, v: list[str]) -> list[str]:
+        from rig.experiment import parse_footholds
+
+        for spec in v:
+            parse_footholds(spec)
+        return v
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> CampaignConfig:
+        from rig.config import describe
+
+        try:
+            return cls.model_validate(tomllib.loads(Path(path).read_text()))
+        except OSError as exc:
+            raise ValueError(f"cannot read {path}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path} is not valid TOML: {exc}") from None
+        except ValidationError as exc:
+            raise ValueError(f"{path}: {describe(exc)}") from None
+
+    def sessions(self) -> list[Session]:
+        out = [Session(t, f, s, fh) for t in self.terrains for f in self.frictions for s in self.seeds
+               for fh in self.footholds]
+        return out[: self.max_sessions] if self.max_sessions else out
+
+
+@dataclass(frozen=True)
+class Session:
+    terrain: str
+    friction: float
+    seed: int
+    footholds: str
+
+    @property
+    def name(self) -> str:
+        """The log's file name, from the parameters (a file's stem stands for the file)."""
+        def slug(spec: str) -> str:
+            return re.sub(r"[^A-Za-z0-9.]+", "-", Path(spec).stem if spec.endswith((".npz", ".csv")) else spec)
+
+        return f"{slug(self.terrain)}_mu{self.friction:g}_seed{self.seed}_{slug(self.footholds)}"
+
+    def config_hash(self, campaign: CampaignConfig) -> str:
+        """What makes a log this session's: its parameters, the protocol, the mode and the scan."""
+        body = json.dumps([asdict(self), campaign.protocol.model_dump(mode="json"), campaign.mode,
+                           campaign.scan_frames], sort_keys=True)
+        return hashlib.sha256(body.encode()).hexdigest()[:16]
+
+
+@dataclass
+class Row:
+    """One manifest row."""
+
+    name: str
+    terrain: str
+    friction: float
+    seed: int
+    footholds: str
+    status: Literal["done", "failed", "pending"]
+    log: str
+    config_hash: str
+    error: str = ""
+    slipped: int = 0
+    held: int = 0
+    slipped_normal: int = 0
+    aborted: int = 0
+    mu_f_median: float = math.nan
+    wall_time_s: float = math.nan
+    sim_time_s: float = math.nan
+    extra: dict[str, Any] = field(default_factory=dict, repr=False)
+
+
+# -- one session, in a worker ------------------------------------------------------------------------------
+def run_session(session: Session, campaign: CampaignConfig, out_dir: str) -> Row:
+    """A worker's task: one probe session into `out_dir`. Any error becomes a `failed` row with its one line."""
+    from rig.config import RigConfig, SimConfig
+    from rig.experiment import parse_footholds, probe_session
+
+    log = Path(out_dir) / f"{session.name}.mcap"
+    row = _row(session, campaign, log, "failed")
+    start = time.perf_counter()
+    _keep_aside(log)  # Dask reran this task after its worker died: that attempt's partial log stays, renamed
+    try:
+        cfg = RigConfig(mode=campaign.mode, sim=SimConfig(terrain=session.terrain, friction=session.friction,
+                                                          seed=session.seed))
+        summary, _ = probe_session(cfg, parse_footholds(session.footholds), log, campaign.protocol,
+                                   scan_frames=campaign.scan_frames, progress=False, force=True,
+                                   metadata={CAMPAIGN_METADATA: {"config_hash": row.config_hash,
+                                                                 "session": json.dumps(asdict(session))}})
+    except Exception as exc:  # a failed session is a row, the campaign goes on
+        row.error = _one_line(exc)
+        return row
+    row.status, row.wall_time_s, row.sim_time_s = "done", time.perf_counter() - start, summary["sim_time_s"]
+    _outcomes(row, log)
+    return row
+
+
+def _keep_aside(log: Path) -> None:
+    """A killed worker's partial log is kept for `footprobe recover`, under a new name; its session reruns."""
+    from rig.output import partial_path
+
+    partial = partial_path(log)
+    if partial.exists():
+        partial.rename(partial.with_name(f"{partial.name}.{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"))
+
+
+def _one_line(exc: BaseException) -> str:
+    from rig.config import describe
+
+    text = describe(exc) if isinstance(exc, ValidationError) else f"{type(exc).__name__}: {exc}"
+    return " ".join(text.split())
+
+
+def _row(session: Session, campaign: CampaignConfig, log: Path, status: str) -> Row:
+    return Row(session.name, session.terrain, session.friction, session.seed, session.footholds, status,  # type: ignore[arg-type]
+               str(log), session.config_hash(campaign))
+
+
+def _outcomes(row: Row, log: Path) -> None:
+    """Probe counts by outcome and the μ_F median, from the log's RESULT events."""
+    import numpy as np
+
+    from analysis.log import Log
+    from rig.logformat.messages.probe_pb2 import ProbeEvent
+    from rig.probemaths import OUTCOME_NAMES
+
+    with Log.open(log) as lg:
+        results = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
+    names = [OUTCOME_NAMES.get(e.outcome, "incomplete") for e in results]
+    for outcome in ("slipped", "held", "slipped_normal", "aborted"):
+        setattr(row, outcome, names.count(outcome))
+    mu = [e.mu_f for e, n in zip(results, names, strict=True) if n in ("slipped", "held")]
+    row.mu_f_median = float(np.median(mu)) if mu else math.nan
+
+
+def completed(log: Path, config_hash: str) -> bool:
+    """The log is whole (footer, index) and was recorded for this session's configuration."""
+    from analysis.log import Log, LogError
+
+    if not log.is_file():
+        return False
+    try:
+        with Log.open(log) as lg:
+            return lg.metadata().get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash
+    except LogError:
+        return False
+
+
+# -- the driver ----------------------------------------------------------------------------------------------
+@dataclass
+class CampaignResult:
+    sessions: int
+    done: int
+    failed: int
+    skipped: int
+    wall_time_s: float
+    manifest: str
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None, scheduler: str | None = None,
+                 retry_failed: bool = False, progress: bool = True,
+                 on_client: Callable[[Any], None] | None = None) -> CampaignResult:
+    """Every session not already done, on Dask; the manifest rewritten as each finishes."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    sessions = campaign.sessions()
+    previous = {r["name"]: r for r in read_manifest(out)}
+    rows, todo = _plan(campaign, sessions, out, previous, retry_failed)
+    write_manifest(out, rows)
+    skipped = len(sessions) - len(todo)
+    with engine(workers, scheduler) if todo else contextlib.nullcontext() as client:
+        if on_client is not None and client is not None:
+            on_client(client)
+        futures = {client.submit(run_session, s, campaign, str(out), pure=False, key=f"session-{s.name}"): s
+                   for s in todo}
+        bar = tqdm(total=len(sessions), initial=skipped, desc="sessions", unit="session", disable=not progress,
+                   file=sys.stderr)
+        for future in as_completed(futures) if futures else ():
+            s = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # the worker died under it (memory, a kill): a failed row
+                row = _row(s, campaign, out / f"{s.name}.mcap", "failed")
+                row.error = _one_line(exc)
+            rows[s.name] = row
+            write_manifest(out, rows)  # atomic: a killed campaign loses no finished row
+            bar.update()
+        bar.close()
+    statuses = [r.status for r in rows.values()]
+    return CampaignResult(len(sessions), statuses.count("done"), statuses.count("failed"), skipped,
+                          round(time.perf_counter() - start, 3), str(out / MANIFEST))
+
+
+def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous: dict[str, dict],
+          retry_failed: bool) -> tuple[dict[str, Row], list[Session]]:
+    """Rows for every session (done ones kept, the rest pending) and the sessions to run."""
+    rows: dict[str, Row] = {}
+    todo = []
+    for s in sessions:
+        log = out / f"{s.name}.mcap"
+        row = _row(s, campaign, log, "pending")
+        old = previous.get(s.name)
+        if completed(log, row.config_hash):
+            if old is not None and old.get("status") == "done":
+                row = Row(**{k: old[k] for k in Row.__dataclass_fields__ if k in old and k != "extra"})
+            else:  # finished after the last manifest write: its row comes from the log
+                row.status = "done"
+                _outcomes(row, log)
+            rows[s.name] = row
+            continue
+        if old is not None and old.get("status") == "failed" and not retry_failed:
+            rows[s.name] = Row(**{k: old[k] for k in Row.__dataclass_fields__ if k in old and k != "extra"})
+            continue
+        if log.exists():
+            raise ValueError(f"{log} exists but is not this campaign's session (another configuration); move it "
+                             "away or choose another -o")
+        _keep_aside(log)
+        rows[s.name] = row
+        todo.append(s)
+    return rows, todo
+
+
+@contextlib.contextmanager
+def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client: on a running scheduler, or on an embedded LocalCluster of worker processes (one per core,
+    each single-threaded: a session holds the GIL), its dashboard on 127.0.0.1 only."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=40) as cluster, Client(cluster) as client:
+        # nannies and workers go when the driver does, even by SIGKILL (else they outlive it for a minute)
+        client.register_plugin(_NannyDiesWithParent(), name="footprobe-nanny-dies-with-parent")
+        client.register_plugin(_WorkerDiesWithParent(), name="footprobe-worker-dies-with-parent")
+        if client.dashboard_link:
+            print(f"dask dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
+        yield client
+
+
+class _NannyDiesWithParent(NannyPlugin):
+    idempotent = True
+
+    def setup(self, nanny: object) -> None:
+        from rig.viewer import die_with_parent
+
+        die_with_parent()  # the nanny's parent is the driver
+
+
+class _WorkerDiesWithParent(WorkerPlugin):
+    idempotent = True
+
+    def setup(self, worker: object) -> None:
+        from rig.viewer import die_with_parent
+
+        die_with_parent()  # the worker's parent is its nanny
+
+
+# -- the manifest --------------------------------------------------------------------------------------------
+def read_manifest(out: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    path = out / MANIFEST
+    if not path.exists():
+        return []
+    return pq.read_table(path).to_pylist()
+
+
+def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from rig.output import atomic_output
+
+    fields = [f for f in Row.__dataclass_fields__ if f != "extra"]
+    records = [{f: getattr(r, f) for f in fields} for r in rows.values()]
+    table = pa.Table.from_pylist(records) if records else pa.table({f: pa.array([], pa.string()) for f in fields})
+    with atomic_output(out / MANIFEST, force=True) as tmp:
+        pq.write_table(table, tmp)
+    return out / MANIFEST
+
+
+def campaign_logs(folder: Path) -> list[Path]:
+    """The finished sessions' logs of a campaign folder, in manifest order."""
+    rows = read_manifest(folder)
+    if not rows:
+        raise ValueError(f"{folder} has no {MANIFEST}: not a campaign folder")
+    return [Path(r["log"]) for r in rows if r["status"] == "done"]
+
+
+# -- the analysis, fanned out over a campaign's logs ---------------------------------------------------------
+def fan_out(task: Callable[[Path], Any], logs: list[Path], workers: int | None = None,
+            scheduler: str | None = None) -> list[Any]:
+    """`task` on every log, on the campaign's engine; results in the order of `logs`."""
+    if not logs:
+        return []
+    with engine(workers, scheduler) as client:
+        return client.gather(client.map(task, logs, pure=False))
+
+
+def label_one(log: Path, out_dir: Path, tolerance: float, force: bool) -> dict:
+    """`footprobe label LOG -o OUT_DIR/LOG.parquet`, in a worker."""
+    from analysis.labels import label_log, write_labels
+
+    labels, summary = label_log(log, mu_tolerance=tolerance)
+    summary["output"] = str(write_labels(labels, out_dir / f"{log.stem}.parquet", [log], force))
+    return summary
+
+
+def dem_one(log: Path, out_dir: Path, params: Any, png: bool, force: bool) -> dict:
+    """`footprobe dem LOG -o OUT_DIR/LOG.npz`, in a worker."""
+    from analysis.dem import dem_report
+
+    return dem_report(log, out_dir / f"{log.stem}.npz", params, png=png, force=force)
+
+
+def per_log_outputs(logs: list[Path], out_dir: Path, suffix: str, force: bool) -> None:
+    """Every output of a fan-out checked before any worker starts (the output policy, for a folder)."""
+    from rig.output import check_output
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"{out_dir} is a file; a campaign's outputs go into a folder")
+    for log in logs:
+        check_output(out_dir / f"{log.stem}{suffix}", [log], force)
+
+
+# -- the report ----------------------------------------------------------------------------------------------
+def write_report(folder: Path, force: bool = False) -> Path:
+    """DIR/report.md: the sessions' table and μ_F against terrain and friction (DIR/report.png)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rig.output import save_figure, write_text
+
+    rows = read_manifest(folder)
+    if not rows:
+        raise ValueError(f"{folder} has no {MANIFEST}: not a campaign folder")
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=110)
+    for terrain in sorted({r["terrain"] for r in rows}):
+        done = [r for r in rows if r["terrain"] == terrain and r["status"] == "done"]
+        pts = sorted((r["friction"], r["mu_f_median"]) for r in done)
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=terrain)
+    ax.set_xlabel("simulated friction μ")
+    ax.set_ylabel("median μ_F of the session")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, folder / "report.png", force=force)
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "failed", "pending")}
+    lines = ["# Campaign report", "", f"{len(rows)} sessions: {counts['done']} done, {counts['failed']} failed, "
+             f"{counts['pending']} pending.", "", "![mu_F against terrain and friction](report.png)", "",
+             "| session | status | slipped | held | slipped_normal | aborted | mu_F median | wall s | sim s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['name']} | {r['status']}{' (' + r['error'] + ')' if r['error'] else ''} | {r['slipped']} | "
+              f"{r['held']} | {r['slipped_normal']} | {r['aborted']} | {r['mu_f_median']:.3f} | "
+              f"{r['wall_time_s']:.1f} | {r['sim_time_s']:.1f} |" for r in rows]
+    return write_text(folder / "report.md", "\n".join(lines) + "\n", force=force)
