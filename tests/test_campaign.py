@@ -110,7 +110,7 @@ def test_the_analysis_of_a_campaign_equals_each_log_alone(campaign: Path, tmp_pa
         run_cli("dem", str(log), "-o", str(dem), check=True)
         with np.load(dem) as a, np.load(tmp_path / "dem" / dem.name) as b:
             assert a.files == b.files and all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")
-                                              for k in a.files if k != "info")
+                                              for k in a.files)
     target = str(logs[0])
     fanned, alone = tmp_path / "fanned.npz", tmp_path / "alone.npz"
     run_cli("predict", "--train", str(campaign), "--target", target, "--k", "3", "-o", str(fanned), "--workers", "2",
