@@ -18,7 +18,7 @@ import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -131,7 +131,10 @@ class Row:
     mu_f_median: float = math.nan
     wall_time_s: float = math.nan
     sim_time_s: float = math.nan
-    extra: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_manifest(cls, record: dict) -> Row:
+        return cls(**{k: record[k] for k in cls.__dataclass_fields__ if k in record})
 
 
 # -- one session, in a worker ------------------------------------------------------------------------------
@@ -272,14 +275,14 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
         old = previous.get(s.name)
         if completed(log, row.config_hash):
             if old is not None and old.get("status") == "done":
-                row = Row(**{k: old[k] for k in Row.__dataclass_fields__ if k in old and k != "extra"})
+                row = Row.from_manifest(old)
             else:  # finished after the last manifest write: its row comes from the log
                 row.status = "done"
                 _outcomes(row, log)
             rows[s.name] = row
             continue
         if old is not None and old.get("status") == "failed" and not retry_failed:
-            rows[s.name] = Row(**{k: old[k] for k in Row.__dataclass_fields__ if k in old and k != "extra"})
+            rows[s.name] = Row.from_manifest(old)
             continue
         if log.exists():
             raise ValueError(f"{log} exists but is not this campaign's session (another configuration); move it "
@@ -345,7 +348,7 @@ def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
 
     from rig.output import atomic_output
 
-    fields = [f for f in Row.__dataclass_fields__ if f != "extra"]
+    fields = list(Row.__dataclass_fields__)
     records = [{f: getattr(r, f) for f in fields} for r in rows.values()]
     table = pa.Table.from_pylist(records) if records else pa.table({f: pa.array([], pa.string()) for f in fields})
     with atomic_output(out / MANIFEST, force=True) as tmp:
