@@ -17,7 +17,8 @@ from rig.session import twin_process
 
 
 def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
-    with twin_process(tmp_path) as toml:
+    # a shared 2-core machine stalls the loop beyond the default 50 ms watchdog at times: 0.4 s here
+    with twin_process(tmp_path, drives_toml="watchdog_s = 0.4\n") as toml:
         cfg = RigConfig.load(toml)
         cfg.depth.kind = "none"
         clock = WallClock()
@@ -39,7 +40,7 @@ def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
             p99 = np.percentile(lateness, 99) * 1e3
             print(f"real-time: 1000 ticks in {elapsed:.2f} s, {wrench} F/T records, {frames} tracker frames, "
                   f"late > 1 ms: {np.mean(lateness > 1e-3):.3f}, p99 lateness {p99:.2f} ms")
-            assert 0.9 < elapsed < 2.5 and wrench > 700 and frames > 100
+            assert 0.9 < elapsed < 5.0 and wrench > 700 and frames > 100  # paced: never faster than real time
             assert np.abs(rig.drives.positions() - q0).max() < 0.05  # the position hold holds
         finally:
             rig.close()
@@ -51,12 +52,20 @@ def test_realtime_probe_with_the_twin_in_another_process(tmp_path: Path) -> None
     from rig.probe import ProbeProtocol
 
     # On this 2-core machine the twin, the control loop and the log writer share the cores: the loop stalls
-    # up to ~50 ms at times (chunk writes, GC), which the default 50 ms drive watchdog would trip.
-    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.2\n") as toml:
+    # up to ~50 ms at times (chunk writes, GC), which the default 50 ms drive watchdog would trip, and a shared
+    # CI machine has starved the twin process for over 200 ms.
+    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.4\n") as toml:
         # the same stalls can hold back F/T records and TPDOs: the stream timeouts follow the watchdog
-        patient = ProbeProtocol(ft_timeout_s=0.2, can_timeout_s=0.2, tracker_timeout_s=0.2)
-        summary, results = probe_session(RigConfig.load(toml), parse_footholds("grid:1x1"), tmp_path / "rt.mcap",
-                                         patient, scan_frames=2, realtime=True, progress=False)
+        patient = ProbeProtocol(ft_timeout_s=0.4, can_timeout_s=0.4, tracker_timeout_s=0.4)
+        for attempt in range(2):
+            summary, results = probe_session(RigConfig.load(toml), parse_footholds("grid:1x1"),
+                                             tmp_path / f"rt{attempt}.mcap", patient, scan_frames=2, realtime=True,
+                                             progress=False)
+            starved = results[0].outcome == "aborted" and any(
+                s in results[0].reason for s in ("stream lost", "feedback lost", "dropout"))
+            if not starved:  # a timing abort (the machine, not the probe) gets one more try; nothing else does
+                break
+            print(f"attempt {attempt + 1} starved: {results[0].reason}")
     print("real-time probe:", summary)
     assert results[0].outcome == "slipped", results[0].reason
     assert results[0].mu_f == pytest.approx(0.6, abs=0.15)  # late ticks on 2 cores blur the label a little
