@@ -15,7 +15,7 @@ from __future__ import annotations
 import copy
 import functools
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -125,10 +125,10 @@ def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Stre
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     keep = _in_windows(ft["t_ns"], windows)
     ft_t = ft["t_ns"][keep]
-    q = joint_angles(log, ft_t)
+    q = joint_angles(log.series("/drives/state", ("joint", "position")), ft_t, log.path)
     sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)[keep]
     force = contact_force(q, sensor).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
-    mk_t, centroid = marker_centroids(log)
+    mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
     return _Streams(ft_t, force, mk_t, centroid)
 
 
@@ -146,23 +146,26 @@ def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
     return keep
 
 
-def joint_angles(log: Log, t: np.ndarray) -> np.ndarray:
-    """Joint angles at times t (per joint, linear between the drives' feedback)."""
-    st = log.series("/drives/state", ("joint", "position"))
+def joint_angles(st: Mapping[str, np.ndarray], t: np.ndarray, source: object) -> np.ndarray:
+    """Joint angles at times t (per joint, linear between the drives' feedback), from a `/drives/state` series
+    with `joint` and `position` (of the log `source`, named in the error)."""
     joints = st["joint"].astype(str)
     out = np.empty((len(t), len(JOINTS)))
     for k, name in enumerate(JOINTS):
         m = joints == name
         if not m.any():
-            raise LogError(f"{log.path}: no /drives/state feedback from joint {name!r}")
+            raise LogError(f"{source}: no /drives/state feedback from joint {name!r}")
         out[:, k] = np.interp(t, st["t_ns"][m], st["position"][m])
     return out
 
 
-def marker_centroids(log: Log) -> tuple[np.ndarray, np.ndarray]:
-    """Marker centroid per tracker frame in which every marker is visible (the probe's slip signal)."""
-    mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
-    n = int(mk["marker_id"].max()) + 1 if len(mk) else 0
+MARKER_COLUMNS = ("marker_id", "x", "y", "z", "visible")
+
+
+def marker_centroids(mk: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Marker centroid per tracker frame in which every marker is visible (the probe's slip signal), from a
+    `/tracker/markers` series with MARKER_COLUMNS."""
+    n = int(mk["marker_id"].max()) + 1 if len(mk["t_ns"]) else 0
     frames, inverse = np.unique(mk["t_ns"], return_inverse=True)
     visible = np.bincount(inverse, weights=mk["visible"].astype(float), minlength=len(frames))
     pos = np.stack([np.bincount(inverse, weights=mk[c], minlength=len(frames)) for c in "xyz"], axis=-1)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -141,7 +142,7 @@ def _joint_series(rec: RecordingStream, log: Log) -> tuple[np.ndarray, np.ndarra
     st = log.series("/drives/state", ("joint", "position", "torque"))
     joints = st["joint"].astype(str)
     t0 = st["t_ns"][joints == JOINTS[0]]
-    q = joint_angles(log, t0)
+    q = joint_angles(st, t0, log.path)
     for j in JOINTS:
         m = joints == j
         rec.send_columns(f"/plots/joints/{j}/position", indexes=[_times(st["t_ns"][m])],
@@ -167,12 +168,12 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
 
     idx = _decimate(t, TRAJECTORY_HZ)
     strips = chain_points(q[idx])
-    feet = list(strips[:, -1])
+    feet = strips[:, -1]
     times = _times(t[idx])
     rec.send_columns("/world/leg/links", indexes=[times],
                      columns=rr.LineStrips3D.columns(strips=[[s] for s in strips]).partition([1] * len(strips)))
     rec.send_columns("/world/leg/foot", indexes=[times],
-                     columns=rr.Points3D.columns(positions=np.array(feet)).partition([1] * len(feet)))
+                     columns=rr.Points3D.columns(positions=feet).partition([1] * len(feet)))
     rec.log("/world/leg/foot", rr.Points3D.from_fields(radii=[FOOT_RADIUS], colors=[(40, 40, 40)]), static=True)
     rec.log("/world/leg/links", rr.LineStrips3D.from_fields(radii=[0.006], colors=[(90, 120, 200)]), static=True)
     if "/ft/wrench" not in log.topics:
@@ -182,7 +183,7 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
     sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)
     forces = contact_force(q[idx], sensor[ft_i])
     rec.send_columns("/world/leg/contact_force", indexes=[times], columns=rr.Arrows3D.columns(
-        origins=np.array(feet) - [0, 0, FOOT_RADIUS], vectors=forces * FORCE_SCALE_M_PER_N).partition(
+        origins=feet - [0, 0, FOOT_RADIUS], vectors=forces * FORCE_SCALE_M_PER_N).partition(
         [1] * len(feet)))
     rec.log("/world/leg/contact_force", rr.Arrows3D.from_fields(colors=[(220, 60, 60)]), static=True)
     all_f = contact_force(q[np.minimum(np.searchsorted(t, ft["t_ns"][::5]), len(t) - 1)], sensor[::5])
@@ -192,7 +193,7 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
     if "/probe/force_command" in log.topics:
         fc = log.series("/probe/force_command")
         j = _decimate(fc["t_ns"], TRAJECTORY_HZ)
-        foot_at = np.array(feet)[np.clip(np.searchsorted(t[idx], fc["t_ns"][j]), 0, len(idx) - 1)]
+        foot_at = feet[np.clip(np.searchsorted(t[idx], fc["t_ns"][j]), 0, len(idx) - 1)]
         # the command is the force the foot applies: the arrow shows the reaction it asks of the ground
         cmd = -np.stack([fc["fx"][j], fc["fy"][j], fc["fz"][j]], axis=-1)
         rec.send_columns("/world/leg/commanded_force", indexes=[_times(fc["t_ns"][j])], columns=rr.Arrows3D.columns(
@@ -203,7 +204,9 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
 def _log_markers(rec: RecordingStream, log: Log) -> None:
     import rerun as rr
 
-    mk = log.series("/tracker/markers", ("marker_id", "x", "y", "z", "visible"))
+    from analysis.labels import MARKER_COLUMNS
+
+    mk = log.series("/tracker/markers", MARKER_COLUMNS)
     frames, start, count = np.unique(mk["t_ns"], return_index=True, return_counts=True)
     pos = np.stack([mk["x"], mk["y"], mk["z"]], axis=-1)
     keep = _decimate(frames, TRAJECTORY_HZ)
@@ -213,16 +216,16 @@ def _log_markers(rec: RecordingStream, log: Log) -> None:
     rec.send_columns("/world/tracker/markers", indexes=[_times(frames[keep])],
                      columns=rr.Points3D.columns(positions=pos[rows]).partition(lengths))
     rec.log("/world/tracker/markers", rr.Points3D.from_fields(radii=[0.003], colors=[(250, 200, 0)]), static=True)
-    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([foot_trajectory(log)], radii=[0.0008],
+    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([foot_trajectory(mk)], radii=[0.0008],
                                                               colors=[(250, 140, 0)]), static=True)
 
 
-def foot_trajectory(log: Log) -> np.ndarray:
-    """The tracked foot's path: the marker centroid of every frame in which all markers are visible, as the
-    probe and the labels use it (an occluded marker's row carries a stale position)."""
+def foot_trajectory(markers: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The tracked foot's path from a `/tracker/markers` series: the marker centroid of every frame in which all
+    markers are visible, as the probe and the labels use it (an occluded marker's row carries a stale position)."""
     from analysis.labels import marker_centroids
 
-    return marker_centroids(log)[1]
+    return marker_centroids(markers)[1]
 
 
 def _log_depth(rec: RecordingStream, log: Log) -> None:

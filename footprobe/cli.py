@@ -580,6 +580,7 @@ def _replay_arguments(p: argparse.ArgumentParser) -> None:
 @command("replay", "replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)", _replay_arguments)
 def _cmd_replay(args: argparse.Namespace) -> int:
     import os
+    import subprocess
     import tempfile
     from pathlib import Path
 
@@ -612,7 +613,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                 viewer.terminate()
                 try:
                     viewer.wait(timeout=10)
-                except Exception:
+                except subprocess.TimeoutExpired:
                     viewer.kill()
 
 

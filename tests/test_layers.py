@@ -62,7 +62,7 @@ def test_the_log_formats_quaternions_are_mujocos() -> None:
 
 
 def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -> None:
-    from analysis.labels import marker_centroids
+    from analysis.labels import MARKER_COLUMNS, marker_centroids
     from analysis.log import Log
     from analysis.replay import foot_trajectory
     from rig.logformat.messages.markers_pb2 import MarkerSample
@@ -78,8 +78,9 @@ def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -
                 rec.write("/tracker/markers", MarkerSample(marker_id=m, x=x, y=9.0 if occluded else 0.0,
                                                            z=9.0 if occluded else 0.05, visible=not occluded), t)
     with Log.open(path) as log:
-        path_xyz = foot_trajectory(log)
-        frames, centroid = marker_centroids(log)
+        markers = log.series("/tracker/markers", MARKER_COLUMNS)
+    path_xyz = foot_trajectory(markers)
+    frames, centroid = marker_centroids(markers)
     assert len(path_xyz) == 4 and np.all(np.abs(path_xyz) < 1)  # not the stale row's 9 m
     np.testing.assert_allclose(path_xyz, centroid)
     assert 10**18 + 2 * 5_000_000 not in frames
