@@ -23,7 +23,7 @@ from rig.session import twin_process
 def lockstep(grid: str, tmp: Path) -> None:
     cfg = RigConfig(sim=SimConfig(terrain="blocks", friction=0.8))
     footholds = parse_footholds(grid)
-    s, _ = probe_session(cfg, footholds, tmp / "bench.mcap", scan_frames=5, progress=False)
+    s, _ = probe_session(cfg, footholds, tmp / "bench.mcap", scan_frames=5, progress=False, force=True)
     per_probe = s["wall_time_s"] / max(1, s["probes"])
     projected = per_probe * 100
     print(f"lock-step {grid} on blocks: {s['probes']} probes in {s['wall_time_s']:.1f} s ({per_probe:.2f} s wall and "
@@ -47,7 +47,7 @@ def realtime(tmp: Path) -> None:
         start = time.monotonic()
         try:
             s, _ = probe_session(RigConfig.load(toml), parse_footholds("grid:1x1"), tmp / "rt.mcap", scan_frames=0,
-                                 realtime=True, progress=False)
+                                 realtime=True, progress=False, force=True)
         finally:
             session.WallClock = original  # type: ignore[misc]
         elapsed = time.monotonic() - start

@@ -60,7 +60,7 @@ def bare_write(path: Path, topic: str, msgs: list) -> float:
 
 def recorder_write(path: Path, topic: str, msgs: list) -> float:
     start = time.perf_counter()
-    with Recorder(path, handle_sigterm=False) as rec:
+    with Recorder(path, handle_sigterm=False, force=True) as rec:  # the bench's own scratch file, every repeat
         for m in msgs:
             rec.write(topic, m)
     return time.perf_counter() - start
@@ -173,7 +173,7 @@ def loop_cost(tmp: Path, ticks: int) -> None:
     results["before: Python mcap writer on a thread"] = run(old.write)
     old.close()
     for name, threaded in (("recorder, threaded", True), ("recorder, inline (what sessions use)", False)):
-        with Recorder(tmp / "loop.mcap", RecorderConfig(threaded=threaded), handle_sigterm=False) as rec:
+        with Recorder(tmp / f"loop-{threaded}.mcap", RecorderConfig(threaded=threaded), handle_sigterm=False) as rec:
             results[name] = run(rec.write)
     print(f"control-loop cost per message ({bare * 1e6:.1f} us of work + 8 messages per tick; building them "
           f"{(base - bare) / 8 * 1e6:.2f} us each):")

@@ -138,7 +138,7 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         clock.lateness.clear()
         if logging != "off":
             config = RecorderConfig(threaded=logging == "threaded", compression=compression)
-            with Recorder(tmp / "rt.mcap", config, handle_sigterm=False) as rec:
+            with Recorder(tmp / "rt.mcap", config, handle_sigterm=False, force=True) as rec:  # its own scratch file
                 rig.recorder = rec
                 probe_motion(rig, int(seconds / rig.period))
                 rig.recorder = None
