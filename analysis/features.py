@@ -59,6 +59,9 @@ class FeatureParams(BaseModel):
     patch_cells: int = Field(40, gt=0, description="foothold patch edge, cells (4 cm at 1 mm)")
     scales_mm: tuple[int, ...] = (10, 20, 30, 40)
     eccentricity: Literal["paper", "standard"] = "paper"
+    mass: Literal["above_min", "raw"] = Field(
+        "above_min", description="F2's mass: the heights above each sub-region's minimum (offset invariant), "
+                                 "or the raw heights above the data's level 0 (the paper's μpq of h itself)")
     # Tamura's thresholds assume 8-bit grey levels: this height span maps onto 0..255.
     grey_full_scale_m: float = Field(0.02, gt=0)
     direction_threshold: float = Field(12.0, ge=0, description="Tamura's t, in grey levels")
@@ -97,8 +100,10 @@ def foothold_features(patches: np.ndarray, sets: Sequence[FeatureSet] = ("F2",),
     n = params.patch_cells
     if patches.ndim != 3 or patches.shape[1:] != (n, n):
         raise ValueError(f"patches must be (N, {n}, {n}), got {patches.shape}")
-    # Every feature is offset invariant; centring each patch keeps Σh² - (Σh)²/n well conditioned.
-    patches = patches - patches.mean(axis=(1, 2), keepdims=True)
+    # Centring each patch keeps Σh² - (Σh)²/n well conditioned; every feature but the raw mass is offset
+    # invariant, and that one is told where the data's 0 went (`datum`).
+    offset = patches.mean(axis=(1, 2), keepdims=True)
+    patches = patches - offset
     blocks = []
     for s in _check_sets(sets):
         for w in params.scale_cells():
@@ -109,8 +114,8 @@ def foothold_features(patches: np.ndarray, sets: Sequence[FeatureSet] = ("F2",),
 
                 blocks.append(tamura_features(sub, params))
             else:
-                sums = _patch_sums(sub, params.cell_size_m)
-                blocks.append(_f1(sums) if s == "F1" else _f2(sums, params))
+                sums = _patch_sums(sub, params.cell_size_m, -offset[:, 0, 0])
+                blocks.append(np.stack(_f1(sums) if s == "F1" else _f2(sums, params), axis=-1))
     X = np.concatenate(blocks, axis=1) if blocks else np.empty((len(patches), 0))
     X[np.isnan(patches).any(axis=(1, 2))] = np.nan  # a hole anywhere in the foothold: no features
     return X, feature_names(sets, params)
@@ -120,34 +125,68 @@ def feature_maps(dem: np.ndarray, sets: Sequence[FeatureSet] = ("F2",), params: 
                  stride: int = 1) -> tuple[np.ndarray, list[str]]:
     """Features of every cell's foothold: (F, H, W) maps (NaN where the patch is incomplete) and names.
 
-    F1 and F2 use separable filters over the whole DEM (no loop over windows). F3 is nonlinear per
-    window (histograms, argmax) and is computed per patch, in row blocks; ``stride`` > 1 computes
-    every stride-th cell only (the others stay NaN), which is how to afford F3 on large DEMs.
+    F1 and F2 use running window sums over the whole DEM (no loop over windows, O(1) per cell whatever
+    the scale). F3 is nonlinear per window (histograms, argmax) and is computed per patch, in row blocks;
+    ``stride`` > 1 computes every stride-th cell only (the others stay NaN), which is how to afford F3 on
+    large DEMs.
     """
     params = params or FeatureParams()
     dem = np.asarray(dem, dtype=np.float64)
     if dem.ndim != 2:
         raise ValueError(f"dem must be 2-D, got shape {dem.shape}")
     sets = _check_sets(sets)
-    moment_sets = [s for s in sets if s != "F3"]
-
-    def scale_maps(w: int) -> dict[str, np.ndarray]:
-        sums = _map_sums(dem, w, params)  # shared by F1 and F2
-        return {s: np.moveaxis(_f1(sums) if s == "F1" else _f2(sums, params), -1, 0) for s in moment_sets}
-
-    scales = params.scale_cells() if moment_sets else []
-    # scipy.ndimage releases the GIL: the scales run in parallel on threads.
-    with ThreadPoolExecutor(max_workers=max(1, min(len(scales), os.cpu_count() or 1))) as pool:
-        per_scale = list(pool.map(scale_maps, scales))
-    blocks = [_tamura_map(dem, params, stride) if s == "F3" else np.concatenate([m[s] for m in per_scale])
-              for s in sets]
-    maps = np.concatenate(blocks, axis=0)
-    maps[:, ~_valid_centres(dem, params.patch_cells)] = np.nan
+    names = feature_names(sets, params)
+    maps = np.empty((len(names), *dem.shape))
+    valid = _valid_centres(dem, params.patch_cells)
     if stride > 1:
         keep = np.zeros(dem.shape, dtype=bool)
         keep[::stride, ::stride] = True
-        maps[:, ~keep] = np.nan
-    return maps, feature_names(sets, params)
+        valid &= keep
+    offsets = np.cumsum([0] + [len(SET_NAMES[s]) * len(params.scales_mm) for s in sets])
+    start = dict(zip(sets, offsets[:-1], strict=True))
+    moment_sets = [s for s in sets if s != "F3"]
+    if moment_sets:
+        h, ref = _relative_heights(dem)
+        _moment_maps(h, -ref, params, moment_sets, {s: maps[start[s]:] for s in moment_sets}, valid)
+    if "F3" in sets:
+        block = maps[start["F3"]: start["F3"] + len(F3_NAMES) * len(params.scales_mm)]
+        block[...] = _tamura_map(dem, params, stride)
+        for out in block:
+            _mask(out, valid)
+    return maps, names
+
+
+def _moment_maps(h: np.ndarray, datum: float, params: FeatureParams, sets: list[str],
+                 out: dict[str, np.ndarray], valid: np.ndarray, tile: int = 256) -> None:
+    """F1/F2 maps written into `out[set]` (its first len(set) x scales planes), in strips of `tile` rows.
+
+    A strip and its halo of half a patch fit in the cache, and its temporaries are reused from strip to
+    strip: the whole-DEM version was twice as slow, and three times on its first call (page faults on
+    ~60 fresh 8 MB temporaries). Strips run on threads (numpy and scipy.ndimage release the GIL)."""
+    H = h.shape[0]
+    halo = params.patch_cells // 2
+
+    def fill(r0: int) -> None:
+        r1 = min(H, r0 + tile)
+        lo, hi = max(0, r0 - halo), min(H, r1 + halo)
+        slab = h[lo:hi]
+        rows = slice(r0 - lo, r1 - lo)
+        for n, w in enumerate(params.scale_cells()):
+            sums = _map_sums(slab, w, params, datum)  # shared by F1 and F2
+            for s in sets:
+                k = len(SET_NAMES[s])
+                values = _f1(sums) if s == "F1" else _f2(sums, params)
+                for plane, value in zip(out[s][n * k:(n + 1) * k], values, strict=True):
+                    target = plane[r0:r1]
+                    np.copyto(target, value[rows])
+                    _mask(target, valid[r0:r1])
+
+    with ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1)) as pool:
+        list(pool.map(fill, range(0, H, tile)))
+
+
+def _mask(out: np.ndarray, valid: np.ndarray) -> None:
+    np.copyto(out, np.nan, where=~valid)
 
 
 # -- window sums ------------------------------------------------------------------------------
@@ -167,13 +206,14 @@ class _Sums:
     hmin: np.ndarray
     hmax: np.ndarray
     centre: np.ndarray  # mean of the central 2 x 2 cells
+    datum: np.ndarray | float = 0.0  # where the data's height 0 lies in the heights summed (they are shifted)
 
 
 def _offsets(w: int, cell: float) -> np.ndarray:
     return (np.arange(w) - (w - 1) / 2.0) * cell
 
 
-def _patch_sums(sub: np.ndarray, cell: float) -> _Sums:
+def _patch_sums(sub: np.ndarray, cell: float, datum: np.ndarray | float = 0.0) -> _Sums:
     w = sub.shape[-1]
     u = _offsets(w, cell)
     c = w // 2
@@ -184,37 +224,90 @@ def _patch_sums(sub: np.ndarray, cell: float) -> _Sums:
         h20=np.einsum("nij,j->n", sub, u * u), h02=np.einsum("nij,i->n", sub, u * u),
         h11=np.einsum("nij,i,j->n", sub, u, u), hh=np.einsum("nij,nij->n", sub, sub),
         hmin=sub.min(axis=(1, 2)), hmax=sub.max(axis=(1, 2)),
-        centre=sub[:, c - 1:c + 1, c - 1:c + 1].mean(axis=(1, 2)),
+        centre=sub[:, c - 1:c + 1, c - 1:c + 1].mean(axis=(1, 2)), datum=datum,
     )
 
 
-def _map_sums(dem: np.ndarray, w: int, params: FeatureParams) -> _Sums:
-    # Heights relative to one DEM-wide reference: every feature is offset invariant, and this keeps the
-    # sums' cancellation small for DEMs far from z = 0. Holes are 0 here; _valid_centres masks them.
+def _relative_heights(dem: np.ndarray) -> tuple[np.ndarray, float]:
+    # Heights relative to one DEM-wide reference (returned): it keeps the sums' cancellation small for
+    # DEMs far from z = 0. Holes are 0 here; _valid_centres masks them.
     holes = np.isnan(dem)
     ref = float(np.nanmedian(dem)) if not holes.all() else 0.0
-    h = np.where(holes, 0.0, dem - ref)
+    return np.where(holes, 0.0, dem - ref), ref
+
+
+def _window_moments(a: np.ndarray, w: int, axis: int, cell: float,
+                    orders: tuple[int, ...]) -> list[np.ndarray]:
+    """Σ_k a[i - w/2 + k]·u_k^p along `axis` for each p in `orders`, u_k the offset of cell k from the
+    window centre (metres), from running sums: O(1) per cell instead of correlating an O(w) kernel.
+
+    The window of output i is [i - w/2, i + w/2) (scipy's even-size convention, zeros outside), centred
+    on i - 0.5. With m the cell index, Σ a·(m - c)^p expands into window sums of a·m^q, which cancels
+    ~(n/w)^p of the digits: harmless at p = 1, but at p = 2 it cost the paper's eccentricity of
+    near-isotropic 10 mm patches 6e-8 relative, so p = 2 is summed block-wise (`_second_moment`)."""
+    n = a.shape[axis]
+    shape = [1, 1]
+    shape[axis] = n
+    m = (np.arange(n, dtype=np.float64) - n // 2).reshape(shape)
+    c = m - 0.5
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return ndimage.uniform_filter1d(x, w, axis=axis, mode="constant") * w
+
+    out = {}
+    s0 = box(a)
+    out[0] = s0
+    if max(orders) >= 1:
+        out[1] = (box(a * m) - c * s0) * cell
+    if max(orders) >= 2:
+        out[2] = _second_moment(a, w, axis) * (cell * cell)
+    return [out[p] for p in orders]
+
+
+def _second_moment(a: np.ndarray, w: int, axis: int) -> np.ndarray:
+    """Σ_k a[i - w/2 + k]·(k - (w-1)/2)² (in cells²) from prefix sums restarted every w cells: a window
+    spans the tail of one block and the head of the next, each summed in its block's own index (< w),
+    so the expansion cancels at most ~(1.5 w / w)² of the digits whatever the axis length."""
+    x = np.moveaxis(a, axis, -1)
+    rows, n = x.shape
+    h = w // 2
+    nb = -(-(n + w) // w) + 1
+    padded = np.zeros((rows, nb * w))
+    padded[:, h:h + n] = x  # window of output i = padded[i : i + w]
+    ell = np.arange(w, dtype=np.float64)
+    blocks = padded.reshape(rows, nb, w)
+    i = np.arange(n)
+    r = i % w
+    start = i - r  # flat index of block b's first cell
+    d1 = r + (w - 1) / 2.0  # the window centre in block b's index
+    d2 = d1 - w  # ... and in block b+1's
+    has_head = r > 0
+    prev = np.where(has_head, i - 1, 0)
+    head = np.where(has_head, i + w - 1, 0)
+    tail, lead = [], []
+    for q in range(3):
+        cum = np.cumsum(blocks * ell**q if q else blocks, axis=-1).reshape(rows, -1)
+        tail.append(np.take(cum, start + w - 1, axis=-1) - np.where(has_head, np.take(cum, prev, axis=-1), 0.0))
+        lead.append(np.where(has_head, np.take(cum, head, axis=-1), 0.0))
+    total = tail[2] - 2.0 * d1 * tail[1] + d1 * d1 * tail[0] + lead[2] - 2.0 * d2 * lead[1] + d2 * d2 * lead[0]
+    return np.moveaxis(total, -1, axis)
+
+
+def _map_sums(h: np.ndarray, w: int, params: FeatureParams, datum: float = 0.0) -> _Sums:
     u = _offsets(w, params.cell_size_m)
-
-    def corr(a: np.ndarray, k: np.ndarray, axis: int) -> np.ndarray:
-        # Even-length kernels: output[i] = Σ_k k[k] a[i - w/2 + k], the window [i - w/2, i + w/2).
-        return ndimage.correlate1d(a, k, axis=axis, mode="constant")
-
-    def box(a: np.ndarray, axis: int) -> np.ndarray:
-        # The same window summed with a running sum: O(1) per cell instead of O(w).
-        return ndimage.uniform_filter1d(a, w, axis=axis, mode="constant") * w
-
-    x0, x1, x2 = box(h, 1), corr(h, u, 1), corr(h, u * u, 1)
-    lo_fill = np.where(holes, np.inf, h)
-    hi_fill = np.where(holes, -np.inf, h)
+    cell = params.cell_size_m
+    x0, x1, x2 = _window_moments(h, w, 1, cell, (0, 1, 2))
+    h00, h01, h02 = _window_moments(x0, w, 0, cell, (0, 1, 2))
+    h10, h11 = _window_moments(x1, w, 0, cell, (0, 1))
+    # Holes are 0 in h: any window touching one lies in a masked patch, so the filters need no fill.
     return _Sums(
         n=w * w, c2=float(w * np.sum(u * u)),
-        h00=box(x0, 0), h10=box(x1, 0), h01=corr(x0, u, 0),
-        h20=box(x2, 0), h02=corr(x0, u * u, 0), h11=corr(x1, u, 0),
-        hh=box(box(h * h, 1), 0),
-        hmin=ndimage.minimum_filter(lo_fill, size=w, mode="nearest"),
-        hmax=ndimage.maximum_filter(hi_fill, size=w, mode="nearest"),
-        centre=ndimage.uniform_filter(h, size=2, mode="constant"),
+        h00=h00, h10=h10, h01=h01,
+        h20=_window_moments(x2, w, 0, cell, (0,))[0], h02=h02, h11=h11,
+        hh=_window_moments(_window_moments(h * h, w, 1, cell, (0,))[0], w, 0, cell, (0,))[0],
+        hmin=ndimage.minimum_filter(h, size=w, mode="nearest"),
+        hmax=ndimage.maximum_filter(h, size=w, mode="nearest"),
+        centre=ndimage.uniform_filter(h, size=2, mode="constant"), datum=datum,
     )
 
 
@@ -234,18 +327,19 @@ def _valid_centres(dem: np.ndarray, patch: int) -> np.ndarray:
 
 
 # -- F1 and F2 from the sums ------------------------------------------------------------------
-def _f1(s: _Sums) -> np.ndarray:
+def _f1(s: _Sums) -> list[np.ndarray]:
     var = s.hh / s.n - (s.h00 / s.n) ** 2
     std = np.sqrt(np.maximum(var, 0.0))
-    return np.stack([std, s.h10 / s.c2, s.h01 / s.c2, s.hmin - s.centre, s.hmax - s.centre], axis=-1)
+    return [std, s.h10 / s.c2, s.h01 / s.c2, s.hmin - s.centre, s.hmax - s.centre]
 
 
-def _f2(s: _Sums, params: FeatureParams) -> np.ndarray:
-    # Moments of the mass g = h - min(h): the first and mixed moments of a constant vanish over the
-    # centred window, so only the zeroth and the pure second moments change with the shift.
-    g00 = s.h00 - s.hmin * s.n
-    g20 = s.h20 - s.hmin * s.c2
-    g02 = s.h02 - s.hmin * s.c2
+def _f2(s: _Sums, params: FeatureParams) -> list[np.ndarray]:
+    # Moments of the mass g = h - base, base = min(h) or the data's 0: the first and mixed moments of a
+    # constant vanish over the centred window, so only the zeroth and the pure second moments change.
+    base = s.hmin if params.mass == "above_min" else s.datum
+    g00 = s.h00 - base * s.n
+    g20 = s.h20 - base * s.c2
+    g02 = s.h02 - base * s.c2
     tiny = 1e-12 * s.n * params.cell_size_m
     massive = g00 > tiny
     inv = np.divide(1.0, g00, out=np.zeros_like(g00), where=massive)
@@ -259,8 +353,7 @@ def _f2(s: _Sums, params: FeatureParams) -> np.ndarray:
     trace2 = (mu20 + mu02) ** 2
     ecc = np.divide((mu20 - mu02) ** 2 + sign * 4.0 * mu11 ** 2, trace2, out=np.zeros_like(trace2),
                     where=trace2 > 0)
-    return np.stack([np.where(massive, g00, 0.0), np.hypot(xc, yc), half_trace - root, half_trace + root, ecc],
-                    axis=-1)
+    return [np.where(massive, g00, 0.0), np.hypot(xc, yc), half_trace - root, half_trace + root, ecc]
 
 
 def _tamura_map(dem: np.ndarray, params: FeatureParams, stride: int) -> np.ndarray:

@@ -14,28 +14,42 @@ With the target among the training logs, its labelled probes are split in half (
 labels the clusters, the other is predicted. With a separate target, all training labels are used and
 every labelled target probe is predicted. A supervised k-nearest-neighbours regressor on the same
 features and split is the baseline.
+
+Beside the paper's method, `PredictParams.models` runs the other predictors of
+:mod:`analysis.predictors` (knn, physics, hybrid, oracle) on the same split and the same map, each
+reported with its MAE on the same tested footholds.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from sklearn.neighbors import KNeighborsRegressor
-from sklearn.preprocessing import MinMaxScaler
 
-from analysis.cluster import make_estimator
-from analysis.dem import Dem, DemParams, dem_from_log, foot_surface
+from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.labels import LABELLED, label_log
-from analysis.log import LogError
-from analysis.validity import INDICES, best_k, evaluate, partition_of
+from analysis.log import Log, LogError
+from analysis.predictors import (
+    MODELS,
+    ClusterModel,
+    Footholds,
+    KnnModel,
+    contact_slope,
+    mae,
+    make_model,
+    slope_map,
+    unknown_fraction,
+)
+from analysis.validity import INDICES
 from rig.output import same_file, save_figure
+
+__all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 
 
 class PredictParams(BaseModel):
@@ -55,6 +69,18 @@ class PredictParams(BaseModel):
         "foot", description="features of the DEM as the ball foot meets it (analysis.dem.foot_surface), "
                             "or of the bare DEM as in the paper")
     foot_radius_m: float = Field(0.02, gt=0, description="the ball foot's radius (4 cm diameter)")
+    models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.predictors.MODELS); "
+                                                              "the cluster method always runs: it is the reference")
+    slope_step_m: float = Field(0.004, gt=0, le=0.02, description="central differences of the contact slope α")
+
+    @field_validator("models")
+    @classmethod
+    def _known_models(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        names = MODELS if "all" in v else v
+        unknown = [m for m in names if m not in MODELS]
+        if unknown or not names:
+            raise ValueError(f"unknown model(s) {unknown}; choose from {', '.join(MODELS)} or all")
+        return tuple(dict.fromkeys(("cluster", *names)))
 
     @field_validator("index")
     @classmethod
@@ -65,18 +91,9 @@ class PredictParams(BaseModel):
 
 
 @dataclass
-class Footholds:
-    """The probed footholds of one log: where, their patch features and their offline labels."""
-
-    xy: np.ndarray  # (n, 2)
-    X: np.ndarray  # (n, F) features, NaN rows = the patch has holes
-    mu: np.ndarray  # (n,) μ_F, NaN = not labelled (aborted, incomplete)
-    source: list[str]  # log of each foothold
-    ids: list[str]
-
-
-@dataclass
 class Prediction:
+    """The cluster method's result (the paper's reference: today's fields) and every model's."""
+
     k: int
     k_rule: str
     mae: float
@@ -90,7 +107,10 @@ class Prediction:
     test_pred: np.ndarray
     cluster_mu: np.ndarray  # (k,) NaN = unknown
     features: list[str]
-    mu_map: np.ndarray | None = None
+    models: list[dict] = field(default_factory=list)  # {"name", "mae", "unknown_fraction", "n_test", ...}
+    model_preds: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # on the tested footholds
+    model_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # μ_F map per model
+    mu_map: np.ndarray | None = None  # the cluster method's map (the paper's Fig. 9)
     cluster_map: np.ndarray | None = None
     dem: Dem | None = field(default=None, repr=False)
 
@@ -98,20 +118,22 @@ class Prediction:
         return _clean({"k": self.k, "k_rule": self.k_rule, "mae": self.mae, "unknown_fraction": self.unknown_fraction,
                        "n_train": self.n_train, "n_test": self.n_test, "sweep": self.sweep,
                        "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
-                       "cluster_mu": self.cluster_mu.tolist(), "features": self.features})
+                       "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models})
 
     def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
         """Written whole or not at all; `out` becomes out.npz (the path returned)."""
+        import json
+
         from rig.output import atomic_output, npz_path
 
         path = npz_path(path)
-        extra = {}
+        extra: dict[str, np.ndarray | float] = {}
         if self.mu_map is not None and self.dem is not None:
             extra = {"mu_map": self.mu_map.astype(np.float32), "unknown": ~np.isfinite(self.mu_map),
                      "cluster_map": self.cluster_map, "heights": self.dem.heights.astype(np.float32),
                      "cell_size": self.dem.cell_size, "origin": np.asarray(self.dem.origin)}
-        import json
-
+            extra |= {f"mu_map_{name}": m.astype(np.float32) for name, m in self.model_maps.items()}
+        extra |= {f"test_pred_{name}": v for name, v in self.model_preds.items()}
         with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
                                 test_pred=self.test_pred, summary=json.dumps(self.as_dict()), **extra)
@@ -124,9 +146,30 @@ def described_surface(dem: Dem, params: PredictParams) -> Dem:
     return foot_surface(dem, params.foot_radius_m) if params.surface == "foot" else dem
 
 
+@dataclass
+class Truth:
+    """What only a virtual rig's log knows: the simulator's friction and the ground truth's foot surface."""
+
+    friction: float
+    surface: Dem
+
+
+def log_truth(path: str | Path, params: PredictParams) -> Truth | None:
+    with Log.open(path) as log:
+        terrain = ground_truth(log)
+        config = log.config() or {}
+    friction = (config.get("sim") or {}).get("friction")
+    if terrain is None or not isinstance(friction, (int, float)):
+        return None
+    hx, hy = terrain.half_extent
+    truth = Dem(terrain.heights, terrain.cell_size, (-hx, -hy), None, None, {})
+    return Truth(float(friction), foot_surface(truth, params.foot_radius_m))
+
+
 def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,
-                  feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, Dem]:
-    """The probed footholds of a log, its DEM, and the `described_surface` their features describe."""
+                  feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, Dem, Truth | None]:
+    """The probed footholds of a log, its DEM, the `described_surface` their features describe, and the
+    log's ground truth (None from a real rig)."""
     labels, _ = label_log(path)
     dem = dem_from_log(path, dem_params)
     surface = described_surface(dem, params)
@@ -134,7 +177,13 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     patches = surface.patches(xy, (feature_params or FeatureParams()).patch_cells)
     X, _ = foothold_features(patches, params.features, feature_params) if len(xy) else (np.empty((0, 0)), [])
     mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels], dtype=float)
-    return Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels]), dem, surface
+    truth = log_truth(path, params)
+    foot = foot_surface(dem, params.foot_radius_m)  # α is the contact slope, whatever the features describe
+    footholds = Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels],
+                          contact_slope(foot, xy, params.slope_step_m),
+                          contact_slope(truth.surface, xy, params.slope_step_m) if truth else None,
+                          np.full(len(xy), truth.friction) if truth else None)
+    return footholds, dem, surface, truth
 
 
 def half_split(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -144,110 +193,145 @@ def half_split(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class Split:
-    """Which footholds cluster (all with complete patches), label the clusters, and are predicted."""
+    """The footholds the models fit on (every one with a complete patch; the tested ones unlabelled) and
+    the tested footholds with their labels."""
 
-    X_fit: np.ndarray
-    X_train: np.ndarray
-    mu_train: np.ndarray
-    X_test: np.ndarray
-    mu_test: np.ndarray
+    fit: Footholds
+    test: Footholds
 
 
 def make_split(train: Sequence[Footholds], target: Footholds | None, target_in_train: int | None,
                seed: int = 0) -> Split:
     """All training labels; with the target being training log `target_in_train`, half of its labelled
-    probes label the clusters and the other half are the test; with a separate target, all its labelled
-    probes are the test; with a bare DEM as target, there is no test."""
-    complete = [np.isfinite(f.X).all(axis=1) for f in train]
-    labelled = [c & np.isfinite(f.mu) for f, c in zip(train, complete, strict=True)]
-    X_fit = [f.X[c] for f, c in zip(train, complete, strict=True)]
-    tr_X, tr_mu, te_X, te_mu = [], [], [np.empty((0, train[0].X.shape[1]))], [np.empty(0)]
-    for n, (f, lab) in enumerate(zip(train, labelled, strict=True)):
-        idx = np.flatnonzero(lab)
+    probes label and the other half are the test; with a separate target, all its labelled probes are
+    the test; with a bare DEM as target, there is no test."""
+    fit, tests = [], []
+    for n, f in enumerate(train):
+        f = f.take(f.complete)
         if n == target_in_train:
-            a, b = half_split(len(idx), seed)
-            te_X.append(f.X[idx[b]])
-            te_mu.append(f.mu[idx[b]])
-            idx = idx[a]
-        tr_X.append(f.X[idx])
-        tr_mu.append(f.mu[idx])
+            idx = np.flatnonzero(f.labelled)
+            _, b = half_split(len(idx), seed)
+            tests.append(f.take(idx[b]))
+            f = replace(f, mu=f.mu.copy())
+            f.mu[idx[b]] = np.nan  # tested: in the fit (its patch clusters), its label hidden; order kept
+        fit.append(f)
     if target is not None and target_in_train is None:
-        ok = np.isfinite(target.X).all(axis=1)
-        X_fit.append(target.X[ok])
-        te_X.append(target.X[ok & np.isfinite(target.mu)])
-        te_mu.append(target.mu[ok & np.isfinite(target.mu)])
-    return Split(np.concatenate(X_fit), np.concatenate(tr_X), np.concatenate(tr_mu), np.concatenate(te_X),
-                 np.concatenate(te_mu))
+        t = target.take(target.complete)
+        tests.append(t.take(t.labelled))
+        fit.append(t.unlabelled())
+    empty = train[0].take(np.zeros(len(train[0]), dtype=bool))
+    return Split(Footholds.concat(fit), Footholds.concat(tests) if tests else empty)
 
 
-# -- the method -----------------------------------------------------------------------------------------
-def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Prediction, object, MinMaxScaler]:
-    """Cluster every foothold by its features, label clusters from the training labels, predict the test."""
+# -- the methods ------------------------------------------------------------------------------------------
+def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Prediction, ClusterModel]:
+    """The paper's method on the split (with its sweep over k), the kNN baseline, then every other model."""
     params = params or PredictParams()
-    if len(split.X_train) < 2:
-        raise LogError(f"only {len(split.X_train)} labelled footholds with complete patches to learn from")
-    scaler = MinMaxScaler().fit(split.X_fit)
-    Z_fit, Z_tr, Z_te = (np.clip(scaler.transform(v), -1, 2) if len(v) else v
-                         for v in (split.X_fit, split.X_train, split.X_test))
-    mu_tr, mu_te = split.mu_train, split.mu_test
-    ks = [k for k in params.ks if k < len(Z_fit)] if params.k is None else [params.k]
-    if not ks or max(ks) > len(Z_fit):
-        raise LogError(f"cannot make {params.k or min(params.ks)} clusters of {len(Z_fit)} footholds")
-    rows, fitted = [], {}
-    for k in ks:
-        est = make_estimator(params.method, k, params.random_state).fit(Z_fit)
-        cmu = _cluster_mu(est.predict(Z_tr), mu_tr, k)
-        pred = cmu[est.predict(Z_te)] if len(Z_te) else np.empty(0)
-        index = evaluate(partition_of(est, Z_fit), [params.index])[params.index]
-        rows.append({"k": k, "mae": _mae(pred, mu_te), "unknown_fraction": _unknown(pred), params.index: index})
-        fitted[k] = (est, cmu, pred)
-    k, rule = (params.k, "given") if params.k is not None else (_choose(ks, rows, params.index), params.index)
-    est, cmu, pred = fitted[k]
-    row = next(r for r in rows if r["k"] == k)
+    labelled = split.fit.labelled
+    if labelled.sum() < 2:
+        raise LogError(f"only {int(labelled.sum())} labelled footholds with complete patches to learn from")
+    try:
+        cluster = ClusterModel(params.method, params.k, params.ks, params.index, params.random_state).fit(split.fit)
+    except ValueError as exc:
+        raise LogError(str(exc)) from None
+    test, mu_te = split.test, split.test.mu
+    rows = []
+    for row in cluster.sweep_:
+        pred = cluster.predict(test, row["k"])
+        rows.append({"k": row["k"], "mae": mae(pred, mu_te), "unknown_fraction": unknown_fraction(pred)}
+                    | {key: v for key, v in row.items() if key != "k"})
+    pred = cluster.predict(test)
+    row = next(r for r in rows if r["k"] == cluster.k_)
     baseline = {"name": "knn", "mae": float("nan")}
-    if len(Z_te):
-        knn = KNeighborsRegressor(n_neighbors=min(params.knn_neighbours, len(Z_tr))).fit(Z_tr, mu_tr)
-        baseline = {"name": f"knn{knn.n_neighbors}", "mae": _mae(knn.predict(Z_te), mu_te)}
-    prediction = Prediction(k, rule, row["mae"], row["unknown_fraction"], len(Z_tr), len(Z_te), rows, baseline,
-                            _mae(np.full(len(mu_te), mu_tr.mean()), mu_te), mu_te, pred, cmu, [])
-    return prediction, est, scaler
+    if len(test):
+        knn = KnnModel(params.knn_neighbours).fit(split.fit)
+        baseline = {"name": f"knn{knn.regressor_.n_neighbors}", "mae": mae(knn.predict(test), mu_te)}
+    mu_tr = split.fit.mu[labelled]
+    prediction = Prediction(cluster.k_, cluster.k_rule_, row["mae"], row["unknown_fraction"], int(labelled.sum()),
+                            len(test), rows, baseline, mae(np.full(len(mu_te), mu_tr.mean()), mu_te), mu_te, pred,
+                            cluster.cluster_mu_, [])
+    prediction.models.append(_model_row("cluster", pred, mu_te, {"k": cluster.k_}))
+    prediction.model_preds["cluster"] = pred
+    return prediction, cluster
 
 
-def _choose(ks: list[int], rows: list[dict], index: str) -> int:
-    values = np.array([r[index] for r in rows], dtype=float)
-    values[~np.isfinite(values)] = np.nan
-    k = best_k(ks, values, INDICES[index].best)
-    return ks[0] if k is None else k
+def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> dict[str, object]:
+    """Every model but the cluster one fitted on the split and scored on its test; the fitted models."""
+    fitted = {}
+    for name in params.models:
+        if name == "cluster":
+            continue
+        model = make_model(name, params.random_state)
+        try:
+            model.fit(split.fit)
+        except ValueError as exc:
+            if name != "oracle":
+                raise LogError(f"model {name}: {exc}") from None
+            prediction.models.append({"name": name, "mae": None, "unknown_fraction": None,
+                                      "n_test": len(split.test), "note": str(exc)})
+            continue
+        pred = model.predict(split.test)
+        prediction.models.append(_model_row(name, pred, split.test.mu, _model_info(model)))
+        prediction.model_preds[name] = pred
+        fitted[name] = model
+    return fitted
 
 
-def _unknown(pred: np.ndarray) -> float:
-    return float(np.mean(~np.isfinite(pred))) if len(pred) else float("nan")
+def _model_row(name: str, pred: np.ndarray, truth: np.ndarray, info: dict) -> dict:
+    return {"name": name, "mae": mae(pred, truth), "unknown_fraction": unknown_fraction(pred),
+            "n_test": len(truth)} | info
 
 
-def predict_map(prediction: Prediction, estimator: object, scaler: MinMaxScaler, dem: Dem, surface: Dem,
-                sets: Sequence[FeatureSet], feature_params: FeatureParams | None = None) -> None:
-    """μ_F of every cell's foothold on the DEM (Fig. 9), from the features of `surface` (the DEM as
-    described, see `described_surface`); NaN where unknown (no labelled cluster, or holes)."""
+def _model_info(model: object) -> dict:
+    if hasattr(model, "correction_"):
+        return {"friction": model.physics_.friction_, "correction": model.correction_, "cv_mae": model.cv_mae_}
+    if hasattr(model, "friction_"):
+        return {"friction": model.friction_}
+    return {}
+
+
+def map_footholds(surface: Dem, foot: Dem, sets: Sequence[FeatureSet], params: PredictParams,
+                  truth: Truth | None = None, feature_params: FeatureParams | None = None) -> Footholds:
+    """Every cell's foothold of a DEM as `Footholds`: the features of `surface` (see `described_surface`),
+    the contact slope of `foot` and, with a ground truth, its slope read at the same corners."""
     maps, _ = feature_maps(surface.heights, sets, feature_params)
-    F = maps.reshape(maps.shape[0], -1).T
-    ok = np.isfinite(F).all(axis=1)
-    cluster = np.full(len(F), -1, dtype=np.int32)
-    if ok.any():
-        cluster[ok] = estimator.predict(np.clip(scaler.transform(F[ok]), -1, 2))
-    mu = np.where(cluster >= 0, prediction.cluster_mu[np.maximum(cluster, 0)], np.nan)
-    prediction.mu_map, prediction.cluster_map, prediction.dem = mu.reshape(dem.shape), cluster.reshape(dem.shape), dem
+    X = maps.reshape(maps.shape[0], -1).T
+    alpha = slope_map(foot, params.slope_step_m).ravel()
+    true_alpha = friction = None
+    if truth is not None:
+        xs, ys = foot.axes()
+        cx, cy = np.meshgrid(xs - 0.5 * foot.cell_size, ys - 0.5 * foot.cell_size)  # the patches' corners
+        true_alpha = _sample(slope_map(truth.surface, params.slope_step_m), truth.surface, cx.ravel(), cy.ravel())
+        friction = np.full(len(X), truth.friction)
+    return Footholds(np.empty((len(X), 2)), X, np.full(len(X), np.nan), ["map"] * len(X), ["map"] * len(X),
+                     alpha, true_alpha, friction)
 
 
-def _cluster_mu(labels: np.ndarray, mu: np.ndarray, k: int) -> np.ndarray:
-    total = np.bincount(labels, weights=mu, minlength=k)
-    count = np.bincount(labels, minlength=k)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / count, np.nan)
+def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Nearest corner of `grid` (a slope_map of `dem`) at world (x, y); NaN outside."""
+    i, j = dem.corner_index(x, y)
+    inside = (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1])
+    out = np.full(len(x), np.nan)
+    out[inside] = grid[i[inside], j[inside]]
+    return out
 
 
-def _mae(pred: np.ndarray, truth: np.ndarray) -> float:
-    known = np.isfinite(pred)
-    return float(np.mean(np.abs(pred[known] - truth[known]))) if known.any() else float("nan")
+def predict_map(prediction: Prediction, models: dict[str, object], dem: Dem, surface: Dem, foot: Dem,
+                sets: Sequence[FeatureSet], params: PredictParams, truth: Truth | None = None,
+                feature_params: FeatureParams | None = None) -> None:
+    """μ_F of every cell's foothold on the DEM (Fig. 9), per model; NaN where a model cannot say
+    (no labelled cluster, holes)."""
+    cells = map_footholds(surface, foot, sets, params, truth, feature_params)
+    for name, model in models.items():
+        if name == "oracle" and truth is None:
+            continue
+        mu = model.predict(cells).reshape(dem.shape)
+        if name == "cluster":
+            prediction.mu_map = mu
+            prediction.cluster_map = model.clusters(cells.X).reshape(dem.shape)
+        else:
+            prediction.model_maps[name] = mu
+    prediction.dem = dem
 
 
 def _clean(v: object) -> object:
@@ -261,8 +345,6 @@ def _clean(v: object) -> object:
     if isinstance(v, np.integer):
         return int(v)
     return v
-
-
 
 
 def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
@@ -282,35 +364,37 @@ def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
 
 def run(train: Sequence[str | Path], target: str | Path, params: PredictParams | None = None,
         dem_params: DemParams | None = None, mapper: Callable | None = None) -> tuple[Prediction, list[Footholds]]:
-    """The `footprobe predict` pipeline: footholds of every log, the split, the sweep and the target's map.
-    `mapper(func, paths)` computes the training logs' footholds (a campaign fans them out on Dask); the
-    default is the built-in map, in this process."""
+    """The `footprobe predict` pipeline: footholds of every log, the split, the models and the target's
+    maps. `mapper(func, paths)` computes the training logs' footholds (a campaign fans them out on Dask);
+    the default is the built-in map, in this process."""
     params = params or PredictParams()
     train = [Path(p) for p in train]
     per_log = list((mapper or map)(partial(log_footholds, params=params, dem_params=dem_params), train))
-    parts = [fh for fh, _, _ in per_log]
-    dems = [(dem, surface) for _, dem, surface in per_log]
+    parts = [fh for fh, *_ in per_log]
     target = Path(target)
     same = [n for n, p in enumerate(train) if same_file(p, target)]
     target_fh = None
     if same:
-        target_dem, target_surface = dems[same[0]]
+        _, target_dem, target_surface, truth = per_log[same[0]]
     elif target.suffix == ".npz":
-        target_dem = Dem.load(target)
+        target_dem, truth = Dem.load(target), None
         target_surface = described_surface(target_dem, params)
     else:
-        target_fh, target_dem, target_surface = log_footholds(target, params, dem_params)
+        target_fh, target_dem, target_surface, truth = log_footholds(target, params, dem_params)
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
-    prediction, estimator, scaler = near_to_far(split, params)
+    prediction, cluster = near_to_far(split, params)
     prediction.features = feature_names(params.features)
-    predict_map(prediction, estimator, scaler, target_dem, target_surface, params.features)
+    models = {"cluster": cluster} | fit_models(split, prediction, params)
+    foot = target_surface if params.surface == "foot" else foot_surface(target_dem, params.foot_radius_m)
+    predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
 
 
 def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[Footholds] = (),
                       force: bool = False) -> Path:
-    """Fig. 9: the target DEM, the predicted μ_F of every cell's foothold (unknown in grey) and the probes."""
+    """Fig. 9: the target DEM, then the predicted μ_F of every cell's foothold per model (unknown in grey)
+    with the probes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -321,24 +405,43 @@ def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[
         raise ValueError("no map to draw: run predict_map first")
     xs, ys = dem.axes()
     extent = (xs[0], xs[-1], ys[0], ys[-1])
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), dpi=110)
+    maps = {"cluster": prediction.mu_map} | prediction.model_maps
+    scores = {m["name"]: m.get("mae") for m in prediction.as_dict()["models"]}
+    cols = min(3, len(maps) + 1)
+    rows = -(-(len(maps) + 1) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 4.4 * rows), dpi=100, squeeze=False, layout="constrained")
+    axes = axes.ravel()
     im = axes[0].imshow(dem.heights * 1e3, origin="lower", extent=extent, cmap="terrain")
     fig.colorbar(im, ax=axes[0], label="height (mm)")
     axes[0].set_title("DEM")
-    axes[1].imshow(np.where(np.isfinite(prediction.mu_map), np.nan, 1.0), origin="lower", extent=extent,
-                   cmap="Greys", vmin=0, vmax=2)
-    im = axes[1].imshow(prediction.mu_map, origin="lower", extent=extent, cmap="RdYlGn", vmin=0, vmax=1)
-    fig.colorbar(im, ax=axes[1], label="predicted μ_F (grey: unknown)")
-    for f in probes:
-        ok = np.isfinite(f.mu)
-        axes[1].scatter(f.xy[ok, 0], f.xy[ok, 1], c=f.mu[ok], cmap="RdYlGn", vmin=0, vmax=1, s=18,
-                        edgecolors="k", linewidths=0.5)
-    axes[1].set_title(f"near-to-far prediction, k = {prediction.k} ({prediction.k_rule})")
-    for ax in axes:
+    for ax, (name, mu) in zip(axes[1:], maps.items(), strict=False):
+        ax.imshow(np.where(np.isfinite(mu), np.nan, 1.0), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=2)
+        im = ax.imshow(mu, origin="lower", extent=extent, cmap="RdYlGn", vmin=0, vmax=1)
+        for f in probes:
+            ok = np.isfinite(f.mu)
+            ax.scatter(f.xy[ok, 0], f.xy[ok, 1], c=f.mu[ok], cmap="RdYlGn", vmin=0, vmax=1, s=14,
+                       edgecolors="k", linewidths=0.5)
+        score = scores.get(name)
+        title = f"{name}" + (f", k = {prediction.k} ({prediction.k_rule})" if name == "cluster" else "")
+        ax.set_title(title + (f": MAE {score:.3f}" if score is not None else ""))
+    fig.colorbar(im, ax=list(axes[1:len(maps) + 1]), label="predicted μ_F (grey: unknown)", shrink=0.8)
+    for ax in axes[len(maps) + 1:]:
+        ax.axis("off")
+    for ax in axes[:len(maps) + 1]:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-    fig.tight_layout()
     return save_figure(fig, png, force=force)
+
+
+def format_models(models: Sequence[dict]) -> str:
+    """The comparison table: one line per model."""
+    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
+    lines = ["  model      MAE  unknown  tested  notes"]
+    for m in models:
+        notes = ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}" for k, v in m.items()
+                          if k in ("k", "friction", "correction", "note"))
+        lines.append(f"  {m['name']:<8} {fmt(m['mae'])}    {fmt(m['unknown_fraction'])}  {m['n_test']:6d}  {notes}")
+    return "\n".join(lines)
 
 
 def format_prediction(p: Prediction) -> str:
@@ -352,4 +455,6 @@ def format_prediction(p: Prediction) -> str:
     for r in d["sweep"]:
         mark = " <" if r["k"] == d["k"] else ""
         lines.append(f"  {r['k']:4d}  {fmt(r['mae'])}    {fmt(r['unknown_fraction'])}  {fmt(r.get(key))}{mark}")
+    if len(d["models"]) > 1:
+        lines += ["models on the same tested footholds:", format_models(d["models"])]
     return "\n".join(lines)

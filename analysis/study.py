@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
+from sklearn.metrics import adjusted_rand_score
 
 from analysis.cluster import make_estimator
 from analysis.features import FeatureParams, FeatureSet, foothold_features
@@ -21,6 +24,32 @@ from analysis.validity import (
     silhouette_samples,
     sweep,
 )
+
+
+class Reading(BaseModel):
+    """How the synthetic study reads two choices the paper leaves open (issue #13, README).
+
+    - ``paper``: rotations by multiples of 90° (the square sub-regions map onto themselves, and the
+      printed eccentricity -4μ11² is invariant to them), and F2's moments of the raw heights above a base
+      level, as the paper's μpq of h itself: every patch lies `base_m` = 50 mm above its base (its lowest
+      point is then >= 26 mm above it: the 50° incline spans ±24 mm), like a terrain sample on a table.
+    - ``robust``: arbitrary angles, and the moments of h - min over each sub-region (offset invariant,
+      footprobe's default for real terrain).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str
+    rotation: Literal["any", "quarter", "none"]
+    mass: Literal["above_min", "raw"]
+    base_m: float = 0.0
+
+    def features(self, params: FeatureParams | None = None) -> FeatureParams:
+        return (params or FeatureParams()).model_copy(update={"mass": self.mass})
+
+
+READINGS = {"paper": Reading(name="paper", rotation="quarter", mass="raw", base_m=0.05),
+            "robust": Reading(name="robust", rotation="any", mass="above_min")}
 
 EXCLUDED_COLUMNS = {"id", "label", "labels", "shape", "probe_id", "foothold_id", "cluster", "mu_f", "outcome"}
 
@@ -43,28 +72,62 @@ def paper_indices(method: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys((*first, *default_indices(method))))
 
 
+def synthetic_set(reading: Reading, *, variations: int = 8, noise: float = 0.2e-3,
+                  seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    patches, shapes = synthetic_footholds(variations=variations, noise=noise, seed=seed, rotation=reading.rotation)
+    return patches + reading.base_m, shapes
+
+
 def synthetic_study(features: FeatureSet = "F2", methods: Sequence[str] = ("kmeans", "fcm"),
                     ks: Sequence[int] = range(3, 10), *, variations: int = 8, noise: float = 0.2e-3,
-                    seed: int = 0, rotation: str = "any", scale: Scale = "range",
+                    seed: int = 0, reading: Reading | str = "robust", scale: Scale = "range",
                     params: FeatureParams | None = None) -> list[Sweep]:
-    patches, _ = synthetic_footholds(variations=variations, noise=noise, seed=seed, rotation=rotation)
-    X, _ = foothold_features(patches, (features,), params)
+    reading = READINGS[reading] if isinstance(reading, str) else reading
+    patches, _ = synthetic_set(reading, variations=variations, noise=noise, seed=seed)
+    X, _ = foothold_features(patches, (features,), reading.features(params))
     return [sweep(X, m, ks, paper_indices(m), features=features, random_state=seed, scale=scale) for m in methods]
 
 
+def shape_recovery(reading: Reading | str = "robust", k: int = 6, method: str = "kmeans", *, variations: int = 8,
+                   noise: float = 0.2e-3, seed: int = 0, scale: Scale = "range") -> dict[str, float]:
+    """Fig. 5's question as a number: the adjusted Rand index of the k-cluster partition against the true
+    shapes, per feature set (1 = the six shapes recovered exactly, 0 = chance)."""
+    reading = READINGS[reading] if isinstance(reading, str) else reading
+    patches, shapes = synthetic_set(reading, variations=variations, noise=noise, seed=seed)
+    out = {}
+    for fs in ("F1", "F2", "F3"):
+        X, _ = foothold_features(patches, (fs,), reading.features())
+        labels = make_estimator(method, k, seed).fit(scale_features(X, scale)).labels_
+        out[fs] = float(adjusted_rand_score(shapes, labels))
+    return out
+
+
+def silhouette_paths(out: Path, reading: Reading | str = "robust", force: bool = False) -> dict[str, Path]:
+    """Fig. 5's plot per feature set, checked against the output policy (nothing is opened)."""
+    from rig.output import check_output
+
+    name = reading if isinstance(reading, str) else reading.name
+    suffix = "" if name == "robust" else f"_{name}"
+    return {fs: check_output(Path(out) / f"silhouette_{fs}{suffix}.png", force=force) for fs in ("F1", "F2", "F3")}
+
+
 def silhouette_figures(out: Path, k: int = 6, method: str = "fcm", *, variations: int = 8,
-                       noise: float = 0.2e-3, seed: int = 0, rotation: str = "any",
-                       scale: Scale = "range") -> list[Path]:
-    """Fig. 5: one silhouette plot per feature set, for the k-cluster `method` partition."""
-    patches, _ = synthetic_footholds(variations=variations, noise=noise, seed=seed, rotation=rotation)
+                       noise: float = 0.2e-3, seed: int = 0, reading: Reading | str = "robust",
+                       scale: Scale = "range", force: bool = False) -> list[Path]:
+    """Fig. 5: one silhouette plot per feature set, for the k-cluster `method` partition (each checked
+    against the output policy before any is drawn)."""
+    targets = silhouette_paths(out, reading, force)
+    reading = READINGS[reading] if isinstance(reading, str) else reading
+    patches, _ = synthetic_set(reading, variations=variations, noise=noise, seed=seed)
     paths = []
     for fs in ("F1", "F2", "F3"):
-        X, _ = foothold_features(patches, (fs,))
+        X, _ = foothold_features(patches, (fs,), reading.features())
         Xs = scale_features(X, scale)
         labels = make_estimator(method, k, seed).fit(Xs).labels_
         values = silhouette_samples(Xs, labels)
-        paths.append(silhouette_plot(values, labels, out / f"silhouette_{fs}.png",
-                                     f"{fs}, {method} k={k}: mean {np.mean(values):.2f}"))
+        paths.append(silhouette_plot(values, labels, targets[fs],
+                                     f"{fs}, {method} k={k}, {reading.name} reading: mean {np.mean(values):.2f}",
+                                     force=force))
     return paths
 
 

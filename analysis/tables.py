@@ -28,7 +28,8 @@ def _num(v: float) -> str:
     return f"{v:.5g}"
 
 
-def silhouette_plot(values: np.ndarray, labels: np.ndarray, path: str | Path, title: str) -> Path:
+def silhouette_plot(values: np.ndarray, labels: np.ndarray, path: str | Path, title: str,
+                    force: bool = False) -> Path:
     """One horizontal bar per point, grouped by cluster and sorted, as in the paper's Fig. 5."""
     import matplotlib
 
@@ -50,8 +51,7 @@ def silhouette_plot(values: np.ndarray, labels: np.ndarray, path: str | Path, ti
     ax.set_ylabel("cluster")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    from rig.output import save_figure
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, path, force=force)

@@ -41,7 +41,7 @@ import numpy as np
 from analysis.cluster import _sq_dists, make_estimator
 
 Best = Literal["max", "min"]
-_CHUNK_ELEMENTS = 1 << 22  # 4 M distances (32 MB) per block: no n x n matrix anywhere
+_BLOCK_ELEMENTS = 1 << 18  # 256 k distances (2 MB, cache-sized) per block: no n x n matrix anywhere
 
 
 # -- crisp indices ----------------------------------------------------------------------------
@@ -67,33 +67,54 @@ def calinski_harabasz(X: np.ndarray, labels: np.ndarray) -> float:
     return between * (n - k) / (within * (k - 1)) if within > 0 else 1.0  # sklearn's convention for W = 0
 
 
+def _sorted(X: np.ndarray, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points sorted by cluster, each cluster's [start, end) in `bounds`, and the rows the distance
+    blocks multiply: [x, 1] · [-2y, |y|²] = |y|² - 2x·y, so |x - y|² = |x|² + that, one GEMM and no
+    elementwise pass over the block (the row's |x|² is added after the row's reduction)."""
+    order = np.argsort(labels, kind="stable")
+    X = X[order]
+    bounds = np.searchsorted(labels[order], np.arange(k + 1))
+    sq = np.einsum("ij,ij->i", X, X)
+    return X, bounds, np.hstack([-2.0 * X, sq[:, None]])
+
+
+def _rows(n_cols: int) -> int:
+    return max(1, _BLOCK_ELEMENTS // max(1, n_cols))
+
+
 def dunn(X: np.ndarray, labels: np.ndarray) -> float:
-    """Exact Dunn index, over all point pairs in blocks (O(n²) time, O(n) memory beyond the blocks)."""
+    """Exact Dunn index over all point pairs, by cluster blocks (O(n²) time, O(n) memory beyond a block).
+
+    Points are sorted by cluster, so each row block meets its own cluster's columns as one slice (the
+    diameter's maximum) and the later clusters' as another (the separation's minimum): no mask, and the
+    upper triangle only. The two winning pairs are recomputed directly at the end."""
     X, labels, k = _prepare(X, labels)
     if k < 2:
         return float("nan")
-    order = np.argsort(labels, kind="stable")
-    X, labels = X[order], labels[order]
-    sq = np.einsum("ij,ij->i", X, X)
-    n = len(X)
-    step = max(1, _CHUNK_ELEMENTS // n)
-    best_between, best_within = (np.inf, (0, 0)), (-np.inf, (0, 0))
-    for i0 in range(0, n, step):
-        i1 = min(n, i0 + step)
-        d2 = _sq_dists(X[i0:i1], X[i0:], sq[i0:i1])  # upper triangle rows i0..i1, columns i0..n
-        same = labels[i0:i1, None] == labels[None, i0:]
-        between = np.where(same, np.inf, d2)
-        a = np.unravel_index(np.argmin(between), between.shape)
-        if between[a] < best_between[0]:
-            best_between = (between[a], (i0 + a[0], i0 + a[1]))
-        within = np.where(same, d2, -np.inf)
-        b = np.unravel_index(np.argmax(within), within.shape)
-        if within[b] > best_within[0]:
-            best_within = (within[b], (i0 + b[0], i0 + b[1]))
-    # recompute the two winning distances exactly (the blocks use the ||a||² - 2ab + ||b||² expansion)
-    sep = float(np.linalg.norm(X[best_between[1][0]] - X[best_between[1][1]]))
-    diam = float(np.linalg.norm(X[best_within[1][0]] - X[best_within[1][1]]))
+    X, bounds, B = _sorted(X, labels, k)
+    A = np.hstack([X, np.ones((len(X), 1))])
+    sq = B[:, -1]
+    far, near = (-np.inf, 0, 0), (np.inf, 0, 0)
+    for c in range(k):
+        s, e = int(bounds[c]), int(bounds[c + 1])
+        step = _rows(len(X) - s)
+        for r0 in range(s, e, step):
+            r1 = min(e, r0 + step)
+            G = A[r0:r1] @ B[s:].T
+            far = _extreme(far, G[:, : e - s], sq[r0:r1], r0, s, np.argmax, max)
+            if e < len(X):
+                near = _extreme(near, G[:, e - s:], sq[r0:r1], r0, e, np.argmin, min)
+    sep = float(np.linalg.norm(X[near[1]] - X[near[2]]))
+    diam = float(np.linalg.norm(X[far[1]] - X[far[2]]))
     return sep / diam if diam > 0 else float("inf")
+
+
+def _extreme(best: tuple[float, int, int], G: np.ndarray, sq: np.ndarray, r0: int, c0: int,
+             arg: Callable, pick: Callable) -> tuple[float, int, int]:
+    cols = arg(G, axis=1)
+    values = G[np.arange(len(G)), cols] + sq
+    i = int(arg(values))
+    return pick(best, (float(values[i]), r0 + i, c0 + int(cols[i])), key=lambda t: t[0])
 
 
 def silhouette(X: np.ndarray, labels: np.ndarray, metric: Literal["euclidean", "sqeuclidean"] = "euclidean",
@@ -104,26 +125,33 @@ def silhouette(X: np.ndarray, labels: np.ndarray, metric: Literal["euclidean", "
 
 def silhouette_samples(X: np.ndarray, labels: np.ndarray, metric: Literal["euclidean", "sqeuclidean"] = "euclidean",
                        singleton: float = 0.0) -> np.ndarray:
-    """Per-point silhouette, computed in row blocks (no n x n matrix)."""
+    """Per-point silhouette, in row blocks (no n x n matrix). Points are sorted by cluster, so each
+    row's summed distance to every cluster is one `np.add.reduceat` over contiguous column slices.
+    Equal to scikit-learn's `silhouette_samples` to ~1e-15 (the same |x|² - 2x·y + |y|² distances, the
+    diagonal zeroed as scikit-learn does)."""
     X, labels, k = _prepare(X, labels)
     n = len(X)
     if not 1 < k < n:
         return np.full(n, np.nan)
-    counts = np.bincount(labels, minlength=k).astype(np.float64)
-    onehot = np.zeros((n, k))
-    onehot[np.arange(n), labels] = 1.0
-    sq = np.einsum("ij,ij->i", X, X)
-    step = max(1, _CHUNK_ELEMENTS // n)
+    order = np.argsort(labels, kind="stable")
+    Xs, bounds, B = _sorted(X, labels, k)
+    A = np.hstack([Xs, np.ones((n, 1))])
+    sq = B[:, -1]
+    counts = np.diff(bounds).astype(np.float64)
+    own_all = labels[order]
+    step = _rows(n)
     s = np.empty(n)
     for i0 in range(0, n, step):
         i1 = min(n, i0 + step)
-        d = _sq_dists(X[i0:i1], X, sq[i0:i1])
-        d[np.arange(i1 - i0), np.arange(i0, i1)] = 0.0  # the expansion leaves ~1e-14 on the diagonal
+        rows = np.arange(i1 - i0)
+        d = A[i0:i1] @ B.T
+        d += sq[i0:i1, None]
+        np.maximum(d, 0.0, out=d)
+        d[rows, np.arange(i0, i1)] = 0.0  # the expansion leaves ~1e-14 on the diagonal
         if metric == "euclidean":
             np.sqrt(d, out=d)
-        sums = d @ onehot  # (rows, k): summed distance to each cluster
-        own = labels[i0:i1]
-        rows = np.arange(i1 - i0)
+        sums = np.add.reduceat(d, bounds[:-1], axis=1)  # _prepare leaves no empty cluster
+        own = own_all[i0:i1]
         n_own = counts[own]
         a = sums[rows, own] / np.maximum(n_own - 1.0, 1.0)
         means = sums / counts[None, :]
@@ -132,7 +160,9 @@ def silhouette_samples(X: np.ndarray, labels: np.ndarray, metric: Literal["eucli
         denom = np.maximum(a, b)
         val = np.divide(b - a, denom, out=np.zeros_like(a), where=denom > 0)
         s[i0:i1] = np.where(n_own > 1, val, singleton)
-    return s
+    out = np.empty(n)
+    out[order] = s
+    return out
 
 
 def silhouette_matlab(X: np.ndarray, labels: np.ndarray) -> float:
@@ -176,7 +206,8 @@ def xie_beni(X: np.ndarray, U: np.ndarray, centers: np.ndarray, m: float = 2.0) 
     compact = float((U**m * _sq_dists(X, centers)).sum())
     sep = _sq_dists(centers, centers)
     np.fill_diagonal(sep, np.inf)
-    return compact / (len(X) * float(sep.min()))
+    closest = float(sep.min())
+    return compact / (len(X) * closest) if closest > 0 else float("inf")  # two centres coincide
 
 
 def xie_beni_toolbox(X: np.ndarray, U: np.ndarray, centers: np.ndarray, m: float = 2.0) -> float:
@@ -272,8 +303,8 @@ def evaluate(partition: Partition, indices: Sequence[str]) -> dict[str, float]:
             out[key] = float("nan")
             continue
         with np.errstate(all="ignore"):
-            value = spec.compute(partition)
-        out[key] = float(value) if np.isfinite(value) else float("nan")
+            value = float(spec.compute(partition))
+        out[key] = value if not np.isnan(value) else float("nan")  # ±inf is a value (XB with coincident centres)
     return out
 
 
@@ -319,7 +350,7 @@ class Sweep:
         return {
             "method": self.method, "features": self.features, "k": list(self.ks), "scale": self.scale,
             "indices": {
-                key: {"values": [None if np.isnan(v) else v for v in vals], "best": INDICES[key].best,
+                key: {"values": [v if np.isfinite(v) else None for v in vals], "best": INDICES[key].best,
                       "best_k": self.best_k(key)}
                 for key, vals in self.values.items()
             },

@@ -107,11 +107,15 @@ def _synthetic_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", default="3..9", help="cluster counts: 3..9, 3,5,7 or 6")
     p.add_argument("--variations", type=_number(int, 1, 1000), default=8, help="variations per shape")
     p.add_argument("--noise", type=_number(float, 0, 100), default=0.2, help="white noise, mm")
-    p.add_argument("--rotation", choices=("any", "quarter", "none"), default="any")
+    p.add_argument("--reading", choices=("robust", "paper"), default="robust",
+                   help="paper: 90° rotations and F2 of the raw heights above a base; robust: any angle, h - min "
+                        "(analysis.study.Reading)")
+    p.add_argument("--rotation", choices=("any", "quarter", "none"), help="override the reading's rotations")
     p.add_argument("--scale", choices=("range", "standard", "none"), default="range",
                    help="feature scaling before clustering (range: as the MATLAB toolbox)")
     p.add_argument("--seed", type=int, default=0)
     _add_json(p)
+    _add_force(p)
     p.add_argument("--out", default="logs/synthetic", help="folder for the silhouette plots")
 
 
@@ -119,22 +123,38 @@ def _synthetic_arguments(p: argparse.ArgumentParser) -> None:
 def _cmd_synthetic(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from analysis.study import parse_ks, silhouette_figures, synthetic_study
+    from analysis.study import (
+        READINGS,
+        parse_ks,
+        shape_recovery,
+        silhouette_figures,
+        silhouette_paths,
+        synthetic_study,
+    )
     from analysis.tables import format_sweep
 
     methods = [args.method] if args.method else ["kmeans", "fcm"]
-    opts = {"variations": args.variations, "noise": args.noise * 1e-3, "seed": args.seed,
-            "rotation": args.rotation, "scale": args.scale}
+    reading = READINGS[args.reading]
+    if args.rotation:
+        reading = reading.model_copy(update={"rotation": args.rotation})
+    opts = {"variations": args.variations, "noise": args.noise * 1e-3, "seed": args.seed, "reading": reading,
+            "scale": args.scale}
+    silhouette_paths(Path(args.out), reading, args.force)  # before any work
     sweeps = synthetic_study(args.features, methods, parse_ks(args.k), **opts)
-    figures = silhouette_figures(Path(args.out), k=6, **opts)
+    ari = shape_recovery(**opts)
+    figures = silhouette_figures(Path(args.out), k=6, force=args.force, **opts)
     if args.json:
-        print(json.dumps({"tables": [s.as_dict() for s in sweeps]}, indent=2))
+        print(json.dumps({"reading": reading.model_dump(), "tables": [s.as_dict() for s in sweeps],
+                          "ari_k6": ari, "plots": [str(f) for f in figures]}, indent=2))
         return 0
     titles = {"kmeans": "Table I", "fcm": "Table II"}
     for sw in sweeps:
         name = titles.get(sw.method, sw.method)
-        print(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, {sw.features} ({sw.scale} scaling)"))
+        print(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, {sw.features} ({sw.scale} scaling, "
+                               f"{reading.name} reading)"))
         print()
+    print("Fig. 5, adjusted Rand index of K-means k = 6 against the true shapes: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in ari.items()))
     print("silhouette plots (Fig. 5): " + ", ".join(str(p) for p in figures))
     return 0
 
@@ -518,6 +538,8 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the half split")
     p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
                    help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
+    p.add_argument("--model", action="append", choices=("cluster", "knn", "physics", "hybrid", "oracle", "all"),
+                   help="predictor to run and compare (repeatable; all: every one); cluster, the paper's, always runs")
     p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
     p.add_argument("--png", help="figure path (default: beside the output)")
     _add_force(p)
@@ -537,7 +559,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     except ValueError:
         raise ValueError(f"--k is a cluster count or auto, got {args.k!r}") from None
     params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
-                           split_seed=args.seed, surface=args.surface)
+                           split_seed=args.seed, surface=args.surface, models=tuple(args.model or ("cluster",)))
     out = npz_path(args.output)
     png = Path(args.png) if args.png else out.with_suffix(".png")
     campaigns = [Path(t) for t in args.train if Path(t).is_dir()]

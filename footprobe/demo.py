@@ -3,10 +3,12 @@
 1. a scan and a probe session on the `blocks` terrain (`--rig virtual`: the in-process simulation, sim mode,
    lock-step; everything logged to MCAP);
 2. offline labels from the raw streams, the DEM from the depth frames (with its error against the
-   simulated ground truth), the near-to-far prediction with its cluster sweep and a baseline;
+   simulated ground truth), the near-to-far prediction with its cluster sweep, and every other predictor
+   (knn, physics, hybrid, oracle) on the same split, one map each;
 3. the whole session replayed into a rerun recording, with the prediction;
 4. meanwhile, in a second process (this machine has two cores): the incline experiment of Fig. 6 with a
-   few cycles per angle, and the paper's Tables I/II and Fig. 5 on the synthetic footholds.
+   few cycles per angle, and the paper's Tables I/II and Fig. 5 on the synthetic footholds, in the paper's
+   reading and in the robust one.
 
 Everything lands in one report folder with a README.md that has the tables and figures.
 """
@@ -84,8 +86,8 @@ def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
                 f"{100 * e.get('coverage_probed', float('nan')):.1f}%")
     print(dem_line)
     print("== near-to-far prediction (K-means on F2 of the surface the foot meets, k by Dunn's index, "
-          "half of the probes label the clusters)", flush=True)
-    prediction, probes = run([log], log, PredictParams())
+          "half of the probes label the clusters), and every other model on the same split", flush=True)
+    prediction, probes = run([log], log, PredictParams(models=("all",)))
     prediction.save(out / "prediction.npz", [log], force)
     prediction_figure(prediction, out / "prediction.png", probes, force)
     text = format_prediction(prediction)
@@ -101,7 +103,7 @@ def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
 
 def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
     """The incline experiment and the synthetic study (run in their own process); the report's lines."""
-    from analysis.study import silhouette_figures, synthetic_study
+    from analysis.study import shape_recovery, silhouette_figures, synthetic_study
     from analysis.tables import format_sweep
     from rig.experiment import incline_experiment
 
@@ -114,14 +116,28 @@ def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
         rows.append(f"| {a['angle_deg']:g} | {a['cycles']} | {_num(a['mu_f_median'])} | {_num(a['mu_median'])} | "
                     f"{a['expected_mu_f']:.3f} | {a['outcomes']} |")
     print("== incline experiment (Fig. 6)\n" + "\n".join(rows), flush=True)
-    sweeps = synthetic_study("F2", ("kmeans", "fcm"))
-    tables = "\n\n".join(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, F2")
-                         for name, sw in zip(("Table I", "Table II"), sweeps, strict=True))
-    figures = silhouette_figures(folder)
-    print("== synthetic footholds: Tables I/II and Fig. 5\n" + tables, flush=True)
+    lines = []
+    for reading in ("paper", "robust"):
+        sweeps = synthetic_study("F2", ("kmeans", "fcm"), reading=reading)
+        tables = "\n\n".join(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, F2, {reading} reading")
+                             for name, sw in zip(("Table I", "Table II"), sweeps, strict=True))
+        ari = shape_recovery(reading)
+        ari_line = ("Fig. 5, adjusted Rand index of K-means k = 6 against the true shapes: "
+                    + ", ".join(f"{fs} {v:.2f}" for fs, v in ari.items()))
+        figures = silhouette_figures(folder, reading=reading, force=force)
+        print(f"== synthetic footholds, {reading} reading: Tables I/II and Fig. 5\n{tables}\n{ari_line}", flush=True)
+        lines += [f"### The {reading} reading", "", READING_TEXT[reading], "", "```", tables, "```", "", ari_line, "",
+                  *[f"![{f.stem}]({f.name})" for f in figures], ""]
     return ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({Path(incline['plot']).name})",
-            "", "## Synthetic footholds", "", "```", tables, "```", "",
-            *[f"![{f.stem}]({f.name})" for f in figures], ""]
+            "", "## Synthetic footholds", "", *lines]
+
+
+READING_TEXT = {
+    "paper": "Rotations by multiples of 90° and F2's moments of the raw heights, 50 mm above a base (the paper's "
+             "μpq of h itself): DI, S, XB, PC and CE pick the six shapes, as in the paper.",
+    "robust": "Arbitrary rotations and F2's moments of h - min per sub-region (footprobe's default for real "
+              "terrain): the square patch's corners and the mass of a flat noisy patch blur the six shapes.",
+}
 
 
 def _num(v: float | None) -> str:

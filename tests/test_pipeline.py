@@ -182,6 +182,36 @@ def test_predict_cli_json(session: Path, tmp_path: Path) -> None:
     assert out.with_suffix(".png").exists()
 
 
+def test_predict_every_model(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "all.npz"
+    proc = run_cli("predict", "--train", str(session), "--target", str(session), "--k", "3", "--model", "all",
+                   "-o", str(out), "--json", check=True)
+    d = json.loads(proc.stdout)
+    models = {m["name"]: m for m in d["models"]}
+    assert list(models) == ["cluster", "knn", "physics", "hybrid", "oracle"]
+    for m in models.values():
+        assert {"name", "mae", "unknown_fraction", "n_test"} <= set(m) and m["n_test"] == d["n_test"] > 0
+        assert 0 <= m["mae"] < d["global_mean_mae"] * 1.5
+    assert models["cluster"]["mae"] == d["mae"]  # today's fields are the cluster method's
+    assert 0.3 < models["physics"]["friction"] < 2.0 and models["hybrid"]["correction"] in ("none", "cluster", "gbm")
+    # the session's terrain is flat for x < 0 and a 25° slope for x > 0
+    with np.load(out) as p:
+        for name in ("knn", "physics", "hybrid", "oracle"):
+            assert p[f"mu_map_{name}"].shape == (301, 301)
+        phys, oracle = p["mu_map_physics"], p["mu_map_oracle"]
+    X, _ = np.meshgrid(np.arange(301), np.arange(301))
+    flat, slope = (X > 40) & (X < 120), (X > 180) & (X < 260)
+    assert np.nanmedian(oracle[flat]) == pytest.approx(0.8, abs=0.02)  # tan(atan 0.8 - 0) on the flat half
+    assert np.nanmedian(oracle[slope]) == pytest.approx(np.tan(np.arctan(0.8) - np.radians(SLOPE_DEG)), abs=0.03)
+    assert np.nanmedian(phys[slope]) < np.nanmedian(phys[flat]) - 0.3  # the DEM's slope, the fitted friction
+
+
+def test_unknown_model_is_refused(session: Path, tmp_path: Path) -> None:
+    proc = run_cli("predict", "--train", str(session), "--target", str(session), "--model", "forest",
+                   "-o", str(tmp_path / "p.npz"))
+    assert proc.returncode == 2 and "forest" in proc.stderr and not (tmp_path / "p.npz").exists()
+
+
 def test_predict_on_a_dem_target(session: Path, tmp_path: Path) -> None:
     dem = tmp_path / "dem.npz"
     run_cli("dem", str(session), "-o", str(dem), check=True)

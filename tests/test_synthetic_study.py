@@ -59,7 +59,7 @@ def test_synthetic_json(tmp_path: Path) -> None:
 def test_synthetic_text_and_options(tmp_path: Path) -> None:
     args = ("synthetic", "--method", "kmedoids", "--features", "F3", "--k", "4,6", "--out", str(tmp_path))
     text = run_cli(*args, check=True).stdout
-    (table,) = json.loads(run_cli(*args, "--json", check=True).stdout)["tables"]
+    (table,) = json.loads(run_cli(*args, "--json", "--force", check=True).stdout)["tables"]  # its plots exist now
     assert "kmedoids on the synthetic footholds, F3" in text and table["k"] == [4, 6]
     lines = text.splitlines()
     header = lines[1].split()
@@ -111,3 +111,28 @@ def test_cluster_reads_parquet(tmp_path: Path) -> None:
     pq.write_table(table, path)
     result = json.loads(run_cli("cluster", str(path), "--k", "6", "--json", check=True).stdout)
     assert result["n"] == 48 and result["columns"] == names and result["k"] == [6]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_paper_reading_picks_six(seed: int) -> None:
+    """90° rotations and F2 of the raw heights above a base: DI, S, XB, PC and CE pick the six shapes."""
+    from analysis.study import synthetic_study
+
+    km, fcm = synthetic_study("F2", ("kmeans", "fcm"), seed=seed, reading="paper")
+    assert {key: km.best_k(key) for key in ("DI", "S", "XB")} == {"DI": 6, "S": 6, "XB": 6}
+    fuzzy = ("PC", "CE", "XB", "DI", "S")
+    assert {key: fcm.best_k(key) for key in fuzzy} == dict.fromkeys(fuzzy, 6)
+    robust = synthetic_study("F2", ("kmeans",), seed=seed, reading="robust")[0]
+    assert robust.best_k("DI") != 6  # the robust reading does not reproduce the paper's pattern
+
+
+def test_synthetic_reading_cli(tmp_path: Path) -> None:
+    proc = run_cli("synthetic", "--reading", "paper", "--k", "5..7", "--json", "--out", str(tmp_path), check=True)
+    d = json.loads(proc.stdout)
+    assert d["reading"]["rotation"] == "quarter" and d["reading"]["mass"] == "raw"
+    assert d["ari_k6"]["F2"] == pytest.approx(1.0) and d["ari_k6"]["F2"] > d["ari_k6"]["F1"] + 0.2
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"silhouette_F{i}_paper.png" for i in (1, 2, 3)]
+    before = (tmp_path / "silhouette_F2_paper.png").read_bytes()
+    again = run_cli("synthetic", "--reading", "paper", "--out", str(tmp_path))
+    assert again.returncode != 0 and "--force" in again.stderr  # the plots are not overwritten unasked
+    assert (tmp_path / "silhouette_F2_paper.png").read_bytes() == before

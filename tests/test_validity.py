@@ -41,6 +41,31 @@ def test_against_sklearn(data: tuple[np.ndarray, np.ndarray]) -> None:
     assert silhouette(X, singles) == pytest.approx(metrics.silhouette_score(X, singles), rel=1e-10)
 
 
+@pytest.mark.parametrize("block", [4096, 1 << 18])
+def test_silhouette_samples_equal_sklearn_in_blocks(block: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    X, _ = make_blobs(n_samples=1500, centers=6, n_features=8, cluster_std=3.0, random_state=7)
+    labels = KMeans(6, n_init=2, random_state=0).fit(X).labels_ * 3 + 2  # unsorted, non-contiguous labels
+    monkeypatch.setattr(validity, "_BLOCK_ELEMENTS", block)
+    np.testing.assert_allclose(validity.silhouette_samples(X, labels), metrics.silhouette_samples(X, labels),
+                               rtol=0, atol=1e-10)
+
+
+def test_xie_beni_of_coincident_centres_is_inf() -> None:
+    X = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]])
+    U = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert xie_beni(X, U, np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]])) == np.inf
+    # the case that raised ZeroDivisionError: a noise-free set, 90° rotations, 7 clusters of 6 shapes
+    from analysis.features import foothold_features
+    from analysis.synthetic import synthetic_footholds
+
+    patches, _ = synthetic_footholds(noise=0.0, rotation="quarter")
+    X, _ = foothold_features(patches, ("F2",))
+    for method in ("kmeans", "fcm"):
+        table = sweep(X, method, [6, 7], indices=("XB",))
+        assert np.isfinite(table.values["XB"][0]) and table.values["XB"][1] == np.inf
+        assert table.best_k("XB") == 6 and table.as_dict()["indices"]["XB"]["values"][1] is None  # JSON has no inf
+
+
 def brute_dunn(X: np.ndarray, labels: np.ndarray) -> float:
     D = squareform(pdist(X))
     same = labels[:, None] == labels[None, :]
@@ -51,7 +76,7 @@ def brute_dunn(X: np.ndarray, labels: np.ndarray) -> float:
 def test_dunn_is_exact(n: int, monkeypatch: pytest.MonkeyPatch) -> None:
     X, _ = make_blobs(n_samples=n, centers=4, n_features=3, random_state=n)
     labels = KMeans(4, n_init=2, random_state=0).fit(X).labels_
-    monkeypatch.setattr(validity, "_CHUNK_ELEMENTS", 4096)  # many blocks, as at large n
+    monkeypatch.setattr(validity, "_BLOCK_ELEMENTS", 4096)  # many blocks, as at large n
     assert dunn(X, labels) == pytest.approx(brute_dunn(X, labels), rel=1e-12)
     perm = np.random.default_rng(0).permutation(n)
     assert dunn(X[perm], labels[perm] + 7) == pytest.approx(brute_dunn(X, labels), rel=1e-12)

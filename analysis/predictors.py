@@ -1,0 +1,403 @@
+"""Predictors of μ_F for footholds nobody has probed: the paper's cluster method and four others.
+
+Every predictor is a scikit-learn estimator: parameters in ``__init__``, ``fit(footholds)``,
+``predict(footholds)`` and fitted attributes with a trailing underscore, so ``sklearn.base.clone`` and
+``get_params`` work. ``fit`` takes every foothold that may inform it: the labelled ones (finite ``mu``)
+label, and the unlabelled ones (``mu`` NaN: the ones to predict, never their labels) join the
+clustering as in the paper. ``predict`` returns NaN where a model cannot say (an unknown cluster, a
+patch with holes).
+
+- :class:`ClusterModel` (``cluster``): the paper. Clusters of the patch features (k by a validity index),
+  each labelled with the mean μ_F of its labelled members.
+- :class:`KnnModel` (``knn``): k-nearest-neighbours regression on the same features.
+- :class:`PhysicsModel` (``physics``): μ̂_F = max(0, tan(atan μ̂ - α)), α the slope of the surface the
+  ball meets (:func:`contact_slope`), μ̂ fitted to the labels (least absolute error).
+- :class:`HybridModel` (``hybrid``): physics plus a learned correction of its residual from the patch
+  features, the correction chosen by cross-validation on the training footholds.
+- :class:`OracleModel` (``oracle``): the physics formula with the simulator's true friction and α from
+  the logged ground-truth terrain: the limit of a geometric predictor there. Virtual-rig logs only;
+  reported, never used to choose.
+
+**The contact slope.** The ball rests on the terrain with its centre on the foot surface
+(:func:`analysis.dem.foot_surface`, the terrain dilated by the ball); the contact normal is that
+surface's normal, so α is its slope, by central differences over ±4 mm (``slope_step_m``). Valleys:
+a ball in a valley touches both flanks, and the foot surface has a crease along the valley floor. The
+central differences across the crease see both flanks, whose slopes cancel, and what remains is the
+slope along the valley, the way the ball can slide. On the `natural` sessions (the README), the formula
+with the true friction 0.8 misses the measured μ_F by 0.076 on average with the ±4 mm differences of
+the ground truth, 0.078 with ±2 mm, 0.080 with ±8 mm; a steepest descent over 32 directions at 2 mm,
+which models the valley explicitly, gives 0.077, and is worse on the DEM (0.094 against 0.085), whose
+noise it picks the worst of.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin, clone
+from sklearn.ensemble import GradientBoostingRegressor
+from sklearn.model_selection import KFold
+from sklearn.neighbors import KNeighborsRegressor
+from sklearn.preprocessing import MinMaxScaler
+
+from analysis.cluster import make_estimator
+from analysis.dem import Dem
+from analysis.validity import INDICES, best_k, evaluate, partition_of
+
+MODELS = ("cluster", "knn", "physics", "hybrid", "oracle")
+
+
+@dataclass
+class Footholds:
+    """Footholds of one or more logs: where, their patch features, their labels and their contact slopes."""
+
+    xy: np.ndarray  # (n, 2)
+    X: np.ndarray  # (n, F) features, NaN rows = the patch has holes
+    mu: np.ndarray  # (n,) μ_F, NaN = not labelled (aborted, incomplete, or hidden because it is tested)
+    source: list[str] = field(default_factory=list)  # log of each foothold
+    ids: list[str] = field(default_factory=list)
+    slope: np.ndarray | None = None  # (n,) α from the DEM's foot surface, radians
+    true_slope: np.ndarray | None = None  # (n,) α from the ground truth (virtual rig), else NaN
+    friction: np.ndarray | None = None  # (n,) the simulator's friction (virtual rig), else NaN
+
+    def __post_init__(self) -> None:
+        n = len(self.X)
+        for name in ("slope", "true_slope", "friction"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.full(n, np.nan))
+        if not self.source:
+            self.source = [""] * n
+        if not self.ids:
+            self.ids = [str(i) for i in range(n)]
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+    @property
+    def complete(self) -> np.ndarray:
+        return np.isfinite(self.X).all(axis=1) if self.X.size else np.zeros(len(self), dtype=bool)
+
+    @property
+    def labelled(self) -> np.ndarray:
+        return np.isfinite(self.mu)
+
+    def take(self, index: np.ndarray) -> Footholds:
+        index = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index, dtype=int)
+        return Footholds(self.xy[index], self.X[index], self.mu[index], [self.source[i] for i in index],
+                         [self.ids[i] for i in index], self.slope[index], self.true_slope[index],
+                         self.friction[index])
+
+    def unlabelled(self) -> Footholds:
+        """The same footholds with their labels hidden (how a tested foothold joins a fit)."""
+        return replace(self, mu=np.full(len(self), np.nan))
+
+    @classmethod
+    def concat(cls, parts: Sequence[Footholds]) -> Footholds:
+        parts = [p for p in parts if len(p)] or list(parts[:1])
+        return cls(np.concatenate([p.xy for p in parts]), np.concatenate([p.X for p in parts]),
+                   np.concatenate([p.mu for p in parts]), [s for p in parts for s in p.source],
+                   [i for p in parts for i in p.ids], np.concatenate([p.slope for p in parts]),
+                   np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]))
+
+
+# -- the contact slope --------------------------------------------------------------------------------
+def slope_map(surface: Dem, step_m: float = 0.004) -> np.ndarray:
+    """α (radians) of every cell's foothold, on the corners the feature maps use
+    (`analysis.features.feature_maps`: value [i, j] = the foothold centred before cell (i, j)).
+
+    Central differences over ±`step_m` of the foot surface, then the mean of the 2 x 2 cells around the
+    corner. NaN where the surface is unknown."""
+    h = surface.heights
+    s = max(1, int(round(step_m / surface.cell_size)))
+    gx = np.full(h.shape, np.nan)
+    gy = np.full(h.shape, np.nan)
+    gx[:, s:-s] = (h[:, 2 * s:] - h[:, :-2 * s]) / (2 * s * surface.cell_size)
+    gy[s:-s] = (h[2 * s:] - h[:-2 * s]) / (2 * s * surface.cell_size)
+    alpha = np.arctan(np.hypot(gx, gy))
+    corners = np.full(h.shape, np.nan)  # slices, not a running-sum filter, so a NaN stays local
+    corners[1:, 1:] = 0.25 * (alpha[1:, 1:] + alpha[:-1, 1:] + alpha[1:, :-1] + alpha[:-1, :-1])
+    return corners
+
+
+def contact_slope(surface: Dem, xy: np.ndarray, step_m: float = 0.004) -> np.ndarray:
+    """α at footholds (x, y): :func:`slope_map` read at the corner each foothold's patch is centred on."""
+    xy = np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2)
+    alpha = slope_map(surface, step_m)
+    i, j = surface.corner_index(xy[:, 0], xy[:, 1])
+    inside = (i >= 0) & (i < alpha.shape[0]) & (j >= 0) & (j < alpha.shape[1])
+    out = np.full(len(xy), np.nan)
+    out[inside] = alpha[i[inside], j[inside]]
+    return out
+
+
+def physics_mu(friction: np.ndarray | float, alpha: np.ndarray) -> np.ndarray:
+    """μ_F of a ball on a plane tilted by α, pushed horizontally downhill: tan(atan μ - α), 0 when the
+    slope alone exceeds the friction cone (the foot slides in the normal ramp)."""
+    return np.maximum(0.0, np.tan(np.arctan(friction) - alpha))
+
+
+# -- the models -------------------------------------------------------------------------------------------
+class _Model(RegressorMixin, BaseEstimator):
+    name = ""
+
+    def score(self, footholds: Footholds, y: np.ndarray | None = None, sample_weight: None = None) -> float:
+        """Negative MAE over the footholds it can predict (larger is better, as scikit-learn scores)."""
+        return -mae(self.predict(footholds), footholds.mu if y is None else y)
+
+
+class ClusterModel(_Model):
+    """The paper's near-to-far method (§IV.C)."""
+
+    name = "cluster"
+
+    def __init__(self, method: str = "kmeans", k: int | None = None, ks: Sequence[int] = tuple(range(2, 31)),
+                 index: str = "DI", random_state: int = 0, target: str = "mu") -> None:
+        self.method, self.k, self.ks, self.index, self.random_state = method, k, ks, index, random_state
+        self.target = target
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ClusterModel:
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        ok = footholds.complete
+        labelled = ok & np.isfinite(y)
+        if labelled.sum() < 2:
+            raise ValueError(f"only {int(labelled.sum())} labelled footholds with complete patches to learn from")
+        self.scaler_ = MinMaxScaler().fit(footholds.X[ok])
+        Z = self._scaled(footholds.X[ok])
+        ks = [k for k in self.ks if k < len(Z)] if self.k is None else [self.k]
+        if not ks or max(ks) > len(Z):
+            raise ValueError(f"cannot make {self.k or min(self.ks)} clusters of {len(Z)} footholds")
+        self.fitted_, self.sweep_ = {}, []
+        for k in ks:
+            est = make_estimator(self.method, k, self.random_state).fit(Z)
+            labels = np.full(len(footholds), -1)
+            labels[ok] = est.labels_
+            self.fitted_[k] = (est, _group_mean(labels[labelled], y[labelled], k))
+            row = {"k": k}
+            if self.k is None:
+                row[self.index] = evaluate(partition_of(est, Z), [self.index])[self.index]
+            self.sweep_.append(row)
+        if self.k is not None:
+            self.k_, self.k_rule_ = self.k, "given"
+        else:
+            values = np.array([r[self.index] for r in self.sweep_], dtype=float)
+            values[~np.isfinite(values)] = np.nan
+            self.k_, self.k_rule_ = best_k(ks, values, INDICES[self.index].best) or ks[0], self.index
+        self.estimator_, self.cluster_mu_ = self.fitted_[self.k_]
+        return self
+
+    def _scaled(self, X: np.ndarray) -> np.ndarray:
+        return np.clip(self.scaler_.transform(X), -1, 2) if len(X) else X
+
+    def clusters(self, X: np.ndarray, k: int | None = None) -> np.ndarray:
+        """The cluster of each feature row (-1 where the patch has holes)."""
+        est = self.fitted_[k or self.k_][0]
+        out = np.full(len(X), -1, dtype=np.int32)
+        ok = np.isfinite(X).all(axis=1) if X.size else np.zeros(len(X), dtype=bool)
+        if ok.any():
+            out[ok] = est.predict(self._scaled(X[ok]))
+        return out
+
+    def predict(self, footholds: Footholds, k: int | None = None) -> np.ndarray:
+        labels = self.clusters(footholds.X, k)
+        cmu = self.fitted_[k or self.k_][1]
+        return np.where(labels >= 0, cmu[np.maximum(labels, 0)], np.nan)
+
+
+class KnnModel(_Model):
+    """k-nearest-neighbours regression on the range-scaled features (the scaling of every foothold)."""
+
+    name = "knn"
+
+    def __init__(self, n_neighbors: int = 5) -> None:
+        self.n_neighbors = n_neighbors
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> KnnModel:
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        ok = footholds.complete
+        labelled = ok & np.isfinite(y)
+        if not labelled.any():
+            raise ValueError("no labelled footholds with complete patches to learn from")
+        self.scaler_ = MinMaxScaler().fit(footholds.X[ok])
+        self.regressor_ = KNeighborsRegressor(n_neighbors=min(self.n_neighbors, int(labelled.sum())))
+        self.regressor_.fit(self._scaled(footholds.X[labelled]), y[labelled])
+        return self
+
+    def _scaled(self, X: np.ndarray) -> np.ndarray:
+        return np.clip(self.scaler_.transform(X), -1, 2)
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        out = np.full(len(footholds), np.nan)
+        ok = footholds.complete
+        if ok.any():
+            out[ok] = self.regressor_.predict(self._scaled(footholds.X[ok]))
+        return out
+
+
+class PhysicsModel(_Model):
+    """μ̂_F = max(0, tan(atan μ̂ - α)) with μ̂ the friction that fits the labels best (least absolute
+    error, a 1-D search), α the contact slope of each foothold."""
+
+    name = "physics"
+
+    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0)) -> None:
+        self.mu_range = mu_range
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> PhysicsModel:
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        ok = np.isfinite(y) & np.isfinite(footholds.slope)
+        if not ok.any():
+            raise ValueError("no labelled footholds with a known contact slope to fit the friction to")
+        self.friction_ = fit_friction(footholds.slope[ok], y[ok], self.mu_range)
+        return self
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return physics_mu(self.friction_, footholds.slope)
+
+
+def fit_friction(alpha: np.ndarray, mu: np.ndarray, mu_range: tuple[float, float] = (0.05, 3.0)) -> float:
+    """The μ minimising Σ |physics_mu(μ, α) - μ_F|: a grid of 1e-3 steps in atan μ, then a refinement."""
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = np.arctan(mu_range)
+    grid = np.arange(lo, hi, 1e-3)
+    loss = np.abs(np.maximum(0.0, np.tan(grid[:, None] - alpha[None, :])) - mu[None, :]).mean(axis=1)
+    g = grid[int(np.argmin(loss))]
+    res = minimize_scalar(lambda a: np.abs(physics_mu(np.tan(a), alpha) - mu).mean(),
+                          bounds=(max(lo, g - 1e-3), min(hi, g + 1e-3)), method="bounded")
+    return float(np.tan(res.x))
+
+
+class HybridModel(_Model):
+    """Physics plus a learned correction of its residual μ_F - μ̂_F from the patch features and α.
+
+    ``correction``: "cluster" (the mean residual of each feature cluster, no correction in an unknown
+    one), "gbm" (scikit-learn's gradient boosting, small and regularised), "none", or "auto": the one
+    with the smallest cross-validated MAE over the labelled training footholds (``cv`` folds; physics
+    refitted in every fold), so a correction that does not help is not used. ``cv_mae_`` holds all three."""
+
+    name = "hybrid"
+
+    def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12) -> None:
+        self.correction, self.cv, self.random_state, self.cluster_k = correction, cv, random_state, cluster_k
+
+    def _corrector(self, kind: str) -> BaseEstimator:
+        if kind == "cluster":
+            return ClusterModel(k=self.cluster_k, random_state=self.random_state)
+        if kind == "none":
+            return _NoCorrection()
+        if kind == "gbm":
+            return GradientBoostingRegressor(loss="absolute_error", n_estimators=150, max_depth=2,
+                                             learning_rate=0.05, subsample=0.7, min_samples_leaf=8,
+                                             random_state=self.random_state)
+        raise ValueError(f"correction must be auto, cluster or gbm, got {kind!r}")
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> HybridModel:
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        kinds = ("none", "cluster", "gbm") if self.correction == "auto" else (self.correction,)
+        for kind in kinds:
+            self._corrector(kind)  # a bad name fails before any fit
+        self.cv_mae_ = self._cross_validate(footholds, y, kinds) if len(kinds) > 1 else {}
+        self.correction_ = min(kinds, key=lambda k: self.cv_mae_.get(k, 0.0))
+        self.physics_, self.corrector_ = self._fit_once(footholds, y, self.correction_)
+        return self
+
+    def _fit_once(self, footholds: Footholds, y: np.ndarray, kind: str) -> tuple[PhysicsModel, BaseEstimator]:
+        physics = PhysicsModel().fit(footholds, y)
+        residual = y - physics.predict(footholds)
+        corrector = clone(self._corrector(kind))
+        if kind == "none":
+            return physics, corrector
+        if kind == "cluster":
+            corrector.fit(footholds, residual)
+        else:
+            ok = footholds.complete & np.isfinite(residual)
+            corrector.fit(_gbm_inputs(footholds)[ok], residual[ok])
+        return physics, corrector
+
+    def _cross_validate(self, footholds: Footholds, y: np.ndarray, kinds: Sequence[str]) -> dict[str, float]:
+        labelled = np.flatnonzero(np.isfinite(y) & footholds.complete & np.isfinite(footholds.slope))
+        folds = KFold(min(self.cv, len(labelled)), shuffle=True, random_state=self.random_state)
+        errors: dict[str, list[np.ndarray]] = {k: [] for k in kinds}
+        truth = []
+        for fit_idx, test_idx in folds.split(labelled):
+            y_fold = np.full(len(y), np.nan)
+            y_fold[labelled[fit_idx]] = y[labelled[fit_idx]]
+            test = footholds.take(labelled[test_idx])
+            truth.append(y[labelled[test_idx]])
+            for kind in kinds:
+                physics, corrector = self._fit_once(footholds, y_fold, kind)
+                errors[kind].append(self._combine(physics, corrector, kind, test))
+        t = np.concatenate(truth)
+        return {k: mae(np.concatenate(v), t) for k, v in errors.items()}
+
+    @staticmethod
+    def _combine(physics: PhysicsModel, corrector: BaseEstimator, kind: str, footholds: Footholds) -> np.ndarray:
+        base = physics.predict(footholds)
+        if kind == "none":
+            return base
+        if kind == "cluster":
+            correction = np.nan_to_num(corrector.predict(footholds), nan=0.0)  # unknown cluster: physics alone
+        else:
+            correction = np.zeros(len(footholds))
+            ok = footholds.complete & np.isfinite(footholds.slope)
+            if ok.any():
+                correction[ok] = corrector.predict(_gbm_inputs(footholds)[ok])
+        return np.maximum(0.0, base + correction)
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return self._combine(self.physics_, self.corrector_, self.correction_, footholds)
+
+
+class _NoCorrection(BaseEstimator):
+    """The physics alone (a correction that cross-validation found not to help)."""
+
+
+def _gbm_inputs(footholds: Footholds) -> np.ndarray:
+    return np.column_stack([footholds.X, footholds.slope])
+
+
+class OracleModel(_Model):
+    """The physics formula with the true friction and the ground truth's contact slope. Fits nothing."""
+
+    name = "oracle"
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> OracleModel:
+        if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_slope).any():
+            raise ValueError("the oracle needs virtual-rig logs (the simulator's friction and ground-truth terrain)")
+        self.fitted_ = True
+        return self
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return physics_mu(footholds.friction, footholds.true_slope)
+
+
+def make_model(name: str, random_state: int = 0, **cluster: object) -> _Model:
+    if name == "cluster":
+        return ClusterModel(random_state=random_state, **cluster)
+    if name == "knn":
+        return KnnModel()
+    if name == "physics":
+        return PhysicsModel()
+    if name == "hybrid":
+        return HybridModel(random_state=random_state)
+    if name == "oracle":
+        return OracleModel()
+    raise ValueError(f"unknown model {name!r}; choose from {', '.join(MODELS)} or all")
+
+
+def mae(pred: np.ndarray, truth: np.ndarray) -> float:
+    known = np.isfinite(pred) & np.isfinite(truth)
+    return float(np.mean(np.abs(pred[known] - truth[known]))) if known.any() else float("nan")
+
+
+def unknown_fraction(pred: np.ndarray) -> float:
+    return float(np.mean(~np.isfinite(pred))) if len(pred) else float("nan")
+
+
+def _group_mean(labels: np.ndarray, values: np.ndarray, k: int) -> np.ndarray:
+    total = np.bincount(labels, weights=values, minlength=k)
+    count = np.bincount(labels, minlength=k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan)

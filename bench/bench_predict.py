@@ -1,0 +1,117 @@
+"""Prediction benchmarks (issue #13): every model's accuracy on the virtual rig's sessions, and every
+model end to end on a 1 m² map at 1 mm.
+
+    .venv/bin/python bench/bench_predict.py [--quick] [--data logs/bench]
+
+The sessions (`natural`: a 15x15 grid over ±0.10 m in two chessboard sessions; `blocks`: the demo's
+10x10) are probed into `--data` the first time (~3 min) and reused afterwards.
+
+Goals:
+- natural: the best non-oracle model's MAE <= 0.08 and <= 1.25x the oracle's, over 4 split seeds and
+  both targets;
+- blocks: the best model no worse than the cluster method's 0.046;
+- the 1e6-cell map: the time per model, beside the features' own time (the baseline of the same run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sessions(data: Path) -> dict[str, Path]:
+    data.mkdir(parents=True, exist_ok=True)
+    xs = np.linspace(-0.10, 0.10, 15)
+    grid = [(f"g{i:02d}_{j:02d}", x, y) for i, x in enumerate(xs) for j, y in enumerate(xs)]
+    jobs = {}
+    for name, parity in (("A", 0), ("B", 1)):
+        csv = data / f"{name}.csv"
+        if not csv.exists():
+            csv.write_text("id,x,y\n" + "".join(f"{g},{x:.4f},{y:.4f}\n" for n, (g, x, y) in enumerate(grid)
+                                                 if (n // 15 + n % 15) % 2 == parity))
+        jobs[name] = ["--terrain", "natural", "--footholds", str(csv)]
+    jobs["blocks"] = ["--terrain", "blocks", "--footholds", "grid:10x10"]
+    logs = {name: data / f"{name}.mcap" for name in jobs}
+    todo = [subprocess.Popen([sys.executable, "-m", "footprobe", "probe", *args, "-o", str(logs[name])],
+                             stdout=subprocess.DEVNULL) for name, args in jobs.items() if not logs[name].exists()]
+    for proc in todo:
+        if proc.wait():
+            raise SystemExit("a probe session failed")
+    return logs
+
+
+def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
+    from analysis.predict import PredictParams, log_footholds, make_split, near_to_far
+    from analysis.predict import fit_models as fit_others
+
+    params = PredictParams(models=("all",))
+    cases = {"natural": ([logs["A"], logs["B"]], (0, 1)), "blocks": ([logs["blocks"]], (0,))}
+    natural_parts = None
+    for terrain, (paths, targets) in cases.items():
+        parts = [log_footholds(p, params)[0] for p in paths]
+        natural_parts = natural_parts or parts
+        scores: dict[str, list[float]] = {}
+        for seed in range(seeds):
+            for t in targets:
+                split = make_split(parts, None, t, seed)
+                prediction, _ = near_to_far(split, params)
+                fit_others(split, prediction, params)
+                for m in prediction.models:
+                    scores.setdefault(m["name"], []).append(m["mae"])
+        oracle = np.mean(scores["oracle"])
+        best = min((np.mean(v), k) for k, v in scores.items() if k != "oracle")
+        print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets)")
+        for name, v in scores.items():
+            print(f"  {name:8s} MAE mean {np.mean(v):.4f}, range {min(v):.4f}-{max(v):.4f}, "
+                  f"{np.mean(v) / oracle:.2f}x the oracle")
+        print(f"  best non-oracle: {best[1]} {best[0]:.4f}, {best[0] / oracle:.2f}x the oracle")
+    return natural_parts, params
+
+
+def map_speed(parts: list, params: object, size_m: float) -> None:
+    from analysis.dem import Dem, foot_surface
+    from analysis.predict import make_split, map_footholds
+    from analysis.predictors import MODELS, make_model
+    from rig.sim.terrain import load_terrain
+
+    terrain = load_terrain("natural", size_m=size_m, cell_size=1e-3, seed=3)
+    hx, hy = terrain.half_extent
+    dem = Dem(terrain.heights, 1e-3, (-hx, -hy), None, None, {})
+    split = make_split(parts, None, 0, 0)
+    t0 = time.perf_counter()
+    foot = foot_surface(dem, params.foot_radius_m)
+    t_foot = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cells = map_footholds(foot, foot, params.features, params)
+    t_cells = time.perf_counter() - t0
+    cells.true_slope, cells.friction = cells.slope, np.full(len(cells), 0.8)  # the oracle's inputs, same cost
+    print(f"map {dem.shape[1]}x{dem.shape[0]} = {dem.heights.size:.0e} cells: foot surface {t_foot:.2f} s, "
+          f"features + contact slope {t_cells:.2f} s (the baseline)")
+    for name in MODELS:
+        model = make_model(name).fit(split.fit)
+        t0 = time.perf_counter()
+        mu = model.predict(cells)
+        t = time.perf_counter() - t0
+        print(f"  {name:8s} predict {t:.2f} s ({t / t_cells:.2f}x the features); end to end "
+              f"{t_foot + t_cells + t:.2f} s; {np.isfinite(mu).mean():.1%} of the cells known")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="2 seeds and a 0.5 m map")
+    ap.add_argument("--data", type=Path, default=ROOT / "logs" / "bench")
+    args = ap.parse_args()
+    logs = sessions(args.data)
+    parts, params = accuracy(logs, 2 if args.quick else 4)
+    map_speed(parts, params, 0.5 if args.quick else 1.0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""The predictors: scikit-learn estimators, the contact slope, the physics fit and the hybrid's choice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+
+from analysis.dem import Dem, foot_surface
+from analysis.predictors import (
+    MODELS,
+    ClusterModel,
+    Footholds,
+    HybridModel,
+    OracleModel,
+    PhysicsModel,
+    contact_slope,
+    mae,
+    make_model,
+    physics_mu,
+    slope_map,
+)
+
+
+def footholds(n: int = 240, seed: int = 0, friction: float = 0.7, bonus: float = 0.0) -> Footholds:
+    """Slopes of 0-40°, μ_F from the physics with noise; with `bonus`, footholds whose first feature is
+    above 0.5 (a terrain class the slope does not show) hold `bonus` better."""
+    rng = np.random.default_rng(seed)
+    alpha = np.radians(rng.uniform(0, 40, n))
+    X = np.column_stack([rng.random(n), rng.random(n), alpha + rng.normal(0, 0.02, n)])
+    mu = physics_mu(friction, alpha) + bonus * (X[:, 0] > 0.5) + rng.normal(0, 0.02, n)
+    return Footholds(rng.uniform(-0.1, 0.1, (n, 2)), X, mu, slope=alpha, true_slope=alpha,
+                     friction=np.full(n, friction))
+
+
+def test_models_are_sklearn_estimators() -> None:
+    train, test = footholds(seed=1), footholds(seed=2)
+    for name in MODELS:
+        model = make_model(name)
+        assert clone(model).get_params() == model.get_params()
+        pred = model.fit(train).predict(test)
+        assert pred.shape == (len(test),) and np.isfinite(pred).mean() > 0.9
+        assert mae(pred, test.mu) < 0.2, name
+        assert model.score(test) == pytest.approx(-mae(pred, test.mu))
+        assert any(k.endswith("_") and not k.startswith("_") for k in vars(model)), name  # fitted attributes
+
+
+def test_physics_recovers_the_friction() -> None:
+    model = PhysicsModel().fit(footholds(friction=0.62))
+    assert model.friction_ == pytest.approx(0.62, abs=0.01)
+    assert physics_mu(0.8, np.radians([0.0, 60.0])).tolist() == [pytest.approx(0.8), 0.0]  # too steep: 0
+
+
+def test_hybrid_learns_what_the_slope_does_not_show() -> None:
+    train, test = footholds(seed=3, bonus=0.25), footholds(seed=4, bonus=0.25)
+    hybrid = HybridModel().fit(train)
+    assert hybrid.correction_ in ("cluster", "gbm") and hybrid.cv_mae_[hybrid.correction_] < hybrid.cv_mae_["none"]
+    physics = PhysicsModel().fit(train)
+    assert mae(hybrid.predict(test), test.mu) < 0.6 * mae(physics.predict(test), test.mu)
+    with pytest.raises(ValueError, match="correction"):
+        HybridModel(correction="forest").fit(train)
+
+
+def test_cluster_model_is_the_paper_method() -> None:
+    f = footholds(seed=5)
+    f.mu[::2] = np.nan  # unlabelled footholds join the clustering, not the labels
+    model = ClusterModel(k=4).fit(f)
+    labels = model.clusters(f.X)
+    for c in range(4):
+        members = (labels == c) & np.isfinite(f.mu)
+        assert model.cluster_mu_[c] == pytest.approx(f.mu[members].mean())
+    holes = f.X.copy()
+    holes[0, 0] = np.nan
+    assert np.isnan(model.predict(Footholds(f.xy, holes, f.mu))[0])  # a patch with holes: unknown
+
+
+def test_oracle_needs_a_ground_truth() -> None:
+    f = footholds()
+    with pytest.raises(ValueError, match="virtual-rig"):
+        OracleModel().fit(Footholds(f.xy, f.X, f.mu, slope=f.slope))
+    assert mae(OracleModel().fit(f).predict(f), f.mu) < 0.03
+
+
+def test_contact_slope_of_a_plane_and_of_a_valley() -> None:
+    c = (np.arange(201) - 100) * 1e-3
+    X, Y = np.meshgrid(c, c)
+    plane = Dem(np.tan(np.radians(20)) * X, 1e-3, (c[0], c[0]), None, None, {})
+    alpha = contact_slope(foot_surface(plane), np.array([[0.0, 0.0], [0.03, -0.02]]))
+    np.testing.assert_allclose(np.degrees(alpha), 20.0, atol=1e-6)
+    # a V valley along y with 30° flanks, falling 5° along its floor: the ball rests on both flanks and
+    # can slide only along the floor, so its slope is the floor's, not the flanks' (the corner sits half
+    # a cell off the crease, which leaves ~2° of the flanks)
+    valley = Dem(np.tan(np.radians(30)) * np.abs(X) - np.tan(np.radians(5)) * Y, 1e-3, (c[0], c[0]), None, None, {})
+    foot = foot_surface(valley)
+    assert np.degrees(contact_slope(foot, np.array([[0.0, 0.0]])))[0] == pytest.approx(5.0, abs=2.5)
+    assert np.degrees(contact_slope(foot, np.array([[0.04, 0.0]])))[0] == pytest.approx(30.4, abs=0.5)
+    assert np.isnan(slope_map(foot)[:21]).all()  # the ball's footprint leaves the DEM there
