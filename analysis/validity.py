@@ -139,7 +139,7 @@ def silhouette_samples(X: np.ndarray, labels: np.ndarray, metric: Literal["eucli
     sq = B[:, -1]
     counts = np.diff(bounds).astype(np.float64)
     own_all = labels[order]
-    step = _rows(n)
+    step = max(1, 4 * _BLOCK_ELEMENTS // n)  # 8 MB blocks: the sqrt and reductions gain more than the cache
     s = np.empty(n)
     for i0 in range(0, n, step):
         i1 = min(n, i0 + step)
