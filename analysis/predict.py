@@ -178,7 +178,8 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     X, _ = foothold_features(patches, params.features, feature_params) if len(xy) else (np.empty((0, 0)), [])
     mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels], dtype=float)
     truth = log_truth(path, params)
-    foot = foot_surface(dem, params.foot_radius_m)  # α is the contact slope, whatever the features describe
+    # α is the contact slope, whatever the features describe
+    foot = surface if params.surface == "foot" else foot_surface(dem, params.foot_radius_m)
     footholds = Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels],
                           contact_slope(foot, xy, params.slope_step_m),
                           contact_slope(truth.surface, xy, params.slope_step_m) if truth else None,
