@@ -173,7 +173,7 @@ class ClusterModel(_Model):
             est = make_estimator(self.method, k, self.random_state).fit(Z)
             labels = np.full(len(footholds), -1)
             labels[ok] = est.labels_
-            self.fitted_[k] = (est, _group_mean(labels[labelled], y[labelled], k))
+            self.fitted_[k] = (est, group_mean(labels[labelled], y[labelled], k))
             row = {"k": k}
             if self.k is None:
                 row[self.index] = evaluate(partition_of(est, Z), [self.index])[self.index]
@@ -396,7 +396,7 @@ def unknown_fraction(pred: np.ndarray) -> float:
     return float(np.mean(~np.isfinite(pred))) if len(pred) else float("nan")
 
 
-def _group_mean(labels: np.ndarray, values: np.ndarray, k: int) -> np.ndarray:
+def group_mean(labels: np.ndarray, values: np.ndarray, k: int) -> np.ndarray:
     total = np.bincount(labels, weights=values, minlength=k)
     count = np.bincount(labels, minlength=k)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -62,15 +62,16 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
         maps = read_prediction(prediction) if prediction is not None else None
         inputs = [log_path] + ([prediction] if prediction is not None else [])
         rec = rr.RecordingStream("footprobe", recording_id=Path(log_path).stem)
+        layout = blueprint(explore="/explore/choices" in log.topics)
         if save is None:
             if spawn:
-                rec.spawn(default_blueprint=blueprint())
+                rec.spawn(default_blueprint=layout)
             _stream(rec, log, maps)
             return None
         save = check_output(save, inputs, force)
         with atomic_output(save, inputs, force) as tmp:
             try:
-                rec.save(tmp, default_blueprint=blueprint())
+                rec.save(tmp, default_blueprint=layout)
             except RuntimeError as exc:  # rerun's error names the OS error
                 raise LogError(f"cannot write {save}: {exc}") from None
             _stream(rec, log, maps)
@@ -116,6 +117,8 @@ def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | N
     if "/depth/image" in topics:
         _log_depth(rec, log)
     _log_probes(rec, log)
+    if "/explore/choices" in topics:
+        _log_choices(rec, log)
     if maps is not None:
         _log_prediction(rec, maps)
 
@@ -293,6 +296,35 @@ def _log_probes(rec: RecordingStream, log: Log) -> None:
             rec.set_time(TIMELINE, timestamp=np.datetime64(lb.t_end_ns, "ns"))
             rec.log("/events", rr.TextLog(f"probe {lb.probe_id} {lb.foothold_id}: {lb.outcome}, μ_F {lb.mu_f:.3f}"
                                           + (f" ({lb.note})" if lb.note else "")))
+    rec.reset_time()
+
+
+def _log_choices(rec: RecordingStream, log: Log) -> None:
+    """An exploration's targets in the order they were chosen, coloured by the strategy's score: at each
+    choice, every target so far and the path through them (scrub the timeline to watch the order)."""
+    import rerun as rr
+
+    choices = [msg for _, _, msg in log.messages("/explore/choices")]
+    if not choices:
+        return
+    pos = np.array([[c.target_x, c.target_y, c.target_z] for c in choices])
+    scores = np.array([c.score for c in choices])
+    colors = _colormap(scores, "viridis")
+    text = [f"{c.index}: {c.foothold_id} ({c.strategy}, score {c.score:.3g})" for c in choices]
+    for k, c in enumerate(choices):
+        rec.set_time(TIMELINE, timestamp=np.datetime64(c.timestamp.ToNanoseconds(), "ns"))
+        rec.log("/world/explore/targets", rr.Points3D(pos[:k + 1], radii=[0.004], colors=colors[:k + 1],
+                                                      labels=text[:k + 1], show_labels=False))
+        rec.log("/world/explore/path", rr.LineStrips3D([pos[:k + 1]], radii=[0.0008], colors=[(255, 255, 255, 160)]))
+        rec.log("/events", rr.TextLog(f"explore {text[k]}: predicted μ_F {c.predicted_mu_f:.3f}, "
+                                      f"{1e3 * c.decision_time_s:.1f} ms to choose"))
+    if "/explore/progress" in log.topics:
+        p = log.series("/explore/progress", ("mae", "mae_holdout"))
+        for key, name in (("mae", "MAE of the predicted map"), ("mae_holdout", "MAE on the held-out footholds")):
+            if np.isfinite(p[key]).any():
+                rec.send_columns(f"/plots/explore/{key}", indexes=[_times(p["t_ns"])],
+                                 columns=rr.Scalars.columns(scalars=p[key]))
+                rec.log(f"/plots/explore/{key}", rr.SeriesLines(names=[name]), static=True)
     rec.reset_time()
 
 

@@ -7,8 +7,9 @@
    (knn, physics, hybrid, oracle) on the same split, one map each;
 3. the whole session replayed into a rerun recording, with the prediction;
 4. meanwhile, in a second process (this machine has two cores): the incline experiment of Fig. 6 with a
-   few cycles per angle, and the paper's Tables I/II and Fig. 5 on the synthetic footholds, in the paper's
-   reading and in the robust one.
+   few cycles per angle, the paper's Tables I/II and Fig. 5 on the synthetic footholds, in the paper's
+   reading and in the robust one, and the exploration strategies' learning curves on `natural` (a small
+   `footprobe explore --compare`).
 
 Everything lands in one report folder with a README.md that has the tables and figures.
 """
@@ -129,7 +130,30 @@ def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
         lines += [f"### The {reading} reading", "", READING_TEXT[reading], "", "```", tables, "```", "", ari_line, "",
                   *[f"![{f.stem}]({f.name})" for f in figures], ""]
     return ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({Path(incline['plot']).name})",
-            "", "## Synthetic footholds", "", *lines]
+            "", "## Synthetic footholds", "", *lines, *explore_report(folder, force)]
+
+
+EXPLORE_BUDGET, EXPLORE_GRID, EXPLORE_HOLDOUT = 20, 36, 6
+
+
+def explore_report(folder: Path, force: bool = False) -> list[str]:
+    """Every exploration strategy on `natural` with a small budget (the grid with 6 x 6), scored against the
+    ground-truth map and on 6 x 6 held-out probes; the report's lines."""
+    from analysis.exploration import ExploreParams
+    from footprobe.explore import compare, format_compare
+
+    result = compare(RigConfig(sim=SimConfig(terrain="natural", friction=FRICTION)),
+                     ExploreParams(budget=EXPLORE_BUDGET, holdout=EXPLORE_HOLDOUT), folder / "explore.mcap",
+                     grid_budget=EXPLORE_GRID, progress=False, force=force)
+    text = format_compare(result)
+    print(f"== active exploration on natural (footprobe explore --compare)\n{text}", flush=True)
+    return ["## Active exploration on natural", "",
+            f"`footprobe explore --compare --terrain natural --budget {EXPLORE_BUDGET} --grid-budget {EXPLORE_GRID} "
+            f"--holdout {EXPLORE_HOLDOUT}`: each strategy chooses its footholds from the scan's DEM and refits the "
+            "physics model after every probe. The MAE is against the ground-truth map (the oracle: the simulated "
+            "friction on the true contact slope) and on the held-out probed footholds. One log per strategy "
+            "(`explore-<strategy>.mcap`).", "", "```", text, "```", "",
+            f"![learning curves]({Path(result['plot']).name})", ""]
 
 
 READING_TEXT = {

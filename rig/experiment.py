@@ -107,7 +107,7 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def _session_info(cfg: RigConfig, command: str) -> SessionInfo:
+def session_info(cfg: RigConfig, command: str) -> SessionInfo:
     return SessionInfo(rig_kind=cfg.mode, terrain=cfg.sim.terrain if cfg.virtual else "", command=command,
                        seed=cfg.sim.seed)
 
@@ -135,7 +135,7 @@ def check_session_length(probes: int, protocol: ProbeProtocol, max_hours: float 
     return estimate
 
 
-def _check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = ()) -> None:
+def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = ()) -> None:
     """The session's outputs and live-view ports, checked before anything is opened."""
     check_recording(log_path, force)
     for path in also:
@@ -144,7 +144,7 @@ def _check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: l
         check_ports(live)
 
 
-def _prepare(rig: Rig) -> None:
+def prepare(rig: Rig) -> None:
     rig.enable()
     rig.tare(100)
 
@@ -158,10 +158,10 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     `metadata`: extra records for the log (a campaign's session parameters)."""
     protocol = protocol or ProbeProtocol()
     check_session_length(len(footholds), protocol, max_hours)
-    _check_outputs(out, force, live)
+    check_outputs(out, force, live)
     start = time.perf_counter()
     results: list[ProbeResult] = []
-    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=_session_info(cfg, "probe"),
+    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=session_info(cfg, "probe"),
                   force=force, await_connect=True) as rec, \
             live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
@@ -170,7 +170,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
         t0 = rig.clock.now_ns()
         # scan first, drives off: rendering or grabbing a frame takes longer than the drives' watchdog
         frames = rig.scan(scan_frames) if scan_frames else []
-        _prepare(rig)
+        prepare(rig)
         prober = Prober(rig, protocol)
         bar = tqdm(footholds, desc="probing", unit="probe", disable=not progress, file=sys.stderr)
         for fh in bar:
@@ -189,8 +189,8 @@ def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig |
                  force: bool = False) -> dict:
     if not 1 <= frames <= 10_000:
         raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
-    _check_outputs(out, force, live)
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "scan"),
+    check_outputs(out, force, live)
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=session_info(cfg, "scan"),
                   force=force, await_connect=True) as rec, \
             live_view(live, rec), open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
@@ -218,10 +218,10 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
         parse_terrain(f"incline:{angle:g}")
     check_session_length(len(angles_deg) * cycles, protocol, max_hours)
     png = out.with_suffix(".png")
-    _check_outputs(out, force, live, also=[png])
+    check_outputs(out, force, live, also=[png])
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=_session_info(cfg, "incline"),
+    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=session_info(cfg, "incline"),
                   force=force, await_connect=True) as rec, \
             live_view(live, rec):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
@@ -229,7 +229,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
             c = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"terrain": f"incline:{angle:g}"})})
             # one log, several simulations: each starts where the last one's simulated time ended
             with open_rig(c, rec, epoch_ns=epoch) as (rig, _twin):
-                _prepare(rig)
+                prepare(rig)
                 prober = Prober(rig, protocol)
                 bar = tqdm(range(cycles), desc=f"incline {angle:g} deg", unit="probe", disable=not progress,
                            file=sys.stderr)

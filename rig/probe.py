@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,6 +124,15 @@ class Prober:
         res.t_end_ns = self.rig.clock.now_ns()
         self._event(ProbeEvent.RESULT, ProbePhase.DONE, res)
         return res
+
+    def hold(self, done: Callable[[], bool]) -> int:
+        """Tick the rig on its last commands (after a probe: the foot held at its retract height) until
+        `done()`; the ticks taken. What a rig on the wall clock does while its next move is computed."""
+        ticks = 0
+        while not done():
+            self._tick(check=False)
+            ticks += 1
+        return ticks
 
     # -- phases ------------------------------------------------------------------------------
     def _swing(self, target: np.ndarray, lift_off: bool = False) -> None:

@@ -39,17 +39,19 @@ def rerun_binary() -> str:
     return str(binary) if binary.exists() else rerun_executable()
 
 
-def blueprint() -> object:
+def blueprint(explore: bool = False) -> object:
+    """The layout; `explore` adds the exploration's learning curve (`footprobe explore` logs)."""
     import rerun.blueprint as rrb
 
+    plots = [rrb.TimeSeriesView(origin="/plots/force", name="F/T force (sensor frame)"),
+             rrb.TimeSeriesView(origin="/plots/contact", name="contact force and command (world)"),
+             rrb.TimeSeriesView(origin="/plots/joints", name="joints")]
+    if explore:
+        plots.append(rrb.TimeSeriesView(origin="/plots/explore", name="exploration: MAE of the predicted map"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="/world", name="rig"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="/plots/force", name="F/T force (sensor frame)"),
-                rrb.TimeSeriesView(origin="/plots/contact", name="contact force and command (world)"),
-                rrb.TimeSeriesView(origin="/plots/joints", name="joints"),
-            ),
+            rrb.Vertical(*plots),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/world/depth_camera", name="depth"),
                 # one image per view: in one view the three maps would be drawn over each other

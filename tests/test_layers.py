@@ -18,7 +18,7 @@ def _loaded_after(module: str) -> set[str]:
 
 
 def test_the_analysis_loads_no_device_stack() -> None:
-    for module in ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem"):
+    for module in ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem", "analysis.exploration"):
         loaded = _loaded_after(module)
         heavy = sorted(m for m in loaded if m.split(".")[0] in ("can", "mujoco", "foxglove")
                        or m.startswith(("rig.drives", "rig.twin", "rig.rig", "rig.probe.", "rig.sim.world",

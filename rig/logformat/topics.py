@@ -18,6 +18,7 @@ from google.protobuf.message import Message
 
 from rig.logformat.messages.can_pb2 import CanFrame, CanFrameBatch
 from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from rig.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from rig.logformat.messages.markers_pb2 import MarkerSample
 from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
 from rig.logformat.messages.session_pb2 import SessionInfo
@@ -48,6 +49,10 @@ TOPICS: tuple[Topic, ...] = (
           "raw CAN traffic, both directions (hardware and twin modes only: sim has no bus)"),
     Topic("/tracker/markers", MarkerSample, "200 Hz per marker", "m", "foot markers, world frame"),
     Topic("/probe/events", ProbeEvent, "per event", "N, m, rad", "phases, contact, slip, result, abort"),
+    Topic("/explore/choices", ExploreChoice, "per probe (explore)", "m, s",
+          "why each foothold was probed: strategy, score, candidates, decision time"),
+    Topic("/explore/progress", ExploreProgress, "per probe (explore)", "-",
+          "the learning curve: MAE of the predicted map after each refit"),
     Topic("/probe/force_command", ForceCommand, "1 kHz", "N", "desired foot force, world frame"),
     Topic("/foot/pose", PoseInFrame, "200 Hz", "m", "tracked foot centre (foxglove.PoseInFrame)"),
     Topic("/depth/image", RawImage, "30 Hz", "mm (16UC1, 0 = no return)", "Kinect-like depth frames"),
@@ -63,7 +68,8 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.DESCRIPTOR.full_name: cls
     for cls in (
         SessionInfo, Wrench, DriveState, DriveCommand, CanFrame, CanFrameBatch, MarkerSample, ProbeEvent, ForceCommand,
-        PoseInFrame, RawImage, CameraCalibration, PointCloud, FrameTransforms, FrameTransform,
+        ExploreChoice, ExploreProgress, PoseInFrame, RawImage, CameraCalibration, PointCloud, FrameTransforms,
+        FrameTransform,
     )
 }
 

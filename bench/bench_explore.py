@@ -1,0 +1,102 @@
+"""Exploration benchmarks (issue #15): the learning curves of every strategy, and the time a choice takes
+against the probe it precedes.
+
+    .venv/bin/python bench/bench_explore.py [--seeds 0,1,2,3] [--budget 50] [--grid-budget 100] [--holdout 12]
+                                            [--data logs/bench/explore]
+
+Each seed runs `footprobe explore --compare` on `natural` (the sessions go to `--data`, replaced each run).
+
+Goals:
+- the best strategy reaches, within `--budget` probes, the MAE the grid reaches with `--grid-budget`
+  (against the ground-truth map, and on the held-out probed footholds), over the seeds; printed too: the
+  probe from which each strategy stays within 1% of that MAE;
+- the decision time per probe (the refit after the last label, and the choice) <= 5% of a probe's duration,
+  measured in the same run: its rig time, and its wall time in lock-step simulation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from footprobe.explore import settled_at
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(seed: int, args: argparse.Namespace) -> dict:
+    out = Path(args.data) / f"seed{seed}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "footprobe", "explore", "--compare", "--terrain", "natural", "--seed", str(seed),
+           "--budget", str(args.budget), "--grid-budget", str(args.grid_budget), "--holdout", str(args.holdout),
+           "-o", str(out), "--force", "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode:
+        raise SystemExit(f"seed {seed}: {proc.stderr.strip().splitlines()[-1]}")
+    return json.loads(proc.stdout)
+
+
+def at(curve: list[dict], n: int, key: str) -> float:
+    values = [c[key] for c in curve if c["n"] <= n and c[key] is not None]
+    return values[-1] if values else float("nan")
+
+
+def summarise(results: dict[int, dict], budget: int) -> None:
+    names = [s["name"] for s in next(iter(results.values()))["strategies"]]
+    for key, what in (("mae", "against the ground-truth map (oracle)"), ("mae_holdout", "on the held-out probes")):
+        print(f"\nMAE {what}: mean (min-max) over seeds {sorted(results)}")
+        print("  strategy       @10                   @25                   @50                   @last")
+        for name in names:
+            rows = [next(s for s in r["strategies"] if s["name"] == name)["curve"] for r in results.values()]
+            cells = []
+            for n in (10, 25, 50, 10_000):
+                v = np.array([at(c, n, key) for c in rows])
+                cells.append(f"{np.nanmean(v):.4f} ({np.nanmin(v):.4f}-{np.nanmax(v):.4f})")
+            print(f"  {name:<12} " + "  ".join(cells))
+        ref = "reference" if key == "mae" else "reference_holdout"
+        for seed, r in results.items():
+            if r.get(ref):
+                reach = {k: v for k, v in r[ref]["probes_to_reach"].items()}
+                at_budget = {s["name"]: at(s["curve"], budget, key) for s in r["strategies"] if s["name"] != "grid"}
+                settle = {s["name"]: settled_at(s["curve"], key, 1.01 * r[ref]["grid_mae"]) for s in r["strategies"]}
+                print(f"  seed {seed}: grid {r[ref]['grid_mae']:.4f} after {r[ref]['grid_probes']}; first reached at "
+                      f"{reach}; within 1% for good from {settle}; at {budget}: "
+                      + ", ".join(f"{k} {v:.4f}" for k, v in at_budget.items()))
+
+
+def timing(results: dict[int, dict]) -> None:
+    print("\ndecision time per probe (mean, max) against the probe's duration, measured in the same sessions:")
+    for name in [s["name"] for s in next(iter(results.values()))["strategies"]]:
+        t = [next(s for s in r["strategies"] if s["name"] == name)["timing"] for r in results.values()]
+        mean = np.mean([x["decision_mean_s"] for x in t])
+        worst = max(x["decision_max_s"] for x in t)
+        rig = np.mean([x["probe_rig_mean_s"] for x in t])
+        wall = np.mean([x["probe_wall_mean_s"] for x in t])
+        print(f"  {name:<12} {1e3 * mean:6.2f} ms (max {1e3 * worst:6.1f}): {100 * mean / rig:.2f}% of the probe's "
+              f"{rig:.2f} s rig time, {100 * mean / wall:.2f}% of its {wall:.2f} s wall time in simulation "
+              f"(max {100 * worst / rig:.1f}% / {100 * worst / wall:.1f}%; goal <= 5%)")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", default="0,1,2,3")
+    p.add_argument("--budget", type=int, default=50)
+    p.add_argument("--grid-budget", type=int, default=100)
+    p.add_argument("--holdout", type=int, default=12)
+    p.add_argument("--data", default=str(ROOT / "logs" / "bench" / "explore"))
+    p.add_argument("--quick", action="store_true", help="one seed, budget 12, grid 16, holdout 4")
+    args = p.parse_args()
+    if args.quick:
+        args.seeds, args.budget, args.grid_budget, args.holdout = "0", 12, 16, 4
+    results = {int(s): run(int(s), args) for s in args.seeds.split(",")}
+    summarise(results, args.budget)
+    timing(results)
+
+
+if __name__ == "__main__":
+    main()

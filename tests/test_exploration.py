@@ -1,0 +1,290 @@
+"""Active exploration: candidates, the strategies, the explorer's learning curve and stopping rule (on a
+synthetic DEM with physics labels), then `footprobe explore` on the virtual rig, its log and replay, the
+comparison, and the hardware-mode path against a `footprobe twin` process."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.dem import Dem, foot_surface
+from analysis.exploration import (
+    STRATEGIES,
+    CoverageStrategy,
+    ExploreParams,
+    Explorer,
+    ExploreState,
+    NoCandidateError,
+    UncertaintyStrategy,
+    candidate_set,
+    friction_bootstrap,
+    holdout_points,
+    make_strategy,
+)
+from analysis.log import Log
+from analysis.predictors import PhysicsModel, fit_friction, physics_mu
+from rig.config import RigConfig
+from rig.experiment import parse_footholds
+from rig.session import twin_process
+from tests.conftest import run_cli
+from tests.test_modes import PATIENT, hardware_toml
+
+FRICTION = 0.7
+
+
+def wavy_dem() -> Dem:
+    """Hills of ±20 mm, 12 by 9 cm across, on 1 mm cells over ±0.15 m."""
+    u = np.arange(-0.15, 0.1505, 0.001)
+    X, Y = np.meshgrid(u, u)
+    h = 0.02 * np.sin(2 * np.pi * X / 0.12) * np.cos(2 * np.pi * Y / 0.09)
+    return Dem(h, 0.001, (-0.15, -0.15))
+
+
+@pytest.fixture(scope="module")
+def candidates() -> object:
+    dem = wavy_dem()
+    return candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), (FRICTION, foot_surface(dem)))
+
+
+def label(c: object, index: int, rng: np.random.Generator) -> float:
+    """What the probe would measure there: the physics with the true friction, and noise."""
+    return float(physics_mu(FRICTION, c.footholds.true_slope[index]) + rng.normal(0, 0.02))
+
+
+def explore(c: object, params: ExploreParams, seed: int = 0) -> Explorer:
+    ex, rng = Explorer(c, params), np.random.default_rng(seed)
+    while not ex.done:
+        try:
+            choice = ex.choose()
+        except NoCandidateError:
+            break
+        ex.observe(choice.index, label(c, choice.index, rng))
+    return ex
+
+
+def test_candidates_are_reachable_complete_and_the_grid_is_todays(candidates: object) -> None:
+    c = candidates
+    assert np.all(np.abs(c.xy) <= 0.10 + 1e-9)
+    assert c.footholds.complete.all() and np.isfinite(c.footholds.slope).all() and np.isfinite(c.z).all()
+    assert c.on_map.sum() == 21 * 21  # the 1 cm lattice: every patch lies inside the DEM
+    today = parse_footholds("grid:4x4")
+    assert np.allclose(c.xy[c.grid_order], [(f.x, f.y) for f in today])  # the same points, in the same order
+    # z: the foot surface, at or above the terrain under the ball's centre
+    assert np.all(c.z >= 0.02 * np.sin(2 * np.pi * c.xy[:, 0] / 0.12) * np.cos(2 * np.pi * c.xy[:, 1] / 0.09) - 2e-3)
+
+
+def test_candidates_with_holes_in_their_patch_are_left_out() -> None:
+    dem = wavy_dem()
+    dem.heights[140:160, 140:160] = np.nan  # a hole at the centre
+    c = candidate_set(dem, ExploreParams(spacing_m=0.01))
+    assert not np.any(np.all(np.abs(c.xy) < 0.005, axis=1))  # (0, 0) has the hole in its patch
+    assert len(c) < 21 * 21 + 49
+    dem.heights[:] = np.nan
+    with pytest.raises(ValueError, match="complete foot patch"):
+        candidate_set(dem, ExploreParams())
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_every_strategy_keeps_a_foot_radius_from_earlier_probes(candidates: object, strategy: str) -> None:
+    ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=16, strategy=strategy))
+    xy = candidates.xy[ex.state.probed]
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    assert len(ex.state.probed) == 16 and d[np.triu_indices(len(xy), 1)].min() >= 0.02 - 1e-9
+    assert ex.stop_reason.startswith("the budget")
+
+
+def test_grid_probes_in_todays_order(candidates: object) -> None:
+    ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=16, strategy="grid"))
+    assert ex.state.probed == list(candidates.grid_order)
+
+
+def test_coverage_labels_every_cluster_before_any_twice(candidates: object) -> None:
+    params = ExploreParams(spacing_m=0.01, budget=16, coverage_k=6)
+    state = ExploreState(candidates, params, rng=np.random.default_rng(0))
+    strategy = CoverageStrategy()
+    seen = []
+    for _ in range(6):
+        choice = strategy.choose(state)
+        state.probed.append(choice.index)
+        state.mu.append(0.5)
+        seen.append(int(strategy._labels[choice.index]))
+    assert sorted(seen) == list(range(6))
+
+
+def test_uncertainty_chooses_the_largest_bootstrap_spread(candidates: object) -> None:
+    params = ExploreParams(spacing_m=0.01, budget=16, strategy="uncertainty")
+    ex = explore(candidates, params.model_copy(update={"budget": 5}))
+    strategy = UncertaintyStrategy()
+    state = ex.state
+    state.rng = np.random.default_rng(1)
+    spread = strategy.scores(state)
+    state.rng = np.random.default_rng(1)
+    choice = strategy.choose(state)
+    ok = state.available() & candidates.on_map
+    assert choice.score == pytest.approx(spread[ok].max()) and ok[choice.index]
+
+
+def test_friction_bootstrap_is_the_friction_fit_of_each_resample() -> None:
+    rng = np.random.default_rng(0)
+    alpha = np.radians(rng.uniform(0, 35, 40))
+    mu = physics_mu(0.8, alpha) + rng.normal(0, 0.03, 40)
+    counts = rng.multinomial(40, np.full(40, 1 / 40), size=5)
+    got = friction_bootstrap(alpha, mu, counts)
+    for b in range(5):
+        take = np.repeat(np.arange(40), counts[b])
+        assert np.arctan(got[b]) == pytest.approx(np.arctan(fit_friction(alpha[take], mu[take])), abs=1.5e-3)
+
+
+def test_the_curve_falls_to_the_oracle_and_the_map_change_rule_stops_early(candidates: object) -> None:
+    ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random"))
+    maes = [p.mae for p in ex.curve]
+    assert np.isnan(maes[0]) and maes[-1] < 0.02 < maes[1]  # one label fits nothing; the physics then converges
+    assert isinstance(ex.state.model, PhysicsModel) and ex.state.model.friction_ == pytest.approx(FRICTION, abs=0.03)
+    early = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random", stop="map_change",
+                                              stop_tolerance=0.01, stop_window=3))
+    assert 10 <= len(early.state.probed) < 40 and "moved less than" in early.stop_reason
+    assert all(p.map_change < 0.01 for p in early.curve[-3:])
+
+
+def test_without_a_ground_truth_the_curve_is_cross_validated() -> None:
+    c = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01))
+    rng = np.random.default_rng(0)
+    ex = Explorer(c, ExploreParams(spacing_m=0.01, budget=12, strategy="coverage"))
+    truth_slope = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01), (FRICTION, foot_surface(wavy_dem())))
+    while not ex.done:
+        choice = ex.choose()
+        ex.observe(choice.index, float(physics_mu(FRICTION, truth_slope.footholds.true_slope[choice.index])
+                                       + rng.normal(0, 0.02)))
+    assert not ex.has_truth and {p.mae_kind for p in ex.curve} == {"cross_validation"}
+    assert np.isnan(ex.curve[1].mae) and 0 < ex.curve[-1].mae < 0.05  # 3 labels at least, then near the noise
+
+
+def test_holdout_points_lie_between_the_grids() -> None:
+    h = holdout_points(10, 0.10)
+    assert len(h) == 100 and np.abs(h).max() == pytest.approx(0.09)
+    assert make_strategy("spread").name == "spread"
+    with pytest.raises(ValueError, match="unknown strategy"):
+        make_strategy("greedy")
+
+
+# -- the command, on the virtual rig --------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def explored(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    log = tmp_path_factory.mktemp("explore") / "explore.mcap"
+    proc = run_cli("explore", "--terrain", "natural", "--budget", "6", "--holdout", "2", "-o", str(log), "--json",
+                   timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return log, json.loads(proc.stdout)
+
+
+def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
+    log, out = explored
+    assert out["probes"] == 6 and out["strategy"] == "spread" and out["log"] == str(log)
+    assert [c["n"] for c in out["curve"]] == list(range(1, 7)) and out["mae_kind"] == "ground_truth"
+    assert out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3
+    assert "mae_holdout" in out["curve"][-1]
+    assert out["timing"]["decision_over_probe_rig"] < 1  # measured and printed, not asserted against a budget
+    with Log.open(log) as lg:
+        choices = [m for _, _, m in lg.messages("/explore/choices")]
+        progress = [m for _, _, m in lg.messages("/explore/progress")]
+        results = [e for e in lg.events() if e.kind == e.RESULT]
+        meta = json.loads(lg.metadata()["footprobe.explore"]["json"])
+    assert [c.index for c in choices] == list(range(1, 7)) and {c.strategy for c in choices} == {"spread"}
+    assert [p.probes for p in progress] == list(range(1, 7))
+    # 4 held-out probes first, then the 6 chosen ones with the chosen ids, each choice logged before its probe
+    assert [e.foothold_id for e in results][4:] == [c.foothold_id for c in choices]
+    assert all(c.timestamp.ToNanoseconds() <= r.timestamp.ToNanoseconds() for c, r in zip(choices, results[4:],
+                                                                                          strict=True))
+    assert meta["curve"] == out["curve"]
+
+
+def test_explore_refuses_to_overwrite_and_replays_its_choices(explored: tuple[Path, dict], tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    from analysis.replay import replay
+
+    log, _ = explored
+    before = log.stat().st_mtime_ns
+    proc = run_cli("explore", "--terrain", "natural", "--budget", "2", "-o", str(log))
+    assert proc.returncode == 2 and "exists" in proc.stderr and log.stat().st_mtime_ns == before
+    rrd = replay(log, save=tmp_path / "explore.rrd")
+    comps: dict[str, set[str]] = {}
+    for col in RrdReader(str(rrd)).store().schema().component_columns():
+        comps.setdefault(col.entity_path, set()).add(col.component)
+    assert {"Points3D:positions", "Points3D:colors"} <= comps["/world/explore/targets"]
+    assert "LineStrips3D:strips" in comps["/world/explore/path"]
+    assert "Scalars:scalars" in comps["/plots/explore/mae"]
+
+
+def test_compare_writes_every_curve_and_the_plot(tmp_path: Path) -> None:
+    out = tmp_path / "cmp.mcap"
+    proc = run_cli("explore", "--compare", "--strategies", "grid,coverage", "--budget", "3", "--grid-budget", "4",
+                   "--terrain", "natural", "--scan-frames", "2", "-o", str(out), "--json", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert [s["name"] for s in d["strategies"]] == ["grid", "coverage"]
+    assert [len(s["curve"]) for s in d["strategies"]] == [4, 3]
+    assert Path(d["plot"]).stat().st_size > 10_000 and (tmp_path / "cmp-grid.mcap").exists()
+
+
+def test_a_rig_without_a_camera_needs_a_dem(tmp_path: Path) -> None:
+    proc = run_cli("explore", "--budget", "2", "--rig", str(hardware_toml(RigConfig.load("twin"), tmp_path / "r.toml")),
+                   "-o", str(tmp_path / "x.mcap"))
+    assert proc.returncode == 2 and "--dem" in proc.stderr and not (tmp_path / "x.mcap").exists()
+
+
+def test_explore_in_hardware_mode_against_a_twin_process(tmp_path: Path) -> None:
+    """A real rig without a camera: the DEM from elsewhere (here the flat terrain's), the curve cross-validated."""
+    dem = Dem(np.zeros((301, 301)), 0.001, (-0.15, -0.15)).save(tmp_path / "flat.npz")
+    protocol = tmp_path / "patient.toml"
+    protocol.write_text(PATIENT)
+    log = tmp_path / "hw.mcap"
+    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.2\n") as twin_toml:
+        rig = hardware_toml(RigConfig.load(twin_toml), tmp_path / "rig.toml")
+        proc = run_cli("explore", "--rig", str(rig), "--dem", str(dem), "--budget", "4", "--strategy", "random",
+                       "--protocol", str(protocol), "-o", str(log), "--json", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["probes"] == 4 and out["mae_kind"] == "cross_validation"
+    labels = [c["mu_f"] for c in out["choices"] if c["mu_f"] is not None]
+    print("hardware-mode explore against the twin:", [(c["outcome"], c["mu_f"]) for c in out["choices"]])
+    assert len(labels) >= 3 and labels == pytest.approx([0.6] * len(labels), abs=0.15), out["choices"]
+    assert out["curve"][-1]["mae"] is not None and out["curve"][-1]["mae"] < 0.1  # flat: every label near 0.6
+    with Log.open(log) as lg:
+        assert lg.config()["mode"] == "hardware" and "terrain_ground_truth.npz" not in lg.attachment_names()
+        assert len(list(lg.messages("/explore/choices"))) == 4
+
+
+def test_grid_points_the_features_cannot_describe_are_still_probed_by_the_grid_only() -> None:
+    dem = wavy_dem()
+    # a small hole 12 mm beside the grid point (-0.1, -0.1): its patch is incomplete, the grid probes it anyway
+    dem.heights[50 - 1:50 + 2, 62 - 1:62 + 2] = np.nan
+    c = candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), (FRICTION, foot_surface(dem)))
+    assert len(c.grid_order) == 16 and not c.footholds.complete[c.grid_order].all()
+    assert c.footholds.complete[c.on_map].all()
+    for strategy in STRATEGIES:
+        ex = explore(c, ExploreParams(spacing_m=0.01, budget=8, strategy=strategy))
+        assert len(ex.state.probed) == 8
+        if strategy != "grid":
+            assert c.on_map[ex.state.probed].all()
+
+
+def test_the_cluster_model_clusters_once_and_relabels_after_every_probe(candidates: object) -> None:
+    params = ExploreParams(spacing_m=0.01, budget=6, strategy="uncertainty", model="cluster", cluster_k=5)
+    ex, rng = Explorer(candidates, params), np.random.default_rng(0)
+    estimators = []
+    while not ex.done:
+        choice = ex.choose()
+        ex.observe(choice.index, label(candidates, choice.index, rng))
+        if ex.state.model is not None:
+            estimators.append(ex.state.model.estimator_)
+    assert len(estimators) == 5 and all(e is estimators[0] for e in estimators)  # K-means ran once
+    model, s = ex.state.model, ex.state
+    clusters = model.clusters(candidates.footholds.X[s.probed])
+    for k in range(5):  # each cluster's prediction is the mean label of its probed members
+        members = np.array(s.mu)[clusters == k]
+        assert np.isnan(model.cluster_mu_[k]) if not len(members) else model.cluster_mu_[k] == pytest.approx(
+            members.mean())
