@@ -325,15 +325,20 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     return 0
 
 
-def _explore_arguments(p: argparse.ArgumentParser) -> None:
-    from analysis.exploration import EXPLORE_MODELS, STRATEGIES
+# the choices of analysis.exploration (STRATEGIES, EXPLORE_MODELS), spelled out: building the parser must not
+# import the analysis stack, every command (the twin's real-time process too) builds it
+_STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
+_EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")
 
+
+def _explore_arguments(p: argparse.ArgumentParser) -> None:
     _add_virtual_rig_options(p)
     _add_terrain(p)
     p.add_argument("--budget", type=_number(int, 1, 10_000), default=50, help="probes at most (default 50)")
-    p.add_argument("--strategy", choices=STRATEGIES, default="spread",
+    p.add_argument("--strategy", choices=_STRATEGIES, default="spread",
                    help="how the next foothold is chosen (analysis.exploration; default spread)")
-    p.add_argument("--model", choices=EXPLORE_MODELS, default="physics", help="the predictor refitted after each probe")
+    p.add_argument("--model", choices=_EXPLORE_MODELS, default="physics",
+                   help="the predictor refitted after each probe")
     p.add_argument("--stop", choices=("budget", "map_change"), default="budget",
                    help="map_change: stop before the budget once the predicted map moves less than --stop-tolerance "
                         "(mean |change| of mu_F) in each of --stop-window refits in a row, with at least 10 labels")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
@@ -10,6 +11,15 @@ import numpy as np
 
 if TYPE_CHECKING:
     from rig.sim.bench import SimBench
+
+
+def freeze_heap() -> None:
+    """Before a real-time loop: collect once, then move every live object to the permanent generation, so the
+    cyclic collector's full passes never scan them inside the loop. Measured here: a full collection takes
+    51 ms with the rig's modules loaded and 119 ms with the analysis stack too (a drive's watchdog is 50 ms);
+    after the freeze, 0.01 ms."""
+    gc.collect()
+    gc.freeze()
 
 
 class Clock(ABC):

@@ -22,7 +22,7 @@ from pathlib import Path
 from can.interfaces.udp_multicast import UdpMulticastBus
 from pydantic import ValidationError
 
-from rig.clock import LockstepClock, WallClock
+from rig.clock import LockstepClock, WallClock, freeze_heap
 from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
 from rig.devices import make_devices
 from rig.logformat.recorder import Recorder
@@ -82,6 +82,8 @@ def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool
         stack.callback(rig.close)
         start = time.monotonic()
         rig.connect(connect_timeout_s)
+        if bench is None or realtime:
+            freeze_heap()  # the wall clock runs on: no full garbage collection of the whole heap in the loop
         if recorder is not None:
             recorder.session_started = True
         log.info("%s rig connected in %.2f s", cfg.mode, time.monotonic() - start)

@@ -21,6 +21,7 @@ import uuid
 
 import numpy as np
 
+from rig.clock import freeze_heap
 from rig.config import RigConfig
 from rig.drives import canopen as co
 from rig.drives.emulator import DriveNetwork
@@ -80,6 +81,7 @@ class VirtualRig(SimBench):
     def serve_forever(self, duration_s: float | None = None) -> dict[str, float]:
         """Run paced to the wall clock until Ctrl-C (or `duration_s`); returns timing statistics."""
         dt = self.sim.timestep
+        freeze_heap()
         start = time.monotonic()
         self.epoch_ns = time.time_ns()
         self._apply_faults()
