@@ -367,7 +367,9 @@ def dem_error(dem: Dem, truth: Terrain, probed_xy: np.ndarray | None = None, foo
     reg = o3d.pipelines.registration.registration_icp(
         source, target, icp_max_distance_m, np.eye(4),
         o3d.pipelines.registration.TransformationEstimationPointToPlane())
-    T = np.asarray(reg.transformation)
+    # open3d's ICP sums in parallel: its last bits follow the thread count (a Dask worker runs one thread), so
+    # the transform is rounded to 1e-9 (nm, nrad) and a campaign's DEM report equals the one of the log alone
+    T = np.asarray(reg.transformation).round(9)
     aligned = src @ T[:3, :3].T + T[:3, 3]
     residual = aligned[:, 2] - truth.height_at(aligned[:, 0], aligned[:, 1])
     raw = src[:, 2] - truth.height_at(src[:, 0], src[:, 1])

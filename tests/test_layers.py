@@ -26,6 +26,23 @@ def test_the_analysis_loads_no_device_stack() -> None:
         assert heavy == [], f"{module} loads {heavy}"
 
 
+def test_building_the_command_line_loads_no_analysis_stack() -> None:
+    """Every footprobe process builds the parser, the twin's real-time one too: with sklearn, scipy and open3d
+    loaded there its full garbage collections took 119 ms instead of 51, and the hardware-mode probe failed."""
+    code = ("import sys, json, footprobe.cli as c; c._build_parser(); "
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('sklearn', 'scipy', 'open3d', "
+            "'analysis'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert json.loads(out.stdout) == []
+
+
+def test_the_cli_spells_out_the_exploration_choices() -> None:
+    from analysis.exploration import EXPLORE_MODELS, STRATEGIES
+    from footprobe import cli
+
+    assert cli._STRATEGIES == STRATEGIES and cli._EXPLORE_MODELS == EXPLORE_MODELS
+
+
 def test_the_import_contracts_hold() -> None:
     proc = subprocess.run([str(REPO / ".venv" / "bin" / "lint-imports")] if (REPO / ".venv" / "bin").exists()
                           else ["lint-imports"], capture_output=True, text=True, cwd=REPO)
