@@ -336,6 +336,12 @@ def _dem_from_log(path: str, _mtime: int, _size: int, params: DemParams) -> Dem:
 GROUND_TRUTH_ATTACHMENT = "terrain_ground_truth.npz"
 
 
+def terrain_dem(terrain: Terrain) -> Dem:
+    """A simulated terrain as a DEM (its heights on its grid, centred on the world origin)."""
+    hx, hy = terrain.half_extent
+    return Dem(terrain.heights, terrain.cell_size, (-hx, -hy))
+
+
 def ground_truth(log: Log) -> Terrain | None:
     """The simulated terrain the virtual rig attached to its log, or None (a real rig)."""
     if GROUND_TRUTH_ATTACHMENT not in log.attachment_names():

@@ -46,6 +46,7 @@ from analysis.predictors import (
     mae,
     physics_mu,
 )
+from rig.probemaths import foothold_grid
 
 STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
 EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")
@@ -113,12 +114,6 @@ def lattice(reach_m: float, spacing_m: float) -> np.ndarray:
     return np.column_stack([X.ravel(), Y.ravel()])
 
 
-def grid_points(n: int, reach_m: float) -> np.ndarray:
-    """`footprobe probe --footholds grid:NxN`'s points and order (rig.experiment.parse_footholds)."""
-    u = np.linspace(-reach_m, reach_m, n) if n > 1 else np.zeros(1)
-    return np.array([(x, y) for y in u for x in u])
-
-
 def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: tuple[float, Dem] | None = None,
              feature_params: FeatureParams | None = None, ids: Sequence[str] = ()) -> tuple[Footholds, np.ndarray]:
     """Footholds at `xy` as the models see them (features, contact slope and, with `truth` - the simulator's
@@ -140,8 +135,9 @@ def candidate_set(dem: Dem, params: ExploreParams, truth: tuple[float, Dem] | No
     """The lattice and the grid's points whose foot patch is complete in the DEM (see `describe`)."""
     cells = lattice(params.reach_m, params.spacing_m)
     n = params.grid_size()
-    grid = grid_points(n, params.reach_m)
-    ids = [f"c{i:04d}" for i in range(len(cells))] + [f"g{k % n:02d}_{k // n:02d}" for k in range(len(grid))]
+    grid_ids, *grid_xy = zip(*foothold_grid(n, n, params.reach_m), strict=True)
+    grid = np.column_stack(grid_xy)
+    ids = [f"c{i:04d}" for i in range(len(cells))] + list(grid_ids)
     fh, z = describe(dem, np.concatenate([cells, grid]), params, truth, feature_params, ids)
     on_map = np.r_[np.ones(len(cells), bool), np.zeros(len(grid), bool)]
     order = np.r_[np.full(len(cells), -1), np.arange(len(grid))]

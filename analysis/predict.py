@@ -31,7 +31,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth
+from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.labels import LABELLED, label_log
 from analysis.log import Log, LogError
@@ -161,9 +161,7 @@ def log_truth(path: str | Path, params: PredictParams) -> Truth | None:
     friction = (config.get("sim") or {}).get("friction")
     if terrain is None or not isinstance(friction, (int, float)):
         return None
-    hx, hy = terrain.half_extent
-    truth = Dem(terrain.heights, terrain.cell_size, (-hx, -hy), None, None, {})
-    return Truth(float(friction), foot_surface(truth, params.foot_radius_m))
+    return Truth(float(friction), foot_surface(terrain_dem(terrain), params.foot_radius_m))
 
 
 def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,

@@ -291,7 +291,7 @@ class HybridModel(_Model):
             return GradientBoostingRegressor(loss="absolute_error", n_estimators=150, max_depth=2,
                                              learning_rate=0.05, subsample=0.7, min_samples_leaf=8,
                                              random_state=self.random_state)
-        raise ValueError(f"correction must be auto, cluster or gbm, got {kind!r}")
+        raise ValueError(f"correction must be auto, none, cluster or gbm, got {kind!r}")
 
     def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> HybridModel:
         y = footholds.mu if y is None else np.asarray(y, dtype=float)

@@ -378,8 +378,9 @@ def _cmd_explore(args: argparse.Namespace) -> int:
                            stop_window=args.stop_window, holdout=args.holdout)
     protocol = _protocol(args)
     dem = Dem.load(args.dem) if args.dem else None
+    inputs = [Path(f) for f in (args.dem, args.protocol) if f]
     opts = {"protocol": protocol, "dem": dem, "scan_frames": args.scan_frames, "progress": not args.json,
-            "force": args.force, "max_hours": args.max_hours}
+            "force": args.force, "max_hours": args.max_hours, "inputs": inputs}
     if args.compare:
         names = [s.strip() for s in args.strategies.split(",") if s.strip()] if args.strategies else None
         result = compare(cfg, params, Path(args.output), names, args.grid_budget, **opts)

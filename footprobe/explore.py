@@ -12,6 +12,7 @@ import json
 import logging
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
 from tqdm import tqdm
 
-from analysis.dem import Dem, DemParams, dem_from_frames, foot_surface
+from analysis.dem import Dem, DemParams, dem_from_frames, foot_surface, terrain_dem
 from analysis.exploration import (
     STRATEGIES,
     Candidates,
@@ -34,15 +35,17 @@ from analysis.exploration import (
     describe,
     holdout_points,
 )
+from analysis.labels import LABELLED
 from analysis.log import DepthFrame
+from analysis.predictors import Footholds
 from rig.camera.depth import DepthObservation
 from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, recorder_config, session_info
 from rig.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from rig.logformat.recorder import Recorder
+from rig.logformat.wellknown import depth_metres
 from rig.output import check_output, save_figure
-from rig.probe import ProbeProtocol, Prober
-from rig.sim.terrain import Terrain
+from rig.probe import ProbeProtocol, Prober, ProbeResult
 
 log = logging.getLogger(__name__)
 
@@ -88,22 +91,18 @@ def _stamp(t_ns: int) -> Timestamp:
 
 
 def depth_frames(observations: list[DepthObservation]) -> list[DepthFrame]:
-    """The rig's scan as the DEM pipeline reads it from a log (metres, NaN = no return)."""
-    return [DepthFrame(o.t_ns, np.where(o.depth_mm == 0, np.nan, o.depth_mm * 1e-3).astype(np.float32), o.K,
-                       o.T_world_camera, "depth_camera") for o in observations]
-
-
-def ground_truth_surface(terrain: Terrain, radius_m: float) -> Dem:
-    hx, hy = terrain.half_extent
-    return foot_surface(Dem(terrain.heights, terrain.cell_size, (-hx, -hy), None, None, {}), radius_m)
+    """The rig's scan as the DEM pipeline reads it back from the log: the same DEM either way."""
+    return [DepthFrame(o.t_ns, depth_metres(o.depth_mm), o.K, o.T_world_camera, "depth_camera")
+            for o in observations]
 
 
 def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: ProbeProtocol | None = None,
                     dem: Dem | None = None, scan_frames: int = 10, realtime: bool = False, progress: bool = True,
                     force: bool = False, max_hours: float = 2.0,
-                    holdout: tuple[np.ndarray, np.ndarray] | None = None) -> ExploreResult:
+                    holdout: tuple[np.ndarray, np.ndarray] | None = None, inputs: Sequence[Path] = ()) -> ExploreResult:
     """Scan (or take `dem`), probe the held-out footholds (`params.holdout`, unless their labels are given),
-    then choose, probe and refit until the budget or the stopping rule ends it."""
+    then choose, probe and refit until the budget or the stopping rule ends it. `inputs` (the DEM, the protocol
+    file) are never written over."""
     from rig.session import open_rig
 
     protocol = protocol or ProbeProtocol()
@@ -112,24 +111,25 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
     if dem is None and (scan_frames < 1 or cfg.depth.kind == "none"):
         raise ValueError("explore needs a DEM: scan with a depth camera (--scan-frames > 0, depth.kind not none) "
                          "or give one with --dem DEM.npz (footprobe dem)")
-    check_outputs(out, force, None)
+    check_outputs(out, force, None, inputs=inputs)
     with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=session_info(cfg, "explore"),
                   force=force, await_connect=True) as rec, open_rig(cfg, rec, realtime=realtime) as (rig, bench):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         rec.add_metadata("footprobe.explore.params", {"json": params.model_dump_json()})
         if dem is None:
             dem = dem_from_frames(depth_frames(rig.scan(scan_frames)), DemParams())
-        truth = (cfg.sim.friction, ground_truth_surface(bench.terrain, params.foot_radius_m)) \
+        truth = (cfg.sim.friction, foot_surface(terrain_dem(bench.terrain), params.foot_radius_m)) \
             if bench is not None else None
         candidates = candidate_set(dem, params, truth)
         prepare(rig)
         prober = Prober(rig, protocol)
-        if to_hold_out:
-            holdout = _probe_holdout(prober, holdout_points(params.holdout, params.reach_m), dem, params, progress)
         held = None
-        if holdout is not None:
-            held, _ = describe(dem, holdout[0], params, truth, ids=[f"h{i:03d}" for i in range(len(holdout[0]))])
-            held.mu = np.asarray(holdout[1], dtype=float)
+        if holdout is not None or to_hold_out:  # probed here, or their labels from an earlier session
+            xy = holdout[0] if holdout is not None else holdout_points(params.holdout, params.reach_m)
+            held, z = describe(dem, xy, params, truth, ids=[f"h{i:03d}" for i in range(len(xy))])
+            held.mu = np.asarray(holdout[1], dtype=float) if holdout is not None else \
+                _probe_holdout(prober, held, z, progress)
+            holdout = (xy, held.mu)
         threaded = bench is None or realtime  # the wall clock runs on while the rig decides
         result = _explore(rig, rec, prober, Explorer(candidates, params, held), candidates, progress, threaded)
         result.log, result.holdout = str(out), holdout
@@ -167,7 +167,7 @@ def _explore(rig: object, rec: Recorder, prober: Prober, explorer: Explorer, can
         res = prober.probe(float(x), float(y), z, fid)
         result.probe_wall_s.append(time.perf_counter() - wall)
         result.probe_rig_s.append((res.t_end_ns - res.t_start_ns) * 1e-9)
-        label = res.mu_f if res.outcome in ("slipped", "held", "slipped_normal") else float("nan")
+        label = _label(res)
         last = (choice.index, label)
         result.decision_s.append(decision)
         result.choices.append({"n": k, "foothold_id": fid, "x": round(float(x), 4), "y": round(float(y), 4),
@@ -215,16 +215,19 @@ def _log_progress(rig: object, rec: Recorder, point: CurvePoint) -> None:
         map_change=point.map_change, mae_holdout=point.mae_holdout), t_ns)
 
 
-def _probe_holdout(prober: Prober, xy: np.ndarray, dem: Dem, params: ExploreParams,
-                   progress: bool) -> tuple[np.ndarray, np.ndarray]:
+def _probe_holdout(prober: Prober, held: Footholds, z: np.ndarray, progress: bool) -> np.ndarray:
     """Probe the held-out footholds (before any choice): their labels score the curve, never a fit."""
-    _, z = describe(dem, xy, params)
     mu = []
-    for k, (x, y) in enumerate(tqdm(xy, desc="held-out footholds", unit="probe", disable=not progress,
-                                    file=sys.stderr)):
-        res = prober.probe(float(x), float(y), float(z[k]) if np.isfinite(z[k]) else None, f"h{k:03d}")
-        mu.append(res.mu_f if res.outcome in ("slipped", "held", "slipped_normal") else np.nan)
-    return xy, np.array(mu)
+    for k in tqdm(range(len(held)), desc="held-out footholds", unit="probe", disable=not progress, file=sys.stderr):
+        x, y = held.xy[k]
+        res = prober.probe(float(x), float(y), float(z[k]) if np.isfinite(z[k]) else None, held.ids[k])
+        mu.append(_label(res))
+    return np.array(mu)
+
+
+def _label(res: ProbeResult) -> float:
+    """The online μ_F of a probe that measured its foothold (analysis.labels.LABELLED), else NaN."""
+    return res.mu_f if res.outcome in LABELLED else float("nan")
 
 
 def _finite(v: float) -> float | None:
@@ -257,10 +260,8 @@ def compare_paths(out: Path, strategies: list[str]) -> tuple[dict[str, Path], Pa
 def compare(cfg: RigConfig, params: ExploreParams, out: Path, strategies: list[str] | None = None,
             grid_budget: int = 100, protocol: ProbeProtocol | None = None, dem: Dem | None = None,
             scan_frames: int = 10, progress: bool = True, force: bool = False,
-            max_hours: float = 2.0) -> dict:
+            max_hours: float = 2.0, inputs: Sequence[Path] = ()) -> dict:
     """Each strategy on the same terrain and seed (`grid` with its own `grid_budget`), and the plot."""
-    from rig.output import check_recording
-
     strategies = strategies or list(STRATEGIES)
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:
@@ -270,12 +271,12 @@ def compare(cfg: RigConfig, params: ExploreParams, out: Path, strategies: list[s
                                                             if s == "grid" else {})) for s in strategies}
     for s, run in runs.items():
         check_session_length(run.budget, protocol or ProbeProtocol(), max_hours)
-        check_recording(logs[s], force)
-    check_output(png, (), force)
+        check_outputs(logs[s], force, None, inputs=inputs)
+    check_output(png, inputs, force)
     rows, holdout = [], None
     for s, run in runs.items():  # the first session probes the held-out footholds; the others reuse their labels
         result = explore_session(cfg, run, logs[s], protocol, dem, scan_frames, progress=progress, force=force,
-                                 max_hours=max_hours, holdout=holdout)
+                                 max_hours=max_hours, holdout=holdout, inputs=inputs)
         holdout, r = result.holdout, result.as_dict()
         rows.append({"name": s, "curve": r["curve"], "log": r["log"], "probes": r["probes"],
                      "mae_kind": r["mae_kind"], "timing": r["timing"]})

@@ -10,6 +10,7 @@ import csv
 import logging
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from rig.logformat.recorder import Recorder, RecorderConfig
 from rig.output import check_output, check_recording, save_figure
 from rig.pinhole import back_project
 from rig.probe import ProbeProtocol, Prober, ProbeResult
+from rig.probemaths import foothold_grid
 from rig.rig import Rig
 from rig.session import open_rig
 
@@ -48,10 +50,7 @@ def parse_footholds(spec: str, half_extent: float = REACH_M) -> list[Foothold]:
             raise ValueError(f"foothold grid must look like grid:10x10, got {spec!r}") from None
         if nx < 1 or ny < 1:
             raise ValueError("a foothold grid needs at least 1 x 1")
-        h = min(half_extent, REACH_M)
-        xs = np.linspace(-h, h, nx) if nx > 1 else np.zeros(1)
-        ys = np.linspace(-h, h, ny) if ny > 1 else np.zeros(1)
-        return [Foothold(f"g{i:02d}_{j:02d}", float(x), float(y)) for j, y in enumerate(ys) for i, x in enumerate(xs)]
+        return [Foothold(*f) for f in foothold_grid(nx, ny, min(half_extent, REACH_M))]
     path = Path(spec)
     if not path.exists():
         raise ValueError(f"footholds: no file {path} (or use grid:NxM)")
@@ -135,11 +134,13 @@ def check_session_length(probes: int, protocol: ProbeProtocol, max_hours: float 
     return estimate
 
 
-def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = ()) -> None:
-    """The session's outputs and live-view ports, checked before anything is opened."""
-    check_recording(log_path, force)
+def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = (),
+                  inputs: Sequence[Path] = ()) -> None:
+    """The session's outputs (none of them one of its `inputs`) and live-view ports, checked before anything is
+    opened."""
+    check_recording(log_path, force, inputs)
     for path in also:
-        check_output(path, (), force)
+        check_output(path, inputs, force)
     if live is not None:
         check_ports(live)
 

@@ -106,9 +106,9 @@ def partial_path(path: PathLike) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def check_recording(path: PathLike, force: bool = False) -> Path:
+def check_recording(path: PathLike, force: bool = False, inputs: Iterable[PathLike] = ()) -> Path:
     """check_output for a log, plus: an earlier killed session's NAME.partial is never overwritten."""
-    path = check_output(path, (), force)
+    path = check_output(path, inputs, force)
     partial = partial_path(path)
     if partial.exists():
         raise OutputError(f"{partial} exists, left by a session that did not finish: save it with "

@@ -12,6 +12,14 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from rig.logformat.messages.probe_pb2 import ProbeOutcome
 
 
+def foothold_grid(nx: int, ny: int, half_extent: float) -> list[tuple[str, float, float]]:
+    """The footholds of `grid:NxM`, (id, x, y) over ±half_extent in the probe order (along x, then y): shared by
+    `probe --footholds grid:NxM` and the exploration's grid baseline."""
+    xs = np.linspace(-half_extent, half_extent, nx) if nx > 1 else np.zeros(1)
+    ys = np.linspace(-half_extent, half_extent, ny) if ny > 1 else np.zeros(1)
+    return [(f"g{i:02d}_{j:02d}", float(x), float(y)) for j, y in enumerate(ys) for i, x in enumerate(xs)]
+
+
 class ProbeProtocol(BaseModel):
     """Every threshold and rate of a probe; the paper's values where it gives them (F_zmax = 25 N)."""
 

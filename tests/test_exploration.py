@@ -230,6 +230,16 @@ def test_compare_writes_every_curve_and_the_plot(tmp_path: Path) -> None:
     assert Path(d["plot"]).stat().st_size > 10_000 and (tmp_path / "cmp-grid.mcap").exists()
 
 
+def test_explore_never_writes_over_its_dem(tmp_path: Path) -> None:
+    dem = Dem(np.zeros((301, 301)), 0.001, (-0.15, -0.15)).save(tmp_path / "flat.npz")
+    before = dem.read_bytes()
+    (tmp_path / "cmp-random.mcap").hardlink_to(dem)  # another name of the same file is the same file
+    for args in (["-o", str(dem)], ["--compare", "--strategies", "random", "-o", str(tmp_path / "cmp.mcap")]):
+        proc = run_cli("explore", "--dem", str(dem), "--budget", "2", "--force", *args)
+        assert proc.returncode == 2 and "is the input" in proc.stderr, proc.stderr
+        assert dem.read_bytes() == before
+
+
 def test_a_rig_without_a_camera_needs_a_dem(tmp_path: Path) -> None:
     proc = run_cli("explore", "--budget", "2", "--rig", str(hardware_toml(RigConfig.load("twin"), tmp_path / "r.toml")),
                    "-o", str(tmp_path / "x.mcap"))

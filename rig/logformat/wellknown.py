@@ -112,7 +112,11 @@ def depth_from_message(msg: RawImage) -> np.ndarray:
     if msg.step < 2 * msg.width or len(msg.data) < need:
         raise ValueError(f"depth image {msg.width}x{msg.height} step {msg.step} has {len(msg.data)} bytes")
     rows = np.frombuffer(msg.data, dtype="<u2", count=need // 2).reshape(msg.height, msg.step // 2)
-    mm = rows[:, : msg.width]
+    return depth_metres(rows[:, : msg.width])
+
+
+def depth_metres(mm: np.ndarray) -> np.ndarray:
+    """16-bit millimetres as float32 metres, NaN where 0 (no return): what a logged frame reads back as."""
     out = mm.astype(np.float32) * np.float32(1e-3)
     out[mm == 0] = np.nan
     return out
