@@ -16,7 +16,7 @@ demo: $(STAMP)
 test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
-	$(BIN)/python -m rig.logformat.codegen --check
+	$(BIN)/python -m contract.logformat.codegen --check
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
@@ -26,9 +26,9 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-# Regenerate rig/logformat/messages from schemas/ after editing a .proto file.
+# Regenerate contract/logformat/messages from schemas/ after editing a .proto file.
 schemas: $(STAMP)
-	$(BIN)/python -m rig.logformat.codegen
+	$(BIN)/python -m contract.logformat.codegen
 
 setup: $(STAMP)
 

@@ -7,7 +7,7 @@ The pipeline is a chain of small filters sharing one parameter object, :class:`D
    depths it does not stick to the quantisation steps). Fusing per pixel before back-projecting matters:
    a noisy depth also moves its point sideways, so a cell at the edge of a pixel's footprint would only
    collect that pixel's deeper samples (a bias on cells with few points; the README has the measurements);
-2. ``back_project``   the fused image -> points in the world frame (`rig.pinhole`), cropped to the extent;
+2. ``back_project``   the fused image -> points in the world frame (`contract.pinhole`), cropped to the extent;
 3. ``drop_outliers``  open3d's statistical outlier removal (flying pixels, specks);
 4. ``fuse``           points into 1 mm cells, again the interquartile mean per cell (poses differ between
    groups of frames); cells with fewer than ``min_points`` are holes;
@@ -40,9 +40,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
 from analysis.log import DepthFrame, Log, LogError
-from rig import pinhole
-from rig.output import save_figure
-from rig.sim.terrain import Terrain
+from contract import pinhole
+from contract.output import save_figure
+from contract.terrain import Terrain
 
 MAX_DEM_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: ~1.6 GiB while the filters run
 
@@ -121,7 +121,7 @@ class Dem:
 
     def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
         """Written whole or not at all; `out` becomes out.npz (the path returned)."""
-        from rig.output import atomic_output, npz_path
+        from contract.output import atomic_output, npz_path
 
         path = npz_path(path)
         extra = {k: v for k, v in (("counts", self.counts), ("filled", self.filled)) if v is not None}
@@ -132,7 +132,7 @@ class Dem:
 
     @classmethod
     def load(cls, path: str | Path) -> Dem:
-        from rig.npz import NpzError, grid, read_npz, scalar
+        from contract.npz import NpzError, grid, read_npz, scalar
 
         try:
             d = read_npz(path, ("heights", "cell_size", "origin"), "DEM")
@@ -177,7 +177,7 @@ def interquartile_mean(a: np.ndarray, axis: int = 0) -> np.ndarray:
 
 def back_project(frame: DepthFrame, params: DemParams) -> np.ndarray:
     """(N, 3) world points of one depth frame within the camera's range, inside the DEM extent (the pinhole
-    model the rig's own targeting uses: `rig.pinhole`)."""
+    model the rig's own targeting uses: `contract.pinhole`)."""
     depth = frame.depth_m.astype(np.float32)  # the sensor's precision: float32, as the frames are stored
     ok = np.isfinite(depth) & (depth >= params.min_range_m) & (depth <= params.max_range_m) & (depth > 0)
     points = pinhole.back_project(depth, frame.K, frame.T_world_camera)[ok]
@@ -411,7 +411,7 @@ def probe_targets(log: Log) -> np.ndarray:
 def dem_report(path: str | Path, out: str | Path, params: DemParams | None = None, png: bool = False,
                force: bool = False) -> dict:
     """`footprobe dem`: the DEM saved, with its error against the ground truth when the log carries one."""
-    from rig.output import check_output, npz_path
+    from contract.output import check_output, npz_path
 
     out = npz_path(out)
     figure = out.with_suffix(".png")

@@ -46,7 +46,7 @@ from analysis.predictors import (
     mae,
     physics_mu,
 )
-from rig.probemaths import foothold_grid
+from contract.probemaths import foothold_grid
 
 STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
 EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")

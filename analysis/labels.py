@@ -3,7 +3,7 @@
 Nothing the rig concluded online is used: the events only say *when* each phase began (and which
 foothold was meant), and the label comes from the logged F/T records (turned into the world contact
 force with the logged joint angles and the leg model), the tracked markers (slip) and the protocol's
-thresholds. The definition of μ_F at slip onset is the one the probe uses (:func:`rig.probemaths.onset_mu`).
+thresholds. The definition of μ_F at slip onset is the one the probe uses (:func:`contract.probemaths.onset_mu`).
 The online values are kept beside the offline ones, and every disagreement is reported.
 
 Outcomes: slipped, held, slipped_normal, aborted (the rig aborted the probe before it measured), and
@@ -22,9 +22,18 @@ from pathlib import Path
 import numpy as np
 
 from analysis.log import Log, LogError
-from rig.leg import JOINTS, contact_force
-from rig.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
-from rig.probemaths import OUTCOME_NAMES, ProbeProtocol, force_ratio, is_slip, onset_mu, peak_mu, push_direction, slide
+from contract.leg import JOINTS, contact_force
+from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
+from contract.probemaths import (
+    OUTCOME_NAMES,
+    ProbeProtocol,
+    force_ratio,
+    is_slip,
+    onset_mu,
+    peak_mu,
+    push_direction,
+    slide,
+)
 
 LABELLED = ("slipped", "held", "slipped_normal")  # outcomes that measure the foothold (μ_F = 0 for the last)
 
@@ -86,7 +95,7 @@ def write_labels(labels: list[ProbeLabel], path: str | Path, inputs: Sequence[st
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from rig.output import atomic_output
+    from contract.output import atomic_output
 
     rows = [asdict(lb) for lb in labels]
     fields = list(ProbeLabel.__dataclass_fields__)
@@ -230,7 +239,8 @@ def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p:
 
 def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
     """First tracker frame up to `end` where the foot has slid from where it was at `start`
-    (:func:`rig.probemaths.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it did not."""
+    (:func:`contract.probemaths.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it
+    did not."""
     # a frame is stamped with its exposure time and reaches the rig a tick or so later: the frame that
     # showed the slip can carry a time just after the phase ended
     end += int(np.median(np.diff(s.mk_t))) if len(s.mk_t) > 1 else 0

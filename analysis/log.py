@@ -33,20 +33,13 @@ from mcap.summary import Summary
 from mcap.writer import MCAP0_MAGIC
 from mcap_protobuf.decoder import DecoderFactory
 
-from rig.logformat.checksum import CRC_KEY, crc_matches
-from rig.logformat.messages.probe_pb2 import ProbeEvent
-from rig.logformat.topics import MESSAGE_TYPES
-from rig.logformat.wellknown import depth_from_message, transform_matrix
+from contract.errors import LogError, TruncatedLogError
+from contract.logformat.checksum import CRC_KEY, crc_matches
+from contract.logformat.messages.probe_pb2 import ProbeEvent
+from contract.logformat.topics import MESSAGE_TYPES
+from contract.logformat.wellknown import depth_from_message, transform_matrix
 
 MAGIC = MCAP0_MAGIC
-
-
-class LogError(Exception):
-    """A log that cannot be read as asked; the message says why and what to do."""
-
-
-class TruncatedLogError(LogError):
-    pass
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ from analysis.predictors import (
     unknown_fraction,
 )
 from analysis.validity import INDICES
-from rig.output import same_file, save_figure
+from contract.output import same_file, save_figure
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 
@@ -124,7 +124,7 @@ class Prediction:
         """Written whole or not at all; `out` becomes out.npz (the path returned)."""
         import json
 
-        from rig.output import atomic_output, npz_path
+        from contract.output import atomic_output, npz_path
 
         path = npz_path(path)
         extra: dict[str, np.ndarray | float] = {}
@@ -348,7 +348,7 @@ def _clean(v: object) -> object:
 
 def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of a `footprobe predict` output, checked (a one-line LogError otherwise)."""
-    from rig.npz import NpzError, read_npz
+    from contract.npz import NpzError, read_npz
 
     try:
         d = read_npz(path, ("k", "cluster_mu"), "prediction")

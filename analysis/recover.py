@@ -18,7 +18,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from analysis.log import MAGIC, LogError
-from rig.logformat.checksum import crc_matches, with_crc
+from contract.logformat.checksum import crc_matches, with_crc
 
 
 @dataclass
@@ -92,7 +92,7 @@ class _Copier:
 
 def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], force: bool = False) -> RecoveryReport:
     """An indexed copy of what is readable in `source`; the copy is written whole or not at all."""
-    from rig.output import atomic_output, check_output
+    from contract.output import atomic_output, check_output
 
     source, output = Path(source), Path(output)
     check_output(output, [source], force)  # never its input, by inode; never an existing file unless forced

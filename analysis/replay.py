@@ -23,7 +23,7 @@ import numpy as np
 
 from analysis.log import Log, LogError
 from analysis.predict import read_prediction
-from rig.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
+from contract.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
 
 if TYPE_CHECKING:
     from rerun import RecordingStream
@@ -35,7 +35,7 @@ TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers are logged at this ra
 
 def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force: bool = False) -> Path:
     """rerun's own MCAP importer; the .rrd is written whole or not at all."""
-    from rig.output import atomic_output, check_output
+    from contract.output import atomic_output, check_output
 
     Log.open(mcap).close()  # a clear error for truncated or foreign files before rerun sees them
     rrd = check_output(rrd, [mcap], force)
@@ -56,7 +56,7 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own error lines would repeat what LogError says in one
     import rerun as rr
 
-    from rig.output import atomic_output, check_output
+    from contract.output import atomic_output, check_output
 
     with Log.open(log_path) as log:  # every input is checked before an output exists
         maps = read_prediction(prediction) if prediction is not None else None
@@ -140,7 +140,7 @@ def _joint_series(rec: RecordingStream, log: Log) -> tuple[np.ndarray, np.ndarra
     import rerun as rr
 
     from analysis.labels import joint_angles
-    from rig.leg import JOINTS
+    from contract.leg import JOINTS
 
     st = log.series("/drives/state", ("joint", "position", "torque"))
     joints = st["joint"].astype(str)
@@ -167,7 +167,7 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
     with the contact force measured by the F/T (world frame) as an arrow at the foot."""
     import rerun as rr
 
-    from rig.leg import FOOT_RADIUS, chain_points, contact_force
+    from contract.leg import FOOT_RADIUS, chain_points, contact_force
 
     idx = _decimate(t, TRAJECTORY_HZ)
     strips = chain_points(q[idx])

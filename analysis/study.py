@@ -104,7 +104,7 @@ def shape_recovery(reading: Reading | str = "robust", k: int = 6, method: str = 
 
 def silhouette_paths(out: Path, reading: Reading | str = "robust", force: bool = False) -> dict[str, Path]:
     """Fig. 5's plot per feature set, checked against the output policy (nothing is opened)."""
-    from rig.output import check_output
+    from contract.output import check_output
 
     name = reading if isinstance(reading, str) else reading.name
     suffix = "" if name == "robust" else f"_{name}"

@@ -51,7 +51,7 @@ def silhouette_plot(values: np.ndarray, labels: np.ndarray, path: str | Path, ti
     ax.set_ylabel("cluster")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    from rig.output import save_figure
+    from contract.output import save_figure
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     return save_figure(fig, path, force=force)

@@ -79,7 +79,7 @@ def map_speed(parts: list, params: object, size_m: float) -> None:
     from analysis.dem import Dem, foot_surface
     from analysis.predict import make_split, map_footholds
     from analysis.predictors import MODELS, make_model
-    from rig.sim.terrain import load_terrain
+    from contract.terrain import load_terrain
 
     terrain = load_terrain("natural", size_m=size_m, cell_size=1e-3, seed=3)
     hx, hy = terrain.half_extent

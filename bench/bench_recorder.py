@@ -25,13 +25,13 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from analysis.log import Log
-from rig.logformat import wellknown as wk
-from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
-from rig.logformat.messages.probe_pb2 import ForceCommand
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder, RecorderConfig
-from rig.logformat.sample import CAMERA_HEIGHT_M, plane_depth
-from rig.pinhole import camera_pose
+from contract.logformat import wellknown as wk
+from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.probe_pb2 import ForceCommand
+from contract.logformat.messages.wrench_pb2 import Wrench
+from contract.pinhole import camera_pose
+from rig.recorder import Recorder, RecorderConfig
+from rig.samplelog import CAMERA_HEIGHT_M, plane_depth
 
 T0 = 1_700_000_000_000_000_000
 
@@ -228,7 +228,7 @@ def stall(tmp: Path, seconds: float) -> None:
 
 
 def read(tmp: Path) -> None:
-    from rig.logformat.sample import record_sample_session
+    from rig.samplelog import record_sample_session
 
     path = tmp / "read.mcap"
     record_sample_session(path, seconds=10.0)

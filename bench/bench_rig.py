@@ -24,10 +24,10 @@ from rig.config import RigConfig
 from rig.control import FootController
 from rig.devices import make_devices
 from rig.experiment import parse_footholds, probe_session
-from rig.logformat.recorder import Recorder, RecorderConfig
+from rig.recorder import Recorder, RecorderConfig
 from rig.rig import Rig
 from rig.session import apply_overrides, open_rig, twin_process
-from rig.sim.world import mujoco  # through rig: importing rig first picks MuJoCo's headless GL backend
+from rig.sim.world import mujoco  # `make bench` exports MUJOCO_GL=egl before MuJoCo is first imported
 
 
 def probe_motion(rig: Rig, ticks: int) -> None:

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.log import Log
+from contract.output import atomic_output, check_output
+from contract.pinhole import depth_extrinsic
 from rig.camera.extrinsic import (
     CalibrationError,
     ExtrinsicFit,
@@ -21,8 +23,6 @@ from rig.camera.extrinsic import (
     read_touches,
 )
 from rig.config import RigConfig
-from rig.output import atomic_output, check_output
-from rig.pinhole import depth_extrinsic
 
 
 def calibrate_camera(rig: Path, scan: Path, output: Path, *, touches: Path | None = None, plane_z: float = 0.0,

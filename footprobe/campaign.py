@@ -25,7 +25,7 @@ from typing import Any, Literal
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from rig.probemaths import ProbeProtocol
+from contract.probemaths import ProbeProtocol
 
 CAMPAIGN_METADATA = "footprobe.campaign"
 MANIFEST = "manifest.parquet"
@@ -55,7 +55,7 @@ class CampaignConfig(BaseModel):
     @field_validator("terrains")
     @classmethod
     def _terrains_exist(cls, v: list[str]) -> list[str]:
-        from rig.sim.terrain import parse_terrain
+        from contract.terrain import parse_terrain
 
         for spec in v:
             parse_terrain(spec)
@@ -164,7 +164,7 @@ def run_session(session: Session, campaign: CampaignConfig, out_dir: str) -> Row
 
 def _keep_aside(log: Path) -> None:
     """A killed worker's partial log is kept for `footprobe recover`, under a new name; its session reruns."""
-    from rig.output import partial_path
+    from contract.output import partial_path
 
     partial = partial_path(log)
     if partial.exists():
@@ -188,8 +188,8 @@ def _outcomes(row: Row, log: Path) -> None:
     import numpy as np
 
     from analysis.log import Log
-    from rig.logformat.messages.probe_pb2 import ProbeEvent
-    from rig.probemaths import OUTCOME_NAMES
+    from contract.logformat.messages.probe_pb2 import ProbeEvent
+    from contract.probemaths import OUTCOME_NAMES
 
     with Log.open(log) as lg:
         results = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
@@ -318,7 +318,7 @@ class _NannyDiesWithParent(NannyPlugin):
     idempotent = True
 
     def setup(self, nanny: object) -> None:
-        from rig.viewer import die_with_parent
+        from contract.viewer import die_with_parent
 
         die_with_parent()  # the nanny's parent is the driver
 
@@ -327,7 +327,7 @@ class _WorkerDiesWithParent(WorkerPlugin):
     idempotent = True
 
     def setup(self, worker: object) -> None:
-        from rig.viewer import die_with_parent
+        from contract.viewer import die_with_parent
 
         die_with_parent()  # the worker's parent is its nanny
 
@@ -346,7 +346,7 @@ def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from rig.output import atomic_output
+    from contract.output import atomic_output
 
     fields = list(Row.__dataclass_fields__)
     records = [{f: getattr(r, f) for f in fields} for r in rows.values()]
@@ -392,7 +392,7 @@ def dem_one(log: Path, out_dir: Path, params: Any, png: bool, force: bool) -> di
 
 def per_log_outputs(logs: list[Path], out_dir: Path, suffix: str, force: bool) -> None:
     """Every output of a fan-out checked before any worker starts (the output policy, for a folder)."""
-    from rig.output import check_output
+    from contract.output import check_output
 
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"{out_dir} is a file; a campaign's outputs go into a folder")
@@ -408,7 +408,7 @@ def write_report(folder: Path, force: bool = False) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rig.output import save_figure, write_text
+    from contract.output import save_figure, write_text
 
     rows = read_manifest(folder)
     if not rows:

@@ -12,11 +12,15 @@ import logging
 import math
 import signal
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import NoReturn
 
 from pydantic import ValidationError
+
+from contract.errors import REPORTED
+from rig.sim.gl import headless_default
 
 Handler = Callable[[argparse.Namespace], int]
 Arguments = Callable[[argparse.ArgumentParser], None]
@@ -202,22 +206,9 @@ def _twin_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("twin", "run the virtual rig in real time as its own process, serving every device", _twin_arguments)
 def _cmd_twin(args: argparse.Namespace) -> int:
-    from rig.session import twin_transports
-    from rig.twin import VirtualRig
+    from rig.twin import serve
 
-    cfg = _rig_config(args)
-    # the twin serves emulated devices whatever mode the file is for: a hardware file's addresses are what a
-    # hardware-in-the-loop test wants it to serve
-    cfg = twin_transports(cfg if cfg.mode == "twin" else cfg.with_mode("twin"))
-    d, f, t = cfg.drives, cfg.forcetorque, cfg.tracker
-    with VirtualRig(cfg, lockstep=False) as twin:
-        print(f"twin: terrain {twin.terrain.name}, friction {cfg.sim.friction}, drives {[n.node_id for n in d.nodes]} "
-              f"on {d.bus.interface}:{d.bus.channel} port {d.bus.port}; F/T RDT on {f.host}:{f.port}; "
-              f"calibration on http://{f.host}:{f.http_port}; NatNet frames to {t.multicast_group or t.host}:{t.port}. "
-              "Ctrl-C stops.", flush=True)
-        stats = twin.serve_forever(args.duration)
-    print(f"twin stopped: {stats['steps']:.0f} steps, {100 * stats['late_fraction']:.2f}% late, "
-          f"p99 lateness {stats['p99_late_ms']:.3f} ms, {stats['dropped_s']:.3f} s dropped (starved)", flush=True)
+    serve(_rig_config(args), args.duration)
     return 0
 
 
@@ -580,7 +571,7 @@ def _cmd_label(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.labels import format_labels, label_log, summary_json, write_labels
-    from rig.output import check_output
+    from contract.output import check_output
 
     if Path(args.log).is_dir():
         from footprobe.campaign import campaign_logs, fan_out, label_one, per_log_outputs
@@ -624,7 +615,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.predict import PredictParams, format_prediction, prediction_figure, run
-    from rig.output import check_output, npz_path
+    from contract.output import check_output, npz_path
 
     try:
         k = None if args.k == "auto" else int(args.k)
@@ -679,7 +670,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from analysis.replay import open_viewer, replay
-    from rig.viewer import check_ports, web_viewer_url
+    from contract.viewer import check_ports, web_viewer_url
 
     display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     viewing = args.serve or (display and not args.save)
@@ -773,7 +764,8 @@ def _build_parser() -> argparse.ArgumentParser:
                      epilog="Outputs: no command replaces an existing file without --force, or ever writes over one "
                             "of its inputs; every output is written to a temporary file and renamed into place "
                             "once complete. A session's log is NAME.partial until it is closed.")
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging; with an error, its traceback too")
+    parser.add_argument("--traceback", action="store_true", help="print the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     for name, help_text, arguments, handler in _COMMANDS:
@@ -793,15 +785,12 @@ def _sigterm(signum: int, frame: FrameType | None) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from analysis.log import LogError
-    from rig.drives.master import DriveError
-    from rig.logformat.recorder import RecorderError
-    from rig.rig import DeviceError
-
+    headless_default()  # before anything imports MuJoCo
     parser = _build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # argparse leaves these to the top-level parser; the command's own help is the one to point to
         parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    args.traceback = args.traceback or args.verbose
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     for noisy in ("matplotlib", "OpenGL"):
@@ -814,9 +803,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValidationError as exc:
         from rig.config import describe
 
+        if args.traceback:
+            traceback.print_exc()
         print(f"footprobe {args.command}: error: {describe(exc)}", file=sys.stderr)
         return 2
-    except (LogError, ValueError, OSError, DeviceError, DriveError, RecorderError, TimeoutError) as exc:
+    except (*REPORTED, ValueError, OSError, TimeoutError) as exc:
+        if args.traceback:
+            traceback.print_exc()
         message = " ".join(str(exc).split())  # one line, whatever a library put in its message
         print(f"footprobe {args.command}: error: {message}", file=sys.stderr)
         return 2

@@ -30,8 +30,8 @@ FRICTION = 0.8
 def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int = 2, force: bool = False) -> int:
     """The demo into the folder `out`; an earlier demo's files there are replaced only with `force`."""
     from analysis.info import format_info, log_info
+    from contract.output import OutputError, write_text
     from rig.experiment import format_summary, parse_footholds, probe_session
-    from rig.output import OutputError, write_text
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -38,14 +38,14 @@ from analysis.exploration import (
 from analysis.labels import LABELLED
 from analysis.log import DepthFrame
 from analysis.predictors import Footholds
+from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
+from contract.logformat.wellknown import depth_metres
+from contract.output import check_output, save_figure
 from rig.camera.depth import DepthObservation
 from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, recorder_config, session_info
-from rig.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
-from rig.logformat.recorder import Recorder
-from rig.logformat.wellknown import depth_metres
-from rig.output import check_output, save_figure
 from rig.probe import ProbeProtocol, Prober, ProbeResult
+from rig.recorder import Recorder
 
 log = logging.getLogger(__name__)
 

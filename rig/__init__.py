@@ -1,10 +1,7 @@
-"""footprobe's rig side: devices, simulation, twin, recorder, log format, CLI."""
+"""footprobe's rig side: the devices and their protocol clients, the simulation and the twin, the recorder,
+the probe and its sessions. It stands on `contract/`; it never imports `analysis/` or `footprobe/`.
 
-import os
-import sys
-
-# MuJoCo picks its GL backend when it is first imported; its default (GLFW) needs a display. Headless Linux
-# machines (CI, a rig's PC over ssh) render offscreen through EGL instead. An explicit MUJOCO_GL wins.
-if sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ \
-        and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-    os.environ["MUJOCO_GL"] = "egl"
+Headless machines: MuJoCo chooses its GL backend when it is first imported, from MUJOCO_GL. The `footprobe`
+command sets MUJOCO_GL=egl when it is unset and there is no display (`rig.sim.gl.headless_default`); a
+program that imports the rig itself calls that first, or sets MUJOCO_GL, or its depth camera falls back to
+open3d ray casting."""

@@ -37,9 +37,9 @@ def check_rig(cfg: RigConfig, duration_s: float = 2.0) -> list[CheckRow]:
     """Connect, identify and stream every device; returns one row per device (drives: one per node)."""
     if cfg.mode != "hardware":
         raise ValueError(f"footprobe check brings up real devices: {cfg.name!r} is mode {cfg.mode!r}, not 'hardware'")
+    from contract.leg import MARKERS
     from rig.drives.master import DriveChain
     from rig.forcetorque.rdt import NetFTClient
-    from rig.leg import MARKERS
     from rig.tracker.natnet import NatNetClient
 
     rows: list[CheckRow] = []

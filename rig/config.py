@@ -249,7 +249,7 @@ class SimConfig(_Model):
 
     @model_validator(mode="after")
     def _terrain_is_known(self) -> SimConfig:
-        from rig.sim.terrain import parse_terrain
+        from contract.terrain import parse_terrain
 
         try:  # a bad terrain fails with the config, before any output
             parse_terrain(self.terrain, self.terrain_size_m)

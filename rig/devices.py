@@ -18,6 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeVar
 
+from contract.errors import DeviceError, NotConnectedError
+
 if TYPE_CHECKING:
     from rig.camera.depth import DepthCamera
     from rig.config import RigConfig
@@ -28,14 +30,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
-
-
-class DeviceError(RuntimeError):
-    """A device did not answer, or answered wrongly."""
-
-
-class NotConnectedError(DeviceError):
-    """A device was used before connect() or after disconnect()."""
 
 
 class Device:
@@ -140,7 +134,7 @@ def _forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
 
 
 def _tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
-    from rig.leg import MARKERS
+    from contract.leg import MARKERS
 
     if cfg.tracker.kind == "sim":
         from rig.tracker.sim import SimTracker

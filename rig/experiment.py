@@ -17,15 +17,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.output import check_output, check_recording, save_figure
+from contract.pinhole import back_project
+from contract.probemaths import foothold_grid
 from rig.camera.depth import DepthObservation
 from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
-from rig.logformat.messages.session_pb2 import SessionInfo
-from rig.logformat.recorder import Recorder, RecorderConfig
-from rig.output import check_output, check_recording, save_figure
-from rig.pinhole import back_project
 from rig.probe import ProbeProtocol, Prober, ProbeResult
-from rig.probemaths import foothold_grid
+from rig.recorder import Recorder, RecorderConfig
 from rig.rig import Rig
 from rig.session import open_rig
 
@@ -210,7 +210,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
                        live: LiveConfig | None = None, force: bool = False,
                        max_hours: float = MAX_SESSION_HOURS) -> dict:
     """Fig. 6: the probe repeated `cycles` times on an incline per angle; μ recovered per angle."""
-    from rig.sim.terrain import parse_terrain
+    from contract.terrain import parse_terrain
 
     protocol = protocol or ProbeProtocol()
     if not angles_deg or cycles < 1:

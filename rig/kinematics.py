@@ -9,9 +9,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from contract.leg import GRAVITY, JOINTS, MARKERS
+from contract.terrain import Terrain
 from rig.config import DepthConfig, SimConfig
-from rig.leg import GRAVITY, JOINTS, MARKERS
-from rig.sim.terrain import Terrain
 from rig.sim.world import bench_xml
 
 

@@ -30,13 +30,13 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from rig import viewer
-from rig.logformat.recorder import Recorder, protobuf_channel
+from contract import viewer
+from rig.recorder import Recorder, protobuf_channel
 
 if TYPE_CHECKING:
     from google.protobuf.message import Message
 
-    from rig.logformat.messages.probe_pb2 import ProbeEvent
+    from contract.logformat.messages.probe_pb2 import ProbeEvent
 
 log = logging.getLogger(__name__)
 
@@ -218,7 +218,7 @@ class RerunLive(LiveView):
     def _handle(self, topic: str, msg: Any, t_ns: int, scene: bool) -> None:  # a message, or the rig state
         import rerun as rr
 
-        from rig.leg import FOOT_RADIUS, JOINTS
+        from contract.leg import FOOT_RADIUS, JOINTS
 
         rec, kin = self.rec, self._kin
         if topic == "/ft/wrench":
@@ -292,7 +292,7 @@ class RerunLive(LiveView):
 
 
 def _event_text(ev: ProbeEvent) -> str:
-    from rig.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
+    from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 
     kind = ProbeEvent.Kind.Name(ev.kind)
     text = f"probe {ev.probe_id} {ev.foothold_id}: {kind.lower()} {ProbePhase.Name(ev.phase).lower()}"

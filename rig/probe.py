@@ -15,10 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.control import FootController
-from rig.leg import FOOT_RADIUS
-from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
-from rig.probemaths import (
+from contract.leg import FOOT_RADIUS
+from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
+from contract.probemaths import (
     OUTCOMES,
     SPEED_SPAN_NS,
     ProbeProtocol,
@@ -30,6 +29,7 @@ from rig.probemaths import (
     push_direction,
     slide,
 )
+from rig.control import FootController
 from rig.rig import Observation, Rig
 
 __all__ = ["ProbeAbort", "ProbeProtocol", "ProbeResult", "Prober"]

@@ -17,6 +17,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contract.leg import foot_from_markers
+from contract.logformat import wellknown as wk
+from contract.logformat.messages.can_pb2 import CanFrameBatch
+from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.markers_pb2 import MarkerSample
+from contract.logformat.messages.wrench_pb2 import Wrench
 from rig.camera.depth import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
@@ -24,13 +30,7 @@ from rig.devices import DeviceError, Devices
 from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
-from rig.leg import foot_from_markers
-from rig.logformat import wellknown as wk
-from rig.logformat.messages.can_pb2 import CanFrameBatch
-from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
-from rig.logformat.messages.markers_pb2 import MarkerSample
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder
+from rig.recorder import Recorder
 from rig.tracker.base import MarkerObservation
 
 __all__ = ["DeviceError", "Observation", "Rig"]

@@ -19,18 +19,17 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from can.interfaces.udp_multicast import UdpMulticastBus
 from pydantic import ValidationError
 
+from contract.terrain import Terrain, load_terrain
+from contract.viewer import die_with_parent
 from rig.clock import LockstepClock, WallClock, freeze_heap
 from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
 from rig.devices import make_devices
-from rig.logformat.recorder import Recorder
+from rig.recorder import Recorder
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench
-from rig.sim.terrain import Terrain, load_terrain
 from rig.sim.world import Simulation
-from rig.viewer import die_with_parent
 
 log = logging.getLogger(__name__)
 
@@ -44,16 +43,6 @@ def apply_overrides(cfg: RigConfig, *, friction: float | None = None, seed: int 
     except ValidationError as exc:
         raise ConfigError("command line: " + describe(exc, prefix="sim.")) from None
     return cfg.model_copy(update={"sim": sim})
-
-
-def twin_transports(cfg: RigConfig) -> RigConfig:
-    """A twin in its own process cannot use the in-process virtual CAN bus: it moves to udp_multicast
-    on python-can's default IPv6 group."""
-    if cfg.drives.bus.interface != "virtual":
-        return cfg
-    bus = cfg.drives.bus.model_copy(update={"interface": "udp_multicast",
-                                            "channel": UdpMulticastBus.DEFAULT_GROUP_IPv6})
-    return cfg.model_copy(update={"drives": cfg.drives.model_copy(update={"bus": bus})})
 
 
 def attach_ground_truth(recorder: Recorder, terrain: Terrain) -> None:
@@ -103,6 +92,8 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
 
         twin = stack.enter_context(VirtualRig(cfg, faults=faults, epoch_ns=epoch_ns))
         return twin, twin.config, None
+    from rig.twin import twin_transports
+
     rig_cfg = twin_transports(cfg)
     return None, rig_cfg, _render_only_scene(rig_cfg) if cfg.depth.kind in SIMULATED_DEPTH else None
 
@@ -110,7 +101,8 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
 @contextlib.contextmanager
 def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
                  drives_toml: str = "") -> Iterator[Path]:
-    """`footprobe twin` in a child process on free loopback ports; yields the RIG.toml to connect with.
+    """The real-time twin (`python -m rig.twin`, what `footprobe twin` runs) in a child process on free
+    loopback ports; yields the RIG.toml to connect with.
 
     The real-time counterpart of the in-process lock-step twin, for tests, benchmarks and scripts."""
     from rig.twin import free_tcp_port, free_udp_port
@@ -123,9 +115,8 @@ def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
                     f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.2"\nport = {can_port}\n'
                     f"[forcetorque]\nport = {ft_port}\nhttp_port = {http_port}\n"
                     f"[tracker]\nport = {trk_port}\n{sim_toml}")
-    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "twin", "--rig", str(toml), "--duration",
-                             str(duration_s)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=Path(__file__).resolve().parents[1], preexec_fn=die_with_parent)
+    proc = subprocess.Popen([sys.executable, "-m", "rig.twin", "--rig", str(toml), "--duration", str(duration_s)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
     try:
         assert proc.stdout is not None
         while "twin:" not in (line := proc.stdout.readline()):

@@ -13,14 +13,19 @@ Two time modes, the same protocol stack:
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import logging
+import signal
 import socket
+import sys
 import time
 import uuid
 
 import numpy as np
+from can.interfaces.udp_multicast import UdpMulticastBus
 
+from contract.terrain import Terrain
 from rig.clock import freeze_heap
 from rig.config import RigConfig
 from rig.drives import canopen as co
@@ -28,7 +33,7 @@ from rig.drives.emulator import DriveNetwork
 from rig.drives.master import open_bus
 from rig.forcetorque.rdt import NetFTEmulator
 from rig.sim.bench import Faults, SimBench
-from rig.sim.terrain import Terrain
+from rig.sim.gl import headless_default
 from rig.tracker.natnet import NatNetEmulator
 
 __all__ = ["Faults", "VirtualRig", "free_tcp_port", "free_udp_port"]
@@ -150,3 +155,48 @@ def _refuse_a_second_twin(bus: object, cfg: RigConfig, listen_s: float = 0.3) ->
             raise OSError(f"drive {msg.arbitration_id & 0x7F} already answers on CAN {b.interface}:{b.channel} "
                           f"port {b.port}: another twin (or real drives) serves this bus; stop it or choose "
                           "[drives.bus] port")
+
+
+def twin_transports(cfg: RigConfig) -> RigConfig:
+    """A twin in its own process cannot use the in-process virtual CAN bus: it moves to udp_multicast
+    on python-can's default IPv6 group."""
+    if cfg.drives.bus.interface != "virtual":
+        return cfg
+    bus = cfg.drives.bus.model_copy(update={"interface": "udp_multicast",
+                                            "channel": UdpMulticastBus.DEFAULT_GROUP_IPv6})
+    return cfg.model_copy(update={"drives": cfg.drives.model_copy(update={"bus": bus})})
+
+
+def serve(cfg: RigConfig, duration_s: float | None = None) -> dict[str, float]:
+    """Serve every device of `cfg` in real time until Ctrl-C or `duration_s`, printing the addresses first and
+    the timing last. The twin serves emulated devices whatever mode the file is for: a hardware file's
+    addresses are what a hardware-in-the-loop test wants it to serve."""
+    cfg = twin_transports(cfg if cfg.mode == "twin" else cfg.with_mode("twin"))
+    d, f, t = cfg.drives, cfg.forcetorque, cfg.tracker
+    with VirtualRig(cfg, lockstep=False) as twin:
+        print(f"twin: terrain {twin.terrain.name}, friction {cfg.sim.friction}, drives {[n.node_id for n in d.nodes]} "
+              f"on {d.bus.interface}:{d.bus.channel} port {d.bus.port}; F/T RDT on {f.host}:{f.port}; "
+              f"calibration on http://{f.host}:{f.http_port}; NatNet frames to {t.multicast_group or t.host}:{t.port}. "
+              "Ctrl-C stops.", flush=True)
+        stats = twin.serve_forever(duration_s)
+    print(f"twin stopped: {stats['steps']:.0f} steps, {100 * stats['late_fraction']:.2f}% late, "
+          f"p99 lateness {stats['p99_late_ms']:.3f} ms, {stats['dropped_s']:.3f} s dropped (starved)", flush=True)
+    return stats
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m rig.twin --rig RIG.toml [--duration S]`: the twin process that `rig.session.twin_process`
+    starts (`footprobe twin` adds the command line's overrides and error lines)."""
+    parser = argparse.ArgumentParser(prog="python -m rig.twin", description="the real-time twin")
+    parser.add_argument("--rig", required=True, help="RIG.toml")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    args = parser.parse_args(argv)
+    headless_default()
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a background child inherits SIGINT ignored
+    serve(RigConfig.load(args.rig), args.duration)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

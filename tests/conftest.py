@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from rig.sim.gl import headless_default
+
+headless_default()  # before any test imports MuJoCo: it reads MUJOCO_GL once
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -23,7 +26,7 @@ def run_cli(*args: str, timeout: float = 300, check: bool = False) -> subprocess
 
 @pytest.fixture(scope="session")
 def sample_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from rig.logformat.sample import record_sample_session
+    from rig.samplelog import record_sample_session
 
     path = tmp_path_factory.mktemp("sample") / "sample.mcap"
     record_sample_session(path, seconds=2.0)

@@ -20,7 +20,7 @@ from tests.conftest import REPO, run_cli
 @pytest.fixture(scope="module")
 def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int]:
     path = tmp_path_factory.mktemp("crash") / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-m", "rig.logformat.sample", str(path), "--seconds", "120",
+    child = subprocess.Popen([sys.executable, "-m", "rig.samplelog", str(path), "--seconds", "120",
                               "--realtime", "--progress"], stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert child.stdout is not None
     first = int(child.stdout.readline().split()[1])

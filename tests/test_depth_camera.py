@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contract.pinhole import back_project, camera_pose
 from rig.camera.realsense import RealSenseCamera, RealSenseError
 from rig.config import ConfigError, DepthConfig, RigConfig
-from rig.pinhole import back_project, camera_pose
 from rig.sim.bench import SimBench
 from tests.conftest import run_cli
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contract.terrain import load_terrain
 from rig.camera.depth import VirtualDepthCamera, camera_pose, intrinsics, kinect_noise
 from rig.config import DepthConfig, SimConfig
-from rig.sim.terrain import load_terrain
 from rig.sim.world import Simulation
 
 

@@ -22,7 +22,7 @@ def test_the_analysis_loads_no_device_stack() -> None:
         loaded = _loaded_after(module)
         heavy = sorted(m for m in loaded if m.split(".")[0] in ("can", "mujoco", "foxglove")
                        or m.startswith(("rig.drives", "rig.twin", "rig.rig", "rig.probe.", "rig.sim.world",
-                                        "rig.logformat.recorder", "rig.session", "rig.devices", "rig.live")))
+                                        "rig.recorder", "rig.session", "rig.devices", "rig.live")))
         assert heavy == [], f"{module} loads {heavy}"
 
 
@@ -50,7 +50,7 @@ def test_the_import_contracts_hold() -> None:
 
 
 def test_the_closed_form_leg_is_the_mujoco_model() -> None:
-    from rig import leg
+    from contract import leg
     from rig.kinematics import LegKinematics
 
     kin = LegKinematics()
@@ -68,7 +68,7 @@ def test_the_log_formats_quaternions_are_mujocos() -> None:
     import mujoco
     from scipy.spatial.transform import Rotation
 
-    from rig.logformat.wellknown import _rotation_to_quaternion
+    from contract.logformat.wellknown import _rotation_to_quaternion
 
     for R in Rotation.random(500, random_state=1).as_matrix():
         ours = np.array(_rotation_to_quaternion(R))
@@ -82,8 +82,8 @@ def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -
     from analysis.labels import MARKER_COLUMNS, marker_centroids
     from analysis.log import Log
     from analysis.replay import foot_trajectory
-    from rig.logformat.messages.markers_pb2 import MarkerSample
-    from rig.logformat.recorder import Recorder
+    from contract.logformat.messages.markers_pb2 import MarkerSample
+    from rig.recorder import Recorder
 
     path = tmp_path / "occluded.mcap"
     with Recorder(path, handle_sigterm=False) as rec:

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from analysis.log import Log
-from rig.logformat.messages.wrench_pb2 import Wrench
+from contract.logformat.messages.wrench_pb2 import Wrench
 from tests.conftest import REPO
 
 
@@ -102,7 +102,7 @@ def test_foxglove_live_view_streams_the_log_channels(tmp_path: Path) -> None:
 def test_rerun_live_view_streams_the_replay_entities(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
-    from rig.viewer import rerun_binary
+    from contract.viewer import rerun_binary
 
     web, grpc = free_port(), free_port()
     proc, _ = start_session(tmp_path, "--live", "rerun", "--live-port", str(web), "--live-grpc-port", str(grpc))

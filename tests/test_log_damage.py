@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from analysis.log import Log, LogError
-from rig.logformat.messages.markers_pb2 import MarkerSample
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder, RecorderConfig
+from contract.logformat.messages.markers_pb2 import MarkerSample
+from contract.logformat.messages.wrench_pb2 import Wrench
+from rig.recorder import Recorder, RecorderConfig
 from tests.conftest import run_cli
 
 

@@ -12,10 +12,10 @@ from google.protobuf.message import Message
 from mcap.reader import make_reader
 
 from analysis.log import Log
-from rig.logformat.recorder import Recorder
-from rig.logformat.sample import CAMERA_HEIGHT_M, K, plane_depth
-from rig.logformat.topics import TOPICS
-from rig.pinhole import camera_pose
+from contract.logformat.topics import TOPICS
+from contract.pinhole import camera_pose
+from rig.recorder import Recorder
+from rig.samplelog import CAMERA_HEIGHT_M, K, plane_depth
 
 T0 = 1_700_000_000_000_000_000
 

@@ -1,4 +1,4 @@
-"""Nothing lost: every command that writes follows one output policy (rig/output.py), and bad input is one line.
+"""Nothing lost: every command that writes follows one output policy (contract/output.py), and bad input is one line.
 
 Each case is one a user hit on an earlier main: a bad argument truncating an existing log, outputs written over
 their own input (hard links included), failed writes deleting the path, the reported path not the one written.
@@ -199,8 +199,8 @@ def test_every_float_setting_refuses_inf_and_nan() -> None:
     from analysis.predict import PredictParams
     from rig.config import RigConfig
     from rig.live import LiveConfig
-    from rig.logformat.recorder import RecorderConfig
     from rig.probe import ProbeProtocol
+    from rig.recorder import RecorderConfig
 
     checked = 0
     for model in (RigConfig, ProbeProtocol, DemParams, FeatureParams, PredictParams, LiveConfig, RecorderConfig):
@@ -248,9 +248,9 @@ def test_malformed_input_files_are_one_line(tmp_path: Path, probe_log: Path) -> 
 
 # -- the log contract ----------------------------------------------------------------------------------------
 def test_metadata_names_are_unique(tmp_path: Path) -> None:
-    from rig.logformat.recorder import Recorder, RecorderError
+    from contract.terrain import load_terrain
+    from rig.recorder import Recorder, RecorderError
     from rig.session import attach_ground_truth
-    from rig.sim.terrain import load_terrain
 
     with Recorder(tmp_path / "m.mcap", handle_sigterm=False) as rec:
         for angle in (0, 10, 20):  # the incline: one simulation per angle

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from analysis.log import Log
+from contract.logformat.messages.probe_pb2 import ProbeEvent
 from rig.config import RigConfig, SimConfig
 from rig.drives import canopen as co
 from rig.experiment import incline_mu
-from rig.logformat.messages.probe_pb2 import ProbeEvent
-from rig.logformat.recorder import Recorder
 from rig.probe import Prober
+from rig.recorder import Recorder
 from rig.session import open_rig
 from rig.sim.bench import Faults
 from tests.conftest import REPO, run_cli

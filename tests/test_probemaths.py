@@ -5,8 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from contract.probemaths import (
+    SPEED_SPAN_NS,
+    ProbeProtocol,
+    force_ratio,
+    is_slip,
+    onset_mu,
+    peak_mu,
+    push_direction,
+    slide,
+)
 from rig.kinematics import LegKinematics
-from rig.probemaths import SPEED_SPAN_NS, ProbeProtocol, force_ratio, is_slip, onset_mu, peak_mu, push_direction, slide
 
 P = ProbeProtocol()
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rig import leg
+from contract import leg
 from rig.config import ForceTorqueConfig, TrackerConfig
 from rig.forcetorque import rdt
 from rig.tracker import natnet

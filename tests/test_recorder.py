@@ -12,9 +12,9 @@ import pytest
 from pydantic import ValidationError
 
 from analysis.log import Log
-from rig.logformat.messages.drive_pb2 import DriveState
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder, RecorderConfig, RecorderError
+from contract.logformat.messages.drive_pb2 import DriveState
+from contract.logformat.messages.wrench_pb2 import Wrench
+from rig.recorder import Recorder, RecorderConfig, RecorderError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -58,7 +58,7 @@ def test_wrong_message_type_for_topic_is_refused(tmp_path: Path) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_closes_the_log_cleanly(tmp_path: Path, sig: signal.Signals) -> None:
     path = tmp_path / f"{sig.name}.mcap"
-    child = subprocess.Popen([sys.executable, "-m", "rig.logformat.sample", str(path), "--seconds", "60",
+    child = subprocess.Popen([sys.executable, "-m", "rig.samplelog", str(path), "--seconds", "60",
                               "--realtime", "--progress"], stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert child.stdout is not None
     for _ in range(10):  # ~1 s of data
@@ -72,8 +72,8 @@ def test_signal_closes_the_log_cleanly(tmp_path: Path, sig: signal.Signals) -> N
 
 _FULL_DISK = """
 import resource, signal, sys
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder, RecorderConfig, RecorderError
+from contract.logformat.messages.wrench_pb2 import Wrench
+from rig.recorder import Recorder, RecorderConfig, RecorderError
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead of killing us
 resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))  # the disk is full at 200 kB
 rec = Recorder(sys.argv[1], RecorderConfig(threaded=sys.argv[2] == "thread", flush_interval_s=0.05)).open()

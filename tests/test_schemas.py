@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from rig.logformat import codegen
-from rig.logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
+from contract.logformat import codegen
+from contract.logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
 
 
 def test_generated_code_matches_schemas() -> None:
     assert codegen.proto_files(), "no .proto files found under schemas/"
-    assert codegen.drift() == [], "run `make schemas` and commit rig/logformat/messages/"
+    assert codegen.drift() == [], "run `make schemas` and commit contract/logformat/messages/"
 
 
 def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
@@ -23,4 +23,5 @@ def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
 
 def test_readme_documents_every_topic() -> None:
     readme = (codegen.REPO / "README.md").read_text()
-    assert markdown_table() in readme, "README log-format table is stale: paste rig.logformat.topics.markdown_table()"
+    assert markdown_table() in readme, \
+        "README log-format table is stale: paste contract.logformat.topics.markdown_table()"

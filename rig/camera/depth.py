@@ -20,14 +20,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rig import pinhole
+from contract import pinhole
+from contract.pinhole import camera_pose, depth_extrinsic
 from rig.config import DepthConfig, RigConfig
-from rig.pinhole import camera_pose, depth_extrinsic
 
 if TYPE_CHECKING:
     import mujoco
 
-    from rig.sim.terrain import Terrain
+    from contract.terrain import Terrain
     from rig.sim.world import Simulation
 
 __all__ = ["DepthCamera", "DepthObservation", "NoDepthCamera", "Open3DDepthCamera", "VirtualDepthCamera",

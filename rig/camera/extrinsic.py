@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.pinhole import back_project
+from contract.pinhole import back_project
 
 MIN_TOUCHES = 3
 

@@ -15,18 +15,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from contract.errors import DriveError
 from rig.config import DrivesConfig, JointDrive
-from rig.devices import Device, DeviceError
+from rig.devices import Device
 from rig.drives import canopen as co
 
 if TYPE_CHECKING:
     from rig.drives.startup import DriveIdentity
 
 FrameHook = Callable[[object, bool], None]  # (raw bus frame, sent) -> log it; drives without a bus never call it
-
-
-class DriveError(DeviceError):
-    """A drive faulted, stopped answering, or refused a command."""
 
 
 @dataclass

@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contract.pinhole import depth_extrinsic
+from contract.terrain import Terrain, load_terrain
 from rig.camera.depth import DepthCamera, NoDepthCamera, VirtualDepthCamera
 from rig.config import SIMULATED_DEPTH, RigConfig
 from rig.drives.emulator import EmulatedDrive, FaultInjection, emulated_drives
 from rig.forcetorque.sim import GaugeModel
-from rig.pinhole import depth_extrinsic
-from rig.sim.terrain import Terrain, load_terrain
 from rig.sim.world import Simulation
 from rig.tracker.base import MocapFrame
 from rig.tracker.sim import MarkerModel

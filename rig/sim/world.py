@@ -19,8 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rig.config import DepthConfig, SimConfig
-from rig.leg import (
+from contract.leg import (
     FOOT_MASS,
     FOOT_RADIUS,
     FT_BELOW_KNEE,
@@ -32,8 +31,9 @@ from rig.leg import (
     SHANK,
     THIGH,
 )
-from rig.pinhole import depth_extrinsic
-from rig.sim.terrain import Terrain
+from contract.pinhole import depth_extrinsic
+from contract.terrain import Terrain
+from rig.config import DepthConfig, SimConfig
 
 LEG_GROUP = 1
 

@@ -16,13 +16,13 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
 
-from rig.logformat.messages.can_pb2 import CanFrame, CanFrameBatch
-from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
-from rig.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
-from rig.logformat.messages.markers_pb2 import MarkerSample
-from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
-from rig.logformat.messages.session_pb2 import SessionInfo
-from rig.logformat.messages.wrench_pb2 import Wrench
+from contract.logformat.messages.can_pb2 import CanFrame, CanFrameBatch
+from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
+from contract.logformat.messages.markers_pb2 import MarkerSample
+from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
+from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.logformat.messages.wrench_pb2 import Wrench
 
 SCHEMA_PACKAGE = "footprobe.v1"
 

@@ -40,11 +40,12 @@ from google.protobuf.message import Message
 from mcap_protobuf.schema import build_file_descriptor_set
 from pydantic import BaseModel, ConfigDict, Field
 
-from rig.logformat.checksum import with_crc
-from rig.logformat.messages.session_pb2 import SessionInfo
-from rig.logformat.topics import BY_NAME, SCHEMA_PACKAGE
-from rig.output import check_recording, partial_path, publish
-from rig.version import git_commit, software_version
+from contract.errors import RecorderError
+from contract.logformat.checksum import with_crc
+from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.logformat.topics import BY_NAME, SCHEMA_PACKAGE
+from contract.output import check_recording, partial_path, publish
+from contract.version import git_commit, software_version
 
 log = logging.getLogger(__name__)
 
@@ -66,10 +67,6 @@ class RecorderConfig(BaseModel):
     threaded: bool = Field(False, description="write from a bounded queue on a background thread (for many "
                                               "producer threads); the default writes on the caller's thread, the "
                                               "cheapest and, measured, the least late at 1 kHz as well")
-
-
-class RecorderError(RuntimeError):
-    pass
 
 
 _METADATA, _ATTACHMENT, _DEFERRED = object(), object(), object()  # queue items besides (topic, message, t_ns)

@@ -4,7 +4,7 @@ The signals are kinematic stand-ins (a pressing, sliding foot over a tilted plan
 the MuJoCo rig produces the real thing. ``--realtime`` paces the loop to the wall clock, which is
 what the crash test needs: 1 kHz wrench + drive streams and 30 Hz depth, then SIGKILL.
 
-    python -m rig.logformat.sample OUT.mcap --seconds 5 [--realtime]
+    python -m rig.samplelog OUT.mcap --seconds 5 [--realtime]
 """
 
 from __future__ import annotations
@@ -17,16 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.leg import JOINTS
-from rig.logformat import wellknown as wk
-from rig.logformat.messages.can_pb2 import CanFrameBatch
-from rig.logformat.messages.drive_pb2 import DriveCommand, DriveState
-from rig.logformat.messages.markers_pb2 import MarkerSample
-from rig.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
-from rig.logformat.messages.session_pb2 import SessionInfo
-from rig.logformat.messages.wrench_pb2 import Wrench
-from rig.logformat.recorder import Recorder, RecorderConfig
-from rig.pinhole import camera_pose, intrinsics
+from contract.leg import JOINTS
+from contract.logformat import wellknown as wk
+from contract.logformat.messages.can_pb2 import CanFrameBatch
+from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.markers_pb2 import MarkerSample
+from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
+from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.logformat.messages.wrench_pb2 import Wrench
+from contract.pinhole import camera_pose, intrinsics
+from rig.recorder import Recorder, RecorderConfig
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 580.0
 K = intrinsics(WIDTH, HEIGHT, FOCAL, FOCAL)

@@ -99,7 +99,7 @@ def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: 
 
 
 def _from_file(path: Path) -> Terrain:
-    from rig.npz import grid, read_npz, scalar
+    from contract.npz import grid, read_npz, scalar
 
     data = read_npz(path, ("heights", "cell_size"), "terrain")
     heights, cell = grid(data, "heights", path, min_side=8), scalar(data, "cell_size", path)

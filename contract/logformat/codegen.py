@@ -1,7 +1,7 @@
 """Generate the Python protobuf modules from `schemas/` (the single source of truth).
 
-    python -m rig.logformat.codegen          # rewrite rig/logformat/messages/
-    python -m rig.logformat.codegen --check  # exit 1 if the committed code drifted
+    python -m contract.logformat.codegen          # rewrite contract/logformat/messages/
+    python -m contract.logformat.codegen --check  # exit 1 if the committed code drifted
 """
 
 from __future__ import annotations

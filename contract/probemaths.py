@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from rig.logformat.messages.probe_pb2 import ProbeOutcome
+from contract.logformat.messages.probe_pb2 import ProbeOutcome
 
 
 def foothold_grid(nx: int, ny: int, half_extent: float) -> list[tuple[str, float, float]]:
