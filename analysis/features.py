@@ -43,6 +43,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy import ndimage
 
+from analysis.tamura import tamura_features
+
 FeatureSet = Literal["F1", "F2", "F3"]
 F1_NAMES = ("std", "slope_x", "slope_y", "min_rel_centre", "max_rel_centre")
 F2_NAMES = ("sum", "cog_distance", "eig_min", "eig_max", "eccentricity")
@@ -110,8 +112,6 @@ def foothold_features(patches: np.ndarray, sets: Sequence[FeatureSet] = ("F2",),
             lo = (n - w) // 2
             sub = patches[:, lo:lo + w, lo:lo + w]
             if s == "F3":
-                from analysis.tamura import tamura_features
-
                 blocks.append(tamura_features(sub, params))
             else:
                 sums = _patch_sums(sub, params.cell_size_m, -offset[:, 0, 0])
@@ -357,8 +357,6 @@ def _f2(s: _Sums, params: FeatureParams) -> list[np.ndarray]:
 
 
 def _tamura_map(dem: np.ndarray, params: FeatureParams, stride: int) -> np.ndarray:
-    from analysis.tamura import tamura_features
-
     n = params.patch_cells
     H, W = dem.shape
     nf = len(F3_NAMES) * len(params.scales_mm)

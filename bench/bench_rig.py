@@ -22,9 +22,9 @@ import numpy as np
 from rig.clock import WallClock
 from rig.config import RigConfig
 from rig.control import FootController
-from rig.devices import make_devices
 from rig.experiment import parse_footholds, probe_session
 from rig.recorder import Recorder, RecorderConfig
+from rig.registry import make_devices
 from rig.rig import Rig
 from rig.session import apply_overrides, open_rig, twin_process
 from rig.sim.world import mujoco  # `make bench` exports MUJOCO_GL=egl before MuJoCo is first imported

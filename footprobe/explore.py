@@ -41,7 +41,7 @@ from analysis.predictors import Footholds
 from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from contract.logformat.wellknown import depth_metres
 from contract.output import check_output, save_figure
-from rig.camera.depth import DepthObservation
+from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, recorder_config, session_info
 from rig.probe import ProbeProtocol, Prober, ProbeResult

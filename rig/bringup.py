@@ -13,9 +13,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from contract.errors import DeviceError
 from rig.clock import WallClock
 from rig.config import RigConfig
-from rig.devices import DeviceError
+from rig.devices import Device
+from rig.drives.base import Drives
+from rig.forcetorque.base import ForceTorqueSensor
+from rig.registry import make_camera, make_drives, make_forcetorque, make_tracker
+from rig.tracker.base import Tracker
 
 log = logging.getLogger(__name__)
 
@@ -37,23 +42,19 @@ def check_rig(cfg: RigConfig, duration_s: float = 2.0) -> list[CheckRow]:
     """Connect, identify and stream every device; returns one row per device (drives: one per node)."""
     if cfg.mode != "hardware":
         raise ValueError(f"footprobe check brings up real devices: {cfg.name!r} is mode {cfg.mode!r}, not 'hardware'")
-    from contract.leg import MARKERS
-    from rig.drives.master import DriveChain
-    from rig.forcetorque.rdt import NetFTClient
-    from rig.tracker.natnet import NatNetClient
-
     rows: list[CheckRow] = []
     clock = WallClock()
-    drives, ft, tracker = DriveChain(cfg.drives), NetFTClient(cfg.forcetorque), NatNetClient(cfg.tracker,
-                                                                                            n_markers=len(MARKERS))
+    drives, ft, tracker = make_drives(cfg), make_forcetorque(cfg), make_tracker(cfg)
     opened: list[Callable[[], None]] = []
-    live = {}
+    live = _Live()
     try:
-        for name, device, start in (("drives", drives, lambda: _start_drives(drives, clock, cfg)),
-                                    ("F/T", ft, ft.connect), ("tracker", tracker, tracker.connect)):
+        starts: tuple[tuple[str, Device, Callable[[], None]], ...] = (
+            ("drives", drives, lambda: _start_drives(drives, clock, cfg)), ("F/T", ft, ft.connect),
+            ("tracker", tracker, tracker.connect))
+        for name, device, start in starts:
             try:
                 start()
-                live[name] = device
+                setattr(live, {"drives": "drives", "F/T": "ft", "tracker": "tracker"}[name], device)
             except (DeviceError, OSError, ValueError) as exc:
                 rows += [_failed(f"drive {n.node_id} ({n.joint})", exc) for n in cfg.drives.nodes] \
                     if name == "drives" else [_failed(_label(name, cfg), exc)]
@@ -78,67 +79,70 @@ def _label(name: str, cfg: RigConfig) -> str:
     return f"tracker {t.multicast_group or t.host}:{t.port}"
 
 
-def _start_drives(drives: object, clock: WallClock, cfg: RigConfig) -> None:
-    drives.connect()  # type: ignore[attr-defined]
-    drives.configure(lambda: clock.advance(cfg.drives.sync_period_s))  # type: ignore[attr-defined]
+def _start_drives(drives: Drives, clock: WallClock, cfg: RigConfig) -> None:
+    drives.connect()
+    drives.configure(lambda: clock.advance(cfg.drives.sync_period_s))
 
 
-def _stream(live: dict, clock: WallClock, cfg: RigConfig, duration_s: float) -> dict[str, int]:
+@dataclass
+class _Live:
+    """The devices that connected."""
+
+    drives: Drives | None = None
+    ft: ForceTorqueSensor | None = None
+    tracker: Tracker | None = None
+
+
+def _stream(live: _Live, clock: WallClock, cfg: RigConfig, duration_s: float) -> dict[str, int]:
     """Run the cycle (drives disabled) for `duration_s`; count what each stream delivered."""
     counts = {"F/T": 0, "tracker": 0, **{f"drive {n.node_id}": 0 for n in cfg.drives.nodes}}
     last = {n.node_id: 0 for n in cfg.drives.nodes}
     period = cfg.drives.sync_period_s
-    seen = set()
+    seen: set[int] = set()
     for _ in range(round(duration_s / period)):
-        if "drives" in live:
-            live["drives"].send_commands()
+        if live.drives:
+            live.drives.send_commands()
         clock.advance(period)
         t = clock.now_ns()
-        if "drives" in live:
-            live["drives"].receive(t)
-            for node, fb in live["drives"].feedback.items():
+        if live.drives:
+            live.drives.receive(t)
+            for node, fb in live.drives.feedback.items():
                 if fb.t_ns != last[node]:
                     counts[f"drive {node}"] += 1
                     last[node] = fb.t_ns
-        if "F/T" in live:
-            counts["F/T"] += len(live["F/T"].receive(t))
-        if "tracker" in live:
-            for obs in live["tracker"].receive(t):
+        if live.ft:
+            counts["F/T"] += len(live.ft.receive(t))
+        if live.tracker:
+            for obs in live.tracker.receive(t):
                 counts["tracker"] += 1
                 seen |= {i for i, v in enumerate(obs.visible.tolist()) if v}
     counts["markers seen"] = len(seen)
     return counts
 
 
-def _rows(live: dict, counts: dict[str, int], cfg: RigConfig, duration_s: float) -> list[CheckRow]:
+def _rows(live: _Live, counts: dict[str, int], cfg: RigConfig, duration_s: float) -> list[CheckRow]:
     rows = []
-    if "drives" in live:
-        d = live["drives"]
+    if (d := live.drives) is not None:
         for n in cfg.drives.nodes:
             rate = counts[f"drive {n.node_id}"] / duration_s
-            fb, ident = d.feedback[n.node_id], d.identities.get(n.node_id)
+            fb = d.feedback[n.node_id]
             problems = [f"EMCY 0x{fb.error_code:04X}"] if fb.error_code else []
-            if n.node_id not in d.last_heartbeat:
+            if not d.heartbeat_seen(n.node_id):
                 problems.append("no heartbeat")
             if rate < 0.5 / cfg.drives.sync_period_s:
                 problems.append(f"TPDOs at {rate:.0f} Hz, SYNC at {1 / cfg.drives.sync_period_s:.0f} Hz")
             state = fb.state.name if fb.t_ns else "no TPDO"
-            rows.append(CheckRow(f"drive {n.node_id} ({n.joint})", ident.describe() if ident else "-", rate,
+            rows.append(CheckRow(f"drive {n.node_id} ({n.joint})", d.node_identity(n.node_id), rate,
                                  "; ".join(problems) or f"configured, {state}", not problems))
-    if "F/T" in live:
-        ft = live["F/T"]
+    if (ft := live.ft) is not None:
         rate = counts["F/T"] / duration_s
         problems = ([f"{ft.lost} records lost"] if ft.lost else []) + ([] if rate else ["no RDT records"])
         if ft.latest is not None and ft.latest.status:
             problems.append(f"status 0x{ft.latest.status:08X}")
-        rows.append(CheckRow(_label("F/T", cfg), f"{ft.counts_per_force:g} counts/N, {ft.counts_per_torque:g} "
-                             "counts/N m", rate, "; ".join(problems) or "streaming", not problems))
-    if "tracker" in live:
-        tr = live["tracker"]
+        rows.append(CheckRow(_label("F/T", cfg), ft.identity(), rate, "; ".join(problems) or "streaming", not problems))
+    if (tr := live.tracker) is not None:
         rate = counts["tracker"] / duration_s
-        info = tr.server_info
-        ident = (f"{info.application}, NatNet {tr.version[0]}.{tr.version[1]}" if info else
-                 f"NatNet {cfg.tracker.natnet_version} (configured)")
+        ident = tr.identity()
         problems = [] if rate else [f"no frames ({tr.describe()})"]
         if rate and counts["markers seen"] < tr.n_markers:
             problems.append(f"{counts['markers seen']} of {tr.n_markers} foot markers seen")
@@ -152,18 +156,13 @@ def _camera_row(cfg: RigConfig) -> CheckRow:
     kind = cfg.depth.kind
     if kind == "none":
         return CheckRow("depth camera", "-", 0.0, "none configured (DEMs come from --dem)", True)
-    from rig.camera.depth import make_camera
-
-    camera = make_camera(cfg, None)
+    camera = make_camera(cfg)
     try:
         camera.connect()
         start = time.monotonic()
-        frames = [camera.grab(0) for _ in range(5)]
+        frames = [f for _ in range(5) if (f := camera.grab(0)) is not None]
         rate = len(frames) / max(time.monotonic() - start, 1e-9)
-        K = frames[-1].K
-        ident = getattr(camera, "identity", "") or \
-            f"fx {K[0, 0]:.1f} fy {K[1, 1]:.1f} cx {K[0, 2]:.1f} cy {K[1, 2]:.1f}"
-        return CheckRow(f"depth {kind}", ident, rate, f"{len(frames)} frames", True)
+        return CheckRow(f"depth {kind}", camera.identity(), rate, f"{len(frames)} frames", bool(frames))
     except Exception as exc:  # the camera SDKs raise their own types
         return _failed(f"depth {kind}", exc)
     finally:

@@ -1,13 +1,8 @@
-"""The rig's devices: one small interface per kind, several implementations behind each, chosen by config.
+"""What every device has: the base class, and the UDP receive side the Net F/T and NatNet clients share.
 
-Like python-can's ``BusABC``: the control code sees ``Drives``, ``ForceTorqueSensor``, ``Tracker`` and
-``DepthCamera``; the config's ``kind`` of each device picks the implementation, and :func:`make_devices`
-builds them. ``Rig`` receives the devices, so a test or a new sensor hands it its own.
-
-- drives: ``rig.drives.base.Drives``; ``canopen`` (CiA 402 over python-can), ``sim``;
-- force/torque: ``rig.forcetorque.base.ForceTorqueSensor``; ``netft`` (ATI RDT over UDP), ``sim``;
-- tracker: ``rig.tracker.base.Tracker``; ``natnet`` (OptiTrack NatNet over UDP), ``sim``;
-- depth camera: ``rig.camera.depth.DepthCamera``; ``mujoco``, ``raycast``, ``realsense``, ``azure_kinect``, ``none``.
+Like python-can's ``BusABC``: the control code sees one small interface per device kind (``Drives``,
+``ForceTorqueSensor``, ``Tracker``, ``DepthCamera``, each a :class:`Device`); the config's ``kind`` of each
+device picks the implementation, and ``rig.registry.make_devices`` builds them.
 """
 
 from __future__ import annotations
@@ -15,18 +10,9 @@ from __future__ import annotations
 import logging
 import socket
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
-from contract.errors import DeviceError, NotConnectedError
-
-if TYPE_CHECKING:
-    from rig.camera.depth import DepthCamera
-    from rig.config import RigConfig
-    from rig.drives.base import Drives
-    from rig.forcetorque.base import ForceTorqueSensor
-    from rig.sim.bench import SimBench
-    from rig.tracker.base import Tracker
+from contract.errors import NotConnectedError
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -37,6 +23,14 @@ class Device:
 
     name = "device"
     connected = False
+
+    def describe(self) -> str:
+        """Where the device is, for messages: an address, a recording."""
+        return self.name
+
+    def identity(self) -> str:
+        """What the connected device says it is (model, firmware, calibration): the bring-up check's column."""
+        return self.describe()
 
     def check_connected(self) -> None:
         if not self.connected:
@@ -87,68 +81,3 @@ class UdpClient:
                 self.malformed += 1
                 log.warning("%s: %s", self.name, exc)
         return out
-
-
-@dataclass
-class Devices:
-    drives: Drives
-    forcetorque: ForceTorqueSensor
-    tracker: Tracker
-    camera: DepthCamera
-
-    def all(self) -> tuple:
-        return self.drives, self.forcetorque, self.tracker, self.camera
-
-
-def make_devices(cfg: RigConfig, bench: SimBench | None = None, scene: object | None = None) -> Devices:
-    """The devices the config names. `bench`: the in-process simulation behind ``sim`` devices; `scene`: the
-    simulation a ``mujoco``/``raycast`` depth camera renders (default: the bench's)."""
-    camera = bench.camera if bench is not None and scene is None else _camera(cfg, scene)
-    return Devices(_drives(cfg, bench), _forcetorque(cfg, bench), _tracker(cfg, bench), camera)
-
-
-def _need_bench(kind: str, bench: SimBench | None) -> SimBench:
-    if bench is None:
-        raise DeviceError(f"a {kind} 'sim' device needs the in-process simulation (rig.sim.bench.SimBench)")
-    return bench
-
-
-def _drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
-    if cfg.drives.kind == "sim":
-        from rig.drives.sim import SimDrives
-
-        return SimDrives(cfg.drives, _need_bench("drives", bench))
-    from rig.drives.master import DriveChain
-
-    return DriveChain(cfg.drives)
-
-
-def _forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
-    if cfg.forcetorque.kind == "sim":
-        from rig.forcetorque.sim import SimForceTorque
-
-        return SimForceTorque(cfg.forcetorque, _need_bench("forcetorque", bench))
-    from rig.forcetorque.rdt import NetFTClient
-
-    return NetFTClient(cfg.forcetorque)
-
-
-def _tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
-    from contract.leg import MARKERS
-
-    if cfg.tracker.kind == "sim":
-        from rig.tracker.sim import SimTracker
-
-        return SimTracker(cfg.tracker, _need_bench("tracker", bench), n_markers=len(MARKERS))
-    from rig.tracker.natnet import NatNetClient
-
-    return NatNetClient(cfg.tracker, n_markers=len(MARKERS))
-
-
-def _camera(cfg: RigConfig, scene: object | None) -> DepthCamera:
-    from rig.camera.depth import make_camera
-
-    try:
-        return make_camera(cfg, scene)  # type: ignore[arg-type]
-    except ValueError as exc:
-        raise DeviceError(str(exc)) from None

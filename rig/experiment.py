@@ -21,7 +21,7 @@ from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.output import check_output, check_recording, save_figure
 from contract.pinhole import back_project
 from contract.probemaths import foothold_grid
-from rig.camera.depth import DepthObservation
+from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
 from rig.probe import ProbeProtocol, Prober, ProbeResult

@@ -1,7 +1,7 @@
 """The rig as the control code sees it: drives, F/T, tracker and depth camera behind their interfaces.
 
 The same object runs a real bench, the twin and the in-process simulation: it receives its devices
-(``rig.devices.make_devices`` builds them from the config) and a clock (lock-step or wall clock), and
+(``rig.registry.make_devices`` builds them from the config) and a clock (lock-step or wall clock), and
 cannot tell which implementation is behind each. Everything read and sent goes to the recorder.
 
     devices = make_devices(cfg, bench)
@@ -17,20 +17,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contract.errors import DeviceError
 from contract.leg import foot_from_markers
 from contract.logformat import wellknown as wk
 from contract.logformat.messages.can_pb2 import CanFrameBatch
 from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.wrench_pb2 import Wrench
-from rig.camera.depth import DepthObservation
+from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
-from rig.devices import DeviceError, Devices
 from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
 from rig.recorder import Recorder
+from rig.registry import Devices
 from rig.tracker.base import MarkerObservation
 
 __all__ = ["DeviceError", "Observation", "Rig"]

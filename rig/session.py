@@ -25,8 +25,8 @@ from contract.terrain import Terrain, load_terrain
 from contract.viewer import die_with_parent
 from rig.clock import LockstepClock, WallClock, freeze_heap
 from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
-from rig.devices import make_devices
 from rig.recorder import Recorder
+from rig.registry import make_devices
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench
 from rig.sim.world import Simulation

@@ -87,7 +87,7 @@ def test_without_start_up_the_alternate_drives_stay_silent(wire: Wire) -> None:
 
 def test_twin_with_alternate_mapping_enables_and_moves(tmp_path: Path) -> None:
     from rig.clock import LockstepClock
-    from rig.devices import make_devices
+    from rig.registry import make_devices
     from rig.rig import Rig
     from rig.twin import VirtualRig
 

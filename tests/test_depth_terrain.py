@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contract.pinhole import camera_pose
 from contract.terrain import load_terrain
-from rig.camera.depth import VirtualDepthCamera, camera_pose, intrinsics, kinect_noise
+from rig.camera.base import intrinsics
+from rig.camera.sim import VirtualDepthCamera, kinect_noise
 from rig.config import DepthConfig, SimConfig
 from rig.sim.world import Simulation
 
@@ -24,7 +26,7 @@ def test_rendered_depth_lies_on_the_terrain(device: str) -> None:
     terrain = load_terrain("blocks", seed=3)
     cfg = DepthConfig(kind=device)
     sim = Simulation(terrain, SimConfig(), cfg)
-    cam = VirtualDepthCamera(cfg, sim, camera_pose(cfg.height_above_terrain_m))
+    cam = VirtualDepthCamera(cfg, sim, camera_pose(cfg.height_above_terrain_m), gl=device == "mujoco")
     cam.connect()
     try:
         assert cam.backend.startswith("mujoco" if device == "mujoco" else "open3d")

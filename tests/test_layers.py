@@ -1,28 +1,99 @@
-"""One-way layers: the analysis reads logs with the log format, the leg model and the probe maths only."""
+"""One-way layers: footprobe/ stands on rig/ and analysis/, which stand on contract/ and never on each other;
+no import circles; the analysis and `footprobe info` load no device stack."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
+import grimp
 import numpy as np
 
 from tests.conftest import REPO
 
+HEAVY = ("can", "canopen", "mujoco", "foxglove", "pyrealsense2")
 
-def _loaded_after(module: str) -> set[str]:
+
+def _loaded_after(module: str, env: dict[str, str] | None = None) -> set[str]:
     code = f"import sys, json, {module}; print(json.dumps(sorted(sys.modules)))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO,
+                         env=env)
     return set(json.loads(out.stdout))
+
+
+def _strongly_connected(graph: grimp.ImportGraph) -> list[list[str]]:
+    """Tarjan's components of more than one module: the import circles."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    circles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.find_modules_directly_imported_by(v):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while (w := stack.pop()) != v:
+                on_stack.discard(w)
+                component.append(w)
+            on_stack.discard(v)
+            if component:
+                circles.append(sorted([v, *component]))
+
+    for module in sorted(graph.modules):
+        if module not in index:
+            visit(module)
+    return circles
+
+
+def test_the_runtime_import_graph_has_no_circle() -> None:
+    graph = grimp.build_graph("contract", "rig", "analysis", "footprobe", exclude_type_checking_imports=True)
+    assert len(graph.modules) > 80  # the packages were found
+    assert _strongly_connected(graph) == []
+
+
+def test_the_circle_finder_finds_a_circle() -> None:
+    graph = grimp.ImportGraph()
+    for a, b in (("p.a", "p.b"), ("p.b", "p.c"), ("p.c", "p.a"), ("p.c", "p.d")):
+        graph.add_import(importer=a, imported=b)
+    assert _strongly_connected(graph) == [["p.a", "p.b", "p.c"]]
+
+
+def test_importing_the_analysis_sets_no_environment() -> None:
+    """`import analysis.labels` leaves MUJOCO_GL unset and loads neither python-can nor MuJoCo."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    code = ("import os, sys, json, analysis.labels; print(json.dumps([os.environ.get('MUJOCO_GL'), "
+            f"sorted(m for m in sys.modules if m.split('.')[0] in {HEAVY!r})]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO, env=env)
+    assert json.loads(out.stdout) == [None, []]
+
+
+def test_footprobe_info_loads_no_device_stack(sample_log) -> None:
+    """The command line imports its handlers' stacks only when they run: `info` stays light."""
+    code = ("import contextlib, io, json, sys, time; t = time.perf_counter(); from footprobe.cli import main\n"
+            f"with contextlib.redirect_stdout(io.StringIO()): rc = main(['info', {str(sample_log)!r}])\n"
+            "print(json.dumps([rc, time.perf_counter() - t, sorted({m.split('.')[0] for m in sys.modules})]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    rc, seconds, loaded = json.loads(out.stdout)
+    print(f"footprobe info in-process: {seconds:.3f} s")
+    assert rc == 0
+    assert sorted(set(loaded) & {*HEAVY, "open3d", "sklearn", "rerun", "distributed"}) == []
 
 
 def test_the_analysis_loads_no_device_stack() -> None:
     for module in ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem", "analysis.exploration"):
         loaded = _loaded_after(module)
-        heavy = sorted(m for m in loaded if m.split(".")[0] in ("can", "mujoco", "foxglove")
-                       or m.startswith(("rig.drives", "rig.twin", "rig.rig", "rig.probe.", "rig.sim.world",
-                                        "rig.recorder", "rig.session", "rig.devices", "rig.live")))
+        heavy = sorted(m for m in loaded if m.split(".")[0] in (*HEAVY, "rig"))
         assert heavy == [], f"{module} loads {heavy}"
 
 

@@ -10,8 +10,8 @@ import pytest
 
 from rig.clock import WallClock
 from rig.config import RigConfig
-from rig.devices import make_devices
 from rig.drives import canopen as co
+from rig.registry import make_devices
 from rig.rig import Rig
 from rig.session import twin_process
 

@@ -11,9 +11,9 @@ import pytest
 from rig.clock import LockstepClock
 from rig.config import RigConfig, SimConfig
 from rig.control import FootController
-from rig.devices import make_devices
 from rig.drives import canopen as co
 from rig.drives.base import DriveError
+from rig.registry import make_devices
 from rig.rig import DeviceError, Observation, Rig
 from rig.sim.bench import SimBench
 from rig.twin import VirtualRig
@@ -196,7 +196,7 @@ def test_depth_frame_drops_are_survived_and_bounded(bench: tuple[SimBench, Rig])
 
 @pytest.mark.parametrize("mode", ["twin", "sim"])
 def test_devices_used_before_connect_raise_a_named_error(mode: str) -> None:
-    from rig.devices import NotConnectedError
+    from contract.errors import NotConnectedError
 
     twin, rig = open_bench(mode, SimConfig())
     with twin:

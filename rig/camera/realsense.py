@@ -21,16 +21,16 @@ from typing import Any
 
 import numpy as np
 
-from rig.camera.depth import DepthCamera, DepthObservation
+from contract.errors import DeviceError, NotConnectedError
+from rig.camera.base import DepthCamera, DepthObservation
 from rig.config import DepthConfig
-from rig.devices import NotConnectedError
 
 log = logging.getLogger(__name__)
 
 FRAME_TIMEOUT_MS = 2000
 
 
-class RealSenseError(RuntimeError):
+class RealSenseError(DeviceError):
     """A RealSense camera or recording that cannot be used; the message says which and why."""
 
 
@@ -46,12 +46,14 @@ def _sdk() -> Any:
 class RealSenseCamera(DepthCamera):
     """`kind = "realsense"`: the first connected camera, or the recording in `bag`."""
 
+    name = "RealSense"
+
     def __init__(self, cfg: DepthConfig, T_world_camera: np.ndarray) -> None:
         super().__init__(cfg)
         self.T = T_world_camera
         self.K: np.ndarray | None = None
         self.depth_scale_m = 0.0
-        self.identity = ""
+        self.device_name = ""
         self.frames = 0
         self._pipeline: Any = None
 
@@ -77,6 +79,7 @@ class RealSenseCamera(DepthCamera):
         if self.cfg.bag is not None:
             device.as_playback().set_real_time(False)
         self._read_calibration(rs, profile, device)
+        self.connected = True
 
     def _read_calibration(self, rs: Any, profile: Any, device: Any) -> None:
         stream = profile.get_stream(rs.stream.depth).as_video_stream_profile()
@@ -92,16 +95,17 @@ class RealSenseCamera(DepthCamera):
             name = "RealSense"
         if self.cfg.bag is not None:
             name += f" (recording {self.cfg.bag.name})"
-        self.identity = (f"{name} {i.width}x{i.height} fx {i.fx:.1f} fy {i.fy:.1f} "
+        self.device_name = (f"{name} {i.width}x{i.height} fx {i.fx:.1f} fy {i.fy:.1f} "
                          f"scale {self.depth_scale_m * 1e3:g} mm")
 
     def disconnect(self) -> None:
+        self.connected = False
         if self._pipeline is not None:
             self._pipeline.stop()
             self._pipeline = None
 
-    def describe(self) -> str:
-        return self.identity or f"RealSense ({self.cfg.bag or 'live'})"
+    def identity(self) -> str:
+        return self.device_name or f"RealSense ({self.cfg.bag or 'live'})"
 
     def grab(self, t_ns: int) -> DepthObservation:
         if self._pipeline is None or self.K is None:

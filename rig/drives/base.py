@@ -72,6 +72,15 @@ class Drives(Device):
     def configure(self, wait: Callable[[], None]) -> None:
         """Bring every drive to where it takes commands, without enabling it; `wait` lets a period pass."""
 
+    def node_identity(self, node_id: int) -> str:
+        """What drive `node_id` said it is at start-up (vendor, product, revision, serial), or "-"."""
+        ident = self.identities.get(node_id)
+        return ident.describe() if ident else "-"
+
+    def heartbeat_seen(self, node_id: int) -> bool:
+        """Whether drive `node_id` is heard producing its heartbeat (drives without one: always)."""
+        return True
+
     # -- the cycle ----------------------------------------------------------------------------
     @abstractmethod
     def connect(self) -> None: ...

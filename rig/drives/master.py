@@ -175,6 +175,9 @@ class DriveChain(Drives):
             self.bus = open_bus(self.cfg.bus)
         self.connected = True
 
+    def heartbeat_seen(self, node_id: int) -> bool:
+        return node_id in self.last_heartbeat
+
     def configure(self, wait: Callable[[], None]) -> None:
         """Start-up in PRE-OPERATIONAL, node by node, then NMT start; `wait` lets one control period pass."""
         self.check_connected()

@@ -49,6 +49,9 @@ class ForceTorqueSensor(Device):
         self.latest: WrenchSample | None = None
         self.set_calibration(*cfg.gauge_counts)
 
+    def identity(self) -> str:
+        return f"{self.counts_per_force:g} counts/N, {self.counts_per_torque:g} counts/N m"
+
     def set_calibration(self, counts_per_force: float, counts_per_torque: float) -> None:
         self.counts_per_force, self.counts_per_torque = counts_per_force, counts_per_torque
         self._scale = np.array([1 / counts_per_force] * 3 + [1 / counts_per_torque] * 3)
@@ -62,9 +65,6 @@ class ForceTorqueSensor(Device):
     @abstractmethod
     def receive(self, t_ns: int) -> list[WrenchSample]:
         """Every sample that arrived since the last call, in arrival order, stamped `t_ns`."""
-
-    def describe(self) -> str:
-        return self.name
 
     def _sample(self, rdt_sequence: int, ft_sequence: int, status: int, counts: tuple[int, ...] | list[int],
                 t_ns: int) -> WrenchSample:

@@ -15,12 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contract.pinhole import depth_extrinsic
 from contract.terrain import Terrain, load_terrain
-from rig.camera.depth import DepthCamera, NoDepthCamera, VirtualDepthCamera
-from rig.config import SIMULATED_DEPTH, RigConfig
+from rig.camera.base import DepthCamera
+from rig.camera.sim import VirtualDepthCamera
+from rig.config import RigConfig
 from rig.drives.emulator import EmulatedDrive, FaultInjection, emulated_drives
 from rig.forcetorque.sim import GaugeModel
+from rig.registry import make_camera
 from rig.sim.world import Simulation
 from rig.tracker.base import MocapFrame
 from rig.tracker.sim import MarkerModel
@@ -51,9 +52,7 @@ class SimBench:
         self._order = [self.drive_models[n.node_id] for n in cfg.drives.nodes]
         self.gauge = GaugeModel(cfg.forcetorque, seed=s.seed)
         self.markers = MarkerModel(cfg.tracker, seed=s.seed)
-        pose = depth_extrinsic(cfg.depth.T_world_camera, cfg.depth.height_above_terrain_m)
-        self.camera: DepthCamera = VirtualDepthCamera(cfg.depth, self.sim, pose, s.seed) \
-            if cfg.depth.kind in SIMULATED_DEPTH else NoDepthCamera(cfg.depth)
+        self.camera: DepthCamera = make_camera(cfg, self.sim)  # the config allows simulated kinds or none here
         self.epoch_ns = epoch_ns or time.time_ns()  # log time of simulated t = 0
         self.ft_sink: deque | None = None  # where F/T records go once a sensor streams
         self.tracker_sink: deque[MocapFrame] | None = None

@@ -75,9 +75,6 @@ class Tracker(Device):
     def receive(self, t_ns: int) -> list[MarkerObservation]:
         """Every frame that arrived since the last call, oldest first."""
 
-    def describe(self) -> str:
-        return self.name
-
     def _observe(self, frame: MocapFrame, t_ns: int) -> MarkerObservation:
         if self.last_frame is not None and frame.frame_number > self.last_frame + 1:
             self.frames_lost += frame.frame_number - self.last_frame - 1

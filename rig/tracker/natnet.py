@@ -243,6 +243,12 @@ class NatNetClient(UdpClient, Tracker):
         ids = cfg.marker_ids if cfg.marker_ids is not None else list(range(n_markers))
         self._index = {mid: i for i, mid in enumerate(ids)}
 
+    def identity(self) -> str:
+        info = self.server_info
+        if info is not None and self.version is not None:
+            return f"{info.application}, NatNet {self.version[0]}.{self.version[1]}"
+        return f"NatNet {self.cfg.natnet_version} (configured)"
+
     def describe(self) -> str:
         where = f"group {self.cfg.multicast_group}:{self.cfg.port}" if self.cfg.multicast_group else \
             f"port {self.cfg.port}"

@@ -1,0 +1,158 @@
+"""Which class serves each device kind: the config's ``kind`` picks it, as python-can's ``interface`` picks a bus.
+
+Every device the rig, the simulated bench and the bring-up check use is built here, and nowhere else:
+
+- drives: ``canopen`` (CiA 402 over python-can, ``rig.drives.master``), ``sim``;
+- force/torque: ``netft`` (ATI RDT over UDP, ``rig.forcetorque.rdt``), ``sim``;
+- tracker: ``natnet`` (OptiTrack NatNet over UDP, ``rig.tracker.natnet``), ``sim``;
+- depth camera: ``mujoco``, ``raycast`` (``rig.camera.sim``), ``realsense``, ``azure_kinect``, ``none``.
+
+Each backend's module is imported only when its kind is chosen, so a simulated rig never loads pyrealsense2
+and a real one never loads the simulated camera's renderer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from contract.errors import DeviceError
+from contract.leg import MARKERS
+from contract.pinhole import depth_extrinsic
+
+if TYPE_CHECKING:
+    from rig.camera.base import DepthCamera
+    from rig.config import RigConfig
+    from rig.drives.base import Drives
+    from rig.forcetorque.base import ForceTorqueSensor
+    from rig.sim.bench import SimBench
+    from rig.sim.world import Simulation
+    from rig.tracker.base import Tracker
+
+
+@dataclass
+class Devices:
+    drives: Drives
+    forcetorque: ForceTorqueSensor
+    tracker: Tracker
+    camera: DepthCamera
+
+    def all(self) -> tuple[Drives, ForceTorqueSensor, Tracker, DepthCamera]:
+        return self.drives, self.forcetorque, self.tracker, self.camera
+
+
+def _bench(kind: str, bench: SimBench | None) -> SimBench:
+    if bench is None:
+        raise DeviceError(f"a {kind} 'sim' device needs the in-process simulation (rig.sim.bench.SimBench)")
+    return bench
+
+
+def _sim_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
+    from rig.drives.sim import SimDrives
+
+    return SimDrives(cfg.drives, _bench("drives", bench))
+
+
+def _canopen_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
+    from rig.drives.master import DriveChain
+
+    return DriveChain(cfg.drives)
+
+
+def _sim_forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
+    from rig.forcetorque.sim import SimForceTorque
+
+    return SimForceTorque(cfg.forcetorque, _bench("forcetorque", bench))
+
+
+def _netft(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
+    from rig.forcetorque.rdt import NetFTClient
+
+    return NetFTClient(cfg.forcetorque)
+
+
+def _sim_tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
+    from rig.tracker.sim import SimTracker
+
+    return SimTracker(cfg.tracker, _bench("tracker", bench), n_markers=len(MARKERS))
+
+
+def _natnet(cfg: RigConfig, bench: SimBench | None) -> Tracker:
+    from rig.tracker.natnet import NatNetClient
+
+    return NatNetClient(cfg.tracker, n_markers=len(MARKERS))
+
+
+def _simulated_camera(gl: bool) -> Callable[[RigConfig, Simulation | None], DepthCamera]:
+    def build(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
+        from rig.camera.sim import VirtualDepthCamera
+
+        if scene is None:
+            raise DeviceError(f"depth.kind = {cfg.depth.kind!r} renders a simulated scene, and none was given")
+        return VirtualDepthCamera(cfg.depth, scene, _pose(cfg), cfg.sim.seed, gl=gl)
+
+    return build
+
+
+def _realsense(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
+    from rig.camera.realsense import RealSenseCamera
+
+    return RealSenseCamera(cfg.depth, _pose(cfg))
+
+
+def _azure_kinect(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
+    from rig.camera.azure_kinect import AzureKinectCamera
+
+    return AzureKinectCamera(cfg.depth, _pose(cfg))
+
+
+def _no_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
+    from rig.camera.base import NoDepthCamera
+
+    return NoDepthCamera(cfg.depth)
+
+
+def _pose(cfg: RigConfig) -> np.ndarray:
+    return depth_extrinsic(cfg.depth.T_world_camera, cfg.depth.height_above_terrain_m)
+
+
+DRIVES: dict[str, Callable[[RigConfig, SimBench | None], Drives]] = {"sim": _sim_drives, "canopen": _canopen_drives}
+FORCETORQUE: dict[str, Callable[[RigConfig, SimBench | None], ForceTorqueSensor]] = {
+    "sim": _sim_forcetorque, "netft": _netft}
+TRACKERS: dict[str, Callable[[RigConfig, SimBench | None], Tracker]] = {"sim": _sim_tracker, "natnet": _natnet}
+CAMERAS: dict[str, Callable[[RigConfig, Simulation | None], DepthCamera]] = {
+    "mujoco": _simulated_camera(gl=True), "raycast": _simulated_camera(gl=False), "realsense": _realsense,
+    "azure_kinect": _azure_kinect, "none": _no_camera}
+
+
+def _kind(table: dict[str, Callable], kind: str | None, device: str) -> Callable:
+    if kind not in table:
+        raise DeviceError(f"{device}.kind = {kind!r}: footprobe has {', '.join(sorted(table))}")
+    return table[kind]
+
+
+def make_drives(cfg: RigConfig, bench: SimBench | None = None) -> Drives:
+    return _kind(DRIVES, cfg.drives.kind, "drives")(cfg, bench)
+
+
+def make_forcetorque(cfg: RigConfig, bench: SimBench | None = None) -> ForceTorqueSensor:
+    return _kind(FORCETORQUE, cfg.forcetorque.kind, "forcetorque")(cfg, bench)
+
+
+def make_tracker(cfg: RigConfig, bench: SimBench | None = None) -> Tracker:
+    return _kind(TRACKERS, cfg.tracker.kind, "tracker")(cfg, bench)
+
+
+def make_camera(cfg: RigConfig, scene: Simulation | None = None) -> DepthCamera:
+    """The configured depth camera, posed by its calibrated extrinsic; `scene`: what a simulated one sees."""
+    return _kind(CAMERAS, cfg.depth.kind, "depth")(cfg, scene)
+
+
+def make_devices(cfg: RigConfig, bench: SimBench | None = None, scene: Simulation | None = None) -> Devices:
+    """The devices the config names. `bench`: the in-process simulation behind ``sim`` devices; `scene`: the
+    simulation a ``mujoco``/``raycast`` depth camera renders (default: the bench's own camera)."""
+    camera = bench.camera if bench is not None and scene is None else make_camera(cfg, scene)
+    return Devices(make_drives(cfg, bench), make_forcetorque(cfg, bench), make_tracker(cfg, bench), camera)
