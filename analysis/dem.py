@@ -25,8 +25,6 @@ cell ``[i, j]`` is centred at ``(x0 + j * cell, y0 + i * cell)``.
 
 from __future__ import annotations
 
-import copy
-import functools
 import io
 import json
 import warnings
@@ -39,8 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
-from analysis.log import DepthFrame, Log, LogError
+from analysis.log import DepthFrame, Log, LogError, cached_per_file
 from contract import pinhole
+from contract.leg import FOOT_RADIUS
 from contract.output import save_figure
 from contract.terrain import Terrain
 
@@ -256,7 +255,7 @@ def fill_small_holes(heights: np.ndarray, params: DemParams) -> tuple[np.ndarray
     return out, todo & np.isfinite(out)
 
 
-def foot_surface(dem: Dem, radius_m: float = 0.02) -> Dem:
+def foot_surface(dem: Dem, radius_m: float = FOOT_RADIUS) -> Dem:
     """The terrain as the ball foot meets it: per cell, the height of the ball's lowest point when it rests
     on the terrain with its centre above the cell (a grey dilation by the ball's cap).
 
@@ -319,13 +318,12 @@ def dem_from_frames(frames: Iterable[DepthFrame], params: DemParams | None = Non
 
 
 def dem_from_log(path: str | Path, params: DemParams | None = None) -> Dem:
-    st = Path(path).stat() if Path(path).exists() else None
-    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size) if st else (str(path), 0, 0)
-    return copy.deepcopy(_dem_from_log(*key, params or DemParams()))  # the demo asks twice for the same DEM
+    """The DEM of a log's depth frames (`info["log"]`: the log's resolved path)."""
+    return _dem_from_log(path, params or DemParams())
 
 
-@functools.lru_cache(maxsize=2)
-def _dem_from_log(path: str, _mtime: int, _size: int, params: DemParams) -> Dem:
+@cached_per_file(maxsize=2)
+def _dem_from_log(path: str, params: DemParams) -> Dem:
     with Log.open(path) as log:
         dem = dem_from_frames(log.depth_frames(), params)
     dem.info["log"] = path
@@ -350,7 +348,7 @@ def ground_truth(log: Log) -> Terrain | None:
         return Terrain(str(d["name"]), np.asarray(d["heights"], dtype=np.float64), float(d["cell_size"]))
 
 
-def dem_error(dem: Dem, truth: Terrain, probed_xy: np.ndarray | None = None, foot_radius: float = 0.02,
+def dem_error(dem: Dem, truth: Terrain, probed_xy: np.ndarray | None = None, foot_radius: float = FOOT_RADIUS,
               icp_max_distance_m: float = 0.005) -> dict:
     """RMSE of the DEM against the ground truth after aligning the two with point-to-plane ICP (open3d),
     as the paper aligned its reconstruction with the production model; and the DEM's coverage of the

@@ -42,11 +42,13 @@ from analysis.predictors import (
     KnnModel,
     PhysicsModel,
     contact_slope,
+    friction_angle_grid,
     group_mean,
     mae,
-    physics_mu,
+    planar_residuals,
 )
-from contract.probemaths import foothold_grid
+from contract.leg import FOOT_RADIUS
+from contract.probemaths import foothold_grid, planar_mu_f
 
 STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
 EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")
@@ -64,10 +66,10 @@ class ExploreParams(BaseModel):
     seed: int = 0
     reach_m: float = Field(0.10, gt=0, le=0.2, description="candidates within |x|, |y| <= reach")
     spacing_m: float = Field(0.005, ge=0.001, le=0.05, description="candidate lattice spacing")
-    min_distance_m: float = Field(0.02, ge=0, description="from every earlier probe (a foot radius)")
+    min_distance_m: float = Field(FOOT_RADIUS, ge=0, description="from every earlier probe (a foot radius)")
     grid: int | None = Field(None, ge=1, le=100, description="the grid strategy's N x N (default: ceil(sqrt(budget)))")
     features: tuple[FeatureSet, ...] = ("F2",)
-    foot_radius_m: float = Field(0.02, gt=0)
+    foot_radius_m: float = Field(FOOT_RADIUS, gt=0)
     slope_step_m: float = Field(0.004, gt=0, le=0.02)
     warmup: int = Field(3, ge=1, description="uncertainty and spread: coverage choices until this many labels")
     bootstrap: int = Field(32, ge=4, le=1000, description="resamples of the predictive spread")
@@ -401,7 +403,7 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
         alpha = c.footholds.slope[idx]
         counts = counts * np.isfinite(alpha)  # as the fit: a foothold without a slope does not count
         frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, state.model.mu_range)
-        return physics_mu(frictions[:, None], c.footholds.slope[None, :])
+        return planar_mu_f(frictions[:, None], c.footholds.slope[None, :])
     if isinstance(state.model, ExploreClusters):  # the clusters stay; their means are resampled
         labels = state.model.clusters(c.footholds.X)
         X = c.footholds.X[idx]
@@ -424,10 +426,8 @@ def friction_bootstrap(alpha: np.ndarray, mu: np.ndarray, counts: np.ndarray,
                        mu_range: tuple[float, float] = (0.05, 3.0)) -> np.ndarray:
     """Least-absolute-error friction of each resample (`counts`: (B, n) multiplicities), on the 1e-3 grid
     in atan μ that :func:`analysis.predictors.fit_friction` starts from."""
-    lo, hi = np.arctan(mu_range)
-    grid = np.arange(lo, hi, 1e-3)
-    residual = np.abs(np.maximum(0.0, np.tan(grid[:, None] - alpha[None, :])) - mu[None, :])  # (G, n)
-    loss = residual @ counts.T.astype(float)  # (G, B)
+    grid = friction_angle_grid(mu_range)
+    loss = planar_residuals(grid, alpha, mu) @ counts.T.astype(float)  # (G, B)
     return np.tan(grid[np.argmin(loss, axis=0)])
 
 
@@ -457,7 +457,7 @@ class Explorer:
         self._map: np.ndarray | None = None
         self._model = make_explore_model(params)
         cells = candidates.map_cells()
-        self._truth_map = physics_mu(cells.friction, cells.true_slope) if np.isfinite(cells.friction).any() \
+        self._truth_map = planar_mu_f(cells.friction, cells.true_slope) if np.isfinite(cells.friction).any() \
             else None
 
     @property

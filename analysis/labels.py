@@ -12,8 +12,6 @@ incomplete (the log lacks what a label needs: no result event, or no F/T or mark
 
 from __future__ import annotations
 
-import copy
-import functools
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -21,21 +19,21 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.log import Log, LogError
-from contract.leg import JOINTS, contact_force
+from analysis.log import Log, LogError, cached_per_file
+from contract.leg import JOINTS, contact_force, marker_centroid
 from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
+    LABELLED,
     OUTCOME_NAMES,
     ProbeProtocol,
     force_ratio,
     is_slip,
     onset_mu,
     peak_mu,
+    peak_window,
     push_direction,
     slide,
 )
-
-LABELLED = ("slipped", "held", "slipped_normal")  # outcomes that measure the foothold (μ_F = 0 for the last)
 
 
 @dataclass
@@ -68,14 +66,11 @@ class _Streams:
 
 def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
     """Labels of every probe in the log and a summary with the disagreements."""
-    st = Path(path).stat() if Path(path).exists() else None
-    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size) if st else (str(path), 0, 0)
-    labels, summary = _label_log(*key, mu_tolerance)  # the demo and replay ask again for the same log
-    return copy.deepcopy(labels), copy.deepcopy(summary)
+    return _label_log(path, mu_tolerance)
 
 
-@functools.lru_cache(maxsize=4)
-def _label_log(path: str, _mtime: int, _size: int, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
+@cached_per_file(maxsize=4)
+def _label_log(path: str, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
     with Log.open(path) as log:
         protocol = _protocol(log)
         probes = _probe_events(log)
@@ -176,10 +171,13 @@ def marker_centroids(mk: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarr
     `/tracker/markers` series with MARKER_COLUMNS."""
     n = int(mk["marker_id"].max()) + 1 if len(mk["t_ns"]) else 0
     frames, inverse = np.unique(mk["t_ns"], return_inverse=True)
-    visible = np.bincount(inverse, weights=mk["visible"].astype(float), minlength=len(frames))
-    pos = np.stack([np.bincount(inverse, weights=mk[c], minlength=len(frames)) for c in "xyz"], axis=-1)
-    full = visible == n
-    return frames[full], pos[full] / n
+    ids = mk["marker_id"].astype(np.intp)
+    pos = np.zeros((len(frames), n, 3))
+    pos[inverse, ids] = np.stack([mk[c] for c in "xyz"], axis=-1)
+    visible = np.zeros((len(frames), n), dtype=bool)
+    visible[inverse, ids] = mk["visible"].astype(bool)
+    centroid, full = marker_centroid(pos, visible)
+    return frames[full], centroid[full]
 
 
 # -- one probe ----------------------------------------------------------------------------------------
@@ -228,9 +226,9 @@ def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p:
     if len(f) < 10:
         lb.note = f"only {len(f)} F/T records in the tangential ramp"
         return
-    mu = force_ratio(f, 0.5 * p.fz_max_n)
+    mu = force_ratio(f, p.loaded_n)
     if slip is None:
-        lb.outcome, lb.mu_f = "held", peak_mu(mu, max(1, round(0.01 / period)))
+        lb.outcome, lb.mu_f = "held", peak_mu(mu, peak_window(period))
         return
     direction = push_direction(f)
     lb.outcome, lb.t_slip_ns, lb.slip_direction = "slipped", slip[0], slip[1]
@@ -265,7 +263,7 @@ def _forces(s: _Streams, start: int, end: int) -> tuple[np.ndarray, np.ndarray, 
 def _agree(lb: ProbeLabel, tol: float) -> bool:
     if lb.outcome != lb.online_outcome:
         return False
-    if lb.outcome in ("slipped", "held", "slipped_normal"):
+    if lb.outcome in LABELLED:
         return bool(abs(lb.mu_f - lb.online_mu_f) <= tol)
     return True
 

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import bisect
 import contextlib
+import copy
+import functools
 import io
 import json
 import os
 import struct
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import zstandard
@@ -40,6 +43,28 @@ from contract.logformat.topics import MESSAGE_TYPES
 from contract.logformat.wellknown import depth_from_message, transform_matrix
 
 MAGIC = MCAP0_MAGIC
+R = TypeVar("R")
+
+
+def cached_per_file(maxsize: int) -> Callable[[Callable[..., R]], Callable[..., R]]:
+    """Cache a function of a file's path (and hashable arguments) while the file is unchanged: keyed on the
+    resolved path, its mtime and its size. Each call gets its own deep copy, so a caller may modify it. The
+    demo, the replay and the campaign report ask for the same labels and DEMs several times."""
+    def wrap(fn: Callable[..., R]) -> Callable[..., R]:
+        @functools.lru_cache(maxsize=maxsize)
+        def cached(key: tuple[str, int, int], *args: Hashable) -> R:
+            return fn(key[0], *args)
+
+        @functools.wraps(fn)
+        def call(path: str | os.PathLike[str], *args: Hashable) -> R:
+            p = Path(path)
+            st = p.stat() if p.exists() else None
+            key = (str(p.resolve()), st.st_mtime_ns, st.st_size) if st else (str(path), 0, 0)
+            return copy.deepcopy(cached(key, *args))
+
+        return call
+
+    return wrap
 
 
 @dataclass(frozen=True)

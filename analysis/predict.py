@@ -33,7 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
-from analysis.labels import LABELLED, label_log
+from analysis.labels import label_log
 from analysis.log import Log, LogError
 from analysis.predictors import (
     MODELS,
@@ -47,7 +47,9 @@ from analysis.predictors import (
     unknown_fraction,
 )
 from analysis.validity import INDICES
+from contract.leg import FOOT_RADIUS
 from contract.output import same_file, save_figure
+from contract.probemaths import LABELLED
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 
@@ -68,7 +70,7 @@ class PredictParams(BaseModel):
     surface: Literal["foot", "terrain"] = Field(
         "foot", description="features of the DEM as the ball foot meets it (analysis.dem.foot_surface), "
                             "or of the bare DEM as in the paper")
-    foot_radius_m: float = Field(0.02, gt=0, description="the ball foot's radius (4 cm diameter)")
+    foot_radius_m: float = Field(FOOT_RADIUS, gt=0, description="the ball foot's radius (4 cm diameter)")
     models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.predictors.MODELS); "
                                                               "the cluster method always runs: it is the reference")
     slope_step_m: float = Field(0.004, gt=0, le=0.02, description="central differences of the contact slope α")
@@ -388,6 +390,25 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
+
+
+def predict_to_files(train: Sequence[str | Path], target: str | Path, params: PredictParams, output: str | Path,
+                     png: str | Path | None = None, force: bool = False, mapper: Callable | None = None,
+                     ) -> tuple[Prediction, Path, Path]:
+    """`footprobe predict`: both outputs (the .npz and its figure, default beside it) checked against the inputs
+    before any work, then :func:`run`, written whole. Returns the prediction and the paths written."""
+    from contract.output import check_output, npz_path
+
+    out = npz_path(output)
+    figure = Path(png) if png else out.with_suffix(".png")
+    inputs = [*train, target]
+    if npz_path(figure) == out or figure == out:
+        raise ValueError(f"--png {figure} is the prediction's own output")
+    for path in (out, figure):
+        check_output(path, inputs, force)
+    prediction, probes = run(train, target, params, mapper=mapper)
+    out = prediction.save(out, inputs, force)
+    return prediction, out, prediction_figure(prediction, figure, probes, force)
 
 
 def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[Footholds] = (),

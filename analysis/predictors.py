@@ -45,6 +45,7 @@ from sklearn.preprocessing import MinMaxScaler
 from analysis.cluster import make_estimator
 from analysis.dem import Dem
 from analysis.validity import INDICES, best_k, evaluate, partition_of
+from contract.probemaths import planar_mu_f, planar_mu_f_at_angle
 
 MODELS = ("cluster", "knn", "physics", "hybrid", "oracle")
 
@@ -132,10 +133,15 @@ def contact_slope(surface: Dem, xy: np.ndarray, step_m: float = 0.004) -> np.nda
     return out
 
 
-def physics_mu(friction: np.ndarray | float, alpha: np.ndarray) -> np.ndarray:
-    """μ_F of a ball on a plane tilted by α, pushed horizontally downhill: tan(atan μ - α), 0 when the
-    slope alone exceeds the friction cone (the foot slides in the normal ramp)."""
-    return np.maximum(0.0, np.tan(np.arctan(friction) - alpha))
+def friction_angle_grid(mu_range: tuple[float, float]) -> np.ndarray:
+    """The friction fits' search grid: 1e-3 rad steps in atan μ over `mu_range`."""
+    lo, hi = np.arctan(mu_range)
+    return np.arange(lo, hi, 1e-3)
+
+
+def planar_residuals(grid: np.ndarray, alpha: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """|planar μ_F - μ_F| for every friction angle of `grid` (G,) and labelled foothold (n,): (G, n)."""
+    return np.abs(planar_mu_f_at_angle(grid[:, None], alpha[None, :]) - mu[None, :])
 
 
 # -- the models -------------------------------------------------------------------------------------------
@@ -253,18 +259,18 @@ class PhysicsModel(_Model):
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return physics_mu(self.friction_, footholds.slope)
+        return planar_mu_f(self.friction_, footholds.slope)
 
 
 def fit_friction(alpha: np.ndarray, mu: np.ndarray, mu_range: tuple[float, float] = (0.05, 3.0)) -> float:
-    """The μ minimising Σ |physics_mu(μ, α) - μ_F|: a grid of 1e-3 steps in atan μ, then a refinement."""
+    """The μ minimising Σ |planar_mu_f(μ, α) - μ_F|: a grid of 1e-3 steps in atan μ, then a refinement."""
     from scipy.optimize import minimize_scalar
 
     lo, hi = np.arctan(mu_range)
-    grid = np.arange(lo, hi, 1e-3)
-    loss = np.abs(np.maximum(0.0, np.tan(grid[:, None] - alpha[None, :])) - mu[None, :]).mean(axis=1)
+    grid = friction_angle_grid(mu_range)
+    loss = planar_residuals(grid, alpha, mu).mean(axis=1)
     g = grid[int(np.argmin(loss))]
-    res = minimize_scalar(lambda a: np.abs(physics_mu(np.tan(a), alpha) - mu).mean(),
+    res = minimize_scalar(lambda a: np.abs(planar_mu_f(np.tan(a), alpha) - mu).mean(),
                           bounds=(max(lo, g - 1e-3), min(hi, g + 1e-3)), method="bounded")
     return float(np.tan(res.x))
 
@@ -370,7 +376,7 @@ class OracleModel(_Model):
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return physics_mu(footholds.friction, footholds.true_slope)
+        return planar_mu_f(footholds.friction, footholds.true_slope)
 
 
 def make_model(name: str, random_state: int = 0, **cluster: object) -> _Model:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import subprocess
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,6 +23,8 @@ import numpy as np
 
 from analysis.log import Log, LogError
 from analysis.predict import read_prediction
+from contract.pinhole import to_millimetres
+from contract.terrain import grid_triangles
 from contract.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
 
 if TYPE_CHECKING:
@@ -247,8 +249,8 @@ def _log_depth(rec: RecordingStream, log: Log) -> None:
         h, w = frame.depth_m.shape
         rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=frame.K, resolution=[w, h],
                                                   camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))
-        mm = np.nan_to_num(frame.depth_m * 1000.0, nan=0.0).round().astype(np.uint16)
-        rec.log("/world/depth_camera/depth", rr.DepthImage(mm, meter=1000.0, point_fill_ratio=0.3))
+        rec.log("/world/depth_camera/depth", rr.DepthImage(to_millimetres(frame.depth_m), meter=1000.0,
+                                                           point_fill_ratio=0.3))
     rec.reset_time()
     if frames:
         _log_dem(rec, dem_from_log(log.path))
@@ -264,8 +266,7 @@ def _log_dem(rec: RecordingStream, dem: Dem) -> None:
     Hs, Xs, Ys = H[::stride, ::stride], X[::stride, ::stride], Y[::stride, ::stride]
     ny, nx = Hs.shape
     verts = np.stack([Xs, Ys, np.nan_to_num(Hs, nan=np.nanmin(H))], axis=-1).reshape(-1, 3)
-    i = np.arange(ny - 1)[:, None] * nx + np.arange(nx - 1)[None, :]
-    quads = np.stack([i, i + 1, i + nx, i + 1, i + nx + 1, i + nx], axis=-1).reshape(-1, 3)
+    quads = grid_triangles(ny, nx)
     valid = np.isfinite(Hs).ravel()
     quads = quads[valid[quads].all(axis=1)]
     rec.log("/world/dem/mesh", rr.Mesh3D(vertex_positions=verts, triangle_indices=quads,
@@ -279,7 +280,8 @@ def _log_probes(rec: RecordingStream, log: Log) -> None:
     """Probe targets at their contact height, coloured by the offline μ_F (grey: no label)."""
     import rerun as rr
 
-    from analysis.labels import LABELLED, label_log
+    from analysis.labels import label_log
+    from contract.probemaths import LABELLED
 
     if "/probe/events" not in log.topics:
         return
@@ -356,6 +358,44 @@ def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float 
     rgba = (matplotlib.colormaps[name](norm) * 255).astype(np.uint8)
     rgba[~ok] = (128, 128, 128, 60)
     return rgba
+
+
+def replay_and_view(log: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
+                    force: bool = False, *, serve: bool = False, web_port: int = 9090, grpc_port: int = 9876,
+                    say: Callable[[str], None] = print) -> int:
+    """`footprobe replay`: the recording into `save`, and/or into a viewer (the native one where there is a
+    display, the web viewer with `serve`) that lives as long as this call; returns the viewer's exit status."""
+    import tempfile
+
+    from contract.viewer import check_ports, web_viewer_url
+
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    viewing = serve or (display and not save)
+    if not (viewing or save):
+        raise ValueError("no display: write the recording with --save FILE.rrd (then `rerun FILE.rrd` where there "
+                         "is one), or use --serve for the web viewer")
+    if serve:  # before the replay's minutes of work, not after
+        check_ports("127.0.0.1", {"--web-port": web_port, "--grpc-port": grpc_port}, "web viewer")
+    with tempfile.TemporaryDirectory(prefix="footprobe-replay-") as scratch:
+        # without --save the recording is only for the viewer: it lives as long as the viewer does
+        rrd = Path(save) if save else Path(scratch) / (Path(log).stem + ".rrd")
+        replay(log, save=rrd, prediction=prediction, force=force)
+        if save:
+            say(f"rerun recording -> {rrd}")
+        if not viewing:
+            return 0
+        viewer = open_viewer(rrd, serve=serve, web_port=web_port, grpc_port=grpc_port)
+        if serve:
+            say(f"web viewer (localhost only): {web_viewer_url('127.0.0.1', web_port, grpc_port)}\nCtrl-C stops")
+        try:
+            return viewer.wait()
+        finally:  # Ctrl-C or SIGTERM: the viewer goes with us (and with SIGKILL: PR_SET_PDEATHSIG)
+            if viewer.poll() is None:
+                viewer.terminate()
+                try:
+                    viewer.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    viewer.kill()
 
 
 def open_viewer(rrd: Path, serve: bool = False, web_port: int = 9090, grpc_port: int = 9876) -> subprocess.Popen:

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from sklearn import metrics
 
 from analysis.cluster import _sq_dists, make_estimator
 
@@ -54,17 +55,11 @@ def _prepare(X: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 
 
 def calinski_harabasz(X: np.ndarray, labels: np.ndarray) -> float:
+    """sklearn's score, NaN where it is undefined (one cluster, or one per point) instead of an error."""
     X, labels, k = _prepare(X, labels)
-    n = len(X)
-    if not 1 < k < n:
+    if not 1 < k < len(X):
         return float("nan")
-    counts = np.bincount(labels, minlength=k)
-    centroids = np.zeros((k, X.shape[1]))
-    np.add.at(centroids, labels, X)
-    centroids /= counts[:, None]
-    between = float((counts * ((centroids - X.mean(axis=0)) ** 2).sum(axis=1)).sum())
-    within = float(((X - centroids[labels]) ** 2).sum())
-    return between * (n - k) / (within * (k - 1)) if within > 0 else 1.0  # sklearn's convention for W = 0
+    return float(metrics.calinski_harabasz_score(X, labels))
 
 
 def _sorted(X: np.ndarray, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -171,6 +166,9 @@ def silhouette_matlab(X: np.ndarray, labels: np.ndarray) -> float:
 
 
 def davies_bouldin(X: np.ndarray, labels: np.ndarray) -> float:
+    """Davies-Bouldin, equal to sklearn's score but for coincident centroids, which sklearn counts as perfectly
+    separated (their ratio 0) and this as the worst case (inf). Written here for that and for speed: 20x
+    sklearn's at n = 200 and 4.5x at n = 5000 (d = 20, k = 8), and the sweeps call it per k and repetition."""
     X, labels, k = _prepare(X, labels)
     if not 1 < k < len(X):
         return float("nan")

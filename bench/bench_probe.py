@@ -35,7 +35,7 @@ def lockstep(grid: str, tmp: Path) -> None:
 def realtime(tmp: Path) -> None:
     import rig.session as session
 
-    with twin_process(tmp, duration_s=300, drives_toml="watchdog_s = 0.2\n") as toml:
+    with twin_process(tmp, duration_s=300, drives={"watchdog_s": 0.2}) as toml:
         clocks = []
         original = session.WallClock
 

@@ -83,6 +83,16 @@ def contact_force(q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
     return -np.einsum("...ij,...j->...i", R, np.asarray(force_sensor, dtype=float)) - weight
 
 
+def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The tracked foot point of each frame, the centroid of its markers, and whether every marker was seen.
+
+    Slip is a translation: the centroid carries it with 1/sqrt(3) of one marker's noise, where the full rigid
+    fit projects their noise 5 cm down to the ball (~1 mm here). The prober (per frame) and the offline labels
+    (per log) both use it. `positions` (..., M, 3), `visible` (..., M) -> ((..., 3), (...,) bool)."""
+    positions = np.asarray(positions, dtype=float)
+    return positions.sum(axis=-2) / positions.shape[-2], np.asarray(np.asarray(visible, dtype=bool).all(axis=-1))
+
+
 def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:
     """Foot centre from >= 3 visible markers by a rigid (Kabsch) fit of their known foot-frame positions."""
     idx = np.flatnonzero(visible)

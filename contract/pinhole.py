@@ -1,5 +1,6 @@
-"""The depth camera's geometry, for the rig (scan, targeting) and the analysis (DEM) alike: where it looks
-from, its pinhole intrinsics, and depth back to points. numpy only."""
+"""The depth camera's geometry, for the rig (scan, targeting, calibration) and the analysis (DEM) alike: where it
+looks from, its pinhole intrinsics, pixel rays, depth back to points, and the units of a depth image (16-bit
+millimetres, 0 = no return). numpy only."""
 
 from __future__ import annotations
 
@@ -25,9 +26,28 @@ def intrinsics(width: int, height: int, fx: float, fy: float) -> np.ndarray:
     return np.array([[fx, 0.0, (width - 1) / 2], [0.0, fy, (height - 1) / 2], [0.0, 0.0, 1.0]])
 
 
+def pixel_rays(K: np.ndarray, u: np.ndarray | float, v: np.ndarray | float) -> np.ndarray:
+    """(..., 3) camera-frame rays through pixels (u, v), scaled to unit optical z: depth z is the point z * ray."""
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
 def back_project(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
     """(H, W, 3) world points of a depth image in metres (NaN in, NaN out)."""
     z = np.asarray(depth_m, dtype=np.float64)
     v, u = np.mgrid[0:z.shape[0], 0:z.shape[1]]
-    camera = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+    camera = pixel_rays(K, u, v) * z[..., None]
     return camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+
+
+def depth_metres(mm: np.ndarray, dtype: type[np.floating] = np.float32) -> np.ndarray:
+    """16-bit millimetres as metres, NaN where 0 (no return). float32 is what a logged frame reads back as."""
+    out = np.asarray(mm).astype(dtype) * dtype(1e-3)
+    out[np.asarray(mm) == 0] = np.nan
+    return out
+
+
+def to_millimetres(z: np.ndarray) -> np.ndarray:
+    """Depth in metres as 16-bit millimetres, 0 where there is no return (NaN, <= 0), saturating at 65.535 m."""
+    mm = np.where(np.isfinite(z) & (z > 0), np.round(z * 1000.0), 0.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)

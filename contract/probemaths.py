@@ -6,6 +6,8 @@ numpy, pydantic and the log's message types only: the analysis imports it withou
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -18,6 +20,15 @@ def foothold_grid(nx: int, ny: int, half_extent: float) -> list[tuple[str, float
     xs = np.linspace(-half_extent, half_extent, nx) if nx > 1 else np.zeros(1)
     ys = np.linspace(-half_extent, half_extent, ny) if ny > 1 else np.zeros(1)
     return [(f"g{i:02d}_{j:02d}", float(x), float(y)) for j, y in enumerate(ys) for i, x in enumerate(xs)]
+
+
+PEAK_WINDOW_S = 0.01  # μ_F is the peak of |F_T|/F_z means over this window (10 ms: a few F/T samples' noise)
+LOADED_FRACTION = 0.5  # |F_T|/F_z counts only while F_z exceeds this fraction of the plateau F_zmax
+
+
+def peak_window(period_s: float) -> int:
+    """Samples in a :data:`PEAK_WINDOW_S` mean at sample period `period_s` (at least one)."""
+    return max(1, round(PEAK_WINDOW_S / period_s))
 
 
 class ProbeProtocol(BaseModel):
@@ -95,6 +106,12 @@ class ProbeProtocol(BaseModel):
             s for name, s, _ in self._phase_durations()[2:])
 
     @property
+    def loaded_n(self) -> float:
+        """F_z above which |F_T|/F_z is read: :data:`LOADED_FRACTION` of F_zmax (a sliding foot's normal force
+        collapses, and the ratio then means nothing)."""
+        return LOADED_FRACTION * self.fz_max_n
+
+    @property
     def retract_bound_n(self) -> float:
         return self.retract_force_limit_n if self.retract_force_limit_n is not None else 2 * self.fz_max_n
 
@@ -122,7 +139,7 @@ def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direc
     window = np.array(mu, dtype=float)[keep]
     off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
     period = float(np.median(np.diff(t_ns))) * 1e-9 if len(t_ns) > 1 else 1e-3
-    win = max(1, int(round(0.01 / period)))
+    win = peak_window(period)
     aimed = peak_mu(np.where(np.abs(off) <= sector, window, np.nan), win)
     # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
     return aimed if np.isfinite(aimed) else peak_mu(window, win)
@@ -182,6 +199,33 @@ def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray) -> tuple[np.n
     return np.hypot(d[:, 0], d[:, 1]), speed, np.arctan2(d[:, 1], d[:, 0])
 
 
-OUTCOMES = {"slipped": ProbeOutcome.SLIPPED, "held": ProbeOutcome.HELD, "slipped_normal": ProbeOutcome.SLIPPED_NORMAL,
-            "aborted": ProbeOutcome.ABORTED}
-OUTCOME_NAMES = {v: k for k, v in OUTCOMES.items()} | {ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}
+class Outcome(StrEnum):
+    """How a probe ended. Equal to its name as a string, the form the labels and reports carry."""
+
+    SLIPPED = "slipped"  # the foot slipped in the tangential ramp: μ_F is the ratio at the slip
+    HELD = "held"  # the ramp reached max_mu without a slip: μ_F is max_mu (a lower bound)
+    SLIPPED_NORMAL = "slipped_normal"  # the foot slid in the normal ramp already: μ_F = 0
+    ABORTED = "aborted"  # the rig stopped the probe before it measured (a fault, a bound, no contact)
+
+
+# Which outcomes each statistic counts. Every label, prediction and exploration uses LABELLED: a foothold that
+# slides under the normal load alone is as unrobust as it gets (μ_F = 0). The sessions' and the incline's μ_F
+# statistics use RAMP_MEASURED: they describe what the tangential ramp read, which a slipped_normal never ran.
+LABELLED = (Outcome.SLIPPED, Outcome.HELD, Outcome.SLIPPED_NORMAL)
+RAMP_MEASURED = (Outcome.SLIPPED, Outcome.HELD)
+OUTCOMES = {Outcome.SLIPPED: ProbeOutcome.SLIPPED, Outcome.HELD: ProbeOutcome.HELD,
+            Outcome.SLIPPED_NORMAL: ProbeOutcome.SLIPPED_NORMAL, Outcome.ABORTED: ProbeOutcome.ABORTED}
+OUTCOME_NAMES = {v: str(k) for k, v in OUTCOMES.items()} | {ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}
+
+
+# -- the planar contact model --------------------------------------------------------------------------------
+def planar_mu_f_at_angle(friction_angle: np.ndarray | float, alpha: np.ndarray | float) -> np.ndarray:
+    """:func:`planar_mu_f` of the friction angle atan μ (the friction fits search on a grid of it)."""
+    return np.maximum(0.0, np.tan(np.asarray(friction_angle) - alpha))
+
+
+def planar_mu_f(friction: np.ndarray | float, alpha: np.ndarray | float) -> np.ndarray:
+    """μ_F of a ball on a plane tilted by α, pushed horizontally downhill: tan(atan μ - α), 0 when the
+    slope alone exceeds the friction cone (the foot slides in the normal ramp). The incline experiment's
+    expectation and the ``physics`` predictor's model."""
+    return planar_mu_f_at_angle(np.arctan(friction), alpha)

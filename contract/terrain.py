@@ -13,6 +13,13 @@ from pathlib import Path
 import numpy as np
 
 
+def grid_triangles(ny: int, nx: int) -> np.ndarray:
+    """(2 (ny-1) (nx-1), 3) vertex indices of a heightfield's mesh, vertices in row-major (ny, nx) order: two
+    triangles per cell, counter-clockwise seen from above."""
+    i = (np.arange(ny - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
+    return np.stack([i, i + 1, i + nx, i + 1, i + nx + 1, i + nx], axis=-1).reshape(-1, 3)
+
+
 @dataclass(frozen=True)
 class Terrain:
     name: str
@@ -21,7 +28,8 @@ class Terrain:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.heights.shape  # type: ignore[return-value]
+        ny, nx = self.heights.shape
+        return ny, nx
 
     @property
     def half_extent(self) -> tuple[float, float]:
@@ -83,7 +91,8 @@ def load_terrain(spec: str, size_m: float = 0.3, cell_size: float = 1e-3, seed: 
     """flat, incline:<deg>, blocks[:<cm>], natural, or a .npz with `heights` (2-D, m) and `cell_size` (m)."""
     if spec.endswith(".npz"):
         return _from_file(Path(spec))
-    name, arg = parse_terrain(spec, size_m)
+    name, parsed = parse_terrain(spec, size_m)
+    arg = 0.0 if parsed is None else parsed  # flat and natural take none
     n = int(round(size_m / cell_size)) + 1
     c = (np.arange(n) - (n - 1) / 2) * cell_size
     X, Y = np.meshgrid(c, c)

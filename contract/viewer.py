@@ -14,6 +14,10 @@ import time
 import urllib.parse
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import rerun.blueprint as rrb
 
 TIMELINE = "time"
 FORCE_SCALE_M_PER_N = 0.002  # arrows: 25 N is 5 cm
@@ -39,7 +43,7 @@ def rerun_binary() -> str:
     return str(binary) if binary.exists() else rerun_executable()
 
 
-def blueprint(explore: bool = False) -> object:
+def blueprint(explore: bool = False) -> rrb.Blueprint:
     """The layout; `explore` adds the exploration's learning curve (`footprobe explore` logs)."""
     import rerun.blueprint as rrb
 

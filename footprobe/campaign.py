@@ -17,15 +17,18 @@ import re
 import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from contract.probemaths import ProbeProtocol
+
+if TYPE_CHECKING:
+    from analysis.predict import Prediction, PredictParams
 
 CAMPAIGN_METADATA = "footprobe.campaign"
 MANIFEST = "manifest.parquet"
@@ -189,14 +192,14 @@ def _outcomes(row: Row, log: Path) -> None:
 
     from analysis.log import Log
     from contract.logformat.messages.probe_pb2 import ProbeEvent
-    from contract.probemaths import OUTCOME_NAMES
+    from contract.probemaths import OUTCOME_NAMES, RAMP_MEASURED, Outcome
 
     with Log.open(log) as lg:
         results = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
     names = [OUTCOME_NAMES.get(e.outcome, "incomplete") for e in results]
-    for outcome in ("slipped", "held", "slipped_normal", "aborted"):
-        setattr(row, outcome, names.count(outcome))
-    mu = [e.mu_f for e, n in zip(results, names, strict=True) if n in ("slipped", "held")]
+    for outcome in Outcome:
+        setattr(row, outcome.value, names.count(outcome))
+    mu = [e.mu_f for e, n in zip(results, names, strict=True) if n in RAMP_MEASURED]
     row.mu_f_median = float(np.median(mu)) if mu else math.nan
 
 
@@ -354,6 +357,21 @@ def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
     with atomic_output(out / MANIFEST, force=True) as tmp:
         pq.write_table(table, tmp)
     return out / MANIFEST
+
+
+def predict_campaigns(train: Sequence[str | Path], target: str | Path, params: PredictParams, output: str | Path,
+                      png: str | Path | None = None, force: bool = False, workers: int | None = None,
+                      scheduler: str | None = None) -> tuple[Prediction, Path, Path]:
+    """`footprobe predict` where a training entry may be a campaign folder: its finished sessions train, and
+    their footholds are computed on the campaign's engine (Dask); plain logs are read in this process."""
+    from analysis.predict import predict_to_files
+
+    logs = [log for t in train for log in (campaign_logs(Path(t)) if Path(t).is_dir() else [Path(t)])]
+    if not any(Path(t).is_dir() for t in train):
+        return predict_to_files(logs, target, params, output, png, force)
+    with engine(workers, scheduler) as client:
+        return predict_to_files(logs, target, params, output, png, force,
+                                mapper=lambda f, xs: client.gather(client.map(f, xs, pure=False)))
 
 
 def campaign_logs(folder: Path) -> list[Path]:

@@ -612,10 +612,8 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("predict", "near-to-far: cluster footholds, label clusters, predict mu_F", _predict_arguments)
 def _cmd_predict(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from analysis.predict import PredictParams, format_prediction, prediction_figure, run
-    from contract.output import check_output, npz_path
+    from analysis.predict import PredictParams, format_prediction
+    from footprobe.campaign import predict_campaigns
 
     try:
         k = None if args.k == "auto" else int(args.k)
@@ -623,28 +621,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(f"--k is a cluster count or auto, got {args.k!r}") from None
     params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
                            split_seed=args.seed, surface=args.surface, models=tuple(args.model or ("cluster",)))
-    out = npz_path(args.output)
-    png = Path(args.png) if args.png else out.with_suffix(".png")
-    campaigns = [Path(t) for t in args.train if Path(t).is_dir()]
-    if campaigns:
-        from footprobe.campaign import campaign_logs
-
-        args.train = [log for t in args.train for log in (campaign_logs(Path(t)) if Path(t).is_dir() else [t])]
-    inputs = [*args.train, args.target]
-    if npz_path(png) == out or png == out:
-        raise ValueError(f"--png {png} is the prediction's own output")
-    for target in (out, png):
-        check_output(target, inputs, args.force)
-    if campaigns:  # the training logs' footholds on the campaign's engine
-        from footprobe.campaign import engine
-
-        with engine(args.workers, args.scheduler) as client:
-            prediction, probes = run(args.train, args.target, params,
-                                     mapper=lambda f, xs: client.gather(client.map(f, xs, pure=False)))
-    else:
-        prediction, probes = run(args.train, args.target, params)
-    out = prediction.save(out, inputs, args.force)
-    png = prediction_figure(prediction, png, probes, args.force)
+    prediction, out, png = predict_campaigns(args.train, args.target, params, args.output, args.png, args.force,
+                                             args.workers, args.scheduler)
     if args.json:
         print(json.dumps(prediction.as_dict() | {"output": str(out), "png": str(png)}, indent=2))
     else:
@@ -664,42 +642,11 @@ def _replay_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("replay", "replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)", _replay_arguments)
 def _cmd_replay(args: argparse.Namespace) -> int:
-    import os
-    import subprocess
-    import tempfile
-    from pathlib import Path
+    from analysis.replay import replay_and_view
 
-    from analysis.replay import open_viewer, replay
-    from contract.viewer import check_ports, web_viewer_url
-
-    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    viewing = args.serve or (display and not args.save)
-    if not (viewing or args.save):
-        raise ValueError("no display: write the recording with --save FILE.rrd (then `rerun FILE.rrd` where there "
-                         "is one), or use --serve for the web viewer")
-    if args.serve:  # before the replay's minutes of work, not after
-        check_ports("127.0.0.1", {"--web-port": args.web_port, "--grpc-port": args.grpc_port}, "web viewer")
-    with tempfile.TemporaryDirectory(prefix="footprobe-replay-") as scratch:
-        # without --save the recording is only for the viewer: it lives as long as the viewer does
-        rrd = Path(args.save) if args.save else Path(scratch) / (Path(args.log).stem + ".rrd")
-        replay(args.log, save=rrd, prediction=args.prediction, force=args.force)
-        if args.save:
-            print(f"rerun recording -> {rrd}", flush=True)
-        if not viewing:
-            return 0
-        viewer = open_viewer(rrd, serve=args.serve, web_port=args.web_port, grpc_port=args.grpc_port)
-        if args.serve:
-            url = web_viewer_url("127.0.0.1", args.web_port, args.grpc_port)
-            print(f"web viewer (localhost only): {url}\nCtrl-C stops", flush=True)
-        try:
-            return viewer.wait()
-        finally:  # Ctrl-C or SIGTERM: the viewer goes with us (and with SIGKILL: PR_SET_PDEATHSIG)
-            if viewer.poll() is None:
-                viewer.terminate()
-                try:
-                    viewer.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    viewer.kill()
+    return replay_and_view(args.log, args.save, args.prediction, args.force, serve=args.serve,
+                           web_port=args.web_port, grpc_port=args.grpc_port,
+                           say=lambda line: print(line, flush=True))
 
 
 def _check_arguments(p: argparse.ArgumentParser) -> None:

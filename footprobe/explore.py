@@ -35,15 +35,15 @@ from analysis.exploration import (
     describe,
     holdout_points,
 )
-from analysis.labels import LABELLED
 from analysis.log import DepthFrame
 from analysis.predictors import Footholds
 from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
-from contract.logformat.wellknown import depth_metres
 from contract.output import check_output, save_figure
+from contract.pinhole import depth_metres
+from contract.probemaths import LABELLED
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
-from rig.experiment import check_outputs, check_session_length, prepare, recorder_config, session_info
+from rig.experiment import check_outputs, check_session_length, prepare, session_log
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.recorder import Recorder
 
@@ -112,8 +112,8 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
         raise ValueError("explore needs a DEM: scan with a depth camera (--scan-frames > 0, depth.kind not none) "
                          "or give one with --dem DEM.npz (footprobe dem)")
     check_outputs(out, force, None, inputs=inputs)
-    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=session_info(cfg, "explore"),
-                  force=force, await_connect=True) as rec, open_rig(cfg, rec, realtime=realtime) as (rig, bench):
+    with session_log(cfg, out, "explore", realtime=realtime, force=force) as rec, \
+            open_rig(cfg, rec, realtime=realtime) as (rig, bench):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         rec.add_metadata("footprobe.explore.params", {"json": params.model_dump_json()})
         if dem is None:
@@ -226,7 +226,7 @@ def _probe_holdout(prober: Prober, held: Footholds, z: np.ndarray, progress: boo
 
 
 def _label(res: ProbeResult) -> float:
-    """The online μ_F of a probe that measured its foothold (analysis.labels.LABELLED), else NaN."""
+    """The online μ_F of a probe that measured its foothold (contract.probemaths.LABELLED), else NaN."""
     return res.mu_f if res.outcome in LABELLED else float("nan")
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import ErrorDetails
 
 Mode = Literal["hardware", "twin", "sim"]
 DrivesKind = Literal["canopen", "sim"]
@@ -357,7 +358,7 @@ class ConfigError(ValueError):
 
 def describe(exc: ValidationError, prefix: str = "") -> str:
     """Field-level, one line per problem."""
-    def one(e: dict) -> str:
+    def one(e: ErrorDetails) -> str:
         loc, msg = ".".join(str(p) for p in e["loc"]), e["msg"].removeprefix("Value error, ")
         return f"{prefix}{loc}: {msg}" if loc else f"{prefix.removesuffix('.')}: {msg}" if prefix else msg
 

@@ -8,6 +8,7 @@ device picks the implementation, and ``rig.registry.make_devices`` builds them.
 from __future__ import annotations
 
 import logging
+from abc import ABC, abstractmethod
 import socket
 from collections.abc import Callable
 from typing import TypeVar
@@ -18,11 +19,18 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 
-class Device:
-    """What every device has: a name for messages and a connection that calls check before use."""
+class Device(ABC):
+    """What every device has: a name for messages, connect() and disconnect(), and a connection state that the
+    calls check before use."""
 
     name = "device"
     connected = False
+
+    @abstractmethod
+    def connect(self) -> None: ...
+
+    @abstractmethod
+    def disconnect(self) -> None: ...
 
     def describe(self) -> str:
         """Where the device is, for messages: an address, a recording."""

@@ -6,11 +6,12 @@ Every run writes one MCAP log through the recorder: the rig configuration, the t
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import logging
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,15 +20,15 @@ from tqdm import tqdm
 
 from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.output import check_output, check_recording, save_figure
-from contract.pinhole import back_project
-from contract.probemaths import foothold_grid
+from contract.pinhole import back_project, depth_metres
+from contract.probemaths import RAMP_MEASURED, Outcome, foothold_grid, planar_mu_f
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.recorder import Recorder, RecorderConfig
 from rig.rig import Rig
-from rig.session import open_rig
+from rig.session import on_wall_clock, open_rig
 
 log = logging.getLogger(__name__)
 
@@ -71,9 +72,16 @@ def parse_footholds(spec: str, half_extent: float = REACH_M) -> list[Foothold]:
 
 
 def surface_height(frames: list[DepthObservation], x: float, y: float, radius: float = 0.02) -> float | None:
-    """Highest surface point under the foot from the scan (the foot first touches the top)."""
+    """Highest surface point under the foot from the scan (the foot first touches the top): the 98th percentile
+    of the first frame's points within the foot's radius, no DEM needed.
+
+    Only where the approach starts: the probe finds contact by force, descending slowly from
+    `approach_clearance_m` above this. Exploration builds a DEM anyway (its features and slopes need one), so
+    it targets with the DEM's foot surface (`analysis.dem.foot_surface`), the ball centre's exact height. The
+    two agree to a few mm on the built-in terrains; this one is kept for sessions so that their logs and
+    labels stay as they were."""
     for frame in frames[:1]:
-        z = np.where(frame.depth_mm == 0, np.nan, frame.depth_mm * 1e-3)
+        z = depth_metres(frame.depth_mm, np.float64)
         pts = back_project(z, frame.K, frame.T_world_camera)
         near = np.hypot(pts[..., 0] - x, pts[..., 1] - y) < radius
         near &= np.isfinite(pts[..., 2])
@@ -83,8 +91,8 @@ def surface_height(frames: list[DepthObservation], x: float, y: float, radius: f
 
 
 def summary(results: list[ProbeResult], sim_time_s: float, wall_time_s: float, log_path: Path) -> dict:
-    mu = np.array([r.mu_f for r in results if r.outcome in ("slipped", "held") and np.isfinite(r.mu_f)])
-    outcomes = {k: sum(r.outcome == k for r in results) for k in ("slipped", "held", "slipped_normal", "aborted")}
+    mu = np.array([r.mu_f for r in results if r.outcome in RAMP_MEASURED and np.isfinite(r.mu_f)])
+    outcomes = {k.value: sum(r.outcome == k for r in results) for k in Outcome}
     stats = {"mean": float(mu.mean()), "median": float(np.median(mu)), "min": float(mu.min()),
              "max": float(mu.max())} if len(mu) else {"mean": None, "median": None, "min": None, "max": None}
     retract = max((r.retract_force_max for r in results), default=0.0)
@@ -115,8 +123,17 @@ def recorder_config(cfg: RigConfig, realtime: bool) -> RecorderConfig:
     """The loop writes its own log. On the wall clock with lz4 chunks: closing a zstd chunk holds the GIL
     2-4 ms, lz4 a fraction of that (p99 lateness at 1 kHz 0.22-0.59 ms against 0.87-1.7 ms). In simulated time a
     chunk close costs no deadline, so zstd's smaller files win."""
-    wall_clock = realtime or cfg.mode == "hardware"
-    return RecorderConfig(compression="lz4" if wall_clock else "zstd")
+    return RecorderConfig(compression="lz4" if on_wall_clock(cfg, realtime) else "zstd")
+
+
+@contextlib.contextmanager
+def session_log(cfg: RigConfig, out: Path, command: str, *, realtime: bool = False, live: LiveConfig | None = None,
+                force: bool = False) -> Iterator[Recorder]:
+    """A session's log and its live view, opened once every input and output has been checked; the log is
+    closed (renamed from .partial) whatever ends the session."""
+    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=session_info(cfg, command),
+                  force=force, await_connect=True) as rec, live_view(live, rec):
+        yield rec
 
 
 MAX_SESSION_HOURS = 2.0
@@ -134,7 +151,7 @@ def check_session_length(probes: int, protocol: ProbeProtocol, max_hours: float 
     return estimate
 
 
-def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: list[Path] = (),
+def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: Sequence[Path] = (),
                   inputs: Sequence[Path] = ()) -> None:
     """The session's outputs (none of them one of its `inputs`) and live-view ports, checked before anything is
     opened."""
@@ -162,9 +179,8 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     check_outputs(out, force, live)
     start = time.perf_counter()
     results: list[ProbeResult] = []
-    with Recorder(out, recorder_config(cfg, realtime), rig_config=cfg, session=session_info(cfg, "probe"),
-                  force=force, await_connect=True) as rec, \
-            live_view(live, rec), open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
+    with session_log(cfg, out, "probe", realtime=realtime, live=live, force=force) as rec, \
+            open_rig(cfg, rec, realtime=realtime) as (rig, _twin):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for name, data in (metadata or {}).items():
             rec.add_metadata(name, data)
@@ -191,9 +207,7 @@ def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig |
     if not 1 <= frames <= 10_000:
         raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
     check_outputs(out, force, live)
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=session_info(cfg, "scan"),
-                  force=force, await_connect=True) as rec, \
-            live_view(live, rec), open_rig(cfg, rec) as (rig, _):
+    with session_log(cfg, out, "scan", live=live, force=force) as rec, open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
         rec.check()
     valid = float(np.mean([np.mean(f.depth_mm > 0) for f in got])) if got else 0.0
@@ -222,9 +236,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
     check_outputs(out, force, live, also=[png])
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
-    with Recorder(out, recorder_config(cfg, False), rig_config=cfg, session=session_info(cfg, "incline"),
-                  force=force, await_connect=True) as rec, \
-            live_view(live, rec):
+    with session_log(cfg, out, "incline", live=live, force=force) as rec:
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
         for angle in angles_deg:
             c = cfg.model_copy(update={"sim": cfg.sim.model_copy(update={"terrain": f"incline:{angle:g}"})})
@@ -245,7 +257,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
 def _incline_report(friction: float, per_angle: dict[float, list[ProbeResult]], png: Path, force: bool) -> dict:
     angles = []
     for angle, results in per_angle.items():
-        mu_f = np.array([r.mu_f for r in results if r.outcome in ("slipped", "held") and np.isfinite(r.mu_f)])
+        mu_f = np.array([r.mu_f for r in results if r.outcome in RAMP_MEASURED and np.isfinite(r.mu_f)])
         mu = incline_mu(np.radians(angle), mu_f) if len(mu_f) else np.array([])
         q1, q3 = np.percentile(mu_f, [25, 75]) if len(mu_f) else (np.nan, np.nan)
         iqr = q3 - q1
@@ -254,9 +266,8 @@ def _incline_report(friction: float, per_angle: dict[float, list[ProbeResult]], 
                        "mu_f_median": float(np.median(mu_f)) if len(mu_f) else None,
                        "mu_f_iqr": float(iqr) if len(mu_f) else None,
                        "mu_median": float(np.median(mu)) if len(mu) else None, "outliers": outliers,
-                       "expected_mu_f": float(np.tan(np.arctan(friction) - np.radians(angle))),
-                       "outcomes": {k: sum(r.outcome == k for r in results)
-                                    for k in ("slipped", "held", "slipped_normal", "aborted")},
+                       "expected_mu_f": float(planar_mu_f(friction, np.radians(angle))),
+                       "outcomes": {k.value: sum(r.outcome == k for r in results) for k in Outcome},
                        "mu_f_values": mu_f.round(4).tolist()})
     _boxplot(friction, angles, png, force)
     return {"friction": friction, "angles": angles, "plot": str(png)}

@@ -31,6 +31,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract import viewer
+from contract.logformat.messages.drive_pb2 import DriveState
+from contract.logformat.messages.markers_pb2 import MarkerSample
 from rig.recorder import Recorder, protobuf_channel
 
 if TYPE_CHECKING:
@@ -61,10 +63,15 @@ class LiveConfig(BaseModel):
             self.port = 8765 if self.kind == "foxglove" else 9090
         return self
 
+    @property
+    def live_port(self) -> int:
+        """The port, its default filled in for the kind."""
+        return self.port if self.port is not None else 8765 if self.kind == "foxglove" else 9090
+
 
 def check_ports(cfg: LiveConfig) -> None:
     """Refuse a taken port before the session opens anything (the log included)."""
-    ports = {"--live-port": cfg.port} | ({"--live-grpc-port": cfg.grpc_port} if cfg.kind == "rerun" else {})
+    ports = {"--live-port": cfg.live_port} | ({"--live-grpc-port": cfg.grpc_port} if cfg.kind == "rerun" else {})
     viewer.check_ports(cfg.host, ports, f"{cfg.kind} live view")
 
 
@@ -91,7 +98,7 @@ class FoxgloveLive(LiveView):
             raise OSError(f"cannot serve the Foxglove live view on {cfg.host}:{cfg.port}: {exc}") from None
         self.url = f"ws://{cfg.host}:{self.server.port}"
         self._period = 1.0 / cfg.foxglove_rate_hz if cfg.foxglove_rate_hz else 0.0
-        self._channels: dict[str, object] = {}
+        self._channels: dict[str, Callable[[bytes, int, int | None], None]] = {}
         self._due: dict[str, float] = {}
         self._tick: dict[str, int] = {}
         recorder.add_tap(self.tap)
@@ -123,9 +130,9 @@ class RerunLive(LiveView):
         # serve_web_viewer bind 0.0.0.0 with no option to choose (rerun 0.41).
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         check_ports(cfg)
-        self.viewer = viewer.start_viewer(cfg.host, cfg.grpc_port, None if display else cfg.port)
+        self.viewer = viewer.start_viewer(cfg.host, cfg.grpc_port, None if display else cfg.live_port)
         self.grpc_url = f"rerun+http://{cfg.host}:{cfg.grpc_port}/proxy"
-        self.url = self.grpc_url if display else viewer.web_viewer_url(cfg.host, cfg.port, cfg.grpc_port)
+        self.url = self.grpc_url if display else viewer.web_viewer_url(cfg.host, cfg.live_port, cfg.grpc_port)
         self.rec = rr.RecordingStream("footprobe", recording_id=recorder.path.stem)
         self.rec.connect_grpc(self.grpc_url, default_blueprint=viewer.blueprint())
         self.queue: deque[tuple] = deque(maxlen=cfg.queue_size)
@@ -146,12 +153,11 @@ class RerunLive(LiveView):
         period = self._periods.get(topic)
         if period is None:
             return
-        payload = message
-        if topic == "/drives/state":  # one message per joint: keep the latest of each, hand them on together
+        payload: object = message
+        if isinstance(message, DriveState):  # one message per joint: keep the latest of each, hand them on together
             self._q[message.joint] = message.position
-        elif topic == "/tracker/markers":
-            m = message
-            self._markers[m.marker_id] = (m.x, m.y, m.z, m.visible)
+        elif isinstance(message, MarkerSample):
+            self._markers[message.marker_id] = (message.x, message.y, message.z, message.visible)
         now = time.monotonic()
         if now < self._due.get(topic, 0.0):
             return

@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contract.leg import FOOT_RADIUS
+from contract.leg import FOOT_RADIUS, marker_centroid
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
     OUTCOMES,
+    Outcome,
     SPEED_SPAN_NS,
     ProbeProtocol,
     force_ratio,
@@ -26,6 +27,7 @@ from contract.probemaths import (
     lift_direction,
     onset_mu,
     peak_mu,
+    peak_window,
     push_direction,
     slide,
 )
@@ -48,7 +50,7 @@ class ProbeResult:
     probe_id: int
     foothold_id: str
     target: np.ndarray  # x, y (terrain frame), z of the surface where contact was made
-    outcome: str  # slipped, held, slipped_normal, aborted
+    outcome: Outcome  # slipped, held, slipped_normal, aborted
     mu_f: float = float("nan")
     slip_direction: float = float("nan")
     held: bool = False
@@ -87,7 +89,7 @@ class Prober:
     # -- one probe ---------------------------------------------------------------------------
     def probe(self, x: float, y: float, surface_z: float | None = None, foothold_id: str = "") -> ProbeResult:
         self._probe += 1
-        res = ProbeResult(self._probe, foothold_id or f"p{self._probe}", np.array([x, y, np.nan]), "aborted")
+        res = ProbeResult(self._probe, foothold_id or f"p{self._probe}", np.array([x, y, np.nan]), Outcome.ABORTED)
         res.t_start_ns = self.rig.clock.now_ns()
         self._last_ft_t = self._last_track_t = res.t_start_ns  # streams must keep arriving from now on
         self._ft_lost_at_start = self.rig.ft.lost
@@ -116,8 +118,8 @@ class Prober:
         except ProbeAbort as abort:
             reason = f"{ProbePhase.Name(self.current_phase).lower()}: {abort.reason}"
             # a fault while retracting does not undo the measurement the probe already made
-            measured = self.current_phase == ProbePhase.RETRACT and res.outcome != "aborted"
-            res.outcome, res.reason = (res.outcome if measured else "aborted"), reason
+            measured = self.current_phase == ProbePhase.RETRACT and res.outcome != Outcome.ABORTED
+            res.outcome, res.reason = (res.outcome if measured else Outcome.ABORTED), reason
             log.warning("probe %d at (%.3f, %.3f) aborted: %s", res.probe_id, x, y, res.reason)
             self._event(ProbeEvent.ABORT, ProbePhase.DONE, res)
             self.rig.disable()
@@ -194,7 +196,7 @@ class Prober:
             if slip is None:
                 self._safety(obs)
             else:  # the foothold gave way before any tangential load: no margin at all
-                res.outcome, res.mu_f, res.slip_direction = "slipped_normal", 0.0, slip
+                res.outcome, res.mu_f, res.slip_direction = Outcome.SLIPPED_NORMAL, 0.0, slip
                 self._event(ProbeEvent.SLIP, ProbePhase.NORMAL_RAMP, res)
                 return False
             if t > self.p.phase_timeout_s:
@@ -214,18 +216,18 @@ class Prober:
             obs = self._force_tick(np.array([ft * np.cos(phi), ft * np.sin(phi), -fz]), res)
             f = self._contact(obs)
             # while the foot slides the normal force collapses and the ratio means nothing: NaN there
-            res.mu_trace.append(float(force_ratio(f, 0.5 * fz)))
+            res.mu_trace.append(float(force_ratio(f, self.p.loaded_n)))
             res.dir_trace.append(float(push_direction(f)))
             res.t_trace.append(obs.t_ns)
             slip = self._slipped(ref, obs)
             if slip is None:
                 self._safety(obs)
             else:
-                res.outcome, res.mu_f, res.slip_direction = "slipped", self._onset_mu(res, slip), slip
+                res.outcome, res.mu_f, res.slip_direction = Outcome.SLIPPED, self._onset_mu(res, slip), slip
                 self._event(ProbeEvent.SLIP, ProbePhase.TANGENTIAL_RAMP, res)
                 return
             if mu_cmd >= self.p.max_mu and t > self.p.max_mu / self.p.tangential_ramp_per_s + 0.2:
-                res.outcome, res.mu_f, res.held, res.slip_direction = "held", self._peak_mu(res.mu_trace), True, \
+                res.outcome, res.mu_f, res.held, res.slip_direction = Outcome.HELD, self._peak_mu(res.mu_trace), True, \
                     float(phi)
                 return
             if t > self.p.phase_timeout_s:
@@ -341,16 +343,14 @@ class Prober:
                         stamp, self.p.rotation_hz)
 
     def _peak_mu(self, trace: list[float]) -> float:
-        return peak_mu(np.asarray(trace, dtype=float), max(1, int(0.01 / self.rig.period)))
+        return peak_mu(np.asarray(trace, dtype=float), peak_window(self.rig.period))
 
     @staticmethod
     def _marker_centroid(obs: Observation) -> np.ndarray | None:
-        # Slip is a translation: the markers' centroid carries it with 1/sqrt(3) of one marker's noise,
-        # where the full rigid fit projects their noise 5 cm down to the ball (~1 mm here).
-        m = obs.markers
-        if m is None or not m.visible.all():
+        if obs.markers is None:
             return None
-        return m.positions.mean(axis=0)
+        centroid, complete = marker_centroid(obs.markers.positions, obs.markers.visible)
+        return centroid if complete else None
 
     def _tracked(self) -> np.ndarray:
         """The slip reference: the first complete tracker frame stamped at or after now. By stamp, not by
@@ -419,11 +419,11 @@ class Prober:
         self.rig.enable()
         self._track_history.clear()
 
-    def _phase(self, phase: int, res: ProbeResult) -> None:
+    def _phase(self, phase: ProbePhase, res: ProbeResult) -> None:
         self.current_phase = phase
         self._event(ProbeEvent.PHASE, phase, res)
 
-    def _event(self, kind: int, phase: int, res: ProbeResult) -> None:
+    def _event(self, kind: ProbeEvent.Kind, phase: ProbePhase, res: ProbeResult) -> None:
         rec = self.rig.recorder
         if rec is None:
             return

@@ -29,7 +29,7 @@ import threading
 import time
 import uuid
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Literal
@@ -187,7 +187,8 @@ class Recorder:
             sys.setswitchinterval(self._old_switch)
             logging.getLogger("foxglove.log_sink_set").removeFilter(self._sink_failed)
             # the Rust objects go now, while Python runs: a failed writer dropped at interpreter exit panics
-            self._writer = self._context = None
+            # (typed as always set: every use is between open and here)
+            self._writer = self._context = None  # type: ignore[assignment]
             self._channels.clear()
         if self._error is not None:
             raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
@@ -251,7 +252,7 @@ class Recorder:
             return False
         return True
 
-    def write_deferred(self, topic: str, build: Callable[[], list[Message]], t_ns: int, count: int = 1) -> bool:
+    def write_deferred(self, topic: str, build: Callable[[], Sequence[Message]], t_ns: int, count: int = 1) -> bool:
         """Queue a function that builds the messages on the writer thread.
 
         For a real-time control loop: building protobuf messages costs the loop ~5 us each; deferred, it

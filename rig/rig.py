@@ -15,7 +15,9 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+import can
 import numpy as np
+from google.protobuf.message import Message
 
 from contract.errors import DeviceError
 from contract.leg import foot_from_markers
@@ -203,7 +205,7 @@ class Rig:
 
     def scan(self, frames: int = 30) -> list[DepthObservation]:
         """Depth frames at the camera rate, logged with their calibration and pose."""
-        out = []
+        out: list[DepthObservation] = []
         every = max(1, round(1.0 / (self.cfg.depth.rate_hz * self.period)))
         dropped = 0
         while len(out) < frames:
@@ -223,7 +225,7 @@ class Rig:
     # -- logging ------------------------------------------------------------------------------
     # write_deferred: with a threaded recorder the messages are built on its thread from the plain values
     # captured here; inline (what sessions use) they are built at once.
-    def _on_frame(self, msg: object, sent: bool) -> None:  # a can.Message; installed only with a recorder
+    def _on_frame(self, msg: can.Message, sent: bool) -> None:  # installed only with a recorder
         self._frames.append((self.clock.now_ns(), msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
                              msg.is_error_frame, msg.dlc, bytes(msg.data), sent))
 
@@ -253,7 +255,7 @@ class Rig:
             self._last_wrench_ns = stamps[-1]
             rec.write_deferred("/ft/wrench", lambda: _wrench_messages(obs, stamps), obs.t_ns, len(obs.wrench))
         for m in markers:
-            rec.write_deferred("/tracker/markers", lambda m=m: [
+            rec.write_deferred("/tracker/markers", lambda m=m: [  # type: ignore[misc]  # mypy infers no default-bound lambda
                 MarkerSample(frame_id="world", marker_id=i, x=p[0], y=p[1], z=p[2], visible=bool(vis),
                              frame_number=m.frame_number)
                 for i, (p, vis) in enumerate(zip(m.positions, m.visible, strict=True))], m.t_ns, len(m.visible))

@@ -25,7 +25,8 @@ from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
 from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.logformat.messages.wrench_pb2 import Wrench
-from contract.pinhole import camera_pose, intrinsics
+from contract.pinhole import camera_pose, intrinsics, pixel_rays, to_millimetres
+from rig.camera.sim import axial_sigma
 from rig.recorder import Recorder, RecorderConfig
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 580.0
@@ -36,14 +37,14 @@ CAMERA_HEIGHT_M = 0.8
 def plane_depth(T_world_cam: np.ndarray, slope: float = 0.1, rng: np.random.Generator | None = None) -> np.ndarray:
     """Depth (mm, uint16) of the plane z = slope * x seen by the pinhole camera K at T_world_cam."""
     u, v = np.meshgrid(np.arange(WIDTH), np.arange(HEIGHT))
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    rays = pixel_rays(K, u, v)
     R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
     d = rays @ R.T  # world directions per unit camera depth
     # c_z + z d_z = slope (c_x + z d_x)  ->  z = (slope c_x - c_z) / (d_z - slope d_x)
     z = (slope * c[0] - c[2]) / (d[..., 2] - slope * d[..., 0])
     if rng is not None:
-        z = z + rng.normal(0.0, 0.0012 + 0.0019 * (z - 0.4) ** 2)
-    return np.clip(np.round(z * 1000.0), 0, 65535).astype(np.uint16)
+        z = z + rng.normal(0.0, axial_sigma(z))
+    return to_millimetres(z)
 
 
 def record_sample_session(path: str | Path, seconds: float = 3.0, rate_hz: float = 1000.0,

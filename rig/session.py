@@ -52,6 +52,12 @@ def attach_ground_truth(recorder: Recorder, terrain: Terrain) -> None:
         "name": terrain.name, "cell_size_m": str(terrain.cell_size), "shape": f"{terrain.shape[0]}x{terrain.shape[1]}"})
 
 
+def on_wall_clock(cfg: RigConfig, realtime: bool) -> bool:
+    """Whether a session runs on the wall clock (hardware, a twin process, a paced simulation) rather than in
+    simulated lock-step time: the clock, the heap freeze and the log's compression follow it."""
+    return realtime or cfg.mode == "hardware"
+
+
 @contextlib.contextmanager
 def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool = False,
              faults: Faults | None = None, connect_timeout_s: float = 5.0,
@@ -71,7 +77,7 @@ def open_rig(cfg: RigConfig, recorder: Recorder | None = None, *, realtime: bool
         stack.callback(rig.close)
         start = time.monotonic()
         rig.connect(connect_timeout_s)
-        if bench is None or realtime:
+        if on_wall_clock(cfg, realtime):
             freeze_heap()  # the wall clock runs on: no full garbage collection of the whole heap in the loop
         if recorder is not None:
             recorder.session_started = True
@@ -99,22 +105,26 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
 
 
 @contextlib.contextmanager
-def twin_process(directory: Path, sim_toml: str = "", duration_s: float = 600.0,
-                 drives_toml: str = "") -> Iterator[Path]:
+def twin_process(directory: Path, sim: dict[str, object] | None = None, duration_s: float = 600.0,
+                 drives: dict[str, object] | None = None) -> Iterator[Path]:
     """The real-time twin (`python -m rig.twin`, what `footprobe twin` runs) in a child process on free
-    loopback ports; yields the RIG.toml to connect with.
+    loopback ports; yields the RIG.toml to connect with. `sim`, `drives`: settings of those tables.
 
     The real-time counterpart of the in-process lock-step twin, for tests, benchmarks and scripts."""
+    import tomlkit
+
     from rig.twin import free_tcp_port, free_udp_port
 
     can_port, ft_port, trk_port, http_port = free_udp_port(), free_udp_port(), free_udp_port(), free_tcp_port()
     toml = Path(directory) / "twin.toml"
-    if "heartbeat_timeout_s" not in drives_toml:  # a twin process on shared cores lags the wall clock at times
-        drives_toml += "heartbeat_timeout_s = 2.0\n"
-    toml.write_text(f'mode = "twin"\n[drives]\n{drives_toml}'
-                    f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.2"\nport = {can_port}\n'
-                    f"[forcetorque]\nport = {ft_port}\nhttp_port = {http_port}\n"
-                    f"[tracker]\nport = {trk_port}\n{sim_toml}")
+    # a twin process on shared cores lags the wall clock at times: the drives forgive a late heartbeat
+    drive_table = {"heartbeat_timeout_s": 2.0, **(drives or {}),
+                   "bus": {"interface": "udp_multicast", "channel": "239.74.163.2", "port": can_port}}
+    doc: dict[str, object] = {"mode": "twin", "drives": drive_table,
+                              "forcetorque": {"port": ft_port, "http_port": http_port}, "tracker": {"port": trk_port}}
+    if sim:
+        doc["sim"] = sim
+    toml.write_text(tomlkit.dumps(doc))
     proc = subprocess.Popen([sys.executable, "-m", "rig.twin", "--rig", str(toml), "--duration", str(duration_s)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=die_with_parent)
     try:

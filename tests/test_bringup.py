@@ -15,7 +15,7 @@ from tests.test_modes import hardware_toml
 
 
 def test_check_passes_against_a_twin_and_fails_naming_a_dead_device(tmp_path: Path) -> None:
-    with twin_process(tmp_path, drives_toml='emulated_mapping = "alternate"\n') as twin_toml:
+    with twin_process(tmp_path, drives={"emulated_mapping": "alternate"}) as twin_toml:
         rig = hardware_toml(RigConfig.load(twin_toml), tmp_path / "rig.toml")
         frames = [np.full((48, 64), 750, np.uint16)] * 6  # the camera: a recording, relative to the file
         _record(tmp_path / "camera.db3", frames, 0.001, 60.0, 60.0, 31.5, 23.5, 0.0, 33.3)

@@ -25,7 +25,8 @@ from analysis.exploration import (
     make_strategy,
 )
 from analysis.log import Log
-from analysis.predictors import PhysicsModel, fit_friction, physics_mu
+from analysis.predictors import PhysicsModel, fit_friction
+from contract.probemaths import planar_mu_f
 from rig.config import RigConfig
 from rig.experiment import parse_footholds
 from rig.session import twin_process
@@ -51,7 +52,7 @@ def candidates() -> object:
 
 def label(c: object, index: int, rng: np.random.Generator) -> float:
     """What the probe would measure there: the physics with the true friction, and noise."""
-    return float(physics_mu(FRICTION, c.footholds.true_slope[index]) + rng.normal(0, 0.02))
+    return float(planar_mu_f(FRICTION, c.footholds.true_slope[index]) + rng.normal(0, 0.02))
 
 
 def explore(c: object, params: ExploreParams, seed: int = 0) -> Explorer:
@@ -130,7 +131,7 @@ def test_uncertainty_chooses_the_largest_bootstrap_spread(candidates: object) ->
 def test_friction_bootstrap_is_the_friction_fit_of_each_resample() -> None:
     rng = np.random.default_rng(0)
     alpha = np.radians(rng.uniform(0, 35, 40))
-    mu = physics_mu(0.8, alpha) + rng.normal(0, 0.03, 40)
+    mu = planar_mu_f(0.8, alpha) + rng.normal(0, 0.03, 40)
     counts = rng.multinomial(40, np.full(40, 1 / 40), size=5)
     got = friction_bootstrap(alpha, mu, counts)
     for b in range(5):
@@ -156,7 +157,7 @@ def test_without_a_ground_truth_the_curve_is_cross_validated() -> None:
     truth_slope = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01), (FRICTION, foot_surface(wavy_dem())))
     while not ex.done:
         choice = ex.choose()
-        ex.observe(choice.index, float(physics_mu(FRICTION, truth_slope.footholds.true_slope[choice.index])
+        ex.observe(choice.index, float(planar_mu_f(FRICTION, truth_slope.footholds.true_slope[choice.index])
                                        + rng.normal(0, 0.02)))
     assert not ex.has_truth and {p.mae_kind for p in ex.curve} == {"cross_validation"}
     assert np.isnan(ex.curve[1].mae) and 0 < ex.curve[-1].mae < 0.05  # 3 labels at least, then near the noise
@@ -252,7 +253,7 @@ def test_explore_in_hardware_mode_against_a_twin_process(tmp_path: Path) -> None
     protocol = tmp_path / "patient.toml"
     protocol.write_text(PATIENT)
     log = tmp_path / "hw.mcap"
-    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.2\n") as twin_toml:
+    with twin_process(tmp_path, {"friction": 0.6}, drives={"watchdog_s": 0.2}) as twin_toml:
         rig = hardware_toml(RigConfig.load(twin_toml), tmp_path / "rig.toml")
         proc = run_cli("explore", "--rig", str(rig), "--dem", str(dem), "--budget", "4", "--strategy", "random",
                        "--protocol", str(protocol), "-o", str(log), "--json", timeout=300)

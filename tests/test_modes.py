@@ -35,7 +35,7 @@ def test_hardware_mode_probes_a_twin_it_takes_for_hardware(tmp_path: Path) -> No
     protocol = tmp_path / "patient.toml"
     protocol.write_text(PATIENT)
     log = tmp_path / "hw.mcap"
-    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.2\n") as twin_toml:
+    with twin_process(tmp_path, {"friction": 0.6}, drives={"watchdog_s": 0.2}) as twin_toml:
         rig = hardware_toml(RigConfig.load(twin_toml), tmp_path / "rig.toml")
         proc = run_cli("probe", "--rig", str(rig), "--footholds", "grid:1x1", "--scan-frames", "0", "--protocol",
                        str(protocol), "-o", str(log), "--json", timeout=300)

@@ -17,9 +17,9 @@ from analysis.predictors import (
     contact_slope,
     mae,
     make_model,
-    physics_mu,
     slope_map,
 )
+from contract.probemaths import planar_mu_f
 
 
 def footholds(n: int = 240, seed: int = 0, friction: float = 0.7, bonus: float = 0.0) -> Footholds:
@@ -28,7 +28,7 @@ def footholds(n: int = 240, seed: int = 0, friction: float = 0.7, bonus: float =
     rng = np.random.default_rng(seed)
     alpha = np.radians(rng.uniform(0, 40, n))
     X = np.column_stack([rng.random(n), rng.random(n), alpha + rng.normal(0, 0.02, n)])
-    mu = physics_mu(friction, alpha) + bonus * (X[:, 0] > 0.5) + rng.normal(0, 0.02, n)
+    mu = planar_mu_f(friction, alpha) + bonus * (X[:, 0] > 0.5) + rng.normal(0, 0.02, n)
     return Footholds(rng.uniform(-0.1, 0.1, (n, 2)), X, mu, slope=alpha, true_slope=alpha,
                      friction=np.full(n, friction))
 
@@ -48,7 +48,7 @@ def test_models_are_sklearn_estimators() -> None:
 def test_physics_recovers_the_friction() -> None:
     model = PhysicsModel().fit(footholds(friction=0.62))
     assert model.friction_ == pytest.approx(0.62, abs=0.01)
-    assert physics_mu(0.8, np.radians([0.0, 60.0])).tolist() == [pytest.approx(0.8), 0.0]  # too steep: 0
+    assert planar_mu_f(0.8, np.radians([0.0, 60.0])).tolist() == [pytest.approx(0.8), 0.0]  # too steep: 0
 
 
 def test_hybrid_learns_what_the_slope_does_not_show() -> None:

@@ -18,7 +18,7 @@ from rig.session import twin_process
 
 def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
     # a shared 2-core machine stalls the loop beyond the default 50 ms watchdog at times: 0.4 s here
-    with twin_process(tmp_path, drives_toml="watchdog_s = 0.4\n") as toml:
+    with twin_process(tmp_path, drives={"watchdog_s": 0.4}) as toml:
         cfg = RigConfig.load(toml)
         cfg.depth.kind = "none"
         clock = WallClock()
@@ -57,7 +57,7 @@ def test_realtime_probe_with_the_twin_in_another_process(tmp_path: Path) -> None
     # On this 2-core machine the twin, the control loop and the log writer share the cores: the loop stalls
     # up to ~50 ms at times (chunk writes, GC), which the default 50 ms drive watchdog would trip, and a shared
     # CI machine has starved the twin process for over 200 ms.
-    with twin_process(tmp_path, "[sim]\nfriction = 0.6\n", drives_toml="watchdog_s = 0.4\n") as toml:
+    with twin_process(tmp_path, {"friction": 0.6}, drives={"watchdog_s": 0.4}) as toml:
         # the same stalls can hold back F/T records and TPDOs: the stream timeouts follow the watchdog
         patient = ProbeProtocol(ft_timeout_s=0.4, can_timeout_s=0.4, tracker_timeout_s=0.4)
         for attempt in range(2):

@@ -17,6 +17,8 @@ from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
+from contract.pinhole import depth_metres
+
 
 def depth_image(t_ns: int, depth_mm: np.ndarray, frame_id: str) -> RawImage:
     """A 16UC1 depth image in millimetres (0 = no return)."""
@@ -113,13 +115,6 @@ def depth_from_message(msg: RawImage) -> np.ndarray:
         raise ValueError(f"depth image {msg.width}x{msg.height} step {msg.step} has {len(msg.data)} bytes")
     rows = np.frombuffer(msg.data, dtype="<u2", count=need // 2).reshape(msg.height, msg.step // 2)
     return depth_metres(rows[:, : msg.width])
-
-
-def depth_metres(mm: np.ndarray) -> np.ndarray:
-    """16-bit millimetres as float32 metres, NaN where 0 (no return): what a logged frame reads back as."""
-    out = mm.astype(np.float32) * np.float32(1e-3)
-    out[mm == 0] = np.nan
-    return out
 
 
 def transform_matrix(msg: FrameTransform) -> np.ndarray:

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from contract.errors import DeviceError
 from rig.camera.base import DepthCamera, DepthObservation, intrinsics
 from rig.config import DepthConfig
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 
 class AzureKinectCamera(DepthCamera):
@@ -18,16 +23,17 @@ class AzureKinectCamera(DepthCamera):
     def __init__(self, cfg: DepthConfig, T_world_camera: np.ndarray) -> None:
         super().__init__(cfg)
         self.T = T_world_camera
-        self._sensor = None
+        self._sensor: o3d.io.AzureKinectSensor | None = None
         self.K = intrinsics(cfg)
 
     def connect(self) -> None:
         import open3d as o3d
 
-        self._sensor = o3d.io.AzureKinectSensor(o3d.io.AzureKinectSensorConfig())
-        if not self._sensor.connect(0):
+        sensor = o3d.io.AzureKinectSensor(o3d.io.AzureKinectSensorConfig())
+        if not sensor.connect(0):
             self._sensor = None
             raise DeviceError("no Azure Kinect found (open3d AzureKinectSensor.connect(0) failed)")
+        self._sensor = sensor
         self.connected = True
 
     def disconnect(self) -> None:

@@ -32,11 +32,6 @@ def intrinsics(cfg: DepthConfig) -> np.ndarray:
     return pinhole.intrinsics(cfg.width, cfg.height, cfg.fx, cfg.fy)
 
 
-def to_millimetres(z: np.ndarray) -> np.ndarray:
-    mm = np.where(np.isfinite(z) & (z > 0), np.round(z * 1000.0), 0.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
-
-
 class DepthCamera(Device):
     """One depth camera. ``grab`` returns the next frame, or None where a frame was lost."""
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contract.pinhole import back_project
+from contract.pinhole import back_project, pixel_rays
 
 MIN_TOUCHES = 3
 
@@ -71,7 +71,7 @@ def camera_points(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray, window
         if not np.isfinite(patch).any():
             raise CalibrationError(f"touch {i + 1}: the scan has no depth around pixel ({u:g}, {v:g})")
         z = float(np.nanmedian(patch))
-        out[i] = z * np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0])
+        out[i] = z * pixel_rays(K, u, v)
     return out
 
 

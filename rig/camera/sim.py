@@ -14,7 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rig.camera.base import DepthCamera, DepthObservation, intrinsics, to_millimetres
+from contract.pinhole import pixel_rays, to_millimetres
+from contract.terrain import grid_triangles
+from rig.camera.base import DepthCamera, DepthObservation, intrinsics
 from rig.config import DepthConfig
 
 if TYPE_CHECKING:
@@ -30,10 +32,14 @@ SUBPIXEL = 8.0
 _MUJOCO_GL_FAILED = False  # once per process: MuJoCo cannot make a GL context here
 
 
+def axial_sigma(z: np.ndarray) -> np.ndarray:
+    """Kinect v1 axial noise (m) at depth z (m): 1.2 mm + 1.9 mm (z - 0.4 m)²."""
+    return 0.0012 + 0.0019 * (z - 0.4) ** 2
+
+
 def kinect_noise(z: np.ndarray, rng: np.random.Generator, fx: float = 580.0) -> np.ndarray:
     """Axial noise plus disparity quantisation; NaN (no return) stays NaN."""
-    sigma = 0.0012 + 0.0019 * (z - 0.4) ** 2
-    noisy = z + rng.normal(0.0, 1.0, z.shape) * sigma
+    noisy = z + rng.normal(0.0, 1.0, z.shape) * axial_sigma(z)
     bf = BASELINE_M * fx
     with np.errstate(divide="ignore", invalid="ignore"):
         disparity = np.round(bf / noisy * SUBPIXEL) / SUBPIXEL
@@ -55,8 +61,8 @@ class VirtualDepthCamera(DepthCamera):
         self.K = intrinsics(cfg)
         self.rng = np.random.default_rng(seed + 2)
         self.backend = ""
-        self._renderer = None
-        self._raycaster = None
+        self._renderer: mujoco.Renderer | None = None
+        self._raycaster: _Raycaster | None = None
         self.drop_probability = 0.0  # fault injection: frames that never arrive
 
     def connect(self) -> None:
@@ -130,22 +136,18 @@ class _Raycaster:
         xs, ys = terrain.axes()
         X, Y = np.meshgrid(xs, ys)
         verts = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], axis=1)
-        ny, nx = X.shape
-        i = np.arange((ny - 1) * (nx - 1))
-        r, c = np.divmod(i, nx - 1)
-        a = r * nx + c
-        tris = np.concatenate([np.stack([a, a + 1, a + nx], 1), np.stack([a + 1, a + nx + 1, a + nx], 1)])
+        tris = grid_triangles(*X.shape)
         mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(verts.astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(tris.astype(np.int32))
+        mesh.vertex.positions = o3d.core.Tensor(verts.astype(np.float32))  # type: ignore[call-overload]  # o3d's stub wants dtype
+        mesh.triangle.indices = o3d.core.Tensor(tris.astype(np.int32))  # type: ignore[call-overload]  # as above
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(mesh)
         K = intrinsics(cfg)
         u, v = np.meshgrid(np.arange(cfg.width), np.arange(cfg.height))
-        dirs_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+        dirs_cam = pixel_rays(K, u, v)
         dirs = dirs_cam @ T[:3, :3].T
         origins = np.broadcast_to(T[:3, 3], dirs.shape)
-        self.rays = o3d.core.Tensor(np.concatenate([origins, dirs], -1).astype(np.float32))
+        self.rays = o3d.core.Tensor(np.concatenate([origins, dirs], -1).astype(np.float32))  # type: ignore[call-overload]
 
     def depth(self) -> np.ndarray:
         t_hit = self.scene.cast_rays(self.rays)["t_hit"].numpy().astype(np.float64)

@@ -21,9 +21,10 @@ from rig.devices import Device
 from rig.drives import canopen as co
 
 if TYPE_CHECKING:
+    import can
     from rig.drives.startup import DriveIdentity
 
-FrameHook = Callable[[object, bool], None]  # (raw bus frame, sent) -> log it; drives without a bus never call it
+FrameHook = Callable[["can.Message", bool], None]  # (raw frame, sent) -> log it; drives without a bus never call it
 
 
 @dataclass

@@ -144,7 +144,7 @@ class EmulatedDrive:
         """The valid, mapped, SYNC-triggered TPDOs with what sending one needs; rebuilt after any PDO write
         (this runs at every SYNC)."""
         if self._sync_tpdos is None:
-            self._sync_tpdos = [(ch, ch.cob_id & 0x7FF, ch.layout.codec.pack, ch.picks)  # type: ignore[union-attr]
+            self._sync_tpdos = [(ch, ch.cob_id & 0x7FF, ch.layout.codec.pack, ch.picks)
                                 for ch in self.tpdo if ch.valid and ch.layout and ch.synchronous]
         return self._sync_tpdos
 
@@ -369,7 +369,7 @@ class EmulatedDrive:
             (0x6502, 0): ("<I", lambda: SUPPORTED_MODES, None),
         }
 
-    def _pdo_object(self, index: int, sub: int) -> tuple[str, Callable[[], float], Callable[[int], int | None]] | None:
+    def _pdo_object(self, index: int, sub: int) -> tuple[str, Callable[[], float], Callable[[int], int | None] | None] | None:
         """0x1400-0x1403, 0x1600-0x1603, 0x1800-0x1803, 0x1A00-0x1A03."""
         area, number = index & 0xFFFC, index & 0x3
         if area not in (pdo.RPDO_COMM, pdo.RPDO_MAP, pdo.TPDO_COMM, pdo.TPDO_MAP):

@@ -79,7 +79,8 @@ class FastVirtualBus(VirtualBus):
 
         with virtual.channels_lock:  # swap our queue in for the stock one, in place
             index = next(i for i, q in enumerate(self.channel) if q is self.queue)
-            self.queue = self.channel[index] = _FrameQueue()  # type: ignore[assignment]
+            # python-can types the channel's queues as queue.Queue; ours is a drop-in subclass of its interface
+            self.queue = self.channel[index] = _FrameQueue()  # type: ignore[assignment,call-overload]
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # The control loop drains the bus with recv(0.0) ~15 times per tick; BusABC.recv's filter and timeout
@@ -125,7 +126,7 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
     elif cfg.interface == "udp_multicast":
         kwargs["port"] = cfg.port
     try:
-        return can.Bus(**kwargs)
+        return can.Bus(**kwargs)  # type: ignore[arg-type]  # python-can takes interface-specific keywords
     except (OSError, can.CanError, ValueError) as exc:
         hint = " (create it: ip link add dev vcan0 type vcan && ip link set up vcan0)" \
             if cfg.interface == "socketcan" else ""

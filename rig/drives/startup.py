@@ -17,7 +17,9 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Callable
+from typing import TypeVar
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import can
@@ -26,6 +28,8 @@ from rig.config import DrivesConfig, JointDrive, PdoMapping
 from rig.drives import canopen as co
 from rig.drives import pdo
 from rig.drives.base import DriveError
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +94,7 @@ class SdoClient:
         self._exchange(co.sdo_download_request(self.node.node_id, index, sub, struct.pack(fmt, value)), index, sub)
 
 
-def _step(node: JointDrive, what: str, action: Callable[[], int | None]) -> int | None:
+def _step(node: JointDrive, what: str, action: Callable[[], T]) -> T:
     """One start-up step; an abort or a bad answer becomes one line naming the drive and the step."""
     try:
         return action()
@@ -105,7 +109,7 @@ def read_identity(sdo: SdoClient) -> DriveIdentity:
         raise DriveError(f"drive {node.node_id} ({node.joint}): device type 0x{device_type:08X} is profile "
                          f"{device_type & 0xFFFF}, not a CiA 402 drive")
     vendor = _step(node, "reading the vendor id 0x1018:01", lambda: sdo.read(0x1018, 1, "<I"))
-    optional = []
+    optional: list[int] = []
     for sub in (2, 3, 4):  # CiA 301: product, revision and serial are optional
         try:
             optional.append(sdo.read(0x1018, sub, "<I"))
@@ -116,7 +120,8 @@ def read_identity(sdo: SdoClient) -> DriveIdentity:
     if missing:
         raise DriveError(f"drive {node.node_id} ({node.joint}) does not support {' and '.join(missing)} "
                          f"(0x6502 = 0x{modes:08X}); footprobe drives the joints in CSP and CST")
-    return DriveIdentity(node.node_id, node.joint, device_type, vendor, *optional, modes)  # type: ignore[arg-type]
+    product, revision, serial = optional
+    return DriveIdentity(node.node_id, node.joint, device_type, vendor, product, revision, serial, modes)
 
 
 def configure_pdos(sdo: SdoClient, mapping: PdoMapping) -> None:
@@ -148,13 +153,11 @@ def _configure_pdo(sdo: SdoClient, name: str, comm: int, mapp: int, base: int, e
         steps += [("setting the mapping count", mapp, 0, "<B", len(entries)),
                   ("validating", comm, 1, "<I", cob | pdo.COB_NO_RTR)]
     for what, index, sub, fmt, value in steps:
-        _step(node, f"{name} {what} (0x{index:04X}:{sub:02X})", lambda i=index, s=sub, f=fmt, v=value:
-              sdo.write(i, s, f, v))
+        _step(node, f"{name} {what} (0x{index:04X}:{sub:02X})", partial(sdo.write, index, sub, fmt, value))
     for what, index, sub, fmt, value in steps[1:] if entries else steps:
         if what == "clearing the mapping":
             continue
-        got = _step(node, f"{name} reading back 0x{index:04X}:{sub:02X}", lambda i=index, s=sub, f=fmt:
-                    sdo.read(i, s, f))
+        got = _step(node, f"{name} reading back 0x{index:04X}:{sub:02X}", partial(sdo.read, index, sub, fmt))
         mask = 0x800007FF if sub == 1 and index == comm else 0xFFFFFFFF  # drives may fix the RTR bit
         if got & mask != value & mask:
             raise DriveError(f"drive {node.node_id} ({node.joint}): {name} 0x{index:04X}:{sub:02X} reads back "
@@ -179,8 +182,7 @@ def set_timing(sdo: SdoClient, cfg: DrivesConfig) -> None:
             ("communication cycle period", 0x1006, 0, "<I", round(cfg.sync_period_s * 1e6)),
             ("heartbeat producer time", 0x1017, 0, "<H", round(cfg.heartbeat_s * 1000)),
             ("heartbeat consumer", 0x1016, 1, "<I", consumer)):
-        _step(node, f"setting the {what} 0x{index:04X}:{sub:02X}", lambda i=index, s=sub, f=fmt, x=v:
-              sdo.write(i, s, f, x))
+        _step(node, f"setting the {what} 0x{index:04X}:{sub:02X}", partial(sdo.write, index, sub, fmt, v))
     try:  # optional in CiA 402 outside interpolated modes: CSP still follows the SYNC without it
         sdo.write(0x60C2, 1, "<B", value)
         sdo.write(0x60C2, 2, "<b", exponent)

@@ -83,7 +83,7 @@ def decode_record(data: bytes) -> RdtRecord:
     if len(data) != RECORD.size:
         raise RdtError(f"RDT record must be {RECORD.size} bytes, got {len(data)}")
     rdt, ft, status, *counts = RECORD.unpack(data)
-    return RdtRecord(rdt, ft, status, tuple(counts))  # type: ignore[arg-type]
+    return RdtRecord(rdt, ft, status, tuple(counts))
 
 
 CALIBRATION_PATH = "/netftapi2.xml"

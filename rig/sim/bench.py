@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 
@@ -144,7 +145,7 @@ class SimBench:
     def close(self) -> None:
         self.camera.disconnect()
 
-    def __enter__(self) -> SimBench:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -210,8 +210,8 @@ def decode_server_info(data: bytes) -> ServerInfo:
     app, nn = tuple(data[260:264]), tuple(data[264:268])
     if len(data) >= 4 + _SERVERINFO.size:  # the connection info (NatNet 3.0+)
         *_, port, multicast, g0, g1, g2, g3 = _SERVERINFO.unpack_from(data, 4)
-        return ServerInfo(name, app, nn, port, bool(multicast), f"{g0}.{g1}.{g2}.{g3}")  # type: ignore[arg-type]
-    return ServerInfo(name, app, nn)  # type: ignore[arg-type]
+        return ServerInfo(name, app, nn, port, bool(multicast), f"{g0}.{g1}.{g2}.{g3}")  # type: ignore[arg-type]  # as below
+    return ServerInfo(name, app, nn)  # type: ignore[arg-type]  # 4 bytes each: tuple() cannot say so
 
 
 def connect_request(version: Version = (4, 1)) -> bytes:
@@ -331,7 +331,7 @@ class NatNetClient(UdpClient, Tracker):
             if index is None:
                 continue  # another model's marker
             p = m.position if self._identity else tuple((self._R @ np.asarray(m.position) + self._t).tolist())
-            markers.append(LabeledMarker(index, p, m.occluded, m.residual))  # type: ignore[arg-type]
+            markers.append(LabeledMarker(index, p, m.occluded, m.residual))
         return MocapFrame(frame.frame_number, frame.timestamp, tuple(markers), frame.rigid_bodies)
 
 

@@ -27,7 +27,7 @@ class MarkerModel:
         p_drop = self.cfg.dropout_probability if self.dropout_override is None else self.dropout_override
         noisy = (markers + self.rng.normal(0.0, self.cfg.noise_m, markers.shape)).tolist()
         occluded = (self.rng.random(len(markers)) < p_drop).tolist()
-        return MocapFrame(self.frame, t, tuple(LabeledMarker(i, tuple(p), o)  # type: ignore[arg-type]
+        return MocapFrame(self.frame, t, tuple(LabeledMarker(i, tuple(p), o)
                                                for i, (p, o) in enumerate(zip(noisy, occluded, strict=True))))
 
 
