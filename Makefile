@@ -16,6 +16,7 @@ demo: $(STAMP)
 test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 	$(BIN)/python -m contract.logformat.codegen --check
 	$(BIN)/python -m pytest
 

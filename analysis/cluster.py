@@ -297,7 +297,8 @@ def make_estimator(method: str, k: int, random_state: int = 0) -> BaseEstimator:
     if method in ("kmedoids", "kmedoids-pam"):
         return KMedoids(n_clusters=k, method="pam", random_state=random_state)
     if method in ("kmedoids-paper", "kmedoids-alternate"):
-        return KMedoids(n_clusters=k, method=method.split("-")[1], random_state=random_state)
+        return KMedoids(n_clusters=k, method="paper" if method == "kmedoids-paper" else "alternate",
+                        random_state=random_state)
     if method == "fcm":
         return FuzzyCMeans(n_clusters=k, random_state=random_state)
     raise ValueError(f"unknown method {method!r}: kmeans, kmedoids, kmedoids-paper, kmedoids-alternate, fcm")

@@ -97,7 +97,8 @@ class Dem:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.heights.shape  # type: ignore[return-value]
+        ny, nx = self.heights.shape
+        return ny, nx
 
     def axes(self) -> tuple[np.ndarray, np.ndarray]:
         ny, nx = self.heights.shape
@@ -125,8 +126,10 @@ class Dem:
         path = npz_path(path)
         extra = {k: v for k, v in (("counts", self.counts), ("filled", self.filled)) if v is not None}
         with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
+            # numpy's stub types **kwds like its allow_pickle argument
             np.savez_compressed(f, heights=self.heights.astype(np.float32), cell_size=self.cell_size,
-                                origin=np.asarray(self.origin), frame="world", info=json.dumps(self.info), **extra)
+                                origin=np.asarray(self.origin), frame="world", info=json.dumps(self.info),
+                                **extra)  # type: ignore[arg-type]
         return path
 
     @classmethod
@@ -419,7 +422,7 @@ def dem_report(path: str | Path, out: str | Path, params: DemParams | None = Non
     dem = dem_from_log(path, params)
     with Log.open(path) as log:
         truth, targets = ground_truth(log), probe_targets(log)
-    report = {"dem": {k: v for k, v in dem.info.items() if k != "params"} | {
+    report: dict[str, object] = {"dem": {k: v for k, v in dem.info.items() if k != "params"} | {
         "shape": list(dem.shape), "cell_size_m": dem.cell_size, "origin": list(dem.origin)}}
     if truth is not None:
         report["error"] = dem_error(dem, truth, targets if len(targets) else None)

@@ -41,6 +41,7 @@ from analysis.predictors import (
     HybridModel,
     KnnModel,
     PhysicsModel,
+    _Model,
     contact_slope,
     friction_angle_grid,
     group_mean,
@@ -124,7 +125,7 @@ def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: tuple[float
     foot = foot_surface(dem, params.foot_radius_m)
     X, _ = foothold_features(foot.patches(xy, fp.patch_cells), params.features, fp)
     slope = contact_slope(foot, xy, params.slope_step_m)
-    true_slope = friction = None
+    true_slope = friction = np.full(len(xy), np.nan)
     if truth is not None:
         true_slope = contact_slope(truth[1], xy, params.slope_step_m)
         friction = np.full(len(xy), truth[0])
@@ -178,7 +179,7 @@ class ExploreState:
     params: ExploreParams
     probed: list[int] = field(default_factory=list)  # candidate indices, in order
     mu: list[float] = field(default_factory=list)  # their labels (NaN: aborted)
-    model: object | None = None  # fitted on the labels so far (None before two labels)
+    model: _Model | None = None  # fitted on the labels so far (None before two labels)
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
 
     @property
@@ -263,30 +264,34 @@ class CoverageStrategy:
         self._labels: np.ndarray | None = None
         self._distance: np.ndarray | None = None
 
-    def _fit(self, state: ExploreState) -> None:
+    @staticmethod
+    def _fit(state: ExploreState) -> tuple[np.ndarray, np.ndarray]:
+        """Each candidate's feature cluster (-1: a grid point the features cannot describe, never chosen here)
+        and its distance to the cluster's centre."""
         c = state.candidates
         Z = _describe(c.footholds, c.on_map)
         km = KMeans(min(state.params.coverage_k, int(c.on_map.sum())), n_init=4,
                     random_state=state.params.seed).fit(Z[c.on_map])
-        self._labels = np.full(len(c), -1)  # -1: a grid point the features cannot describe (never chosen here)
-        self._distance = np.zeros(len(c))
+        labels, distance = np.full(len(c), -1), np.zeros(len(c))
         known = np.isfinite(Z).all(axis=1)
-        self._labels[known] = km.predict(Z[known])
-        self._distance[known] = np.linalg.norm(Z[known] - km.cluster_centers_[self._labels[known]], axis=1)
+        labels[known] = km.predict(Z[known])
+        distance[known] = np.linalg.norm(Z[known] - km.cluster_centers_[labels[known]], axis=1)
+        return labels, distance
 
     def scores(self, state: ExploreState) -> np.ndarray:
-        if self._labels is None:
-            self._fit(state)
+        if self._labels is None or self._distance is None:
+            self._labels, self._distance = self._fit(state)
+        labels, distance = self._labels, self._distance
         c = state.candidates
-        k = int(self._labels.max()) + 1
-        size = np.bincount(self._labels[c.on_map], minlength=k)
-        labelled = [self._labels[i] for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)]
+        k = int(labels.max()) + 1
+        size = np.bincount(labels[c.on_map], minlength=k)
+        labelled = [labels[i] for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)]
         labelled = [g for g in labelled if g >= 0]
         count = np.bincount(labelled, minlength=k) if labelled else np.zeros(k)
         # the fewest labels first, then the largest (size as a fraction of the map: below one label)
         wanted = size / (max(int(c.on_map.sum()), 1) + 1) - count
         # within a cluster, the most representative member wins (a tie-break far below the cluster score)
-        return np.where(self._labels >= 0, wanted[self._labels] - 1e-6 * self._distance / (1 + self._distance.max()),
+        return np.where(labels >= 0, wanted[labels] - 1e-6 * distance / (1 + distance.max()),
                         -np.inf)
 
     def choose(self, state: ExploreState) -> Choice:
@@ -356,8 +361,10 @@ class SpreadStrategy(UncertaintyStrategy):
 
 def make_strategy(name: str) -> Strategy:
     try:
-        return {"grid": GridStrategy, "random": RandomStrategy, "coverage": CoverageStrategy,
-                "uncertainty": UncertaintyStrategy, "spread": SpreadStrategy}[name]()
+        kinds: dict[str, type[Strategy]] = {"grid": GridStrategy, "random": RandomStrategy,
+                                            "coverage": CoverageStrategy, "uncertainty": UncertaintyStrategy,
+                                            "spread": SpreadStrategy}
+        return kinds[name]()
     except KeyError:
         raise ValueError(f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}") from None
 
@@ -382,7 +389,7 @@ def cluster_means(model: ClusterModel, X: np.ndarray, y: np.ndarray) -> np.ndarr
     return group_mean(labels[ok], y[ok], model.k_)
 
 
-def make_explore_model(params: ExploreParams) -> object:
+def make_explore_model(params: ExploreParams) -> _Model:
     if params.model == "physics":
         return PhysicsModel()
     if params.model == "hybrid":
@@ -477,7 +484,9 @@ class Explorer:
 
     def predicted(self, index: int) -> float:
         model = self.state.model
-        return float("nan") if model is None else float(model.predict(self.state.candidates.footholds.take([index]))[0])
+        if model is None:
+            return float("nan")
+        return float(model.predict(self.state.candidates.footholds.take(np.array([index])))[0])
 
     def predicted_map(self) -> np.ndarray | None:
         model = self.state.model
@@ -498,7 +507,7 @@ class Explorer:
         self._check_stop()
         return point
 
-    def _refit(self) -> object | None:
+    def _refit(self) -> _Model | None:
         if self.state.labelled < 2:
             return None
         try:  # one instance throughout: a model may keep what the labels do not change (ExploreClusters)

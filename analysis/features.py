@@ -134,21 +134,21 @@ def feature_maps(dem: np.ndarray, sets: Sequence[FeatureSet] = ("F2",), params: 
     dem = np.asarray(dem, dtype=np.float64)
     if dem.ndim != 2:
         raise ValueError(f"dem must be 2-D, got shape {dem.shape}")
-    sets = _check_sets(sets)
-    names = feature_names(sets, params)
+    checked = _check_sets(sets)
+    names = feature_names(checked, params)
     maps = np.empty((len(names), *dem.shape))
     valid = _valid_centres(dem, params.patch_cells)
     if stride > 1:
         keep = np.zeros(dem.shape, dtype=bool)
         keep[::stride, ::stride] = True
         valid &= keep
-    offsets = np.cumsum([0] + [len(SET_NAMES[s]) * len(params.scales_mm) for s in sets])
-    start = dict(zip(sets, offsets[:-1], strict=True))
-    moment_sets = [s for s in sets if s != "F3"]
+    offsets = np.cumsum([0] + [len(SET_NAMES[s]) * len(params.scales_mm) for s in checked])
+    start = dict(zip(checked, offsets[:-1], strict=True))
+    moment_sets = [s for s in checked if s != "F3"]
     if moment_sets:
         h, ref = _relative_heights(dem)
         _moment_maps(h, -ref, params, moment_sets, {s: maps[start[s]:] for s in moment_sets}, valid)
-    if "F3" in sets:
+    if "F3" in checked:
         block = maps[start["F3"]: start["F3"] + len(F3_NAMES) * len(params.scales_mm)]
         block[...] = _tamura_map(dem, params, stride)
         for out in block:
@@ -156,7 +156,7 @@ def feature_maps(dem: np.ndarray, sets: Sequence[FeatureSet] = ("F2",), params: 
     return maps, names
 
 
-def _moment_maps(h: np.ndarray, datum: float, params: FeatureParams, sets: list[str],
+def _moment_maps(h: np.ndarray, datum: float, params: FeatureParams, sets: Sequence[str],
                  out: dict[str, np.ndarray], valid: np.ndarray, tile: int = 256) -> None:
     """F1/F2 maps written into `out[set]` (its first len(set) x scales planes), in strips of `tile` rows.
 
@@ -379,9 +379,9 @@ def _tamura_map(dem: np.ndarray, params: FeatureParams, stride: int) -> np.ndarr
     return out
 
 
-def _check_sets(sets: Sequence[str]) -> list[str]:
+def _check_sets(sets: Sequence[str]) -> list[FeatureSet]:
     sets = [sets] if isinstance(sets, str) else list(sets)
     unknown = [s for s in sets if s not in SET_NAMES]
     if unknown or not sets:
         raise ValueError(f"unknown feature set(s) {unknown}; choose from {', '.join(SET_NAMES)}")
-    return sets
+    return sets  # type: ignore[return-value]  # each was checked to be a FeatureSet just above

@@ -208,7 +208,7 @@ def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: P
     return lb
 
 
-def _measure(lb: ProbeLabel, phases: dict[int, int], until: int, s: _Streams, p: ProbeProtocol) -> None:
+def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _Streams, p: ProbeProtocol) -> None:
     normal, tangential = phases.get(ProbePhase.NORMAL_RAMP), phases.get(ProbePhase.TANGENTIAL_RAMP)
     if normal is None:
         lb.note = "the probe never reached the normal ramp"

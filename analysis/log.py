@@ -20,11 +20,11 @@ import struct
 from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import zstandard
-from google.protobuf.descriptor import Descriptor, FieldDescriptor
+from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import DecodeError, Message
 from isal.isal_zlib import crc32
 from mcap.exceptions import McapError
@@ -233,8 +233,9 @@ class Log:
             return json.loads(self.attachment("rig_config.json"))
 
     # -- messages --------------------------------------------------------------------------
-    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[tuple[str, int, Message]]:
-        """(topic, log_time_ns, decoded message) in log-time order."""
+    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[tuple[str, int, Any]]:
+        """(topic, log_time_ns, decoded message) in log-time order. The message's class is the topic's (a
+        protobuf class built from the log's own schema where the topic is not footprobe's): Any to the checker."""
         wanted = [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
         if wanted is not None:
             self._require_topics(wanted)
@@ -246,8 +247,8 @@ class Log:
                     msg.ParseFromString(data)
                     yield wanted[0], t_ns, msg
                 return
-            for schema, channel, msg in self._reader.iter_messages(topics=wanted, log_time_order=True):
-                yield channel.topic, msg.log_time, self._decode(schema, channel, msg)
+            for schema, channel, record in self._reader.iter_messages(topics=wanted, log_time_order=True):
+                yield channel.topic, record.log_time, self._decode(schema, channel, record)
 
     def _raw_messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
         """One channel's (log_time, payload), using the message indexes to skip other channels' records.
@@ -276,10 +277,9 @@ class Log:
             if unknown:
                 raise LogError(f"{topic} has no field {', '.join(unknown)}")
             every = [f for f in every if f[0] in wanted]
-        fields = every
-        paths = [tuple(name.split(".")) for name, _ in fields]
+        paths = [tuple(name.split(".")) for name, _ in every]
         flat = all(len(p) == 1 for p in paths)
-        values: list[list] = [[] for _ in fields]
+        values: list[list] = [[] for _ in every]
         times: list[int] = []
         for _, t_ns, msg in self.messages(topic):
             times.append(t_ns)
@@ -290,14 +290,14 @@ class Log:
             for column, path in zip(values, paths, strict=True):
                 column.append(_get_path(msg, path))
         columns = {"t_ns": np.asarray(times, dtype=np.int64)}
-        for (name, fd), column in zip(fields, values, strict=True):
+        for (name, fd), column in zip(every, values, strict=True):
             columns[name] = _to_array(column, fd)
         return TimeSeries(topic, columns)
 
     def events(self, topic: str = "/probe/events") -> list[ProbeEvent]:
         if topic not in self.topics:
             return []
-        return [m for _, _, m in self.messages(topic)]  # type: ignore[misc]
+        return [m for _, _, m in self.messages(topic)]
 
     def depth_frames(self, image_topic: str = "/depth/image", calibration_topic: str = "/depth/calibration",
                      tf_topic: str = "/tf", world_frame: str = "world") -> Iterator[DepthFrame]:
@@ -514,7 +514,9 @@ def _channel_time_spans(stream: io.BufferedReader, summary: Summary, verified: s
     return spans
 
 
-def _scalar_descriptors(desc: Descriptor, prefix: str = "") -> list[tuple[str, FieldDescriptor]]:
+def _scalar_descriptors(desc: Any, prefix: str = "") -> list[tuple[str, FieldDescriptor]]:
+    """(dotted name, field) of every scalar field, nested messages flattened; `desc` a protobuf Descriptor (the
+    pure-Python or the upb one: the stubs type them apart)."""
     out: list[tuple[str, FieldDescriptor]] = []
     for fd in desc.fields:
         if fd.is_repeated or (prefix == "" and fd.name == "timestamp"):
@@ -557,7 +559,7 @@ def _timeline(items: Iterable[tuple[int, object]]) -> tuple[list[int], list]:
     return [t for t, _ in pairs], [m for _, m in pairs]
 
 
-def _latest(times: list[int], values: list, t: int, error: str) -> object:
+def _latest(times: list[int], values: list, t: int, error: str) -> Any:
     i = bisect.bisect_right(times, t) - 1
     if i < 0:
         raise LogError(error)

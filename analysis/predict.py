@@ -22,11 +22,11 @@ reported with its MAE on the same tested footholds.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -40,6 +40,7 @@ from analysis.predictors import (
     ClusterModel,
     Footholds,
     KnnModel,
+    _Model,
     contact_slope,
     mae,
     make_model,
@@ -129,7 +130,7 @@ class Prediction:
         from contract.output import atomic_output, npz_path
 
         path = npz_path(path)
-        extra: dict[str, np.ndarray | float] = {}
+        extra: dict[str, np.ndarray | float | None] = {}
         if self.mu_map is not None and self.dem is not None:
             extra = {"mu_map": self.mu_map.astype(np.float32), "unknown": ~np.isfinite(self.mu_map),
                      "cluster_map": self.cluster_map, "heights": self.dem.heights.astype(np.float32),
@@ -137,8 +138,10 @@ class Prediction:
             extra |= {f"mu_map_{name}": m.astype(np.float32) for name, m in self.model_maps.items()}
         extra |= {f"test_pred_{name}": v for name, v in self.model_preds.items()}
         with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
+            # numpy's stub types **kwds like its allow_pickle argument
             np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
-                                test_pred=self.test_pred, summary=json.dumps(self.as_dict()), **extra)
+                                test_pred=self.test_pred, summary=json.dumps(self.as_dict()),
+                                **extra)  # type: ignore[arg-type]
         return path
 
 
@@ -182,8 +185,8 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     foot = surface if params.surface == "foot" else foot_surface(dem, params.foot_radius_m)
     footholds = Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels],
                           contact_slope(foot, xy, params.slope_step_m),
-                          contact_slope(truth.surface, xy, params.slope_step_m) if truth else None,
-                          np.full(len(xy), truth.friction) if truth else None)
+                          contact_slope(truth.surface, xy, params.slope_step_m) if truth else np.full(len(xy), np.nan),
+                          np.full(len(xy), truth.friction if truth else np.nan))
     return footholds, dem, surface, truth
 
 
@@ -236,9 +239,9 @@ def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Pred
     except ValueError as exc:
         raise LogError(str(exc)) from None
     test, mu_te = split.test, split.test.mu
-    rows = []
+    rows: list[dict[str, Any]] = []
     for row in cluster.sweep_:
-        pred = cluster.predict(test, row["k"])
+        pred = cluster.predict(test, int(row["k"]))
         rows.append({"k": row["k"], "mae": mae(pred, mu_te), "unknown_fraction": unknown_fraction(pred)}
                     | {key: v for key, v in row.items() if key != "k"})
     pred = cluster.predict(test)
@@ -256,7 +259,7 @@ def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Pred
     return prediction, cluster
 
 
-def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> dict[str, object]:
+def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> dict[str, _Model]:
     """Every model but the cluster one fitted on the split and scored on its test; the fitted models."""
     fitted = {}
     for name in params.models:
@@ -283,7 +286,7 @@ def _model_row(name: str, pred: np.ndarray, truth: np.ndarray, info: dict) -> di
             "n_test": len(truth)} | info
 
 
-def _model_info(model: object) -> dict:
+def _model_info(model: Any) -> dict:
     if hasattr(model, "correction_"):
         return {"friction": model.physics_.friction_, "correction": model.correction_, "cv_mae": model.cv_mae_}
     if hasattr(model, "friction_"):
@@ -298,7 +301,7 @@ def map_footholds(surface: Dem, foot: Dem, sets: Sequence[FeatureSet], params: P
     maps, _ = feature_maps(surface.heights, sets, feature_params)
     X = maps.reshape(maps.shape[0], -1).T
     alpha = slope_map(foot, params.slope_step_m).ravel()
-    true_alpha = friction = None
+    true_alpha = friction = np.full(len(X), np.nan)
     if truth is not None:
         xs, ys = foot.axes()
         cx, cy = np.meshgrid(xs - 0.5 * foot.cell_size, ys - 0.5 * foot.cell_size)  # the patches' corners
@@ -317,7 +320,7 @@ def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndar
     return out
 
 
-def predict_map(prediction: Prediction, models: dict[str, object], dem: Dem, surface: Dem, foot: Dem,
+def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, surface: Dem, foot: Dem,
                 sets: Sequence[FeatureSet], params: PredictParams, truth: Truth | None = None,
                 feature_params: FeatureParams | None = None) -> None:
     """μ_F of every cell's foothold on the DEM (Fig. 9), per model; NaN where a model cannot say
@@ -335,7 +338,7 @@ def predict_map(prediction: Prediction, models: dict[str, object], dem: Dem, sur
     prediction.dem = dem
 
 
-def _clean(v: object) -> object:
+def _clean(v: Any) -> Any:
     """JSON-ready: NaN -> None, numpy scalars -> Python."""
     if isinstance(v, dict):
         return {k: _clean(x) for k, x in v.items()}

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin, clone
@@ -59,9 +60,10 @@ class Footholds:
     mu: np.ndarray  # (n,) μ_F, NaN = not labelled (aborted, incomplete, or hidden because it is tested)
     source: list[str] = field(default_factory=list)  # log of each foothold
     ids: list[str] = field(default_factory=list)
-    slope: np.ndarray | None = None  # (n,) α from the DEM's foot surface, radians
-    true_slope: np.ndarray | None = None  # (n,) α from the ground truth (virtual rig), else NaN
-    friction: np.ndarray | None = None  # (n,) the simulator's friction (virtual rig), else NaN
+    # None fills with NaN in __post_init__: after construction these are always arrays
+    slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the DEM's foot surface, radians
+    true_slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the ground truth (virtual rig), else NaN
+    friction: np.ndarray = None  # type: ignore[assignment]  # (n,) the simulator's friction (virtual rig), else NaN
 
     def __post_init__(self) -> None:
         n = len(self.X)
@@ -180,7 +182,7 @@ class ClusterModel(_Model):
             labels = np.full(len(footholds), -1)
             labels[ok] = est.labels_
             self.fitted_[k] = (est, group_mean(labels[labelled], y[labelled], k))
-            row = {"k": k}
+            row: dict[str, float] = {"k": k}
             if self.k is None:
                 row[self.index] = evaluate(partition_of(est, Z), [self.index])[self.index]
             self.sweep_.append(row)
@@ -379,7 +381,7 @@ class OracleModel(_Model):
         return planar_mu_f(footholds.friction, footholds.true_slope)
 
 
-def make_model(name: str, random_state: int = 0, **cluster: object) -> _Model:
+def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:
     if name == "cluster":
         return ClusterModel(random_state=random_state, **cluster)
     if name == "knn":

@@ -135,7 +135,7 @@ def _copy(reader: StreamReader, src: object, copier: _Copier) -> None:
                     copier.record(r)
             else:
                 copier.record(rec)
-            report.readable_bytes = src.tell()  # type: ignore[attr-defined]
+            report.readable_bytes = src.tell()  # type: ignore[attr-defined]  # mcap's reader takes an IO[bytes]; ours is a file
             if isinstance(rec, (DataEnd, Footer)):
                 report.had_footer = report.had_footer or isinstance(rec, Footer)
                 if isinstance(rec, DataEnd):

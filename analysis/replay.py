@@ -28,6 +28,7 @@ from contract.terrain import grid_triangles
 from contract.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
 
 if TYPE_CHECKING:
+    import rerun as rr
     from rerun import RecordingStream
 
     from analysis.dem import Dem
@@ -92,7 +93,7 @@ def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None) 
         rec.disconnect()
 
 
-def _times(t_ns: np.ndarray) -> object:
+def _times(t_ns: np.ndarray) -> rr.TimeColumn:
     import rerun as rr
 
     return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns, dtype="datetime64[ns]"))
@@ -105,9 +106,8 @@ def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | N
     topics = log.topics
     if "/ft/wrench" in topics:
         _log_wrench(rec, log)
-    q_t, q = _joint_series(rec, log) if "/drives/state" in topics else (None, None)
-    if q is not None:
-        _log_leg(rec, log, q_t, q)
+    if "/drives/state" in topics:
+        _log_leg(rec, log, *_joint_series(rec, log))
     if "/tracker/markers" in topics:
         _log_markers(rec, log)
     if "/probe/force_command" in topics:

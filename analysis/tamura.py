@@ -43,7 +43,7 @@ def tamura_features(patches: np.ndarray, params: FeatureParams) -> np.ndarray:
     """(N, w, w) heights in metres -> (N, 6): coarseness, contrast, directionality, line-likeness,
     regularity, roughness."""
     g = np.asarray(patches, dtype=np.float64) * (255.0 / params.grey_full_scale_m)
-    bad = np.isnan(g).any(axis=(1, 2))
+    bad = np.asarray(np.isnan(g).any(axis=(1, 2)))
     g = np.where(bad[:, None, None], 0.0, g)
     crs, con, dirn, lin = _four(g, params)
     reg = _regularity(g, params, crs, con)

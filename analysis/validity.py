@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from sklearn import metrics
@@ -282,7 +282,8 @@ TABLE_I = ("XB", "CH", "DI", "S")  # the paper's K-means table
 TABLE_II = ("PC", "CE", "XB", "DI", "S")  # the paper's fuzzy C-means table
 
 
-def partition_of(estimator: object, X: np.ndarray) -> Partition:
+def partition_of(estimator: Any, X: np.ndarray) -> Partition:
+    """The partition a fitted estimator found: sklearn's `labels_` and `cluster_centers_` (and `u_`, fuzzy)."""
     labels = np.asarray(estimator.labels_)
     centers = np.asarray(estimator.cluster_centers_)
     U = getattr(estimator, "u_", None)
@@ -306,7 +307,7 @@ def evaluate(partition: Partition, indices: Sequence[str]) -> dict[str, float]:
     return out
 
 
-def best_k(ks: Sequence[int], values: Sequence[float], best: Best) -> int | None:
+def best_k(ks: Sequence[int], values: Sequence[float] | np.ndarray, best: Best) -> int | None:
     v = np.asarray(values, dtype=np.float64)
     if np.all(np.isnan(v)):
         return None

@@ -182,7 +182,7 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _row(session: Session, campaign: CampaignConfig, log: Path, status: str) -> Row:
-    return Row(session.name, session.terrain, session.friction, session.seed, session.footholds, status,  # type: ignore[arg-type]
+    return Row(session.name, session.terrain, session.friction, session.seed, session.footholds, status,  # type: ignore[arg-type]  # status is one of the Literal values
                str(log), session.config_hash(campaign))
 
 
@@ -247,8 +247,8 @@ def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None
     with engine(workers, scheduler) if todo else contextlib.nullcontext() as client:
         if on_client is not None and client is not None:
             on_client(client)
-        futures = {client.submit(run_session, s, campaign, str(out), pure=False, key=f"session-{s.name}"): s
-                   for s in todo}
+        futures = {} if client is None else {  # no client: nothing to do
+            client.submit(run_session, s, campaign, str(out), pure=False, key=f"session-{s.name}"): s for s in todo}
         bar = tqdm(total=len(sessions), initial=skipped, desc="sessions", unit="session", disable=not progress,
                    file=sys.stderr)
         for future in as_completed(futures) if futures else ():

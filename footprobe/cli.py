@@ -13,14 +13,19 @@ import math
 import signal
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from types import FrameType
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from pydantic import ValidationError
 
 from contract.errors import REPORTED
 from rig.sim.gl import headless_default
+
+if TYPE_CHECKING:
+    from contract.probemaths import ProbeProtocol
+    from rig.config import RigConfig
+    from rig.live import LiveConfig
 
 Handler = Callable[[argparse.Namespace], int]
 Arguments = Callable[[argparse.ArgumentParser], None]
@@ -38,6 +43,8 @@ def command(name: str, help_text: str, arguments: Arguments) -> Callable[[Handle
 
 class _Parser(argparse.ArgumentParser):
     """argparse, with its errors in footprobe's one line (argparse prints the usage first)."""
+
+    commands: Mapping[str, argparse.ArgumentParser]  # each subcommand's parser, for its own error lines
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}; see `{self.prog} --help`\n")
@@ -190,7 +197,7 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rig_config(args: argparse.Namespace) -> object:
+def _rig_config(args: argparse.Namespace) -> RigConfig:
     from rig.config import RigConfig
     from rig.session import apply_overrides
 
@@ -212,7 +219,7 @@ def _cmd_twin(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live(args: argparse.Namespace) -> object:
+def _live(args: argparse.Namespace) -> LiveConfig | None:
     if not args.live:
         return None
     from rig.live import LiveConfig
@@ -269,7 +276,7 @@ def _add_virtual_rig_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="noise seeds, for reproducible runs")
 
 
-def _protocol(args: argparse.Namespace) -> object:
+def _protocol(args: argparse.Namespace) -> ProbeProtocol:
     import tomllib
 
     from rig.probe import ProbeProtocol
@@ -706,7 +713,7 @@ def _cmd_calibrate_camera(args: argparse.Namespace) -> int:
     return 0
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def _build_parser() -> _Parser:
     parser = _Parser(prog="footprobe", description="Haptic foothold probing toolkit.",
                      epilog="Outputs: no command replaces an existing file without --force, or ever writes over one "
                             "of its inputs; every output is written to a temporary file and renamed into place "
@@ -719,7 +726,7 @@ def _build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text)
         arguments(p)
         p.set_defaults(handler=handler)
-    parser.commands = sub.choices  # type: ignore[attr-defined]
+    parser.commands = sub.choices
     return parser
 
 

@@ -46,6 +46,7 @@ from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, session_log
 from rig.probe import ProbeProtocol, Prober, ProbeResult
 from rig.recorder import Recorder
+from rig.rig import Rig
 
 log = logging.getLogger(__name__)
 
@@ -137,7 +138,7 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
     return result
 
 
-def _explore(rig: object, rec: Recorder, prober: Prober, explorer: Explorer, candidates: Candidates,
+def _explore(rig: Rig, rec: Recorder, prober: Prober, explorer: Explorer, candidates: Candidates,
              progress: bool, threaded: bool) -> ExploreResult:
     p = explorer.params
     result = ExploreResult(p.strategy, p.model, [], [], "", "", [], [], [], "")
@@ -208,7 +209,7 @@ def _decide(explorer: Explorer, last: tuple[int, float] | None, prober: Prober,
         return future.result()
 
 
-def _log_progress(rig: object, rec: Recorder, point: CurvePoint) -> None:
+def _log_progress(rig: Rig, rec: Recorder, point: CurvePoint) -> None:
     t_ns = rig.clock.now_ns()
     rec.write("/explore/progress", ExploreProgress(
         timestamp=_stamp(t_ns), probes=point.n, labelled=point.labelled, mae=point.mae, mae_kind=point.mae_kind,

@@ -8,8 +8,8 @@ device picks the implementation, and ``rig.registry.make_devices`` builds them.
 from __future__ import annotations
 
 import logging
-from abc import ABC, abstractmethod
 import socket
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -82,7 +82,7 @@ class UdpClient:
 
     def _datagrams(self, size: int, decode: Callable[[bytes], T], error: type[Exception]) -> list[T]:
         out = []
-        for data in drain_datagrams(self.sock, size):  # type: ignore[arg-type]
+        for data in drain_datagrams(self.sock, size):  # type: ignore[arg-type]  # connected: the socket is open
             try:
                 out.append(decode(data))
             except error as exc:

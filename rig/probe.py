@@ -19,8 +19,8 @@ from contract.leg import FOOT_RADIUS, marker_centroid
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
     OUTCOMES,
-    Outcome,
     SPEED_SPAN_NS,
+    Outcome,
     ProbeProtocol,
     force_ratio,
     is_slip,
@@ -372,7 +372,7 @@ class Prober:
             if obs.t_ns - self._last_track_t > self.p.tracker_timeout_s * 1e9:
                 raise ProbeAbort("tracker dropout during the probe")
             return None
-        t = obs.markers.t_ns  # type: ignore[union-attr]
+        t = obs.markers.t_ns  # type: ignore[union-attr]  # a centroid came from these markers above
         hist = self._track_history
         if not hist or hist[-1][0] != t:  # a new frame (a tick without one sees the last frame again)
             hist.append((t, c))

@@ -412,10 +412,10 @@ class Recorder:
             if not message.HasField("timestamp"):
                 if t_ns is None:
                     t_ns = time.time_ns()
-                ts = message.timestamp  # type: ignore[attr-defined]
+                ts = message.timestamp  # type: ignore[attr-defined]  # HasField above: the message has one
                 ts.seconds, ts.nanos = divmod(t_ns, 1_000_000_000)  # FromNanoseconds is Python, 3x slower
             elif t_ns is None:
-                t_ns = message.timestamp.ToNanoseconds()  # type: ignore[attr-defined]
+                t_ns = message.timestamp.ToNanoseconds()  # type: ignore[attr-defined]  # as above
         if t_ns is None:
             t_ns = time.time_ns()  # e.g. foxglove.FrameTransforms: its items carry their own timestamps
         ch.count += 1
@@ -466,7 +466,7 @@ class Recorder:
 
     def _restore_sigterm(self) -> None:
         if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, self._old_sigterm)  # type: ignore[arg-type]
+            signal.signal(signal.SIGTERM, self._old_sigterm)  # type: ignore[arg-type]  # what signal.signal returned earlier
             self._old_sigterm = None
 
 

@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
-from google.protobuf.message import Message
 
 from contract.errors import DeviceError
 from contract.leg import foot_from_markers

@@ -22,6 +22,7 @@ import sys
 import time
 import uuid
 
+import can
 import numpy as np
 from can.interfaces.udp_multicast import UdpMulticastBus
 
@@ -143,13 +144,13 @@ def _lockstep_transports(cfg: RigConfig) -> RigConfig:
     return cfg.model_copy(update={"drives": drives, "forcetorque": ft, "tracker": tracker})
 
 
-def _refuse_a_second_twin(bus: object, cfg: RigConfig, listen_s: float = 0.3) -> None:
+def _refuse_a_second_twin(bus: can.BusABC, cfg: RigConfig, listen_s: float = 0.3) -> None:
     """Drives answering on this bus already (heartbeats every 0.1 s): another twin, or real drives, serve it.
     The F/T port catches a second twin on the same ports; this catches one that only shares the CAN group."""
     ids = {n.node_id for n in cfg.drives.nodes}
     deadline = time.monotonic() + listen_s
     while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(left)  # type: ignore[attr-defined]
+        msg = bus.recv(left)
         if msg is not None and (msg.arbitration_id & 0x780) == co.HEARTBEAT_BASE and (msg.arbitration_id & 0x7F) in ids:
             b = cfg.drives.bus
             raise OSError(f"drive {msg.arbitration_id & 0x7F} already answers on CAN {b.interface}:{b.channel} "

@@ -22,6 +22,7 @@ from rig.drives import canopen as co
 
 if TYPE_CHECKING:
     import can
+
     from rig.drives.startup import DriveIdentity
 
 FrameHook = Callable[["can.Message", bool], None]  # (raw frame, sent) -> log it; drives without a bus never call it

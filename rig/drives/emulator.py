@@ -48,6 +48,10 @@ VENDOR_ID, PRODUCT_CODE, REVISION = 0x00F00DBE, 0x00000402, 0x00010000
 _TPDO_SOURCE = {0x6041: 0, 0x6061: 1, 0x6077: 2, 0x6078: 3, 0x6064: 4, 0x606C: 5, 0x603F: 6}  # tpdo_values()
 
 
+# an object of the PDO areas: (struct format, read, write; None where read-only)
+PdoObject = tuple[str, Callable[[], float], Callable[[int], int | None] | None]
+
+
 @dataclass
 class PdoChannel:
     """One PDO's communication (0x1400/0x1800 + n) and mapping (0x1600/0x1A00 + n) objects, CiA 301 semantics."""
@@ -214,16 +218,16 @@ class EmulatedDrive:
 
     @staticmethod
     def _tpdo_frame(ch: PdoChannel, values: tuple) -> can.Message:
-        data = ch.layout.codec.pack(*[values[i] for i in ch.picks])  # type: ignore[union-attr]
+        data = ch.layout.codec.pack(*[values[i] for i in ch.picks])  # type: ignore[union-attr]  # only valid channels, which have a layout, send
         return can.Message(arbitration_id=ch.cob_id & 0x7FF, data=data, is_extended_id=False)
 
     def on_rpdo(self, number: int, msg: can.Message, now: float) -> None:
         ch = self.rpdo[number]
-        size = ch.layout.size  # type: ignore[union-attr]
+        size = ch.layout.size  # type: ignore[union-attr]  # as in _tpdo_frame
         if len(msg.data) != size or msg.is_remote_frame:
             raise co.CanProtocolError(f"RPDO{number + 1} 0x{msg.arbitration_id:03X} of drive {self.node_id} has "
                                       f"{len(msg.data)} bytes, its mapping {size}")
-        values = ch.layout.codec.unpack(msg.data)  # type: ignore[union-attr]
+        values = ch.layout.codec.unpack(msg.data)  # type: ignore[union-attr]  # rx_cobs holds valid channels only
         self.last_rpdo_t = now
         if ch.synchronous:
             self.pending[number] = values
@@ -241,7 +245,7 @@ class EmulatedDrive:
         """What the mapped objects of the received RPDOs do; True if the controlword cleared a fault."""
         got: dict[int, int] = {}
         for number in sorted(received):
-            got.update(zip(self.rpdo[number].layout.objects, received[number], strict=True))  # type: ignore[union-attr]
+            got.update(zip(self.rpdo[number].layout.objects, received[number], strict=True))  # type: ignore[union-attr]  # as above
         if 0x607A in got:
             self.target_position = got[0x607A] / self.counts_per_rad
         per_mille = 1000 / self.rated_torque
@@ -369,7 +373,7 @@ class EmulatedDrive:
             (0x6502, 0): ("<I", lambda: SUPPORTED_MODES, None),
         }
 
-    def _pdo_object(self, index: int, sub: int) -> tuple[str, Callable[[], float], Callable[[int], int | None] | None] | None:
+    def _pdo_object(self, index: int, sub: int) -> PdoObject | None:
         """0x1400-0x1403, 0x1600-0x1603, 0x1800-0x1803, 0x1A00-0x1A03."""
         area, number = index & 0xFFFC, index & 0x3
         if area not in (pdo.RPDO_COMM, pdo.RPDO_MAP, pdo.TPDO_COMM, pdo.TPDO_MAP):

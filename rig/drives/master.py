@@ -87,7 +87,7 @@ class FastVirtualBus(VirtualBus):
         # loop around the queue costs more than the frame. Without filters, a poll is the deque's popleft.
         if timeout == 0.0 and not self._filters and not self._is_shutdown:
             try:
-                return self.queue._items.popleft()  # type: ignore[attr-defined]
+                return self.queue._items.popleft()  # type: ignore[attr-defined]  # our _FrameQueue's deque; python-can types the queue as queue.Queue
             except IndexError:
                 return None
         return super().recv(timeout)
@@ -187,9 +187,11 @@ class DriveChain(Drives):
         # the master's heartbeat first: drives still watching a previous session's master see it back
         self.send(co.heartbeat_frame(self.cfg.master_node_id, co.NmtState.OPERATIONAL))
         self.send(co.nmt_frame(co.Nmt.PRE_OPERATIONAL, 0))
+        bus = self.bus
+        assert bus is not None  # connected
         ticks = max(1, round(self.cfg.sdo_timeout_s / self.cfg.sync_period_s))
         for n in self.nodes:
-            sdo = startup.SdoClient(self.bus, n, wait, ticks, self._handle_quietly, self.on_frame)  # type: ignore[arg-type]
+            sdo = startup.SdoClient(bus, n, wait, ticks, self._handle_quietly, self.on_frame)
             identity = startup.read_identity(sdo)
             startup.configure_pdos(sdo, self.cfg.pdo)
             startup.set_timing(sdo, self.cfg)
@@ -236,7 +238,7 @@ class DriveChain(Drives):
     def receive(self, t_ns: int) -> None:
         """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped."""
         self.check_connected()
-        while (msg := self.bus.recv(0.0)) is not None:  # type: ignore[union-attr]
+        while (msg := self.bus.recv(0.0)) is not None:  # type: ignore[union-attr]  # connected: the bus is open
             if self.on_frame:
                 self.on_frame(msg, False)
             try:
@@ -264,7 +266,7 @@ class DriveChain(Drives):
 
     def send(self, msg: can.Message) -> None:
         self.check_connected()
-        self.bus.send(msg)  # type: ignore[union-attr]
+        self.bus.send(msg)  # type: ignore[union-attr]  # connected: the bus is open
         if self.on_frame:
             self.on_frame(msg, True)
 

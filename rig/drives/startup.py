@@ -17,10 +17,10 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Callable
-from typing import TypeVar
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
+from typing import TypeVar
 
 import can
 
@@ -62,7 +62,7 @@ class SdoClient:
     Other frames that arrive meanwhile (heartbeats, boot-ups, EMCY) go to `other`."""
 
     def __init__(self, bus: can.BusABC, node: JointDrive, wait: Callable[[], None], timeout_ticks: int,
-                 other: Callable[[can.Message], None], on_frame: Callable[[object, bool], None] | None) -> None:
+                 other: Callable[[can.Message], None], on_frame: Callable[[can.Message, bool], None] | None) -> None:
         self.bus, self.node, self.wait, self.timeout_ticks = bus, node, wait, timeout_ticks
         self.other, self.on_frame = other, on_frame
 
@@ -205,8 +205,8 @@ def check_eds(node: JointDrive, mapping: PdoMapping) -> None:
                 var = _eds_variable(od, index, sub)
                 if var is None:
                     raise DriveError(f"{where}, which {node.eds} does not have")
-                if len(var) != bits:  # type: ignore[arg-type]
-                    raise DriveError(f"{where}, but {node.eds} gives it {len(var)} bits")  # type: ignore[arg-type]
+                if len(var) != bits:  # type: ignore[arg-type]  # canopen's ODVariable has __len__ but its stubs do not say so
+                    raise DriveError(f"{where}, but {node.eds} gives it {len(var)} bits")  # type: ignore[arg-type]  # as above
 
 
 def _load_eds(path: Path, node_id: int) -> object:
@@ -224,7 +224,7 @@ def _eds_variable(od: object, index: int, sub: int) -> object | None:
     import canopen
 
     try:
-        obj = od[index]  # type: ignore[index]
+        obj = od[index]  # type: ignore[index]  # canopen's ObjectDictionary takes int indices; its stubs say str
     except KeyError:
         return None
     if isinstance(obj, canopen.objectdictionary.ODVariable):

@@ -211,7 +211,7 @@ class NetFTEmulator:
         self.rdt_sequence += 1
         if self.drop_probability and self.rng.random() < self.drop_probability:
             return
-        record = RdtRecord(self.rdt_sequence, ft_sequence, status, tuple(counts))  # type: ignore[arg-type]
+        record = RdtRecord(self.rdt_sequence, ft_sequence, status, tuple(counts))  # type: ignore[arg-type]  # six counts, which tuple() cannot say
         self.sock.sendto(encode_record(record), self.client)
         self.sent += 1
 

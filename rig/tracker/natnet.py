@@ -303,7 +303,7 @@ class NatNetClient(UdpClient, Tracker):
     def _drain(self) -> list[bytes]:
         from rig.devices import drain_datagrams
 
-        frames = drain_datagrams(self.sock, 65536)  # type: ignore[arg-type]
+        frames = drain_datagrams(self.sock, 65536)  # type: ignore[arg-type]  # connected: the socket is open
         if self.command is None:
             return frames
         for data in drain_datagrams(self.command, 65536):
