@@ -16,6 +16,7 @@ import subprocess
 import tempfile
 import time
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,8 +44,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def visit(url: str, seconds: float, screenshot: Path | None = None) -> PageVisit:
-    """Open `url` in a fresh headless Chromium for `seconds`, recording every response's bytes."""
+def visit(url: str, seconds: float, screenshot: Path | None = None,
+          until: Callable[[PageVisit], bool] | None = None, after_load_s: float | None = None) -> PageVisit:
+    """Open `url` in a fresh headless Chromium, recording every response's bytes, until `until(visit)` holds,
+    `after_load_s` after the page's load event, or at the latest after `seconds`; then the screenshot."""
     port = _free_port()
     with tempfile.TemporaryDirectory(prefix="footprobe-chromium-", ignore_cleanup_errors=True) as profile:
         # its own process group: the renderers and the GPU process go with it
@@ -53,7 +56,7 @@ def visit(url: str, seconds: float, screenshot: Path | None = None) -> PageVisit
                                 start_new_session=True)
         try:
             ws = _page_socket(port)
-            return asyncio.run(_drive(ws, url, seconds, screenshot))
+            return asyncio.run(_drive(ws, url, seconds, screenshot, until, after_load_s))
         finally:
             os.killpg(proc.pid, signal.SIGTERM)
             try:
@@ -78,7 +81,8 @@ def _page_socket(port: int, timeout_s: float = 30.0) -> str:
         time.sleep(0.2)
 
 
-async def _drive(ws_url: str, url: str, seconds: float, screenshot: Path | None) -> PageVisit:
+async def _drive(ws_url: str, url: str, seconds: float, screenshot: Path | None,
+                 until: Callable[[PageVisit], bool] | None, after_load_s: float | None) -> PageVisit:
     import websockets
 
     seen = PageVisit()
@@ -109,11 +113,15 @@ async def _drive(ws_url: str, url: str, seconds: float, screenshot: Path | None)
                     continue
                 break
             params = msg.get("params", {})
+            if msg.get("method") == "Page.loadEventFired" and after_load_s is not None:
+                deadline = min(deadline, time.monotonic() + after_load_s)
             if msg.get("method") == "Network.requestWillBeSent":
                 seen.requests[params["requestId"]] = params["request"]["url"]
             elif msg.get("method") == "Network.dataReceived":
                 rid = params["requestId"]
                 seen.received[rid] = seen.received.get(rid, 0) + params["dataLength"]
+                if until is not None and shot_id is None and until(seen):
+                    deadline = time.monotonic()  # what was waited for has arrived
             elif shot_id is not None and msg.get("id") == shot_id:
                 screenshot.write_bytes(base64.b64decode(msg["result"]["data"]))  # type: ignore[union-attr]
                 break

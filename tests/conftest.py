@@ -1,9 +1,17 @@
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import os
+import signal
 import subprocess
 import sys
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO, TypeVar
 
 import pytest
 
@@ -11,17 +19,52 @@ from rig.sim.gl import headless_default
 
 headless_default()  # before any test imports MuJoCo: it reads MUJOCO_GL once
 REPO = Path(__file__).resolve().parents[1]
+T = TypeVar("T")
 
 
-def run_cli(*args: str, timeout: float = 300, check: bool = False) -> subprocess.CompletedProcess[str]:
-    """Run the installed `footprobe` console script as a user would."""
-    exe = Path(sys.executable).with_name("footprobe")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "footprobe"]
-    proc = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO,
-                          env=os.environ | {"RERUN_ANALYTICS": "false"})
+os.environ["RERUN_ANALYTICS"] = "false"
+
+
+def run_cli(*args: str, timeout: float = 300, check: bool = False,
+            script: bool = False) -> subprocess.CompletedProcess[str]:
+    """`footprobe ARGS`: its exit status, stdout and stderr. In this process (the command line's own `main`, from
+    the repository's root, with its signal handlers and log handler undone afterwards), which saves a Python
+    start-up and the imports per call; `script`: the installed console script in a child process, as a user
+    runs it (`timeout` then bounds it), for the tests that need a process of its own."""
+    if script:
+        exe = Path(sys.executable).with_name("footprobe")
+        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "footprobe"]
+        proc = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+    else:
+        proc = _in_process(list(args))
     if check and proc.returncode != 0:
         raise AssertionError(f"footprobe {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
+
+
+def _in_process(args: list[str]) -> subprocess.CompletedProcess[str]:
+    from footprobe.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    root = logging.getLogger()
+    saved = root.handlers[:], root.level
+    root.handlers = []  # so that main's logging.basicConfig writes to this call's stderr, as a process would
+    cwd = Path.cwd()
+    try:
+        os.chdir(REPO)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(args)
+            except SystemExit as exc:  # argparse: --help, or a usage error
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(cwd)
+        root.handlers, level = saved
+        root.setLevel(level)
+        for s, h in handlers.items():
+            signal.signal(s, h)
+    return subprocess.CompletedProcess(["footprobe", *args], code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture(scope="session")
@@ -31,3 +74,48 @@ def sample_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("sample") / "sample.mcap"
     record_sample_session(path, seconds=2.0)
     return path
+
+
+# -- waiting for a condition, never for a time -----------------------------------------------------------------
+def wait_until(condition: Callable[[], object], timeout_s: float = 10.0, what: str = "the condition") -> None:
+    """Poll `condition` until it holds; fail after `timeout_s` (a deadline for a stuck test, not a timing)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} did not happen within {timeout_s} s")
+        time.sleep(0.001)
+
+
+def collect(read: Callable[[], list[T]], until: Callable[[list[T]], bool], timeout_s: float = 10.0) -> list[T]:
+    """Everything `read()` returns, call after call, until `until(everything)` holds."""
+    got: list[T] = []
+    wait_until(lambda: got.extend(read()) or until(got), timeout_s, "the expected data")
+    return got
+
+
+class Output:
+    """A child's stdout or stderr read on a thread as it comes (tqdm's progress has no newlines), so a test can
+    wait for a text with a deadline and still read everything at the end."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self._parts: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream: IO[str]) -> None:
+        while chunk := stream.read(1):  # one character: a text stream's read(n) waits for all n
+            self._parts.append(chunk)
+
+    @property
+    def text(self) -> str:
+        return "".join(self._parts)
+
+    def wait_for(self, text: str, timeout_s: float = 120.0) -> str:
+        wait_until(lambda: text in self.text or not self._thread.is_alive(), timeout_s, f"the output {text!r}")
+        assert text in self.text, f"the stream ended before {text!r}:\n{self.text[-2000:]}"
+        return self.text
+
+    def rest(self, timeout_s: float = 60.0) -> str:
+        """Everything, once the stream has closed (the process ended)."""
+        self._thread.join(timeout_s)
+        return self.text

@@ -59,7 +59,10 @@ def test_recover_after_sigkill_loses_at_most_one_second(killed_log: tuple[Path, 
     lost = expected - len(t)
     print(f"recovered {len(t)} wrench samples, {n_depth} depth frames; missing tail {missing_s:.3f} s, "
           f"{lost:.0f} samples; dropped {report['dropped_bytes']} bytes")
-    assert report["messages"] > 0 and report["dropped_bytes"] >= 0
+    assert report["messages"] > 0 and report["file_size"] == path.stat().st_size
+    # what is dropped is at most the chunk being written when the writer died (1 MiB plus the record across it)
+    assert report["readable_bytes"] + report["dropped_bytes"] == report["file_size"]
+    assert report["dropped_bytes"] < 2 * 1024 * 1024
     assert missing_s <= 1.0
     assert lost <= 1000 + 100  # 1 s at 1 kHz, plus the kill's own latency
     assert np.array_equal(wrench["rdt_sequence"], np.arange(len(t)))  # nothing lost in the middle

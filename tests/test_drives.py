@@ -17,6 +17,7 @@ from rig.drives import canopen as co
 from rig.drives import pdo
 from rig.drives.emulator import DriveNetwork, EmulatedDrive, FaultInjection
 from rig.drives.master import DriveChain, FastVirtualBus
+from tests.conftest import wait_until
 
 S = co.State
 
@@ -119,8 +120,7 @@ def test_emulator_survives_garbage(network: tuple[str, DriveNetwork]) -> None:
         for data in (b"", b"\x01", b"\xff" * 8):
             bus.send(can.Message(arbitration_id=0x000, data=data, is_extended_id=False))
             bus.send(can.Message(arbitration_id=0x601, data=data, is_extended_id=False))
-        time.sleep(0.05)
-        assert net.protocol_errors >= 4
+        wait_until(lambda: net.protocol_errors >= 4, what="the emulator counting the malformed frames")
         bus.send(co.sdo_upload_request(1, 0x6041))
         deadline = time.monotonic() + 1
         while time.monotonic() < deadline:

@@ -302,15 +302,22 @@ def test_the_cluster_model_clusters_once_and_relabels_after_every_probe(candidat
             members.mean())
 
 
-def test_real_time_loops_run_on_a_frozen_heap() -> None:
-    """A full garbage collection of the loaded heap takes 50-120 ms, longer than a drive's watchdog: a
-    wall-clock loop freezes the heap first, so the collector never scans it inside the loop."""
+def test_wall_clock_sessions_run_on_a_frozen_heap() -> None:
+    """A full garbage collection of the loaded heap takes 50-120 ms, longer than a drive's watchdog: a session
+    on the wall clock freezes the heap once its rig is open, so the collector never scans it inside the loop;
+    one in lock-step time does not need to."""
     import gc
 
-    from rig.clock import freeze_heap
+    from rig.config import RigConfig
+    from rig.session import open_rig
 
-    before = gc.get_freeze_count()
-    junk = [[i] for i in range(1000)]  # noqa: F841 (live objects to freeze)
-    freeze_heap()
-    assert gc.get_freeze_count() >= before + 1000
+    cfg = RigConfig(depth={"kind": "none"})
+    gc.unfreeze()
+    try:
+        with open_rig(cfg):
+            assert gc.get_freeze_count() == 0
+        with open_rig(cfg, realtime=True):
+            assert gc.get_freeze_count() > 10_000  # the loaded stack: MuJoCo's bindings, numpy, pydantic
+    finally:
+        gc.unfreeze()
     gc.unfreeze()

@@ -44,7 +44,8 @@ def test_hardware_mode_probes_a_twin_it_takes_for_hardware(tmp_path: Path) -> No
     with Log.open(log) as lg:
         reasons = [e.reason for e in lg.events() if e.reason]
     print("hardware mode against the twin process:", s, reasons)
-    assert s["outcomes"]["slipped"] == 1, reasons and s["mu_f"]["median"] == pytest.approx(0.6, abs=0.15)
+    assert s["outcomes"]["slipped"] == 1, reasons
+    assert s["mu_f"]["median"] == pytest.approx(0.6, abs=0.15)
     with Log.open(log) as lg:
         assert lg.config()["mode"] == "hardware" and lg.config()["forcetorque"]["port"] == RigConfig.load(
             rig).forcetorque.port  # the configured address, not a rewritten one

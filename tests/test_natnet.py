@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from rig.config import TrackerConfig
 from rig.tracker import natnet
 from rig.twin import free_udp_port
+from tests.conftest import collect
 from tests.natnet_frames import Body, Frame, write
 
 
@@ -117,8 +118,7 @@ def test_marker_ids_and_the_world_transform() -> None:
                                                 for i, p in enumerate(tracker_pts)))
         emu.sock.sendto(natnet.encode_frame(frame), emu.target)
         emu.emit(0.01, pts)  # the emulator applies the inverse itself
-        time.sleep(0.02)
-        got = client.receive(time.time_ns())
+        got = collect(lambda: client.receive(time.time_ns()), lambda g: len(g) >= 2)
         assert len(got) == 2
         for obs in got:
             np.testing.assert_allclose(obs.positions, pts, atol=1e-6)

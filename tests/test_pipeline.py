@@ -239,10 +239,9 @@ def test_truncated_log_is_a_clear_error_then_recover_works(session: Path, tmp_pa
     run_cli("recover", str(cut), "-o", str(fixed), check=True)
     labels, _ = label_log(fixed)
     assert 1 <= len(labels) < 16
-    # the probe the cut went through is kept, as incomplete, not dropped
-    assert labels[-1].outcome == "incomplete" or labels[-1].t_end_ns > 0
-    assert all(lb.outcome in ("slipped", "held", "slipped_normal", "aborted", "incomplete") for lb in labels)
-    assert any(lb.outcome == "incomplete" for lb in labels)
+    # the probe the cut went through is kept, as incomplete, not dropped; the ones before it are whole
+    assert labels[-1].outcome == "incomplete"
+    assert all(lb.outcome in ("slipped", "held", "slipped_normal", "aborted") for lb in labels[:-1])
 
 
 def test_replay_writes_a_recording_with_the_blueprinted_entities(session: Path, tmp_path: Path) -> None:

@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ from rig.probe import Prober
 from rig.recorder import Recorder
 from rig.session import open_rig
 from rig.sim.bench import Faults
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, Output, run_cli
 
 
 def probe_once(terrain: str, mu: float, x: float = 0.0, y: float = 0.0, faults: Faults | None = None,
@@ -143,10 +142,13 @@ def test_probe_cli_json_and_log(tmp_path: Path) -> None:
 def test_ctrl_c_leaves_a_readable_log(tmp_path: Path) -> None:
     log = tmp_path / "int.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "footprobe", "probe", "--footholds", "grid:3x3", "-o", str(log)],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(8)
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    stderr = Output(proc.stderr)
+    stderr.wait_for("| 1/9")  # the first probe is done: the drives are enabled for the second
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    proc.wait(timeout=60)
+    err = stderr.rest()
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     with Log.open(log) as lg:  # closed with its index
         assert lg.topics["/drives/state"].count > 0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import socket
 import struct
-import time
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from rig.config import ForceTorqueConfig, TrackerConfig
 from rig.forcetorque import rdt
 from rig.tracker import natnet
 from rig.twin import free_tcp_port, free_udp_port
+from tests.conftest import collect, wait_until
 
 
 @settings(max_examples=300, deadline=None)
@@ -57,33 +57,30 @@ def test_client_scales_counts_and_counts_losses() -> None:
     client = rdt.NetFTClient(cfg)
     client.connect()
     try:
-        time.sleep(0.01)
-        emu.poll_requests()
-        assert emu.client is not None
+        wait_until(lambda: (emu.poll_requests(), emu.client is not None)[1], what="the client's start request")
         _stream(emu, 100)
-        time.sleep(0.02)
-        samples = client.receive(0)
+        samples = collect(lambda: client.receive(0), lambda s: len(s) >= 100)
         assert len(samples) == 100 and client.lost == 0
         np.testing.assert_allclose(samples[-1].force, [1.0, -2.0, 25.0], atol=1e-6)
         np.testing.assert_allclose(samples[-1].torque, [0.01, 0.02, -0.03], atol=1e-6)
         emu.drop_probability = 0.3
+        before = emu.sent
         _stream(emu, 200)
-        time.sleep(0.02)
-        got = client.receive(0)
+        got = collect(lambda: client.receive(0), lambda s: len(s) >= emu.sent - before)
+        assert emu.sent - before < 200  # some were dropped
         assert client.lost == 200 - len(got) - (emu.rdt_sequence - client.last_rdt)
         # a record from the past and a runt datagram
         raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         raw.sendto(rdt.encode_record(rdt.RdtRecord(5, 5, 0, (0,) * 6)), client.sock.getsockname())
         raw.sendto(b"\x00" * 10, client.sock.getsockname())
         raw.close()
-        time.sleep(0.01)
-        client.receive(0)
+        wait_until(lambda: (client.receive(0), client.out_of_order + client.malformed >= 2)[1])
         assert client.out_of_order == 1 and client.malformed == 1
         client.tare(got[-10:])
         emu.drop_probability = 0.0
         _stream(emu, 5)
-        time.sleep(0.01)
-        np.testing.assert_allclose(client.receive(0)[-1].force, 0.0, atol=1e-6)
+        np.testing.assert_allclose(collect(lambda: client.receive(0), lambda s: len(s) >= 5)[-1].force, 0.0,
+                                   atol=1e-6)
     finally:
         client.disconnect()
         emu.close()
@@ -142,8 +139,7 @@ def test_tracker_client_and_emulator() -> None:
         emu.emit(0.0, pts)
         emu.model.frame += 3  # three frames lost on the way
         emu.emit(0.005, pts + 0.001)
-        time.sleep(0.01)
-        obs = client.receive(1_000_000_000)
+        obs = collect(lambda: client.receive(1_000_000_000), lambda o: len(o) >= 2)
         assert len(obs) == 2 and client.frames_lost == 3
         np.testing.assert_allclose(obs[-1].positions, pts + 0.001, atol=1e-6)
         assert obs[-1].t_ns == 1_000_000_000 - int(cfg.latency_s * 1e9)
@@ -173,11 +169,9 @@ def test_calibration_is_read_from_the_sensors_web_server() -> None:
     try:
         client.connect()
         assert (client.counts_per_force, client.counts_per_torque) == (2_500_000.0, 400_000.0)
-        time.sleep(0.01)
-        emu.poll_requests()
+        wait_until(lambda: (emu.poll_requests(), emu.client is not None)[1], what="the client's start request")
         emu.emit(np.array([1.0, -2.0, 12.5]), np.array([0.1, 0.0, -0.05]))
-        time.sleep(0.01)
-        w = client.receive(1)[-1]
+        w = collect(lambda: client.receive(1), lambda s: len(s) >= 1)[-1]
         np.testing.assert_allclose(w.force, [1.0, -2.0, 12.5], atol=1e-6)
         np.testing.assert_allclose(w.torque, [0.1, 0.0, -0.05], atol=1e-5)
     finally:

@@ -49,10 +49,11 @@ def test_the_printed_url_shows_the_recording_and_the_viewer_stops_with_us(sample
             if "http://" in line:
                 url = line[line.index("http://"):].strip()
         assert f"?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy" in url
-        page = visit(url, 25, screenshot=tmp_path / "viewer.png")
+        page = visit(url, 60, screenshot=tmp_path / "viewer.png", until=lambda p: p.bytes_from(grpc) > 100_000)
         print(f"the page read {page.bytes_from(grpc)} bytes of recording from the gRPC port; screenshot in {tmp_path}")
         assert page.bytes_from(grpc) > 100_000  # the recording, not only a handshake
-        bare = visit(f"http://127.0.0.1:{web}", 10)  # what the old URL opened: rerun's welcome screen
+        # what the old URL opened: rerun's welcome screen, which never reads the recording
+        bare = visit(f"http://127.0.0.1:{web}", 30, after_load_s=3)
         assert bare.bytes_from(web) > 0 and bare.bytes_from(grpc) == 0
     finally:
         proc.send_signal(signal.SIGTERM)
