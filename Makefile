@@ -18,7 +18,8 @@ test: $(STAMP) browser
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 	$(BIN)/python -m contract.logformat.codegen --check
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m serial
+	$(BIN)/python -m pytest -m "not serial" -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e '.[bench]'

@@ -136,6 +136,7 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         rig.connect(10.0)
         rig.enable(2.0)
         clock.lateness.clear()
+        start = time.monotonic()
         if logging != "off":
             config = RecorderConfig(threaded=logging == "threaded", compression=compression)
             with Recorder(tmp / "rt.mcap", config, handle_sigterm=False, force=True) as rec:  # its own scratch file
@@ -145,11 +146,13 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         else:
             probe_motion(rig, int(seconds / rig.period))
         late = np.asarray(clock.lateness)
+        paced = len(late) * rig.period / max(time.monotonic() - start, 1e-9)
         rig.close()
     state = "off" if logging == "off" else f"on ({logging}, {compression})"
     print(f"real-time 1 kHz control, twin in its own process, logging {state}: {len(late)} ticks, late > 0.5 ms "
           f"{100 * np.mean(late > 5e-4):.2f}%, late > 1 ms {100 * np.mean(late > 1e-3):.2f}%, p99 lateness "
-          f"{np.percentile(late, 99) * 1e3:.3f} ms, max {late.max() * 1e3:.2f} ms")
+          f"{np.percentile(late, 99) * 1e3:.3f} ms, max {late.max() * 1e3:.2f} ms; paced at {paced:.3f}x real time "
+          "(goal: <= 1)")
 
 
 def main() -> None:

@@ -4,6 +4,7 @@ import contextlib
 import io
 import logging
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -13,6 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, TypeVar
 
+import hypothesis
+import hypothesis.core
 import pytest
 
 from rig.sim.gl import headless_default
@@ -23,6 +26,24 @@ T = TypeVar("T")
 
 
 os.environ["RERUN_ANALYTICS"] = "false"
+
+# Hypothesis: a few hundred cases per fuzz test and run (more under FOOTPROBE_FUZZ_EXAMPLES), from a seed that is
+# printed in the header and shared with the xdist workers (they inherit the environment), so a failure repeats
+# with --hypothesis-seed=SEED.
+FUZZ_EXAMPLES = int(os.environ.get("FOOTPROBE_FUZZ_EXAMPLES", "200"))
+hypothesis.settings.register_profile("footprobe", max_examples=FUZZ_EXAMPLES, deadline=None)
+hypothesis.settings.load_profile("footprobe")
+FUZZ_SEED = int(os.environ.setdefault("FOOTPROBE_HYPOTHESIS_SEED", str(random.SystemRandom().randrange(2**31))))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if config.getoption("--hypothesis-seed") is None:
+        hypothesis.core.global_force_seed = FUZZ_SEED  # type: ignore[attr-defined]  # hypothesis's own option sets it so
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    seed = config.getoption("--hypothesis-seed") or FUZZ_SEED
+    return f"hypothesis: {FUZZ_EXAMPLES} cases per fuzz test (FOOTPROBE_FUZZ_EXAMPLES), seed {seed} (--hypothesis-seed)"
 
 
 def run_cli(*args: str, timeout: float = 300, check: bool = False,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from rig.config import RigConfig
 from rig.session import twin_process
@@ -12,6 +13,9 @@ from rig.twin import free_udp_port
 from tests.conftest import run_cli
 from tests.test_depth_camera import _record
 from tests.test_modes import hardware_toml
+
+pytestmark = pytest.mark.serial  # a process paced to the wall clock: the machine to itself
+
 
 
 def test_check_passes_against_a_twin_and_fails_naming_a_dead_device(tmp_path: Path) -> None:

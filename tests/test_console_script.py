@@ -15,7 +15,7 @@ COMMANDS = sorted(_build_parser().commands)
 
 
 def test_every_command_is_covered() -> None:
-    assert len(COMMANDS) >= 18 and {"probe", "label", "predict", "replay", "campaign", "check"} <= set(COMMANDS)
+    assert len(COMMANDS) >= 17 and {"probe", "label", "predict", "replay", "campaign", "check"} <= set(COMMANDS)
 
 
 @pytest.mark.parametrize("command", COMMANDS)

@@ -36,6 +36,7 @@ def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int
     return path.with_name(path.name + ".partial"), first, killed_at
 
 
+@pytest.mark.serial
 def test_truncated_log_names_recover(killed_log: tuple[Path, int, int]) -> None:
     path, _, _ = killed_log
     with pytest.raises(TruncatedLogError, match="footprobe recover"):
@@ -44,6 +45,7 @@ def test_truncated_log_names_recover(killed_log: tuple[Path, int, int]) -> None:
     assert proc.returncode == 2 and "footprobe recover" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.serial
 def test_recover_after_sigkill_loses_at_most_one_second(killed_log: tuple[Path, int, int], tmp_path: Path) -> None:
     path, first_ns, killed_ns = killed_log
     fixed = tmp_path / "fixed.mcap"

@@ -39,7 +39,7 @@ frames = st.builds(lambda i, d: can.Message(arbitration_id=i, data=d, is_extende
                    st.integers(0, 0x7FF), st.binary(max_size=8))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(deadline=None)
 @given(frames)
 def test_codecs_reject_malformed_frames_clearly(msg: can.Message) -> None:
     drive = EmulatedDrive(DrivesConfig().nodes[0], 0.05, 0.1)
@@ -55,7 +55,7 @@ def test_codecs_reject_malformed_frames_clearly(msg: can.Message) -> None:
             assert str(exc)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(st.integers(0, 0xFFFF), st.sampled_from([8, 10]), st.integers(-32768, 32767), st.integers(-2**31, 2**31 - 1))
 def test_pdo_round_trip(cw: int, mode: int, torque: int, position: int) -> None:
     values = {0x6040: cw, 0x6041: cw, 0x6060: mode, 0x6061: mode, 0x6071: torque, 0x6077: torque,

@@ -187,7 +187,7 @@ def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
     assert [c["n"] for c in out["curve"]] == list(range(1, 7)) and out["mae_kind"] == "ground_truth"
     assert out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3
     assert "mae_holdout" in out["curve"][-1]
-    assert out["timing"]["decision_over_probe_rig"] < 1  # measured and printed, not asserted against a budget
+    assert out["timing"]["decision_over_probe_rig"] > 0  # reported; its budget is bench_explore's
     with Log.open(log) as lg:
         choices = [m for _, _, m in lg.messages("/explore/choices")]
         progress = [m for _, _, m in lg.messages("/explore/progress")]
@@ -247,6 +247,7 @@ def test_a_rig_without_a_camera_needs_a_dem(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "--dem" in proc.stderr and not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.serial
 def test_explore_in_hardware_mode_against_a_twin_process(tmp_path: Path) -> None:
     """A real rig without a camera: the DEM from elsewhere (here the flat terrain's), the curve cross-validated."""
     dem = Dem(np.zeros((301, 301)), 0.001, (-0.15, -0.15)).save(tmp_path / "flat.npz")

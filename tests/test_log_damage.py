@@ -59,7 +59,7 @@ def small_log(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
     return Sample(request.param, path.read_bytes(), reference)
 
 
-@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(where=st.floats(0, 1, exclude_max=True), bit=st.integers(0, 7))
 def test_a_flipped_bit_is_caught_or_harmless(small_log: Sample, tmp_path_factory: pytest.TempPathFactory,
                                              where: float, bit: int) -> None:

@@ -31,6 +31,7 @@ def hardware_toml(twin: RigConfig, path: Path) -> Path:
     return path
 
 
+@pytest.mark.serial
 def test_hardware_mode_probes_a_twin_it_takes_for_hardware(tmp_path: Path) -> None:
     protocol = tmp_path / "patient.toml"
     protocol.write_text(PATIENT)
@@ -115,6 +116,7 @@ def test_open3d_fallback_survives_several_rigs(tmp_path: Path) -> None:
     assert proc.stderr.count("ray casting") == 1 and len(json.loads(proc.stdout)["angles"]) == 2
 
 
+@pytest.mark.serial
 def test_a_second_twin_on_the_same_ports_is_refused(tmp_path: Path) -> None:
     with twin_process(tmp_path) as toml:
         same = run_cli("twin", "--rig", str(toml), "--duration", "5", timeout=60)

@@ -51,7 +51,7 @@ def test_the_wrong_version_is_a_clear_error() -> None:
         natnet.parse_version("2.9")
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(st.integers(0, 600), st.sampled_from([(3, 1), (4, 1)]))
 def test_truncated_rich_frames_are_errors(cut: int, version: tuple[int, int]) -> None:
     full = write(rich_frame(), *version)

@@ -18,7 +18,7 @@ from rig.twin import free_tcp_port, free_udp_port
 from tests.conftest import collect, wait_until
 
 
-@settings(max_examples=300, deadline=None)
+@settings(deadline=None)
 @given(st.binary(max_size=80))
 def test_rdt_decoders_reject_garbage_clearly(data: bytes) -> None:
     for decode in (rdt.decode_record, rdt.decode_request):
@@ -28,7 +28,7 @@ def test_rdt_decoders_reject_garbage_clearly(data: bytes) -> None:
             assert str(exc)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(st.tuples(*[st.integers(0, 2**32 - 1)] * 3), st.tuples(*[st.integers(-2**31, 2**31 - 1)] * 6))
 def test_rdt_record_round_trip(seq: tuple[int, int, int], counts: tuple[int, ...]) -> None:
     rec = rdt.RdtRecord(*seq, counts)
@@ -111,7 +111,7 @@ def test_natnet_decoder_reads_a_handmade_frame() -> None:
         assert natnet.decode_frame(natnet.encode_frame(f, version), version).markers == f.markers
 
 
-@settings(max_examples=300, deadline=None)
+@settings(deadline=None)
 @given(st.binary(max_size=200))
 def test_natnet_decoder_rejects_garbage_clearly(data: bytes) -> None:
     try:
@@ -120,7 +120,7 @@ def test_natnet_decoder_rejects_garbage_clearly(data: bytes) -> None:
         assert str(exc)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(st.integers(0, 400))
 def test_natnet_truncation_is_an_error(cut: int) -> None:
     full = handmade_natnet(1, [(0, 0.0, 0.0, 0.0, False)] * 3)

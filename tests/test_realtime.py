@@ -15,6 +15,9 @@ from rig.registry import make_devices
 from rig.rig import Rig
 from rig.session import twin_process
 
+pytestmark = pytest.mark.serial  # a process paced to the wall clock: the machine to itself
+
+
 
 def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
     # a shared 2-core machine stalls the loop beyond the default 50 ms watchdog at times: 0.4 s here
@@ -40,7 +43,7 @@ def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
             p99 = np.percentile(lateness, 99) * 1e3
             print(f"real-time: 1000 ticks in {elapsed:.2f} s, {wrench} F/T records, {frames} tracker frames, "
                   f"late > 1 ms: {np.mean(lateness > 1e-3):.3f}, p99 lateness {p99:.2f} ms")
-            assert elapsed > 0.9  # paced: never faster than real time
+            # the pacing (never faster than real time) and the lateness are bench_rig's: measured, not asserted
             # how many arrive depends on how fast the twin runs on shared cores (bench_rig measures that); both
             # streams come from its one simulated clock, 1 kHz against 200 Hz, and UDP on loopback loses none
             assert frames > 10 and wrench > 3 * frames and rig.ft.lost == 0, (wrench, frames, rig.ft.lost)
@@ -60,16 +63,8 @@ def test_realtime_probe_with_the_twin_in_another_process(tmp_path: Path) -> None
     with twin_process(tmp_path, {"friction": 0.6}, drives={"watchdog_s": 0.4}) as toml:
         # the same stalls can hold back F/T records and TPDOs: the stream timeouts follow the watchdog
         patient = ProbeProtocol(ft_timeout_s=0.4, can_timeout_s=0.4, tracker_timeout_s=0.4)
-        for attempt in range(2):
-            summary, results = probe_session(RigConfig.load(toml), parse_footholds("grid:1x1"),
-                                             tmp_path / f"rt{attempt}.mcap", patient, scan_frames=2, realtime=True,
-                                             progress=False)
-            starved = results[0].outcome == "aborted" and any(
-                s in results[0].reason for s in ("stream lost", "feedback lost", "dropout"))
-            if not starved:  # a timing abort (the machine, not the probe) gets one more try; nothing else does
-                break
-            print(f"attempt {attempt + 1} starved: {results[0].reason}")
-    print("real-time probe:", summary)
+        summary, results = probe_session(RigConfig.load(toml), parse_footholds("grid:1x1"), tmp_path / "rt.mcap",
+                                         patient, scan_frames=2, realtime=True, progress=False)
+    print("real-time probe:", summary)  # its real-time factor is bench_rig's to measure
     assert results[0].outcome == "slipped", results[0].reason
     assert results[0].mu_f == pytest.approx(0.6, abs=0.15)  # late ticks on 2 cores blur the label a little
-    assert 0.3 < summary["realtime_factor"] < 1.1

@@ -31,6 +31,7 @@ def _listening(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+@pytest.mark.serial
 @needs_chromium
 def test_the_printed_url_shows_the_recording_and_the_viewer_stops_with_us(sample_log: Path,
                                                                           tmp_path: Path) -> None:

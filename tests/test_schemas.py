@@ -18,10 +18,10 @@ def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
     names = {t.schema for t in TOPICS}
     # rerun and Foxglove only import these under their exact well-known names
     assert {"foxglove.RawImage", "foxglove.CameraCalibration", "foxglove.FrameTransforms",
-            "foxglove.PoseInFrame", "foxglove.PointCloud"} <= names
+            "foxglove.PoseInFrame"} <= names
 
 
-def test_readme_documents_every_topic() -> None:
-    readme = (codegen.REPO / "README.md").read_text()
+def test_the_docs_document_every_topic() -> None:
+    readme = (codegen.REPO / "docs" / "log-format.md").read_text()
     assert markdown_table() in readme, \
-        "README log-format table is stale: paste contract.logformat.topics.markdown_table()"
+        "docs/log-format.md: the topic table is stale: paste contract.logformat.topics.markdown_table()"

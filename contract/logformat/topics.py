@@ -57,7 +57,6 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/foot/pose", PoseInFrame, "200 Hz", "m", "tracked foot centre (foxglove.PoseInFrame)"),
     Topic("/depth/image", RawImage, "30 Hz", "mm (16UC1, 0 = no return)", "Kinect-like depth frames"),
     Topic("/depth/calibration", CameraCalibration, "with each frame", "px", "pinhole intrinsics"),
-    Topic("/depth/points", PointCloud, "on demand", "m", "point cloud in the world frame"),
     Topic("/tf", FrameTransforms, "with each frame", "m, quaternion", "camera and leg-base poses in world"),
 )
 

@@ -12,8 +12,6 @@ import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
-from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
@@ -92,17 +90,6 @@ def pose_in_frame(t_ns: int, frame_id: str, position: np.ndarray,
     p.x, p.y, p.z = (float(v) for v in position)
     q = msg.pose.orientation
     q.x, q.y, q.z, q.w = _rotation_to_quaternion(np.eye(3) if R is None else R)
-    return msg
-
-
-def point_cloud(t_ns: int, frame_id: str, points: np.ndarray) -> PointCloud:
-    """An (N, 3) float32 x/y/z cloud."""
-    pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
-    msg = PointCloud(frame_id=frame_id, point_stride=12, data=pts.tobytes())
-    msg.timestamp.FromNanoseconds(t_ns)
-    msg.pose.orientation.w = 1.0
-    for i, name in enumerate("xyz"):
-        msg.fields.append(PackedElementField(name=name, offset=4 * i, type=PackedElementField.FLOAT32))
     return msg
 
 

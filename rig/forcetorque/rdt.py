@@ -21,7 +21,6 @@ import logging
 import socket
 import struct
 import threading
-import time
 import urllib.error
 import urllib.request
 import xml.etree.ElementTree as ET
@@ -236,13 +235,3 @@ def _calibration_server(cfg: ForceTorqueConfig) -> http.server.ThreadingHTTPServ
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True, name="netft-http").start()
     return server
-
-
-def wait_for_stream(client: NetFTClient, timeout_s: float = 2.0) -> None:
-    """Real-time mode: block until the first record arrives (the device is answering)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if client.receive(time.time_ns()):
-            return
-        time.sleep(0.002)
-    raise TimeoutError(f"no RDT records from {client.cfg.host}:{client.cfg.port} within {timeout_s} s")

@@ -223,11 +223,5 @@ class Simulation:
             found = True
         return FootContact(total, found)
 
-    def foot_jacobian(self) -> np.ndarray:
-        """3 x 3 translational Jacobian of the foot centre w.r.t. the three joints."""
-        jacp = np.zeros((3, self.model.nv))
-        mujoco.mj_jacBodyCom(self.model, self.data, jacp, None, self.model.body("foot").id)
-        return jacp[:, self._joint_dof]
-
     def gravity_torques(self) -> np.ndarray:
         return self.data.qfrc_bias[self._joint_dof].copy()  # at rest: gravity (plus Coriolis when moving)
