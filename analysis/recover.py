@@ -11,6 +11,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import IO
 
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
@@ -118,7 +119,7 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], forc
     return report
 
 
-def _copy(reader: StreamReader, src: object, copier: _Copier) -> None:
+def _copy(reader: StreamReader, src: IO[bytes], copier: _Copier) -> None:
     report = copier.report
     report.readable_bytes = 8
     try:
@@ -135,7 +136,7 @@ def _copy(reader: StreamReader, src: object, copier: _Copier) -> None:
                     copier.record(r)
             else:
                 copier.record(rec)
-            report.readable_bytes = src.tell()  # type: ignore[attr-defined]  # mcap's reader takes an IO[bytes]; ours is a file
+            report.readable_bytes = src.tell()
             if isinstance(rec, (DataEnd, Footer)):
                 report.had_footer = report.had_footer or isinstance(rec, Footer)
                 if isinstance(rec, DataEnd):

@@ -28,6 +28,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from contract.probemaths import ProbeProtocol
 
 if TYPE_CHECKING:
+    from distributed import Nanny, Worker
+
     from analysis.predict import Prediction, PredictParams
 
 CAMPAIGN_METADATA = "footprobe.campaign"
@@ -320,7 +322,7 @@ def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator
 class _NannyDiesWithParent(NannyPlugin):
     idempotent = True
 
-    def setup(self, nanny: object) -> None:
+    def setup(self, nanny: Nanny) -> None:
         from contract.viewer import die_with_parent
 
         die_with_parent()  # the nanny's parent is the driver
@@ -329,7 +331,7 @@ class _NannyDiesWithParent(NannyPlugin):
 class _WorkerDiesWithParent(WorkerPlugin):
     idempotent = True
 
-    def setup(self, worker: object) -> None:
+    def setup(self, worker: Worker) -> None:
         from contract.viewer import die_with_parent
 
         die_with_parent()  # the worker's parent is its nanny

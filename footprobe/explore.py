@@ -109,7 +109,7 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
     protocol = protocol or ProbeProtocol()
     to_hold_out = params.holdout ** 2 if holdout is None else 0
     check_session_length(params.budget + to_hold_out, protocol, max_hours)
-    if dem is None and (scan_frames < 1 or cfg.depth.kind == "none"):
+    if dem is None and (scan_frames < 1 or not cfg.depth.present):
         raise ValueError("explore needs a DEM: scan with a depth camera (--scan-frames > 0, depth.kind not none) "
                          "or give one with --dem DEM.npz (footprobe dem)")
     check_outputs(out, force, None, inputs=inputs)

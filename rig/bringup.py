@@ -154,7 +154,7 @@ def _rows(live: _Live, counts: dict[str, int], cfg: RigConfig, duration_s: float
 
 def _camera_row(cfg: RigConfig) -> CheckRow:
     kind = cfg.depth.kind
-    if kind == "none":
+    if not cfg.depth.present:
         return CheckRow("depth camera", "-", 0.0, "none configured (DEMs come from --dem)", True)
     camera = make_camera(cfg)
     try:

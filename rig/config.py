@@ -238,6 +238,11 @@ class DepthConfig(_Device):
             raise ValueError(f"bag is a RealSense recording; kind is {self.kind!r}")
         return self
 
+    @property
+    def present(self) -> bool:
+        """Whether the rig has a depth camera (`kind = "none"`: DEMs come from elsewhere)."""
+        return self.kind != "none"
+
 
 class SimConfig(_Model):
     timestep_s: float = Field(0.001, gt=0, le=0.002)

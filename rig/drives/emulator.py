@@ -15,6 +15,7 @@ import math
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -27,6 +28,9 @@ log = logging.getLogger(__name__)
 
 DEVICE_TYPE = 0x00020192  # CiA 402 servo drive
 _ENABLED, _CSP, _CST = co.State.OPERATION_ENABLED, int(co.Mode.CSP), int(co.Mode.CST)
+
+if TYPE_CHECKING:
+    import canopen
 
 
 @dataclass
@@ -565,7 +569,7 @@ class DriveNetwork:
 _DATA_TYPES = {"b": 0x2, "h": 0x3, "i": 0x4, "B": 0x5, "H": 0x6, "I": 0x7}  # CiA 301 INTEGER8 ... UNSIGNED32
 
 
-def object_dictionary(drive: EmulatedDrive) -> object:
+def object_dictionary(drive: EmulatedDrive) -> canopen.ObjectDictionary:
     """The emulated drive's object dictionary as a `canopen` ObjectDictionary: export it as the twin's EDS
     (``canopen.export_od(od, "drive.eds")``), or hand it to a `canopen` RemoteNode."""
     import canopen

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import can
 
@@ -30,6 +30,9 @@ from rig.drives import pdo
 from rig.drives.base import DriveError
 
 T = TypeVar("T")
+
+if TYPE_CHECKING:
+    import canopen
 
 log = logging.getLogger(__name__)
 
@@ -205,11 +208,11 @@ def check_eds(node: JointDrive, mapping: PdoMapping) -> None:
                 var = _eds_variable(od, index, sub)
                 if var is None:
                     raise DriveError(f"{where}, which {node.eds} does not have")
-                if len(var) != bits:  # type: ignore[arg-type]  # canopen's ODVariable has __len__ but its stubs do not say so
-                    raise DriveError(f"{where}, but {node.eds} gives it {len(var)} bits")  # type: ignore[arg-type]  # as above
+                if len(var) != bits:
+                    raise DriveError(f"{where}, but {node.eds} gives it {len(var)} bits")
 
 
-def _load_eds(path: Path, node_id: int) -> object:
+def _load_eds(path: Path, node_id: int) -> canopen.ObjectDictionary:
     import canopen  # the EDS/DCF importer; only needed when a node names an EDS
 
     try:
@@ -220,11 +223,11 @@ def _load_eds(path: Path, node_id: int) -> object:
         raise DriveError(f"{path} is not a readable EDS file: {type(exc).__name__}: {exc}") from None
 
 
-def _eds_variable(od: object, index: int, sub: int) -> object | None:
+def _eds_variable(od: canopen.ObjectDictionary, index: int, sub: int) -> canopen.objectdictionary.ODVariable | None:
     import canopen
 
     try:
-        obj = od[index]  # type: ignore[index]  # canopen's ObjectDictionary takes int indices; its stubs say str
+        obj = od[index]
     except KeyError:
         return None
     if isinstance(obj, canopen.objectdictionary.ODVariable):
