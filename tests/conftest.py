@@ -136,6 +136,25 @@ class Output:
         assert text in self.text, f"the stream ended before {text!r}:\n{self.text[-2000:]}"
         return self.text
 
+    def lines(self) -> list[str]:
+        """The whole lines so far (a line still being written is left out)."""
+        return self.text.splitlines(keepends=True)[: self.text.count("\n")]
+
+    def line_with(self, text: str, timeout_s: float = 120.0) -> str:
+        """The first whole line that contains `text`."""
+        def found() -> str | None:
+            return next((line for line in self.lines() if text in line), None)
+
+        wait_until(lambda: found() is not None or not self._thread.is_alive(), timeout_s, f"a line with {text!r}")
+        line = found()
+        assert line is not None, f"the stream ended before a line with {text!r}:\n{self.text[-2000:]}"
+        return line
+
+    def wait_for_lines(self, n: int, timeout_s: float = 120.0) -> list[str]:
+        wait_until(lambda: len(self.lines()) >= n or not self._thread.is_alive(), timeout_s, f"{n} lines")
+        assert len(self.lines()) >= n, f"the stream ended after {len(self.lines())} lines:\n{self.text[-2000:]}"
+        return self.lines()
+
     def rest(self, timeout_s: float = 60.0) -> str:
         """Everything, once the stream has closed (the process ended)."""
         self._thread.join(timeout_s)

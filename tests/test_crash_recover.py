@@ -14,7 +14,7 @@ import pytest
 
 from analysis.log import Log, LogError, TruncatedLogError
 from analysis.recover import recover
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, Output, run_cli
 
 
 @pytest.fixture(scope="module")
@@ -23,11 +23,8 @@ def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int
     child = subprocess.Popen([sys.executable, "-m", "rig.samplelog", str(path), "--seconds", "120",
                               "--realtime", "--progress"], stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert child.stdout is not None
-    first = int(child.stdout.readline().split()[1])
-    deadline = time.monotonic() + 4.0
-    last = first
-    while time.monotonic() < deadline:
-        last = int(child.stdout.readline().split()[1])  # the child prints its tick time every 100 ms
+    lines = Output(child.stdout).wait_for_lines(40)  # ~4 s of data: it prints its tick time every 100 ms
+    first, last = int(lines[0].split()[1]), int(lines[-1].split()[1])
     child.send_signal(signal.SIGKILL)
     child.wait(timeout=10)
     killed_at = time.time_ns()

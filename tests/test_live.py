@@ -18,7 +18,7 @@ import pytest
 
 from analysis.log import Log
 from contract.logformat.messages.wrench_pb2 import Wrench
-from tests.conftest import REPO
+from tests.conftest import REPO, Output
 
 
 def free_port() -> int:
@@ -43,10 +43,8 @@ def start_session(tmp_path: Path, *live: str) -> tuple[subprocess.Popen, Path]:
 
 def wait_for_url(proc: subprocess.Popen) -> str:
     assert proc.stderr is not None
-    while line := proc.stderr.readline():
-        if line.startswith("live view"):
-            return line.split(": ", 1)[1].strip()
-    raise AssertionError(f"no live view announced (exit {proc.wait()})")
+    line = Output(proc.stderr).line_with("live view")
+    return line.split(": ", 1)[1].strip()
 
 
 async def foxglove_count(url: str, topic: str, seconds: float) -> tuple[dict, list[bytes]]:
@@ -180,7 +178,7 @@ def test_a_killed_parent_takes_its_twin_along(tmp_path: Path) -> None:
     parent = subprocess.Popen([sys.executable, "-c", script, str(tmp_path)], cwd=REPO, stdout=subprocess.PIPE,
                               text=True)
     try:
-        assert parent.stdout is not None and parent.stdout.readline().strip() == "up"
+        assert parent.stdout is not None and Output(parent.stdout).line_with("up").strip() == "up"
         twins = _children(parent.pid)
         assert twins
     finally:

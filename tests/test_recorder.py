@@ -15,6 +15,7 @@ from analysis.log import Log
 from contract.logformat.messages.drive_pb2 import DriveState
 from contract.logformat.messages.wrench_pb2 import Wrench
 from rig.recorder import Recorder, RecorderConfig, RecorderError
+from tests.conftest import Output
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -61,8 +62,7 @@ def test_signal_closes_the_log_cleanly(tmp_path: Path, sig: signal.Signals) -> N
     child = subprocess.Popen([sys.executable, "-m", "rig.samplelog", str(path), "--seconds", "60",
                               "--realtime", "--progress"], stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert child.stdout is not None
-    for _ in range(10):  # ~1 s of data
-        child.stdout.readline()
+    Output(child.stdout).wait_for_lines(10)  # ~1 s of data: the child prints its tick time every 100 ms
     child.send_signal(sig)
     child.wait(timeout=30)
     with Log.open(path) as log:  # has a footer and index: no recover needed

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.chromium import chromium, visit
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, Output, run_cli
 
 needs_chromium = pytest.mark.skipif(chromium() is None, reason="needs Debian's chromium (make test installs it)")
 
@@ -42,13 +42,8 @@ def test_the_printed_url_shows_the_recording_and_the_viewer_stops_with_us(sample
                             env=os.environ | {"RERUN_ANALYTICS": "false"})
     try:
         assert proc.stdout is not None
-        url = ""
-        deadline = time.monotonic() + 120
-        while not url and time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            assert line, proc.stderr.read() if proc.stderr else "footprobe ended"
-            if "http://" in line:
-                url = line[line.index("http://"):].strip()
+        line = Output(proc.stdout).line_with("http://")
+        url = line[line.index("http://"):].strip()
         assert f"?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy" in url
         page = visit(url, 60, screenshot=tmp_path / "viewer.png", until=lambda p: p.bytes_from(grpc) > 100_000)
         print(f"the page read {page.bytes_from(grpc)} bytes of recording from the gRPC port; screenshot in {tmp_path}")
@@ -107,8 +102,7 @@ def test_sigint_stops_the_viewer_too(sample_log: Path) -> None:
                              str(grpc)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                             env=os.environ | {"RERUN_ANALYTICS": "false"})
     assert proc.stdout is not None
-    while "http://" not in (line := proc.stdout.readline()):
-        assert line, proc.stderr.read() if proc.stderr else "footprobe ended"
+    Output(proc.stdout).line_with("http://")
     assert _listening(web) and _listening(grpc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
