@@ -139,6 +139,9 @@ class Dem:
         try:
             d = read_npz(path, ("heights", "cell_size", "origin"), "DEM")
             heights, cell = grid(d, "heights", path), scalar(d, "cell_size", path)
+            if np.isinf(heights).any():  # NaN marks a cell without data; an infinite height is no height
+                raise NpzError(f"{path}: heights has {int(np.isinf(heights).sum())} infinite cells (NaN marks "
+                               "cells without data)")
             origin = np.asarray(d["origin"], dtype=float).ravel()
             if origin.shape != (2,) or not np.isfinite(origin).all() or cell <= 0:
                 raise NpzError(f"{path}: origin must be 2 finite numbers and cell_size > 0")

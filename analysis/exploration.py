@@ -154,6 +154,15 @@ def candidate_set(dem: Dem, params: ExploreParams, truth: tuple[float, Dem] | No
     return Candidates(fh.take(keep), z[keep], on_map[keep], grid_order)
 
 
+def check_candidates(dem: Dem, params: ExploreParams) -> None:
+    """The checks `candidate_set` makes of a DEM, before a session opens anything: one ValueError line."""
+    cells = FeatureParams().patch_cells
+    if min(dem.shape) < cells:
+        raise ValueError(f"the DEM is {dem.shape[1]} x {dem.shape[0]} cells, smaller than one foot patch "
+                         f"({cells} x {cells})")
+    candidate_set(dem, params)
+
+
 def holdout_points(n: int, reach_m: float) -> np.ndarray:
     """An n x n grid of held-out footholds between the grid baseline's points (the midpoints of n + 1)."""
     u = np.linspace(-reach_m, reach_m, n + 1)

@@ -12,7 +12,6 @@ incomplete (the log lacks what a label needs: no result event, or no F/T or mark
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -286,4 +285,6 @@ def _fmt(v: float) -> str:
 
 
 def summary_json(summary: dict) -> str:
-    return json.dumps(summary, indent=2, default=lambda v: None)
+    from contract.output import to_json
+
+    return to_json(summary)

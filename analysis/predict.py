@@ -373,15 +373,18 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     the default is the built-in map, in this process."""
     params = params or PredictParams()
     train = [Path(p) for p in train]
+    if not train:
+        raise ValueError("nothing to train on: no log given, or no finished session in the campaign folders")
+    target = Path(target)
+    given = Dem.load(target) if target.suffix == ".npz" else None  # a bad target fails before the training work
     per_log = list((mapper or map)(partial(log_footholds, params=params, dem_params=dem_params), train))
     parts = [fh for fh, *_ in per_log]
-    target = Path(target)
     same = [n for n, p in enumerate(train) if same_file(p, target)]
     target_fh = None
     if same:
         _, target_dem, target_surface, truth = per_log[same[0]]
-    elif target.suffix == ".npz":
-        target_dem, truth = Dem.load(target), None
+    elif given is not None:
+        target_dem, truth = given, None
         target_surface = described_surface(target_dem, params)
     else:
         target_fh, target_dem, target_surface, truth = log_footholds(target, params, dem_params)

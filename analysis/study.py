@@ -54,16 +54,28 @@ READINGS = {"paper": Reading(name="paper", rotation="quarter", mass="raw", base_
 EXCLUDED_COLUMNS = {"id", "label", "labels", "shape", "probe_id", "foothold_id", "cluster", "mu_f", "outcome"}
 
 
+MAX_K = 1000  # cluster counts beyond this are beyond any foothold set's size
+
+
 def parse_ks(text: str) -> list[int]:
-    """'3..9', '3-9', '3,5,7' or '6'."""
+    """'3..9', '3-9', '3,5,7' or '6'; every count in 1..MAX_K."""
     text = text.strip()
     for sep in ("..", "-"):
         if sep in text:
             lo, hi = (int(t) for t in text.split(sep, 1))
             if hi < lo:
                 raise ValueError(f"empty cluster range {text!r}")
+            _bounded(lo, hi, text)
             return list(range(lo, hi + 1))
-    return [int(t) for t in text.split(",") if t.strip()]
+    ks = [int(t) for t in text.split(",") if t.strip()]
+    if ks:
+        _bounded(min(ks), max(ks), text)
+    return ks
+
+
+def _bounded(lo: int, hi: int, text: str) -> None:
+    if lo < 1 or hi > MAX_K:  # before any list is built: 3..100000000000 is refused, not expanded
+        raise ValueError(f"cluster counts must be in 1..{MAX_K}, got {text!r}")
 
 
 def paper_indices(method: str) -> tuple[str, ...]:

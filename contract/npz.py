@@ -25,8 +25,13 @@ def read_npz(path: str | os.PathLike[str], required: Iterable[str], what: str) -
     if not zipfile.is_zipfile(path):
         kind = "a .npy array" if path.read_bytes()[:6] == b"\x93NUMPY" else "not an .npz archive"
         raise NpzError(f"{path} is {kind}; a {what} .npz holds {', '.join(need)}")
-    with zipfile.ZipFile(path) as archive:  # sizes from the archive's directory, before anything is unpacked
-        size = sum(info.file_size for info in archive.infolist())
+    try:
+        with zipfile.ZipFile(path) as archive:  # sizes from the archive's directory, before anything is unpacked
+            size = sum(info.file_size for info in archive.infolist())
+            # and from each array's own header: the directory can say 726 bytes where the header says 8 TiB
+            size = max(size, sum(_array_bytes(archive, info) for info in archive.infolist()))
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise NpzError(f"{path} is not a readable {what} .npz: {exc}") from None
     if size > MAX_NPZ_BYTES:
         raise NpzError(f"{path} unpacks to {size / 2**30:.1f} GiB; a {what} file is at most "
                        f"{MAX_NPZ_BYTES / 2**30:.0f} GiB")
@@ -60,3 +65,14 @@ def grid(arrays: dict[str, np.ndarray], key: str, path: str | os.PathLike[str], 
         raise NpzError(f"{path}: {key} must be a 2-D numeric grid of at least {min_side} x {min_side}, "
                        f"got shape {value.shape} ({value.dtype})")
     return value.astype(np.float64)
+
+
+def _array_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> int:
+    """The bytes the .npy member says its array holds (shape x item size), read from its header alone."""
+    from numpy.lib import format as npy
+
+    with archive.open(info) as f:
+        major, _ = npy.read_magic(f)
+        read = npy.read_array_header_1_0 if major == 1 else npy.read_array_header_2_0  # 3.0 differs in encoding
+        shape, _, dtype = read(f, max_header_size=10_000)
+    return int(np.prod(shape, dtype=object)) * max(dtype.itemsize, 1)

@@ -21,7 +21,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import IO, TYPE_CHECKING
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -94,10 +94,19 @@ def atomic_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool =
     tmp = Path(name)
     try:
         yield tmp
+        # mkstemp makes the file private (0600); results are shared as open() would make them: 0666 less the umask
+        os.chmod(tmp, 0o666 & ~current_umask())
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     publish(tmp, path, force)
+
+
+def current_umask() -> int:
+    """The process's umask (read by setting it and back: POSIX has no other way)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def partial_path(path: PathLike) -> Path:
@@ -111,9 +120,46 @@ def check_recording(path: PathLike, force: bool = False, inputs: Iterable[PathLi
     path = check_output(path, inputs, force)
     partial = partial_path(path)
     if partial.exists():
+        if being_written(partial):
+            raise OutputError(f"{partial} is being written by another session: wait until it has finished, or "
+                              "choose another output")
         raise OutputError(f"{partial} exists, left by a session that did not finish: save it with "
                           f"`footprobe recover {partial} -o FIXED.mcap`, or remove it")
     return path
+
+
+def hold_writing_lock(path: PathLike) -> IO[bytes] | None:
+    """An exclusive advisory lock (flock) on a file being written, held while the returned file is open, so
+    that another process can tell a live recording from one left behind. None where there is no flock."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return None
+    f = open(path, "rb")  # noqa: SIM115 - held open for the life of the recording
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise
+    return f
+
+
+def being_written(path: PathLike) -> bool:
+    """Whether a process holds the writing lock of `path` (see hold_writing_lock)."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    try:
+        with open(path, "rb") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+    except OSError:
+        return False
+    return False
 
 
 def npz_path(path: PathLike) -> Path:
@@ -138,3 +184,22 @@ def write_text(path: PathLike, text: str, inputs: Iterable[PathLike] = (), force
     with atomic_output(path, inputs, force) as tmp:
         tmp.write_text(text)
     return Path(path)
+
+
+def to_json(value: object, indent: int | None = 2) -> str:
+    """JSON text of a report: NaN and infinities become null (JSON has neither), numpy scalars numbers."""
+    import json
+    import math
+
+    def clean(v: object) -> object:
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        if hasattr(v, "item") and not isinstance(v, str | bytes):  # a numpy scalar
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+
+    return json.dumps(clean(value), indent=indent, allow_nan=False, default=lambda v: None)

@@ -13,10 +13,14 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract.logformat.messages.probe_pb2 import ProbeOutcome
 
+MAX_GRID_FOOTHOLDS = 10_000  # 100 x 100: hours of probing, beyond any session's --max-hours
+
 
 def foothold_grid(nx: int, ny: int, half_extent: float) -> list[tuple[str, float, float]]:
     """The footholds of `grid:NxM`, (id, x, y) over ±half_extent in the probe order (along x, then y): shared by
     `probe --footholds grid:NxM` and the exploration's grid baseline."""
+    if nx * ny > MAX_GRID_FOOTHOLDS:
+        raise ValueError(f"a foothold grid holds at most {MAX_GRID_FOOTHOLDS} footholds (100x100), got {nx}x{ny}")
     xs = np.linspace(-half_extent, half_extent, nx) if nx > 1 else np.zeros(1)
     ys = np.linspace(-half_extent, half_extent, ny) if ny > 1 else np.zeros(1)
     return [(f"g{i:02d}_{j:02d}", float(x), float(y)) for j, y in enumerate(ys) for i, x in enumerate(xs)]
@@ -37,20 +41,22 @@ class ProbeProtocol(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     contact_threshold_n: float = Field(3.0, gt=0, description="F_z that counts as contact")
-    fz_max_n: float = Field(25.0, gt=0, description="normal force of the tangential phase (paper: 25 N)")
+    fz_max_n: float = Field(25.0, gt=0, le=290, description="normal force of the tangential phase (paper: 25 N; "
+                                                                 "the Mini45 reads up to 290 N)")
     settle_s: float = Field(0.15, ge=0, le=10, description="hold the contact force this long before the normal ramp")
-    normal_ramp_n_per_s: float = Field(60.0, gt=0)
-    tangential_ramp_per_s: float = Field(0.25, gt=0, description="growth of |F_T|/F_z per second")
-    rotation_hz: float = Field(5.0, ge=0, description="turns per second of the F_T direction")
+    normal_ramp_n_per_s: float = Field(60.0, gt=0, le=10_000)
+    tangential_ramp_per_s: float = Field(0.25, gt=0, le=100, description="growth of |F_T|/F_z per second")
+    rotation_hz: float = Field(5.0, ge=0, le=50, description="turns per second of the F_T direction (at most 50: "
+                                                                  "10 control ticks a turn at 500 Hz)")
     start_direction_rad: float = 0.0
-    max_mu: float = Field(1.2, gt=0, description="the foothold held if |F_T|/F_z reaches this")
+    max_mu: float = Field(1.2, gt=0, le=10, description="the foothold held if |F_T|/F_z reaches this")
     slip_distance_m: float = Field(0.003, gt=0, description="tracked foot displacement that is a slip")
     slip_speed_m_s: float = Field(0.03, gt=0, description="tracked foot speed that is a slip")
-    approach_speed_m_s: float = Field(0.04, gt=0)
+    approach_speed_m_s: float = Field(0.04, gt=0, le=1.0)
     approach_clearance_m: float = Field(0.015, gt=0, description="start the approach this far above the surface")
     hover_height_m: float = Field(0.14, description="swing height (world z of the foot centre) without a map")
     max_approach_m: float = Field(0.16, gt=0, description="descent without contact before giving up")
-    swing_speed_rad_s: float = Field(3.0, gt=0)
+    swing_speed_rad_s: float = Field(3.0, gt=0, le=20)
     swing_lift_m: float = Field(0.03, ge=0, description="the swing rises this much above start and target")
     force_limit_n: float = Field(150.0, gt=0, description="any |F| above this aborts (Mini45: 290 N range)")
     ft_timeout_s: float = Field(0.05, gt=0, description="no F/T record for this long: the stream is lost")

@@ -85,6 +85,9 @@ def check_ports(host: str, ports: Mapping[str, int], what: str) -> None:
         if port == 0:
             continue
         with socket.socket() as s:
+            # as the servers themselves bind (Rust's listeners set it on Unix): a port whose only sockets are in
+            # TIME-WAIT, after many closed connections, is free to them; a listener on it is still refused
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind((host, port))
             except OSError as exc:

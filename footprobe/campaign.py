@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from contract.probemaths import ProbeProtocol
 
@@ -34,6 +35,9 @@ if TYPE_CHECKING:
 
 CAMPAIGN_METADATA = "footprobe.campaign"
 MANIFEST = "manifest.parquet"
+
+
+MAX_SESSIONS = 100_000  # a campaign's manifest and its plan are built whole: this bounds them
 
 
 class CampaignConfig(BaseModel):
@@ -88,10 +92,24 @@ class CampaignConfig(BaseModel):
         except ValidationError as exc:
             raise ValueError(f"{path}: {describe(exc)}") from None
 
+    @model_validator(mode="after")
+    def _bounded_and_named_apart(self) -> CampaignConfig:
+        """At most MAX_SESSIONS sessions, each with its own name (its log's): checked before anything is made."""
+        total = len(self.terrains) * len(self.frictions) * len(self.seeds) * len(self.footholds)
+        if min(total, self.max_sessions or total) > MAX_SESSIONS:
+            raise ValueError(f"the campaign is {total} sessions; at most {MAX_SESSIONS} (set max_sessions to run "
+                             "part of it)")
+        seen: dict[str, Session] = {}
+        for s in self.sessions():
+            if (other := seen.setdefault(s.name, s)) is not s:
+                raise ValueError(f"sessions {other} and {s} would both be {s.name}.mcap: make the values differ "
+                                 "in their first 6 significant digits")
+        return self
+
     def sessions(self) -> list[Session]:
-        out = [Session(t, f, s, fh) for t in self.terrains for f in self.frictions for s in self.seeds
-               for fh in self.footholds]
-        return out[: self.max_sessions] if self.max_sessions else out
+        """The product in its order, the first `max_sessions` of it (never built whole beyond those)."""
+        product = itertools.product(self.terrains, self.frictions, self.seeds, self.footholds)
+        return [Session(*p) for p in itertools.islice(product, self.max_sessions or MAX_SESSIONS)]
 
 
 @dataclass(frozen=True)
@@ -185,7 +203,7 @@ def _one_line(exc: BaseException) -> str:
 
 def _row(session: Session, campaign: CampaignConfig, log: Path, status: str) -> Row:
     return Row(session.name, session.terrain, session.friction, session.seed, session.footholds, status,  # type: ignore[arg-type]  # status is one of the Literal values
-               str(log), session.config_hash(campaign))
+               log.name, session.config_hash(campaign))  # relative to the folder: a copied folder is whole
 
 
 def _outcomes(row: Row, log: Path) -> None:
@@ -234,15 +252,20 @@ class CampaignResult:
 
 def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None, scheduler: str | None = None,
                  retry_failed: bool = False, progress: bool = True,
-                 on_client: Callable[[Any], None] | None = None) -> CampaignResult:
-    """Every session not already done, on Dask; the manifest rewritten as each finishes."""
+                 on_client: Callable[[Any], None] | None = None, force: bool = False) -> CampaignResult:
+    """Every session not already done, on Dask; the manifest rewritten as each finishes. A folder whose manifest
+    holds sessions this campaign does not have is another campaign's: refused unless `force` (their rows go)."""
     from distributed import as_completed
     from tqdm import tqdm
 
-    out.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
     sessions = campaign.sessions()
     previous = {r["name"]: r for r in read_manifest(out)}
+    foreign = sorted(set(previous) - {s.name for s in sessions})
+    if foreign and not force:
+        raise ValueError(f"{out} holds another campaign: {len(foreign)} of its sessions ({foreign[0]}, ...) are not "
+                         "in this one; choose another -o, or pass --force to drop their rows from the manifest")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
     rows, todo = _plan(campaign, sessions, out, previous, retry_failed)
     write_manifest(out, rows)
     skipped = len(sessions) - len(todo)
@@ -344,7 +367,14 @@ def read_manifest(out: Path) -> list[dict]:
     path = out / MANIFEST
     if not path.exists():
         return []
-    return pq.read_table(path).to_pylist()
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+        raise ValueError(f"{path} is not a readable manifest: {exc}") from None
+    missing = [f for f in Row.__dataclass_fields__ if f not in table.column_names]
+    if missing:
+        raise ValueError(f"{path} is not a footprobe campaign manifest: it has no {', '.join(missing)} column")
+    return table.to_pylist()
 
 
 def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
@@ -381,7 +411,8 @@ def campaign_logs(folder: Path) -> list[Path]:
     rows = read_manifest(folder)
     if not rows:
         raise ValueError(f"{folder} has no {MANIFEST}: not a campaign folder")
-    return [Path(r["log"]) for r in rows if r["status"] == "done"]
+    # the log beside its manifest (manifests before footprobe stored paths relative to where they ran)
+    return [folder / Path(r["log"]).name for r in rows if r["status"] == "done"]
 
 
 # -- the analysis, fanned out over a campaign's logs ---------------------------------------------------------
@@ -428,11 +459,13 @@ def write_report(folder: Path, force: bool = False) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from contract.output import save_figure, write_text
+    from contract.output import check_output, save_figure, write_text
 
     rows = read_manifest(folder)
     if not rows:
         raise ValueError(f"{folder} has no {MANIFEST}: not a campaign folder")
+    for path in (folder / "report.md", folder / "report.png"):  # both refused, or both written
+        check_output(path, [folder / MANIFEST], force)
     fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=110)
     for terrain in sorted({r["terrain"] for r in rows}):
         done = [r for r in rows if r["terrain"] == terrain and r["status"] == "done"]

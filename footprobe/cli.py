@@ -14,6 +14,7 @@ import signal
 import sys
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, NoReturn
 
@@ -197,6 +198,15 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
     return 0
 
 
+def _inputs(args: argparse.Namespace) -> list[Path]:
+    """Every file the command line names for a session to read (the rig TOML, the footholds CSV, the protocol,
+    a terrain or DEM .npz); with RigConfig.files(), what the rig file names. No output may be one of them, with
+    --force or without."""
+
+    named = (getattr(args, name, None) for name in ("rig", "footholds", "protocol", "terrain", "dem"))
+    return [Path(n) for n in named if n and Path(n).is_file()]
+
+
 def _rig_config(args: argparse.Namespace) -> RigConfig:
     from rig.config import RigConfig
     from rig.session import apply_overrides
@@ -319,7 +329,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     cfg = _rig_config(args)
     result, _ = probe_session(cfg, parse_footholds(args.footholds), Path(args.output), _protocol(args),
                               scan_frames=args.scan_frames, realtime=args.realtime, progress=not args.json,
-                              live=_live(args), force=args.force, max_hours=args.max_hours)
+                              live=_live(args), force=args.force, max_hours=args.max_hours, inputs=_inputs(args))
     print(json.dumps(result, indent=2) if args.json else format_summary(result))
     return 0
 
@@ -377,7 +387,7 @@ def _cmd_explore(args: argparse.Namespace) -> int:
                            stop_window=args.stop_window, holdout=args.holdout)
     protocol = _protocol(args)
     dem = Dem.load(args.dem) if args.dem else None
-    inputs = [Path(f) for f in (args.dem, args.protocol) if f]
+    inputs = _inputs(args)
     opts = {"protocol": protocol, "dem": dem, "scan_frames": args.scan_frames, "progress": not args.json,
             "force": args.force, "max_hours": args.max_hours, "inputs": inputs}
     if args.compare:
@@ -411,7 +421,8 @@ def _cmd_scan(args: argparse.Namespace) -> int:
 
     from rig.experiment import scan_session
 
-    result = scan_session(_rig_config(args), Path(args.output), args.frames, live=_live(args), force=args.force)
+    result = scan_session(_rig_config(args), Path(args.output), args.frames, live=_live(args), force=args.force,
+                          inputs=_inputs(args))
     print(json.dumps(result, indent=2) if args.json else
           f"{result['frames']} depth frames ({100 * result['valid_fraction']:.1f}% of pixels see terrain) -> "
           f"{result['log']}")
@@ -442,7 +453,7 @@ def _cmd_incline(args: argparse.Namespace) -> int:
     except ValueError:
         raise ValueError(f"--angles is a comma list of degrees, got {args.angles!r}") from None
     result = incline_experiment(cfg, angles, args.cycles, Path(args.output), _protocol(args), progress=not args.json,
-                                live=_live(args), force=args.force, max_hours=args.max_hours)
+                                live=_live(args), force=args.force, max_hours=args.max_hours, inputs=_inputs(args))
     if args.json:
         print(json.dumps({k: v for k, v in result.items()} | {"angles": [
             {k: v for k, v in a.items() if k != "mu_f_values"} for a in result["angles"]]}, indent=2))
@@ -481,7 +492,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     campaign, out = CampaignConfig.load(args.campaign), Path(args.output)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).exists())):
         raise ValueError(f"{out} is not a campaign folder (no {MANIFEST}); choose a new or an earlier campaign's -o")
-    result = run_campaign(campaign, out, args.workers, args.scheduler, args.retry_failed, progress=not args.json)
+    result = run_campaign(campaign, out, args.workers, args.scheduler, args.retry_failed, progress=not args.json,
+                          force=args.force)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:

@@ -31,6 +31,7 @@ from analysis.exploration import (
     Explorer,
     NoCandidateError,
     candidate_set,
+    check_candidates,
     curve_json,
     describe,
     holdout_points,
@@ -112,7 +113,9 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
     if dem is None and (scan_frames < 1 or not cfg.depth.present):
         raise ValueError("explore needs a DEM: scan with a depth camera (--scan-frames > 0, depth.kind not none) "
                          "or give one with --dem DEM.npz (footprobe dem)")
-    check_outputs(out, force, None, inputs=inputs)
+    if dem is not None:  # a DEM that gives no candidate fails here, before the log is opened
+        check_candidates(dem, params)
+    check_outputs(out, force, None, inputs=[*inputs, *cfg.files()])
     with session_log(cfg, out, "explore", realtime=realtime, force=force) as rec, \
             open_rig(cfg, rec, realtime=realtime) as (rig, bench):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
@@ -272,8 +275,10 @@ def compare(cfg: RigConfig, params: ExploreParams, out: Path, strategies: list[s
                                                             if s == "grid" else {})) for s in strategies}
     for s, run in runs.items():
         check_session_length(run.budget, protocol or ProbeProtocol(), max_hours)
-        check_outputs(logs[s], force, None, inputs=inputs)
+        check_outputs(logs[s], force, None, inputs=[*inputs, *cfg.files()])
     check_output(png, inputs, force)
+    if dem is not None:
+        check_candidates(dem, params)
     rows, holdout = [], None
     for s, run in runs.items():  # the first session probes the held-out footholds; the others reuse their labels
         result = explore_session(cfg, run, logs[s], protocol, dem, scan_frames, progress=progress, force=force,

@@ -245,9 +245,13 @@ class DepthConfig(_Device):
 
 
 class SimConfig(_Model):
-    timestep_s: float = Field(0.001, gt=0, le=0.002)
-    collision_cell_m: float = Field(0.004, gt=0, description="terrain resolution for contact (rendering: full)")
-    friction: float = Field(0.8, gt=0, description="Coulomb friction coefficient foot/terrain")
+    # physical ranges, checked before anything starts: a 1e-9 s step never finishes a probe, a friction of 1e308
+    # turns the contact solver's numbers into NaN
+    timestep_s: float = Field(0.001, ge=1e-4, le=0.002, description="physics step (0.1 to 2 ms)")
+    collision_cell_m: float = Field(0.004, ge=5e-4, le=0.02, description="terrain resolution for contact (rendering: "
+                                                                         "full)")
+    friction: float = Field(0.8, gt=0, le=5.0, description="Coulomb friction coefficient foot/terrain (rubber on "
+                                                           "anything is below 2)")
     terrain: str = Field("flat", description="flat, incline:<deg>, blocks, natural or FILE.npz")
     terrain_size_m: float = Field(0.3, gt=0.05, le=1.0)
     seed: int = 0
@@ -316,6 +320,13 @@ class RigConfig(_Model):
     def virtual(self) -> bool:
         """True when nothing here touches hardware (twin or sim)."""
         return self.mode != "hardware"
+
+    def files(self) -> list[Path]:
+        """The files this configuration reads when a session runs: a terrain .npz, a RealSense recording, the
+        drives' EDS files. No session output may be one of them."""
+        named = [Path(self.sim.terrain)] if self.sim.terrain.endswith(".npz") else []
+        named += [self.depth.bag] if self.depth.bag is not None else []
+        return named + [n.eds for n in self.drives.nodes if n.eds is not None]
 
     def with_mode(self, mode: Mode) -> RigConfig:
         """The same rig in another mode, each device's kind chosen afresh from it."""

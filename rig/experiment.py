@@ -170,13 +170,13 @@ def prepare(rig: Rig) -> None:
 def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol: ProbeProtocol | None = None,
                   scan_frames: int = 10, realtime: bool = False, progress: bool = True,
                   live: LiveConfig | None = None, force: bool = False,
-                  max_hours: float = MAX_SESSION_HOURS,
-                  metadata: dict[str, dict[str, str]] | None = None) -> tuple[dict, list[ProbeResult]]:
+                  max_hours: float = MAX_SESSION_HOURS, metadata: dict[str, dict[str, str]] | None = None,
+                  inputs: Sequence[Path] = ()) -> tuple[dict, list[ProbeResult]]:
     """Scan, then probe every foothold, into one log. Everything is checked before the log is opened.
     `metadata`: extra records for the log (a campaign's session parameters)."""
     protocol = protocol or ProbeProtocol()
     check_session_length(len(footholds), protocol, max_hours)
-    check_outputs(out, force, live)
+    check_outputs(out, force, live, inputs=[*inputs, *cfg.files()])
     start = time.perf_counter()
     results: list[ProbeResult] = []
     with session_log(cfg, out, "probe", realtime=realtime, live=live, force=force) as rec, \
@@ -203,10 +203,10 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
 
 
 def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig | None = None,
-                 force: bool = False) -> dict:
+                 force: bool = False, inputs: Sequence[Path] = ()) -> dict:
     if not 1 <= frames <= 10_000:
         raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
-    check_outputs(out, force, live)
+    check_outputs(out, force, live, inputs=[*inputs, *cfg.files()])
     with session_log(cfg, out, "scan", live=live, force=force) as rec, open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
         rec.check()
@@ -222,7 +222,7 @@ def incline_mu(alpha_rad: float, mu_f: np.ndarray) -> np.ndarray:
 def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out: Path,
                        protocol: ProbeProtocol | None = None, progress: bool = True,
                        live: LiveConfig | None = None, force: bool = False,
-                       max_hours: float = MAX_SESSION_HOURS) -> dict:
+                       max_hours: float = MAX_SESSION_HOURS, inputs: Sequence[Path] = ()) -> dict:
     """Fig. 6: the probe repeated `cycles` times on an incline per angle; μ recovered per angle."""
     from contract.terrain import parse_terrain
 
@@ -233,7 +233,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
         parse_terrain(f"incline:{angle:g}")
     check_session_length(len(angles_deg) * cycles, protocol, max_hours)
     png = out.with_suffix(".png")
-    check_outputs(out, force, live, also=[png])
+    check_outputs(out, force, live, also=[png], inputs=[*inputs, *cfg.files()])
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
     with session_log(cfg, out, "incline", live=live, force=force) as rec:

@@ -32,7 +32,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType, TracebackType
-from typing import Literal
+from typing import IO, Literal
 
 import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -44,7 +44,7 @@ from contract.errors import RecorderError
 from contract.logformat.checksum import with_crc
 from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.logformat.topics import BY_NAME, SCHEMA_PACKAGE
-from contract.output import check_recording, partial_path, publish
+from contract.output import check_recording, hold_writing_lock, partial_path, publish
 from contract.version import git_commit, software_version
 
 log = logging.getLogger(__name__)
@@ -131,6 +131,7 @@ class Recorder:
         self.dropped: Counter[str] = Counter()
         self.max_queue_depth = 0
         self._taps: list[Callable[[str, Message, int], None]] = []
+        self._lock: IO[bytes] | None = None
         self._old_sigterm: object = None
         self._metadata_names = {"footprobe.recorder", "footprobe.software", "footprobe.config"}
 
@@ -148,6 +149,7 @@ class Recorder:
                                               writer_options=options)
         except RuntimeError as exc:
             raise RecorderError(f"cannot write {self.path}: {exc}") from None
+        self._lock = hold_writing_lock(self.partial)  # another session refuses this log as live, not as left over
         logging.getLogger("foxglove.log_sink_set").addFilter(self._sink_failed)
         self._write_header_records()
         self._open = True
@@ -190,6 +192,9 @@ class Recorder:
             # (typed as always set: every use is between open and here)
             self._writer = self._context = None  # type: ignore[assignment]
             self._channels.clear()
+            if self._lock is not None:
+                self._lock.close()
+                self._lock = None
         if self._error is not None:
             raise RecorderError(f"writing {self.path} failed: {self._error}; what was written is in {self.partial}: "
                                 f"`footprobe recover {self.partial} -o FIXED.mcap`") from self._error

@@ -61,6 +61,7 @@ class VirtualRig(SimBench):
             cfg = _lockstep_transports(cfg)
         super().__init__(cfg, terrain=terrain, faults=faults, epoch_ns=epoch_ns)
         self.lockstep = lockstep
+        self.interrupted: KeyboardInterrupt | None = None  # what ended serve_forever, if not its duration
         with contextlib.ExitStack() as undo:  # a taken port or bus: close what was opened, then refuse
             self.ft = NetFTEmulator(cfg.forcetorque, gauge=self.gauge)
             undo.callback(self.ft.close)
@@ -118,8 +119,9 @@ class VirtualRig(SimBench):
                     start -= delay  # fast-forward the physics on stale commands to catch up with the clock
                     self.epoch_ns -= int(delay * 1e9)  # the devices' clock stays the wall clock
                     dropped += -delay
-        except KeyboardInterrupt:
-            log.info("twin stopped by Ctrl-C after %.1f s simulated", i * dt)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM as the command line raises it: stats first
+            log.info("twin stopped by %s after %.1f s simulated", type(exc).__name__, i * dt)
+            self.interrupted = exc
         return {"steps": float(i), "late_fraction": len(late) / max(i, 1),
                 "p99_late_ms": float(np.percentile(late, 99) * 1e3) if late else 0.0, "dropped_s": dropped}
 
@@ -182,6 +184,8 @@ def serve(cfg: RigConfig, duration_s: float | None = None) -> dict[str, float]:
         stats = twin.serve_forever(duration_s)
     print(f"twin stopped: {stats['steps']:.0f} steps, {100 * stats['late_fraction']:.2f}% late, "
           f"p99 lateness {stats['p99_late_ms']:.3f} ms, {stats['dropped_s']:.3f} s dropped (starved)", flush=True)
+    if twin.interrupted is not None:  # exit as every command does when interrupted: 130, or 143 for SIGTERM
+        raise twin.interrupted
     return stats
 
 
@@ -195,7 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     headless_default()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     signal.signal(signal.SIGINT, signal.default_int_handler)  # a background child inherits SIGINT ignored
-    serve(RigConfig.load(args.rig), args.duration)
+    try:
+        serve(RigConfig.load(args.rig), args.duration)
+    except KeyboardInterrupt:
+        return 128 + signal.SIGINT
     return 0
 
 

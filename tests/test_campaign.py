@@ -65,7 +65,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
         time.sleep(0.2)
     workers = _descendants(driver.pid)
     assert driver.poll() is None and workers, "the campaign ended before it could be killed"
-    first = {r["name"]: os.stat(r["log"]).st_mtime_ns for r in read_manifest(out) if r["status"] == "done"}
+    first = {r["name"]: os.stat(out / r["log"]).st_mtime_ns for r in read_manifest(out) if r["status"] == "done"}
     driver.send_signal(signal.SIGKILL)
     driver.wait(timeout=30)
     deadline = time.monotonic() + 30
@@ -78,7 +78,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert result["skipped"] >= len(first)
     for r in read_manifest(out):
         if r["name"] in first:  # done before the kill: skipped, its log untouched
-            assert os.stat(r["log"]).st_mtime_ns == first[r["name"]]
+            assert os.stat(out / r["log"]).st_mtime_ns == first[r["name"]]
     return out
 
 
@@ -87,7 +87,7 @@ def test_the_resumed_campaign_has_every_session_done(campaign: Path) -> None:
     assert sorted(r["name"] for r in rows) == sorted(
         f"{t}_mu{f:g}_seed0_grid-2x2" for t in ("flat", "incline-20") for f in (0.8, 0.5))
     for r in rows:
-        assert r["status"] == "done" and r["error"] == "" and Path(r["log"]).is_file(), r
+        assert r["status"] == "done" and r["error"] == "" and (campaign / r["log"]).is_file(), r
         assert r["slipped"] + r["held"] + r["slipped_normal"] + r["aborted"] == 4
     flat = {r["friction"]: r["mu_f_median"] for r in rows if r["terrain"] == "flat"}
     assert flat[0.8] > flat[0.5] + 0.2  # the physics shows through the manifest
@@ -99,7 +99,7 @@ def test_the_resumed_campaign_has_every_session_done(campaign: Path) -> None:
 def test_the_analysis_of_a_campaign_equals_each_log_alone(campaign: Path, tmp_path: Path) -> None:
     import pyarrow.parquet as pq
 
-    logs = [Path(r["log"]) for r in read_manifest(campaign)]  # the campaign's order: the training order
+    logs = [campaign / r["log"] for r in read_manifest(campaign)]  # the campaign's order: the training order
     run_cli("label", str(campaign), "-o", str(tmp_path / "labels"), "--workers", "2", check=True)
     run_cli("dem", str(campaign), "-o", str(tmp_path / "dem"), "--workers", "2", check=True)
     for log in logs[:2]:
