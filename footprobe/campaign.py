@@ -255,9 +255,6 @@ def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None
                  on_client: Callable[[Any], None] | None = None, force: bool = False) -> CampaignResult:
     """Every session not already done, on Dask; the manifest rewritten as each finishes. A folder whose manifest
     holds sessions this campaign does not have is another campaign's: refused unless `force` (their rows go)."""
-    from distributed import as_completed
-    from tqdm import tqdm
-
     sessions = campaign.sessions()
     previous = {r["name"]: r for r in read_manifest(out)}
     foreign = sorted(set(previous) - {s.name for s in sessions})
@@ -266,8 +263,41 @@ def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None
                          "in this one; choose another -o, or pass --force to drop their rows from the manifest")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows, todo = _plan(campaign, sessions, out, previous, retry_failed)
-    write_manifest(out, rows)
+    with driver_lock(out):
+        rows, todo = _plan(campaign, sessions, out, previous, retry_failed)
+        write_manifest(out, rows)
+        skipped = len(sessions) - len(todo)
+        _run(campaign, out, sessions, rows, todo, workers, scheduler, progress, on_client)
+    statuses = [r.status for r in rows.values()]
+    return CampaignResult(len(sessions), statuses.count("done"), statuses.count("failed"), skipped,
+                          round(time.perf_counter() - start, 3), str(out / MANIFEST))
+
+
+@contextlib.contextmanager
+def driver_lock(out: Path) -> Iterator[None]:
+    """One driver per campaign folder: two would set each other's sessions aside as left over."""
+    from contract.output import hold_writing_lock
+
+    path = out / ".campaign.lock"
+    path.touch()
+    try:
+        lock = hold_writing_lock(path)
+    except BlockingIOError:
+        raise ValueError(f"another campaign driver is running on {out}: wait for it to finish, or choose "
+                         "another -o") from None
+    try:
+        yield
+    finally:
+        if lock is not None:
+            lock.close()
+
+
+def _run(campaign: CampaignConfig, out: Path, sessions: list[Session], rows: dict[str, Row], todo: list[Session],
+         workers: int | None, scheduler: str | None, progress: bool, on_client: Callable[[Any], None] | None) -> None:
+    """The sessions to do, on Dask; each finished one's row into the manifest at once."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
     skipped = len(sessions) - len(todo)
     with engine(workers, scheduler) if todo else contextlib.nullcontext() as client:
         if on_client is not None and client is not None:
@@ -287,9 +317,6 @@ def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None
             write_manifest(out, rows)  # atomic: a killed campaign loses no finished row
             bar.update()
         bar.close()
-    statuses = [r.status for r in rows.values()]
-    return CampaignResult(len(sessions), statuses.count("done"), statuses.count("failed"), skipped,
-                          round(time.perf_counter() - start, 3), str(out / MANIFEST))
 
 
 def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous: dict[str, dict],

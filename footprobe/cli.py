@@ -490,7 +490,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if not args.campaign or not args.output:
         raise ValueError("give CAMPAIGN.toml and -o DIR (or --report DIR)")
     campaign, out = CampaignConfig.load(args.campaign), Path(args.output)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).exists())):
+    contents = [p for p in out.iterdir() if p.name != ".campaign.lock"] if out.is_dir() else []
+    if out.exists() and (not out.is_dir() or (contents and not (out / MANIFEST).exists())):
         raise ValueError(f"{out} is not a campaign folder (no {MANIFEST}); choose a new or an earlier campaign's -o")
     result = run_campaign(campaign, out, args.workers, args.scheduler, args.retry_failed, progress=not args.json,
                           force=args.force)

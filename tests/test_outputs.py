@@ -163,8 +163,8 @@ def test_unbounded_inputs_are_refused_before_they_run(tmp_path: Path, probe_log:
                                         "probe")
     protocol.write_text("normal_ramp_n_per_s = 0.01\n")
     assert "normal ramp" in one_line_error(run_cli("probe", "--protocol", str(protocol)), "probe")
-    line = one_line_error(run_cli("probe", "--footholds", "grid:1000x1000", "-o", str(tmp_path / "b.mcap")), "probe")
-    assert "1000000 probes" in line and "--max-hours" in line
+    line = one_line_error(run_cli("probe", "--footholds", "grid:100x100", "-o", str(tmp_path / "b.mcap")), "probe")
+    assert "10000 probes" in line and "--max-hours" in line
     for extra in (["--cell", "0.01"], ["--extent=-100,100,-100,100"]):
         line = one_line_error(run_cli("dem", str(probe_log), *extra, "-o", str(tmp_path / "d.npz")), "dem")
         assert "cells" in line

@@ -3,6 +3,7 @@ command line on real files, a real socket, a real process."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -11,7 +12,9 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -280,3 +283,72 @@ def test_a_port_with_only_time_wait_sockets_is_free() -> None:
         listener.listen()
         with pytest.raises(OSError, match=f"127.0.0.1:{port}"):
             check_ports("127.0.0.1", {"--port": port}, "test server")
+
+
+def test_a_second_campaign_driver_on_one_folder_is_refused(tmp_path: Path) -> None:
+    from footprobe.campaign import CampaignConfig, _row, write_manifest
+
+    out = tmp_path / "study"
+    out.mkdir()
+    campaign = CampaignConfig()  # what the first driver runs, and has written its manifest for
+    write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "pending") for s in campaign.sessions()})
+    before = (out / "manifest.parquet").read_bytes()
+    (out / ".campaign.lock").touch()
+    lock = hold_writing_lock(out / ".campaign.lock")  # what the running driver holds
+    toml = tmp_path / "c.toml"
+    toml.write_text("")
+    try:
+        _refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign driver is running")
+    finally:
+        assert lock is not None
+        lock.close()
+    assert (out / "manifest.parquet").read_bytes() == before
+
+
+# -- 12. the Net F/T's web server, whatever answers there ---------------------------------------------------------
+def _serve_once(respond: Callable[[socket.socket], None]) -> int:
+    """A loopback server that answers one connection with `respond`; its port."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+
+    def run() -> None:
+        with server:
+            conn, _ = server.accept()
+            with conn:
+                conn.recv(4096)  # the request
+                with contextlib.suppress(OSError):
+                    respond(conn)
+
+    threading.Thread(target=run, daemon=True).start()
+    return server.getsockname()[1]
+
+
+def _another_service(c: socket.socket) -> None:
+    c.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+
+
+def _short_body(c: socket.socket) -> None:
+    c.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 1000\r\n\r\n<netft><cfgcpf>1000</cfgcpf>")
+
+
+def _flood(c: socket.socket) -> None:
+    c.sendall(b"HTTP/1.1 200 OK\r\n\r\n")
+    for _ in range(10_000):
+        c.sendall(b"x" * 65536)
+
+
+def _drip(c: socket.socket) -> None:
+    c.sendall(b"HTTP/1.1 200 OK\r\n\r\n")
+    for _ in range(200):
+        c.sendall(b"x")
+        threading.Event().wait(0.05)  # a slow peer, not a synchronisation: the client must give up first
+
+
+@pytest.mark.parametrize("respond", [_another_service, _short_body, _flood, _drip])
+def test_the_calibration_read_is_bounded_and_one_error(respond: Callable[[socket.socket], None]) -> None:
+    from rig.forcetorque.rdt import RdtError, read_calibration
+
+    port = _serve_once(respond)
+    with pytest.raises(RdtError, match=f"127.0.0.1:{port}"):
+        read_calibration("127.0.0.1", port, timeout_s=0.5)

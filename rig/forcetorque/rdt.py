@@ -16,11 +16,13 @@ should compare them with the manual of its firmware.
 from __future__ import annotations
 
 import contextlib
+import http.client
 import http.server
 import logging
 import socket
 import struct
 import threading
+import time
 import urllib.error
 import urllib.request
 import xml.etree.ElementTree as ET
@@ -105,15 +107,30 @@ def parse_calibration(data: bytes) -> tuple[float, float]:
     return cpf, cpt
 
 
+MAX_CALIBRATION_BYTES = 1 << 16  # netftapi2.xml is a few kB
+
+
 def read_calibration(host: str, port: int = 80, timeout_s: float = 2.0) -> tuple[float, float]:
-    """(counts per force, counts per torque) from the sensor's web server."""
+    """(counts per force, counts per torque) from the sensor's web server. Bounded in size and in time, whatever
+    answers there: another service, a short body, a flood or a drip is one RdtError."""
     url = f"http://{host}:{port}{CALIBRATION_PATH}"
+    deadline = time.monotonic() + timeout_s
     try:
         with urllib.request.urlopen(url, timeout=timeout_s) as response:
-            return parse_calibration(response.read())
-    except (urllib.error.URLError, OSError) as exc:
-        raise RdtError(f"cannot read the F/T calibration from {url} ({exc}): set [forcetorque] counts_per_force "
-                       "and counts_per_torque, or check the sensor's address") from None
+            body = bytearray()
+            while chunk := response.read1(4096):
+                body += chunk
+                if len(body) > MAX_CALIBRATION_BYTES:
+                    raise RdtError(f"{url} sent more than {MAX_CALIBRATION_BYTES} bytes: not a Net F/T calibration")
+                if time.monotonic() > deadline:
+                    raise RdtError(f"{url} did not send its calibration within {timeout_s} s")
+        try:
+            return parse_calibration(bytes(body))
+        except RdtError as exc:
+            raise RdtError(f"{url}: {exc}") from None
+    except (urllib.error.URLError, http.client.HTTPException, OSError) as exc:
+        raise RdtError(f"cannot read the F/T calibration from {url} ({type(exc).__name__}: {exc}): set "
+                       "[forcetorque] counts_per_force and counts_per_torque, or check the sensor's address") from None
 
 
 class NetFTClient(UdpClient, ForceTorqueSensor):
