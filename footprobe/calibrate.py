@@ -24,10 +24,14 @@ from rig.camera.extrinsic import (
 )
 from rig.config import RigConfig
 
+FAR_DEG, FAR_M = 20.0, 0.2  # a fit further from the rig's transform than this is refused unless `accept_far`
+
 
 def calibrate_camera(rig: Path, scan: Path, output: Path, *, touches: Path | None = None, plane_z: float = 0.0,
-                     force: bool = False) -> tuple[ExtrinsicFit, np.ndarray, Path]:
-    """Fit, then write `output`: (the fit, the rig's prior transform, the path written)."""
+                     force: bool = False, accept_far: bool = False) -> tuple[ExtrinsicFit, np.ndarray, Path]:
+    """Fit, then write `output`: (the fit, the rig's prior transform, the path written). A fit that moves the
+    camera more than FAR_DEG or FAR_M from the rig's transform is a bad scan or bad touches far more often than
+    a moved camera: refused unless `accept_far`."""
     if not rig.is_file():
         raise CalibrationError(f"--rig {rig}: calibrate-camera writes the transform into a RIG.toml; give one")
     cfg = RigConfig.load(rig)
@@ -39,6 +43,11 @@ def calibrate_camera(rig: Path, scan: Path, output: Path, *, touches: Path | Non
     inputs = [rig, scan, *([touches] if touches is not None else [])]
     check_output(output, inputs, force)
     fit = fit_touches(depth, K, *pixels_world) if pixels_world is not None else fit_plane(depth, K, prior, plane_z)
+    angle, shift = fit.change_from(prior)
+    if (angle > FAR_DEG or shift > FAR_M) and not accept_far:
+        raise CalibrationError(f"the fit turns the camera {angle:.1f} deg and moves it {shift * 1e3:.0f} mm from "
+                               f"the rig's transform (more than {FAR_DEG:g} deg or {FAR_M * 1e3:g} mm): check the "
+                               "touches and the scan, or pass --accept-far if the camera was moved")
     text = extrinsic_toml(rig.read_text(), fit)
     RigConfig.model_validate(tomllib.loads(text))  # what is written loads
     with atomic_output(output, inputs, force) as tmp:

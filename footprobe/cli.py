@@ -699,6 +699,8 @@ def _calibrate_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument("--plane", action="store_true", help="fit the flat surface the scan sees: tilt and height "
                                                           "only (yaw, x and y stay the rig's)")
     p.add_argument("--plane-z", type=float, default=0.0, help="the surface's measured world height, m (default 0)")
+    p.add_argument("--accept-far", action="store_true",
+                   help="write a fit more than 20 deg or 200 mm from the rig's transform (the camera was moved)")
     p.add_argument("-o", "--output", required=True, help="the calibrated RIG.toml to write")
     _add_force(p)
     _add_json(p)
@@ -712,7 +714,8 @@ def _cmd_calibrate_camera(args: argparse.Namespace) -> int:
     from footprobe.calibrate import calibrate_camera
 
     fit, prior, out = calibrate_camera(Path(args.rig), Path(args.scan), Path(args.output), force=args.force,
-                                       touches=Path(args.touches) if args.touches else None, plane_z=args.plane_z)
+                                       touches=Path(args.touches) if args.touches else None, plane_z=args.plane_z,
+                                       accept_far=args.accept_far)
     angle, shift = fit.change_from(prior)
     summary = {"method": fit.method, "rms_mm": round(fit.rms_m * 1e3, 3),
                "max_mm": round(float(fit.residuals_m.max()) * 1e3, 3), **fit.details,

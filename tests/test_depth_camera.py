@@ -98,6 +98,29 @@ def test_calibrate_camera_from_touches_recovers_the_extrinsic(tmp_path: Path) ->
     itself = run_cli("calibrate-camera", "--rig", str(prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
                      str(touches), "-o", str(prior), "--force")
     assert itself.returncode == 2 and "is the input" in itself.stderr and prior.read_text() == before
+    # ill-conditioned touches, judged against the tracker's noise (#28): on one line, or all at one pixel
+    line = [(u, 230) for u in (220, 260, 300, 340, 380)]
+    rows = [f"{u},{v},{','.join(f'{c:.5f}' for c in world[v, u] + rng.normal(0, 5e-4, 3))}" for u, v in line]
+    touches.write_text("u,v,x,y,z\n" + "\n".join(rows) + "\n")
+    on_a_line = run_cli("calibrate-camera", "--rig", str(prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
+                        str(touches), "-o", str(tmp_path / "line.toml"))
+    assert on_a_line.returncode == 2 and "on one line" in on_a_line.stderr and not (tmp_path / "line.toml").exists()
+    rows = [f"300,230,{','.join(f'{c:.5f}' for c in world[v, u])}" for u, v in pixels[:5]]
+    touches.write_text("u,v,x,y,z\n" + "\n".join(rows) + "\n")
+    one_pixel = run_cli("calibrate-camera", "--rig", str(prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
+                        str(touches), "-o", str(tmp_path / "pixel.toml"))
+    assert one_pixel.returncode == 2 and "pixels" in one_pixel.stderr and not (tmp_path / "pixel.toml").exists()
+    # a fit far from the rig's transform: a moved camera, or bad data; written only when asked
+    rows = [f"{u},{v},{','.join(f'{c:.5f}' for c in world[v, u])}" for u, v in pixels]
+    touches.write_text("u,v,x,y,z\n" + "\n".join(rows) + "\n")
+    moved = T.copy()
+    moved[0, 3] += 0.5
+    far_prior = _rig_toml(tmp_path / "far.toml", "blocks", moved)
+    far = run_cli("calibrate-camera", "--rig", str(far_prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
+                  str(touches), "-o", str(tmp_path / "far-out.toml"))
+    assert far.returncode == 2 and "--accept-far" in far.stderr and not (tmp_path / "far-out.toml").exists()
+    run_cli("calibrate-camera", "--rig", str(far_prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
+            str(touches), "-o", str(tmp_path / "far-out.toml"), "--accept-far", check=True)
     touches.write_text("u,v,x,y,z\n300,200,0,0,0\n310,200,0.01,0,0\n")
     few = run_cli("calibrate-camera", "--rig", str(prior), "--scan", str(tmp_path / "scan.mcap"), "--touches",
                   str(touches), "-o", str(tmp_path / "few.toml"))

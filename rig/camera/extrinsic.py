@@ -75,6 +75,16 @@ def camera_points(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray, window
     return out
 
 
+TOUCH_NOISE_M = 0.5e-3  # a touch's world point: the tracker's noise on the ball's centre, and the touch itself
+MIN_SPREAD_OVER_NOISE = 20  # the points' rms spread across their main line, in noise: 10 mm at 0.5 mm
+
+
+def _spread(points: np.ndarray) -> float:
+    """The rms distance of points from the line that fits them best (their second singular value, per point)."""
+    centred = points - points.mean(axis=0)
+    return float(np.linalg.svd(centred, compute_uv=False)[1] / np.sqrt(len(points)))
+
+
 def fit_touches(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray, world: np.ndarray) -> ExtrinsicFit:
     """The rigid transform camera -> world that best maps the touched pixels onto the touched world points."""
     import open3d as o3d
@@ -85,11 +95,16 @@ def fit_touches(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray, world: n
                                f"(x, y, z); got {len(pixels)}")
     if not (np.isfinite(pixels).all() and np.isfinite(world).all()):
         raise CalibrationError("a touch has a NaN or infinite coordinate")
-    centred = world - world.mean(axis=0)
-    if np.linalg.svd(centred, compute_uv=False)[1] < 1e-3 * max(np.ptp(world, axis=0).max(), 1e-9):
-        raise CalibrationError("the touched points are (nearly) on one line: the rotation about it is unknown; "
-                               "touch points that span an area")
+    spread = _spread(world)
+    if spread < MIN_SPREAD_OVER_NOISE * TOUCH_NOISE_M:
+        raise CalibrationError(f"the touched points are (nearly) on one line: {spread * 1e3:.1f} mm across it, "
+                               f"against {TOUCH_NOISE_M * 1e3:g} mm of tracking noise; the rotation about it is "
+                               f"unknown: touch points that span an area (at least "
+                               f"{MIN_SPREAD_OVER_NOISE * TOUCH_NOISE_M * 1e3:g} mm across)")
     cam = camera_points(depth_m, K, pixels)
+    if _spread(cam) < MIN_SPREAD_OVER_NOISE * TOUCH_NOISE_M:
+        raise CalibrationError(f"the touches' pixels see points only {_spread(cam) * 1e3:.1f} mm apart across "
+                               "their line (one pixel, or pixels on one line): choose pixels that span the scan")
     source, target = o3d.geometry.PointCloud(), o3d.geometry.PointCloud()
     source.points, target.points = o3d.utility.Vector3dVector(cam), o3d.utility.Vector3dVector(world)
     pairs = o3d.utility.Vector2iVector(np.stack([np.arange(len(cam))] * 2, axis=1).astype(np.int32))
