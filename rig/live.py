@@ -33,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from contract import viewer
 from contract.logformat.messages.drive_pb2 import DriveState
 from contract.logformat.messages.markers_pb2 import MarkerSample
+from contract.logformat.topics import TOPICS
 from rig.recorder import Recorder, protobuf_channel
 
 if TYPE_CHECKING:
@@ -98,7 +99,10 @@ class FoxgloveLive(LiveView):
             raise OSError(f"cannot serve the Foxglove live view on {cfg.host}:{cfg.port}: {exc}") from None
         self.url = f"ws://{cfg.host}:{self.server.port}"
         self._period = 1.0 / cfg.foxglove_rate_hz if cfg.foxglove_rate_hz else 0.0
-        self._channels: dict[str, Callable[[bytes, int, int | None], None]] = {}
+        # every topic of the log format advertised at once: a client that subscribes as soon as it is told of a
+        # channel (Foxglove with a saved layout) gets each from its first message; others come as they are written
+        self._channels: dict[str, Callable[[bytes, int, int | None], None]] = {
+            t.name: protobuf_channel(t.name, t.message, self.context).base.log for t in TOPICS}
         self._due: dict[str, float] = {}
         self._tick: dict[str, int] = {}
         recorder.add_tap(self.tap)

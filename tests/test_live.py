@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from analysis.log import Log
+from contract.logformat.messages.probe_pb2 import ProbeEvent
 from contract.logformat.messages.wrench_pb2 import Wrench
 from tests.conftest import REPO, Output
 
@@ -95,6 +96,49 @@ def test_foxglove_live_view_streams_the_log_channels(tmp_path: Path) -> None:
     assert not listening(port)  # the server stopped with the session
     with Log.open(log) as lg:
         assert lg.topics["/ft/wrench"].count > len(payloads)  # the log has everything, live or not
+
+
+async def subscribe_at_once(url: str, topic: str, wanted: int, seconds: float) -> tuple[set[str], list[bytes]]:
+    """A client as Foxglove with a saved layout is: it subscribes to `topic` in its first advertise handler.
+    Returns what that first advertisement named, and the payloads that arrived."""
+    import websockets
+
+    first: set[str] = set()
+    payloads: list[bytes] = []
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        deadline = time.monotonic() + seconds
+        while len(payloads) < wanted and time.monotonic() < deadline:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
+                break
+            if isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg["op"] == "advertise" and not first:
+                    first = {c["topic"] for c in msg["channels"]}
+                    ids = [c["id"] for c in msg["channels"] if c["topic"] == topic]
+                    if ids:
+                        subscription = {"id": 1, "channelId": ids[0]}
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [subscription]}))
+            elif raw[0] == 0x01 and struct.unpack_from("<BI", raw)[1] == 1:
+                payloads.append(raw[13:])
+    return first, payloads
+
+
+def test_every_channel_is_advertised_when_the_live_view_starts(tmp_path: Path) -> None:
+    port = free_port()
+    proc, _ = start_session(tmp_path, "--live", "foxglove", "--live-port", str(port))
+    try:
+        url = wait_for_url(proc)
+        first, events = asyncio.run(subscribe_at_once(url, "/probe/events", 3, 120.0))
+    finally:
+        proc.communicate(timeout=300)
+    assert {"/probe/events", "/ft/wrench", "/drives/state", "/tracker/markers", "/depth/image", "/tf"} <= first
+    assert len(events) >= 3
+    # subscribed before the first event was written: the session's first event is the first to arrive
+    assert ProbeEvent.FromString(events[0]).kind == ProbeEvent.PROBE_START
 
 
 def test_rerun_live_view_streams_the_replay_entities(tmp_path: Path) -> None:
