@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -354,13 +355,19 @@ def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator
     each single-threaded: a session holds the GIL), its dashboard on 127.0.0.1 only."""
     from distributed import Client, LocalCluster
 
+    # Dask's own lines (a failed task's traceback, its shutdown chatter) stay out of a command's output: the
+    # command reports what failed in its one line. Set after the import, which configures these loggers; -v
+    # (the root logger at DEBUG) keeps them.
+    logging.getLogger("distributed").setLevel(
+        logging.INFO if logging.getLogger().getEffectiveLevel() <= logging.DEBUG else logging.CRITICAL)
     if scheduler is not None:
         with Client(scheduler) as client:
             yield client
         return
     n = workers or os.cpu_count() or 1
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=40) as cluster, Client(cluster) as client:
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:  # a failed task is footprobe's one line, not the workers' tracebacks
         # nannies and workers go when the driver does, even by SIGKILL (else they outlive it for a minute)
         client.register_plugin(_NannyDiesWithParent(), name="footprobe-nanny-dies-with-parent")
         client.register_plugin(_WorkerDiesWithParent(), name="footprobe-worker-dies-with-parent")

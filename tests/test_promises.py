@@ -352,3 +352,17 @@ def test_the_calibration_read_is_bounded_and_one_error(respond: Callable[[socket
     port = _serve_once(respond)
     with pytest.raises(RdtError, match=f"127.0.0.1:{port}"):
         read_calibration("127.0.0.1", port, timeout_s=0.5)
+
+
+# -- 11. a fan-out's failure is footprobe's one line, not Dask's tracebacks -----------------------------------------
+def test_a_fan_out_failure_is_one_line(tmp_path: Path) -> None:
+    from footprobe.campaign import CampaignConfig, _row, write_manifest
+
+    out = tmp_path / "study"
+    out.mkdir()
+    campaign = CampaignConfig(frictions=[0.5, 0.8])
+    write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "done") for s in campaign.sessions()})
+    proc = run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--workers", "1", script=True, timeout=120)
+    _refused(proc, "cannot open")
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("dask dashboard: ")]
+    assert len(lines) == 1 and "Compute Failed" not in proc.stderr, proc.stderr
