@@ -16,6 +16,8 @@ import logging
 import math
 import os
 import re
+import socket
+import struct
 import sys
 import time
 import tomllib
@@ -349,6 +351,57 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
     return rows, todo
 
 
+SCHEDULER_TIMEOUT_S = 5.0
+MAX_HANDSHAKE_BYTES = 1 << 20  # a scheduler's handshake is a few hundred bytes
+
+
+def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> None:
+    """One line, within `timeout_s`, unless `address` answers as a Dask scheduler does: on connection it sends
+    its handshake first (a length-prefixed frame that decodes to its settings). Dask's own client would wait
+    minutes on a silent peer, and take an HTTP server's reply for a frame length of exabytes."""
+    from urllib.parse import urlsplit
+
+    from distributed.protocol.core import loads
+    from distributed.protocol.utils import unpack_frames
+
+    url = urlsplit(address)
+    if url.scheme != "tcp" or not url.hostname or not url.port:
+        raise ValueError(f"--scheduler {address}: give the scheduler as tcp://HOST:PORT")
+    deadline = time.monotonic() + timeout_s
+    body = None
+    try:
+        with socket.create_connection((url.hostname, url.port), timeout=timeout_s) as sock:
+            (size,) = struct.unpack("Q", _receive(sock, 8, deadline))
+            if 0 < size <= MAX_HANDSHAKE_BYTES:
+                body = _receive(sock, size, deadline)
+    except TimeoutError:
+        raise ValueError(f"--scheduler {address}: no Dask handshake within {timeout_s:g} s; is it a Dask "
+                         "scheduler?") from None
+    except EOFError as exc:
+        raise ValueError(f"--scheduler {address} is not a Dask scheduler: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
+    if body is None:
+        raise ValueError(f"--scheduler {address} is not a Dask scheduler: its first frame claims {size} bytes")
+    try:
+        info = loads(unpack_frames(body))
+    except Exception:  # whatever the bytes were, they were not a handshake: any decoder error says so
+        info = None
+    if not isinstance(info, dict) or "compression" not in info:
+        raise ValueError(f"--scheduler {address} is not a Dask scheduler: its handshake has no settings")
+
+
+def _receive(sock: socket.socket, n: int, deadline: float) -> bytes:
+    data = bytearray()
+    while len(data) < n:
+        sock.settimeout(max(deadline - time.monotonic(), 1e-3))
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise EOFError(f"the peer closed after {len(data)} of {n} bytes")
+        data += chunk
+    return bytes(data)
+
+
 @contextlib.contextmanager
 def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """A Dask client: on a running scheduler, or on an embedded LocalCluster of worker processes (one per core,
@@ -361,7 +414,8 @@ def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator
     logging.getLogger("distributed").setLevel(
         logging.INFO if logging.getLogger().getEffectiveLevel() <= logging.DEBUG else logging.CRITICAL)
     if scheduler is not None:
-        with Client(scheduler) as client:
+        check_scheduler(scheduler)
+        with Client(scheduler, timeout=SCHEDULER_TIMEOUT_S) as client:
             yield client
         return
     n = workers or os.cpu_count() or 1

@@ -306,8 +306,9 @@ def test_a_second_campaign_driver_on_one_folder_is_refused(tmp_path: Path) -> No
 
 
 # -- 12. the Net F/T's web server, whatever answers there ---------------------------------------------------------
-def _serve_once(respond: Callable[[socket.socket], None]) -> int:
-    """A loopback server that answers one connection with `respond`; its port."""
+def _serve_once(respond: Callable[[socket.socket], None], read_first: bool = True) -> int:
+    """A loopback server that answers one connection with `respond` (after reading the request, or at once);
+    its port."""
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen()
@@ -316,7 +317,8 @@ def _serve_once(respond: Callable[[socket.socket], None]) -> int:
         with server:
             conn, _ = server.accept()
             with conn:
-                conn.recv(4096)  # the request
+                if read_first:
+                    conn.recv(4096)  # the request
                 with contextlib.suppress(OSError):
                     respond(conn)
 
@@ -366,3 +368,31 @@ def test_a_fan_out_failure_is_one_line(tmp_path: Path) -> None:
     _refused(proc, "cannot open")
     lines = [line for line in proc.stderr.splitlines() if not line.startswith("dask dashboard: ")]
     assert len(lines) == 1 and "Compute Failed" not in proc.stderr, proc.stderr
+
+
+# -- 9. --scheduler: whatever answers there, one line within a deadline -------------------------------------------
+def _silent(c: socket.socket) -> None:
+    threading.Event().wait(30)  # accepts and says nothing (the client must give up first)
+
+
+def _http(c: socket.socket) -> None:
+    c.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+
+def _short_frame(c: socket.socket) -> None:
+    c.sendall(b"\x10\x00\x00\x00")
+
+
+@pytest.mark.parametrize(("peer", "words"), [(_silent, "no Dask handshake"), (_http, "not a Dask scheduler"),
+                                             (_short_frame, "not a Dask scheduler")])
+def test_a_scheduler_address_that_is_no_scheduler_is_one_line(tmp_path: Path, peer: Callable[[socket.socket], None],
+                                                              words: str) -> None:
+    from footprobe.campaign import CampaignConfig, _row, write_manifest
+
+    out = tmp_path / "study"
+    out.mkdir()
+    campaign = CampaignConfig()
+    write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "done") for s in campaign.sessions()})
+    port = _serve_once(peer, read_first=False)
+    _refused(run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--scheduler", f"tcp://127.0.0.1:{port}"),
+             words)
