@@ -750,8 +750,12 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, handled as Ctrl-C is: it unwinds through every context manager (logs close, drives disable)."""
 
 
-def _sigterm(signum: int, frame: FrameType | None) -> None:
-    raise Terminated(signum)
+def _interrupted(signum: int, frame: FrameType | None) -> None:
+    """The first Ctrl-C or SIGTERM unwinds the command (logs close, drives disable); the ones after it are
+    ignored, so that pressing Ctrl-C again cannot cut that short, nor break MuJoCo's exit handlers."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    raise Terminated(signum) if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -765,9 +769,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     for noisy in ("matplotlib", "OpenGL"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
-    signal.signal(signal.SIGTERM, _sigterm)
     # started in the background (`&`, nohup), a process inherits SIGINT ignored: footprobe still stops cleanly
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _interrupted)
     try:
         return args.handler(args)
     except ValidationError as exc:

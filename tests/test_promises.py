@@ -396,3 +396,24 @@ def test_a_scheduler_address_that_is_no_scheduler_is_one_line(tmp_path: Path, pe
     port = _serve_once(peer, read_first=False)
     _refused(run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--scheduler", f"tcp://127.0.0.1:{port}"),
              words)
+
+
+# -- 13. Ctrl-C pressed again and again -----------------------------------------------------------------------------
+def test_repeated_ctrl_c_closes_the_log_and_exits_130_without_a_traceback(tmp_path: Path) -> None:
+    from analysis.log import Log
+
+    log = tmp_path / "int.mcap"
+    exe = Path(sys.executable).with_name("footprobe")
+    proc = subprocess.Popen([str(exe), "probe", "--footholds", "grid:3x3", "-o", str(log)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    err = Output(proc.stderr)
+    err.wait_for("| 1/9")
+    for _ in range(6):  # a user pressing Ctrl-C repeatedly while the session winds down
+        proc.send_signal(signal.SIGINT)
+        threading.Event().wait(0.05)
+    assert proc.wait(timeout=60) == 130
+    text = err.rest()
+    assert "interrupted" in text and "Traceback" not in text and "Exception ignored" not in text, text[-3000:]
+    with Log.open(log) as lg:
+        assert lg.topics["/drives/state"].count > 0
