@@ -139,3 +139,49 @@ def test_no_server_answer_is_named() -> None:
         assert "no NAT_SERVERINFO from 127.0.0.1" in client.describe()
     finally:
         client.disconnect()
+
+
+def test_optitracks_own_client_gets_unicast_frames_from_the_twin() -> None:
+    """OptiTrack's NatNetClient.py (natnetsdk on PyPI) in unicast: it connects and keeps itself alive on its
+    command socket and reads the frames there, as Motive sends them; the twin streams to that socket."""
+    import contextlib
+    import io
+    import socket
+    import struct
+    import threading
+
+    from natnetsdk.NatNetClient import NatNetClient as OptiTrackClient
+
+    cfg = TrackerConfig(host="127.0.0.1", port=free_udp_port(), server="127.0.0.1", command_port=free_udp_port())
+    emu = natnet.NatNetEmulator(cfg)
+    frames: list[dict] = []
+    client = OptiTrackClient()
+    client.set_client_address("127.0.0.1")
+    client.set_server_address("127.0.0.1")
+    client.set_use_multicast(False)
+    client.set_print_level(0)
+    client.command_port = cfg.command_port
+    client.new_frame_listener = frames.append
+    chatter = io.StringIO()
+    with contextlib.redirect_stdout(chatter):  # the SDK's sample prints as it goes
+        try:
+            assert client.run()
+            pts = np.array([[0.0, 0.0, 0.1], [0.01, 0.0, 0.1], [0.0, 0.01, 0.1]])
+            deadline = time.monotonic() + 10
+            while len(frames) < 10 and time.monotonic() < deadline:
+                emu.poll_requests()
+                emu.emit(time.monotonic(), pts)
+                threading.Event().wait(0.005)  # a 200 Hz stream
+        finally:
+            # the sample's shutdown closes its sockets and joins its threads, but a recvfrom blocked on a closed
+            # socket never returns on Linux: a keep-alive to each socket wakes its thread to see the stop
+            client.stop_threads = True
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as waker:
+                for s in (client.data_socket, client.command_socket):
+                    if s is not None:
+                        waker.sendto(struct.pack("<HH", natnet.NAT_KEEPALIVE, 0), s.getsockname())
+            client.shutdown()
+            emu.close()
+    assert len(frames) >= 10, chatter.getvalue()[-2000:]
+    numbers = [f["frame_number"] for f in frames]
+    assert numbers == sorted(numbers) and emu.client is not None

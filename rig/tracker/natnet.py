@@ -345,6 +345,7 @@ class NatNetEmulator:
         self.version = parse_version(cfg.natnet_version)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if cfg.multicast_group:
+            self.sock.bind((cfg.multicast_interface, 0))  # sent from the configured interface, not 0.0.0.0
             self.sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
             self.sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(cfg.multicast_interface))
             self.target = (cfg.multicast_group, cfg.port)
@@ -355,6 +356,9 @@ class NatNetEmulator:
         ids = cfg.marker_ids
         self._ids = None if ids is None else list(ids)
         self.command: socket.socket | None = None
+        # unicast with a command port, as Motive streams: frames go to the socket that connected (NAT_CONNECT,
+        # then its keep-alives), which is where OptiTrack's NatNetClient and `natnet` read them
+        self.client: tuple[str, int] | None = None
         if cfg.server:
             self.command = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
@@ -372,7 +376,8 @@ class NatNetEmulator:
             self.command.close()
 
     def poll_requests(self) -> None:
-        """Answer NAT_CONNECT with NAT_SERVERINFO (the version the twin streams)."""
+        """Answer NAT_CONNECT with NAT_SERVERINFO (the version the twin streams); in unicast, stream to the
+        socket that connected or last kept itself alive."""
         if self.command is None:
             return
         while True:
@@ -380,10 +385,13 @@ class NatNetEmulator:
                 data, addr = self.command.recvfrom(2048)
             except BlockingIOError:
                 return
-            if len(data) >= 4 and struct.unpack_from("<H", data)[0] == NAT_CONNECT:
+            msg_id = struct.unpack_from("<H", data)[0] if len(data) >= 4 else -1
+            if msg_id == NAT_CONNECT:
                 info = ServerInfo("footprobe twin", (1, 0, 0, 0), (*self.version, 0, 0), self.cfg.port,
                                   bool(self.cfg.multicast_group), self.cfg.multicast_group or "")
                 self.command.sendto(encode_server_info(info), addr)
+            if msg_id in (NAT_CONNECT, NAT_KEEPALIVE) and not self.cfg.multicast_group:
+                self.client = addr
 
     def emit(self, t: float, markers: np.ndarray) -> None:
         if self._T_tracker_world is not None:  # the twin streams in the tracker's own frame, as Motive does
@@ -392,4 +400,7 @@ class NatNetEmulator:
         if self._ids is not None:
             frame = MocapFrame(frame.frame_number, frame.timestamp, tuple(
                 LabeledMarker(self._ids[m.marker_id], m.position, m.occluded, m.residual) for m in frame.markers))
-        self.sock.sendto(encode_frame(frame, self.version), self.target)
+        if self.client is not None and self.command is not None:
+            self.command.sendto(encode_frame(frame, self.version), self.client)
+        else:
+            self.sock.sendto(encode_frame(frame, self.version), self.target)
