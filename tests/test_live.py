@@ -34,10 +34,11 @@ def listening(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def start_session(tmp_path: Path, *live: str) -> tuple[subprocess.Popen, Path]:
+def start_session(tmp_path: Path, *live: str, footholds: str = "grid:2x2",
+                  scan_frames: int = 3) -> tuple[subprocess.Popen, Path]:
     log = tmp_path / "live.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "probe", "--footholds", "grid:2x2", "--scan-frames",
-                             "3", "-o", str(log), "--json", *live], cwd=REPO, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "footprobe", "probe", "--footholds", footholds, "--scan-frames",
+                             str(scan_frames), "-o", str(log), "--json", *live], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=os.environ | {"RERUN_ANALYTICS": "false"})
     return proc, log
 
@@ -129,7 +130,9 @@ async def subscribe_at_once(url: str, topic: str, wanted: int, seconds: float) -
 
 def test_every_channel_is_advertised_when_the_live_view_starts(tmp_path: Path) -> None:
     port = free_port()
-    proc, _ = start_session(tmp_path, "--live", "foxglove", "--live-port", str(port))
+    # one probe, no scan: the depth topics are advertised all the same, before anything is written
+    proc, _ = start_session(tmp_path, "--live", "foxglove", "--live-port", str(port), footholds="grid:1x1",
+                            scan_frames=0)
     try:
         url = wait_for_url(proc)
         first, events = asyncio.run(subscribe_at_once(url, "/probe/events", 3, 120.0))
