@@ -49,15 +49,19 @@ def wait_for_url(proc: subprocess.Popen) -> str:
     return line.split(": ", 1)[1].strip()
 
 
-async def foxglove_count(url: str, topic: str, seconds: float) -> tuple[dict, list[bytes]]:
-    """Subscribe to `topic` per the Foxglove WebSocket protocol; the channel and the payloads received."""
+async def foxglove_subscribe(url: str, topic: str, seconds: float,
+                             wanted: int | None = None) -> tuple[set[str], dict, list[bytes]]:
+    """A client of the Foxglove WebSocket protocol that subscribes to `topic` in the handler of the first
+    advertisement naming it (as Foxglove with a saved layout does): the first advertisement's topics, the
+    channel, and the payloads received (until `wanted` of them, or `seconds`)."""
     import websockets
 
-    payloads: list[bytes] = []
+    first: set[str] | None = None
     channel: dict = {}
+    payloads: list[bytes] = []
     async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and (wanted is None or len(payloads) < wanted):
             try:
                 raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
             except TimeoutError:
@@ -66,16 +70,22 @@ async def foxglove_count(url: str, topic: str, seconds: float) -> tuple[dict, li
                 break
             if isinstance(raw, str):
                 msg = json.loads(raw)
-                if msg["op"] == "advertise" and not channel:
-                    for c in msg["channels"]:
-                        if c["topic"] == topic:
-                            channel = c
-                            await ws.send(json.dumps({"op": "subscribe",
-                                                      "subscriptions": [{"id": 1, "channelId": c["id"]}]}))
-            elif raw[0] == 0x01:  # message data: opcode, subscription id, log time, payload
-                _, subscription, _t = struct.unpack_from("<BIQ", raw)
-                if subscription == 1:
-                    payloads.append(raw[13:])
+                if msg["op"] != "advertise":
+                    continue
+                first = {c["topic"] for c in msg["channels"]} if first is None else first
+                for c in msg["channels"] if not channel else ():
+                    if c["topic"] == topic:
+                        channel = c
+                        await ws.send(json.dumps({"op": "subscribe",
+                                                  "subscriptions": [{"id": 1, "channelId": c["id"]}]}))
+            elif raw[0] == 0x01 and struct.unpack_from("<BI", raw)[1] == 1:  # message data: op, subscription id
+                payloads.append(raw[13:])  # after the log time
+    return first or set(), channel, payloads
+
+
+async def foxglove_count(url: str, topic: str, seconds: float) -> tuple[dict, list[bytes]]:
+    """Subscribe to `topic`; the channel and the payloads received in `seconds`."""
+    _, channel, payloads = await foxglove_subscribe(url, topic, seconds)
     return channel, payloads
 
 
@@ -99,35 +109,6 @@ def test_foxglove_live_view_streams_the_log_channels(tmp_path: Path) -> None:
         assert lg.topics["/ft/wrench"].count > len(payloads)  # the log has everything, live or not
 
 
-async def subscribe_at_once(url: str, topic: str, wanted: int, seconds: float) -> tuple[set[str], list[bytes]]:
-    """A client as Foxglove with a saved layout is: it subscribes to `topic` in its first advertise handler.
-    Returns what that first advertisement named, and the payloads that arrived."""
-    import websockets
-
-    first: set[str] = set()
-    payloads: list[bytes] = []
-    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
-        deadline = time.monotonic() + seconds
-        while len(payloads) < wanted and time.monotonic() < deadline:
-            try:
-                raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
-            except TimeoutError:
-                continue
-            except websockets.ConnectionClosed:
-                break
-            if isinstance(raw, str):
-                msg = json.loads(raw)
-                if msg["op"] == "advertise" and not first:
-                    first = {c["topic"] for c in msg["channels"]}
-                    ids = [c["id"] for c in msg["channels"] if c["topic"] == topic]
-                    if ids:
-                        subscription = {"id": 1, "channelId": ids[0]}
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [subscription]}))
-            elif raw[0] == 0x01 and struct.unpack_from("<BI", raw)[1] == 1:
-                payloads.append(raw[13:])
-    return first, payloads
-
-
 def test_every_channel_is_advertised_when_the_live_view_starts(tmp_path: Path) -> None:
     port = free_port()
     # one probe, no scan: the depth topics are advertised all the same, before anything is written
@@ -135,7 +116,7 @@ def test_every_channel_is_advertised_when_the_live_view_starts(tmp_path: Path) -
                             scan_frames=0)
     try:
         url = wait_for_url(proc)
-        first, events = asyncio.run(subscribe_at_once(url, "/probe/events", 3, 120.0))
+        first, _, events = asyncio.run(foxglove_subscribe(url, "/probe/events", 120.0, wanted=3))
     finally:
         proc.communicate(timeout=300)
     assert {"/probe/events", "/ft/wrench", "/drives/state", "/tracker/markers", "/depth/image", "/tf"} <= first
