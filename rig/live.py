@@ -66,8 +66,9 @@ class LiveConfig(BaseModel):
 
     @property
     def live_port(self) -> int:
-        """The port, its default filled in for the kind."""
-        return self.port if self.port is not None else 8765 if self.kind == "foxglove" else 9090
+        """The port (the validator above fills in the kind's default)."""
+        assert self.port is not None
+        return self.port
 
 
 def check_ports(cfg: LiveConfig) -> None:
