@@ -49,7 +49,7 @@ from analysis.predictors import (
 )
 from analysis.validity import INDICES
 from contract.leg import FOOT_RADIUS
-from contract.output import same_file, save_figure
+from contract.output import json_ready, same_file, save_figure
 from contract.probemaths import LABELLED
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
@@ -118,10 +118,11 @@ class Prediction:
     dem: Dem | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict:
-        return _clean({"k": self.k, "k_rule": self.k_rule, "mae": self.mae, "unknown_fraction": self.unknown_fraction,
-                       "n_train": self.n_train, "n_test": self.n_test, "sweep": self.sweep,
-                       "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
-                       "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models})
+        return json_ready({"k": self.k, "k_rule": self.k_rule, "mae": self.mae,
+                           "unknown_fraction": self.unknown_fraction,
+                           "n_train": self.n_train, "n_test": self.n_test, "sweep": self.sweep,
+                           "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
+                           "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models})
 
     def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
         """Written whole or not at all; `out` becomes out.npz (the path returned)."""
@@ -336,19 +337,6 @@ def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, 
         else:
             prediction.model_maps[name] = mu
     prediction.dem = dem
-
-
-def _clean(v: Any) -> Any:
-    """JSON-ready: NaN -> None, numpy scalars -> Python."""
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return None if not np.isfinite(v) else float(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
 
 
 def read_prediction(path: str | Path) -> dict[str, np.ndarray]:

@@ -21,7 +21,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, TYPE_CHECKING
+from typing import IO, TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -186,20 +186,24 @@ def write_text(path: PathLike, text: str, inputs: Iterable[PathLike] = (), force
     return Path(path)
 
 
-def to_json(value: object, indent: int | None = 2) -> str:
-    """JSON text of a report: NaN and infinities become null (JSON has neither), numpy scalars numbers."""
-    import json
+def json_ready(v: Any) -> Any:
+    """A report as JSON can hold it: NaN and infinities as None (JSON has neither), numpy scalars as numbers,
+    tuples as lists."""
     import math
 
-    def clean(v: object) -> object:
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [clean(x) for x in v]
-        if hasattr(v, "item") and not isinstance(v, str | bytes):  # a numpy scalar
-            v = v.item()
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        return v
+    if isinstance(v, dict):
+        return {k: json_ready(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [json_ready(x) for x in v]
+    if hasattr(v, "item") and not isinstance(v, str | bytes):  # a numpy scalar
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
-    return json.dumps(clean(value), indent=indent, allow_nan=False, default=lambda v: None)
+
+def to_json(value: object, indent: int | None = 2) -> str:
+    """JSON text of a report (see json_ready)."""
+    import json
+
+    return json.dumps(json_ready(value), indent=indent, allow_nan=False, default=lambda v: None)

@@ -115,7 +115,7 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
                          "or give one with --dem DEM.npz (footprobe dem)")
     if dem is not None:  # a DEM that gives no candidate fails here, before the log is opened
         check_candidates(dem, params)
-    check_outputs(out, force, None, inputs=[*inputs, *cfg.files()])
+    check_outputs(out, force, None, cfg, inputs=inputs)
     with session_log(cfg, out, "explore", realtime=realtime, force=force) as rec, \
             open_rig(cfg, rec, realtime=realtime) as (rig, bench):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
@@ -275,8 +275,8 @@ def compare(cfg: RigConfig, params: ExploreParams, out: Path, strategies: list[s
                                                             if s == "grid" else {})) for s in strategies}
     for s, run in runs.items():
         check_session_length(run.budget, protocol or ProbeProtocol(), max_hours)
-        check_outputs(logs[s], force, None, inputs=[*inputs, *cfg.files()])
-    check_output(png, inputs, force)
+        check_outputs(logs[s], force, None, cfg, inputs=inputs)
+    check_output(png, [*inputs, *cfg.files()], force)
     if dem is not None:
         check_candidates(dem, params)
     rows, holdout = [], None

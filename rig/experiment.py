@@ -151,10 +151,11 @@ def check_session_length(probes: int, protocol: ProbeProtocol, max_hours: float 
     return estimate
 
 
-def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, also: Sequence[Path] = (),
+def check_outputs(log_path: Path, force: bool, live: LiveConfig | None, cfg: RigConfig, also: Sequence[Path] = (),
                   inputs: Sequence[Path] = ()) -> None:
-    """The session's outputs (none of them one of its `inputs`) and live-view ports, checked before anything is
-    opened."""
+    """The session's outputs (none of them one of its `inputs`, nor a file its rig config reads) and live-view
+    ports, checked before anything is opened."""
+    inputs = [*inputs, *cfg.files()]
     check_recording(log_path, force, inputs)
     for path in also:
         check_output(path, inputs, force)
@@ -176,7 +177,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
     `metadata`: extra records for the log (a campaign's session parameters)."""
     protocol = protocol or ProbeProtocol()
     check_session_length(len(footholds), protocol, max_hours)
-    check_outputs(out, force, live, inputs=[*inputs, *cfg.files()])
+    check_outputs(out, force, live, cfg, inputs=inputs)
     start = time.perf_counter()
     results: list[ProbeResult] = []
     with session_log(cfg, out, "probe", realtime=realtime, live=live, force=force) as rec, \
@@ -206,7 +207,7 @@ def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig |
                  force: bool = False, inputs: Sequence[Path] = ()) -> dict:
     if not 1 <= frames <= 10_000:
         raise ValueError(f"a scan takes 1 to 10000 frames, got {frames}")
-    check_outputs(out, force, live, inputs=[*inputs, *cfg.files()])
+    check_outputs(out, force, live, cfg, inputs=inputs)
     with session_log(cfg, out, "scan", live=live, force=force) as rec, open_rig(cfg, rec) as (rig, _):
         got = rig.scan(frames)
         rec.check()
@@ -233,7 +234,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
         parse_terrain(f"incline:{angle:g}")
     check_session_length(len(angles_deg) * cycles, protocol, max_hours)
     png = out.with_suffix(".png")
-    check_outputs(out, force, live, also=[png], inputs=[*inputs, *cfg.files()])
+    check_outputs(out, force, live, cfg, also=[png], inputs=inputs)
     per_angle: dict[float, list[ProbeResult]] = {}
     epoch = time.time_ns()
     with session_log(cfg, out, "incline", live=live, force=force) as rec:

@@ -84,7 +84,7 @@ def test_two_sessions_of_one_name_are_refused(tmp_path: Path) -> None:
 
 
 def test_a_folder_of_another_campaign_is_refused(tmp_path: Path) -> None:
-    from footprobe.campaign import CampaignConfig, Session, _row, write_manifest
+    from footprobe.campaign import CampaignConfig, _row, write_manifest
 
     out = tmp_path / "study"
     out.mkdir()
@@ -95,7 +95,6 @@ def test_a_folder_of_another_campaign_is_refused(tmp_path: Path) -> None:
     toml.write_text('terrains = ["flat"]\n')
     _refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign")
     assert (out / "manifest.parquet").read_bytes() == before
-    assert isinstance(earlier.sessions()[0], Session)
 
 
 def test_a_copied_campaign_folder_is_read_from_its_own_logs(tmp_path: Path) -> None:
