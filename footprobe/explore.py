@@ -277,9 +277,7 @@ def compare(cfg: RigConfig, params: ExploreParams, out: Path, strategies: list[s
         check_session_length(run.budget, protocol or ProbeProtocol(), max_hours)
         check_outputs(logs[s], force, None, cfg, inputs=inputs)
     check_output(png, [*inputs, *cfg.files()], force)
-    if dem is not None:
-        check_candidates(dem, params)
-    rows, holdout = [], None
+    rows, holdout = [], None  # the first session checks the DEM before its log opens: nothing is written before
     for s, run in runs.items():  # the first session probes the held-out footholds; the others reuse their labels
         result = explore_session(cfg, run, logs[s], protocol, dem, scan_frames, progress=progress, force=force,
                                  max_hours=max_hours, holdout=holdout, inputs=inputs)
