@@ -16,9 +16,11 @@ import logging
 import math
 import os
 import re
+import signal
 import socket
 import struct
 import sys
+import threading
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -29,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from contract.logformat.topics import STOPPED_METADATA
 from contract.probemaths import ProbeProtocol
 
 if TYPE_CHECKING:
@@ -164,28 +167,55 @@ class Row:
 
 
 # -- one session, in a worker ------------------------------------------------------------------------------
-def run_session(session: Session, campaign: CampaignConfig, out_dir: str) -> Row:
-    """A worker's task: one probe session into `out_dir`. Any error becomes a `failed` row with its one line."""
+def run_session(session: Session, campaign: CampaignConfig, out_dir: str, stop_event: str | None = None) -> Row:
+    """A worker's task: one probe session into `out_dir`. Any error becomes a `failed` row with its one line.
+    `stop_event`: the name of the Dask event by which the driver stops its sessions between probes; a stopped
+    session's log is closed and set aside, and its row stays `pending`."""
     from rig.config import RigConfig, SimConfig
-    from rig.experiment import parse_footholds, probe_session
+    from rig.experiment import SessionStopped, parse_footholds, probe_session
 
     log = Path(out_dir) / f"{session.name}.mcap"
     row = _row(session, campaign, log, "failed")
+    stop = _stop_asked(stop_event)
+    if stop():  # queued when the driver stopped: nothing to close
+        row.status, row.error = "pending", "interrupted before it started"
+        return row
     start = time.perf_counter()
     _keep_aside(log)  # Dask reran this task after its worker died: that attempt's partial log stays, renamed
     try:
         cfg = RigConfig(mode=campaign.mode, sim=SimConfig(terrain=session.terrain, friction=session.friction,
                                                           seed=session.seed))
         summary, _ = probe_session(cfg, parse_footholds(session.footholds), log, campaign.protocol,
-                                   scan_frames=campaign.scan_frames, progress=False, force=True,
+                                   scan_frames=campaign.scan_frames, progress=False, force=True, stop=stop,
                                    metadata={CAMPAIGN_METADATA: {"config_hash": row.config_hash,
                                                                  "session": json.dumps(asdict(session))}})
+    except SessionStopped as exc:
+        aside = _set_aside(log, "interrupted")
+        row.status, row.error = "pending", f"interrupted after {exc.probes} of {exc.planned} probes ({aside.name})"
+        return row
     except Exception as exc:  # a failed session is a row, the campaign goes on
         row.error = _one_line(exc)
         return row
     row.status, row.wall_time_s, row.sim_time_s = "done", time.perf_counter() - start, summary["sim_time_s"]
     _outcomes(row, log)
     return row
+
+
+def _stop_asked(name: str | None) -> Callable[[], bool]:
+    """Whether the driver has set its stop event; asked once per probe (a round trip to the scheduler)."""
+    if name is None:
+        return lambda: False
+    from distributed import Event
+
+    event = Event(name)
+    return event.is_set
+
+
+def _set_aside(log: Path, why: str) -> Path:
+    """`NAME.mcap` → `NAME.WHY-STAMP.mcap`: still a log every tool opens, no longer the session's."""
+    aside = log.with_name(f"{log.stem}.{why}-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}{log.suffix}")
+    log.rename(aside)
+    return aside
 
 
 def _keep_aside(log: Path) -> None:
@@ -234,9 +264,22 @@ def completed(log: Path, config_hash: str) -> bool:
         return False
     try:
         with Log.open(log) as lg:
-            return lg.metadata().get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash
+            meta = lg.metadata()
     except LogError:
         return False
+    return meta.get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash and STOPPED_METADATA not in meta
+
+
+def stopped(log: Path, config_hash: str) -> bool:
+    """The log is this session's, stopped before its last probe."""
+    from analysis.log import Log, LogError
+
+    try:
+        with Log.open(log) as lg:
+            meta = lg.metadata()
+    except LogError:
+        return False
+    return meta.get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash and STOPPED_METADATA in meta
 
 
 # -- the driver ----------------------------------------------------------------------------------------------
@@ -297,29 +340,63 @@ def driver_lock(out: Path) -> Iterator[None]:
 
 def _run(campaign: CampaignConfig, out: Path, sessions: list[Session], rows: dict[str, Row], todo: list[Session],
          workers: int | None, scheduler: str | None, progress: bool, on_client: Callable[[Any], None] | None) -> None:
-    """The sessions to do, on Dask; each finished one's row into the manifest at once."""
-    from distributed import as_completed
+    """The sessions to do, on Dask; each finished one's row into the manifest at once. Interrupted (Ctrl-C,
+    SIGTERM), the driver stops its sessions between probes and waits for their logs to close."""
+    from distributed import Event, as_completed
     from tqdm import tqdm
 
     skipped = len(sessions) - len(todo)
     with engine(workers, scheduler) if todo else contextlib.nullcontext() as client:
         if on_client is not None and client is not None:
             on_client(client)
+        stop = f"footprobe-stop-{os.getpid()}-{time.time_ns()}"  # this driver's, on a shared scheduler too
         futures = {} if client is None else {  # no client: nothing to do
-            client.submit(run_session, s, campaign, str(out), pure=False, key=f"session-{s.name}"): s for s in todo}
+            client.submit(run_session, s, campaign, str(out), stop, pure=False, key=f"session-{s.name}"): s
+            for s in todo}
         bar = tqdm(total=len(sessions), initial=skipped, desc="sessions", unit="session", disable=not progress,
                    file=sys.stderr)
-        for future in as_completed(futures) if futures else ():
-            s = futures[future]
-            try:
-                row = future.result()
-            except Exception as exc:  # the worker died under it (memory, a kill): a failed row
-                row = _row(s, campaign, out / f"{s.name}.mcap", "failed")
-                row.error = _one_line(exc)
-            rows[s.name] = row
-            write_manifest(out, rows)  # atomic: a killed campaign loses no finished row
-            bar.update()
+        finished: Iterator[Any] = as_completed(futures) if futures else iter(())
+        try:
+            for future in finished:
+                _record(campaign, out, rows, futures, future)
+                bar.update()
+        except KeyboardInterrupt:
+            bar.close()
+            running = [f for f in futures if not f.done()]
+            print(f"stopping: {len(running)} session(s) close their logs after the probe in progress (at most "
+                  f"{STOP_GRACE_S:g} s)", file=sys.stderr, flush=True)
+            Event(stop, client=client).set()
+            _drain(campaign, out, rows, futures, running)
+            raise
         bar.close()
+
+
+STOP_GRACE_S = 120.0  # a probe runs at most max_hold_s + ramps, faster than real time in simulation
+
+
+def _record(campaign: CampaignConfig, out: Path, rows: dict[str, Row], futures: dict[Any, Session],
+            future: Any) -> None:
+    s = futures[future]
+    try:
+        row = future.result()
+    except Exception as exc:  # the worker died under it (memory, a kill): a failed row
+        row = _row(s, campaign, out / f"{s.name}.mcap", "failed")
+        row.error = _one_line(exc)
+    rows[s.name] = row
+    write_manifest(out, rows)  # atomic: a killed campaign loses no finished row
+
+
+def _drain(campaign: CampaignConfig, out: Path, rows: dict[str, Row], futures: dict[Any, Session],
+           running: list[Any]) -> None:
+    """The stopped sessions' rows, as each returns; what outlasts the grace period is killed with the cluster
+    (its `.partial` log is set aside on the next run)."""
+    from distributed import as_completed
+
+    try:
+        for future in as_completed(running, timeout=STOP_GRACE_S):
+            _record(campaign, out, rows, futures, future)
+    except TimeoutError:
+        pass
 
 
 def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous: dict[str, dict],
@@ -342,6 +419,8 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
         if old is not None and old.get("status") == "failed" and not retry_failed:
             rows[s.name] = Row.from_manifest(old)
             continue
+        if log.exists() and stopped(log, row.config_hash):  # the driver died before the worker set it aside
+            _set_aside(log, "interrupted")
         if log.exists():
             raise ValueError(f"{log} exists but is not this campaign's session (another configuration); move it "
                              "away or choose another -o")
@@ -446,6 +525,10 @@ class _WorkerDiesWithParent(WorkerPlugin):
         from contract.viewer import die_with_parent
 
         die_with_parent()  # the worker's parent is its nanny
+        if threading.current_thread() is threading.main_thread():
+            # a terminal's Ctrl-C reaches the whole process group: the driver stops the sessions between probes,
+            # a worker that took the signal itself would die with its session's log open
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # -- the manifest --------------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import csv
 import logging
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.logformat.topics import STOPPED_METADATA
 from contract.output import check_output, check_recording, save_figure
 from contract.pinhole import back_project, depth_metres
 from contract.probemaths import RAMP_MEASURED, Outcome, foothold_grid, planar_mu_f
@@ -33,6 +34,14 @@ from rig.session import on_wall_clock, open_rig
 log = logging.getLogger(__name__)
 
 REACH_M = 0.10  # |x|, |y| the leg reaches comfortably on any built-in terrain
+
+
+class SessionStopped(Exception):
+    """The session was asked to stop (`probe_session(stop=...)`): its log is closed, with the probes done."""
+
+    def __init__(self, log: Path, probes: int, planned: int) -> None:
+        super().__init__(f"stopped after {probes} of {planned} probes; {log} is closed")
+        self.log, self.probes, self.planned = log, probes, planned
 
 
 @dataclass(frozen=True)
@@ -172,9 +181,12 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
                   scan_frames: int = 10, realtime: bool = False, progress: bool = True,
                   live: LiveConfig | None = None, force: bool = False,
                   max_hours: float = MAX_SESSION_HOURS, metadata: dict[str, dict[str, str]] | None = None,
-                  inputs: Sequence[Path] = ()) -> tuple[dict, list[ProbeResult]]:
+                  inputs: Sequence[Path] = (),
+                  stop: Callable[[], bool] | None = None) -> tuple[dict, list[ProbeResult]]:
     """Scan, then probe every foothold, into one log. Everything is checked before the log is opened.
-    `metadata`: extra records for the log (a campaign's session parameters)."""
+    `metadata`: extra records for the log (a campaign's session parameters). `stop`, asked before the scan and
+    before each probe (the foot retracted): when it says so, the log closes with the probes done, records
+    `STOPPED_METADATA`, and `SessionStopped` is raised."""
     protocol = protocol or ProbeProtocol()
     check_session_length(len(footholds), protocol, max_hours)
     check_outputs(out, force, live, cfg, inputs=inputs)
@@ -186,6 +198,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
         for name, data in (metadata or {}).items():
             rec.add_metadata(name, data)
         t0 = rig.clock.now_ns()
+        _stop_if_asked(stop, rec, out, 0, len(footholds))
         # scan first, drives off: rendering or grabbing a frame takes longer than the drives' watchdog
         frames = rig.scan(scan_frames) if scan_frames else []
         prepare(rig)
@@ -193,6 +206,7 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
         bar = tqdm(footholds, desc="probing", unit="probe", disable=not progress, file=sys.stderr)
         for fh in bar:
             rec.check()  # a full disk stops the session between probes, the foot retracted
+            _stop_if_asked(stop, rec, out, len(results), len(footholds))
             res = prober.probe(fh.x, fh.y, surface_height(frames, fh.x, fh.y), fh.id)
             results.append(res)
             bar.set_postfix_str(f"{res.outcome} mu_F={res.mu_f:.2f}")
@@ -201,6 +215,12 @@ def probe_session(cfg: RigConfig, footholds: list[Foothold], out: Path, protocol
                 break
         sim_time = (rig.clock.now_ns() - t0) * 1e-9
     return summary(results, sim_time, time.perf_counter() - start, out), results
+
+
+def _stop_if_asked(stop: Callable[[], bool] | None, rec: Recorder, out: Path, probes: int, planned: int) -> None:
+    if stop is not None and stop():
+        rec.add_metadata(STOPPED_METADATA, {"probes": str(probes), "planned": str(planned)})
+        raise SessionStopped(out, probes, planned)
 
 
 def scan_session(cfg: RigConfig, out: Path, frames: int = 30, live: LiveConfig | None = None,

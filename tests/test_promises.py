@@ -24,7 +24,7 @@ from numpy.lib import format as npy
 from analysis.dem import Dem
 from contract.output import hold_writing_lock, write_text
 from contract.viewer import check_ports
-from tests.conftest import REPO, Output, run_cli
+from tests.conftest import REPO, Output, run_cli, wait_until
 
 
 def _refused(proc: subprocess.CompletedProcess[str], *words: str) -> None:
@@ -152,6 +152,61 @@ def test_predict_on_a_campaign_without_a_finished_session_is_one_line(tmp_path: 
     dem = Dem(np.zeros((301, 301)), 0.001, (-0.15, -0.15)).save(tmp_path / "target.npz")
     _refused(run_cli("predict", "--train", str(out), "--target", str(dem), "-o", str(tmp_path / "p.npz")),
              "nothing to train on")
+
+
+# -- 5. a campaign stopped by a signal: its sessions close their logs -----------------------------------------------
+@pytest.mark.parametrize("how", ["SIGTERM to the driver", "Ctrl-C to the process group"])
+def test_a_stopped_campaign_closes_every_log(tmp_path: Path, how: str) -> None:
+    from analysis.log import Log
+    from contract.logformat.topics import STOPPED_METADATA
+    from footprobe.campaign import read_manifest
+
+    toml = tmp_path / "c.toml"
+    toml.write_text('frictions = [0.8, 0.5]\nfootholds = ["grid:3x3"]\nscan_frames = 2\n')
+    out = tmp_path / "out"
+    exe = Path(sys.executable).with_name("footprobe")
+    driver = subprocess.Popen([str(exe), "campaign", str(toml), "-o", str(out), "--workers", "2"], cwd=REPO,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_until(lambda: len(list(out.glob("*.mcap.partial"))) == 2, 240, "both sessions' logs")
+        if how.startswith("SIGTERM"):
+            driver.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(driver.pid, signal.SIGINT)
+        assert driver.wait(timeout=180) == (143 if how.startswith("SIGTERM") else 130)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(driver.pid, signal.SIGKILL)
+    assert driver.stderr is not None
+    err = driver.stderr.read()
+    assert "Traceback" not in err and "stopping: 2 session(s)" in err, err
+    assert not list(out.glob("*.partial*")), sorted(out.iterdir())
+    aside = sorted(out.glob("*.interrupted-*.mcap"))
+    rows = read_manifest(out)
+    assert len(aside) == 2 and [r["status"] for r in rows] == ["pending", "pending"], (aside, rows)
+    for log, row in zip(aside, sorted(rows, key=lambda r: r["name"]), strict=True):
+        assert log.name.startswith(row["name"]) and log.name in row["error"]
+        with Log.open(log) as lg:  # whole: footer, index, and what the session got through
+            stopped = lg.metadata()[STOPPED_METADATA]
+            assert stopped["planned"] == "9" and int(stopped["probes"]) < 9
+
+
+def test_a_stopped_log_in_a_sessions_place_is_set_aside_and_rerun(tmp_path: Path) -> None:
+    """The driver died between the worker closing its log and setting it aside: the next run reruns it."""
+    from contract.logformat.topics import STOPPED_METADATA
+    from footprobe.campaign import CAMPAIGN_METADATA, CampaignConfig, _plan, _row
+    from rig.recorder import Recorder
+
+    campaign = CampaignConfig()
+    session = campaign.sessions()[0]
+    out = tmp_path / "out"
+    log = out / f"{session.name}.mcap"
+    with Recorder(log) as rec:
+        rec.add_metadata(CAMPAIGN_METADATA, {"config_hash": _row(session, campaign, log, "done").config_hash})
+        rec.add_metadata(STOPPED_METADATA, {"probes": "1", "planned": "4"})
+    rows, todo = _plan(campaign, [session], out, {}, retry_failed=False)
+    assert todo == [session] and rows[session.name].status == "pending"
+    assert not log.exists() and len(list(out.glob(f"{session.name}.interrupted-*.mcap"))) == 1
 
 
 # -- 6. results are as readable as open() makes files ------------------------------------------------------------

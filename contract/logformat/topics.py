@@ -25,6 +25,8 @@ from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.logformat.messages.wrench_pb2 import Wrench
 
 SCHEMA_PACKAGE = "footprobe.v1"
+# a session stopped on request before its last foothold (a campaign stopping): probes done and planned
+STOPPED_METADATA = "footprobe.stopped"
 
 
 @dataclass(frozen=True)
