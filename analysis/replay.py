@@ -2,7 +2,8 @@
 
 :func:`replay` logs a whole session through the rerun SDK with a blueprint: the leg in 3-D from the
 logged joint angles and the model, the tracked foot and markers, measured and commanded force arrows,
-F/T and joint plots, the depth frames as ``DepthImage`` (with their meter scale) under the pinhole camera,
+F/T and joint plots (at display rate: :func:`envelope`), the depth frames as 16-bit PNG ``EncodedDepthImage``
+(with their meter scale) under the pinhole camera,
 the DEM as a height-coloured mesh with its point cloud, the probe targets coloured by μ_F (offline labels)
 and, given a prediction, the cluster and μ_F maps. The timeline ``time`` is the log's acquisition time.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 import os
 import subprocess
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -33,7 +35,33 @@ if TYPE_CHECKING:
 
     from analysis.dem import Dem
 
-TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers are logged at this rate (plots at full rate)
+# A display-rate replay (the default) is what a viewer can draw: every 1 kHz stream at full rate made a 100-probe
+# recording 85 MB, which the web viewer took about a minute to draw in headless Chromium (software rendering,
+# where each frame's geometry costs). The plots get DISPLAY_HZ rows per second, two per bin of 2 / DISPLAY_HZ
+# holding each channel's minimum and maximum in the bin, so no peak, and no probe's extreme, is lost.
+DISPLAY_HZ = 100.0
+TRAJECTORY_HZ = 50.0  # leg pose, force arrows and markers, at full rate (--full-rate)
+DISPLAY_TRAJECTORY_HZ = 25.0  # ... and at display rate: scrubbing looks the same, half the 3-D rows
+
+
+@dataclass(frozen=True)
+class Detail:
+    """How much of a session a replay draws; `Detail.display()` unless `--full-rate`."""
+
+    full_rate: bool  # the plots: every sample, or `envelope`
+    trajectory_hz: float
+    depth_step: int  # every n-th depth pixel (each frame is a point cloud in the 3-D view)
+    mesh_step_mm: int  # the DEM's mesh: a vertex every n cells
+    point_step: int  # the DEM's point cloud: every n-th valid cell
+
+    @classmethod
+    def display(cls) -> Detail:
+        # every 4th depth pixel: 160x120, about the depth panel's size on a laptop screen
+        return cls(False, DISPLAY_TRAJECTORY_HZ, 4, 4, 16)
+
+    @classmethod
+    def full(cls) -> Detail:
+        return cls(True, TRAJECTORY_HZ, 1, 2, 4)
 
 
 def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force: bool = False) -> Path:
@@ -54,8 +82,9 @@ def mcap_to_rrd(mcap: str | os.PathLike[str], rrd: str | os.PathLike[str], force
 
 # -- the SDK replay ------------------------------------------------------------------------------------
 def replay(log_path: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
-           spawn: bool = False, force: bool = False) -> Path | None:
-    """Log the session to rerun: into `save` (an .rrd, written whole or not at all), or to a spawned viewer."""
+           spawn: bool = False, force: bool = False, full_rate: bool = False) -> Path | None:
+    """Log the session to rerun: into `save` (an .rrd, written whole or not at all), or to a spawned viewer.
+    The plots are at display rate (`envelope`), or every sample with `full_rate`."""
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own error lines would repeat what LogError says in one
     import rerun as rr
 
@@ -69,7 +98,7 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
         if save is None:
             if spawn:
                 rec.spawn(default_blueprint=layout)
-            _stream(rec, log, maps)
+            _stream(rec, log, maps, full_rate)
             return None
         save = check_output(save, inputs, force)
         with atomic_output(save, inputs, force) as tmp:
@@ -77,14 +106,15 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
                 rec.save(tmp, default_blueprint=layout)
             except RuntimeError as exc:  # rerun's error names the OS error
                 raise LogError(f"cannot write {save}: {exc}") from None
-            _stream(rec, log, maps)
+            _stream(rec, log, maps, full_rate)
             if tmp.stat().st_size == 0:
                 raise LogError(f"rerun wrote nothing to {save}")
     return save
 
 
-def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None) -> None:
-    _log_session(rec, log, maps)
+def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, full_rate: bool) -> None:
+    detail = Detail.full() if full_rate else Detail.display()
+    _log_session(rec, log, maps, _Plots(rec, detail.full_rate), detail)
     try:
         rec.flush()  # a failed write (full disk, file gone) surfaces here
     except RuntimeError as exc:
@@ -99,25 +129,68 @@ def _times(t_ns: np.ndarray) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns, dtype="datetime64[ns]"))
 
 
-def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None) -> None:
+def envelope(t_ns: np.ndarray, values: np.ndarray, hz: float = DISPLAY_HZ) -> tuple[np.ndarray, np.ndarray]:
+    """A display-rate copy of a time series: `hz` rows per second at most. Per bin of 2 / `hz` seconds, two
+    rows: each channel's minimum and maximum in the bin, in the order they occurred, at the bin's first and
+    last sample times. A line through them covers what the full-rate line covers at any zoom coarser than a
+    bin, and every extreme (a probe's peak force, a joint's limit) is a value the series really had."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    v = np.asarray(values, dtype=float)
+    flat = v.ndim == 1
+    v = v[:, None] if flat else v
+    if len(t) == 0:
+        return t, v[:, 0] if flat else v
+    bins = (t - t[0]) // int(2e9 / hz)
+    starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
+    ends = np.r_[starts[1:], len(t)] - 1
+    of = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(t)]))[:, None]
+    lo, hi = np.fmin.reduceat(v, starts, axis=0), np.fmax.reduceat(v, starts, axis=0)  # NaN only if all NaN
+    idx = np.broadcast_to(np.arange(len(t))[:, None], v.shape)
+    last = np.iinfo(np.int64).max
+    at_lo = np.minimum.reduceat(np.where(v == lo[of[:, 0]], idx, last), starts, axis=0)
+    at_hi = np.minimum.reduceat(np.where(v == hi[of[:, 0]], idx, last), starts, axis=0)
+    rising = at_lo <= at_hi
+    rows = np.empty((2 * len(starts), v.shape[1]))
+    rows[0::2], rows[1::2] = np.where(rising, lo, hi), np.where(rising, hi, lo)
+    times = np.empty(2 * len(starts), dtype=np.int64)
+    times[0::2], times[1::2] = t[starts], t[ends]
+    return times, rows[:, 0] if flat else rows
+
+
+class _Plots:
+    """The time-series plots: each series at display rate (`envelope`), or every sample."""
+
+    def __init__(self, rec: RecordingStream, full_rate: bool) -> None:
+        self.rec, self.full_rate = rec, full_rate
+
+    def send(self, path: str, t_ns: np.ndarray, values: np.ndarray, names: list[str] | None = None) -> None:
+        import rerun as rr
+
+        if not self.full_rate:
+            t_ns, values = envelope(t_ns, values)
+        self.rec.send_columns(path, indexes=[_times(t_ns)], columns=rr.Scalars.columns(scalars=values))
+        if names is not None:
+            self.rec.log(path, rr.SeriesLines(names=names), static=True)
+
+
+def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, plots: _Plots,
+                 detail: Detail) -> None:
     import rerun as rr
 
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     topics = log.topics
     if "/ft/wrench" in topics:
-        _log_wrench(rec, log)
+        _log_wrench(log, plots)
     if "/drives/state" in topics:
-        _log_leg(rec, log, *_joint_series(rec, log))
+        _log_leg(rec, log, *_joint_series(log, plots), plots, detail.trajectory_hz)
     if "/tracker/markers" in topics:
-        _log_markers(rec, log)
+        _log_markers(rec, log, detail.trajectory_hz)
     if "/probe/force_command" in topics:
         fc = log.series("/probe/force_command")
-        vec = np.stack([fc["fx"], fc["fy"], fc["fz"]], axis=-1)
-        rec.send_columns("/plots/contact/command", indexes=[_times(fc["t_ns"])],
-                         columns=rr.Scalars.columns(scalars=vec))
-        rec.log("/plots/contact/command", rr.SeriesLines(names=["cmd x", "cmd y", "cmd z"]), static=True)
+        plots.send("/plots/contact/command", fc["t_ns"], np.stack([fc["fx"], fc["fy"], fc["fz"]], axis=-1),
+                   ["cmd x", "cmd y", "cmd z"])
     if "/depth/image" in topics:
-        _log_depth(rec, log)
+        _log_depth(rec, log, detail)
     _log_probes(rec, log)
     if "/explore/choices" in topics:
         _log_choices(rec, log)
@@ -125,22 +198,13 @@ def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | N
         _log_prediction(rec, maps)
 
 
-def _log_wrench(rec: RecordingStream, log: Log) -> None:
-    import rerun as rr
-
+def _log_wrench(log: Log, plots: _Plots) -> None:
     ft = log.series("/ft/wrench", ("fx", "fy", "fz", "tx", "ty", "tz"))
-    t = _times(ft["t_ns"])
-    rec.send_columns("/plots/force", indexes=[t],
-                     columns=rr.Scalars.columns(scalars=np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)))
-    rec.log("/plots/force", rr.SeriesLines(names=["Fx", "Fy", "Fz"]), static=True)
-    rec.send_columns("/plots/torque", indexes=[t],
-                     columns=rr.Scalars.columns(scalars=np.stack([ft["tx"], ft["ty"], ft["tz"]], axis=-1)))
-    rec.log("/plots/torque", rr.SeriesLines(names=["Tx", "Ty", "Tz"]), static=True)
+    plots.send("/plots/force", ft["t_ns"], np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1), ["Fx", "Fy", "Fz"])
+    plots.send("/plots/torque", ft["t_ns"], np.stack([ft["tx"], ft["ty"], ft["tz"]], axis=-1), ["Tx", "Ty", "Tz"])
 
 
-def _joint_series(rec: RecordingStream, log: Log) -> tuple[np.ndarray, np.ndarray]:
-    import rerun as rr
-
+def _joint_series(log: Log, plots: _Plots) -> tuple[np.ndarray, np.ndarray]:
     from analysis.labels import joint_angles
     from contract.leg import JOINTS
 
@@ -150,10 +214,8 @@ def _joint_series(rec: RecordingStream, log: Log) -> tuple[np.ndarray, np.ndarra
     q = joint_angles(st, t0, log.path)
     for j in JOINTS:
         m = joints == j
-        rec.send_columns(f"/plots/joints/{j}/position", indexes=[_times(st["t_ns"][m])],
-                         columns=rr.Scalars.columns(scalars=st["position"][m]))
-        rec.send_columns(f"/plots/joints/{j}/torque", indexes=[_times(st["t_ns"][m])],
-                         columns=rr.Scalars.columns(scalars=st["torque"][m]))
+        plots.send(f"/plots/joints/{j}/position", st["t_ns"][m], st["position"][m])
+        plots.send(f"/plots/joints/{j}/torque", st["t_ns"][m], st["torque"][m])
     return t0, q
 
 
@@ -164,14 +226,14 @@ def _decimate(t: np.ndarray, hz: float) -> np.ndarray:
     return np.arange(0, len(t), step)
 
 
-def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> None:
+def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray, plots: _Plots, hz: float) -> None:
     """The kinematic chain (base, hip, knee, F/T, foot) and the ball, from the joint angles and the model;
     with the contact force measured by the F/T (world frame) as an arrow at the foot."""
     import rerun as rr
 
     from contract.leg import FOOT_RADIUS, chain_points, contact_force
 
-    idx = _decimate(t, TRAJECTORY_HZ)
+    idx = _decimate(t, hz)
     strips = chain_points(q[idx])
     feet = strips[:, -1]
     times = _times(t[idx])
@@ -191,13 +253,11 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
         origins=feet - [0, 0, FOOT_RADIUS], vectors=forces * FORCE_SCALE_M_PER_N).partition(
         [1] * len(feet)))
     rec.log("/world/leg/contact_force", rr.Arrows3D.from_fields(colors=[(220, 60, 60)]), static=True)
-    all_f = contact_force(q[np.minimum(np.searchsorted(t, ft["t_ns"][::5]), len(t) - 1)], sensor[::5])
-    rec.send_columns("/plots/contact/measured", indexes=[_times(ft["t_ns"][::5])],
-                     columns=rr.Scalars.columns(scalars=all_f))
-    rec.log("/plots/contact/measured", rr.SeriesLines(names=["F x", "F y", "F z"]), static=True)
+    all_f = contact_force(q[np.minimum(np.searchsorted(t, ft["t_ns"]), len(t) - 1)], sensor)
+    plots.send("/plots/contact/measured", ft["t_ns"], all_f, ["F x", "F y", "F z"])
     if "/probe/force_command" in log.topics:
         fc = log.series("/probe/force_command")
-        j = _decimate(fc["t_ns"], TRAJECTORY_HZ)
+        j = _decimate(fc["t_ns"], hz)
         foot_at = feet[np.clip(np.searchsorted(t[idx], fc["t_ns"][j]), 0, len(idx) - 1)]
         # the command is the force the foot applies: the arrow shows the reaction it asks of the ground
         cmd = -np.stack([fc["fx"][j], fc["fy"][j], fc["fz"][j]], axis=-1)
@@ -206,7 +266,7 @@ def _log_leg(rec: RecordingStream, log: Log, t: np.ndarray, q: np.ndarray) -> No
         rec.log("/world/leg/commanded_force", rr.Arrows3D.from_fields(colors=[(60, 180, 90)]), static=True)
 
 
-def _log_markers(rec: RecordingStream, log: Log) -> None:
+def _log_markers(rec: RecordingStream, log: Log, hz: float) -> None:
     import rerun as rr
 
     from analysis.labels import MARKER_COLUMNS
@@ -214,27 +274,30 @@ def _log_markers(rec: RecordingStream, log: Log) -> None:
     mk = log.series("/tracker/markers", MARKER_COLUMNS)
     frames, start, count = np.unique(mk["t_ns"], return_index=True, return_counts=True)
     pos = np.stack([mk["x"], mk["y"], mk["z"]], axis=-1)
-    keep = _decimate(frames, TRAJECTORY_HZ)
+    keep = _decimate(frames, hz)
     rows = np.concatenate([np.arange(start[k], start[k] + count[k]) for k in keep]) if len(keep) else np.empty(0, int)
     rows = rows[mk["visible"][rows].astype(bool)]
     lengths = np.bincount(np.searchsorted(frames[keep], mk["t_ns"][rows]), minlength=len(keep))
     rec.send_columns("/world/tracker/markers", indexes=[_times(frames[keep])],
                      columns=rr.Points3D.columns(positions=pos[rows]).partition(lengths))
     rec.log("/world/tracker/markers", rr.Points3D.from_fields(radii=[0.003], colors=[(250, 200, 0)]), static=True)
-    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([foot_trajectory(mk)], radii=[0.0008],
+    path = foot_trajectory(mk, hz)
+    rec.log("/world/tracker/foot_trajectory", rr.LineStrips3D([path], radii=[0.0008],
                                                               colors=[(250, 140, 0)]), static=True)
 
 
-def foot_trajectory(markers: Mapping[str, np.ndarray]) -> np.ndarray:
+def foot_trajectory(markers: Mapping[str, np.ndarray], hz: float | None = None) -> np.ndarray:
     """The tracked foot's path from a `/tracker/markers` series: the marker centroid of every frame in which all
-    markers are visible, as the probe and the labels use it (an occluded marker's row carries a stale position)."""
+    markers are visible, as the probe and the labels use it (an occluded marker's row carries a stale position);
+    at most `hz` points per second if given."""
     from analysis.labels import marker_centroids
 
-    return marker_centroids(markers)[1]
+    t, path = marker_centroids(markers)
+    return path if hz is None else path[_decimate(t, hz)]
 
 
-def _log_depth(rec: RecordingStream, log: Log) -> None:
-    """Depth frames as DepthImage in mm (meter = 1000) under the camera's pinhole and pose; the DEM built
+def _log_depth(rec: RecordingStream, log: Log, detail: Detail) -> None:
+    """Depth frames as 16-bit PNG depth images in mm (meter = 1000) under the camera's pinhole and pose; the DEM built
     from them as a mesh and its cells as a point cloud, and as a 2-D height map."""
     import rerun as rr
 
@@ -246,23 +309,45 @@ def _log_depth(rec: RecordingStream, log: Log) -> None:
         rec.set_time(TIMELINE, timestamp=np.datetime64(frame.t_ns, "ns"))
         T = frame.T_world_camera
         rec.log("/world/depth_camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
-        h, w = frame.depth_m.shape
-        rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=frame.K, resolution=[w, h],
+        depth, K = _every(frame.depth_m, frame.K, detail.depth_step)
+        h, w = depth.shape
+        rec.log("/world/depth_camera", rr.Pinhole(image_from_camera=K, resolution=[w, h],
                                                   camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))
-        rec.log("/world/depth_camera/depth", rr.DepthImage(to_millimetres(frame.depth_m), meter=1000.0,
-                                                           point_fill_ratio=0.3))
+        rec.log("/world/depth_camera/depth", rr.EncodedDepthImage(_png(to_millimetres(depth)),
+                                                                  media_type="image/png", meter=1000.0,
+                                                                  point_fill_ratio=0.3))
     rec.reset_time()
     if frames:
-        _log_dem(rec, dem_from_log(log.path))
+        _log_dem(rec, dem_from_log(log.path), detail)
 
 
-def _log_dem(rec: RecordingStream, dem: Dem) -> None:
+def _every(depth: np.ndarray, K: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every `step`-th pixel of a depth image, and the intrinsics of that coarser image: pixel (j, i) is the
+    original's (step j, step i), centres at integer coordinates as `contract.pinhole` has them."""
+    if step == 1:
+        return depth, K
+    return depth[::step, ::step], np.diag([1.0 / step, 1.0 / step, 1.0]) @ K
+
+
+def _png(depth_mm: np.ndarray) -> bytes:
+    """16-bit PNG: lossless, and a scan's frame is ~17x smaller than raw (36 kB instead of 614 kB at 640x480),
+    which the web viewer streams in a fraction of the time."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(depth_mm).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _log_dem(rec: RecordingStream, dem: Dem, detail: Detail) -> None:
     import rerun as rr
 
     X, Y = np.meshgrid(*dem.axes())
     H = dem.heights
     ok = np.isfinite(H)
-    stride = 2  # a 2 mm mesh is plenty to look at, and a quarter of the triangles
+    stride = detail.mesh_step_mm  # a coarser mesh than the DEM is plenty to look at
     Hs, Xs, Ys = H[::stride, ::stride], X[::stride, ::stride], Y[::stride, ::stride]
     ny, nx = Hs.shape
     verts = np.stack([Xs, Ys, np.nan_to_num(Hs, nan=np.nanmin(H))], axis=-1).reshape(-1, 3)
@@ -271,7 +356,7 @@ def _log_dem(rec: RecordingStream, dem: Dem) -> None:
     quads = quads[valid[quads].all(axis=1)]
     rec.log("/world/dem/mesh", rr.Mesh3D(vertex_positions=verts, triangle_indices=quads,
                                          vertex_colors=_colormap(Hs.ravel(), "terrain")), static=True)
-    pts = np.stack([X[ok], Y[ok], H[ok]], axis=-1)[::4]
+    pts = np.stack([X[ok], Y[ok], H[ok]], axis=-1)[::detail.point_step]
     rec.log("/world/dem/points", rr.Points3D(pts, radii=[0.0004], colors=[(120, 120, 120)]), static=True)
     rec.log("/maps/dem", rr.Image(_colormap(H, "terrain").reshape(*H.shape, 4)[::-1]), static=True)
 
@@ -362,7 +447,7 @@ def _colormap(values: np.ndarray, name: str, lo: float | None = None, hi: float 
 
 def replay_and_view(log: str | Path, save: str | Path | None = None, prediction: str | Path | None = None,
                     force: bool = False, *, serve: bool = False, web_port: int = 9090, grpc_port: int = 9876,
-                    say: Callable[[str], None] = print) -> int:
+                    full_rate: bool = False, say: Callable[[str], None] = print) -> int:
     """`footprobe replay`: the recording into `save`, and/or into a viewer (the native one where there is a
     display, the web viewer with `serve`) that lives as long as this call; returns the viewer's exit status."""
     import tempfile
@@ -379,7 +464,7 @@ def replay_and_view(log: str | Path, save: str | Path | None = None, prediction:
     with tempfile.TemporaryDirectory(prefix="footprobe-replay-") as scratch:
         # without --save the recording is only for the viewer: it lives as long as the viewer does
         rrd = Path(save) if save else Path(scratch) / (Path(log).stem + ".rrd")
-        replay(log, save=rrd, prediction=prediction, force=force)
+        replay(log, save=rrd, prediction=prediction, force=force, full_rate=full_rate)
         if save:
             say(f"rerun recording -> {rrd}")
         if not viewing:

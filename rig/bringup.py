@@ -35,7 +35,7 @@ class CheckRow:
 
 
 def _failed(device: str, exc: BaseException) -> CheckRow:
-    return CheckRow(device, "-", 0.0, f"{type(exc).__name__}: {exc}", False)
+    return CheckRow(device, "-", 0.0, " ".join(f"{type(exc).__name__}: {exc}".split()), False)  # a row is a line
 
 
 def check_rig(cfg: RigConfig, duration_s: float = 2.0) -> list[CheckRow]:

@@ -126,3 +126,83 @@ async def _drive(ws_url: str, url: str, seconds: float, screenshot: Path | None,
                 screenshot.write_bytes(base64.b64decode(msg["result"]["data"]))  # type: ignore[union-attr]
                 break
     return seen
+
+
+@dataclass
+class Settled:
+    frames: list[tuple[float, bytes]]  # (seconds since navigation, PNG) of every picture taken
+    still: bool  # the picture stopped changing before the timeout
+
+    def populated_at(self, box: tuple[int, int, int, int], tolerance: float = 0.005) -> float | None:
+        """When the region `box` (left, top, right, bottom) first came within `tolerance` (a fraction of its
+        pixels) of its final picture, and stayed there: every panel drawn with its data, short of a few pixels'
+        detail (the header's and side panels' notifications are outside `box`)."""
+        import io
+
+        import numpy as np
+        from PIL import Image
+
+        if not self.still:
+            return None
+        crops = [np.asarray(Image.open(io.BytesIO(png)).convert("RGB").crop(box)) for _, png in self.frames]
+        off = [float(np.any(c != crops[-1], axis=-1).mean()) for c in crops]
+        k = len(off) - 1
+        while k > 0 and off[k - 1] <= tolerance:
+            k -= 1
+        return self.frames[k][0]
+
+
+def settle(url: str, timeout_s: float, still_s: float = 5.0, every_s: float = 0.5) -> Settled:
+    """Open `url` and screenshot it every `every_s` (a busy page answers later), until the picture has not
+    changed for `still_s`, or `timeout_s`."""
+    port = _free_port()
+    with tempfile.TemporaryDirectory(prefix="footprobe-chromium-", ignore_cleanup_errors=True) as profile:
+        proc = subprocess.Popen([chromium(), *FLAGS, f"--user-data-dir={profile}", f"--remote-debugging-port={port}",
+                                 "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        try:
+            return asyncio.run(_settle(_page_socket(port), url, timeout_s, still_s, every_s))
+        finally:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+
+async def _settle(ws_url: str, url: str, timeout_s: float, still_s: float, every_s: float) -> Settled:
+    import websockets
+
+    async with websockets.connect(ws_url, max_size=None) as ws:
+        ids = iter(range(1, 1_000_000))
+        loaded = False
+
+        async def call(method: str, **params: object) -> dict | None:
+            nonlocal loaded
+            n = next(ids)
+            await ws.send(json.dumps({"id": n, "method": method, "params": params}))
+            while True:
+                msg = json.loads(await ws.recv())
+                loaded = loaded or msg.get("method") == "Page.loadEventFired"
+                if msg.get("id") == n:
+                    return msg.get("result")  # None: an error (no page to capture until it has loaded)
+
+        await call("Page.enable")
+        start = time.monotonic()
+        await call("Page.navigate", url=url)
+        frames: list[tuple[float, bytes]] = []
+        changed = start
+        while time.monotonic() - start < timeout_s:
+            shot = await call("Page.captureScreenshot", format="png")
+            if shot is not None and loaded:
+                png = base64.b64decode(shot["data"])
+                now = time.monotonic()
+                if not frames or png != frames[-1][1]:
+                    changed = now
+                elif now - changed >= still_s:
+                    frames.append((now - start, png))
+                    return Settled(frames, True)
+                frames.append((now - start, png))
+            await asyncio.sleep(every_s)
+        return Settled(frames, False)

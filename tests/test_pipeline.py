@@ -251,7 +251,7 @@ def test_replay_writes_a_recording_with_the_blueprinted_entities(session: Path, 
     comps: dict[str, set[str]] = {}
     for col in RrdReader(str(rrd)).store().schema().component_columns():
         comps.setdefault(col.entity_path, set()).add(col.component)
-    assert "DepthImage:meter" in comps["/world/depth_camera/depth"]
+    assert {"EncodedDepthImage:blob", "EncodedDepthImage:meter"} <= comps["/world/depth_camera/depth"]
     assert {"Pinhole:image_from_camera", "Transform3D:translation"} <= comps["/world/depth_camera"]
     assert "LineStrips3D:strips" in comps["/world/leg/links"]
     assert "Arrows3D:vectors" in comps["/world/leg/contact_force"]
@@ -260,6 +260,69 @@ def test_replay_writes_a_recording_with_the_blueprinted_entities(session: Path, 
     assert "Mesh3D:triangle_indices" in comps["/world/dem/mesh"]
     assert "Scalars:scalars" in comps["/plots/force"]
     assert "Points3D:positions" in comps["/world/tracker/markers"]
+
+
+def _plotted(rrd: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """The times (ns) and values of one plot in a saved recording, as the viewer reads them."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    batches = [c.to_record_batch() for c in RrdReader(str(rrd)).store().stream().to_chunks()
+               if c.entity_path == entity and not c.is_static]
+    table = pa.Table.from_batches(batches) if batches else None
+    assert table is not None and table.num_rows, f"{rrd} has no {entity}"
+    t = table.column("time").cast(pa.int64()).to_numpy()
+    v = np.array(table.column("Scalars:scalars").to_pylist(), dtype=float)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def test_the_replay_plots_at_display_rate_and_keeps_every_peak(session: Path, tmp_path: Path) -> None:
+    """Default: at most 100 rows/s per plot, a tenth of the bytes, and every probe's extremes (the peak normal
+    force, the largest tangential force, the joints' ranges) are values the plot shows; --full-rate: every
+    sample."""
+    from contract.leg import JOINTS
+
+    display = replay(session, save=tmp_path / "display.rrd")
+    full = run_cli("replay", str(session), "--save", str(tmp_path / "full.rrd"), "--full-rate", check=True)
+    assert "Traceback" not in full.stderr
+    assert display is not None and display.stat().st_size * 4 < (tmp_path / "full.rrd").stat().st_size
+    with Log.open(session) as log:
+        ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
+        st = log.series("/drives/state", ("joint", "position", "torque"))
+        probes = [(lb.t_start_ns, lb.t_end_ns) for lb in label_log(session)[0]]
+    logged = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)
+    t_full, v_full = _plotted(tmp_path / "full.rrd", "/plots/force")
+    assert np.array_equal(t_full, ft["t_ns"]) and np.array_equal(v_full, logged)
+    t, v = _plotted(display, "/plots/force")
+    seconds = (ft["t_ns"][-1] - ft["t_ns"][0]) * 1e-9
+    assert len(t) <= 100 * seconds + 2 and len(t) * 5 < len(t_full)
+    bin_ns = 20_000_000  # two rows per 20 ms
+    for start, end in probes:  # each probe's extremes, per channel: in the plot, within a bin of their time
+        inside = np.flatnonzero((ft["t_ns"] >= start) & (ft["t_ns"] <= end))
+        for c in range(3):
+            for k in (inside[np.argmax(logged[inside, c])], inside[np.argmin(logged[inside, c])]):
+                near = np.abs(t - ft["t_ns"][k]) <= bin_ns
+                assert (v[near, c] == logged[k, c]).any(), (start, c, logged[k, c])
+    for j in JOINTS:
+        _, pos = _plotted(display, f"/plots/joints/{j}/position")
+        m = st["joint"].astype(str) == j
+        assert pos.max() == st["position"][m].max() and pos.min() == st["position"][m].min()
+
+
+def test_a_coarser_depth_image_projects_to_the_same_points() -> None:
+    """The display-rate replay draws every n-th depth pixel: with its intrinsics, each lands where it did."""
+    from analysis.replay import _every
+    from contract.pinhole import back_project
+
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.4, 0.9, (48, 64))
+    K = np.array([[61.0, 0, 31.7], [0, 59.0, 24.2], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, 3] = (0.1, -0.2, 0.6)
+    for step in (2, 4):
+        coarse, K2 = _every(depth, K, step)
+        assert np.allclose(back_project(coarse, K2, T), back_project(depth, K, T)[::step, ::step])
 
 
 def _listening(port: int) -> list[str]:

@@ -410,6 +410,27 @@ def test_the_calibration_read_is_bounded_and_one_error(respond: Callable[[socket
         read_calibration("127.0.0.1", port, timeout_s=0.5)
 
 
+@pytest.mark.parametrize("respond", [_another_service, _short_body, _flood, _drip])
+def test_check_prints_its_table_whatever_answers_for_the_ft(tmp_path: Path,
+                                                             respond: Callable[[socket.socket], None]) -> None:
+    """As a user meets it: `footprobe check` on a rig file whose F/T web port is something else; the other
+    devices are absent (a failed row each)."""
+    from rig.twin import free_udp_port
+
+    http = _serve_once(respond)
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'name = "lab"\nmode = "hardware"\n[drives.bus]\ninterface = "udp_multicast"\n'
+                   f'channel = "239.74.163.2"\nport = {free_udp_port()}\n'
+                   f'[forcetorque]\nhost = "127.0.0.1"\nport = {free_udp_port()}\nhttp_port = {http}\n'
+                   f'[tracker]\nhost = "127.0.0.1"\nport = {free_udp_port()}\n[depth]\nkind = "none"\n')
+    proc = run_cli("check", "--rig", str(rig), "--duration", "1", timeout=60)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    ft = [ln for ln in proc.stdout.splitlines() if ln.startswith("F/T ")]
+    assert len(ft) == 1 and "FAIL" in ft[0] and f"127.0.0.1:{http}" in ft[0], proc.stdout
+    assert any(ln.startswith("depth camera") and "PASS" in ln for ln in proc.stdout.splitlines())  # the whole table
+    assert "check: 5 of 6 failed" in proc.stderr
+
+
 # -- 11. a fan-out's failure is footprobe's one line, not Dask's tracebacks -----------------------------------------
 def test_a_fan_out_failure_is_one_line(tmp_path: Path) -> None:
     from footprobe.campaign import CampaignConfig, _row, write_manifest

@@ -129,7 +129,8 @@ def read_calibration(host: str, port: int = 80, timeout_s: float = 2.0) -> tuple
         except RdtError as exc:
             raise RdtError(f"{url}: {exc}") from None
     except (urllib.error.URLError, http.client.HTTPException, OSError) as exc:
-        raise RdtError(f"cannot read the F/T calibration from {url} ({type(exc).__name__}: {exc}): set "
+        said = " ".join(str(exc).split())  # a peer's bytes, e.g. another service's banner: one line
+        raise RdtError(f"cannot read the F/T calibration from {url} ({type(exc).__name__}: {said}): set "
                        "[forcetorque] counts_per_force and counts_per_torque, or check the sensor's address") from None
 
 
