@@ -1,13 +1,14 @@
 """The replay at display rate against the full-rate one, on one 100-probe session, in the same run.
 
-    .venv/bin/python bench/bench_replay.py [--log LOG.mcap] [--repeats 3]
+    .venv/bin/python bench/bench_replay.py [--log LOG.mcap] [--prediction P.npz] [--repeats 3] [--compare OLD.rrd]
 
 Goals (issue #28, case 21): a 100-probe recording <= 15 MB, and the web viewer's panels all drawn within 15 s
 of opening its URL in headless Chromium. "Drawn" is judged from screenshots: the first moment the viewport
 (the views, not the header or the side panels) came within 0.5% of its pixels of its final picture and stayed
 there. An empty recording is measured too: what the viewer takes to start, whatever the data.
 The default log is `logs/bench/blocks.mcap`, the 10x10 `blocks` session `bench/bench_predict.py` also uses
-(probed on the first run, ~2 min).
+(probed on the first run, ~2 min). `--compare` measures a recording made otherwise beside them (e.g. by an
+earlier version of footprobe, of the same log).
 """
 
 from __future__ import annotations
@@ -73,7 +74,9 @@ def _listening(port: int) -> bool:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--log", type=Path, default=ROOT / "logs" / "bench" / "blocks.mcap")
+    ap.add_argument("--prediction", type=Path, help="a prediction.npz of the log, drawn beside the DEM")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--compare", type=Path, action="append", default=[], help="another .rrd to measure")
     args = ap.parse_args()
     if chromium() is None:
         print("skipped: no chromium (`make browser` installs it)")
@@ -83,9 +86,11 @@ def main() -> int:
         rrds = {"empty recording": empty(Path(tmp) / "empty.rrd")}
         for name, full in (("full rate (--full-rate)", True), ("display rate (default)", False)):
             start = time.perf_counter()
-            rrds[name] = replay(log, save=Path(tmp) / f"{'full' if full else 'display'}.rrd", full_rate=full)
+            rrds[name] = replay(log, save=Path(tmp) / f"{'full' if full else 'display'}.rrd",
+                                prediction=args.prediction, full_rate=full)
             print(f"{name}: replay {time.perf_counter() - start:.1f} s, {rrds[name].stat().st_size / 1e6:.1f} MB",
                   flush=True)
+        rrds |= {f"given: {path.name}": path for path in args.compare}
         sizes = {name: rrd.stat().st_size / 1e6 for name, rrd in rrds.items()}
         times: dict[str, list[float]] = {name: [] for name in rrds}
         for k in range(args.repeats):  # interleaved: the machine's moods fall on every variant alike
