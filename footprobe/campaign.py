@@ -350,25 +350,27 @@ def _run(campaign: CampaignConfig, out: Path, sessions: list[Session], rows: dic
         if on_client is not None and client is not None:
             on_client(client)
         stop = f"footprobe-stop-{os.getpid()}-{time.time_ns()}"  # this driver's, on a shared scheduler too
-        futures = {} if client is None else {  # no client: nothing to do
-            client.submit(run_session, s, campaign, str(out), stop, pure=False, key=f"session-{s.name}"): s
-            for s in todo}
+        futures: dict[Any, Session] = {}
         bar = tqdm(total=len(sessions), initial=skipped, desc="sessions", unit="session", disable=not progress,
                    file=sys.stderr)
-        finished: Iterator[Any] = as_completed(futures) if futures else iter(())
         try:
-            for future in finished:
+            if client is None:  # nothing to do
+                return
+            for s in todo:
+                futures[client.submit(run_session, s, campaign, str(out), stop, pure=False,
+                                      key=f"session-{s.name}")] = s
+            for future in as_completed(futures):
                 _record(campaign, out, rows, futures, future)
                 bar.update()
         except KeyboardInterrupt:
-            bar.close()
             running = [f for f in futures if not f.done()]
-            print(f"stopping: {len(running)} session(s) close their logs after the probe in progress (at most "
+            print(f"\nstopping: {len(running)} session(s) close their logs after the probe in progress (at most "
                   f"{STOP_GRACE_S:g} s)", file=sys.stderr, flush=True)
             Event(stop, client=client).set()
             _drain(campaign, out, rows, futures, running)
             raise
-        bar.close()
+        finally:
+            bar.close()
 
 
 STOP_GRACE_S = 120.0  # a probe runs at most max_hold_s + ramps, faster than real time in simulation
