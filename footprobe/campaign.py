@@ -256,30 +256,19 @@ def _outcomes(row: Row, log: Path) -> None:
     row.mu_f_median = float(np.median(mu)) if mu else math.nan
 
 
-def completed(log: Path, config_hash: str) -> bool:
-    """The log is whole (footer, index) and was recorded for this session's configuration."""
+def recorded(log: Path, config_hash: str) -> dict[str, dict[str, str]] | None:
+    """The metadata of `log` if it is whole (footer, index) and was recorded for this session's configuration;
+    whether it ran to its end is whether it lacks `STOPPED_METADATA`."""
     from analysis.log import Log, LogError
 
     if not log.is_file():
-        return False
+        return None
     try:
         with Log.open(log) as lg:
             meta = lg.metadata()
     except LogError:
-        return False
-    return meta.get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash and STOPPED_METADATA not in meta
-
-
-def stopped(log: Path, config_hash: str) -> bool:
-    """The log is this session's, stopped before its last probe."""
-    from analysis.log import Log, LogError
-
-    try:
-        with Log.open(log) as lg:
-            meta = lg.metadata()
-    except LogError:
-        return False
-    return meta.get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash and STOPPED_METADATA in meta
+        return None
+    return meta if meta.get(CAMPAIGN_METADATA, {}).get("config_hash") == config_hash else None
 
 
 # -- the driver ----------------------------------------------------------------------------------------------
@@ -410,7 +399,8 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
         log = out / f"{s.name}.mcap"
         row = _row(s, campaign, log, "pending")
         old = previous.get(s.name)
-        if completed(log, row.config_hash):
+        meta = recorded(log, row.config_hash)
+        if meta is not None and STOPPED_METADATA not in meta:
             if old is not None and old.get("status") == "done":
                 row = Row.from_manifest(old)
             else:  # finished after the last manifest write: its row comes from the log
@@ -421,7 +411,7 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
         if old is not None and old.get("status") == "failed" and not retry_failed:
             rows[s.name] = Row.from_manifest(old)
             continue
-        if log.exists() and stopped(log, row.config_hash):  # the driver died before the worker set it aside
+        if meta is not None:  # stopped, and the driver died before the worker set it aside
             _set_aside(log, "interrupted")
         if log.exists():
             raise ValueError(f"{log} exists but is not this campaign's session (another configuration); move it "
