@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import os
 import shutil
@@ -16,7 +17,7 @@ import subprocess
 import tempfile
 import time
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +49,13 @@ def visit(url: str, seconds: float, screenshot: Path | None = None,
           until: Callable[[PageVisit], bool] | None = None, after_load_s: float | None = None) -> PageVisit:
     """Open `url` in a fresh headless Chromium, recording every response's bytes, until `until(visit)` holds,
     `after_load_s` after the page's load event, or at the latest after `seconds`; then the screenshot."""
+    with _browser() as ws:
+        return asyncio.run(_drive(ws, url, seconds, screenshot, until, after_load_s))
+
+
+@contextlib.contextmanager
+def _browser() -> Iterator[str]:
+    """A fresh headless Chromium on about:blank; its page's DevTools socket. It goes, renderers and all."""
     port = _free_port()
     with tempfile.TemporaryDirectory(prefix="footprobe-chromium-", ignore_cleanup_errors=True) as profile:
         # its own process group: the renderers and the GPU process go with it
@@ -55,8 +63,7 @@ def visit(url: str, seconds: float, screenshot: Path | None = None,
                                  "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
         try:
-            ws = _page_socket(port)
-            return asyncio.run(_drive(ws, url, seconds, screenshot, until, after_load_s))
+            yield _page_socket(port)
         finally:
             os.killpg(proc.pid, signal.SIGTERM)
             try:
@@ -155,20 +162,8 @@ class Settled:
 def settle(url: str, timeout_s: float, still_s: float = 5.0, every_s: float = 0.5) -> Settled:
     """Open `url` and screenshot it every `every_s` (a busy page answers later), until the picture has not
     changed for `still_s`, or `timeout_s`."""
-    port = _free_port()
-    with tempfile.TemporaryDirectory(prefix="footprobe-chromium-", ignore_cleanup_errors=True) as profile:
-        proc = subprocess.Popen([chromium(), *FLAGS, f"--user-data-dir={profile}", f"--remote-debugging-port={port}",
-                                 "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True)
-        try:
-            return asyncio.run(_settle(_page_socket(port), url, timeout_s, still_s, every_s))
-        finally:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+    with _browser() as ws:
+        return asyncio.run(_settle(ws, url, timeout_s, still_s, every_s))
 
 
 async def _settle(ws_url: str, url: str, timeout_s: float, still_s: float, every_s: float) -> Settled:
