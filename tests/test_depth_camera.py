@@ -3,7 +3,6 @@ recording made with pyrealsense2's software device."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -162,7 +161,7 @@ def _record(path: Path, depth_frames: list[np.ndarray], units_m: float, fx: floa
     sensor.add_read_only_option(rs.option.depth_units, units_m)
     recorder = rs.recorder(str(path), dev)
     sensor.open(profile)
-    queue = rs.frame_queue()
+    queue = rs.frame_queue(len(depth_frames))
     sensor.start(queue)
     for i, d in enumerate(depth_frames):
         f = rs.software_video_frame()
@@ -170,7 +169,9 @@ def _record(path: Path, depth_frames: list[np.ndarray], units_m: float, fx: floa
         f.timestamp, f.domain, f.frame_number = t0_ms + i * period_ms, rs.timestamp_domain.hardware_clock, i
         f.profile = profile.as_video_stream_profile()
         sensor.on_video_frame(f)
-        time.sleep(0.02)
+        # the next frame only once this one has come through the recorder to the queue: a sensor's frame
+        # dispatcher drops frames that arrive while it is busy (a paced loop lost one under load)
+        assert queue.wait_for_frame(10_000).get_frame_number() == i
     sensor.stop()
     sensor.close()
     del recorder  # the recording is written when the recorder goes

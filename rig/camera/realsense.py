@@ -70,14 +70,19 @@ class RealSenseCamera(DepthCamera):
                                  int(round(self.cfg.rate_hz)))
         pipeline = rs.pipeline()
         try:
+            if self.cfg.bag is not None:
+                # at the reader's pace, set before the playback starts: set after pipeline.start(), frames
+                # played in real time meanwhile were dropped (a loaded machine lost the first frames)
+                config.resolve(rs.pipeline_wrapper(pipeline)).get_device().as_playback().set_real_time(False)
             profile = pipeline.start(config)
         except RuntimeError as exc:
             source = f"recording {self.cfg.bag}" if self.cfg.bag else "camera"
             raise RealSenseError(f"RealSense {source} does not start: {exc}") from None
         self._pipeline = pipeline
         device = profile.get_device()
-        if self.cfg.bag is not None:
-            device.as_playback().set_real_time(False)
+        if self.cfg.bag is not None and device.as_playback().is_real_time():
+            pipeline.stop()
+            raise RealSenseError(f"RealSense recording {self.cfg.bag}: its playback would not leave real time")
         self._read_calibration(rs, profile, device)
         self.connected = True
 
