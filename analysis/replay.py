@@ -98,7 +98,7 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
         if save is None:
             if spawn:
                 rec.spawn(default_blueprint=layout)
-            _stream(rec, log, maps, full_rate)
+            _stream(rec, log, maps, Detail.full() if full_rate else Detail.display())
             return None
         save = check_output(save, inputs, force)
         with atomic_output(save, inputs, force) as tmp:
@@ -106,15 +106,14 @@ def replay(log_path: str | Path, save: str | Path | None = None, prediction: str
                 rec.save(tmp, default_blueprint=layout)
             except RuntimeError as exc:  # rerun's error names the OS error
                 raise LogError(f"cannot write {save}: {exc}") from None
-            _stream(rec, log, maps, full_rate)
+            _stream(rec, log, maps, Detail.full() if full_rate else Detail.display())
             if tmp.stat().st_size == 0:
                 raise LogError(f"rerun wrote nothing to {save}")
     return save
 
 
-def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, full_rate: bool) -> None:
-    detail = Detail.full() if full_rate else Detail.display()
-    _log_session(rec, log, maps, _Plots(rec, detail.full_rate), detail)
+def _stream(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, detail: Detail) -> None:
+    _log_session(rec, log, maps, _Plots(rec, detail))
     try:
         rec.flush()  # a failed write (full disk, file gone) surfaces here
     except RuntimeError as exc:
@@ -158,24 +157,26 @@ def envelope(t_ns: np.ndarray, values: np.ndarray, hz: float = DISPLAY_HZ) -> tu
 
 
 class _Plots:
-    """The time-series plots: each series at display rate (`envelope`), or every sample."""
+    """The time-series plots, with the replay's `Detail`: each series at display rate (`envelope`), or every
+    sample."""
 
-    def __init__(self, rec: RecordingStream, full_rate: bool) -> None:
-        self.rec, self.full_rate = rec, full_rate
+    def __init__(self, rec: RecordingStream, detail: Detail) -> None:
+        self.rec, self.detail = rec, detail
 
     def send(self, path: str, t_ns: np.ndarray, values: np.ndarray, names: list[str] | None = None) -> None:
         import rerun as rr
 
-        if not self.full_rate:
+        if not self.detail.full_rate:
             t_ns, values = envelope(t_ns, values)
         self.rec.send_columns(path, indexes=[_times(t_ns)], columns=rr.Scalars.columns(scalars=values))
         if names is not None:
             self.rec.log(path, rr.SeriesLines(names=names), static=True)
 
 
-def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, plots: _Plots,
-                 detail: Detail) -> None:
+def _log_session(rec: RecordingStream, log: Log, maps: dict[str, np.ndarray] | None, plots: _Plots) -> None:
     import rerun as rr
+
+    detail = plots.detail
 
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     topics = log.topics

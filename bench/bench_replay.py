@@ -25,8 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the headless Chromium driver the viewer tests use
 
 from analysis.replay import open_viewer, replay  # noqa: E402
-from contract.viewer import web_viewer_url  # noqa: E402
-from tests.chromium import _free_port, chromium, settle  # noqa: E402
+from contract.viewer import listening, web_viewer_url  # noqa: E402
+from rig.twin import free_tcp_port  # noqa: E402
+from tests.chromium import chromium, settle  # noqa: E402
 
 VIEWPORT = (200, 36, 1100, 728)  # the views in FLAGS' 1400x900 window: left of the selection panel
 GOAL_MB, GOAL_S = 15.0, 15.0
@@ -52,23 +53,16 @@ def empty(path: Path) -> Path:
 
 
 def drawn_after(rrd: Path) -> float | None:
-    web, grpc = _free_port(), _free_port()
+    web, grpc = free_tcp_port(), free_tcp_port()
     viewer = open_viewer(rrd, serve=True, web_port=web, grpc_port=grpc)
     try:
         deadline = time.monotonic() + 30
-        while not _listening(web) and time.monotonic() < deadline:
+        while not listening("127.0.0.1", web) and time.monotonic() < deadline:
             time.sleep(0.1)
         return settle(web_viewer_url("127.0.0.1", web, grpc), 240, still_s=8).populated_at(VIEWPORT)
     finally:
         viewer.terminate()
         viewer.wait(timeout=30)
-
-
-def _listening(port: int) -> bool:
-    import socket
-
-    with socket.socket() as s:
-        return s.connect_ex(("127.0.0.1", port)) == 0
 
 
 def main() -> int:

@@ -213,7 +213,7 @@ def _stop_asked(name: str | None) -> Callable[[], bool]:
 
 def _set_aside(log: Path, why: str) -> Path:
     """`NAME.mcap` → `NAME.WHY-STAMP.mcap`: still a log every tool opens, no longer the session's."""
-    aside = log.with_name(f"{log.stem}.{why}-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}{log.suffix}")
+    aside = log.with_name(f"{log.stem}.{why}-{_stamp()}{log.suffix}")
     log.rename(aside)
     return aside
 
@@ -224,7 +224,12 @@ def _keep_aside(log: Path) -> None:
 
     partial = partial_path(log)
     if partial.exists():
-        partial.rename(partial.with_name(f"{partial.name}.{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"))
+        partial.rename(partial.with_name(f"{partial.name}.{_stamp()}"))
+
+
+def _stamp() -> str:
+    """When and by which process a log was set aside: two workers never pick one name."""
+    return f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"
 
 
 def _one_line(exc: BaseException) -> str:

@@ -298,12 +298,14 @@ def test_the_replay_plots_at_display_rate_and_keeps_every_peak(session: Path, tm
     seconds = (ft["t_ns"][-1] - ft["t_ns"][0]) * 1e-9
     assert len(t) <= 100 * seconds + 2 and len(t) * 5 < len(t_full)
     bin_ns = 20_000_000  # two rows per 20 ms
-    for start, end in probes:  # each probe's extremes, per channel: in the plot, within a bin of their time
-        inside = np.flatnonzero((ft["t_ns"] >= start) & (ft["t_ns"] <= end))
-        for c in range(3):
-            for k in (inside[np.argmax(logged[inside, c])], inside[np.argmin(logged[inside, c])]):
-                near = np.abs(t - ft["t_ns"][k]) <= bin_ns
-                assert (v[near, c] == logged[k, c]).any(), (start, c, logged[k, c])
+    lo, hi = np.searchsorted(ft["t_ns"], t - bin_ns), np.searchsorted(ft["t_ns"], t + bin_ns, side="right")
+    for row, (a, b) in enumerate(zip(lo, hi, strict=True)):  # every value shown is one the series had, then
+        assert (logged[a:b] == v[row]).any(axis=0).all(), (t[row], v[row])
+    for start, end in probes:  # so no probe's extreme is lost: the plot reaches it, within a bin of the probe
+        inside = (ft["t_ns"] >= start) & (ft["t_ns"] <= end)
+        shown = (t >= start - bin_ns) & (t <= end + bin_ns)
+        assert (v[shown].max(axis=0) >= logged[inside].max(axis=0)).all(), start
+        assert (v[shown].min(axis=0) <= logged[inside].min(axis=0)).all(), start
     for j in JOINTS:
         _, pos = _plotted(display, f"/plots/joints/{j}/position")
         m = st["joint"].astype(str) == j
