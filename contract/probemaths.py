@@ -132,13 +132,16 @@ def is_slip(distance: float | np.ndarray, speed: float | np.ndarray, p: ProbePro
 
 
 def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direction: float, t_slip_ns: int,
-             rotation_hz: float, sector: float = np.radians(12)) -> float:
+             rotation_hz: float, sector: float = np.radians(30)) -> float:
     """μ_F at slip onset from the tangential ramp's |F_T|/F_z samples at times `t_ns` (NaN while unloaded) and
     the directions the foot pushed in: the peak 10 ms mean over the last turn of the force before the
     tracker frame that showed the slip (`t_slip_ns`, its exposure time), leaving out the final 30 ms, when
-    the foot was already sliding, and counting only the samples whose force pointed within ±12° of the
+    the foot was already sliding, and counting only the samples whose force pointed within ±30° of the
     direction the foot then slid. On a slope the limit depends on the direction: uphill the foot holds
-    more than downhill, where it finally breaks. The probe and the offline labels both use this."""
+    more than downhill, where it finally breaks. The sector is that wide because the force keeps turning
+    (1.8°/ms at 5 Hz) while the foot gathers the slide the tracker sees, so the slide's direction lags the
+    force's at onset by 10-30°: with ±12° a third of the flat-ground probes at μ 0.3 missed the onset's own
+    samples and read the turn before it, 0.025 low. The probe and the offline labels both use this."""
     t_ns = np.asarray(t_ns)
     end = t_slip_ns - 30_000_000
     keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))

@@ -19,7 +19,7 @@ import can
 import numpy as np
 
 from contract.errors import DeviceError
-from contract.leg import foot_from_markers
+from contract.leg import HOME, foot_from_markers
 from contract.logformat import wellknown as wk
 from contract.logformat.messages.can_pb2 import CanFrameBatch
 from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
@@ -169,17 +169,39 @@ class Rig:
                 return
         log.warning("drives still report OPERATION ENABLED after %d disable ticks", ticks)
 
-    def tare(self, ticks: int = 100) -> None:
-        """Zero the F/T in the air, the leg held still: the mean reading minus the weight it should carry here.
+    def home(self, speed_m_s: float = 0.1) -> None:
+        """Lift the foot along a straight line to its home pose (`contract.leg.HOME`, 0.1 m above the datum),
+        smooth start and stop, on the drives' position loops with gravity feed-forward. A straight line rather
+        than a joint-space one: from a foot resting on the terrain the joint line sags and drags it."""
+        if not self.drives.all_enabled():
+            raise DeviceError("home moves the leg with the drives: enable() them first")
+        kin = self.kinematics
+        q = self.drives.positions().copy()
+        start, target = kin.foot_position(q), kin.foot_position(HOME)
+        n = max(1, int(max(float(np.linalg.norm(target - start)) / speed_m_s, 0.2) / self.period))
+        for k in range(1, n + 1):
+            s = 0.5 - 0.5 * np.cos(np.pi * k / n)
+            q = kin.inverse(start + s * (target - start), q, iterations=3)
+            self.drives.set_positions(q, kin.gravity_torques(q))
+            self.tick()
 
-        The drives hold the current joint angles with their position loop meanwhile."""
+    def tare(self, ticks: int = 100) -> None:
+        """Zero the F/T in the air at the home pose, the leg held still: the mean reading minus the weight it
+        should carry there.
+
+        Always at home: a leg left resting on the terrain (the drives are off while the camera scans) would
+        put its contact force into the bias, and every label after it would read that much high (0.87-0.94
+        instead of 0.80 on flat ground). The drives hold the pose with their position loop meanwhile."""
         if not self.drives.all_enabled():
             raise DeviceError("tare holds the leg still in the air with the drives: enable() them first")
+        if np.linalg.norm(self.kinematics.foot_position(self.drives.positions())
+                          - self.kinematics.foot_position(HOME)) > 0.002:
+            self.home()
         q = self.drives.positions()
         self.drives.set_positions(q, self.kinematics.gravity_torques(q))
         samples: list[WrenchSample] = []
         still = 0
-        for _ in range(int(1.0 / self.period)):  # settle: up to 1 s for 20 still ticks
+        for _ in range(int(2.0 / self.period)):  # settle: up to 2 s for 20 still ticks
             still = still + 1 if np.abs(self.tick().qd).max() < 0.005 else 0
             if still >= 20:
                 break
@@ -187,7 +209,10 @@ class Rig:
             if k >= ticks and samples:
                 break
             obs = self.tick()
-            if np.abs(obs.qd).max() > 0.02:
+            # After the move home on the wall clock, against a twin process, the position loops keep a slow
+            # ripple of 0.02-0.03 rad/s through the backlash: the weight's direction changes by a few mrad over
+            # the samples then, a few mN. A leg really moving is far faster.
+            if np.abs(obs.qd).max() > 0.05:
                 raise DeviceError(f"tare needs the leg held still (joint speeds {np.round(obs.qd, 3)} rad/s)")
             samples += obs.wrench
         if not samples:

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from analysis.log import Log
+from contract.contact import capacity_one_contact, sweep_label
 from contract.logformat.messages.probe_pb2 import ProbeEvent
+from contract.probemaths import ProbeProtocol
 from rig.config import RigConfig, SimConfig
 from rig.drives import canopen as co
-from rig.experiment import incline_mu
 from rig.probe import Prober
 from rig.recorder import Recorder
 from rig.session import open_rig
@@ -42,13 +43,19 @@ def test_flat_foothold_gives_the_friction_coefficient() -> None:
 
 
 @pytest.mark.parametrize("angle", [20.0])
-def test_incline_agrees_with_the_formula(angle: float) -> None:
+def test_incline_agrees_with_the_forward_model_of_the_sweep(angle: float) -> None:
+    """The label is where the turning, growing force first exceeds what the contact bears in the direction it
+    points (contract.contact.sweep_label), a little above the planar formula's downhill minimum."""
     res, _, _ = probe_once(f"incline:{angle:g}", 0.8)
     a = np.radians(angle)
-    print(f"incline {angle}: mu_F {res.mu_f:.3f} (ideal {np.tan(np.arctan(0.8) - a):.3f}), "
-          f"mu {incline_mu(a, np.array(res.mu_f)):.3f}, slip direction {np.degrees(res.slip_direction):.0f} deg")
+    p = ProbeProtocol()
+    theta = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    swept, _ = sweep_label(capacity_one_contact(np.array([-np.sin(a), 0.0, np.cos(a)]), 0.8, theta),
+                           p.tangential_ramp_per_s, p.rotation_hz, p.start_direction_rad, p.max_mu)
+    print(f"incline {angle}: mu_F {res.mu_f:.3f} (swept {swept:.3f}, planar {np.tan(np.arctan(0.8) - a):.3f}), "
+          f"slip direction {np.degrees(res.slip_direction):.0f} deg")
     assert res.outcome == "slipped"
-    assert incline_mu(a, np.array(res.mu_f)) == pytest.approx(0.8, abs=0.05)
+    assert res.mu_f == pytest.approx(swept, abs=0.02)
     assert abs(np.cos(res.slip_direction) + 1) < 0.2  # downhill: the incline rises along +x
 
 

@@ -10,6 +10,13 @@ which the depth rendering leaves out, as the paper scans the terrain sample at i
 
 Friction is Coulomb-accurate: elliptic cones with impratio 10 and noslip iterations hold 0.95 μN
 without creep and slide at 1.05 μN (pyramidal cones creep well below the limit).
+
+The foot meets the terrain through contact planes, not through MuJoCo's sphere-heightfield collision. Before
+every step the contacts of the ball with the terrain's triangle surface (`contract.contact`, the collision
+terrain at `collision_cell_m`) each place a plane, tangent at the contact point, on a mocap body; MuJoCo's
+exact sphere-plane contact does the rest. MuJoCo's heightfield collides the ball with each cell's prism on
+its own, and the prisms around the one under the ball add contacts on their edges, tilted towards the ball:
+on flat ground up to 5.6 deg, so the friction the foot met varied by ±0.03 with where it stood.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from contract.contact import Surface
 from contract.leg import (
     FOOT_MASS,
     FOOT_RADIUS,
@@ -58,16 +66,24 @@ def _hfield(name: str, terrain: Terrain) -> str:
     return f'<hfield name="{name}" nrow="{ny}" ncol="{nx}" size="{hx} {hy} {zrange} 0.05"/>'
 
 
+PARK_DEPTH_M = 0.02  # an unused contact plane waits this far below the terrain
+CONTACT_PLANES = 4  # the most contacts a ball meets at once on any terrain here (a pit's floor and walls)
+_CONTACT_REACH_M = 5e-4  # planes for contacts up to this gap: the foot moves less than that in a step
+
+
 def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
-    coarse = collision_terrain(terrain, sim.collision_cell_m)
     lo = float(terrain.heights.min())
-    clo = float(coarse.heights.min())
     mu = sim.friction
     fovy = np.degrees(2 * np.arctan(depth.height / (2 * depth.fy)))
     T = depth_extrinsic(depth.T_world_camera, depth.height_above_terrain_m)
     R_mj = T[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # MuJoCo's camera looks along -z with y up; optical: z, y down
     cam_pos = " ".join(f"{v:.9g}" for v in T[:3, 3])
     cam_axes = " ".join(f"{v:.9g}" for v in (*R_mj[:, 0], *R_mj[:, 1]))
+    # parked below the lowest terrain point (inside the model's extent, which the rendering's clip planes scale
+    # with), normal up: the foot never comes near
+    planes = "\n".join(
+        f'<body name="contact{k}" mocap="true" pos="0 0 {lo - PARK_DEPTH_M}"><geom name="contact{k}" type="plane" '
+        f'size="0.03 0.03 0.01" group="3" rgba="0.9 0.2 0.2 0.3"/></body>' for k in range(CONTACT_PLANES))
     markers = "\n".join(
         f'<site name="marker{i}" pos="{x} {y} {z}" size="0.004" rgba="1 1 0 1" group="{LEG_GROUP}"/>'
         for i, (x, y, z) in enumerate(MARKERS))
@@ -78,7 +94,6 @@ def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
   <visual><global offwidth="{depth.width}" offheight="{depth.height}"/><map znear="0.05" zfar="3"/></visual>
   <asset>
     {_hfield("terrain_visual", terrain)}
-    {_hfield("terrain", coarse)}
   </asset>
   <default>
     <joint damping="0.05" armature="0.01"/>
@@ -88,7 +103,7 @@ def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
     <light pos="0 0 2" dir="0 0 -1"/>
     <geom name="terrain_visual" type="hfield" hfield="terrain_visual" pos="0 0 {lo}" group="0" contype="0"
           conaffinity="0" rgba="0.6 0.5 0.4 1"/>
-    <geom name="terrain" type="hfield" hfield="terrain" pos="0 0 {clo}" group="3" rgba="0.6 0.5 0.4 1"/>
+    {planes}
     <camera name="depth" pos="{cam_pos}" xyaxes="{cam_axes}" fovy="{fovy}"/>
     <body name="base" pos="0 0 {HIP_HEIGHT}">
       <geom type="box" size="0.04 0.04 0.02" group="{LEG_GROUP}" contype="0" conaffinity="0"/>
@@ -149,10 +164,20 @@ class Simulation:
         self.config = sim
         self.model = mujoco.MjModel.from_xml_string(bench_xml(terrain, sim, depth))
         self._load_heights(terrain)
+        coarse = collision_terrain(terrain, sim.collision_cell_m)
+        hx, hy = coarse.half_extent
+        self.surface = Surface(coarse.heights, coarse.cell_size, -hx, -hy, FOOT_RADIUS, max_reach=_CONTACT_REACH_M)
+        self._planes = [self.model.body(f"contact{k}").mocapid[0] for k in range(CONTACT_PLANES)]
+        self._parked = np.array([0.0, 0.0, float(terrain.heights.min()) - PARK_DEPTH_M])
         self.data = mujoco.MjData(self.model)
+        # views into MuJoCo's arrays, made once: the contact planes are placed through them every step
+        first = self._planes[0]  # the planes' bodies are declared together: consecutive mocap ids
+        self._plane_pos = self.data.mocap_pos[first:first + CONTACT_PLANES]
+        self._plane_quat = self.data.mocap_quat[first:first + CONTACT_PLANES]
         self._joint_qpos = _as_slice([self.model.joint(j).qposadr[0] for j in JOINTS])
         self._joint_dof = _as_slice([self.model.joint(j).dofadr[0] for j in JOINTS])
         self._foot_geom = self.model.geom("foot").id
+        self._foot_xpos = self.data.geom_xpos[self._foot_geom]  # a view: where the foot is after each step
         self._markers = [self.model.site(f"marker{i}").id for i in range(len(MARKERS))]
         self._ft_site = self.model.site("ft").id
         self.set_joint_positions(HOME)
@@ -167,13 +192,11 @@ class Simulation:
 
     def _load_heights(self, terrain: Terrain) -> None:
         # MuJoCo's hfield rows run along +y from -size_y, as the terrain grid's rows do
-        coarse = collision_terrain(terrain, self.config.collision_cell_m)
-        for name, t in (("terrain_visual", terrain), ("terrain", coarse)):
-            hf = self.model.hfield(name)
-            h = t.heights
-            lo, span = h.min(), max(float(np.ptp(h)), 1e-4)
-            start = hf.adr[0]
-            self.model.hfield_data[start:start + h.size] = ((h - lo) / span).ravel()
+        hf = self.model.hfield("terrain_visual")
+        h = terrain.heights
+        lo, span = h.min(), max(float(np.ptp(h)), 1e-4)
+        start = hf.adr[0]
+        self.model.hfield_data[start:start + h.size] = ((h - lo) / span).ravel()
 
     def set_joint_positions(self, q: np.ndarray) -> None:
         self.data.qpos[self._joint_qpos] = q
@@ -182,7 +205,14 @@ class Simulation:
 
     def step(self, torques: np.ndarray, n: int = 1) -> None:
         self.data.ctrl[:] = torques
-        mujoco.mj_step(self.model, self.data, nstep=n)
+        for _ in range(n):
+            self._place_contact_planes()
+            mujoco.mj_step(self.model, self.data)
+
+    def _place_contact_planes(self) -> None:
+        """A plane tangent to the terrain at each of the ball's contacts (where the ball stood at the last
+        step's start: it moves far less than the reach in a step); the others parked below the terrain."""
+        self.surface.place_planes(self._foot_xpos, _CONTACT_REACH_M, self._plane_pos, self._plane_quat, self._parked)
 
     def hold(self) -> None:
         """One timestep passes with the leg held still (on its stand): time advances, the state does not."""

@@ -1,0 +1,128 @@
+"""Where the ball touches the terrain (contract.contact), against a brute-force search of the surface, and the
+labels it gives on the virtual rig whatever path the foot took."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from contract.contact import Surface
+from contract.leg import FOOT_RADIUS, HOME
+from contract.terrain import Terrain, grid_triangles
+from rig.config import RigConfig, SimConfig
+from rig.experiment import Foothold, probe_session
+from rig.kinematics import LegKinematics
+from rig.sim.world import Simulation
+
+R = FOOT_RADIUS
+CELL = 0.002
+AXIS = (np.arange(41) - 20) * CELL  # ±4 cm
+
+
+def _surface(h: np.ndarray) -> Surface:
+    return Surface(h, CELL, AXIS[0], AXIS[0], R)
+
+
+def _samples(h: np.ndarray, per_edge: int = 24) -> np.ndarray:
+    """Points on every triangle of the surface, `per_edge` subdivisions a side (the brute force)."""
+    ny, nx = h.shape
+    X, Y = np.meshgrid(AXIS[:nx], AXIS[:ny])
+    v = np.stack([X.ravel(), Y.ravel(), h.ravel()], axis=-1)[grid_triangles(ny, nx)]
+    u, w = np.meshgrid(np.linspace(0, 1, per_edge + 1), np.linspace(0, 1, per_edge + 1))
+    keep = u + w <= 1 + 1e-12
+    u, w = u[keep], w[keep]
+    return (v[:, None, 0] * (1 - u - w)[None, :, None] + v[:, None, 1] * u[None, :, None]
+            + v[:, None, 2] * w[None, :, None]).reshape(-1, 3)
+
+
+def _brute_force(h: np.ndarray, centre: np.ndarray, reach: float) -> tuple[float, np.ndarray]:
+    """The smallest gap of the ball at `centre` over the sampled surface, and the sampled points within
+    `reach` of touching (where a contact can be)."""
+    pts = _samples(h)
+    gap = np.linalg.norm(pts - centre, axis=1) - R
+    return float(gap.min()), pts[gap <= reach]
+
+
+def _pressed(h: np.ndarray, centre: np.ndarray, depth: float) -> np.ndarray:
+    """The ball lowered from `centre` until it presses `depth` into the surface (Newton steps on the brute
+    force's gap: lowering by dz closes the gap by dz times the contact normal's z)."""
+    pts = _samples(h)
+    for _ in range(20):
+        d = np.linalg.norm(pts - centre, axis=1)
+        k = int(np.argmin(d))
+        gap, nz = d[k] - R, (centre[2] - pts[k, 2]) / d[k]
+        if abs(gap + depth) < 1e-8:
+            break
+        centre = centre - np.array([0.0, 0.0, (gap + depth) / nz])
+    return centre
+
+
+X, Y = np.meshgrid(AXIS, AXIS)
+TERRAINS = {
+    "plane tilted 20 deg": (np.tan(np.radians(20)) * X, 1),
+    "V-groove of 2 x 30 deg": (np.tan(np.radians(30)) * np.abs(X), 2),
+    "block edge (the ball hangs over it)": (np.where(X < 0.0, 0.01, 0.0), 1),  # 1 cm high, 5 mm out
+    "square pit 2 cm wide": (np.where((np.abs(X) < 0.01) & (np.abs(Y) < 0.01), -0.01, 0.0), 4),
+}
+
+
+@pytest.mark.parametrize("name", TERRAINS)
+def test_the_contact_set_is_where_a_brute_force_search_finds_the_surface_closest(name: str) -> None:
+    h, contacts = TERRAINS[name]
+    centre = np.array([0.005 if name.startswith("block") else 0.0, 0.001 if name.startswith("block") else 0.0, 0.05])
+    centre = _pressed(h, centre, 1e-4)
+    found = _surface(h).contacts(centre, reach=2e-4)
+    best, near = _brute_force(h, centre, 2e-4)
+    assert len(found) == contacts, found
+    assert found.gaps.min() == pytest.approx(best, abs=2e-6)  # the sampling is finer than this
+    for p, n, g in zip(found.points, found.normals, found.gaps, strict=True):
+        assert np.linalg.norm(centre - p) - R == pytest.approx(g, abs=1e-12)
+        assert np.allclose(n, (centre - p) / np.linalg.norm(centre - p))
+        assert np.isclose(np.interp(p[0], AXIS, h[20]), p[2]) or name == "square pit 2 cm wide"
+        # a local minimum: no sampled point near it is closer
+        close = near[np.linalg.norm(near - p, axis=1) < 3e-3]
+        assert (np.linalg.norm(close - centre, axis=1) - R >= g - 2e-6).all()
+    # every sampled point that touches lies next to a contact found
+    pressed = near[np.linalg.norm(near - centre, axis=1) - R < 0]
+    nearest = np.min(np.linalg.norm(pressed[:, None] - found.points[None], axis=-1), axis=1)
+    assert nearest.max() < 0.004
+
+
+def test_on_flat_ground_the_ball_meets_one_vertical_contact_wherever_it_stands() -> None:
+    """MuJoCo's own sphere-heightfield collision adds tilted contacts on the edges of the neighbouring cells
+    (up to 5.6 deg at 4 mm cells); the surface's contact set has exactly one, straight up."""
+    surface = Surface(np.zeros((76, 76)), 0.004, -0.15, -0.15, R)
+    rng = np.random.default_rng(1)
+    for x, y in rng.uniform(-0.1, 0.1, size=(200, 2)):
+        found = surface.contacts(np.array([x, y, R - 3e-4]), reach=5e-4)
+        assert len(found) == 1
+        assert np.allclose(found.normals[0], [0, 0, 1], atol=1e-12) and found.gaps[0] == pytest.approx(-3e-4)
+
+
+def test_the_simulation_presses_the_ball_on_flat_ground_straight_down() -> None:
+    """The simulator's contacts are the contact set's: on flat ground every one of them is vertical."""
+    cfg = RigConfig(sim=SimConfig(terrain="flat"))
+    sim = Simulation(Terrain("flat", np.zeros((301, 301)), 0.001), cfg.sim, cfg.depth)
+    kin = LegKinematics()
+    for x in (0.0, 0.0013, 0.002, 0.0031):
+        sim.set_joint_positions(kin.inverse(np.array([x, 0.0011, R - 2e-4]), HOME))
+        sim.step(np.zeros(3))
+        normals = [sim.data.contact[i].frame[:3].copy() for i in range(sim.data.ncon)]
+        assert len(normals) == 1 and np.allclose(normals[0], [0, 0, 1], atol=1e-9), normals
+
+
+def test_labels_on_flat_ground_do_not_depend_on_a_scan_before_them(tmp_path: Path) -> None:
+    """The drives are off while the camera scans and the leg comes to rest on the terrain. Tared there, the
+    contact force went into the F/T's bias and every label read 0.87-0.94 instead of 0.80."""
+    footholds = [Foothold("a", 0.02, -0.03), Foothold("b", -0.04, 0.05)]
+    cfg = RigConfig(sim=SimConfig(terrain="flat", friction=0.8))
+    labels = {}
+    for scan in (0, 10):
+        _, results = probe_session(cfg, footholds, tmp_path / f"scan{scan}.mcap", scan_frames=scan, progress=False)
+        labels[scan] = np.array([r.mu_f for r in results])
+        assert [r.outcome for r in results] == ["slipped", "slipped"]
+    print("labels without / with a scan:", labels)
+    assert np.abs(labels[0] - 0.8).max() <= 0.02
+    assert np.abs(labels[10] - 0.8).max() <= 0.02
