@@ -63,6 +63,8 @@ class Surface:
         # the highest vertex within that window of each cell: a ball higher than it by the radius and the
         # reach touches nothing, and most queries (the foot in the air) end there
         self._top = ndimage.maximum_filter(self.h, size=2 * self._window + 1, mode="nearest")
+        _compile()
+
 
     def contacts(self, centre: np.ndarray, reach: float = 0.0) -> Contacts:
         """The contacts of a ball at `centre` (3,) whose gap is at most `reach` (m, at most `max_reach`)."""
@@ -97,6 +99,19 @@ class Surface:
         w = self._window
         return _place(self.h, self.cell, self.x0, self.y0, self.radius, x, y, z, reach, max(0, i - w),
                       min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w), pos, quat, parked)
+
+
+_compiled = False
+
+
+def _compile() -> None:
+    """Compile (or load from numba's cache) the kernels now, once per process: a twin process that met its
+    first contact on the wall clock would stall for the compile (1-3 s) and its F/T stream with it."""
+    global _compiled
+    if not _compiled:
+        pos, quat = np.zeros((1, 3)), np.zeros((1, 4))
+        _place(np.zeros((2, 2)), 1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 0.0, 0, 1, 0, 1, pos, quat, np.zeros(3))
+        _compiled = True
 
 
 @numba.njit(cache=True)
