@@ -35,9 +35,11 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.dem import Dem, foot_surface
 from analysis.features import FeatureParams, FeatureSet, foothold_features
+from analysis.forward import foothold_contacts, no_contacts
 from analysis.predictors import (
     ClusterModel,
     Footholds,
+    ForwardModel,
     HybridModel,
     KnnModel,
     PhysicsModel,
@@ -49,10 +51,10 @@ from analysis.predictors import (
     planar_residuals,
 )
 from contract.leg import FOOT_RADIUS
-from contract.probemaths import foothold_grid, planar_mu_f
+from contract.probemaths import ProbeProtocol, foothold_grid, planar_mu_f
 
 STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
-EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")
+EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster", "forward")
 
 
 class ExploreParams(BaseModel):
@@ -62,7 +64,7 @@ class ExploreParams(BaseModel):
 
     budget: int = Field(50, ge=1, le=10_000, description="probes at most")
     strategy: Literal["grid", "random", "coverage", "uncertainty", "spread"] = "spread"
-    model: Literal["physics", "hybrid", "knn", "cluster"] = Field(
+    model: Literal["physics", "hybrid", "knn", "cluster", "forward"] = Field(
         "physics", description="the predictor refitted after each probe (analysis.predictors)")
     seed: int = 0
     reach_m: float = Field(0.10, gt=0, le=0.2, description="candidates within |x|, |y| <= reach")
@@ -118,8 +120,10 @@ def lattice(reach_m: float, spacing_m: float) -> np.ndarray:
 
 
 def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: tuple[float, Dem] | None = None,
-             feature_params: FeatureParams | None = None, ids: Sequence[str] = ()) -> tuple[Footholds, np.ndarray]:
-    """Footholds at `xy` as the models see them (features, contact slope and, with `truth` - the simulator's
+             feature_params: FeatureParams | None = None, ids: Sequence[str] = (),
+             protocol: ProbeProtocol | None = None) -> tuple[Footholds, np.ndarray]:
+    """Footholds at `xy` as the models see them (features, contact slope, with the forward model the contacts
+    where the ball rests and the `protocol` that will probe them, and, with `truth` - the simulator's
     friction and the ground truth's foot surface - the oracle's slope), and the foot surface's height there."""
     fp = feature_params or FeatureParams(cell_size_m=dem.cell_size)
     foot = foot_surface(dem, params.foot_radius_m)
@@ -129,19 +133,21 @@ def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: tuple[float
     if truth is not None:
         true_slope = contact_slope(truth[1], xy, params.slope_step_m)
         friction = np.full(len(xy), truth[0])
-    fh = Footholds(xy, X, np.full(len(xy), np.nan), ["explore"] * len(xy), list(ids), slope, true_slope, friction)
+    contacts = foothold_contacts(dem, xy, params.foot_radius_m) if params.model == "forward" else no_contacts(len(xy))
+    fh = Footholds(xy, X, np.full(len(xy), np.nan), ["explore"] * len(xy), list(ids), slope, true_slope, friction,
+                   contacts, no_contacts(len(xy)), protocol or ProbeProtocol())
     return fh, _sample(foot, xy)
 
 
 def candidate_set(dem: Dem, params: ExploreParams, truth: tuple[float, Dem] | None = None,
-                  feature_params: FeatureParams | None = None) -> Candidates:
+                  feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> Candidates:
     """The lattice and the grid's points whose foot patch is complete in the DEM (see `describe`)."""
     cells = lattice(params.reach_m, params.spacing_m)
     n = params.grid_size()
     grid_ids, *grid_xy = zip(*foothold_grid(n, n, params.reach_m), strict=True)
     grid = np.column_stack(grid_xy)
     ids = [f"c{i:04d}" for i in range(len(cells))] + list(grid_ids)
-    fh, z = describe(dem, np.concatenate([cells, grid]), params, truth, feature_params, ids)
+    fh, z = describe(dem, np.concatenate([cells, grid]), params, truth, feature_params, ids, protocol)
     on_map = np.r_[np.ones(len(cells), bool), np.zeros(len(grid), bool)]
     order = np.r_[np.full(len(cells), -1), np.arange(len(grid))]
     # a lattice cell needs its whole foot patch in the DEM; the grid's points are probed wherever they fall,
@@ -405,6 +411,8 @@ def make_explore_model(params: ExploreParams) -> _Model:
         return HybridModel(random_state=params.seed)
     if params.model == "knn":
         return KnnModel()
+    if params.model == "forward":
+        return ForwardModel()
     return ExploreClusters(k=params.cluster_k, random_state=params.seed)
 
 

@@ -71,8 +71,8 @@ def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeL
 @cached_per_file(maxsize=4)
 def _label_log(path: str, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
     with Log.open(path) as log:
-        protocol = _protocol(log)
-        probes = _probe_events(log)
+        protocol = log_protocol(log)
+        probes = probe_events(log)
         streams = _streams(log, probes) if probes else None
     labels = [_label(pid, evs, streams, protocol, mu_tolerance) for pid, evs in sorted(probes.items())]
     disagreements = [{"probe_id": lb.probe_id, "foothold_id": lb.foothold_id, "offline": [lb.outcome, lb.mu_f],
@@ -108,12 +108,13 @@ def read_labels(path: str | Path) -> list[ProbeLabel]:
 
 
 # -- reading the log --------------------------------------------------------------------------------
-def _protocol(log: Log) -> ProbeProtocol:
+def log_protocol(log: Log) -> ProbeProtocol:
+    """The protocol the log's probes ran with (the defaults for a log that does not say)."""
     meta = log.metadata().get("footprobe.protocol")
     return ProbeProtocol.model_validate_json(meta["json"]) if meta and "json" in meta else ProbeProtocol()
 
 
-def _probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
+def probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
     out: dict[int, list[tuple[int, ProbeEvent]]] = {}
     if "/probe/events" not in log.topics:
         return out

@@ -33,7 +33,16 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
-from analysis.labels import label_log
+from analysis.forward import (
+    DEM_CONTACT_CELL_M,
+    DEM_CONTACT_TOLERANCE_M,
+    SIM_CONTACT_TOLERANCE_M,
+    as_contacts,
+    foothold_contacts,
+    no_contacts,
+    normal_map,
+)
+from analysis.labels import label_log, log_protocol
 from analysis.log import Log, LogError
 from analysis.predictors import (
     MODELS,
@@ -50,7 +59,8 @@ from analysis.predictors import (
 from analysis.validity import INDICES
 from contract.leg import FOOT_RADIUS
 from contract.output import json_ready, same_file, save_figure
-from contract.probemaths import LABELLED
+from contract.probemaths import LABELLED, ProbeProtocol
+from contract.terrain import collision_terrain
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 
@@ -75,6 +85,15 @@ class PredictParams(BaseModel):
     models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.predictors.MODELS); "
                                                               "the cluster method always runs: it is the reference")
     slope_step_m: float = Field(0.004, gt=0, le=0.02, description="central differences of the contact slope α")
+    # the forward model's contacts on the DEM. Chosen on the bench's natural sessions (bench/bench_predict.py,
+    # one log fitted, the other predicted): 4 mm and 0.2 mm, the simulator's own, gave 0.054; 6 mm and 1 mm
+    # 0.044, the DEM's depth noise averaged out
+    contact_cell_m: float = Field(DEM_CONTACT_CELL_M, gt=0, le=0.02, description="the forward model: the DEM "
+                                  "averaged over blocks this wide for the ball's contacts")
+    contact_tolerance_m: float = Field(DEM_CONTACT_TOLERANCE_M, gt=0, le=0.005, description="the forward model: a "
+                                       "point this close to the resting ball on the DEM shares its load")
+    settle_friction: float = Field(0.8, gt=0, le=3, description="the forward model: the friction a ball put down "
+                                   "on the DEM slides under until it rests (the oracle uses the true one)")
 
     @field_validator("models")
     @classmethod
@@ -154,20 +173,25 @@ def described_surface(dem: Dem, params: PredictParams) -> Dem:
 
 @dataclass
 class Truth:
-    """What only a virtual rig's log knows: the simulator's friction and the ground truth's foot surface."""
+    """What only a virtual rig's log knows: the simulator's friction, the ground truth's foot surface and the
+    surface the simulated ball really met (the terrain resampled at the log's `collision_cell_m`)."""
 
     friction: float
     surface: Dem
+    contact_surface: Dem
 
 
 def log_truth(path: str | Path, params: PredictParams) -> Truth | None:
     with Log.open(path) as log:
         terrain = ground_truth(log)
         config = log.config() or {}
-    friction = (config.get("sim") or {}).get("friction")
+    sim = config.get("sim") or {}
+    friction = sim.get("friction")
     if terrain is None or not isinstance(friction, (int, float)):
         return None
-    return Truth(float(friction), foot_surface(terrain_dem(terrain), params.foot_radius_m))
+    cell = sim.get("collision_cell_m")
+    contact = collision_terrain(terrain, float(cell)) if isinstance(cell, (int, float)) else terrain
+    return Truth(float(friction), foot_surface(terrain_dem(terrain), params.foot_radius_m), terrain_dem(contact))
 
 
 def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,
@@ -175,6 +199,8 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     """The probed footholds of a log, its DEM, the `described_surface` their features describe, and the
     log's ground truth (None from a real rig)."""
     labels, _ = label_log(path)
+    with Log.open(path) as log:
+        protocol = log_protocol(log)
     dem = dem_from_log(path, dem_params)
     surface = described_surface(dem, params)
     xy = np.array([[lb.target_x, lb.target_y] for lb in labels]).reshape(-1, 2)
@@ -187,7 +213,13 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     footholds = Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels],
                           contact_slope(foot, xy, params.slope_step_m),
                           contact_slope(truth.surface, xy, params.slope_step_m) if truth else np.full(len(xy), np.nan),
-                          np.full(len(xy), truth.friction if truth else np.nan))
+                          np.full(len(xy), truth.friction if truth else np.nan),
+                          foothold_contacts(dem, xy, params.foot_radius_m, params.contact_tolerance_m,
+                                            params.contact_cell_m, params.settle_friction),
+                          foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
+                                            truth.contact_surface.cell_size, truth.friction) if truth
+                          else no_contacts(len(xy)),
+                          protocol)
     return footholds, dem, surface, truth
 
 
@@ -270,7 +302,7 @@ def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> d
         try:
             model.fit(split.fit)
         except ValueError as exc:
-            if name != "oracle":
+            if name not in ("oracle", "forward_oracle"):
                 raise LogError(f"model {name}: {exc}") from None
             prediction.models.append({"name": name, "mae": None, "unknown_fraction": None,
                                       "n_test": len(split.test), "note": str(exc)})
@@ -296,20 +328,27 @@ def _model_info(model: Any) -> dict:
 
 
 def map_footholds(surface: Dem, foot: Dem, sets: Sequence[FeatureSet], params: PredictParams,
-                  truth: Truth | None = None, feature_params: FeatureParams | None = None) -> Footholds:
+                  truth: Truth | None = None, feature_params: FeatureParams | None = None,
+                  protocol: ProbeProtocol | None = None) -> Footholds:
     """Every cell's foothold of a DEM as `Footholds`: the features of `surface` (see `described_surface`),
-    the contact slope of `foot` and, with a ground truth, its slope read at the same corners."""
+    the contact slope and normal of `foot` and, with a ground truth, its slope and normal read at the same
+    corners."""
     maps, _ = feature_maps(surface.heights, sets, feature_params)
     X = maps.reshape(maps.shape[0], -1).T
     alpha = slope_map(foot, params.slope_step_m).ravel()
+    contacts = as_contacts(normal_map(foot).reshape(-1, 3))
     true_alpha = friction = np.full(len(X), np.nan)
+    true_contacts = no_contacts(len(X))
     if truth is not None:
         xs, ys = foot.axes()
         cx, cy = np.meshgrid(xs - 0.5 * foot.cell_size, ys - 0.5 * foot.cell_size)  # the patches' corners
         true_alpha = _sample(slope_map(truth.surface, params.slope_step_m), truth.surface, cx.ravel(), cy.ravel())
+        normals = normal_map(truth.surface)
+        true_contacts = as_contacts(np.stack([_sample(normals[..., k], truth.surface, cx.ravel(), cy.ravel())
+                                              for k in range(3)], axis=-1))
         friction = np.full(len(X), truth.friction)
     return Footholds(np.empty((len(X), 2)), X, np.full(len(X), np.nan), ["map"] * len(X), ["map"] * len(X),
-                     alpha, true_alpha, friction)
+                     alpha, true_alpha, friction, contacts, true_contacts, protocol or ProbeProtocol())
 
 
 def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -323,12 +362,12 @@ def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndar
 
 def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, surface: Dem, foot: Dem,
                 sets: Sequence[FeatureSet], params: PredictParams, truth: Truth | None = None,
-                feature_params: FeatureParams | None = None) -> None:
-    """μ_F of every cell's foothold on the DEM (Fig. 9), per model; NaN where a model cannot say
-    (no labelled cluster, holes)."""
-    cells = map_footholds(surface, foot, sets, params, truth, feature_params)
+                feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> None:
+    """μ_F of every cell's foothold on the DEM (Fig. 9), per model, as probed with `protocol` (the training
+    labels'); NaN where a model cannot say (no labelled cluster, holes)."""
+    cells = map_footholds(surface, foot, sets, params, truth, feature_params, protocol)
     for name, model in models.items():
-        if name == "oracle" and truth is None:
+        if name in ("oracle", "forward_oracle") and truth is None:
             continue
         mu = model.predict(cells).reshape(dem.shape)
         if name == "cluster":
@@ -381,7 +420,8 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     prediction.features = feature_names(params.features)
     models = {"cluster": cluster} | fit_models(split, prediction, params)
     foot = target_surface if params.surface == "foot" else foot_surface(target_dem, params.foot_radius_m)
-    predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth)
+    predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth,
+                protocol=split.fit.protocol)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
 

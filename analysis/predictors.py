@@ -45,10 +45,11 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.cluster import make_estimator
 from analysis.dem import Dem
+from analysis.forward import MAX_CONTACTS, forward_mu_f
 from analysis.validity import INDICES, best_k, evaluate, partition_of
-from contract.probemaths import planar_mu_f, planar_mu_f_at_angle
+from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
-MODELS = ("cluster", "knn", "physics", "hybrid", "oracle")
+MODELS = ("cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle")
 
 
 @dataclass
@@ -64,12 +65,20 @@ class Footholds:
     slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the DEM's foot surface, radians
     true_slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the ground truth (virtual rig), else NaN
     friction: np.ndarray = None  # type: ignore[assignment]  # (n,) the simulator's friction (virtual rig), else NaN
+    # (n, K, 3) contact normals where the ball rests (analysis.forward.foothold_contacts), NaN-padded: on the
+    # DEM, and on the simulator's own contact surface (virtual rig)
+    contacts: np.ndarray = None  # type: ignore[assignment]
+    true_contacts: np.ndarray = None  # type: ignore[assignment]
+    protocol: ProbeProtocol = field(default_factory=ProbeProtocol)  # how the labels were probed (the sweep)
 
     def __post_init__(self) -> None:
         n = len(self.X)
         for name in ("slope", "true_slope", "friction"):
             if getattr(self, name) is None:
                 setattr(self, name, np.full(n, np.nan))
+        for name in ("contacts", "true_contacts"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.full((n, MAX_CONTACTS, 3), np.nan))
         if not self.source:
             self.source = [""] * n
         if not self.ids:
@@ -90,7 +99,7 @@ class Footholds:
         index = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index, dtype=int)
         return Footholds(self.xy[index], self.X[index], self.mu[index], [self.source[i] for i in index],
                          [self.ids[i] for i in index], self.slope[index], self.true_slope[index],
-                         self.friction[index])
+                         self.friction[index], self.contacts[index], self.true_contacts[index], self.protocol)
 
     def unlabelled(self) -> Footholds:
         """The same footholds with their labels hidden (how a tested foothold joins a fit)."""
@@ -99,10 +108,16 @@ class Footholds:
     @classmethod
     def concat(cls, parts: Sequence[Footholds]) -> Footholds:
         parts = [p for p in parts if len(p)] or list(parts[:1])
+        protocols = {p.protocol.model_dump_json() for p in parts}
+        if len(protocols) > 1:
+            raise ValueError("footholds probed with different protocols cannot be pooled: the forward model's sweep "
+                             "is the protocol's")
         return cls(np.concatenate([p.xy for p in parts]), np.concatenate([p.X for p in parts]),
                    np.concatenate([p.mu for p in parts]), [s for p in parts for s in p.source],
                    [i for p in parts for i in p.ids], np.concatenate([p.slope for p in parts]),
-                   np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]))
+                   np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]),
+                   np.concatenate([p.contacts for p in parts]), np.concatenate([p.true_contacts for p in parts]),
+                   parts[0].protocol)
 
 
 # -- the contact slope --------------------------------------------------------------------------------
@@ -381,6 +396,55 @@ class OracleModel(_Model):
         return planar_mu_f(footholds.friction, footholds.true_slope)
 
 
+class ForwardModel(_Model):
+    """The probe's forward model (`analysis.forward`): the contacts where the ball rests on the DEM, what they
+    bear per direction under Coulomb friction μ̂, and the protocol's sweep against it; μ̂ the one friction
+    that fits the labels best (least absolute error: a grid of 0.01, then a bounded refinement)."""
+
+    name = "forward"
+
+    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0)) -> None:
+        self.mu_range = mu_range
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardModel:
+        from scipy.optimize import minimize_scalar
+
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        ok = np.isfinite(y) & np.isfinite(footholds.contacts[:, 0, 2])
+        if not ok.any():
+            raise ValueError("no labelled footholds where the ball's contacts on the DEM are known")
+        normals, labels, protocol = footholds.contacts[ok], y[ok], footholds.protocol
+
+        def loss(mu: float) -> float:
+            return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol) - labels)))
+
+        grid = np.arange(self.mu_range[0], self.mu_range[1], 0.01)
+        g = float(grid[int(np.argmin([loss(m) for m in grid]))])
+        res = minimize_scalar(loss, bounds=(max(self.mu_range[0], g - 0.01), min(self.mu_range[1], g + 0.01)),
+                              method="bounded", options={"xatol": 1e-4})
+        self.friction_ = float(res.x) if res.fun <= loss(g) else g
+        return self
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return forward_mu_f(footholds.contacts, self.friction_, footholds.protocol)
+
+
+class ForwardOracleModel(_Model):
+    """The forward model with the simulator's friction and its own contact surface (the ground truth): the
+    limit of a predictor of geometry and one friction. Fits nothing; virtual-rig logs only."""
+
+    name = "forward_oracle"
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardOracleModel:
+        if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_contacts[:, 0, 2]).any():
+            raise ValueError("the forward oracle needs virtual-rig logs (the simulator's friction and terrain)")
+        self.fitted_ = True
+        return self
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return forward_mu_f(footholds.true_contacts, footholds.friction, footholds.protocol)
+
+
 def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:
     if name == "cluster":
         return ClusterModel(random_state=random_state, **cluster)
@@ -392,6 +456,10 @@ def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:
         return HybridModel(random_state=random_state)
     if name == "oracle":
         return OracleModel()
+    if name == "forward":
+        return ForwardModel()
+    if name == "forward_oracle":
+        return ForwardOracleModel()
     raise ValueError(f"unknown model {name!r}; choose from {', '.join(MODELS)} or all")
 
 

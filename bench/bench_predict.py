@@ -6,11 +6,14 @@ model end to end on a 1 m² map at 1 mm.
 The sessions (`natural`: a 15x15 grid over ±0.10 m in two chessboard sessions; `blocks`: the demo's
 10x10) are probed into `--data` the first time (~3 min) and reused afterwards.
 
-Goals:
-- natural: the best non-oracle model's MAE <= 0.08 and <= 1.25x the oracle's, over 4 split seeds and
-  both targets;
-- blocks: the best model no worse than the cluster method's 0.046;
-- the 1e6-cell map: the time per model, beside the features' own time (the baseline of the same run).
+Goals (#13, then #26 for the forward model; means over 4 split seeds, natural with both targets):
+- natural: the best non-oracle model's MAE <= 0.08 and <= 1.25x the oracle's; #26: <= 0.05, and
+  `forward_oracle` <= 0.04;
+- blocks: the best model no worse than the cluster method's 0.046; #26: the best non-oracle <= 0.035, and
+  `forward_oracle` <= 0.05;
+- #26: the friction the physics-based models fit within 0.03 of the simulated one (0.8);
+- the 1e6-cell map: the time per model, beside the features' own time (the baseline of the same run); #26:
+  the forward model's map <= 10 s.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
         parts = [log_footholds(p, params)[0] for p in paths]
         natural_parts = natural_parts or parts
         scores: dict[str, list[float]] = {}
+        fitted: dict[str, list[float]] = {}
         for seed in range(seeds):
             for t in targets:
                 split = make_split(parts, None, t, seed)
@@ -65,13 +69,24 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
                 fit_others(split, prediction, params)
                 for m in prediction.models:
                     scores.setdefault(m["name"], []).append(m["mae"])
+                    if "friction" in m:
+                        fitted.setdefault(m["name"], []).append(m["friction"])
         oracle = np.mean(scores["oracle"])
-        best = min((np.mean(v), k) for k, v in scores.items() if k != "oracle")
+        best = min((np.mean(v), k) for k, v in scores.items() if "oracle" not in k)
         print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets)")
         for name, v in scores.items():
             print(f"  {name:8s} MAE mean {np.mean(v):.4f}, range {min(v):.4f}-{max(v):.4f}, "
                   f"{np.mean(v) / oracle:.2f}x the oracle")
         print(f"  best non-oracle: {best[1]} {best[0]:.4f}, {best[0] / oracle:.2f}x the oracle")
+        today = min((np.mean(v), k) for k, v in scores.items() if k in ("cluster", "knn", "physics", "hybrid"))
+        goal_best, goal_fo = {"natural": (0.05, 0.04), "blocks": (0.035, 0.05)}[terrain]
+        fo = np.mean(scores["forward_oracle"])
+        print(f"  #26 goals: forward_oracle {fo:.4f} (goal <= {goal_fo}, {fo / oracle:.2f}x today's oracle); "
+              f"best non-oracle {best[0]:.4f} (goal <= {goal_best}, {best[0] / today[0]:.2f}x today's best, "
+              f"{today[1]} {today[0]:.4f})")
+        for name, v in fitted.items():
+            print(f"  {name} fits friction {np.mean(v):.3f} ({min(v):.3f}-{max(v):.3f}; simulated 0.8, "
+                  "goal within 0.03)")
     return natural_parts, params
 
 
@@ -91,7 +106,8 @@ def map_speed(parts: list, params: object, size_m: float) -> None:
     t0 = time.perf_counter()
     cells = map_footholds(foot, foot, params.features, params)
     t_cells = time.perf_counter() - t0
-    cells.true_slope, cells.friction = cells.slope, np.full(len(cells), 0.8)  # the oracle's inputs, same cost
+    # the oracles' inputs, same cost
+    cells.true_slope, cells.true_contacts, cells.friction = cells.slope, cells.contacts, np.full(len(cells), 0.8)
     print(f"map {dem.shape[1]}x{dem.shape[0]} = {dem.heights.size:.0e} cells: foot surface {t_foot:.2f} s, "
           f"features + contact slope {t_cells:.2f} s (the baseline)")
     for name in MODELS:

@@ -266,42 +266,155 @@ def _contacts(h: np.ndarray, cell: float, x0: float, y0: float, radius: float, p
     return pts[idx], gaps[idx], len(idx)
 
 
-def capacity_one_contact(normal: np.ndarray, mu: float, theta: np.ndarray) -> np.ndarray:
+def capacity_one_contact(normal: np.ndarray, mu: float | np.ndarray, theta: np.ndarray) -> np.ndarray:
     """The largest |F_T|/F_z the foot can apply in each direction `theta` (rad, world) at one contact with
-    unit `normal` (pointing from the ground to the ball) and Coulomb friction `mu`, under a vertical load.
+    unit `normal` (..., 3: pointing from the ground to the ball; leading axes broadcast against `theta`'s
+    last) and Coulomb friction `mu`, under a vertical load.
 
     The foot pushes the ground with (m cos θ, m sin θ, -1) F_z; the ground's reaction R = F_z (-m cos θ,
     -m sin θ, 1) must lie in the friction cone about the normal: |R|² <= (1 + μ²) (R·n)², with R·n > 0.
-    That is a quadratic in m; its larger root is the capacity (0 if even the vertical load slides: the
-    contact is steeper than the friction angle)."""
-    theta = np.asarray(theta, dtype=float)
+    That is a quadratic in m; its larger root is the capacity. 0 where even the vertical load slides (the
+    contact is steeper than the friction angle); inf where the foot pushes into a slope no friction limits."""
     n = np.asarray(normal, dtype=float)
-    k = 1.0 + mu * mu
+    theta = np.asarray(theta, dtype=float)
+    k = 1.0 + np.asarray(mu, dtype=float)[..., None] ** 2
+    nx, ny, nz = n[..., 0, None], n[..., 1, None], n[..., 2, None]
     # R·n / F_z = b m + c, with b = -(n_x cos θ + n_y sin θ), c = n_z
-    b = -(n[0] * np.cos(theta) + n[1] * np.sin(theta))
-    c = n[2]
+    b = -(nx * np.cos(theta) + ny * np.sin(theta))
+    c = nz
     # m² + 1 <= k (b m + c)²  <=>  (1 - k b²) m² - 2 k b c m + (1 - k c²) <= 0
     qa, qb, qc = 1.0 - k * b * b, -2.0 * k * b * c, 1.0 - k * c * c
-    if not c > 0:
-        return np.zeros_like(theta)
-    held_vertically = qc <= 0  # m = 0 is inside the cone
     with np.errstate(invalid="ignore", divide="ignore"):
         disc = np.sqrt(np.maximum(qb * qb - 4 * qa * qc, 0.0))
         root = np.where(qa > 0, (-qb + disc) / (2 * qa), np.inf)  # qa <= 0: no upper bound in this direction
-    return np.where(held_vertically, np.maximum(root, 0.0), 0.0)
+    held = (c > 0) & (qc <= 0)  # m = 0, the vertical load alone, is inside the cone
+    return np.where(held, np.maximum(root, 0.0), 0.0)
 
 
-def sweep_label(capacity: np.ndarray, ramp_per_s: float, rotation_hz: float, start_rad: float, max_mu: float,
+def capacity(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, samples: int = 64) -> np.ndarray:
+    """What the contacts of each foothold bear per direction: (n, D) from `normals` (n, K, 3), NaN rows
+    for fewer than K contacts, the friction `mu` (scalar or (n,)) and the directions `theta` (D,).
+
+    One contact: :func:`capacity_one_contact`. Several: the ground can push with any sum of forces from their
+    friction cones, so the reactions it can give, cut at F_z = 1, are the convex hull of the cones' sections
+    (ellipses, each drawn with `samples` points); the capacity towards θ is how far that hull reaches
+    opposite θ (the hull's radial function). 0 in every direction where the hull leaves out the vertical
+    load itself: the foothold gives way under F_z alone. No contact at all: NaN."""
+    normals = np.asarray(normals, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    mu_n = np.broadcast_to(np.asarray(mu, dtype=float), (len(normals),))
+    count = np.isfinite(normals[..., 0]).sum(axis=1)
+    out = np.full((len(normals), len(theta)), np.nan)
+    one = count == 1
+    if one.any():
+        out[one] = capacity_one_contact(normals[one, 0], mu_n[one], theta)
+    for i in np.flatnonzero(count > 1):
+        out[i] = _hull_capacity(normals[i, : count[i]], float(mu_n[i]), theta, samples)
+    return out
+
+
+def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: int) -> np.ndarray:
+    from scipy.spatial import ConvexHull, QhullError
+
+    beta = np.arctan(mu)
+    phi = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    pts = []
+    for n in normals:
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        v = np.cos(beta) * n + np.sin(beta) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
+        vz = np.maximum(v[:, 2], 1e-3)  # a cone reaching below the horizontal: its section runs off, far out
+        pts.append(v[:, :2] / vz[:, None])
+    try:
+        hull = ConvexHull(np.concatenate(pts))
+    except QhullError:  # degenerate (identical contacts): the first one alone
+        return capacity_one_contact(normals[0], mu, theta)
+    a, c0 = hull.equations[:, :2], hull.equations[:, 2]  # a·x + c0 <= 0 inside
+    if (c0 > 0).any():  # the origin, the vertical load, is outside
+        return np.zeros(len(theta))
+    toward = -np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # the reaction opposes the push
+    dots = a @ toward.T  # (facets, D)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach = np.where(dots > 0, -c0[:, None] / dots, np.inf)
+    return reach.min(axis=0)
+
+
+def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = 1e-3) -> np.ndarray:
+    """The directions of the tangential force over one turn of the probe's ramp, one per control tick from
+    the ramp's first (t = period), as `rig.probe` turns it: D = 1 / (rotation_hz period) directions."""
+    if rotation_hz <= 0:
+        return np.array([start_rad])
+    d = max(1, int(round(1.0 / (rotation_hz * period_s))))
+    return start_rad + 2 * np.pi * np.arange(1, d + 1) / d
+
+
+def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float, period_s: float = 1e-3) -> tuple[np.ndarray,
+                                                                                                        np.ndarray]:
+    """What the probe's tangential ramp reads against footholds of capacity `capacity_at` (n, D), sampled at
+    `sweep_directions`: |F_T|/F_z grows by ramp_per_s·period each tick while its direction steps through the D
+    directions, and the foot slips the first time the ramp exceeds the capacity where it points.
+
+    Returns (μ_F, held) per foothold: the ramp's value at that tick, or `max_mu` and True where it never
+    exceeds it (0 where the vertical load alone slides; NaN where there is no capacity)."""
+    cap = np.asarray(capacity_at, dtype=float)
+    n, d = cap.shape
+    step = ramp_per_s * period_s
+    # direction k points at ticks j = k + 1 + turn d; the first turn whose ramp exceeds its capacity
+    k = np.arange(d)[None, :]
+    with np.errstate(invalid="ignore", over="ignore"):
+        turn = np.maximum(0.0, np.floor((np.minimum(cap, 1e6) / step - k - 1) / d) + 1)
+        tick = np.where(np.isfinite(cap), k + 1 + turn * d, np.inf)
+    first = tick.min(axis=1) if d else np.full(n, np.inf)
+    held = ~(cap < max_mu).any(axis=1)
+    mu_f = np.where(held, max_mu, np.minimum(max_mu, first * step))
+    mu_f = np.where((cap <= 0).all(axis=1), 0.0, mu_f)
+    known = np.isfinite(cap).all(axis=1)
+    return np.where(known, mu_f, np.nan), held & known
+
+
+def sweep_label(capacity_curve: np.ndarray, ramp_per_s: float, rotation_hz: float, start_rad: float, max_mu: float,
                 period_s: float = 1e-3) -> tuple[float, bool]:
-    """What the probe's tangential ramp reads against a contact of `capacity` (per direction, on an even grid
-    over [0, 2π)): |F_T|/F_z grows at `ramp_per_s` while its direction turns at `rotation_hz` from
-    `start_rad`, and the foot slips the first time the ramp exceeds the capacity where it points. Returns
-    (μ_F, held): the ramp's value then, or `max_mu` and True if it never does."""
-    cap = np.asarray(capacity, dtype=float)
-    t = np.arange(1, int(np.ceil(max_mu / ramp_per_s / period_s)) + 1) * period_s
-    m = np.minimum(max_mu, ramp_per_s * t)
-    phi = np.mod(start_rad + 2 * np.pi * rotation_hz * t, 2 * np.pi)
+    """:func:`sweep` for one foothold whose capacity is given on an even grid over [0, 2π) (interpolated to the
+    sweep's directions)."""
+    cap = np.asarray(capacity_curve, dtype=float)
     grid = np.linspace(0.0, 2 * np.pi, len(cap) + 1)
-    c = np.interp(phi, grid, np.append(cap, cap[0]))
-    over = np.flatnonzero(m > c)
-    return (float(m[over[0]]), False) if len(over) else (float(max_mu), True)
+    at = np.interp(np.mod(sweep_directions(start_rad, rotation_hz, period_s), 2 * np.pi), grid, np.append(cap, cap[0]))
+    mu_f, held = sweep(at[None], ramp_per_s, max_mu, period_s)
+    return float(mu_f[0]), bool(held[0])
+
+
+@numba.njit(cache=True, parallel=False)
+def _sweep_one(normals: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: float, max_mu: float) -> np.ndarray:
+    n, d = normals.shape[0], len(theta)
+    out = np.empty(n)
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    for i in range(n):
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        k = 1.0 + mu[i] * mu[i]
+        qc = 1.0 - k * nz * nz
+        if not (nz > 0 and qc <= 0):
+            out[i] = 0.0 if nz == nz else np.nan  # the vertical load alone slides (NaN normal: unknown)
+            continue
+        first = np.inf
+        for j in range(d):
+            b = -(nx * cos_t[j] + ny * sin_t[j])
+            qa, qb = 1.0 - k * b * b, -2.0 * k * b * nz
+            if qa <= 0:
+                continue  # unbounded in this direction
+            cap = (-qb + np.sqrt(max(qb * qb - 4 * qa * qc, 0.0))) / (2 * qa)
+            if cap >= max_mu:
+                continue
+            turn = max(0.0, np.floor((cap / step - j - 1) / d) + 1)
+            first = min(first, j + 1 + turn * d)
+        out[i] = max_mu if first == np.inf else min(max_mu, first * step)
+    return out
+
+
+def sweep_one_contact(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, ramp_per_s: float,
+                      max_mu: float, period_s: float = 1e-3) -> np.ndarray:
+    """:func:`sweep` of :func:`capacity_one_contact` fused and compiled, for footholds of one contact (n, 3):
+    a dense map has a million of them, and the (n, D) capacity array alone would take gigabytes."""
+    normals = np.ascontiguousarray(normals, dtype=float).reshape(-1, 3)
+    mu_n = np.ascontiguousarray(np.broadcast_to(np.asarray(mu, dtype=float), (len(normals),)))
+    return _sweep_one(normals, mu_n, np.asarray(theta, dtype=float), ramp_per_s * period_s, float(max_mu))

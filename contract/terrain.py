@@ -57,6 +57,19 @@ class Terrain:
         return buf.getvalue()
 
 
+def collision_terrain(terrain: Terrain, cell: float) -> Terrain:
+    """The terrain resampled for contact: the surface the simulated ball meets (`contract.contact`, at the
+    config's `collision_cell_m`). At 1 mm a contact query tests 16 times the triangles of 4 mm, while a 4 cm
+    ball cannot feel relief finer than a few mm. Depth rendering keeps the full-resolution surface."""
+    if cell <= terrain.cell_size:
+        return terrain
+    hx, hy = terrain.half_extent
+    nx, ny = int(round(2 * hx / cell)) + 1, int(round(2 * hy / cell)) + 1
+    xs, ys = np.linspace(-hx, hx, nx), np.linspace(-hy, hy, ny)
+    X, Y = np.meshgrid(xs, ys)
+    return Terrain(terrain.name, terrain.height_at(X, Y), 2 * hx / (nx - 1))
+
+
 def parse_terrain(spec: str, size_m: float = 0.3) -> tuple[str, float | None]:
     """The terrain's kind and its one argument (incline angle in degrees, block size in m), checked;
     a file terrain is read to check it. Cheap enough for a config validator."""

@@ -334,10 +334,12 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     return 0
 
 
-# the choices of analysis.exploration (STRATEGIES, EXPLORE_MODELS), spelled out: building the parser must not
-# import the analysis stack, every command (the twin's real-time process too) builds it
+# the choices of analysis.exploration (STRATEGIES, EXPLORE_MODELS) and analysis.predictors (MODELS), spelled
+# out: building the parser must not import the analysis stack, every command (the twin's real-time process
+# too) builds it
 _STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
-_EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster")
+_EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster", "forward")
+_MODELS = ("cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle")
 
 
 def _explore_arguments(p: argparse.ArgumentParser) -> None:
@@ -621,7 +623,7 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the half split")
     p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
                    help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
-    p.add_argument("--model", action="append", choices=("cluster", "knn", "physics", "hybrid", "oracle", "all"),
+    p.add_argument("--model", action="append", choices=(*_MODELS, "all"),
                    help="predictor to run and compare (repeatable; all: every one); cluster, the paper's, always runs")
     p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
     p.add_argument("--png", help="figure path (default: beside the output)")

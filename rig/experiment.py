@@ -264,7 +264,7 @@ def incline_experiment(cfg: RigConfig, angles_deg: list[float], cycles: int, out
             # one log, several simulations: each starts where the last one's simulated time ended
             with open_rig(c, rec, epoch_ns=epoch) as (rig, _twin):
                 prepare(rig)
-                prober = Prober(rig, protocol)
+                prober = Prober(rig, protocol, probes_before=sum(len(r) for r in per_angle.values()))
                 bar = tqdm(range(cycles), desc=f"incline {angle:g} deg", unit="probe", disable=not progress,
                            file=sys.stderr)
                 per_angle[angle] = []

@@ -65,7 +65,9 @@ class ProbeResult:
 
 
 class Prober:
-    def __init__(self, rig: Rig, protocol: ProbeProtocol | None = None) -> None:
+    def __init__(self, rig: Rig, protocol: ProbeProtocol | None = None, probes_before: int = 0) -> None:
+        """`probes_before`: probes already in the log (an incline experiment's earlier angles): the ids go on
+        from there, so every probe of a log has its own."""
         self.rig = rig
         self.p = protocol or ProbeProtocol()
         self.ctl = FootController(rig.kinematics, period=rig.period)
@@ -78,7 +80,7 @@ class Prober:
         self._can_timeout_ns = int(self.p.can_timeout_s * 1e9)
         self._feedback = list(rig.drives.feedback.values())
         self.current_phase = ProbePhase.SWING
-        self._probe = 0
+        self._probe = probes_before
         self._last_ft_t = 0  # time of the latest F/T record, ns
         self._last_track_t = 0  # time of the latest frame with every marker visible, ns
         self._ft_lost_at_start = 0

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contract.contact import Surface
+from contract.contact import Surface, capacity, sweep, sweep_directions
 from contract.leg import FOOT_RADIUS, HOME
+from contract.probemaths import ProbeProtocol
 from contract.terrain import Terrain, grid_triangles
 from rig.config import RigConfig, SimConfig
 from rig.experiment import Foothold, probe_session
@@ -126,3 +127,85 @@ def test_labels_on_flat_ground_do_not_depend_on_a_scan_before_them(tmp_path: Pat
     print("labels without / with a scan:", labels)
     assert np.abs(labels[0] - 0.8).max() <= 0.02
     assert np.abs(labels[10] - 0.8).max() <= 0.02
+
+
+def _lp_capacity(normals: np.ndarray, mu: float, theta: float, edges: int = 256) -> float:
+    """The brute force of the capacity: the largest m for which forces in the contacts' friction cones (each a
+    pyramid of `edges` generators) sum to the reaction (-m cos θ, -m sin θ, 1), by HiGHS."""
+    from scipy.optimize import linprog
+
+    gens = []
+    phi = np.linspace(0, 2 * np.pi, edges, endpoint=False)
+    for n in normals:
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        gens.append(n[None] + mu * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w))
+    G = np.concatenate(gens).T  # (3, generators)
+    # the ramp starts from the vertical load alone: if the cones cannot bear that, nothing after it counts
+    # (the feasible m form an interval, the ray's cut through a convex cone)
+    alone = linprog(np.zeros(G.shape[1]), A_eq=G, b_eq=[0.0, 0.0, 1.0], bounds=(0, None), method="highs")
+    if alone.status != 0:
+        return 0.0
+    # variables: the generators' weights, then m; maximise m
+    A = np.hstack([G, np.array([[np.cos(theta)], [np.sin(theta)], [0.0]])])
+    res = linprog(np.r_[np.zeros(G.shape[1]), -1.0], A_eq=A, b_eq=[0.0, 0.0, 1.0], bounds=(0, None), method="highs")
+    if res.status == 3:
+        return np.inf
+    return float(res.x[-1]) if res.status == 0 else 0.0  # infeasible: not even the vertical load
+
+
+@pytest.mark.parametrize("name", TERRAINS)
+def test_the_capacity_is_what_a_linear_programme_over_the_friction_cones_finds(name: str) -> None:
+    h, _ = TERRAINS[name]
+    centre = np.array([0.005 if name.startswith("block") else 0.0, 0.001 if name.startswith("block") else 0.0, 0.05])
+    found = _surface(h).contacts(_pressed(h, centre, 1e-4), reach=2e-4)
+    theta = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    for mu in (0.3, 0.8):
+        got = capacity(found.normals[None], mu, theta)[0]
+        want = np.array([_lp_capacity(found.normals, mu, t) for t in theta])
+        finite = np.isfinite(want) & (want < 50)
+        assert np.allclose(got[finite], want[finite], rtol=5e-3, atol=1e-4), (mu, got, want)
+        assert (got[~finite] > 20).all()
+        if len(found) == 1:  # one contact: the closed form, and the capacity's minimum is the planar formula's
+            alpha = np.arccos(found.normals[0, 2])
+            assert got.min() == pytest.approx(max(0.0, np.tan(np.arctan(mu) - alpha)), abs=2e-3)
+
+
+def test_the_sweep_reads_the_first_tick_the_ramp_exceeds_the_capacity() -> None:
+    """Against a brute-force tick loop, as rig.probe runs the ramp."""
+    p = ProbeProtocol()
+    rng = np.random.default_rng(2)
+    theta = sweep_directions(p.start_direction_rad, p.rotation_hz)
+    caps = rng.uniform(0.05, 1.5, size=(40, len(theta)))
+    got, held = sweep(caps, p.tangential_ramp_per_s, p.max_mu)
+    for c, g, hd in zip(caps, got, held, strict=True):
+        t, want = 0.0, None
+        for j in range(1, 100_000):
+            t = j * 1e-3
+            m = min(p.max_mu, p.tangential_ramp_per_s * t)
+            if m > c[(j - 1) % len(theta)]:
+                want = m
+                break
+            if m >= p.max_mu and t > p.max_mu / p.tangential_ramp_per_s + 1.0:
+                break
+        assert (want is None) == hd
+        assert g == pytest.approx(p.max_mu if want is None else want, abs=1e-9)
+
+
+def test_the_forward_model_fits_the_friction_that_made_the_labels() -> None:
+    """An sklearn estimator: fitted on labels the forward model itself made with μ 0.6, it finds 0.6."""
+    from sklearn.base import clone
+
+    from analysis.forward import as_contacts, forward_mu_f
+    from analysis.predictors import Footholds, ForwardModel
+
+    rng = np.random.default_rng(0)
+    a, phi = rng.uniform(0, 0.4, 60), rng.uniform(0, 2 * np.pi, 60)
+    normals = as_contacts(np.stack([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a)], axis=-1))
+    p = ProbeProtocol()
+    mu = forward_mu_f(normals, 0.6, p)
+    fh = Footholds(np.zeros((60, 2)), np.zeros((60, 1)), mu, contacts=normals, protocol=p)
+    model = clone(ForwardModel()).fit(fh)
+    assert model.friction_ == pytest.approx(0.6, abs=0.003)
+    assert np.abs(model.predict(fh) - mu).max() < 0.005

@@ -322,3 +322,14 @@ def test_wall_clock_sessions_run_on_a_frozen_heap() -> None:
     finally:
         gc.unfreeze()
     gc.unfreeze()
+
+
+def test_explore_with_the_forward_model(tmp_path: Path) -> None:
+    """`--model forward`: the contacts of every candidate on the scanned DEM, the friction refitted after each
+    probe, a map from it."""
+    log = tmp_path / "forward.mcap"
+    proc = run_cli("explore", "--terrain", "natural", "--budget", "4", "--model", "forward", "-o", str(log), "--json",
+                   timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["probes"] == 4 and out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3

@@ -109,9 +109,10 @@ def test_building_the_command_line_loads_no_analysis_stack() -> None:
 
 def test_the_cli_spells_out_the_exploration_choices() -> None:
     from analysis.exploration import EXPLORE_MODELS, STRATEGIES
+    from analysis.predictors import MODELS
     from footprobe import cli
 
-    assert cli._STRATEGIES == STRATEGIES and cli._EXPLORE_MODELS == EXPLORE_MODELS
+    assert cli._STRATEGIES == STRATEGIES and cli._EXPLORE_MODELS == EXPLORE_MODELS and cli._MODELS == MODELS
 
 
 def test_the_import_contracts_hold() -> None:

@@ -33,6 +33,7 @@ from analysis.labels import label_log, read_labels, write_labels
 from analysis.log import Log, LogError, TruncatedLogError
 from analysis.predict import PredictParams, run
 from analysis.replay import replay
+from contract.contact import capacity_one_contact, sweep_label
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 from tests.conftest import REPO, run_cli
@@ -188,22 +189,30 @@ def test_predict_every_model(session: Path, tmp_path: Path) -> None:
                    "-o", str(out), "--json", check=True)
     d = json.loads(proc.stdout)
     models = {m["name"]: m for m in d["models"]}
-    assert list(models) == ["cluster", "knn", "physics", "hybrid", "oracle"]
+    assert list(models) == ["cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle"]
     for m in models.values():
         assert {"name", "mae", "unknown_fraction", "n_test"} <= set(m) and m["n_test"] == d["n_test"] > 0
         assert 0 <= m["mae"] < d["global_mean_mae"] * 1.5
     assert models["cluster"]["mae"] == d["mae"]  # today's fields are the cluster method's
     assert 0.3 < models["physics"]["friction"] < 2.0 and models["hybrid"]["correction"] in ("none", "cluster", "gbm")
+    assert models["forward"]["friction"] == pytest.approx(0.8, abs=0.05)  # the sweep and contacts: no bias left
     # the session's terrain is flat for x < 0 and a 25° slope for x > 0
     with np.load(out) as p:
-        for name in ("knn", "physics", "hybrid", "oracle"):
+        for name in ("knn", "physics", "hybrid", "oracle", "forward", "forward_oracle"):
             assert p[f"mu_map_{name}"].shape == (301, 301)
-        phys, oracle = p["mu_map_physics"], p["mu_map_oracle"]
+        phys, oracle, forward = p["mu_map_physics"], p["mu_map_oracle"], p["mu_map_forward_oracle"]
     X, _ = np.meshgrid(np.arange(301), np.arange(301))
     flat, slope = (X > 40) & (X < 120), (X > 180) & (X < 260)
     assert np.nanmedian(oracle[flat]) == pytest.approx(0.8, abs=0.02)  # tan(atan 0.8 - 0) on the flat half
     assert np.nanmedian(oracle[slope]) == pytest.approx(np.tan(np.arctan(0.8) - np.radians(SLOPE_DEG)), abs=0.03)
     assert np.nanmedian(phys[slope]) < np.nanmedian(phys[flat]) - 0.3  # the DEM's slope, the fitted friction
+    # the forward oracle: the protocol's sweep on each plane, a little above the planar formula on the slope
+    a = np.radians(SLOPE_DEG)
+    theta = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    swept = sweep_label(capacity_one_contact(np.array([-np.sin(a), 0.0, np.cos(a)]), 0.8, theta), 0.25, 5.0, 0.0,
+                        1.2)[0]
+    assert np.nanmedian(forward[flat]) == pytest.approx(0.8, abs=0.01)
+    assert np.nanmedian(forward[slope]) == pytest.approx(swept, abs=0.03) and swept > np.tan(np.arctan(0.8) - a)
 
 
 def test_unknown_model_is_refused(session: Path, tmp_path: Path) -> None:

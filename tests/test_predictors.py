@@ -7,6 +7,7 @@ import pytest
 from sklearn.base import clone
 
 from analysis.dem import Dem, foot_surface
+from analysis.forward import as_contacts
 from analysis.predictors import (
     MODELS,
     ClusterModel,
@@ -29,8 +30,10 @@ def footholds(n: int = 240, seed: int = 0, friction: float = 0.7, bonus: float =
     alpha = np.radians(rng.uniform(0, 40, n))
     X = np.column_stack([rng.random(n), rng.random(n), alpha + rng.normal(0, 0.02, n)])
     mu = planar_mu_f(friction, alpha) + bonus * (X[:, 0] > 0.5) + rng.normal(0, 0.02, n)
+    phi = rng.uniform(0, 2 * np.pi, n)  # the slopes' directions, for the forward models' single contacts
+    normals = as_contacts(np.column_stack([np.sin(alpha) * np.cos(phi), np.sin(alpha) * np.sin(phi), np.cos(alpha)]))
     return Footholds(rng.uniform(-0.1, 0.1, (n, 2)), X, mu, slope=alpha, true_slope=alpha,
-                     friction=np.full(n, friction))
+                     friction=np.full(n, friction), contacts=normals, true_contacts=normals)
 
 
 def test_models_are_sklearn_estimators() -> None:

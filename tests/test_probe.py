@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis.labels import label_log
 from analysis.log import Log
 from contract.contact import capacity_one_contact, sweep_label
 from contract.logformat.messages.probe_pb2 import ProbeEvent
@@ -180,6 +181,11 @@ def test_incline_cli(tmp_path: Path) -> None:
         kinds = [e.kind for e in lg.events() if e.kind in (ProbeEvent.PROBE_START, ProbeEvent.RESULT)]
         # one log, two simulations, one time line: the second starts after the first ended
         assert kinds == [ProbeEvent.PROBE_START, ProbeEvent.RESULT] * 2
+    # every probe of the log has its own id, so the offline labels find both (the ids restarted at each angle)
+    labels, _ = label_log(out)
+    assert [(lb.foothold_id, lb.outcome) for lb in labels] == [("incline10_000", "slipped"),
+                                                                ("incline40_000", "slipped_normal")]
+    assert labels[0].mu_f == pytest.approx(ten["mu_f_median"], abs=0.01)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -40,23 +40,10 @@ from contract.leg import (
     THIGH,
 )
 from contract.pinhole import depth_extrinsic
-from contract.terrain import Terrain
+from contract.terrain import Terrain, collision_terrain
 from rig.config import DepthConfig, SimConfig
 
 LEG_GROUP = 1
-
-
-def collision_terrain(terrain: Terrain, cell: float) -> Terrain:
-    """The terrain resampled for contact. Sphere-heightfield collision tests every triangle under the
-    foot: at 1 mm that is ~3200 triangles per contact and the step rate drops 2-4x, while a 4 cm ball
-    cannot feel relief finer than a few mm. Depth rendering keeps the full-resolution surface."""
-    if cell <= terrain.cell_size:
-        return terrain
-    hx, hy = terrain.half_extent
-    nx, ny = int(round(2 * hx / cell)) + 1, int(round(2 * hy / cell)) + 1
-    xs, ys = np.linspace(-hx, hx, nx), np.linspace(-hy, hy, ny)
-    X, Y = np.meshgrid(xs, ys)
-    return Terrain(terrain.name, terrain.height_at(X, Y), 2 * hx / (nx - 1))
 
 
 def _hfield(name: str, terrain: Terrain) -> str:

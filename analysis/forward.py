@@ -1,0 +1,156 @@
+"""The probe's forward model: from a foothold's geometry, a friction and the protocol, the μ_F the probe reads.
+
+1. Where the ball rests (:func:`foothold_contacts`): lowered onto the DEM's triangle surface at the foothold
+   until it touches, its contacts are the points within `tolerance` of touching (`contract.contact`): one
+   on a slope, two in a valley or against an edge, more in a pit; each with its normal.
+2. What the contacts bear per direction (`contract.contact.capacity`): the largest |F_T|/F_z Coulomb
+   friction at those contacts balances under the vertical load.
+3. The protocol's sweep (`contract.contact.sweep`): the first tick at which the growing, turning ramp
+   exceeds the capacity in the direction it points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis.dem import Dem
+from contract.contact import Contacts, Surface, capacity, sweep, sweep_directions, sweep_one_contact
+from contract.leg import FOOT_RADIUS
+from contract.probemaths import ProbeProtocol
+
+MAX_CONTACTS = 4
+# on a DEM from depth: its noise averaged over 6 mm blocks, a point within 1 mm shares the load (chosen on the
+# bench's natural sessions, analysis.predict.PredictParams says how)
+DEM_CONTACT_CELL_M = 0.006
+DEM_CONTACT_TOLERANCE_M = 1e-3
+SIM_CONTACT_TOLERANCE_M = 2e-4  # the simulated ball presses ~0.1 mm in under F_zmax: within this it shares the load
+SETTLE_STEP_M = 5e-4
+SETTLE_TRAVEL_M = 0.02
+SETTLE_SLIP_M = 0.005  # a slide longer than this goes on past the slip distance once the normal ramp starts
+_UP = np.zeros(1)  # any one direction: a contact set that bears some F_T bears F_z alone
+
+
+def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
+                      tolerance: float = DEM_CONTACT_TOLERANCE_M, cell_m: float = DEM_CONTACT_CELL_M,
+                      settle_mu: float | np.ndarray = 0.8,
+                      max_contacts: int = MAX_CONTACTS) -> np.ndarray:
+    """The contact normals (n, max_contacts, 3) of a ball resting at each foothold (x, y) on the DEM's surface,
+    closest first, NaN-padded; all NaN where the ball's footprint holds a hole or leaves the DEM.
+
+    Where the contacts cannot bear the vertical load with friction `settle_mu` (a ball put down on a block's
+    edge), the ball slides as the probe's settle lets it, downhill along its contacts' mean normal in 0.5 mm
+    steps, until they can or it has slid 2 cm: the foothold is then where it came to rest (and NaN-free
+    contacts that bear nothing, if it never did: slipped in the normal ramp).
+
+    The surface is the DEM averaged over `cell_m` blocks: a 4 cm ball does not feel finer relief, and a 1 mm
+    DEM from depth carries noise whose local slopes are tens of degrees."""
+    xy = np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2)
+    out = np.full((len(xy), max_contacts, 3), np.nan)
+    h, cell = dem.heights, dem.cell_size
+    f = max(1, int(round(cell_m / cell)))
+    coarse = f * cell
+    w = (int(np.ceil((radius + SETTLE_TRAVEL_M) / coarse)) + 2) * f  # DEM cells each side, whole blocks
+    settle = np.broadcast_to(np.asarray(settle_mu, dtype=float), (len(xy),))
+    for n, (x, y) in enumerate(xy):
+        j, i = int(round((x - dem.origin[0]) / cell)), int(round((y - dem.origin[1]) / cell))
+        i0, j0 = i - w, j - w
+        if i0 < 0 or j0 < 0 or i + w + f > h.shape[0] or j + w + f > h.shape[1]:
+            continue
+        size = 2 * w + f
+        patch = h[i0:i0 + size, j0:j0 + size]
+        if not np.isfinite(patch).all():
+            continue
+        blocks = patch.reshape(size // f, f, size // f, f).mean(axis=(1, 3))
+        x0 = dem.origin[0] + (j0 + 0.5 * (f - 1)) * cell
+        y0 = dem.origin[1] + (i0 + 0.5 * (f - 1)) * cell
+        surface = Surface(blocks, coarse, x0, y0, radius, max_reach=max(tolerance, 3 * coarse))
+        found = _settled(surface, x, y, float(blocks.max()) + radius + 2 * coarse, tolerance, float(settle[n]))
+        if found is not None and len(found):
+            k = min(len(found), max_contacts)
+            out[n, :k] = found.normals[:k]
+    return out
+
+
+def _settled(surface: Surface, x: float, y: float, z: float, tolerance: float, mu: float) -> Contacts | None:
+    """The contacts where the ball comes to rest from (x, y), sliding while they cannot bear F_z alone."""
+    travelled = 0.0
+    first = None
+    while True:
+        centre = _rest(surface, x, y, z)
+        if centre is None:
+            return None
+        found = surface.contacts(centre, reach=tolerance)
+        first = found if first is None else first
+        if travelled > SETTLE_SLIP_M:
+            return first  # slid on into the normal ramp: its first contacts, which bear nothing
+        if not len(found) or capacity(found.normals[None], mu, _UP)[0, 0] > 0:
+            return found
+        downhill = found.normals.sum(axis=0)[:2]
+        norm = float(np.hypot(*downhill))
+        if norm < 1e-9:
+            return found
+        x, y = x + SETTLE_STEP_M * downhill[0] / norm, y + SETTLE_STEP_M * downhill[1] / norm
+        travelled += SETTLE_STEP_M
+
+
+def _rest(surface: Surface, x: float, y: float, z: float) -> np.ndarray | None:
+    """The ball's centre at (x, y) lowered from height z until it touches the surface (Newton steps on the
+    closest contact's gap: lowering by dz closes it by dz n_z)."""
+    centre = np.array([x, y, z])
+    reach = surface.max_reach
+    for _ in range(60):
+        found = surface.contacts(centre, reach=reach)
+        if not len(found):
+            centre[2] -= 0.5 * reach  # still above everything in reach: step down
+            continue
+        gap, nz = float(found.gaps[0]), float(found.normals[0, 2])
+        if abs(gap) < 1e-7:
+            return centre
+        centre[2] -= gap / max(nz, 0.05)
+    return None
+
+
+def forward_mu_f(normals: np.ndarray, mu: float | np.ndarray, protocol: ProbeProtocol,
+                 period_s: float = 1e-3) -> np.ndarray:
+    """μ_F the probe reads at footholds with these contacts (n, K, 3) and friction `mu` (scalar or (n,)):
+    the sweep of `protocol` against their capacity. NaN where a foothold has no contact."""
+    normals = np.asarray(normals, dtype=float)
+    mu_n = np.broadcast_to(np.asarray(mu, dtype=float), (len(normals),))
+    theta = sweep_directions(protocol.start_direction_rad, protocol.rotation_hz, period_s)
+    count = np.isfinite(normals[..., 0]).sum(axis=1)
+    out = np.full(len(normals), np.nan)
+    one = count == 1
+    if one.any():
+        out[one] = sweep_one_contact(normals[one, 0], mu_n[one], theta, protocol.tangential_ramp_per_s,
+                                     protocol.max_mu, period_s)
+    many = count > 1
+    if many.any():
+        out[many], _ = sweep(capacity(normals[many], mu_n[many], theta), protocol.tangential_ramp_per_s,
+                             protocol.max_mu, period_s)
+    return out
+
+
+def normal_map(foot: Dem) -> np.ndarray:
+    """(ny, nx, 3): the contact normal of every cell's foothold from the foot surface (the ball's lowest point
+    where it rests, `analysis.dem.foot_surface`), on the corners the feature maps use (as
+    `analysis.predictors.slope_map`). One contact per foothold: where the ball rests on two or more (a
+    crease of the foot surface), the differences across the crease give their mean. The dense map's
+    approximation; probed footholds get their whole contact set (:func:`foothold_contacts`)."""
+    h = foot.heights
+    gy, gx = np.gradient(h, foot.cell_size)
+    n = np.stack([-gx, -gy, np.ones_like(h)], axis=-1)
+    corners = np.full((*h.shape, 3), np.nan)
+    corners[1:, 1:] = 0.25 * (n[1:, 1:] + n[:-1, 1:] + n[1:, :-1] + n[:-1, :-1])
+    return corners / np.linalg.norm(corners, axis=-1, keepdims=True)
+
+
+def no_contacts(n: int, max_contacts: int = MAX_CONTACTS) -> np.ndarray:
+    """Contact sets for n footholds whose contacts are not known (all NaN)."""
+    return np.full((n, max_contacts, 3), np.nan)
+
+
+def as_contacts(normals: np.ndarray, max_contacts: int = MAX_CONTACTS) -> np.ndarray:
+    """(n, 3) single-contact normals as the (n, max_contacts, 3) NaN-padded contact sets the models take."""
+    out = np.full((len(normals), max_contacts, 3), np.nan)
+    out[:, 0] = normals
+    return out
