@@ -25,8 +25,10 @@ DEM_CONTACT_CELL_M = 0.006
 DEM_CONTACT_TOLERANCE_M = 1e-3
 SIM_CONTACT_TOLERANCE_M = 2e-4  # the simulated ball presses ~0.1 mm in under F_zmax: within this it shares the load
 SETTLE_STEP_M = 5e-4
-SETTLE_TRAVEL_M = 0.02
-SETTLE_SLIP_M = 0.005  # a slide longer than this goes on past the slip distance once the normal ramp starts
+# A settling slide longer than this goes on into the normal ramp and past its slip distance: slipped_normal.
+# Chosen on the bench's sessions (forward_oracle MAE, natural A / B / blocks: 1 mm 0.038 / 0.028 / 0.096,
+# 5 mm 0.037 / 0.028 / 0.047, 2 cm 0.066 / 0.038 / 0.070)
+SETTLE_SLIP_M = 0.005
 _UP = np.zeros(1)  # any one direction: a contact set that bears some F_T bears F_z alone
 
 
@@ -39,8 +41,8 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
 
     Where the contacts cannot bear the vertical load with friction `settle_mu` (a ball put down on a block's
     edge), the ball slides as the probe's settle lets it, downhill along its contacts' mean normal in 0.5 mm
-    steps, until they can or it has slid 2 cm: the foothold is then where it came to rest (and NaN-free
-    contacts that bear nothing, if it never did: slipped in the normal ramp).
+    steps, until they can: the foothold is then where it came to rest. A ball that slides further than
+    `SETTLE_SLIP_M` keeps its first contacts, which bear nothing: it slips in the normal ramp.
 
     The surface is the DEM averaged over `cell_m` blocks: a 4 cm ball does not feel finer relief, and a 1 mm
     DEM from depth carries noise whose local slopes are tens of degrees."""
@@ -49,7 +51,7 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
     h, cell = dem.heights, dem.cell_size
     f = max(1, int(round(cell_m / cell)))
     coarse = f * cell
-    w = (int(np.ceil((radius + SETTLE_TRAVEL_M) / coarse)) + 2) * f  # DEM cells each side, whole blocks
+    w = (int(np.ceil((radius + SETTLE_SLIP_M) / coarse)) + 2) * f  # DEM cells each side, whole blocks
     settle = np.broadcast_to(np.asarray(settle_mu, dtype=float), (len(xy),))
     for n, (x, y) in enumerate(xy):
         j, i = int(round((x - dem.origin[0]) / cell)), int(round((y - dem.origin[1]) / cell))
