@@ -69,7 +69,9 @@ class Footholds:
     # DEM, and on the simulator's own contact surface (virtual rig)
     contacts: np.ndarray = None  # type: ignore[assignment]
     true_contacts: np.ndarray = None  # type: ignore[assignment]
-    protocol: ProbeProtocol = field(default_factory=ProbeProtocol)  # how the labels were probed (the sweep)
+    # how the labels were probed (the forward model's sweep); None for footholds pooled from logs whose
+    # protocols differ, which only the forward models refuse
+    protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)
 
     def __post_init__(self) -> None:
         n = len(self.X)
@@ -108,16 +110,13 @@ class Footholds:
     @classmethod
     def concat(cls, parts: Sequence[Footholds]) -> Footholds:
         parts = [p for p in parts if len(p)] or list(parts[:1])
-        protocols = {p.protocol.model_dump_json() for p in parts}
-        if len(protocols) > 1:
-            raise ValueError("footholds probed with different protocols cannot be pooled: the forward model's sweep "
-                             "is the protocol's")
+        protocols = {p.protocol.model_dump_json() if p.protocol else None for p in parts}
         return cls(np.concatenate([p.xy for p in parts]), np.concatenate([p.X for p in parts]),
                    np.concatenate([p.mu for p in parts]), [s for p in parts for s in p.source],
                    [i for p in parts for i in p.ids], np.concatenate([p.slope for p in parts]),
                    np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]),
                    np.concatenate([p.contacts for p in parts]), np.concatenate([p.true_contacts for p in parts]),
-                   parts[0].protocol)
+                   parts[0].protocol if len(protocols) == 1 else None)
 
 
 # -- the contact slope --------------------------------------------------------------------------------
@@ -413,7 +412,7 @@ class ForwardModel(_Model):
         ok = np.isfinite(y) & np.isfinite(footholds.contacts[:, 0, 2])
         if not ok.any():
             raise ValueError("no labelled footholds where the ball's contacts on the DEM are known")
-        normals, labels, protocol = footholds.contacts[ok], y[ok], footholds.protocol
+        normals, labels, protocol = footholds.contacts[ok], y[ok], _protocol(footholds)
 
         def loss(mu: float) -> float:
             return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol) - labels)))
@@ -426,7 +425,14 @@ class ForwardModel(_Model):
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.contacts, self.friction_, footholds.protocol)
+        return forward_mu_f(footholds.contacts, self.friction_, _protocol(footholds))
+
+
+def _protocol(footholds: Footholds) -> ProbeProtocol:
+    if footholds.protocol is None:
+        raise ValueError("these footholds come from logs probed with different protocols: the forward model's sweep "
+                         "is one protocol's (predict from logs of one protocol)")
+    return footholds.protocol
 
 
 class ForwardOracleModel(_Model):
@@ -436,13 +442,14 @@ class ForwardOracleModel(_Model):
     name = "forward_oracle"
 
     def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardOracleModel:
+        _protocol(footholds)
         if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_contacts[:, 0, 2]).any():
             raise ValueError("the forward oracle needs virtual-rig logs (the simulator's friction and terrain)")
         self.fitted_ = True
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.true_contacts, footholds.friction, footholds.protocol)
+        return forward_mu_f(footholds.true_contacts, footholds.friction, _protocol(footholds))
 
 
 def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:

@@ -98,3 +98,17 @@ def test_contact_slope_of_a_plane_and_of_a_valley() -> None:
     assert np.degrees(contact_slope(foot, np.array([[0.0, 0.0]])))[0] == pytest.approx(5.0, abs=2.5)
     assert np.degrees(contact_slope(foot, np.array([[0.04, 0.0]])))[0] == pytest.approx(30.4, abs=0.5)
     assert np.isnan(slope_map(foot)[:21]).all()  # the ball's footprint leaves the DEM there
+
+
+def test_logs_of_different_protocols_pool_for_every_model_but_the_forward_ones() -> None:
+    from contract.probemaths import ProbeProtocol
+
+    a, b = footholds(seed=1), footholds(seed=2)
+    b.protocol = ProbeProtocol(tangential_ramp_per_s=0.5)
+    pooled = Footholds.concat([a, b])
+    assert pooled.protocol is None
+    assert np.isfinite(PhysicsModel().fit(pooled).predict(pooled)).all()
+    for name in ("forward", "forward_oracle"):
+        with pytest.raises(ValueError, match="different protocols"):
+            make_model(name).fit(pooled)
+    assert Footholds.concat([a, footholds(seed=3)]).protocol == a.protocol
