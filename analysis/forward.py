@@ -23,6 +23,7 @@ MAX_CONTACTS = 4
 # bench's natural sessions, analysis.predict.PredictParams says how)
 DEM_CONTACT_CELL_M = 0.006
 DEM_CONTACT_TOLERANCE_M = 1e-3
+DEM_SETTLE_FRICTION = 0.8  # a ball put down on a DEM slides under this friction until it rests (rubber on wood)
 SIM_CONTACT_TOLERANCE_M = 2e-4  # the simulated ball presses ~0.1 mm in under F_zmax: within this it shares the load
 SETTLE_STEP_M = 5e-4
 # A settling slide longer than this goes on into the normal ramp and past its slip distance: slipped_normal.
@@ -34,7 +35,7 @@ _UP = np.zeros(1)  # any one direction: a contact set that bears some F_T bears 
 
 def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
                       tolerance: float = DEM_CONTACT_TOLERANCE_M, cell_m: float = DEM_CONTACT_CELL_M,
-                      settle_mu: float | np.ndarray = 0.8,
+                      settle_mu: float | np.ndarray = DEM_SETTLE_FRICTION,
                       max_contacts: int = MAX_CONTACTS) -> np.ndarray:
     """The contact normals (n, max_contacts, 3) of a ball resting at each foothold (x, y) on the DEM's surface,
     closest first, NaN-padded; all NaN where the ball's footprint holds a hole or leaves the DEM.
@@ -47,7 +48,7 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
     The surface is the DEM averaged over `cell_m` blocks: a 4 cm ball does not feel finer relief, and a 1 mm
     DEM from depth carries noise whose local slopes are tens of degrees."""
     xy = np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2)
-    out = np.full((len(xy), max_contacts, 3), np.nan)
+    out = no_contacts(len(xy), max_contacts)
     h, cell = dem.heights, dem.cell_size
     f = max(1, int(round(cell_m / cell)))
     coarse = f * cell
@@ -153,6 +154,6 @@ def no_contacts(n: int, max_contacts: int = MAX_CONTACTS) -> np.ndarray:
 
 def as_contacts(normals: np.ndarray, max_contacts: int = MAX_CONTACTS) -> np.ndarray:
     """(n, 3) single-contact normals as the (n, max_contacts, 3) NaN-padded contact sets the models take."""
-    out = np.full((len(normals), max_contacts, 3), np.nan)
+    out = no_contacts(len(normals), max_contacts)
     out[:, 0] = normals
     return out

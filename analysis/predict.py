@@ -36,6 +36,7 @@ from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_n
 from analysis.forward import (
     DEM_CONTACT_CELL_M,
     DEM_CONTACT_TOLERANCE_M,
+    DEM_SETTLE_FRICTION,
     SIM_CONTACT_TOLERANCE_M,
     as_contacts,
     foothold_contacts,
@@ -46,6 +47,7 @@ from analysis.labels import label_log, log_protocol
 from analysis.log import Log, LogError
 from analysis.predictors import (
     MODELS,
+    ORACLES,
     ClusterModel,
     Footholds,
     KnnModel,
@@ -92,8 +94,8 @@ class PredictParams(BaseModel):
                                   "averaged over blocks this wide for the ball's contacts")
     contact_tolerance_m: float = Field(DEM_CONTACT_TOLERANCE_M, gt=0, le=0.005, description="the forward model: a "
                                        "point this close to the resting ball on the DEM shares its load")
-    settle_friction: float = Field(0.8, gt=0, le=3, description="the forward model: the friction a ball put down "
-                                   "on the DEM slides under until it rests (the oracle uses the true one)")
+    settle_friction: float = Field(DEM_SETTLE_FRICTION, gt=0, le=3, description="the forward model: the friction "
+                                   "a ball put down on the DEM slides under until it rests (the oracle: the true one)")
 
     @field_validator("models")
     @classmethod
@@ -302,7 +304,7 @@ def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> d
         try:
             model.fit(split.fit)
         except ValueError as exc:
-            if name not in ("oracle", "forward_oracle"):
+            if name not in ORACLES:
                 raise LogError(f"model {name}: {exc}") from None
             prediction.models.append({"name": name, "mae": None, "unknown_fraction": None,
                                       "n_test": len(split.test), "note": str(exc)})
@@ -367,7 +369,7 @@ def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, 
     labels'); NaN where a model cannot say (no labelled cluster, holes)."""
     cells = map_footholds(surface, foot, sets, params, truth, feature_params, protocol)
     for name, model in models.items():
-        if name in ("oracle", "forward_oracle") and truth is None:
+        if name in ORACLES and truth is None:
             continue
         mu = model.predict(cells).reshape(dem.shape)
         if name == "cluster":

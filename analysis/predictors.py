@@ -45,11 +45,12 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.cluster import make_estimator
 from analysis.dem import Dem
-from analysis.forward import MAX_CONTACTS, forward_mu_f
+from analysis.forward import forward_mu_f, no_contacts
 from analysis.validity import INDICES, best_k, evaluate, partition_of
 from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
 MODELS = ("cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle")
+ORACLES = ("oracle", "forward_oracle")  # need a virtual rig's ground truth; reported, never used to choose
 
 
 @dataclass
@@ -80,7 +81,7 @@ class Footholds:
                 setattr(self, name, np.full(n, np.nan))
         for name in ("contacts", "true_contacts"):
             if getattr(self, name) is None:
-                setattr(self, name, np.full((n, MAX_CONTACTS, 3), np.nan))
+                setattr(self, name, no_contacts(n))
         if not self.source:
             self.source = [""] * n
         if not self.ids:

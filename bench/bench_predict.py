@@ -53,6 +53,7 @@ def sessions(data: Path) -> dict[str, Path]:
 def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
     from analysis.predict import PredictParams, log_footholds, make_split, near_to_far
     from analysis.predict import fit_models as fit_others
+    from analysis.predictors import ORACLES
 
     params = PredictParams(models=("all",))
     cases = {"natural": ([logs["A"], logs["B"]], (0, 1)), "blocks": ([logs["blocks"]], (0,))}
@@ -72,7 +73,7 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
                     if "friction" in m:
                         fitted.setdefault(m["name"], []).append(m["friction"])
         oracle = np.mean(scores["oracle"])
-        best = min((np.mean(v), k) for k, v in scores.items() if "oracle" not in k)
+        best = min((np.mean(v), k) for k, v in scores.items() if k not in ORACLES)
         print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets)")
         for name, v in scores.items():
             print(f"  {name:8s} MAE mean {np.mean(v):.4f}, range {min(v):.4f}-{max(v):.4f}, "

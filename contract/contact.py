@@ -59,46 +59,50 @@ class Surface:
         self.cell, self.x0, self.y0, self.radius = float(cell), float(x0), float(y0), float(radius)
         self.max_reach = float(max_reach)
         # cells around the centre whose triangles can come within max_reach of the ball
-        self._window = int(np.ceil((radius + max_reach) / cell)) + 1
+        self._reach_cells = int(np.ceil((radius + max_reach) / cell)) + 1
         # the highest vertex within that window of each cell: a ball higher than it by the radius and the
         # reach touches nothing, and most queries (the foot in the air) end there
-        self._top = ndimage.maximum_filter(self.h, size=2 * self._window + 1, mode="nearest")
+        self._top = ndimage.maximum_filter(self.h, size=2 * self._reach_cells + 1, mode="nearest")
         _compile()
 
+    def _window(self, centre: np.ndarray, reach: float) -> tuple[int, int, int, int] | None:
+        """The grid rows and columns (i0, i1, j0, j1) whose triangles a ball at `centre` may touch within
+        `reach`; None when it touches nothing (off the grid, or above everything around it)."""
+        if reach > self.max_reach:
+            raise ValueError(f"reach {reach} m is beyond this surface's max_reach {self.max_reach} m")
+        ny, nx = self.h.shape
+        j, i = int(round((centre[0] - self.x0) / self.cell)), int(round((centre[1] - self.y0) / self.cell))
+        if not (0 <= i < ny and 0 <= j < nx) or centre[2] - self.radius - reach > self._top[i, j]:
+            return None
+        w = self._reach_cells
+        return max(0, i - w), min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w)
 
     def contacts(self, centre: np.ndarray, reach: float = 0.0) -> Contacts:
         """The contacts of a ball at `centre` (3,) whose gap is at most `reach` (m, at most `max_reach`)."""
-        if reach > self.max_reach:
-            raise ValueError(f"reach {reach} m is beyond this surface's max_reach {self.max_reach} m")
-        x, y, z = (float(v) for v in centre)
-        ny, nx = self.h.shape
-        j, i = int(round((x - self.x0) / self.cell)), int(round((y - self.y0) / self.cell))
-        if not (0 <= i < ny and 0 <= j < nx) or z - self.radius - reach > self._top[i, j]:
+        centre = np.asarray(centre, dtype=float)
+        window = self._window(centre, reach)
+        if window is None:
             return _NONE
-        w = self._window
-        pts, gaps, n = _contacts(self.h, self.cell, self.x0, self.y0, self.radius, x, y, z, reach,
-                                 max(0, i - w), min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w))
+        i0, i1, j0, j1 = window
+        pts, gaps, n = _contacts(self.h, self.cell, self.x0, self.y0, self.radius, centre[0], centre[1], centre[2],
+                                 reach, i0, i1, j0, j1)
         if n == 0:
             return _NONE
-        pts, gaps = pts[:n], gaps[:n]
-        normals = (np.array([x, y, z]) - pts) / (gaps + self.radius)[:, None]
+        normals = (centre - pts) / (gaps + self.radius)[:, None]
         return Contacts(pts, normals, gaps)
-
 
     def place_planes(self, centre: np.ndarray, reach: float, pos: np.ndarray, quat: np.ndarray,
                      parked: np.ndarray) -> int:
         """For the simulator, in place: row k of `pos` (k, 3) and `quat` (k, 4, w x y z) become the plane
         tangent at the k-th closest contact, +z along its normal; rows beyond the contacts are parked at
         `parked`. One compiled call per physics step (the Python around `contacts` cost as much as the query)."""
-        x, y, z = centre[0], centre[1], centre[2]
-        ny, nx = self.h.shape
-        j, i = int(round((x - self.x0) / self.cell)), int(round((y - self.y0) / self.cell))
-        if not (0 <= i < ny and 0 <= j < nx) or z - self.radius - reach > self._top[i, j]:
+        window = self._window(centre, reach)
+        if window is None:
             _park(pos, quat, parked, 0)
             return 0
-        w = self._window
-        return _place(self.h, self.cell, self.x0, self.y0, self.radius, x, y, z, reach, max(0, i - w),
-                      min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w), pos, quat, parked)
+        i0, i1, j0, j1 = window
+        return _place(self.h, self.cell, self.x0, self.y0, self.radius, centre[0], centre[1], centre[2], reach,
+                      i0, i1, j0, j1, pos, quat, parked)
 
 
 _compiled = False
@@ -358,18 +362,18 @@ def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float, period_s: f
     Returns (μ_F, held) per foothold: the ramp's value at that tick, or `max_mu` and True where it never
     exceeds it (0 where the vertical load alone slides; NaN where there is no capacity)."""
     cap = np.asarray(capacity_at, dtype=float)
-    n, d = cap.shape
+    d = cap.shape[1]
     step = ramp_per_s * period_s
     # direction k points at ticks j = k + 1 + turn d; the first turn whose ramp exceeds its capacity
     k = np.arange(d)[None, :]
     with np.errstate(invalid="ignore", over="ignore"):
         turn = np.maximum(0.0, np.floor((np.minimum(cap, 1e6) / step - k - 1) / d) + 1)
         tick = np.where(np.isfinite(cap), k + 1 + turn * d, np.inf)
-    first = tick.min(axis=1) if d else np.full(n, np.inf)
+    first = tick.min(axis=1)
     held = ~(cap < max_mu).any(axis=1)
     mu_f = np.where(held, max_mu, np.minimum(max_mu, first * step))
     mu_f = np.where((cap <= 0).all(axis=1), 0.0, mu_f)
-    known = np.isfinite(cap).all(axis=1)
+    known = ~np.isnan(cap).any(axis=1)  # inf is known: a direction no friction limits, where the foot never slips
     return np.where(known, mu_f, np.nan), held & known
 
 
@@ -384,7 +388,7 @@ def sweep_label(capacity_curve: np.ndarray, ramp_per_s: float, rotation_hz: floa
     return float(mu_f[0]), bool(held[0])
 
 
-@numba.njit(cache=True, parallel=False)
+@numba.njit(cache=True)
 def _sweep_one(normals: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: float, max_mu: float) -> np.ndarray:
     n, d = normals.shape[0], len(theta)
     out = np.empty(n)

@@ -140,26 +140,19 @@ class Prober:
 
     # -- phases ------------------------------------------------------------------------------
     def _swing(self, target: np.ndarray, lift_off: bool = False) -> None:
-        """Straight line in Cartesian space (a joint-space line sags between its ends and can hit a block),
-        smooth start and stop, tracked by the drives' position loops with gravity feed-forward.
+        """Straight line in Cartesian space (`Rig.move_foot`), at the swing speed, its safety checked each tick.
 
         `lift_off`: the straight lift that starts a probe. After an abort the disabled leg may have come
         to rest wedged against the terrain, loading the sensor beyond the force limit; lifting away is
         what frees it, so the force limit applies at the end of this segment, not along it."""
         kin = self.rig.kinematics
-        q = self._obs().q.copy()
-        start = kin.foot_position(q)
+        q = self._obs().q
         q_end = kin.inverse(target, q)
         if not np.allclose(kin.foot_position(q_end), target, atol=1e-3):
             raise ProbeAbort(f"target {np.round(target, 3)} is out of the leg's reach")
         self._check_joint_limits(q_end)
         n = max(1, int(np.abs(q_end - q).max() / self.p.swing_speed_rad_s / self.rig.period))
-        for k in range(1, n + 1):
-            s = 0.5 - 0.5 * np.cos(np.pi * k / n)
-            q = kin.inverse(start + s * (target - start), q, iterations=3)
-            self.rig.drives.set_positions(q, kin.gravity_torques(q))
-            obs = self._tick(check=False)
-            self._safety(obs, force=not lift_off)
+        self.rig.move_foot(target, n, q, lambda: self._safety(self._tick(check=False), force=not lift_off))
         for _ in range(int(0.05 / self.rig.period)):  # settle
             self._tick()
 

@@ -13,6 +13,7 @@ cannot tell which implementation is behind each. Everything read and sent goes t
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -169,21 +170,29 @@ class Rig:
                 return
         log.warning("drives still report OPERATION ENABLED after %d disable ticks", ticks)
 
-    def home(self, speed_m_s: float = 0.1) -> None:
-        """Lift the foot along a straight line to its home pose (`contract.leg.HOME`, 0.1 m above the datum),
-        smooth start and stop, on the drives' position loops with gravity feed-forward. A straight line rather
-        than a joint-space one: from a foot resting on the terrain the joint line sags and drags it."""
-        if not self.drives.all_enabled():
-            raise DeviceError("home moves the leg with the drives: enable() them first")
+    def move_foot(self, target: np.ndarray, ticks: int, q0: np.ndarray | None = None,
+                  tick: Callable[[], object] | None = None) -> None:
+        """The foot along a straight line to `target` (world, m) in `ticks` control periods, smooth start and
+        stop, on the drives' position loops with gravity feed-forward. A straight line rather than a
+        joint-space one: the joint line sags between its ends, into a block or along the terrain a resting
+        foot lies on. From joint angles `q0` (default: the drives'); `tick` advances one period (default:
+        `Rig.tick`; the prober's checks its safety bounds too)."""
         kin = self.kinematics
-        q = self.drives.positions().copy()
-        start, target = kin.foot_position(q), kin.foot_position(HOME)
-        n = max(1, int(max(float(np.linalg.norm(target - start)) / speed_m_s, 0.2) / self.period))
-        for k in range(1, n + 1):
-            s = 0.5 - 0.5 * np.cos(np.pi * k / n)
+        q = (self.drives.positions() if q0 is None else q0).copy()
+        start = kin.foot_position(q)
+        for k in range(1, ticks + 1):
+            s = 0.5 - 0.5 * np.cos(np.pi * k / ticks)
             q = kin.inverse(start + s * (target - start), q, iterations=3)
             self.drives.set_positions(q, kin.gravity_torques(q))
-            self.tick()
+            (tick or self.tick)()
+
+    def home(self, speed_m_s: float = 0.1) -> None:
+        """Lift the foot to its home pose (`contract.leg.HOME`, 0.1 m above the datum) at about `speed_m_s`."""
+        if not self.drives.all_enabled():
+            raise DeviceError("home moves the leg with the drives: enable() them first")
+        target = self.kinematics.foot_position(HOME)
+        distance = float(np.linalg.norm(target - self.kinematics.foot_position(self.drives.positions())))
+        self.move_foot(target, max(1, int(max(distance / speed_m_s, 0.2) / self.period)))
 
     def tare(self, ticks: int = 100) -> None:
         """Zero the F/T in the air at the home pose, the leg held still: the mean reading minus the weight it

@@ -8,7 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contract.contact import Surface, capacity, sweep, sweep_directions
+from contract.contact import (
+    Surface,
+    capacity,
+    capacity_one_contact,
+    sweep,
+    sweep_directions,
+    sweep_one_contact,
+)
 from contract.leg import FOOT_RADIUS, HOME
 from contract.probemaths import ProbeProtocol
 from contract.terrain import Terrain, grid_triangles
@@ -191,6 +198,19 @@ def test_the_sweep_reads_the_first_tick_the_ramp_exceeds_the_capacity() -> None:
                 break
         assert (want is None) == hd
         assert g == pytest.approx(p.max_mu if want is None else want, abs=1e-9)
+
+
+def test_the_compiled_one_contact_sweep_is_the_sweep_of_the_closed_form() -> None:
+    """`sweep_one_contact` fuses `capacity_one_contact` and `sweep` for the dense map: the same numbers."""
+    p = ProbeProtocol()
+    rng = np.random.default_rng(3)
+    a, phi = rng.uniform(0, 0.9, 500), rng.uniform(0, 2 * np.pi, 500)
+    normals = np.stack([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a)], axis=-1)
+    mu = rng.uniform(0.2, 1.5, 500)
+    theta = sweep_directions(p.start_direction_rad, p.rotation_hz)
+    want, _ = sweep(capacity_one_contact(normals, mu, theta), p.tangential_ramp_per_s, p.max_mu)
+    got = sweep_one_contact(normals, mu, theta, p.tangential_ramp_per_s, p.max_mu)
+    assert np.array_equal(got, want) and (want == 0).any() and (want == p.max_mu).any()
 
 
 def test_the_forward_model_fits_the_friction_that_made_the_labels() -> None:

@@ -154,13 +154,12 @@ class Simulation:
         coarse = collision_terrain(terrain, sim.collision_cell_m)
         hx, hy = coarse.half_extent
         self.surface = Surface(coarse.heights, coarse.cell_size, -hx, -hy, FOOT_RADIUS, max_reach=_CONTACT_REACH_M)
-        self._planes = [self.model.body(f"contact{k}").mocapid[0] for k in range(CONTACT_PLANES)]
-        self._parked = np.array([0.0, 0.0, float(terrain.heights.min()) - PARK_DEPTH_M])
         self.data = mujoco.MjData(self.model)
         # views into MuJoCo's arrays, made once: the contact planes are placed through them every step
-        first = self._planes[0]  # the planes' bodies are declared together: consecutive mocap ids
+        first = self.model.body("contact0").mocapid[0]  # declared together: consecutive mocap ids
         self._plane_pos = self.data.mocap_pos[first:first + CONTACT_PLANES]
         self._plane_quat = self.data.mocap_quat[first:first + CONTACT_PLANES]
+        self._parked = self._plane_pos[0].copy()  # where bench_xml put them
         self._joint_qpos = _as_slice([self.model.joint(j).qposadr[0] for j in JOINTS])
         self._joint_dof = _as_slice([self.model.joint(j).dofadr[0] for j in JOINTS])
         self._foot_geom = self.model.geom("foot").id
