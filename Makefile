@@ -8,12 +8,12 @@ STAMP := $(VENV)/.footprobe-installed
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
-.PHONY: demo test lint bench schemas setup system-libs browser clean
+.PHONY: demo test lint bench schemas setup system-libs browser js clean
 
 demo: $(STAMP)
 	$(BIN)/footprobe demo --force
 
-test: $(STAMP) browser
+test: $(STAMP) browser js
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 	$(BIN)/mypy
@@ -50,6 +50,18 @@ system-libs:
 	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libusb-1.0-0; \
 	  else echo "error: install libusb-1.0 with your system's package manager" >&2; exit 1; fi; \
 	fi
+
+# The exported bags' test decodes them with Foxglove's JavaScript readers (tests/js, pinned by its package-lock).
+js:
+	@if ! command -v npm >/dev/null; then \
+	  echo "installing nodejs and npm (the JavaScript reader test)"; \
+	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
+	  if command -v apt-get >/dev/null; then \
+	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm; \
+	  else echo "error: install Node.js and npm with your system's package manager" >&2; exit 1; fi; \
+	fi
+	@test -f tests/js/node_modules/.package-lock.json -a tests/js/node_modules/.package-lock.json -nt tests/js/package-lock.json \
+	  || (cd tests/js && npm ci --no-audit --no-fund --loglevel=error)
 
 # The replay viewer's test opens the web viewer in a real browser: Debian's chromium, headless.
 browser:

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.detect import find_probes
 from analysis.log import Log, LogError, cached_per_file
-from contract.leg import JOINTS, contact_force, marker_centroid
+from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
 from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
     LABELLED,
@@ -61,6 +62,7 @@ class _Streams:
     force: np.ndarray  # (N, 3) contact force, world
     mk_t: np.ndarray
     centroid: np.ndarray  # (M, 3), frames with every marker visible
+    foot: np.ndarray  # (N, 3) the foot centre at each F/T record, from the joints (a found probe's target)
 
 
 def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
@@ -73,14 +75,44 @@ def _label_log(path: str, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
     with Log.open(path) as log:
         protocol = log_protocol(log)
         probes = probe_events(log)
-        streams = _streams(log, probes) if probes else None
-    labels = [_label(pid, evs, streams, protocol, mu_tolerance) for pid, evs in sorted(probes.items())]
+        streams = _streams(log) if probes or _has_streams(log) else None
+    found = find_probes(streams.ft_t, streams.force, streams.foot, protocol) if streams is not None else {}
+    source = "events" if probes else "streams"
+    labels = [_label(pid, evs, streams, protocol, mu_tolerance, found=not probes)
+              for pid, evs in sorted((probes or found).items())]
     disagreements = [{"probe_id": lb.probe_id, "foothold_id": lb.foothold_id, "offline": [lb.outcome, lb.mu_f],
                       "online": [lb.online_outcome, lb.online_mu_f], "note": lb.note}
                      for lb in labels if not lb.agrees]
     counts = {k: sum(lb.outcome == k for lb in labels) for k in (*LABELLED, "aborted", "incomplete")}
-    return labels, {"probes": len(labels), "outcomes": counts, "agree": len(labels) - len(disagreements),
-                    "mu_tolerance": mu_tolerance, "disagreements": disagreements, "log": str(path)}
+    summary = {"probes": len(labels), "outcomes": counts, "agree": len(labels) - len(disagreements),
+               "mu_tolerance": mu_tolerance, "disagreements": disagreements, "log": str(path), "source": source}
+    if probes and streams is not None:
+        found_labels = [_label(pid, evs, streams, protocol, mu_tolerance, found=True) for pid, evs in found.items()]
+        summary["streams_check"] = compare_found(labels, found_labels)
+    return labels, summary
+
+
+def compare_found(labels: list[ProbeLabel], found: list[ProbeLabel], within: float = 0.01) -> dict:
+    """How the probes found in the streams match the event-labelled ones: each event probe is matched by the found
+    probe whose contact falls inside it; `within` counts labelled matches whose μ_F differs by at most `within`."""
+    starts = np.array([f.t_start_ns for f in found], dtype=np.int64)
+    matched, close, diffs, same_outcome = 0, 0, [], 0
+    for lb in labels:
+        if lb.outcome in ("aborted", "incomplete"):
+            continue
+        i = np.flatnonzero((starts >= lb.t_start_ns) & (starts <= lb.t_end_ns))
+        if not len(i):
+            continue
+        matched += 1
+        f = found[int(i[0])]
+        same_outcome += f.outcome == lb.outcome
+        if lb.outcome in LABELLED and f.outcome in LABELLED:
+            diffs.append(abs(f.mu_f - lb.mu_f))
+            close += bool(diffs[-1] <= within)
+    measured = sum(lb.outcome not in ("aborted", "incomplete") for lb in labels)
+    return {"event_probes": measured, "found": matched, "extra": max(0, len(found) - matched),
+            "same_outcome": same_outcome, "labelled_pairs": len(diffs), "within": within, "within_count": close,
+            "max_abs_diff": float(max(diffs)) if diffs else float("nan")}
 
 
 def write_labels(labels: list[ProbeLabel], path: str | Path, inputs: Sequence[str | Path] = (),
@@ -123,31 +155,35 @@ def probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
     return out
 
 
-def _streams(log: Log, probes: dict[int, list[tuple[int, ProbeEvent]]]) -> _Streams:
-    log._require_topics(["/ft/wrench", "/drives/state", "/tracker/markers"])
-    windows = [_ramps(evs) for evs in probes.values()]
+def _has_streams(log: Log) -> bool:
+    return {"/ft/wrench", "/drives/state"} <= set(log.topics) and bool({"/tracker/markers", "/foot/pose"} &
+                                                                       set(log.topics))
+
+
+def log_leg_mass(log: Log) -> float:
+    """What the log's F/T sensor carries (an imported lab rig says so in `footprobe.leg`; else footprobe's leg)."""
+    meta = log.metadata().get("footprobe.leg") or {}
+    return float(meta.get("mass_below_sensor_kg", MASS_BELOW_SENSOR))
+
+
+def _streams(log: Log) -> _Streams:
+    """Every F/T record as the world contact force, the tracked foot point, and where the foot was at each record.
+    The slip signal is the markers' centroid, or the tracked foot pose in a log without markers (a rigid body's
+    origin, which motion capture puts at its markers' centroid unless told otherwise)."""
+    tracked = "/tracker/markers" if "/tracker/markers" in log.topics else "/foot/pose"
+    log._require_topics(["/ft/wrench", "/drives/state", tracked])
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
-    keep = _in_windows(ft["t_ns"], windows)
-    ft_t = ft["t_ns"][keep]
+    ft_t = ft["t_ns"]
     q = joint_angles(log.series("/drives/state", ("joint", "position")), ft_t, log.path)
-    sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)[keep]
-    force = contact_force(q, sensor).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
-    mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
-    return _Streams(ft_t, force, mk_t, centroid)
-
-
-def _ramps(evs: list[tuple[int, ProbeEvent]]) -> tuple[int, int]:
-    """From the normal ramp's start (else the probe's) to the probe's end: where forces matter."""
-    start = next((t for t, ev in evs if ev.kind == ProbeEvent.PHASE and ev.phase == ProbePhase.NORMAL_RAMP),
-                 evs[0][0])
-    return start, evs[-1][0]
-
-
-def _in_windows(t: np.ndarray, windows: list[tuple[int, int]]) -> np.ndarray:
-    keep = np.zeros(len(t), dtype=bool)
-    for a, b in windows:
-        keep[np.searchsorted(t, a):np.searchsorted(t, b, side="right")] = True
-    return keep
+    sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)
+    force = contact_force(q, sensor, log_leg_mass(log)).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
+    if tracked == "/tracker/markers":
+        mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
+    else:
+        pose = log.series("/foot/pose", tuple(f"pose.position.{a}" for a in "xyz"))
+        mk_t, centroid = pose["t_ns"], np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
+    foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
+    return _Streams(ft_t, force, mk_t, centroid, foot)
 
 
 def joint_angles(st: Mapping[str, np.ndarray], t: np.ndarray, source: object) -> np.ndarray:
@@ -182,7 +218,9 @@ def marker_centroids(mk: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarr
 
 # -- one probe ----------------------------------------------------------------------------------------
 def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: ProbeProtocol,
-           tol: float) -> ProbeLabel:
+           tol: float, found: bool = False) -> ProbeLabel:
+    """One probe's label; `found`: its events were found in the streams (analysis.detect), so nothing online
+    exists to compare with."""
     first = evs[0][1]
     phases = {ev.phase: t for t, ev in evs if ev.kind == ProbeEvent.PHASE}
     result = next((ev for _, ev in evs if ev.kind == ProbeEvent.RESULT), None)
@@ -204,7 +242,11 @@ def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: P
             lb.outcome, lb.mu_f, lb.note = "aborted", float("nan"), f"aborted: {abort[1].reason}"
         elif abort:
             lb.note = f"aborted after the measurement: {abort[1].reason}"
-    lb.agrees = _agree(lb, tol)
+    if found:
+        lb.online_mu_f, lb.online_outcome, lb.agrees = float("nan"), "none", True
+        lb.note = lb.note or "found in the streams (no probe events)"
+    else:
+        lb.agrees = _agree(lb, tol)
     return lb
 
 

@@ -24,6 +24,9 @@ HOME = np.array([0.0, 0.8, -1.6])  # foot 0.1 m above the datum, below the hip
 LOWER_SHANK_MASS = 0.15  # kg, the shank below the sensor
 FOOT_MASS = 0.05  # kg, the rubber ball
 MASS_BELOW_SENSOR = LOWER_SHANK_MASS + FOOT_MASS
+HIP_MASS, THIGH_MASS, UPPER_SHANK_MASS = 0.5, 0.8, 0.3  # kg: the hip drive, the thigh, the shank above the sensor
+JOINT_RANGES = {"hip_abduction": (-0.8, 0.8), "hip_flexion": (-2.2, 2.2), "knee": (-2.6, 0.05)}  # rad
+JOINT_AXES = {"hip_abduction": (1, 0, 0), "hip_flexion": (0, 1, 0), "knee": (0, 1, 0)}
 GRAVITY = 9.81
 
 
@@ -74,12 +77,13 @@ def marker_positions(q: np.ndarray) -> np.ndarray:
     return foot_position(q)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(MARKERS))
 
 
-def contact_force(q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
+def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: float = MASS_BELOW_SENSOR) -> np.ndarray:
     """(..., 3): the force the ground applies to the foot (world frame) from the sensor's force reading.
 
-    The sensor carries the lower shank and the foot: F_sensor = R^T (-F_contact - m g)."""
+    The sensor carries the lower shank and the foot (`mass_below_sensor`, another rig's in an imported log):
+    F_sensor = R^T (-F_contact - m g)."""
     R = shank_rotation(q)
-    weight = np.array([0.0, 0.0, -MASS_BELOW_SENSOR * GRAVITY])
+    weight = np.array([0.0, 0.0, -mass_below_sensor * GRAVITY])
     return -np.einsum("...ij,...j->...i", R, np.asarray(force_sensor, dtype=float)) - weight
 
 

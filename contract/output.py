@@ -102,6 +102,36 @@ def atomic_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool =
     publish(tmp, path, force)
 
 
+@contextmanager
+def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), force: bool = False) -> Iterator[Path]:
+    """atomic_output for an output that is a folder (a rosbag2 bag): yield a fresh, not yet existing path of the
+    same name inside a temporary folder beside `path`; on success it is moved into place. An existing `path` is
+    replaced only with `force` and only if it holds `marker` (what the command writes, e.g. metadata.yaml): a
+    folder of anything else is never deleted. An input inside the output folder is refused."""
+    import shutil
+
+    path = Path(path)
+    for source in inputs:
+        if Path(source).resolve().is_relative_to(path.resolve()):
+            raise OutputError(f"{source} is inside the output {path}: write the output somewhere else")
+    if path.exists() or path.is_symlink():
+        if not force:
+            raise OutputError(f"{path} exists; pass --force to replace it, or choose another output")
+        if not path.is_dir() or path.is_symlink() or not (path / marker).is_file():
+            raise OutputError(f"{path} is not a folder this command wrote (no {marker}); it is never replaced")
+    check_output(path.parent / f".{path.name}.check", (), False)  # the parent: a folder, or makeable
+    path.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        yield work / path.name
+        if path.exists():
+            old = work / ".replaced"
+            os.rename(path, old)
+        os.rename(work / path.name, path)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def current_umask() -> int:
     """The process's umask (read by setting it and back: POSIX has no other way)."""
     mask = os.umask(0o022)

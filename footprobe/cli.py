@@ -112,6 +112,66 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", help="a footprobe log")
+    p.add_argument("-o", "--output", required=True, help="the bag: a folder (metadata.yaml and an MCAP file)")
+    p.add_argument("--format", choices=("ros2",), default="ros2", help="ros2: a rosbag2 bag, MCAP storage, CDR")
+    _add_force(p)
+    _add_json(p)
+
+
+@command("export", "a footprobe log as a ROS 2 bag (standard messages, the leg's URDF, footprobe_msgs)",
+         _export_arguments)
+def _cmd_export(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from footprobe.rosbag import export_ros2, format_export
+
+    report = export_ros2(args.log, args.output, force=args.force)
+    print(json.dumps(asdict(report), indent=2) if args.json else format_export(report))
+    return 0
+
+
+def _import_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bag", help="a rosbag2 folder, a .mcap or .db3 file, or a ROS 1 .bag")
+    p.add_argument("-o", "--output", required=True, help="the footprobe log to write")
+    p.add_argument("--map", help="MAP.toml: which topic is what, joint names, frames, rig (README, 'ROS 2 bags'); "
+                                 "not needed for a bag footprobe exported")
+    _add_force(p)
+    _add_json(p)
+
+
+@command("import", "a ROS 2 or ROS 1 bag as a footprobe log, by a MAP.toml", _import_arguments)
+def _cmd_import(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from footprobe.bagimport import format_import, import_bag, load_map
+
+    bag_map = load_map(args.map) if args.map else None
+    report = import_bag(args.bag, args.output, bag_map, args.map, force=args.force,
+                        command=" ".join(["footprobe", *sys.argv[1:]]))
+    print(json.dumps(asdict(report), indent=2) if args.json else format_import(report))
+    return 0
+
+
+def _layout_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--for", dest="kind", choices=("log", "ros2"), default="log",
+                   help="log: footprobe's own logs; ros2: the bags `footprobe export` writes")
+    p.add_argument("-o", "--output", required=True, help="the layout's JSON file (Foxglove: Layouts > Import)")
+    _add_force(p)
+
+
+@command("layout", "a Foxglove layout for footprobe logs or exported bags: leg, forces, depth, events",
+         _layout_arguments)
+def _cmd_layout(args: argparse.Namespace) -> int:
+    from contract.output import write_text
+    from footprobe.layouts import layout_json
+
+    path = write_text(args.output, layout_json(args.kind), force=args.force)
+    print(f"-> {path}")
+    return 0
+
+
 def _synthetic_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--features", choices=("F1", "F2", "F3"), default="F2")
     p.add_argument("--method", choices=("kmeans", "kmedoids", "kmedoids-paper", "fcm"),

@@ -1,6 +1,7 @@
-"""Generate the Python protobuf modules from `schemas/` (the single source of truth).
+"""Generate the Python protobuf modules and the ROS 2 `footprobe_msgs` package from `schemas/footprobe/v1` (the
+single source of truth).
 
-    python -m contract.logformat.codegen          # rewrite contract/logformat/messages/
+    python -m contract.logformat.codegen          # rewrite contract/logformat/messages/ and schemas/footprobe_msgs/
     python -m contract.logformat.codegen --check  # exit 1 if the committed code drifted
 """
 
@@ -16,6 +17,7 @@ REPO = Path(__file__).resolve().parents[2]
 SCHEMAS = REPO / "schemas"
 PACKAGE_DIR = Path("footprobe") / "v1"
 OUT = Path(__file__).resolve().parent / "messages"
+ROS_PACKAGE = SCHEMAS / "footprobe_msgs"
 
 
 def proto_files() -> list[Path]:
@@ -47,7 +49,16 @@ def drift() -> list[str]:
         fresh = generate(Path(tmp))
     committed = {p.name: p.read_bytes() for p in OUT.glob("*_pb2.py*")}
     names = set(fresh) | set(committed)
-    return sorted(n for n in names if fresh.get(n) != committed.get(n))
+    changed = sorted(n for n in names if fresh.get(n) != committed.get(n))
+    ros = _ros_package()
+    on_disk = {str(p.relative_to(ROS_PACKAGE)): p.read_text() for p in ROS_PACKAGE.rglob("*") if p.is_file()}
+    return changed + sorted(f"footprobe_msgs/{n}" for n in set(ros) | set(on_disk) if ros.get(n) != on_disk.get(n))
+
+
+def _ros_package() -> dict[str, str]:
+    from contract.logformat.rosmsg import package_files
+
+    return package_files()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +76,13 @@ def main(argv: list[str] | None = None) -> int:
         old.unlink()
     for name, data in fresh.items():
         (OUT / name).write_bytes(data)
-    print(f"wrote {len(fresh)} files to {OUT}")
+    if ROS_PACKAGE.exists():
+        for old in ROS_PACKAGE.rglob("*.msg"):
+            old.unlink()
+    for name, text in _ros_package().items():
+        (ROS_PACKAGE / name).parent.mkdir(parents=True, exist_ok=True)
+        (ROS_PACKAGE / name).write_text(text)
+    print(f"wrote {len(fresh)} files to {OUT} and the footprobe_msgs package to {ROS_PACKAGE}")
     return 0
 
 

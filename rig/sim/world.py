@@ -32,18 +32,29 @@ from contract.leg import (
     FOOT_RADIUS,
     FT_BELOW_KNEE,
     HIP_HEIGHT,
+    HIP_MASS,
     HOME,
+    JOINT_AXES,
+    JOINT_RANGES,
     JOINTS,
     LOWER_SHANK_MASS,
     MARKERS,
     SHANK,
     THIGH,
+    THIGH_MASS,
+    UPPER_SHANK_MASS,
 )
 from contract.pinhole import depth_extrinsic
 from contract.terrain import Terrain, collision_terrain
 from rig.config import DepthConfig, SimConfig
 
 LEG_GROUP = 1
+
+
+def _joint(name: str) -> str:
+    """A joint's axis and range attributes, from the leg's constants (the URDF export reads the same)."""
+    (lo, hi), axis = JOINT_RANGES[name], JOINT_AXES[name]
+    return f'axis="{" ".join(map(str, axis))}" range="{lo} {hi}"'
 
 
 def _hfield(name: str, terrain: Terrain) -> str:
@@ -95,17 +106,17 @@ def bench_xml(terrain: Terrain, sim: SimConfig, depth: DepthConfig) -> str:
     <body name="base" pos="0 0 {HIP_HEIGHT}">
       <geom type="box" size="0.04 0.04 0.02" group="{LEG_GROUP}" contype="0" conaffinity="0"/>
       <body name="hip">
-        <joint name="hip_abduction" axis="1 0 0" range="-0.8 0.8"/>
-        <geom type="cylinder" size="0.03 0.02" euler="0 1.5708 0" mass="0.5" group="{LEG_GROUP}" contype="0"
+        <joint name="hip_abduction" {_joint("hip_abduction")}/>
+        <geom type="cylinder" size="0.03 0.02" euler="0 1.5708 0" mass="{HIP_MASS}" group="{LEG_GROUP}" contype="0"
               conaffinity="0"/>
         <body name="thigh">
-          <joint name="hip_flexion" axis="0 1 0" range="-2.2 2.2"/>
-          <geom type="capsule" fromto="0 0 0 0 0 -{THIGH}" size="0.02" mass="0.8" group="{LEG_GROUP}"
+          <joint name="hip_flexion" {_joint("hip_flexion")}/>
+          <geom type="capsule" fromto="0 0 0 0 0 -{THIGH}" size="0.02" mass="{THIGH_MASS}" group="{LEG_GROUP}"
                 contype="0" conaffinity="0"/>
           <body name="shank" pos="0 0 -{THIGH}">
-            <joint name="knee" axis="0 1 0" range="-2.6 0.05"/>
-            <geom type="capsule" fromto="0 0 0 0 0 -{FT_BELOW_KNEE}" size="0.015" mass="0.3" group="{LEG_GROUP}"
-                  contype="0" conaffinity="0"/>
+            <joint name="knee" {_joint("knee")}/>
+            <geom type="capsule" fromto="0 0 0 0 0 -{FT_BELOW_KNEE}" size="0.015" mass="{UPPER_SHANK_MASS}"
+                  group="{LEG_GROUP}" contype="0" conaffinity="0"/>
             <body name="lower_shank" pos="0 0 -{FT_BELOW_KNEE}">
               <site name="ft" size="0.01" group="{LEG_GROUP}"/>
               <geom type="capsule" fromto="0 0 0 0 0 -{SHANK - FT_BELOW_KNEE - FOOT_RADIUS}" size="0.012"

@@ -1,0 +1,112 @@
+"""Probes found in the streams, for logs without the prober's events (a lab's bag imported with `footprobe import`).
+
+A probe leaves the same marks in the contact force whoever ran it (paper Fig. 2): the foot lands (F_z crosses the
+contact threshold), settles, the normal ramp takes F_z from the threshold to F_zmax at a constant rate, the
+tangential ramp starts at the plateau, and the retract lifts the foot off (F_z back to nothing). This finds those
+instants and writes them as the events the prober would have written (CONTACT, PHASE NORMAL_RAMP, TANGENTIAL_RAMP,
+RETRACT, RESULT), so the labeller labels them as it labels any probe: the slip still comes from the tracked foot,
+μ_F from the F/T.
+
+The ramp's ends come from a line fitted to the ramp, not from where the noisy F_z first crosses a level: the slip
+is measured from where the foot was when the tangential ramp began, and the direction of the slide (which picks
+the onset's samples) moves with that reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+from contract.probemaths import ProbeProtocol
+
+OFF_FRACTION = 0.5  # F_z below this fraction of the contact threshold is off the ground (hysteresis: it settles at it)
+OFF_S = 0.05  # ... for this long
+SMOOTH_S = 0.005  # F_z's trailing mean before the off threshold (the F/T's noise is ~0.06 N)
+RAMP_FIT = (1 / 3, 0.8)  # the normal ramp's line is fitted to F_z between these fractions of F_zmax
+PLATEAU_FRACTION = 0.95  # the ramp has ended once F_z passes this fraction of F_zmax ...
+PLATEAU_S = (0.03, 0.13)  # ... and the plateau's level is F_z's median this long after that
+AFTER_OFF_S = 0.03  # the slip search runs this far past lift-off: a foot sliding off an edge is seen just after
+
+Events = list[tuple[int, ProbeEvent]]
+
+
+def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tuple[int, int]]:
+    """(first, last) sample indices of each stretch on the ground long enough to be a probe: on at the first record
+    above the contact threshold (as the prober decides it), off once the smoothed F_z has stayed below half of it
+    for OFF_S."""
+    if len(t_ns) < 2:
+        return []
+    period = float(np.median(np.diff(t_ns))) * 1e-9
+    win, run = max(1, round(SMOOTH_S / period)), max(1, round(OFF_S / period))
+    smooth = np.convolve(fz, np.ones(win) / win, mode="full")[: len(fz)]  # trailing: a sample sees only the past
+    low = (smooth < OFF_FRACTION * p.contact_threshold_n).astype(np.int32)
+    off = np.flatnonzero(np.convolve(low, np.ones(run, dtype=np.int32), mode="valid") == run)  # a run starts here
+    on = np.flatnonzero(fz > p.contact_threshold_n)
+    spans: list[tuple[int, int]] = []
+    i = 0
+    while True:
+        k = int(np.searchsorted(on, i))
+        if k >= len(on):
+            return spans
+        a = int(on[k])
+        j = int(np.searchsorted(off, a))
+        b = int(off[j]) if j < len(off) else len(fz) - 1
+        if (t_ns[b] - t_ns[a]) * 1e-9 >= p.settle_s + OFF_S:
+            spans.append((a, b))
+        i = b + 1
+
+
+def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtocol) -> tuple[int, int] | None:
+    """(start, end) times of the normal ramp in the contact span a..b: where the line fitted to it meets the contact
+    threshold (where the prober starts it) and the plateau after it. None without a ramp to F_zmax. The landing's
+    impact, in the settle, can spike past F_zmax: the ramp is looked for after it."""
+    a = int(np.searchsorted(t_ns, t_ns[a] + int(p.settle_s * 1e9)))
+    reached = np.flatnonzero(fz[a:b] >= PLATEAU_FRACTION * p.fz_max_n)
+    if not len(reached):
+        return None
+    top = a + int(reached[0])
+    lo, hi = RAMP_FIT
+    ramp = np.flatnonzero((fz[a:top] > lo * p.fz_max_n) & (fz[a:top] < hi * p.fz_max_n)) + a
+    t_top = int(t_ns[top])
+    first, last = (int(np.searchsorted(t_ns, t_top + int(s * 1e9))) for s in PLATEAU_S)
+    after = fz[first:last]
+    if len(ramp) < 10 or len(after) < 10:
+        return None
+    x = (t_ns[ramp] - t_top) * 1e-9
+    slope, offset = np.polyfit(x, fz[ramp], 1)
+    if slope <= 0:
+        return None
+    start = t_top + int((p.contact_threshold_n - offset) / slope * 1e9)
+    end = t_top + int((float(np.median(after)) - offset) / slope * 1e9)
+    return start, end
+
+
+def _event(kind: int, pid: int, phase: int, target: np.ndarray,
+           **fields: float | str) -> ProbeEvent:
+    x, y, z = (float(v) for v in target)
+    ev = ProbeEvent(probe_id=pid, foothold_id=f"found{pid:03d}", target_x=x, target_y=y, target_z=z,
+                    **fields)  # type: ignore[arg-type]
+    ev.kind, ev.phase = kind, phase  # type: ignore[assignment]
+    return ev
+
+
+def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: ProbeProtocol) -> dict[int, Events]:
+    """Probes from the world contact force (N, 3) at F/T times `t_ns`, as {probe id: [(time, event)]}; a probe's
+    target is where the foot was at contact (`foot_xyz` (N, 3) at the same times)."""
+    fz = force[:, 2]
+    out: dict[int, Events] = {}
+    for a, b in contact_spans(t_ns, fz, p):
+        pid, target, t_contact = len(out) + 1, foot_xyz[a], int(t_ns[a])
+        ramp = normal_ramp(t_ns, fz, a, b, p)
+        t_off = int(t_ns[b]) + int(AFTER_OFF_S * 1e9)
+        # no ramp to the plateau: the foot gave way in it (or the probe stopped); the ramp began after the settle
+        t_normal = max(ramp[0], t_contact) if ramp else t_contact + int(p.settle_s * 1e9)
+        evs: Events = [(t_contact, _event(ProbeEvent.PROBE_START, pid, ProbePhase.APPROACH, target)),
+                       (t_contact, _event(ProbeEvent.CONTACT, pid, ProbePhase.APPROACH, target, fz=float(fz[a]))),
+                       (t_normal, _event(ProbeEvent.PHASE, pid, ProbePhase.NORMAL_RAMP, target))]
+        if ramp and ramp[1] < t_ns[b]:
+            evs.append((ramp[1], _event(ProbeEvent.PHASE, pid, ProbePhase.TANGENTIAL_RAMP, target)))
+        evs.append((t_off, _event(ProbeEvent.PHASE, pid, ProbePhase.RETRACT, target)))
+        evs.append((t_off, _event(ProbeEvent.RESULT, pid, ProbePhase.DONE, target, reason="found in the streams")))
+        out[pid] = evs
+    return out

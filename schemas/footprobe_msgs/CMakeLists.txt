@@ -1,0 +1,7 @@
+cmake_minimum_required(VERSION 3.8)
+project(footprobe_msgs)
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+rosidl_generate_interfaces(${PROJECT_NAME} msg/ProbeEvent.msg msg/ForceCommand.msg msg/SessionInfo.msg msg/ExploreChoice.msg msg/ExploreProgress.msg DEPENDENCIES std_msgs)
+ament_package()

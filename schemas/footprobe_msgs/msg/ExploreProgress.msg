@@ -1,0 +1,8 @@
+# footprobe.v1.ExploreProgress, generated from schemas/footprobe/v1 by contract.logformat.rosmsg: do not edit
+std_msgs/Header header
+uint32 probes
+uint32 labelled
+float64 mae
+string mae_kind
+float64 map_change
+float64 mae_holdout

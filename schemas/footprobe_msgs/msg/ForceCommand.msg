@@ -1,0 +1,6 @@
+# footprobe.v1.ForceCommand, generated from schemas/footprobe/v1 by contract.logformat.rosmsg: do not edit
+std_msgs/Header header
+uint32 probe_id
+float64 fx
+float64 fy
+float64 fz
