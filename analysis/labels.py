@@ -313,9 +313,17 @@ def _agree(lb: ProbeLabel, tol: float) -> bool:
 def format_labels(summary: dict) -> str:
     if not summary["probes"]:
         return f"no probe events in {summary['log']}: nothing to label"
-    lines = [f"{summary['probes']} probes: " + ", ".join(f"{v} {k}" for k, v in summary["outcomes"].items() if v),
-             f"offline and online agree on {summary['agree']} of {summary['probes']} "
-             f"(outcome, and mu_F within {summary['mu_tolerance']})"]
+    lines = [f"{summary['probes']} probes: " + ", ".join(f"{v} {k}" for k, v in summary["outcomes"].items() if v)]
+    if summary.get("source") == "streams":
+        lines.append("found in the streams: the log has no probe events (analysis.detect)")
+    else:
+        lines.append(f"offline and online agree on {summary['agree']} of {summary['probes']} "
+                     f"(outcome, and mu_F within {summary['mu_tolerance']})")
+    check = summary.get("streams_check")
+    if check:
+        lines.append(f"found without the events: {check['found']} of {check['event_probes']} probes "
+                     f"({check['extra']} extra), mu_F within {check['within']} for {check['within_count']} of "
+                     f"{check['labelled_pairs']}")
     for d in summary["disagreements"]:
         lines.append(f"  probe {d['probe_id']} ({d['foothold_id']}): offline {d['offline'][0]} "
                      f"{_fmt(d['offline'][1])}, online {d['online'][0]} {_fmt(d['online'][1])}"

@@ -119,15 +119,24 @@ def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), 
             raise OutputError(f"{path} exists; pass --force to replace it, or choose another output")
         if not path.is_dir() or path.is_symlink() or not (path / marker).is_file():
             raise OutputError(f"{path} is not a folder this command wrote (no {marker}); it is never replaced")
-    check_output(path.parent / f".{path.name}.check", (), False)  # the parent: a folder, or makeable
+    parent = path.parent
+    while not parent.exists():  # made at write time; what exists above it must be a folder
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"cannot write {path}: {parent} is not a folder")
     path.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield work / path.name
+        replaced = work / ".replaced"
         if path.exists():
-            old = work / ".replaced"
-            os.rename(path, old)
-        os.rename(work / path.name, path)
+            os.rename(path, replaced)
+        try:
+            os.rename(work / path.name, path)
+        except OSError:
+            if replaced.exists():
+                os.rename(replaced, path)  # the old bag stays as it was
+            raise
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -346,21 +346,14 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
         check_recording(output, force, [source])
         session = _session(reader, conns, bag_map, command)
         with Recorder(output, session=session, force=force) as rec:
-            for name, meta in custom.items():
-                if name.startswith("footprobe.") and name not in ("footprobe.recorder", "footprobe.software",
-                                                                  "footprobe.config"):
-                    rec.add_metadata(name, meta)
-            if bag_map.protocol is not None or "footprobe.protocol" not in custom:
-                rec.add_metadata("footprobe.protocol",
-                                 {"json": (bag_map.protocol or ProbeProtocol()).model_dump_json()})
-            if bag_map.terrain and "footprobe.terrain" not in custom:
-                rec.add_metadata("footprobe.terrain", {"name": bag_map.terrain})
-            rec.add_metadata("footprobe.leg", {"mass_below_sensor_kg": repr(bag_map.rig.mass_below_sensor_kg)})
+            _metadata(rec, custom, bag_map, map_path is not None)
             rec.add_metadata("footprobe.import", {
                 "bag": str(source.resolve()), "map": map_path or "(the export's topics)",
-                "map_json": bag_map.model_dump_json(),
+                "map_json": bag_map.model_dump_json(), "command": command,
                 "topics": json.dumps({role: getattr(bag_map.topics, role) for role in sorted(conns)}),
             })
+            if "footprobe.import" in custom:  # an imported log exported again: its first import stays on record
+                rec.add_metadata(rec.unique_metadata_name("footprobe.import"), custom["footprobe.import"])
             for name, data in _attachments(source):
                 rec.attach(name, data, "application/json" if name.endswith(".json") else "application/octet-stream")
             convert = _Converter(bag_map, tree)
@@ -375,6 +368,23 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
         reader.close()
     report.seconds = time.perf_counter() - started
     return report
+
+
+def _metadata(rec: Any, custom: dict[str, dict[str, str]], bag_map: BagMap, mapped: bool) -> None:
+    """The log's metadata: what the exported bag kept (the recorder writes its own software and recorder records),
+    then the protocol, terrain and leg, from the map where it says so, else from the bag, else the defaults."""
+    own = {"footprobe.recorder", "footprobe.software", "footprobe.config", "footprobe.import"}
+    decided = {"footprobe.protocol": bag_map.protocol is not None, "footprobe.terrain": bool(bag_map.terrain),
+               "footprobe.leg": mapped}
+    for name, meta in custom.items():
+        if name.startswith("footprobe.") and name not in own and not decided.get(name, False):
+            rec.add_metadata(name, meta)
+    if "footprobe.protocol" not in custom or decided["footprobe.protocol"]:
+        rec.add_metadata("footprobe.protocol", {"json": (bag_map.protocol or ProbeProtocol()).model_dump_json()})
+    if decided["footprobe.terrain"]:
+        rec.add_metadata("footprobe.terrain", {"name": bag_map.terrain})
+    if "footprobe.leg" not in custom or mapped:
+        rec.add_metadata("footprobe.leg", {"mass_below_sensor_kg": repr(bag_map.rig.mass_below_sensor_kg)})
 
 
 def _custom_data(source: Path) -> dict[str, dict[str, str]]:
@@ -419,7 +429,8 @@ def _session(reader: Any, conns: dict[str, Any], bag_map: BagMap, command: str) 
 
 
 class _Converter:
-    """One bag message -> the footprobe messages it becomes, with their times."""
+    """One bag message -> the footprobe messages it becomes, with their times (the recorder stamps the messages
+    with those times: cheaper than setting each timestamp here)."""
 
     def __init__(self, bag_map: BagMap, tree: _TfTree | None) -> None:
         self.map = bag_map
@@ -452,7 +463,6 @@ class _Converter:
         self.seq += 1
         out = Wrench(frame_id="ft_sensor", fx=force[0], fy=force[1], fz=force[2], tx=torque[0], ty=torque[1],
                      tz=torque[2], rdt_sequence=self.seq, ft_sequence=self.seq)
-        out.timestamp.FromNanoseconds(t)
         return [("/ft/wrench", out, t)]
 
     def _joints(self, m: Any) -> Iterator[tuple[int, int, float, float, float]]:
@@ -462,14 +472,15 @@ class _Converter:
             k = self.bag_joint.get(name)
             if k is None:
                 continue
-            yield (k, i, float(pos[i]) if len(pos) > i else math.nan, float(vel[i]) if len(vel) > i else 0.0,
+            if len(pos) <= i or not math.isfinite(pos[i]):
+                raise LogError(f"a joint state at {_stamp(m.header)} ns has no finite position for {name!r}")
+            yield (k, i, float(pos[i]), float(vel[i]) if len(vel) > i else 0.0,
                    float(eff[i]) if len(eff) > i else 0.0)
 
     def _joint_states(self, m: Any) -> list[tuple[str, Any, int]]:
         t, out = _stamp(m.header), []
         for k, _, p, v, e in self._joints(m):
             ds = DriveState(node_id=k + 1, joint=JOINTS[k], position=p, velocity=v, torque=e)
-            ds.timestamp.FromNanoseconds(t)
             out.append(("/drives/state", ds, t))
         return out
 
@@ -477,7 +488,6 @@ class _Converter:
         t, out = _stamp(m.header), []
         for k, _, p, v, e in self._joints(m):
             dc = DriveCommand(node_id=k + 1, joint=JOINTS[k], target_position=p, target_velocity=v, target_torque=e)
-            dc.timestamp.FromNanoseconds(t)
             out.append(("/drives/command", dc, t))
         return out
 
@@ -502,7 +512,6 @@ class _Converter:
             p = mk.translation
             s = MarkerSample(frame_id=m.header.frame_id or self.map.frames.world, marker_id=mid, x=p.x, y=p.y, z=p.z,
                              visible=True, frame_number=int(m.frame_number) or self.frames)
-            s.timestamp.FromNanoseconds(t)
             out.append(("/tracker/markers", s, t))
         return out
 

@@ -219,8 +219,8 @@ def _wrenches(log: Log, ros: _Ros) -> Stream:
     return s["t_ns"], data
 
 
-def _per_tick(log: Log, topic: str, fields: tuple[str, str, str]) -> tuple[np.ndarray, np.ndarray]:
-    """A per-joint drive topic as ticks: the times of the first joint's messages, and (ticks, 3 joints, 3 fields),
+def _per_tick(log: Log, topic: str, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """A per-joint drive topic as ticks: the times of the first joint's messages, and (ticks, joints, fields),
     each joint's message nearest in time (in sim all three share the tick's time; on a bus they follow it)."""
     s = log.series(topic, ("joint", *fields))
     joints = s["joint"].astype(str)
@@ -328,7 +328,7 @@ def _leg_tf(log: Log, ros: _Ros) -> Stream:
     TF_RATE_HZ."""
     from contract.leg import THIGH
 
-    times, q = _per_tick(log, "/drives/state", ("position", "position", "position"))
+    times, q = _per_tick(log, "/drives/state", ("position",))
     keep = np.flatnonzero(np.diff(times // int(1e9 / TF_RATE_HZ), prepend=-1) > 0)
     TF, data = ros.types["tf2_msgs/msg/TFMessage"], []
     for t, (a, f, k) in zip(times[keep].tolist(), q[keep, :, 0].tolist(), strict=True):

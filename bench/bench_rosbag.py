@@ -1,0 +1,133 @@
+"""ROS 2 bags (#27): export and import of a 100-probe log against reading it, the round trip, and the labels found
+without the prober's events, all in one run.
+
+    .venv/bin/python bench/bench_rosbag.py [--log LOG.mcap] [--probes 100]
+
+Without --log it records a blocks session of --probes footholds (the demo's 10x10: 3.3 M messages) first.
+Goals: export and import each <= 60 s here; the round trip's labels and DEM equal; with the events stripped, the
+probes found in the streams are >= 98% of the probes, and >= 95% of the labels agree with the events' within 0.01.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from analysis.dem import dem_from_log
+from analysis.labels import _label, _streams, compare_found, label_log, log_protocol, probe_events
+from analysis.log import Log
+from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+from footprobe.bagimport import import_bag
+from footprobe.rosbag import export_ros2
+from rig.config import RigConfig, SimConfig
+from rig.experiment import parse_footholds, probe_session
+
+LABELLED = ("slipped", "held", "slipped_normal")
+
+
+def read_everything(path: Path) -> tuple[int, float]:
+    """The baseline: every message of every topic through footprobe's reader, decoded."""
+    start, n = time.perf_counter(), 0
+    with Log.open(path) as log:
+        for topic in log.topics:
+            for _ in log.messages(topic):
+                n += 1
+    return n, time.perf_counter() - start
+
+
+def strip_events(src: Path, dst: Path) -> None:
+    """The log without /probe/events, as a lab's recording is: mcap's own reader and writer, records copied."""
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader, writer = make_reader(f), Writer(g, compression=CompressionType.ZSTD)
+        writer.start("footprobe", "bench_rosbag")
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channels = {cid: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
+                    for cid, c in summary.channels.items() if c.topic != "/probe/events"}
+        for m in reader.iter_metadata():
+            writer.add_metadata(m.name, m.metadata)
+        for _, channel, msg in reader.iter_messages():
+            if channel.id in channels:
+                writer.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+        writer.finish()
+
+
+def reference_sensitivity(path: Path, shift_ms: float) -> tuple[int, int]:
+    """Event labels that move by more than 0.01 (or change outcome) when the tangential ramp's start moves by
+    `shift_ms`: how much the label itself depends on which tracker frame is the slide's reference."""
+    with Log.open(path) as log:
+        p, probes, s = log_protocol(log), probe_events(log), _streams(log)
+    moved = n = 0
+    for pid, evs in probes.items():
+        base = _label(pid, evs, s, p, 0.03)
+        if base.outcome not in LABELLED:
+            continue
+        n += 1
+        shifted = [(t + int(shift_ms * 1e6) if ev.kind == ProbeEvent.PHASE and ev.phase == ProbePhase.TANGENTIAL_RAMP
+                    else t, ev) for t, ev in evs]
+        lb = _label(pid, shifted, s, p, 0.03)
+        moved += lb.outcome != base.outcome or not abs(lb.mu_f - base.mu_f) <= 0.01
+    return moved, n
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--log", type=Path, help="a footprobe log (default: record a blocks session)")
+    ap.add_argument("--probes", type=int, default=100, help="footholds of the recorded session (a square grid)")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="bench_rosbag."))
+    log = args.log
+    if log is None:
+        side = max(1, round(math.sqrt(args.probes)))
+        log = work / "blocks.mcap"
+        print(f"recording a {side}x{side} blocks session ...", flush=True)
+        probe_session(RigConfig(sim=SimConfig(terrain="blocks")), parse_footholds(f"grid:{side}x{side}"), log,
+                      scan_frames=10, progress=False)
+    n, t_read = read_everything(log)
+    bag, back = work / "bag", work / "back.mcap"
+    exported = export_ros2(log, bag)
+    imported = import_bag(bag, back)
+    print(f"\n{log}: {n} messages")
+    print("| step | s | x reading the log | goal |\n| --- | --- | --- | --- |")
+    print(f"| footprobe's reader, every message | {t_read:.1f} | 1.00 | |")
+    print(f"| export ({exported.messages} bag messages) | {exported.seconds:.1f} | {exported.seconds / t_read:.2f} | "
+          f"<= 60 s: {'met' if exported.seconds <= 60 else 'MISSED'} |")
+    print(f"| import ({sum(imported.written.values())} log messages) | {imported.seconds:.1f} | "
+          f"{imported.seconds / t_read:.2f} | <= 60 s: {'met' if imported.seconds <= 60 else 'MISSED'} |")
+
+    la, lb = label_log(log)[0], label_log(back)[0]
+    same = [(a.foothold_id, a.outcome) for a in la] == [(b.foothold_id, b.outcome) for b in lb]
+    dmu = max((abs(a.mu_f - b.mu_f) for a, b in zip(la, lb, strict=True) if np.isfinite(a.mu_f)), default=0.0)
+    da, db = dem_from_log(log), dem_from_log(back)
+    ddem = float(np.nanmax(np.abs(da.heights - db.heights)))
+    print(f"\nround trip: outcomes equal {same}, max |d mu_F| {dmu:.3g}, max |d DEM| {ddem:.3g} m, "
+          f"NaN cells equal {np.array_equal(np.isnan(da.heights), np.isnan(db.heights))}")
+
+    stripped = work / "no_events.mcap"
+    strip_events(log, stripped)
+    found, _ = label_log(stripped)
+    check = compare_found(la, found)
+    found_pc = 100 * check["found"] / max(1, check["event_probes"])
+    within_pc = 100 * check["within_count"] / max(1, check["labelled_pairs"])
+    print(f"\nevents stripped: {len(found)} probes found, {check['found']} of {check['event_probes']} event probes "
+          f"({found_pc:.1f}%, goal >= 98%: {'met' if found_pc >= 98 else 'MISSED'}), {check['extra']} extra; "
+          f"same outcome {check['same_outcome']}; mu_F within 0.01 for {check['within_count']} of "
+          f"{check['labelled_pairs']} ({within_pc:.1f}%, goal >= 95%: {'met' if within_pc >= 95 else 'MISSED'}); "
+          f"max |d mu_F| {check['max_abs_diff']:.3f}")
+    for shift in (-2.0, 2.0):
+        moved, total = reference_sensitivity(log, shift)
+        print(f"the event labels themselves, tangential start moved {shift:+.0f} ms: {moved} of {total} move by > 0.01")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
