@@ -7,9 +7,10 @@ instants and writes them as the events the prober would have written (CONTACT, P
 RETRACT, RESULT), so the labeller labels them as it labels any probe: the slip still comes from the tracked foot,
 μ_F from the F/T.
 
-The ramp's ends come from a line fitted to the ramp, not from where the noisy F_z first crosses a level: the slip
-is measured from where the foot was when the tangential ramp began, and the direction of the slide (which picks
-the onset's samples) moves with that reference.
+The instants come from fits, not from where the noisy F_z first crosses a level: the normal ramp's from a line
+fitted to it, the tangential ramp's start from the phase of the rotating force (find_probes). The slip is measured
+from where the foot was when the tangential ramp began, and the direction of the slide (which picks the onset's
+samples) moves with that reference: a start 2 ms early moves a quarter of the labels by more than 0.01.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ RAMP_FIT = (1 / 3, 0.8)  # the normal ramp's line is fitted to F_z between these
 PLATEAU_FRACTION = 0.95  # the ramp has ended once F_z passes this fraction of F_zmax ...
 PLATEAU_S = (0.03, 0.13)  # ... and the plateau's level is F_z's median this long after that
 AFTER_OFF_S = 0.03  # the slip search runs this far past lift-off: a foot sliding off an edge is seen just after
+PHASE_WINDOW_S = (0.03, 0.2)  # the rotating force's phase is read here after the ramp's start (before any slip:
+#                               at 0.25/s the ramp asks μ 0.05 by then; the lowest footholds measured slip at 0.09)
+MIN_PROBES_FOR_LAG = 5  # probes whose phase and ramp end give the force loop's lag
+MAX_PHASE_JUMP_S = 0.004  # a probe whose phase start is further than this from the log's lag keeps its ramp end
 
 Events = list[tuple[int, ProbeEvent]]
 
@@ -90,22 +95,58 @@ def _event(kind: int, pid: int, phase: int, target: np.ndarray,
     return ev
 
 
+def rotation_start(t_ns: np.ndarray, force: np.ndarray, near: int, p: ProbeProtocol) -> float | None:
+    """When the measured tangential force's rotation began, s relative to `near` (a time within half a turn of it):
+    the protocol turns F_T at `rotation_hz` from `start_direction_rad`, so the phase of the ground's reaction over
+    PHASE_WINDOW_S after `near`, less ω t, dates the start to a fraction of a ms. It lags the command by what the
+    force loop lags at that frequency; find_probes takes that lag out. None without a rotation to read."""
+    if p.rotation_hz <= 0:
+        return None
+    lo, hi = (int(np.searchsorted(t_ns, near + int(x * 1e9))) for x in PHASE_WINDOW_S)
+    if hi - lo < 20:
+        return None
+    t = (t_ns[lo:hi] - near) * 1e-9
+    z = -(force[lo:hi, 0] + 1j * force[lo:hi, 1])  # the foot's push: the reaction's opposite
+    w = 2 * np.pi * p.rotation_hz
+    c = np.sum(np.abs(z) * np.exp(1j * (np.angle(z) - w * t)))
+    if abs(c) < 1e-12:
+        return None
+    turn = 1.0 / p.rotation_hz
+    return float(((p.start_direction_rad - np.angle(c)) / w + turn / 2) % turn - turn / 2)
+
+
 def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: ProbeProtocol) -> dict[int, Events]:
     """Probes from the world contact force (N, 3) at F/T times `t_ns`, as {probe id: [(time, event)]}; a probe's
-    target is where the foot was at contact (`foot_xyz` (N, 3) at the same times)."""
+    target is where the foot was at contact (`foot_xyz` (N, 3) at the same times).
+
+    The tangential ramp starts on the control tick after the normal ramp reached F_zmax (the prober's loop): the
+    fitted ramp's end plus one F/T period. That end is good to a ms or two; the rotating force's phase
+    (`rotation_start`) is good to a fraction of one, but lags by the force loop's delay at `rotation_hz`. With
+    MIN_PROBES_FOR_LAG probes or more, that delay is the log's median of (phase start - ramp end), and each probe's
+    start is its phase start less it."""
     fz = force[:, 2]
+    period = int(np.median(np.diff(t_ns))) if len(t_ns) > 1 else 0
+    spans = contact_spans(t_ns, fz, p)
+    ramps = [normal_ramp(t_ns, fz, a, b, p) for a, b in spans]
+    starts = {k: r[1] + period for k, r in enumerate(ramps) if r and r[1] < t_ns[spans[k][1]]}
+    phases = {k: rotation_start(t_ns, force, t, p) for k, t in starts.items()}
+    lags = [ph * 1e9 for ph in phases.values() if ph is not None]
+    if len(lags) >= MIN_PROBES_FOR_LAG:
+        lag = float(np.median(lags))
+        for k, ph in phases.items():
+            if ph is not None and abs(ph * 1e9 - lag) < MAX_PHASE_JUMP_S * 1e9:
+                starts[k] += int(round(ph * 1e9 - lag))
     out: dict[int, Events] = {}
-    for a, b in contact_spans(t_ns, fz, p):
-        pid, target, t_contact = len(out) + 1, foot_xyz[a], int(t_ns[a])
-        ramp = normal_ramp(t_ns, fz, a, b, p)
+    for k, (a, b) in enumerate(spans):
+        pid, target, t_contact, ramp = len(out) + 1, foot_xyz[a], int(t_ns[a]), ramps[k]
         t_off = int(t_ns[b]) + int(AFTER_OFF_S * 1e9)
         # no ramp to the plateau: the foot gave way in it (or the probe stopped); the ramp began after the settle
         t_normal = max(ramp[0], t_contact) if ramp else t_contact + int(p.settle_s * 1e9)
         evs: Events = [(t_contact, _event(ProbeEvent.PROBE_START, pid, ProbePhase.APPROACH, target)),
                        (t_contact, _event(ProbeEvent.CONTACT, pid, ProbePhase.APPROACH, target, fz=float(fz[a]))),
                        (t_normal, _event(ProbeEvent.PHASE, pid, ProbePhase.NORMAL_RAMP, target))]
-        if ramp and ramp[1] < t_ns[b]:
-            evs.append((ramp[1], _event(ProbeEvent.PHASE, pid, ProbePhase.TANGENTIAL_RAMP, target)))
+        if k in starts:
+            evs.append((starts[k], _event(ProbeEvent.PHASE, pid, ProbePhase.TANGENTIAL_RAMP, target)))
         evs.append((t_off, _event(ProbeEvent.PHASE, pid, ProbePhase.RETRACT, target)))
         evs.append((t_off, _event(ProbeEvent.RESULT, pid, ProbePhase.DONE, target, reason="found in the streams")))
         out[pid] = evs

@@ -108,7 +108,7 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], forc
         report = RecoveryReport(str(source), str(output), file_size=os.fstat(src.fileno()).st_size)
         with atomic_output(output, [source], force) as tmp, open(tmp, "wb") as dst:
             writer = Writer(dst, compression=CompressionType.ZSTD)
-            writer.start(profile="footprobe", library="footprobe recover")
+            writer.start(profile=_profile(src), library="footprobe recover")
             _copy(StreamReader(src, emit_chunks=True), src, _Copier(writer, report))
             writer.add_metadata("footprobe.recovered", with_crc("footprobe.recovered", {
                 "source": str(source), "recovered_at_ns": str(time.time_ns()),
@@ -117,6 +117,26 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], forc
             }))
             writer.finish()
     return report
+
+
+def _profile(src: IO[bytes]) -> str:
+    """The source's own profile ("footprobe", "ros2", ...), from its Header record: tools that read the copy go by
+    it (rosbags opens only a "ros2" MCAP). footprobe's where the header is unreadable."""
+    import struct
+
+    src.seek(8)
+    head = src.read(1 + 8 + 4)
+    src.seek(0)
+    if len(head) < 13 or head[0] != 0x01:
+        return "footprobe"
+    (n,) = struct.unpack_from("<I", head, 9)
+    src.seek(8 + 13)
+    raw = src.read(min(n, 256))
+    src.seek(0)
+    try:
+        return raw.decode() if len(raw) == n else "footprobe"
+    except UnicodeDecodeError:
+        return "footprobe"
 
 
 def _copy(reader: StreamReader, src: IO[bytes], copier: _Copier) -> None:

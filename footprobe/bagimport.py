@@ -18,6 +18,7 @@ metadata (the bag, its topics, the map).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -194,7 +195,10 @@ def _reader(path: Path) -> Any:
         reader = AnyReader([path], default_typestore=footprobe_typestore())
         reader.open()
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
-        raise LogError(f"{path} is not a bag rosbags can read: {exc}") from None
+        mcap = next(iter(sorted(path.glob("*.mcap"))), path) if path.is_dir() else path
+        hint = (f"; a recording cut short: `footprobe recover {mcap} -o FIXED.mcap` saves what is readable, and "
+                f"FIXED.mcap imports" if mcap.suffix == ".mcap" else "")
+        raise LogError(f"{path} is not a bag rosbags can read: {exc}{hint}") from None
     return reader
 
 
@@ -339,35 +343,66 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
     report = ImportReport(str(source), str(output))
     reader = _reader(source)
     try:
-        bag_map, roles = _bag_map(source, bag_map, reader)
-        conns = check_bag(source, bag_map, roles, reader)
-        tree = _depth_tree(source, bag_map, conns, reader)
-        custom = _custom_data(source)
+        with _damage_is_an_error(source):
+            bag_map, roles = _bag_map(source, bag_map, reader)
+            conns = check_bag(source, bag_map, roles, reader)
+            tree = _depth_tree(source, bag_map, conns, reader)
+            custom = _custom_data(source)
+            session = _session(reader, conns, bag_map, command)
         check_recording(output, force, [source])
-        session = _session(reader, conns, bag_map, command)
         with Recorder(output, session=session, force=force) as rec:
-            _metadata(rec, custom, bag_map, map_path is not None)
-            rec.add_metadata("footprobe.import", {
-                "bag": str(source.resolve()), "map": map_path or "(the export's topics)",
-                "map_json": bag_map.model_dump_json(), "command": command,
-                "topics": json.dumps({role: getattr(bag_map.topics, role) for role in sorted(conns)}),
-            })
-            if "footprobe.import" in custom:  # an imported log exported again: its first import stays on record
-                rec.add_metadata(rec.unique_metadata_name("footprobe.import"), custom["footprobe.import"])
-            for name, data in _attachments(source):
-                rec.attach(name, data, "application/json" if name.endswith(".json") else "application/octet-stream")
-            convert = _Converter(bag_map, tree)
-            by_id = {c.id: role for role, c in conns.items() if role not in ("tf", "tf_static", "session")}
-            for conn, _, raw in reader.messages(connections=[conns[r] for r in by_id.values()]):
-                role = by_id[conn.id]
-                report.read[conn.topic] = report.read.get(conn.topic, 0) + 1
-                for topic, msg, t_ns in convert(role, reader.deserialize(raw, conn.msgtype)):
-                    rec.write(topic, msg, t_ns)
+            try:
+                _metadata(rec, custom, bag_map, map_path is not None)
+                rec.add_metadata("footprobe.import", {
+                    "bag": str(source.resolve()), "map": map_path or "(the export's topics)",
+                    "map_json": bag_map.model_dump_json(), "command": command,
+                    "topics": json.dumps({role: getattr(bag_map.topics, role) for role in sorted(conns)}),
+                })
+                if "footprobe.import" in custom:  # an imported log exported again: its first import stays on record
+                    rec.add_metadata(rec.unique_metadata_name("footprobe.import"), custom["footprobe.import"])
+                for name, data in _attachments(source):
+                    rec.attach(name, data, "application/json" if name.endswith(".json") else
+                               "application/octet-stream")
+                with _damage_is_an_error(source):
+                    _copy(reader, conns, _Converter(bag_map, tree), rec, report)
+            except BaseException:
+                rec.discard()  # a bag read in part is no log: the target stays as it was
+                raise
             report.written = dict(rec.written)
     finally:
         reader.close()
     report.seconds = time.perf_counter() - started
     return report
+
+
+def _copy(reader: Any, conns: dict[str, Any], convert: _Converter, rec: Any, report: ImportReport) -> None:
+    """Every mapped message, in the bag's time order, converted and written."""
+    by_id = {c.id: role for role, c in conns.items() if role not in ("tf", "tf_static", "session")}
+    for conn, _, raw in reader.messages(connections=[conns[r] for r in by_id.values()]):
+        report.read[conn.topic] = report.read.get(conn.topic, 0) + 1
+        try:
+            msg = reader.deserialize(raw, conn.msgtype)
+        except Exception as exc:
+            raise LogError(f"message {report.read[conn.topic]} on {conn.topic} does not decode as {conn.msgtype}: "
+                           f"{exc}") from exc
+        for topic, out, t_ns in convert(by_id[conn.id], msg):
+            rec.write(topic, out, t_ns)
+
+
+@contextlib.contextmanager
+def _damage_is_an_error(source: Path) -> Iterator[None]:
+    """Whatever a damaged bag makes rosbags (or the decompressors, or struct) raise becomes one LogError naming it."""
+    try:
+        yield
+    except LogError as exc:
+        if str(exc).startswith(str(source)):
+            raise
+        raise LogError(f"{source}: {exc}") from None
+    except (KeyboardInterrupt, SystemExit, MemoryError):
+        raise
+    except Exception as exc:
+        raise LogError(f"{source} cannot be read to the end ({type(exc).__name__}: {exc}); it is damaged or "
+                       f"truncated") from exc
 
 
 def _metadata(rec: Any, custom: dict[str, dict[str, str]], bag_map: BagMap, mapped: bool) -> None:

@@ -196,7 +196,8 @@ def test_a_labs_bag_imports_by_its_map_and_its_probes_are_found(session: Path, t
     for f, e in zip(found, events, strict=True):
         assert f.t_start_ns <= e.t_end_ns and e.t_start_ns <= f.t_end_ns  # the same probe
         assert abs(f.target_x - e.target_x) < 0.01 and abs(f.target_y - e.target_y) < 0.01
-    close = [abs(f.mu_f - e.mu_f) <= 0.03 for f, e in zip(found, events, strict=True) if e.outcome == "slipped"]
+    assert [f.outcome for f in found] == [e.outcome for e in events]
+    close = [abs(f.mu_f - e.mu_f) <= 0.01 for f, e in zip(found, events, strict=True)]
     assert sum(close) >= len(close) - 1, [(f.mu_f, e.mu_f) for f, e in zip(found, events, strict=True)]
 
 
@@ -262,6 +263,22 @@ def test_a_bad_map_file_is_one_line(bag: Path, tmp_path: Path) -> None:
     assert proc.returncode == 2 and "has no joint a" in proc.stderr
 
 
+def test_a_damaged_bag_is_one_line_writes_nothing_and_a_cut_one_recovers(bag: Path, tmp_path: Path) -> None:
+    data = bytearray(_mcap(bag).read_bytes())
+    middle = len(data) // 2
+    corrupt, cut = tmp_path / "corrupt.mcap", tmp_path / "cut.mcap"
+    corrupt.write_bytes(bytes(data[:middle]) + b"\xff" * 64 + bytes(data[middle + 64:]))
+    cut.write_bytes(bytes(data[:middle]))
+    for damaged, message in ((corrupt, "is damaged or truncated"), (cut, "footprobe recover")):
+        proc = run_cli("import", str(damaged), "-o", str(tmp_path / "out.mcap"))
+        assert proc.returncode == 2 and message in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+        assert not [p for p in tmp_path.iterdir() if p.name.startswith("out")]
+    run_cli("recover", str(cut), "-o", str(tmp_path / "fixed.mcap"), check=True)
+    run_cli("import", str(tmp_path / "fixed.mcap"), "-o", str(tmp_path / "out.mcap"), check=True)
+    with Log.open(tmp_path / "out.mcap") as log:
+        assert log.topics["/ft/wrench"].count > 0
+
+
 def test_export_refuses_to_replace_without_force_and_never_replaces_a_foreign_folder(session: Path, bag: Path,
                                                                                     tmp_path: Path) -> None:
     proc = run_cli("export", str(session), "-o", str(bag))
@@ -283,7 +300,8 @@ def test_events_and_streams_are_compared(session: Path) -> None:
     _, summary = label_log(session)
     check = summary["streams_check"]
     assert check["found"] == check["event_probes"] and check["extra"] == 0
-    assert check["within_count"] >= 0.6 * check["labelled_pairs"]
+    assert check["same_outcome"] == check["found"]
+    assert check["within_count"] >= check["labelled_pairs"] - 1
 
 
 def test_the_urdf_is_the_leg(tmp_path: Path) -> None:
