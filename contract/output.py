@@ -55,12 +55,17 @@ def check_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool = 
             raise OutputError(f"{path} exists; pass --force to replace it, or choose another output")
         if not stat.S_ISREG(os.stat(path).st_mode):
             raise OutputError(f"{path} is not a regular file; it is never replaced")
+    _check_parent(path)
+    return path
+
+
+def _check_parent(path: Path) -> None:
+    """The output's folder is made at write time; what exists above it must be a folder."""
     parent = path.parent
-    while not parent.exists():  # the folder is made at write time; what exists above it must be a folder
+    while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"cannot write {path}: {parent} is not a folder")
-    return path
 
 
 def publish(tmp: Path, path: Path, force: bool) -> None:
@@ -119,11 +124,7 @@ def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), 
             raise OutputError(f"{path} exists; pass --force to replace it, or choose another output")
         if not path.is_dir() or path.is_symlink() or not (path / marker).is_file():
             raise OutputError(f"{path} is not a folder this command wrote (no {marker}); it is never replaced")
-    parent = path.parent
-    while not parent.exists():  # made at write time; what exists above it must be a folder
-        parent = parent.parent
-    if not parent.is_dir():
-        raise OutputError(f"cannot write {path}: {parent} is not a folder")
+    _check_parent(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:

@@ -304,6 +304,26 @@ def test_events_and_streams_are_compared(session: Path) -> None:
     assert check["within_count"] >= check["labelled_pairs"] - 1
 
 
+def test_footprobe_msgs_as_committed_match_the_proto_schemas() -> None:
+    """The committed .msg files, parsed by rosbags (not by our generator), have every field of their .proto message
+    but the header's, in order, with the same widths."""
+    from rosbags.typesys import get_types_from_msg
+
+    from contract.logformat.rosmsg import MESSAGES, ros_type
+
+    # the .msg's base type for each protobuf field type (FieldDescriptor.TYPE_*): double, uint32, uint64, int32,
+    # string, bool, enum
+    expected = {1: "float64", 13: "uint32", 4: "uint64", 5: "int32", 9: "string", 8: "bool", 14: "uint8"}
+    for cls in MESSAGES:
+        path = REPO / "schemas" / "footprobe_msgs" / "msg" / f"{cls.DESCRIPTOR.name}.msg"
+        _, fields = get_types_from_msg(path.read_text(), ros_type(cls))[ros_type(cls)]
+        assert fields[0][0] == "header"
+        proto = [fd for fd in cls.DESCRIPTOR.fields if fd.name not in ("timestamp", "frame_id")]
+        assert [name for name, _ in fields[1:]] == [fd.name for fd in proto], cls.DESCRIPTOR.name
+        for (_, (_, (base, _))), fd in zip(fields[1:], proto, strict=True):
+            assert base == expected[fd.type], (cls.DESCRIPTOR.name, fd.name, base)
+
+
 def test_the_urdf_is_the_leg(tmp_path: Path) -> None:
     """MuJoCo's own URDF parser reads the exported URDF; its foot lands where contract.leg puts it."""
     import mujoco

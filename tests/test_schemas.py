@@ -8,7 +8,7 @@ from contract.logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
 
 def test_generated_code_matches_schemas() -> None:
     assert codegen.proto_files(), "no .proto files found under schemas/"
-    assert codegen.drift() == [], "run `make schemas` and commit contract/logformat/messages/"
+    assert codegen.drift() == [], "run `make schemas`; commit contract/logformat/messages/, schemas/footprobe_msgs/"
 
 
 def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
