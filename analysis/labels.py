@@ -63,6 +63,7 @@ class _Streams:
     mk_t: np.ndarray
     centroid: np.ndarray  # (M, 3), frames with every marker visible
     foot: np.ndarray  # (N, 3) the foot centre at each F/T record, from the joints (a found probe's target)
+    tracked: bool = True  # False: nothing tracked the foot, the slip comes from the forces
 
 
 def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
@@ -156,8 +157,7 @@ def probe_events(log: Log) -> dict[int, list[tuple[int, ProbeEvent]]]:
 
 
 def _has_streams(log: Log) -> bool:
-    return {"/ft/wrench", "/drives/state"} <= set(log.topics) and bool({"/tracker/markers", "/foot/pose"} &
-                                                                       set(log.topics))
+    return {"/ft/wrench", "/drives/state"} <= set(log.topics)
 
 
 def log_leg_mass(log: Log) -> float:
@@ -169,9 +169,10 @@ def log_leg_mass(log: Log) -> float:
 def _streams(log: Log) -> _Streams:
     """Every F/T record as the world contact force, the tracked foot point, and where the foot was at each record.
     The slip signal is the markers' centroid, or the tracked foot pose in a log without markers (a rigid body's
-    origin, which motion capture puts at its markers' centroid unless told otherwise)."""
-    tracked = "/tracker/markers" if "/tracker/markers" in log.topics else "/foot/pose"
-    log._require_topics(["/ft/wrench", "/drives/state", tracked])
+    origin, which motion capture puts at its markers' centroid unless told otherwise), or the forces in a log with
+    neither."""
+    tracked = next((t for t in ("/tracker/markers", "/foot/pose") if t in log.topics), None)
+    log._require_topics(["/ft/wrench", "/drives/state"])
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     ft_t = ft["t_ns"]
     q = joint_angles(log.series("/drives/state", ("joint", "position")), ft_t, log.path)
@@ -179,11 +180,13 @@ def _streams(log: Log) -> _Streams:
     force = contact_force(q, sensor, log_leg_mass(log)).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
     if tracked == "/tracker/markers":
         mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
-    else:
+    elif tracked == "/foot/pose":
         pose = log.series("/foot/pose", tuple(f"pose.position.{a}" for a in "xyz"))
         mk_t, centroid = pose["t_ns"], np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
+    else:
+        mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
     foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
-    return _Streams(ft_t, force, mk_t, centroid, foot)
+    return _Streams(ft_t, force, mk_t, centroid, foot, tracked is not None)
 
 
 def joint_angles(st: Mapping[str, np.ndarray], t: np.ndarray, source: object) -> np.ndarray:
@@ -255,7 +258,7 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     if normal is None:
         lb.note = "the probe never reached the normal ramp"
         return
-    slip = _slip(s, normal, tangential if tangential is not None else until, p)
+    slip = _slip(s, normal, tangential if tangential is not None else until, p, tangential=False)
     if slip is not None:  # gave way under the normal load alone: μ_F = 0, as the probe defines it
         lb.outcome, lb.mu_f, lb.t_slip_ns, lb.slip_direction = "slipped_normal", 0.0, *slip
         return
@@ -277,7 +280,49 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     lb.mu_f = onset_mu(mu, direction, t, slip[1], slip[0], p.rotation_hz)
 
 
-def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
+def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential: bool = True) -> tuple[int, float] | None:
+    """The slip between `start` and `end` and its direction: from the tracked foot (_tracked_slip), or from the
+    forces in a log where nothing tracked the foot (_force_slip)."""
+    if s.tracked:
+        return _tracked_slip(s, start, end, p)
+    return _force_slip(s, start, end, p, tangential)
+
+
+FORCE_SLIP_N = 0.3  # without tracking: F_z leaving F_zmax by this fraction of it, or ...
+FORCE_SLIP_MU = 0.1  # ... |F_T|/F_z this far below what the ramp asks, is the foot giving way
+FORCE_SLIP_S = 0.01  # for this long (a transient as the ball rolls onto an edge lasts a few ms)
+
+
+def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential: bool) -> tuple[int, float] | None:
+    """The slip from the forces alone: the ground stops bearing what the probe asks. In the tangential ramp F_z
+    leaves its plateau (a foot that gives way falls or lands: on the virtual rig's blocks F_z went to 0 or to 40-50 N
+    within 10 ms) or |F_T|/F_z falls behind the ramp (a foot that slides on a flat face bears no more); in the normal
+    ramp F_z falls below what the ramp asks. The direction is the push's at that moment (a foot slides the way it
+    is pushed, within the 10-30° the slide lags the turning force)."""
+    if tangential:  # a probe that holds unloads after its ramp: that is not a slip
+        end = min(end, start + int(p.tangential_ramp_s * 1e9))
+    a, b = np.searchsorted(s.ft_t, start, side="right"), np.searchsorted(s.ft_t, end, side="right")
+    if b - a < 2:
+        return None
+    t, f = s.ft_t[a:b], s.force[a:b]
+    if tangential:
+        asked = np.minimum(p.max_mu, p.tangential_ramp_per_s * (t - start) * 1e-9)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(f[:, 2] > p.loaded_n, np.hypot(f[:, 0], f[:, 1]) / f[:, 2], 0.0)
+        bad = (np.abs(f[:, 2] - p.fz_max_n) > FORCE_SLIP_N * p.fz_max_n) | (asked - ratio > FORCE_SLIP_MU)
+    else:  # below the ramp's own F_z (a landing's bounce above it is no slip)
+        asked_n = np.minimum(p.fz_max_n, p.contact_threshold_n + p.normal_ramp_n_per_s * (t - start) * 1e-9)
+        bad = f[:, 2] < asked_n - FORCE_SLIP_N * p.fz_max_n
+    run = max(1, round(FORCE_SLIP_S / (float(np.median(np.diff(t))) * 1e-9)))
+    hits = np.flatnonzero(np.convolve(bad.astype(np.int32), np.ones(run, dtype=np.int32), mode="full")[: len(bad)]
+                          >= run)
+    if not len(hits):
+        return None
+    i = max(0, int(hits[0]) - run + 1)  # the run's first sample
+    return int(t[i]), float(push_direction(f[max(0, i - 1)]))
+
+
+def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
     """First tracker frame up to `end` where the foot has slid from where it was at `start`
     (:func:`contract.probemaths.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it
     did not."""

@@ -215,6 +215,14 @@ class Log:
             out[m.name] = {k: v for k, v in m.metadata.items() if k != CRC_KEY}
         return out
 
+    def verify(self) -> int:
+        """Check every chunk against its index entry and its CRC (footprobe's readers check the chunks they read;
+        this reads them all): the number of chunks. A LogError names the damage and `recover`."""
+        with self._damage_is_an_error():
+            for chunk in self.summary.chunk_indexes:
+                _chunk_data(self._stream, chunk, self._verified)
+        return len(self.summary.chunk_indexes)
+
     def attachment_names(self) -> list[str]:
         return [a.name for a in self.summary.attachment_indexes]
 

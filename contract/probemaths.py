@@ -27,6 +27,7 @@ def foothold_grid(nx: int, ny: int, half_extent: float) -> list[tuple[str, float
 
 
 PEAK_WINDOW_S = 0.01  # μ_F is the peak of |F_T|/F_z means over this window (10 ms: a few F/T samples' noise)
+HELD_S = 0.2  # a ramp that reached max_mu holds it this long before the probe calls the foothold held
 LOADED_FRACTION = 0.5  # |F_T|/F_z counts only while F_z exceeds this fraction of the plateau F_zmax
 
 
@@ -98,8 +99,7 @@ class ProbeProtocol(BaseModel):
                 ("approach (max_approach_m at approach_speed_m_s)", self.max_approach_m / self.approach_speed_m_s, t),
                 ("settle (settle_s)", self.settle_s, t),
                 ("normal ramp (fz_max_n at normal_ramp_n_per_s)", self.fz_max_n / self.normal_ramp_n_per_s, t),
-                ("tangential ramp (max_mu at tangential_ramp_per_s)", self.max_mu / self.tangential_ramp_per_s + 0.2,
-                 t),
+                ("tangential ramp (max_mu at tangential_ramp_per_s)", self.tangential_ramp_s, t),
                 ("retract (retract_clearance_m at retract_speed_m_s)",
                  self.retract_clearance_m / self.retract_speed_m_s, r)]
 
@@ -110,6 +110,11 @@ class ProbeProtocol(BaseModel):
         swing = 1.0 / self.swing_speed_rad_s
         return swing + self.approach_clearance_m / self.approach_speed_m_s + sum(
             s for name, s, _ in self._phase_durations()[2:])
+
+    @property
+    def tangential_ramp_s(self) -> float:
+        """The longest tangential ramp: up to max_mu, then HELD_S at it (a probe that holds ends there)."""
+        return self.max_mu / self.tangential_ramp_per_s + HELD_S
 
     @property
     def loaded_n(self) -> float:

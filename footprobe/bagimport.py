@@ -68,8 +68,9 @@ DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 
 
 class TopicsMap(BaseModel):
-    """Which bag topic plays which part. wrench and joint_states are required; the slip needs foot_pose or markers;
-    the DEM needs depth, camera_info and tf."""
+    """Which bag topic plays which part. wrench and joint_states are required; the slip is seen in foot_pose or
+    markers (without either, the labeller reads it from the forces, less precisely); the DEM needs depth,
+    camera_info and tf."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -186,6 +187,18 @@ class ImportReport:
     written: dict[str, int] = field(default_factory=dict)  # footprobe topic -> messages written
 
 
+def _verify_storage(path: Path) -> None:
+    """Every chunk of the bag's MCAP files against its CRC, before anything is read: rosbags does not check them, and
+    a flipped byte in a chunk would otherwise import as other values. (rosbag2's and footprobe's writers set the
+    CRCs; a file without them passes on what the decompressor can tell.)"""
+    from analysis.log import Log
+
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path] if path.suffix == ".mcap" else []
+    for f in files:
+        with Log.open(f) as log:
+            log.verify()
+
+
 def _reader(path: Path) -> Any:
     from rosbags.highlevel import AnyReader, AnyReaderError
 
@@ -231,8 +244,6 @@ def check_bag(path: Path, bag_map: BagMap, roles: set[str], reader: Any) -> dict
             raise LogError(f"{path}: {topic} is {msgtype}, which cannot be the {role} "
                            f"(it takes {' or '.join(ROLE_TYPES[role])})")
         out[role] = by_topic[topic]
-    if "foot_pose" not in out and "markers" not in out:
-        raise LogError(f"{path}: the map names neither foot_pose nor markers: nothing tells when the foot slips")
     _check_joints(path, bag_map, out, reader)
     return out
 
@@ -341,6 +352,7 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
     started = time.perf_counter()
     source, output = Path(source), Path(output)
     report = ImportReport(str(source), str(output))
+    _verify_storage(source)
     reader = _reader(source)
     try:
         with _damage_is_an_error(source):

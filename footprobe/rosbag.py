@@ -3,7 +3,8 @@
 rosbags (Apache-2.0, Ternaris) does the bag side: rosbag2 folders (metadata.yaml and MCAP or sqlite3 storage),
 ROS 1 `.bag` files, and CDR / ROS 1 serialisation, all without a ROS install. Its alternatives: `mcap-ros2-support`
 writes and reads MCAP with ROS 2 messages but no rosbag2 folder, no ROS 1 and no sqlite3; `rosbag2_py` needs a
-ROS install. The tests decode what we write with mcap-ros2-support and Foxglove's JavaScript reader.
+ROS install. The one part of rosbags not used is its MCAP storage writer (no chunk CRCs): the MCAP file is Foxglove's
+writer's (`_bag_writer`). The tests decode what we write with mcap-ros2-support and Foxglove's JavaScript reader.
 
 Exported, per footprobe topic (`TOPICS_ROS2`):
 - the F/T as geometry_msgs/msg/WrenchStamped in the sensor frame;
@@ -123,8 +124,6 @@ Stream = tuple[np.ndarray, Iterable[bytes]]  # log times and the serialised mess
 def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> ExportReport:
     """Write `source` (a footprobe log) as a rosbag2 folder `output` with MCAP storage."""
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
     started = time.perf_counter()
     report = ExportReport(str(source), str(output))
@@ -138,8 +137,7 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
         with atomic_folder(output, "metadata.yaml", [source], force) as tmp:
             latched = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
                           QosTime(0, 0), QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
-            writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
-            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            writer = _bag_writer(tmp)
             for key, value in custom.items():
                 writer.set_custom_data(key, value)
             with writer:
@@ -159,6 +157,62 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
     report.messages = sum(report.per_topic.values())
     report.seconds = time.perf_counter() - started
     return report
+
+
+def _bag_writer(path: Path) -> Any:
+    """rosbags' rosbag2 writer (metadata.yaml, connections, type hashes) over Foxglove's MCAP writer as its storage.
+
+    rosbags' own MCAP storage writes every chunk with CRC 0 and zstd frames without checksums, so a flipped byte in
+    a depth image decodes to other values and nobody can tell. Foxglove's writer (the one footprobe's recorder uses)
+    checks every chunk with a CRC32, and writes a message in ~1 us where rosbags' takes ~5."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    class BagWriter(Writer):
+        STORAGE_PLUGINS = {StoragePlugin.MCAP: _FoxgloveStorage}  # noqa: RUF012 - rosbags' own class attribute
+
+    return BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
+
+
+class _FoxgloveStorage:
+    """rosbags' StorageWriter protocol (rosbags.rosbag2.writer) on foxglove-sdk's MCAP writer: profile ros2, zstd
+    chunks with CRCs, the rosbag2 metadata record rosbag2's own MCAP plugin writes."""
+
+    def __init__(self, path: Path, compression: object) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self.path = path / f"{path.name}.mcap"
+        self._foxglove = foxglove
+        self._context = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=False, context=self._context,
+                                          writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd,
+                                                                          profile="ros2", compression_threads=0))
+        self._schemas: dict[str, Any] = {}
+        self._channels: dict[int, Any] = {}
+
+    def add_msgtype(self, connection: Any) -> None:
+        from rosbags.interfaces import MessageDefinitionFormat
+
+        encoding = "ros2msg" if connection.msgdef.format == MessageDefinitionFormat.MSG else "ros2idl"
+        self._schemas[connection.msgtype] = self._foxglove.Schema(name=connection.msgtype, encoding=encoding,
+                                                                  data=connection.msgdef.data.encode())
+
+    def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
+        self._channels[connection.id] = self._foxglove.Channel(
+            connection.topic, schema=self._schemas[connection.msgtype],
+            message_encoding=connection.ext.serialization_format, context=self._context,
+            metadata={"offered_qos_profiles": offered_qos_profiles})
+
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        self._channels[connection.id].log(bytes(data), log_time=timestamp)
+
+    def close(self, version: int, metadata: str) -> None:
+        self._writer.write_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._writer.close()
+
+    def abort(self) -> None:
+        self._writer.close()
+        self.path.unlink(missing_ok=True)
 
 
 def _tagged(topic: str, times: np.ndarray, data: Iterable[bytes]) -> Iterator[tuple[int, str, bytes]]:

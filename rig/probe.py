@@ -221,7 +221,7 @@ class Prober:
                 res.outcome, res.mu_f, res.slip_direction = Outcome.SLIPPED, self._onset_mu(res, slip), slip
                 self._event(ProbeEvent.SLIP, ProbePhase.TANGENTIAL_RAMP, res)
                 return
-            if mu_cmd >= self.p.max_mu and t > self.p.max_mu / self.p.tangential_ramp_per_s + 0.2:
+            if mu_cmd >= self.p.max_mu and t > self.p.tangential_ramp_s:
                 res.outcome, res.mu_f, res.held, res.slip_direction = Outcome.HELD, self._peak_mu(res.mu_trace), True, \
                     float(phi)
                 return

@@ -201,6 +201,22 @@ def test_a_labs_bag_imports_by_its_map_and_its_probes_are_found(session: Path, t
     assert sum(close) >= len(close) - 1, [(f.mu_f, e.mu_f) for f, e in zip(found, events, strict=True)]
 
 
+def test_without_tracking_the_slip_comes_from_the_forces(session: Path, tmp_path: Path) -> None:
+    """A lab's bag of the F/T and the joints only: its probes are found and their slip read from the forces."""
+    lab = tmp_path / "lab.mcap"
+    _lab_bag(session, lab)
+    (tmp_path / "MAP.toml").write_text(LAB_MAP.replace('foot_pose = "/vicon/foot"\n', ""))
+    out = tmp_path / "forces_only.mcap"
+    run_cli("import", str(lab), "-o", str(out), "--map", str(tmp_path / "MAP.toml"), check=True)
+    with Log.open(out) as log:
+        assert not {"/foot/pose", "/tracker/markers", "/probe/events"} & set(log.topics)
+    found = label_log(out)[0]
+    events = [lb for lb in label_log(session)[0] if lb.outcome in ("slipped", "held", "slipped_normal")]
+    assert [f.outcome for f in found] == [e.outcome for e in events]
+    assert all(abs(f.mu_f - e.mu_f) <= 0.1 for f, e in zip(found, events, strict=True)), \
+        [(f.mu_f, e.mu_f) for f, e in zip(found, events, strict=True)]
+
+
 def test_a_ros1_bag_imports(session: Path, bag: Path, tmp_path: Path) -> None:
     """The export's wrench, joint states and markers rewritten as a ROS 1 bag by rosbags' own writer."""
     from rosbags.highlevel import AnyReader
@@ -232,7 +248,7 @@ def test_a_ros1_bag_imports(session: Path, bag: Path, tmp_path: Path) -> None:
 @pytest.mark.parametrize(("edit", "message"), [
     ({"wrench": "/nope"}, "no topic '/nope' (the map's wrench)"),
     ({"wrench": "/joint_states"}, "cannot be the wrench"),
-    ({"foot_pose": None, "markers": None}, "neither foot_pose nor markers"),
+    ({"markers": "/ft/wrench"}, "/ft/wrench is geometry_msgs/msg/WrenchStamped, which cannot be the markers"),
     ({"depth": "/depth/image", "camera_info": "/depth/camera_info", "tf": "/tf_static", "tf_static": None},
      "no transform from 'world' to the depth frame"),
 ])
@@ -264,12 +280,19 @@ def test_a_bad_map_file_is_one_line(bag: Path, tmp_path: Path) -> None:
 
 
 def test_a_damaged_bag_is_one_line_writes_nothing_and_a_cut_one_recovers(bag: Path, tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
     data = bytearray(_mcap(bag).read_bytes())
-    middle = len(data) // 2
+    with open(_mcap(bag), "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[len(summary.chunk_indexes) // 2]
+    inside = chunk.chunk_start_offset + chunk.chunk_length // 2  # in its compressed records: only the CRC can tell
     corrupt, cut = tmp_path / "corrupt.mcap", tmp_path / "cut.mcap"
-    corrupt.write_bytes(bytes(data[:middle]) + b"\xff" * 64 + bytes(data[middle + 64:]))
-    cut.write_bytes(bytes(data[:middle]))
-    for damaged, message in ((corrupt, "is damaged or truncated"), (cut, "footprobe recover")):
+    corrupt.write_bytes(bytes(data[:inside]) + bytes(b ^ 0x5A for b in data[inside:inside + 64]) +
+                        bytes(data[inside + 64:]))
+    cut.write_bytes(bytes(data[:len(data) // 2]))
+    for damaged, message in ((corrupt, "is damaged"), (cut, "footprobe recover")):
         proc = run_cli("import", str(damaged), "-o", str(tmp_path / "out.mcap"))
         assert proc.returncode == 2 and message in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
         assert not [p for p in tmp_path.iterdir() if p.name.startswith("out")]
