@@ -43,8 +43,8 @@ def read_everything(path: Path) -> tuple[int, float]:
     return n, time.perf_counter() - start
 
 
-def strip_events(src: Path, dst: Path) -> None:
-    """The log without /probe/events, as a lab's recording is: mcap's own reader and writer, records copied."""
+def strip_events(src: Path, dst: Path, drop: tuple[str, ...] = ("/probe/events",)) -> None:
+    """The log without `drop` (its events, as a lab's recording is): mcap's own reader and writer, records copied."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader, writer = make_reader(f), Writer(g, compression=CompressionType.ZSTD)
         writer.start("footprobe", "bench_rosbag")
@@ -52,7 +52,7 @@ def strip_events(src: Path, dst: Path) -> None:
         assert summary is not None
         schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
         channels = {cid: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
-                    for cid, c in summary.channels.items() if c.topic != "/probe/events"}
+                    for cid, c in summary.channels.items() if c.topic not in drop}
         for m in reader.iter_metadata():
             writer.add_metadata(m.name, m.metadata)
         for _, channel, msg in reader.iter_messages():
@@ -123,6 +123,15 @@ def main() -> int:
           f"same outcome {check['same_outcome']}; mu_F within 0.01 for {check['within_count']} of "
           f"{check['labelled_pairs']} ({within_pc:.1f}%, goal >= 95%: {'met' if within_pc >= 95 else 'MISSED'}); "
           f"max |d mu_F| {check['max_abs_diff']:.3f}")
+    untracked = work / "no_events_no_tracking.mcap"
+    strip_events(log, untracked, ("/probe/events", "/tracker/markers", "/foot/pose"))
+    by_force = label_log(untracked)[0]
+    counts = {w: compare_found(la, by_force, w) for w in (0.01, 0.03, 0.05)}
+    c = counts[0.01]
+    print(f"events and tracking stripped (the slip from the forces): {c['found']} of {c['event_probes']} found, "
+          f"same outcome {c['same_outcome']}; mu_F within 0.01 / 0.03 / 0.05 for "
+          f"{' / '.join(str(counts[w]['within_count']) for w in counts)} of {c['labelled_pairs']}; "
+          f"max |d mu_F| {c['max_abs_diff']:.3f}")
     for shift in (-2.0, 2.0):
         moved, total = reference_sensitivity(log, shift)
         print(f"the event labels themselves, tangential start moved {shift:+.0f} ms: {moved} of {total} move by > 0.01")
