@@ -164,7 +164,7 @@ def _bag_writer(path: Path) -> Any:
 
     rosbags' own MCAP storage writes every chunk with CRC 0 and zstd frames without checksums, so a flipped byte in
     a depth image decodes to other values and nobody can tell. Foxglove's writer (the one footprobe's recorder uses)
-    checks every chunk with a CRC32, and writes a message in ~1 us where rosbags' takes ~5."""
+    checks every chunk with a CRC32, and writes a message in ~1.1 us (mcap's pure-Python writer: 4.7 us, here)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     class BagWriter(Writer):
