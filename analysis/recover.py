@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO
 
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -122,21 +122,13 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], forc
 def _profile(src: IO[bytes]) -> str:
     """The source's own profile ("footprobe", "ros2", ...), from its Header record: tools that read the copy go by
     it (rosbags opens only a "ros2" MCAP). footprobe's where the header is unreadable."""
-    import struct
-
-    src.seek(8)
-    head = src.read(1 + 8 + 4)
-    src.seek(0)
-    if len(head) < 13 or head[0] != 0x01:
-        return "footprobe"
-    (n,) = struct.unpack_from("<I", head, 9)
-    src.seek(8 + 13)
-    raw = src.read(min(n, 256))
-    src.seek(0)
     try:
-        return raw.decode() if len(raw) == n else "footprobe"
-    except UnicodeDecodeError:
-        return "footprobe"
+        head = next(iter(StreamReader(src).records), None)
+    except Exception:  # a damaged header: the copy is footprobe's
+        head = None
+    finally:
+        src.seek(0)
+    return head.profile if isinstance(head, Header) else "footprobe"
 
 
 def _copy(reader: StreamReader, src: IO[bytes], copier: _Copier) -> None:

@@ -156,8 +156,6 @@ EXPORT_MAP = BagMap(topics=TopicsMap(
     probe_events=TOPICS_ROS2["/probe/events"][0], force_command=TOPICS_ROS2["/probe/force_command"][0],
     session=TOPICS_ROS2["/session"][0], explore_choices=TOPICS_ROS2["/explore/choices"][0],
     explore_progress=TOPICS_ROS2["/explore/progress"][0]))
-OPTIONAL_IN_EXPORT = {"joint_commands", "foot_pose", "markers", "depth", "camera_info", "tf", "tf_static",
-                      "probe_events", "force_command", "session", "explore_choices", "explore_progress"}
 
 
 def load_map(path: str | Path) -> BagMap:
@@ -512,8 +510,8 @@ class _Converter:
                      tz=torque[2], rdt_sequence=self.seq, ft_sequence=self.seq)
         return [("/ft/wrench", out, t)]
 
-    def _joints(self, m: Any) -> Iterator[tuple[int, int, float, float, float]]:
-        """(footprobe joint index, i in the message, position, velocity, effort) of the mapped joints present."""
+    def _joints(self, m: Any) -> Iterator[tuple[int, float, float, float]]:
+        """(footprobe joint index, position, velocity, effort) of the mapped joints present."""
         pos, vel, eff = m.position, m.velocity, m.effort
         for i, name in enumerate(m.name):
             k = self.bag_joint.get(name)
@@ -521,19 +519,19 @@ class _Converter:
                 continue
             if len(pos) <= i or not math.isfinite(pos[i]):
                 raise LogError(f"a joint state at {_stamp(m.header)} ns has no finite position for {name!r}")
-            yield (k, i, float(pos[i]), float(vel[i]) if len(vel) > i else 0.0,
+            yield (k, float(pos[i]), float(vel[i]) if len(vel) > i else 0.0,
                    float(eff[i]) if len(eff) > i else 0.0)
 
     def _joint_states(self, m: Any) -> list[tuple[str, Any, int]]:
         t, out = _stamp(m.header), []
-        for k, _, p, v, e in self._joints(m):
+        for k, p, v, e in self._joints(m):
             ds = DriveState(node_id=k + 1, joint=JOINTS[k], position=p, velocity=v, torque=e)
             out.append(("/drives/state", ds, t))
         return out
 
     def _joint_commands(self, m: Any) -> list[tuple[str, Any, int]]:
         t, out = _stamp(m.header), []
-        for k, _, p, v, e in self._joints(m):
+        for k, p, v, e in self._joints(m):
             dc = DriveCommand(node_id=k + 1, joint=JOINTS[k], target_position=p, target_velocity=v, target_torque=e)
             out.append(("/drives/command", dc, t))
         return out

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from analysis.log import Log, LogError
-from contract.leg import JOINTS
+from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINTS, SHANK, THIGH
 from contract.logformat.rosmsg import MESSAGES, msg_text, ros_type, to_fields
 from contract.output import atomic_folder
 from contract.urdf import BASE_FRAME, FOOT_FRAME, SENSOR_FRAME, WORLD_FRAME, leg_urdf
@@ -146,8 +146,9 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
                     qos = [latched] if topic in (STATIC_TF, DESCRIPTION) else []
                     connections[topic] = writer.add_connection(topic, typename, typestore=ros.store,
                                                                offered_qos_profiles=qos)
-                merged = heapq.merge(*(_tagged(topic, times, data) for topic, _, times, data in streams))
-                for t_ns, topic, data in merged:
+                merged = heapq.merge(*(_tagged(k, topic, times, data) for k, (topic, _, times, data)
+                                       in enumerate(streams)))
+                for t_ns, _, topic, data in merged:
                     writer.write(connections[topic], t_ns, data)
                     report.per_topic[topic] = report.per_topic.get(topic, 0) + 1
             if attachments:
@@ -215,9 +216,11 @@ class _FoxgloveStorage:
         self.path.unlink(missing_ok=True)
 
 
-def _tagged(topic: str, times: np.ndarray, data: Iterable[bytes]) -> Iterator[tuple[int, str, bytes]]:
+def _tagged(k: int, topic: str, times: np.ndarray, data: Iterable[bytes]) -> Iterator[tuple[int, int, str, bytes]]:
+    """A stream's messages for the time-ordered merge; `k`, the stream's own index, breaks ties in time (the leg's and
+    the camera's transforms share /tf) before the payloads would be compared."""
     for t, d in zip(times.tolist(), data, strict=True):
-        yield t, topic, d
+        yield t, k, topic, d
 
 
 def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
@@ -239,27 +242,14 @@ def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str
         build = builders.get(topic)
         times, data = build(log, ros) if build else _own_messages(log, topic, typename, ros)
         out.append((name, typename, times, list(data)))
-    if "/drives/state" in log.topics:
+    if "/drives/state" in log.topics:  # on /tf with the camera's: the writer's time-ordered merge interleaves them
         times, data = _leg_tf(log, ros)
-        out.append((LEG_TF + "#leg", "tf2_msgs/msg/TFMessage", times, list(data)))
+        out.append((LEG_TF, "tf2_msgs/msg/TFMessage", times, list(data)))
     start = log.start_ns
     out.append((STATIC_TF, "tf2_msgs/msg/TFMessage", np.array([start]), [_static_tf(ros, start)]))
     out.append((DESCRIPTION, "std_msgs/msg/String", np.array([start]),
                 [ros.serialize(ros.types["std_msgs/msg/String"](leg_urdf()), "std_msgs/msg/String")]))
-    return _one_tf_topic(out)
-
-
-def _one_tf_topic(streams: list[tuple[str, str, np.ndarray, list[bytes]]]) -> list[tuple[str, str, np.ndarray,
-                                                                                          list[bytes]]]:
-    """The camera's and the leg's transforms share /tf, in time order, as in a ROS system."""
-    tf = [s for s in streams if s[0].split("#")[0] == LEG_TF]
-    rest = [s for s in streams if s[0].split("#")[0] != LEG_TF]
-    if not tf:
-        return rest
-    pairs = sorted(((int(t), i, d) for i, (_, _, times, data) in enumerate(tf) for t, d in zip(times, data,
-                                                                                               strict=True)))
-    return [*rest, (LEG_TF, "tf2_msgs/msg/TFMessage", np.array([p[0] for p in pairs], dtype=np.int64),
-                    [p[2] for p in pairs])]
+    return out
 
 
 def _wrenches(log: Log, ros: _Ros) -> Stream:
@@ -380,8 +370,6 @@ def _about(axis: str, angle: float) -> tuple[float, float, float, float]:
 def _leg_tf(log: Log, ros: _Ros) -> Stream:
     """The movable joints' transforms, as robot_state_publisher publishes them from the joint states, at
     TF_RATE_HZ."""
-    from contract.leg import THIGH
-
     times, q = _per_tick(log, "/drives/state", ("position",))
     keep = np.flatnonzero(np.diff(times // int(1e9 / TF_RATE_HZ), prepend=-1) > 0)
     TF, data = ros.types["tf2_msgs/msg/TFMessage"], []
@@ -395,8 +383,6 @@ def _leg_tf(log: Log, ros: _Ros) -> Stream:
 
 
 def _static_tf(ros: _Ros, t_ns: int) -> bytes:
-    from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, SHANK
-
     one = (0.0, 0.0, 0.0, 1.0)
     return ros.serialize(ros.types["tf2_msgs/msg/TFMessage"]([
         _transform(ros, t_ns, WORLD_FRAME, BASE_FRAME, (0, 0, HIP_HEIGHT), one),
