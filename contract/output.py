@@ -107,14 +107,8 @@ def atomic_output(path: PathLike, inputs: Iterable[PathLike] = (), force: bool =
     publish(tmp, path, force)
 
 
-@contextmanager
-def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), force: bool = False) -> Iterator[Path]:
-    """atomic_output for an output that is a folder (a rosbag2 bag): yield a fresh, not yet existing path of the
-    same name inside a temporary folder beside `path`; on success it is moved into place. An existing `path` is
-    replaced only with `force` and only if it holds `marker` (what the command writes, e.g. metadata.yaml): a
-    folder of anything else is never deleted. An input inside the output folder is refused."""
-    import shutil
-
+def check_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), force: bool = False) -> Path:
+    """check_output for a folder output (see atomic_folder): the path if the policy allows it. Opens nothing."""
     path = Path(path)
     for source in inputs:
         if Path(source).resolve().is_relative_to(path.resolve()):
@@ -125,6 +119,18 @@ def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), 
         if not path.is_dir() or path.is_symlink() or not (path / marker).is_file():
             raise OutputError(f"{path} is not a folder this command wrote (no {marker}); it is never replaced")
     _check_parent(path)
+    return path
+
+
+@contextmanager
+def atomic_folder(path: PathLike, marker: str, inputs: Iterable[PathLike] = (), force: bool = False) -> Iterator[Path]:
+    """atomic_output for an output that is a folder (a rosbag2 bag): yield a fresh, not yet existing path of the
+    same name inside a temporary folder beside `path`; on success it is moved into place. An existing `path` is
+    replaced only with `force` and only if it holds `marker` (what the command writes, e.g. metadata.yaml): a
+    folder of anything else is never deleted. An input inside the output folder is refused."""
+    import shutil
+
+    path = check_folder(path, marker, inputs, force)
     path.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:

@@ -350,6 +350,7 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
     started = time.perf_counter()
     source, output = Path(source), Path(output)
     report = ImportReport(str(source), str(output))
+    check_recording(output, force, [source])  # before reading: a refused output costs no time
     _verify_storage(source)
     reader = _reader(source)
     try:
@@ -359,7 +360,6 @@ def import_bag(source: str | Path, output: str | Path, bag_map: BagMap | None = 
             tree = _depth_tree(source, bag_map, conns, reader)
             custom = _custom_data(source)
             session = _session(reader, conns, bag_map, command)
-        check_recording(output, force, [source])
         with Recorder(output, session=session, force=force) as rec:
             try:
                 _metadata(rec, custom, bag_map, map_path is not None)

@@ -37,7 +37,7 @@ import numpy as np
 from analysis.log import Log, LogError
 from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINTS, SHANK, THIGH
 from contract.logformat.rosmsg import MESSAGES, msg_text, ros_type, to_fields
-from contract.output import atomic_folder
+from contract.output import atomic_folder, check_folder
 from contract.urdf import BASE_FRAME, FOOT_FRAME, SENSOR_FRAME, WORLD_FRAME, leg_urdf
 
 # mocap4r2_msgs (MOCAP4ROS2-Project/mocap4r2_msgs, Apache-2.0), as its packages define them: rosbags ships no copy
@@ -126,6 +126,7 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
     started = time.perf_counter()
+    check_folder(output, "metadata.yaml", [source], force)  # before reading: a refused output costs no time
     report = ExportReport(str(source), str(output))
     ros = _Ros()
     with Log.open(source) as log:
