@@ -278,6 +278,8 @@ class Log:
         """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
         million-message topics, where reading each field is the cost)."""
         cls = self._message_type(topic)
+        if _is_rows(cls.DESCRIPTOR):
+            return self._row_series(topic, cls, fields)
         every = _scalar_descriptors(cls.DESCRIPTOR)
         if fields is not None:
             wanted = list(fields)
@@ -297,6 +299,31 @@ class Log:
                 continue
             for column, path in zip(values, paths, strict=True):
                 column.append(_get_path(msg, path))
+        columns = {"t_ns": np.asarray(times, dtype=np.int64)}
+        for (name, fd), column in zip(every, values, strict=True):
+            columns[name] = _to_array(column, fd)
+        return TimeSeries(topic, columns)
+
+    def _row_series(self, topic: str, cls: type[Message], fields: Iterable[str] | None) -> TimeSeries:
+        """`series` of a message of parallel arrays (DriveStates: one entry per joint): a row per entry, each
+        at its message's log time, as the one-message-per-joint layout of older logs reads."""
+        every: list[tuple[str, Any]] = [(fd.name, fd) for fd in cls.DESCRIPTOR.fields if fd.is_repeated]
+        if fields is not None:
+            wanted = list(fields)
+            unknown = sorted(set(wanted) - {name for name, _ in every})
+            if unknown:
+                raise LogError(f"{topic} has no field {', '.join(unknown)}")
+            every = [f for f in every if f[0] in wanted]
+        lengths = [name for name, _ in cls.DESCRIPTOR.fields_by_name.items() if name != "timestamp"]
+        values: list[list] = [[] for _ in every]
+        times: list[int] = []
+        for _, t_ns, msg in self.messages(topic):
+            n = len(getattr(msg, lengths[0]))
+            if any(len(getattr(msg, name)) != n for name in lengths[1:]):
+                raise LogError(f"{self.path}: a {topic} message at {t_ns} has arrays of different lengths")
+            times += [t_ns] * n
+            for column, (name, _) in zip(values, every, strict=True):
+                column += getattr(msg, name)
         columns = {"t_ns": np.asarray(times, dtype=np.int64)}
         for (name, fd), column in zip(every, values, strict=True):
             columns[name] = _to_array(column, fd)
@@ -520,6 +547,12 @@ def _channel_time_spans(stream: io.BufferedReader, summary: Summary, verified: s
         if lo is not None and hi is not None:
             spans[cid] = (lo, hi)
     return spans
+
+
+def _is_rows(desc: Any) -> bool:
+    """A message of parallel arrays: a timestamp, then only repeated scalar fields (DriveStates)."""
+    rest = [fd for fd in desc.fields if fd.name != "timestamp"]
+    return bool(rest) and all(fd.is_repeated and fd.type != FieldDescriptor.TYPE_MESSAGE for fd in rest)
 
 
 def _scalar_descriptors(desc: Any, prefix: str = "") -> list[tuple[str, FieldDescriptor]]:

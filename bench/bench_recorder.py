@@ -4,7 +4,7 @@
 
 Goals: recorder throughput >= 0.8x the bare writer for small 1 kHz-style messages and for 640x480 16UC1 zstd
 depth frames; producer stall p99 <= 0.2 ms while the writer compresses (threaded); and the recorder's cost on
-a control loop of ~40 us of work plus the rig's 8 messages per tick <= 3 us per message, counting its writer's
+a control loop of ~40 us of work plus the rig's per-tick messages <= 3 us per message, counting its writer's
 share of the GIL, against the design before (a pure-Python `mcap` writer on a writer thread).
 """
 
@@ -26,7 +26,7 @@ from mcap_protobuf.schema import register_schema
 
 from analysis.log import Log
 from contract.logformat import wellknown as wk
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.probe_pb2 import ForceCommand
 from contract.logformat.messages.wrench_pb2 import Wrench
 from contract.pinhole import camera_pose
@@ -144,17 +144,22 @@ def _tick_messages(i: int, t: int) -> list[tuple[str, object]]:
     out: list[tuple[str, object]] = [
         ("/ft/wrench", Wrench(frame_id="ft_sensor", fx=0.1 * i, fy=0.2, fz=25.0, rdt_sequence=i, ft_sequence=i)),
         ("/probe/force_command", ForceCommand(frame_id="world", probe_id=1, fx=1.0, fy=2.0, fz=-25.0))]
-    for node, joint in enumerate(("hip_abduction", "hip_flexion", "knee"), start=1):
-        out.append(("/drives/state", DriveState(node_id=node, joint=joint, position=0.1 * i, velocity=0.2, torque=0.3,
-                                                current=0.4, statusword=0x1237, mode=10)))
-        out.append(("/drives/command", DriveCommand(node_id=node, joint=joint, target_torque=0.3, controlword=0x0F,
-                                                    mode=10)))
+    ids, joints = [1, 2, 3], ["hip_abduction", "hip_flexion", "knee"]
+    out.append(("/drives/state", DriveStates(node_id=ids, joint=joints, position=[0.1 * i] * 3, velocity=[0.2] * 3,
+                                             torque=[0.3] * 3, current=[0.4] * 3, statusword=[0x1237] * 3,
+                                             mode=[10] * 3, error_code=[0] * 3)))
+    out.append(("/drives/command", DriveCommands(node_id=ids, joint=joints, target_position=[0.0] * 3,
+                                                 target_velocity=[0.0] * 3, target_torque=[0.3] * 3,
+                                                 target_current=[0.0] * 3, controlword=[0x0F] * 3, mode=[10] * 3)))
     return out
+
+
+PER_TICK = len(_tick_messages(0, 0))  # the rig's messages of a tick (wrench, force command, drive state, command)
 
 
 def loop_cost(tmp: Path, ticks: int) -> None:
     """Per-message cost on a lock-step loop (never sleeping): each writer's time per tick beyond the same loop
-    that builds the messages and drops them, divided by the 8 messages; the writer thread's share of the GIL
+    that builds the messages and drops them, divided by its PER_TICK messages; the writer thread's share of the GIL
     is in it. Building a message (~1.5 us) is the producer's cost, printed on its own."""
     def run(write: callable | None) -> float:
         start = time.perf_counter()
@@ -175,11 +180,11 @@ def loop_cost(tmp: Path, ticks: int) -> None:
     for name, threaded in (("recorder, threaded", True), ("recorder, inline (what sessions use)", False)):
         with Recorder(tmp / f"loop-{threaded}.mcap", RecorderConfig(threaded=threaded), handle_sigterm=False) as rec:
             results[name] = run(rec.write)
-    print(f"control-loop cost per message ({bare * 1e6:.1f} us of work + 8 messages per tick; building them "
-          f"{(base - bare) / 8 * 1e6:.2f} us each):")
-    before = (results["before: Python mcap writer on a thread"] - base) / 8
+    print(f"control-loop cost per message ({bare * 1e6:.1f} us of work + {PER_TICK} messages per tick; building "
+          f"them {(base - bare) / PER_TICK * 1e6:.2f} us each):")
+    before = (results["before: Python mcap writer on a thread"] - base) / PER_TICK
     for name, per_tick in results.items():
-        per_msg = (per_tick - base) / 8
+        per_msg = (per_tick - base) / PER_TICK
         print(f"  {name}: {per_msg * 1e6:.2f} us per message ({before / per_msg:.1f}x cheaper than before)"
               if not name.startswith("before") else f"  {name}: {per_msg * 1e6:.2f} us per message")
     print("  goal: <= 3 us per message")

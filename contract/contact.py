@@ -63,6 +63,7 @@ class Surface:
         # the highest vertex within that window of each cell: a ball higher than it by the radius and the
         # reach touches nothing, and most queries (the foot in the air) end there
         self._top = ndimage.maximum_filter(self.h, size=2 * self._reach_cells + 1, mode="nearest")
+        self._geometry = np.array([self.cell, self.x0, self.y0, self.radius, self._reach_cells])
         _compile()
 
     def _window(self, centre: np.ndarray, reach: float) -> tuple[int, int, int, int] | None:
@@ -70,12 +71,8 @@ class Surface:
         `reach`; None when it touches nothing (off the grid, or above everything around it)."""
         if reach > self.max_reach:
             raise ValueError(f"reach {reach} m is beyond this surface's max_reach {self.max_reach} m")
-        ny, nx = self.h.shape
-        j, i = int(round((centre[0] - self.x0) / self.cell)), int(round((centre[1] - self.y0) / self.cell))
-        if not (0 <= i < ny and 0 <= j < nx) or centre[2] - self.radius - reach > self._top[i, j]:
-            return None
-        w = self._reach_cells
-        return max(0, i - w), min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w)
+        i0, i1, j0, j1 = _window(self.h, self._top, self._geometry, centre[0], centre[1], centre[2], reach)
+        return None if i0 < 0 else (i0, i1, j0, j1)
 
     def contacts(self, centre: np.ndarray, reach: float = 0.0) -> Contacts:
         """The contacts of a ball at `centre` (3,) whose gap is at most `reach` (m, at most `max_reach`)."""
@@ -95,14 +92,11 @@ class Surface:
                      parked: np.ndarray) -> int:
         """For the simulator, in place: row k of `pos` (k, 3) and `quat` (k, 4, w x y z) become the plane
         tangent at the k-th closest contact, +z along its normal; rows beyond the contacts are parked at
-        `parked`. One compiled call per physics step (the Python around `contacts` cost as much as the query)."""
-        window = self._window(centre, reach)
-        if window is None:
-            _park(pos, quat, parked, 0)
-            return 0
-        i0, i1, j0, j1 = window
-        return _place(self.h, self.cell, self.x0, self.y0, self.radius, centre[0], centre[1], centre[2], reach,
-                      i0, i1, j0, j1, pos, quat, parked)
+        `parked`. One compiled call per physics step, the window found inside it: the Python around the query
+        (the window, numba's dispatch of 17 arguments) cost as much as the query."""
+        if reach > self.max_reach:
+            raise ValueError(f"reach {reach} m is beyond this surface's max_reach {self.max_reach} m")
+        return _place_near(self.h, self._top, self._geometry, centre, reach, pos, quat, parked)
 
 
 _compiled = False
@@ -113,8 +107,8 @@ def _compile() -> None:
     first contact on the wall clock would stall for the compile (1-3 s) and its F/T stream with it."""
     global _compiled
     if not _compiled:
-        pos, quat = np.zeros((1, 3)), np.zeros((1, 4))
-        _place(np.zeros((2, 2)), 1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 0.0, 0, 1, 0, 1, pos, quat, np.zeros(3))
+        pos, quat, h = np.zeros((1, 3)), np.zeros((1, 4)), np.zeros((2, 2))
+        _place_near(h, h, np.array([1.0, 0.0, 0.0, 0.5, 1.0]), np.full(3, 0.5), 0.0, pos, quat, np.zeros(3))
         _compiled = True
 
 
@@ -123,6 +117,31 @@ def _park(pos: np.ndarray, quat: np.ndarray, parked: np.ndarray, first: int) -> 
     for k in range(first, pos.shape[0]):
         pos[k, 0], pos[k, 1], pos[k, 2] = parked[0], parked[1], parked[2]
         quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3] = 1.0, 0.0, 0.0, 0.0
+
+
+@numba.njit(cache=True)
+def _place_near(h: np.ndarray, top: np.ndarray, geometry: np.ndarray, centre: np.ndarray, reach: float,
+                pos: np.ndarray, quat: np.ndarray, parked: np.ndarray) -> int:
+    """`Surface.place_planes`, its window found inside."""
+    px, py, pz = centre[0], centre[1], centre[2]
+    i0, i1, j0, j1 = _window(h, top, geometry, px, py, pz, reach)
+    if i0 < 0:
+        _park(pos, quat, parked, 0)
+        return 0
+    return _place(h, geometry[0], geometry[1], geometry[2], geometry[3], px, py, pz, reach, i0, i1, j0, j1, pos,
+                  quat, parked)
+
+
+@numba.njit(cache=True)
+def _window(h: np.ndarray, top: np.ndarray, geometry: np.ndarray, px: float, py: float, pz: float,
+            reach: float) -> tuple[int, int, int, int]:
+    """`Surface._window`; (-1, -1, -1, -1) for none. `geometry`: cell, x0, y0, radius, reach in cells."""
+    cell, x0, y0, radius, w = geometry[0], geometry[1], geometry[2], geometry[3], int(geometry[4])
+    ny, nx = h.shape
+    j, i = int(np.rint((px - x0) / cell)), int(np.rint((py - y0) / cell))  # half to even, as Python's round()
+    if not (0 <= i < ny and 0 <= j < nx) or pz - radius - reach > top[i, j]:
+        return -1, -1, -1, -1
+    return max(0, i - w), min(ny - 1, i + w), max(0, j - w), min(nx - 1, j + w)
 
 
 @numba.njit(cache=True)

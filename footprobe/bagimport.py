@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from contract.errors import LogError
 from contract.leg import FOOT_RADIUS, JOINTS, MASS_BELOW_SENSOR
 from contract.logformat import wellknown as wk
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
@@ -523,18 +523,26 @@ class _Converter:
                    float(eff[i]) if len(eff) > i else 0.0)
 
     def _joint_states(self, m: Any) -> list[tuple[str, Any, int]]:
-        t, out = _stamp(m.header), []
-        for k, p, v, e in self._joints(m):
-            ds = DriveState(node_id=k + 1, joint=JOINTS[k], position=p, velocity=v, torque=e)
-            out.append(("/drives/state", ds, t))
-        return out
+        """One DriveStates of the mapped joints the message has (none: nothing)."""
+        rows = list(self._joints(m))
+        if not rows:
+            return []
+        k, p, v, e = (list(c) for c in zip(*rows, strict=True))
+        n = len(k)
+        ds = DriveStates(node_id=[i + 1 for i in k], joint=[JOINTS[i] for i in k], position=p, velocity=v,
+                         torque=e, current=[0.0] * n, statusword=[0] * n, mode=[0] * n, error_code=[0] * n)
+        return [("/drives/state", ds, _stamp(m.header))]
 
     def _joint_commands(self, m: Any) -> list[tuple[str, Any, int]]:
-        t, out = _stamp(m.header), []
-        for k, p, v, e in self._joints(m):
-            dc = DriveCommand(node_id=k + 1, joint=JOINTS[k], target_position=p, target_velocity=v, target_torque=e)
-            out.append(("/drives/command", dc, t))
-        return out
+        rows = list(self._joints(m))
+        if not rows:
+            return []
+        k, p, v, e = (list(c) for c in zip(*rows, strict=True))
+        n = len(k)
+        dc = DriveCommands(node_id=[i + 1 for i in k], joint=[JOINTS[i] for i in k], target_position=p,
+                           target_velocity=v, target_torque=e, target_current=[0.0] * n, controlword=[0] * n,
+                           mode=[0] * n)
+        return [("/drives/command", dc, _stamp(m.header))]
 
     def _foot_pose(self, m: Any) -> list[tuple[str, Any, int]]:
         t = _stamp(m.header)

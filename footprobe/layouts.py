@@ -43,8 +43,7 @@ def layout(kind: str) -> dict[str, Any]:
     """The layout for footprobe's own logs (`log`) or for exported bags (`ros2`)."""
     if kind == "log":
         forces = ["/ft/wrench.fx", "/ft/wrench.fy", "/ft/wrench.fz", "/probe/force_command.fz"]
-        joints = ["/drives/state{joint==\"hip_abduction\"}.position", "/drives/state{joint==\"hip_flexion\"}.position",
-                  "/drives/state{joint==\"knee\"}.position"]
+        joints = [f"/drives/state.position[{k}]" for k in range(3)]  # one DriveStates a tick, joints in order
         three_d = _three_d(["/foot/pose", "/tf", "/depth/image"], None)
         depth, events, mu = "/depth/image", "/probe/events", "/probe/events.mu_f"
     elif kind == "ros2":

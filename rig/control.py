@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig.kinematics import LegKinematics
+from rig.kinematics import LegKinematics, foot_law
+
+_NONE = np.zeros(3)
 
 
 class FootController:
     """Hybrid position/force control of the foot. On force axes the command is closed on the F/T: an
-    integral term removes what the open-loop Jᵀf misses (model error, backlash, torque quantisation)."""
+    integral term removes what the open-loop Jᵀf misses (model error, backlash, torque quantisation).
+    The law runs compiled (`rig.kinematics.foot_law`): it is on every tick of a probe."""
 
     def __init__(self, kinematics: LegKinematics, kp: float = 800.0, kd: float = 40.0, ki_force: float = 0.02,
                  kd_force: float = 30.0, period: float = 0.001) -> None:
@@ -26,32 +29,36 @@ class FootController:
         self.kd_force = kd_force  # damping on force axes: a bouncing or sliding foot is braked, a still one is not
         self.ki_force = ki_force
         self.period = period
-        self.integral = np.zeros(3)
         self.integral_limit = 8.0  # N
-        self.last_force = np.zeros(3)  # the foot force of the latest command, N
+        self._state = np.zeros(6)  # the integral (N) and the foot force of the latest command (N)
+        self._gains = np.zeros(8)
+        self._masks: dict[tuple[bool, bool, bool], np.ndarray] = {}
+
+    @property
+    def integral(self) -> np.ndarray:
+        return self._state[0:3]
+
+    @property
+    def last_force(self) -> np.ndarray:
+        """The foot force of the latest command, N."""
+        return self._state[3:6].copy()
 
     def reset(self) -> None:
-        self.integral[:] = 0.0
+        self._state[0:3] = 0.0
 
     def torques(self, q: np.ndarray, qd: np.ndarray, position: np.ndarray, force: np.ndarray | None = None,
                 force_axes: tuple[bool, bool, bool] = (False, False, False),
                 measured: np.ndarray | None = None, force_bound: float | None = None) -> np.ndarray:
         """`force` is what the foot should apply to the ground; `measured` the F/T's estimate of the same.
         `force_bound` caps |f|: a foot that meets resistance pushes with at most that much."""
-        J = self.kin.jacobian(q)
-        p = self.kin.foot_position(q)  # same q as the Jacobian: no second kinematics pass
-        v = J @ qd
-        f = self.kp * (position - p) - self.kd * v
-        if force is not None:
-            mask = np.asarray(force_axes)
-            if measured is not None:
-                step = self.integral + self.ki_force * (force - measured)
-                # anti-windup: a sliding foot stops feeding the error back, the integral must not grow with it
-                self.integral = np.where(mask, np.clip(step, -self.integral_limit, self.integral_limit), 0.0)
-            f = np.where(mask, force + self.integral - self.kd_force * v, f)
-        if force_bound is not None:
-            norm = float(np.sqrt(f @ f))
-            if norm > force_bound:
-                f = f * (force_bound / norm)
-        self.last_force = f
-        return self.kin.gravity_torques(q) + J.T @ f
+        p, J, gravity = self.kin.at(q)
+        mask = self._masks.get(force_axes)
+        if mask is None:
+            mask = self._masks[force_axes] = np.asarray(force_axes, dtype=float)
+        g = self._gains
+        g[:] = (self.kp, self.kd, self.kd_force, self.ki_force, self.integral_limit,
+                np.inf if force_bound is None else force_bound, force is not None, measured is not None)
+        return foot_law(np.asarray(qd, dtype=float), np.asarray(position, dtype=float),
+                        _NONE if force is None else np.asarray(force, dtype=float), mask,
+                        _NONE if measured is None else np.asarray(measured, dtype=float), self._state, g,
+                        p, J, gravity)

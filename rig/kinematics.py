@@ -1,12 +1,16 @@
 """The leg's kinematics and statics from its model, for the rig side (real or virtual alike).
 
-Uses the bench's MJCF on flat ground purely as a robot description: forward kinematics, the foot
-Jacobian, the F/T sensor's orientation and the gravity torques at given joint angles.
+The bench's MJCF on flat ground is the robot description: its bodies, joints and masses are read once, and a
+compiled kernel (`_chain`) answers the control loop's questions from them (the foot position, its Jacobian,
+the F/T sensor's orientation and the gravity torques at given joint angles) in one pass, ~1 µs. Through
+MuJoCo the same answers took four calls (mj_kinematics, mj_comPos, mj_jac, mj_rne) and their indexing, ~15 µs a
+tick; a test holds the two equal to 1e-12. The controller's law is compiled beside it (`foot_law`).
 """
 
 from __future__ import annotations
 
 import mujoco
+import numba
 import numpy as np
 
 from contract.leg import GRAVITY, JOINTS, MARKERS
@@ -14,53 +18,186 @@ from contract.terrain import Terrain
 from rig.config import DepthConfig, SimConfig
 from rig.sim.world import bench_xml
 
+# a row of the chain table: parent row (-1: the world), joint's qpos index (-1: welded), position in the
+# parent (3), centre of mass in the body (3), mass, joint axis in the body (3)
+_PARENT, _JOINT, _POS, _COM, _MASS, _AXIS = 0, 1, 2, 5, 8, 9
+
+
+def chain_table(model: mujoco.MjModel, leaf: str) -> tuple[np.ndarray, int, int]:
+    """The serial chain from the world to body `leaf`: (table (n, 12), row of `leaf`, row of the F/T site's
+    body). Only what this leg is: bodies without rotation offsets, hinges at the body origins."""
+    ids = [model.body(leaf).id]
+    while model.body_parentid[ids[-1]] != 0:
+        ids.append(int(model.body_parentid[ids[-1]]))
+    ids.reverse()
+    table = np.zeros((len(ids), 12))
+    for row, b in enumerate(ids):
+        if not np.allclose(model.body_quat[b], [1, 0, 0, 0]):
+            raise ValueError(f"body {model.body(b).name} is rotated in its parent: not the leg this kernel models")
+        table[row, _PARENT] = ids.index(model.body_parentid[b]) if model.body_parentid[b] else -1
+        table[row, _JOINT] = -1
+        if model.body_jntnum[b]:
+            j = model.body_jntadr[b]
+            if model.body_jntnum[b] != 1 or model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE \
+                    or np.any(model.jnt_pos[j]):
+                raise ValueError(f"body {model.body(b).name}: only one hinge at the body origin is modelled")
+            table[row, _JOINT] = model.jnt_qposadr[j]
+            table[row, _AXIS:_AXIS + 3] = model.jnt_axis[j]
+        table[row, _POS:_POS + 3] = model.body_pos[b]
+        table[row, _COM:_COM + 3] = model.body_ipos[b]
+        table[row, _MASS] = model.body_mass[b]
+    site_body = ids.index(model.site_bodyid[model.site("ft").id])
+    if np.any(model.site_pos[model.site("ft").id]) or not np.allclose(model.site_quat[model.site("ft").id],
+                                                                        [1, 0, 0, 0]):
+        raise ValueError("the F/T site must sit at its body's origin")
+    return table, len(ids) - 1, site_body
+
+
+@numba.njit(cache=True)
+def _rotate(R: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out = R v, written out: numba's `@` goes to BLAS, whose call costs more than a 3 x 3 product."""
+    for i in range(3):
+        out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+
+
+@numba.njit(cache=True)
+def _turn(Rp: np.ndarray, axis: np.ndarray, angle: float, out: np.ndarray) -> None:
+    """out = Rp A, A Rodrigues' rotation by `angle` about the unit `axis`."""
+    x, y, z = axis[0], axis[1], axis[2]
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1.0 - c
+    A = np.empty((3, 3))
+    A[0, 0], A[0, 1], A[0, 2] = c + x * x * t, x * y * t - z * s, x * z * t + y * s
+    A[1, 0], A[1, 1], A[1, 2] = y * x * t + z * s, c + y * y * t, y * z * t - x * s
+    A[2, 0], A[2, 1], A[2, 2] = z * x * t - y * s, z * y * t + x * s, c + z * z * t
+    for i in range(3):
+        for k in range(3):
+            out[i, k] = Rp[i, 0] * A[0, k] + Rp[i, 1] * A[1, k] + Rp[i, 2] * A[2, k]
+
+
+@numba.njit(cache=True)
+def _chain(q: np.ndarray, table: np.ndarray, leaf: int, site: int, gravity: float, p: np.ndarray, J: np.ndarray,
+           R_site: np.ndarray, g: np.ndarray) -> None:
+    """At joint angles `q`: the leaf body's origin `p` (3), its Jacobian `J` (3, 3), the site body's rotation
+    `R_site` and the torques holding the chain against gravity `g` (3), written in place."""
+    n = table.shape[0]
+    R = np.empty((n, 3, 3))
+    x = np.empty((n, 3))
+    anchors = np.zeros((3, 3))
+    axes = np.zeros((3, 3))
+    offset = np.empty(3)
+    for b in range(n):
+        parent = int(table[b, 0])
+        j = int(table[b, 1])
+        if parent < 0:
+            R[b] = np.eye(3)
+            x[b] = table[b, 2:5]
+        else:
+            _rotate(R[parent], table[b, 2:5], offset)
+            x[b] = x[parent] + offset
+            R[b] = R[parent]
+        if j >= 0:
+            _rotate(R[b], table[b, 9:12], axes[j])
+            anchors[j] = x[b]
+            _turn(R[b].copy(), table[b, 9:12], q[j], R[b])
+    p[:] = x[leaf]
+    for j in range(3):
+        a, r = axes[j], p - anchors[j]
+        J[0, j], J[1, j], J[2, j] = a[1] * r[2] - a[2] * r[1], a[2] * r[0] - a[0] * r[2], a[0] * r[1] - a[1] * r[0]
+    R_site[:, :] = R[site]
+    g[:] = 0.0
+    for b in range(n):  # each body's weight, through every joint above it
+        m = table[b, 8]
+        if m == 0.0:
+            continue
+        _rotate(R[b], table[b, 5:8], offset)
+        com = x[b] + offset
+        k = b
+        while k >= 0:
+            j = int(table[k, 1])
+            if j >= 0:
+                a, r = axes[j], com - anchors[j]
+                g[j] += m * gravity * (a[0] * r[1] - a[1] * r[0])  # (a x r) . (0, 0, m g)
+            k = int(table[k, 0])
+
+
+@numba.njit(cache=True)
+def foot_law(qd: np.ndarray, target: np.ndarray, force: np.ndarray, mask: np.ndarray, measured: np.ndarray,
+             state: np.ndarray, gains: np.ndarray, p: np.ndarray, J: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The foot controller's law (`rig.control.FootController.torques`), compiled, at the kinematics `p`, `J`,
+    `g` of the current joint angles. `state` holds the integral (0:3) and the last foot force (3:6), updated in
+    place; `gains`: kp, kd, kd_force, ki_force, integral limit, force bound (inf: none), and whether `force`
+    and `measured` are given (1.0 / 0.0). Returns the joint torques."""
+    kp, kd, kd_force, ki, limit, bound = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    v, f, tau = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(3):  # written out, as in _rotate
+        v[i] = J[i, 0] * qd[0] + J[i, 1] * qd[1] + J[i, 2] * qd[2]
+        f[i] = kp * (target[i] - p[i]) - kd * v[i]
+    if gains[6] != 0.0:
+        if gains[7] != 0.0:
+            for i in range(3):
+                step = state[i] + ki * (force[i] - measured[i])
+                state[i] = min(max(step, -limit), limit) if mask[i] != 0.0 else 0.0
+        for i in range(3):
+            if mask[i] != 0.0:
+                f[i] = force[i] + state[i] - kd_force * v[i]
+    norm = np.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if norm > bound:
+        f = f * (bound / norm)
+    state[3:6] = f
+    for i in range(3):
+        tau[i] = g[i] + (J[0, i] * f[0] + J[1, i] * f[1] + J[2, i] * f[2])
+    return tau
+
 
 class LegKinematics:
     def __init__(self) -> None:
         flat = Terrain("flat", np.zeros((16, 16)), 0.02)
         self.model = mujoco.MjModel.from_xml_string(bench_xml(flat, SimConfig(collision_cell_m=0.02), DepthConfig()))
-        self.data = mujoco.MjData(self.model)
-        self._qpos = [self.model.joint(j).qposadr[0] for j in JOINTS]
-        self._dof = [self.model.joint(j).dofadr[0] for j in JOINTS]
-        self._foot = self.model.body("foot").id
-        self._site = self.model.site("ft").id
         below = [self.model.body(b).id for b in ("lower_shank", "foot")]
         self.mass_below_sensor = float(sum(self.model.body_mass[b] for b in below))
         self.marker_model = np.asarray(MARKERS)
+        self.table, self.leaf, self.site = chain_table(self.model, "foot")
+        if [self.model.joint(j).qposadr[0] for j in JOINTS] != [0, 1, 2]:
+            raise ValueError("the kernel indexes q by the joints' qpos addresses: they must be 0, 1, 2")
+        self.gravity = -float(self.model.opt.gravity[2])
         self._q = b""
-        self._bias = np.zeros(self.model.nv)
-        self._jacp = np.zeros((3, self.model.nv))
+        self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         self._weight = np.array([0.0, 0.0, -self.mass_below_sensor * GRAVITY])
+        self.update(np.zeros(3))  # compiles (or loads numba's cache) now, not in the first tick
 
     def update(self, q: np.ndarray) -> None:
         """Kinematics at q; the control loop asks several questions per tick at the same q: computed once."""
-        key = np.asarray(q, dtype=float).tobytes()  # bytes compare: a tenth of np.array_equal's cost
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()  # bytes compare: a tenth of np.array_equal's cost
         if key == self._q:
             return
         self._q = key
-        self.data.qpos[self._qpos] = q
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_comPos(self.model, self.data)
+        _chain(q, self.table, self.leaf, self.site, self.gravity, self._p, self._J, self._R, self._g)
+
+    def at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(foot position, Jacobian, gravity torques) at q: the cache itself, valid until the next question at
+        another q (the controller's compiled law reads them without a copy)."""
+        self.update(q)
+        return self._p, self._J, self._g
 
     def foot_position(self, q: np.ndarray) -> np.ndarray:
         self.update(q)
-        return self.data.xpos[self._foot].copy()
+        return self._p.copy()
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """3 x 3: d(foot centre)/dq."""
         self.update(q)
-        mujoco.mj_jac(self.model, self.data, self._jacp, None, self.data.xpos[self._foot], self._foot)
-        return self._jacp[:, self._dof]  # a copy (fancy index): the buffer is reused
+        return self._J.copy()
 
     def sensor_rotation(self, q: np.ndarray) -> np.ndarray:
         self.update(q)
-        return self.data.site_xmat[self._site].reshape(3, 3).copy()
+        return self._R.copy()
 
     def gravity_torques(self, q: np.ndarray) -> np.ndarray:
-        """Joint torques that hold the leg against gravity at q (recursive Newton-Euler, zero velocity)."""
+        """Joint torques that hold the leg against gravity at q (zero velocity)."""
         self.update(q)
-        mujoco.mj_rne(self.model, self.data, 0, self._bias)  # qvel stays 0 in this model
-        return self._bias[self._dof].copy()
+        return self._g.copy()
 
     def inverse(self, target: np.ndarray, q0: np.ndarray, iterations: int = 50) -> np.ndarray:
         """Joint angles putting the foot centre at `target` (damped least squares from q0)."""
@@ -78,8 +215,7 @@ class LegKinematics:
 
         The sensor carries the lower shank and the foot: F_sensor = R^T (-F_contact - m g)."""
         self.update(q)
-        R = self.data.site_xmat[self._site].reshape(3, 3)
-        return -(R @ force_sensor) - self._weight
+        return -(self._R @ force_sensor) - self._weight
 
     def expected_unloaded_reading(self, q: np.ndarray) -> np.ndarray:
         """What an ideal sensor reads in the air: only the weight below it."""

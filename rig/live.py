@@ -31,7 +31,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract import viewer
-from contract.logformat.messages.drive_pb2 import DriveState
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.topics import TOPICS
 from rig.recorder import Recorder, protobuf_channel
@@ -146,7 +145,6 @@ class RerunLive(LiveView):
                          "/drives/state": 1 / cfg.plot_rate_hz, "/tracker/markers": 1 / cfg.rate_hz,
                          "/depth/image": 0.5, "/depth/calibration": 0.5, "/tf": 0.5, "/probe/events": 0.0}
         self._due: dict[str, float] = {}
-        self._q: dict[str, float] = {}
         self._markers: dict[int, tuple[float, float, float, bool]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="live:rerun", daemon=True)
@@ -159,17 +157,15 @@ class RerunLive(LiveView):
         if period is None:
             return
         payload: object = message
-        if isinstance(message, DriveState):  # one message per joint: keep the latest of each, hand them on together
-            self._q[message.joint] = message.position
-        elif isinstance(message, MarkerSample):
+        if isinstance(message, MarkerSample):  # one message per marker: keep the latest of each, hand them on together
             self._markers[message.marker_id] = (message.x, message.y, message.z, message.visible)
         now = time.monotonic()
         if now < self._due.get(topic, 0.0):
             return
         if topic == "/drives/state":
-            if len(self._q) < 3:
+            payload = dict(zip(message.joint, message.position, strict=True))  # type: ignore[attr-defined]
+            if len(payload) < 3:
                 return
-            payload = dict(self._q)
         elif topic == "/tracker/markers":
             payload = dict(self._markers)
         self._due[topic] = now + period
@@ -184,7 +180,6 @@ class RerunLive(LiveView):
         from rig.kinematics import LegKinematics
 
         self._kin = LegKinematics()
-        self._chain = [self._kin.model.body(b).id for b in ("base", "hip", "thigh", "shank", "lower_shank", "foot")]
         self._rows: dict[str, tuple[list[int], list[list[float]]]] = {}
         self._last_q: np.ndarray | None = None
         self._foot = np.zeros(3)
@@ -229,7 +224,7 @@ class RerunLive(LiveView):
     def _handle(self, topic: str, msg: Any, t_ns: int, scene: bool) -> None:  # a message, or the rig state
         import rerun as rr
 
-        from contract.leg import FOOT_RADIUS, JOINTS
+        from contract.leg import FOOT_RADIUS, JOINTS, chain_points
 
         rec, kin = self.rec, self._kin
         if topic == "/ft/wrench":
@@ -247,8 +242,7 @@ class RerunLive(LiveView):
                 self._row(f"/plots/joints/{j}/position", t_ns, [v])
             self._last_q = q
             if scene:
-                kin.update(q)
-                pts = kin.data.xpos[self._chain].copy()
+                pts = chain_points(q)
                 self._foot = pts[-1]
                 rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
                 rec.log("/world/leg/links", rr.LineStrips3D([pts], radii=[0.006], colors=[(90, 120, 200)]))
@@ -260,8 +254,8 @@ class RerunLive(LiveView):
         elif topic == "/tracker/markers":
             if scene:
                 rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
-                pts = [p[:3] for p in msg.values() if p[3]]
-                rec.log("/world/tracker/markers", rr.Points3D(pts, radii=[0.003], colors=[(250, 200, 0)]))
+                seen = [p[:3] for p in msg.values() if p[3]]
+                rec.log("/world/tracker/markers", rr.Points3D(seen, radii=[0.003], colors=[(250, 200, 0)]))
         else:
             rec.set_time(viewer.TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
             self._log_other(topic, msg)

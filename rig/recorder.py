@@ -69,7 +69,8 @@ class RecorderConfig(BaseModel):
                                               "cheapest and, measured, the least late at 1 kHz as well")
 
 
-_METADATA, _ATTACHMENT, _DEFERRED = object(), object(), object()  # queue items besides (topic, message, t_ns)
+# queue items besides (topic, message, t_ns)
+_METADATA, _ATTACHMENT, _DEFERRED, _ENCODED = object(), object(), object(), object()
 _IDLE_S = 0.002  # writer poll period when the queue is empty; latency here costs nothing
 SWITCH_INTERVAL_S = 0.0002
 
@@ -281,6 +282,38 @@ class Recorder:
         self._queue.append((_DEFERRED, topic, (build, t_ns)))
         return True
 
+    def write_encoded(self, topic: str, cls: type[Message], data: bytes, t_ns: int) -> bool:
+        """Queue one message already in its wire bytes, its timestamp `t_ns` set in them (the per-tick drive
+        messages, `contract.logformat.drives`: encoded there for a fifth of a protobuf object's cost)."""
+        if self._closed or not self._open:
+            raise RecorderError(f"recorder for {self.path} is not open")
+        if self._error is not None:
+            self.dropped[topic] += 1
+            return False
+        if self._types.get(topic) is not cls:
+            self._check_type(topic, cls())
+        if not self._inline:
+            if len(self._queue) >= self.config.queue_size:
+                self._drop(topic)
+                return False
+            self._queue.append((_ENCODED, topic, (cls, data, t_ns)))
+            return True
+        self._log_encoded(topic, cls, data, t_ns)
+        now = time.monotonic()
+        if now >= self._next_flush:
+            self._next_flush = now + self.config.flush_interval_s
+            self._flush()
+        return True
+
+    def _log_encoded(self, topic: str, cls: type[Message], data: bytes, t_ns: int) -> None:
+        ch = self._channels.get(topic) or self._register(topic, cls)
+        ch.count += 1
+        ch.log(data, t_ns, None)
+        if self._taps:  # a live view: it takes messages
+            message = cls.FromString(data)
+            for tap in self._taps:
+                tap(topic, message, t_ns)
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """One metadata record. Names are unique in a log (readers key records by name): a second record of a
         name is refused."""
@@ -403,6 +436,8 @@ class Recorder:
             for message in build():
                 self._check_type(item[1], message)
                 self._write_message(item[1], message, t_ns)
+        elif kind is _ENCODED:
+            self._log_encoded(item[1], *item[2])
         elif kind is _METADATA:
             self._write_metadata(item[1], item[2])
         elif kind is _ATTACHMENT:

@@ -22,8 +22,9 @@ import numpy as np
 from contract.errors import DeviceError
 from contract.leg import HOME, foot_from_markers
 from contract.logformat import wellknown as wk
+from contract.logformat.drives import drive_commands_encoder, drive_states_encoder
 from contract.logformat.messages.can_pb2 import CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.wrench_pb2 import Wrench
 from rig.camera.base import DepthObservation
@@ -64,6 +65,11 @@ class Rig:
         self.kinematics = LegKinematics()
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
+        ids, joints = [n.node_id for n in self.drives.nodes], [n.joint for n in self.drives.nodes]
+        self._feedback = [self.drives.feedback[i] for i in ids]
+        self._commands = [self.drives.commands[i] for i in ids]
+        self._encode_states = drive_states_encoder(ids, joints).encode
+        self._encode_commands = drive_commands_encoder(ids, joints).encode
         self._frames: list[tuple] = []
         self._last_wrench_ns = 0  # the last /ft/wrench stamp: a stamp never repeats or goes back
         self.recorder = recorder
@@ -265,11 +271,11 @@ class Rig:
     def _log_commands(self) -> None:
         if self.recorder is None:
             return
-        rows = [(n.node_id, n.joint, c.position, c.torque, c.controlword, c.mode)
-                for n in self.drives.nodes for c in (self.drives.commands[n.node_id],)]
-        self.recorder.write_deferred("/drives/command", lambda: [
-            DriveCommand(node_id=i, joint=j, target_position=p, target_torque=t, controlword=cw, mode=m)
-            for i, j, p, t, cw, m in rows], self.clock.now_ns(), len(rows))
+        t, cs = self.clock.now_ns(), self._commands
+        zeros = [0.0] * len(cs)  # velocity and current targets: footprobe commands neither
+        data = self._encode_commands(t, [c.position for c in cs], zeros, [c.torque for c in cs], zeros,
+                                     tuple([c.controlword for c in cs] + [c.mode for c in cs]))
+        self.recorder.write_encoded("/drives/command", DriveCommands, data, t)
 
     def _log_tick(self, obs: Observation, markers: list[MarkerObservation]) -> None:
         rec = self.recorder
@@ -278,11 +284,12 @@ class Rig:
         if self._frames:
             frames, self._frames = self._frames, []
             rec.write_deferred("/can/frames", lambda: [_can_batch(frames, self.cfg.drives.bus.channel)], obs.t_ns)
-        states = [(fb.node_id, fb.joint, fb.position, fb.velocity, fb.torque, fb.current, fb.statusword, fb.mode,
-                   fb.error_code) for fb in self.drives.feedback.values()]
-        rec.write_deferred("/drives/state", lambda: [
-            DriveState(node_id=i, joint=j, position=p, velocity=v, torque=t, current=c, statusword=sw, mode=m,
-                       error_code=e) for i, j, p, v, t, c, sw, m, e in states], obs.t_ns, len(states))
+        fbs = self._feedback
+        data = self._encode_states(obs.t_ns, [f.position for f in fbs], [f.velocity for f in fbs],
+                                   [f.torque for f in fbs], [f.current for f in fbs],
+                                   tuple([f.statusword for f in fbs] + [f.mode for f in fbs]
+                                         + [f.error_code for f in fbs]))
+        rec.write_encoded("/drives/state", DriveStates, data, obs.t_ns)
         if obs.wrench:
             stamps = wrench_stamps(len(obs.wrench), obs.t_ns, self.cfg.forcetorque.rate_hz, self._last_wrench_ns)
             self._last_wrench_ns = stamps[-1]

@@ -20,7 +20,7 @@ import numpy as np
 from contract.leg import JOINTS
 from contract.logformat import wellknown as wk
 from contract.logformat.messages.can_pb2 import CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
 from contract.logformat.messages.session_pb2 import SessionInfo
@@ -95,14 +95,15 @@ def _write_tick(rec: Recorder, i: int, t_ns: int, t: float, rng: np.random.Gener
                                    tz=noise[5], rdt_sequence=i, ft_sequence=i), t_ns)
     rec.write("/probe/force_command", ForceCommand(frame_id="world", fx=ft * np.cos(phi), fy=ft * np.sin(phi),
                                                    fz=fz), t_ns)
-    for node, joint in enumerate(JOINTS, start=1):
-        q = 0.3 * np.sin(2.0 * np.pi * 0.5 * t + node)
-        rec.write("/drives/state", DriveState(node_id=node, joint=joint, position=q, velocity=0.1 * node,
-                                              torque=0.5 * node, current=0.2 * node, statusword=0x1237,
-                                              mode=10), t_ns)
-        rec.write("/drives/command", DriveCommand(node_id=node, joint=joint, target_torque=0.5 * node,
-                                                  controlword=0x000F, mode=10), t_ns)
     nodes = range(1, len(JOINTS) + 1)
+    rec.write("/drives/state", DriveStates(
+        node_id=nodes, joint=JOINTS, position=[0.3 * np.sin(2.0 * np.pi * 0.5 * t + n) for n in nodes],
+        velocity=[0.1 * n for n in nodes], torque=[0.5 * n for n in nodes], current=[0.2 * n for n in nodes],
+        statusword=[0x1237] * len(nodes), mode=[10] * len(nodes), error_code=[0] * len(nodes)), t_ns)
+    rec.write("/drives/command", DriveCommands(
+        node_id=nodes, joint=JOINTS, target_position=[0.0] * len(nodes), target_velocity=[0.0] * len(nodes),
+        target_torque=[0.5 * n for n in nodes], target_current=[0.0] * len(nodes),
+        controlword=[0x000F] * len(nodes), mode=[10] * len(nodes)), t_ns)
     batch = CanFrameBatch(channel="virtual", t_ns=[t_ns] * len(nodes), arbitration_id=[0x180 + n for n in nodes],
                           dlc=[8] * len(nodes), data=[bytes(8)] * len(nodes), tx=[False] * len(nodes),
                           flags=[0] * len(nodes))

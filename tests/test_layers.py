@@ -136,6 +136,29 @@ def test_the_closed_form_leg_is_the_mujoco_model() -> None:
     assert kin.mass_below_sensor == leg.MASS_BELOW_SENSOR
 
 
+def test_the_compiled_leg_kinematics_are_mujocos() -> None:
+    """The control loop's compiled kinematics answer what MuJoCo's own functions answer on the bench model."""
+    import mujoco
+
+    from rig.kinematics import LegKinematics
+
+    kin = LegKinematics()
+    m = kin.model
+    d = mujoco.MjData(m)
+    foot, site = m.body("foot").id, m.site("ft").id
+    jac, bias = np.zeros((3, m.nv)), np.zeros(m.nv)
+    for q in np.random.default_rng(1).uniform([-0.8, -2.2, -2.6], [0.8, 2.2, 0.05], size=(200, 3)):
+        d.qpos[:3] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jac(m, d, jac, None, d.xpos[foot], foot)
+        mujoco.mj_rne(m, d, 0, bias)
+        np.testing.assert_allclose(kin.foot_position(q), d.xpos[foot], atol=1e-12)
+        np.testing.assert_allclose(kin.jacobian(q), jac[:, :3], atol=1e-12)
+        np.testing.assert_allclose(kin.sensor_rotation(q), d.site_xmat[site].reshape(3, 3), atol=1e-12)
+        np.testing.assert_allclose(kin.gravity_torques(q), bias[:3], atol=1e-12)
+
+
 def test_the_log_formats_quaternions_are_mujocos() -> None:
     import mujoco
     from scipy.spatial.transform import Rotation

@@ -145,4 +145,4 @@ def test_single_topic_fast_path_agrees_with_mcap_reader(sample_log: Path) -> Non
         ref = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=["/drives/state"])]
     with Log.open(sample_log) as log:
         got = [(t, msg.SerializeToString()) for _, t, msg in log.messages("/drives/state")]
-    assert len(got) == 6000 and got == ref
+    assert len(got) == 2000 and got == ref  # one DriveStates a tick, every joint in it

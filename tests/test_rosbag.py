@@ -68,7 +68,7 @@ def test_the_export_is_a_rosbag2_bag_a_second_decoder_reads(session: Path, bag: 
         state = log.series("/drives/state", ("joint", "position"))
         events = log.events()
     assert counts["/ft/wrench"] == topics["/ft/wrench"].count
-    assert counts["/joint_states"] * 3 == topics["/drives/state"].count  # one JointState a tick, all joints
+    assert counts["/joint_states"] == topics["/drives/state"].count  # one JointState a tick, as DriveStates
     assert counts["/probe/events"] == len(events)
     assert counts["/robot_description"] == counts["/tf_static"] == 1
     w = first["/ft/wrench"]
@@ -93,7 +93,7 @@ def test_foxglove_javascript_reader_decodes_the_bag(session: Path, bag: Path) ->
         n_wrench, n_state = log.topics["/ft/wrench"].count, log.topics["/drives/state"].count
         wrench = log.series("/ft/wrench", ("fy", "tz"))
         events = log.events()
-    assert got["counts"]["/ft/wrench"] == n_wrench and got["counts"]["/joint_states"] * 3 == n_state
+    assert got["counts"]["/ft/wrench"] == n_wrench and got["counts"]["/joint_states"] == n_state
     assert got["counts"]["/probe/events"] == len(events)
     w = got["first"]["/ft/wrench"]["wrench"]
     assert (w["force"]["y"], w["torque"]["z"]) == (wrench["fy"][0], wrench["tz"][0])
@@ -141,7 +141,6 @@ def _lab_bag(session: Path, out: Path) -> None:
         writer = Ros2Writer(f)
         schemas = {k: writer.register_msgdef(k, v) for k, v in msgdef.items()}
         stamp = lambda t: {"sec": t // 1_000_000_000, "nanosec": t % 1_000_000_000}  # noqa: E731
-        ticks: dict[int, dict[str, float]] = {}
         frames, centroids = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
         for t, (x, y, z) in zip(frames.tolist(), centroids.tolist(), strict=True):
             msg = {"header": {"stamp": stamp(t), "frame_id": "vicon_world"},
@@ -154,13 +153,10 @@ def _lab_bag(session: Path, out: Path) -> None:
                        "wrench": {"force": {"x": m.fy, "y": -m.fx, "z": m.fz},
                                   "torque": {"x": m.ty, "y": -m.tx, "z": m.tz}}}
                 writer.write_message("/ati/ft", schemas["geometry_msgs/msg/WrenchStamped"], msg, t, t)
-            else:
-                ticks.setdefault(t, {})[m.joint] = m.position
-                if len(ticks[t]) == 3:
-                    q = ticks.pop(t)
-                    msg = {"header": {"stamp": stamp(t), "frame_id": ""}, "name": [names[j] for j in q],
-                           "position": list(q.values()), "velocity": [], "effort": []}
-                    writer.write_message("/joint_states", schemas["sensor_msgs/msg/JointState"], msg, t, t)
+            else:  # one DriveStates a tick, every joint in it
+                msg = {"header": {"stamp": stamp(t), "frame_id": ""}, "name": [names[j] for j in m.joint],
+                       "position": list(m.position), "velocity": [], "effort": []}
+                writer.write_message("/joint_states", schemas["sensor_msgs/msg/JointState"], msg, t, t)
         writer.finish()
 
 

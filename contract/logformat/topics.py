@@ -17,7 +17,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
 
 from contract.logformat.messages.can_pb2 import CanFrame, CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveState
+from contract.logformat.messages.drive_pb2 import DriveCommand, DriveCommands, DriveState, DriveStates
 from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
@@ -45,8 +45,10 @@ class Topic:
 TOPICS: tuple[Topic, ...] = (
     Topic("/session", SessionInfo, "once", "-", "what produced the log"),
     Topic("/ft/wrench", Wrench, "1-7 kHz (sensor rate)", "N, N m", "shank F/T sensor, sensor frame"),
-    Topic("/drives/state", DriveState, "1 kHz per joint", "rad, rad/s, N m, A", "TPDO feedback of each drive"),
-    Topic("/drives/command", DriveCommand, "1 kHz per joint", "rad, rad/s, N m, A", "RPDO targets sent"),
+    Topic("/drives/state", DriveStates, "1 kHz (one per tick, every joint)", "rad, rad/s, N m, A",
+          "TPDO feedback of each drive"),
+    Topic("/drives/command", DriveCommands, "1 kHz (one per tick, every joint)", "rad, rad/s, N m, A",
+          "RPDO targets sent"),
     Topic("/can/frames", CanFrameBatch, "1 kHz (one batch per tick)", "-",
           "raw CAN traffic, both directions (hardware and twin modes only: sim has no bus)"),
     Topic("/tracker/markers", MarkerSample, "200 Hz per marker", "m", "foot markers, world frame"),
@@ -64,13 +66,14 @@ TOPICS: tuple[Topic, ...] = (
 
 BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
 
-# Every message class footprobe knows, by MCAP schema name (reader side).
+# Every message class footprobe knows, by MCAP schema name (reader side); DriveState and DriveCommand for the
+# one-message-per-joint logs of footprobe 0.1.0.
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.DESCRIPTOR.full_name: cls
     for cls in (
-        SessionInfo, Wrench, DriveState, DriveCommand, CanFrame, CanFrameBatch, MarkerSample, ProbeEvent, ForceCommand,
-        ExploreChoice, ExploreProgress, PoseInFrame, RawImage, CameraCalibration, PointCloud, FrameTransforms,
-        FrameTransform,
+        SessionInfo, Wrench, DriveStates, DriveCommands, DriveState, DriveCommand, CanFrame, CanFrameBatch,
+        MarkerSample, ProbeEvent, ForceCommand, ExploreChoice, ExploreProgress, PoseInFrame, RawImage,
+        CameraCalibration, PointCloud, FrameTransforms, FrameTransform,
     )
 }
 

@@ -1,0 +1,165 @@
+"""Where a simulated tick goes: µs per 1 ms control tick, by part, in a sim-mode probe session (blocks, full
+logging), instrumented.
+
+    .venv/bin/python bench/bench_tick.py [--grid grid:2x2]
+
+Every function of the per-tick path is wrapped by a timer that charges its own time (its callees' excluded) to
+a part; the wrappers' own cost, measured on an empty function in the same run, is taken off each part per
+call. The same session runs once uninstrumented first: its µs per tick is the total the parts should add up to
+(the instrumented total is printed beside it, as the check of the method).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+
+from rig.config import RigConfig
+from rig.experiment import parse_footholds, probe_session
+from rig.session import apply_overrides
+from rig.sim.world import mujoco  # noqa: F401  # `make bench` exports MUJOCO_GL=egl before MuJoCo is first imported
+
+# (module, qualified name, part): the per-tick path, each function charged to one part
+PARTS: list[tuple[str, str, str]] = [
+    ("rig.sim.world", "Simulation.step", "MuJoCo step"),
+    ("rig.sim.world", "Simulation._place_contact_planes", "contact planes"),
+    ("rig.sim.world", "Simulation.joint_positions", "bench step"),
+    ("rig.sim.world", "Simulation.joint_velocities", "bench step"),
+    ("rig.sim.bench", "SimBench.step", "bench step"),
+    ("rig.sim.bench", "SimBench._substep", "bench step"),
+    ("rig.sim.bench", "SimBench._exchange", "drive model"),
+    ("rig.sim.bench", "SimBench._emit_sensors", "sensors"),
+    ("rig.sim.bench", "SimBench._emit_wrench", "sensors"),
+    ("rig.sim.bench", "SimBench._emit_markers", "sensors"),
+    ("rig.forcetorque.sim", "GaugeModel.sample", "sensors"),
+    ("rig.tracker.sim", "MarkerModel.frame_of", "sensors"),
+    ("rig.clock", "LockstepClock.advance", "bench step"),
+    ("rig.drives.sim", "SimDrives.send_commands", "drive model"),
+    ("rig.drives.sim", "SimDrives.receive", "drive model"),
+    ("rig.drives.emulator", "EmulatedDrive.compute_torque", "drive model"),
+    ("rig.drives.emulator", "EmulatedDrive.tpdo_values", "drive model"),
+    ("rig.drives.emulator", "EmulatedDrive.latch", "drive model"),
+    ("rig.drives.base", "Drives.set_torques", "drive model"),
+    ("rig.drives.base", "Drives.set_positions", "drive model"),
+    ("rig.drives.base", "Drives.positions", "rig tick"),
+    ("rig.drives.base", "Drives.velocities", "rig tick"),
+    ("rig.drives.base", "Drives.torques", "rig tick"),
+    ("rig.rig", "Rig.tick", "rig tick"),
+    ("rig.forcetorque.sim", "SimForceTorque.receive", "rig tick"),
+    ("rig.tracker.sim", "SimTracker.receive", "rig tick"),
+    ("rig.rig", "foot_from_markers", "rig tick"),
+    ("rig.control", "FootController.torques", "controller"),
+    ("rig.kinematics", "LegKinematics.foot_position", "controller"),
+    ("rig.rig", "Rig.contact_force", "contact force"),
+    ("rig.probe", "Prober._contact", "contact force"),
+    ("rig.probe", "Prober._safety", "safety"),
+    ("rig.probe", "Prober._force_tick", "slip and ramp maths"),
+    ("rig.probe", "Prober._tick", "slip and ramp maths"),
+    ("rig.probe", "Prober._slipped", "slip and ramp maths"),
+    ("rig.probe", "Prober._tangential_ramp", "slip and ramp maths"),
+    ("rig.probe", "Prober._normal_ramp", "slip and ramp maths"),
+    ("rig.rig", "Rig._log_tick", "logging"),
+    ("rig.rig", "Rig._log_commands", "logging"),
+    ("rig.recorder", "Recorder.write", "logging"),
+    ("rig.recorder", "Recorder.write_deferred", "logging"),
+    ("rig.recorder", "Recorder.write_encoded", "logging"),
+]
+ORDER = ["MuJoCo step", "contact planes", "drive model", "sensors", "bench step", "rig tick", "controller",
+         "contact force", "safety", "slip and ramp maths", "logging"]
+
+
+class Timers:
+    def __init__(self) -> None:
+        self.own: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self._stack: list[list] = []  # [part, start, children's time]
+
+    def wrap(self, fn: Callable, part: str) -> Callable:
+        stack, own, calls, clock = self._stack, self.own, self.calls, time.perf_counter
+
+        @functools.wraps(fn)
+        def timed(*args: object, **kwargs: object) -> object:
+            frame = [part, clock(), 0.0]
+            stack.append(frame)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                stack.pop()
+                spent = clock() - frame[1]
+                own[part] += spent - frame[2]
+                calls[part] += 1
+                if stack:
+                    stack[-1][2] += spent
+        return timed
+
+
+def _resolve(module: str, qualname: str) -> tuple[object, str]:
+    owner: object = sys.modules[module] if module in sys.modules else __import__(module, fromlist=["_"])
+    *path, name = qualname.split(".")
+    for attr in path:
+        owner = getattr(owner, attr)
+    return owner, name
+
+
+def wrapper_cost(timers: Timers, n: int = 200_000) -> float:
+    """Seconds a wrapper adds per call (measured on an empty function, charged to nothing we report)."""
+    def empty() -> None:
+        return None
+    timed = timers.wrap(empty, "_calibration")
+    start = time.perf_counter()
+    for _ in range(n):
+        empty()
+    bare = time.perf_counter() - start
+    start = time.perf_counter()
+    for _ in range(n):
+        timed()
+    return (time.perf_counter() - start - bare) / n
+
+
+def session(cfg: RigConfig, grid: str, out: Path) -> dict:
+    out.unlink(missing_ok=True)
+    summary, _ = probe_session(cfg, parse_footholds(grid), out, progress=False)
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--grid", default="grid:2x2")
+    grid = parser.parse_args().grid
+    cfg = apply_overrides(RigConfig.load("virtual"), terrain="blocks").with_mode("sim")
+    with tempfile.TemporaryDirectory() as d:
+        plain = session(cfg, grid, Path(d) / "plain.mcap")
+        timers = Timers()
+        per_call = wrapper_cost(timers)
+        originals = []
+        for module, qualname, part in PARTS:
+            owner, name = _resolve(module, qualname)
+            originals.append((owner, name, getattr(owner, name)))
+            setattr(owner, name, timers.wrap(getattr(owner, name), part))
+        try:
+            timed = session(cfg, grid, Path(d) / "timed.mcap")
+        finally:
+            for owner, name, fn in originals:
+                setattr(owner, name, fn)
+    ticks = round(timed["sim_time_s"] / cfg.drives.sync_period_s)
+    us = {p: 1e6 * (timers.own[p] - per_call * timers.calls[p]) / ticks for p in ORDER}
+    wall_tick = 1e6 * plain["wall_time_s"] / ticks
+    print(f"sim mode, blocks {grid}, full logging: {ticks} ticks; uninstrumented {plain['realtime_factor']:.2f}x "
+          f"real time, {wall_tick:.0f} µs per tick (setup and scan included); wrapper cost {1e9 * per_call:.0f} ns "
+          "per call, taken off")
+    print("| part | µs per tick |\n| --- | --- |")
+    for p in ORDER:
+        print(f"| {p} | {us[p]:.1f} |")
+    rest = wall_tick - sum(us.values())
+    print(f"| the rest (setup, scan, session loop, untimed calls) | {rest:.1f} |")
+    print(f"| total | {wall_tick:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
