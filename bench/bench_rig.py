@@ -3,9 +3,11 @@ step rate of the same model (the limit), and real-time mode timing at a 1 kHz co
 
     .venv/bin/python bench/bench_rig.py [--quick]
 
-Goals: the blocks 3x3 session (`footprobe probe --terrain blocks --footholds grid:3x3`, full logging) at
->= 10x real time in sim mode and >= 3x in twin mode; a live view keeps >= 0.9 of that; 1 kHz real-time control
-against a twin process with logging at p99 lateness <= 0.5 ms.
+Goals (each printed beside its number): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds
+grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.13 of the raw mj_step rate measured in the same run
+(the host's speed cancels), and >= 4x in twin mode; a live view keeps >= 0.9 of that; 1 kHz real-time control
+against a twin process with logging at p99 lateness <= 0.3 ms. Where the simulated tick's time goes, part by
+part: bench/bench_tick.py.
 """
 
 from __future__ import annotations
@@ -65,15 +67,16 @@ def sessions(tmp: Path, grid: str) -> None:
     base = apply_overrides(RigConfig.load("virtual"), terrain="blocks")
     limit = mj_step_limit(base, 2.0)
     print(f"raw mj_step on the bench model (blocks, foot in contact): {limit:.1f}x real time (the limit)")
-    for mode, goal in (("sim", 10.0), ("twin", 3.0)):
+    for mode, goal in (("sim", 10.0), ("twin", 4.0)):
         cfg = base.with_mode(mode)
         start = time.perf_counter()
         summary, _ = probe_session(cfg, parse_footholds(grid), tmp / f"{mode}.mcap", progress=False)
         wall = time.perf_counter() - start
         rtf = summary["realtime_factor"]
+        share = "goal >= 0.13" if mode == "sim" else "no goal"
         print(f"{mode:>4} mode, blocks {grid}, full logging: {rtf:.2f}x real time (goal >= {goal:g}x), "
-              f"{rtf / limit:.2f} of the mj_step limit; {summary['sim_time_s']:.1f} s simulated in {wall:.1f} s, "
-              f"mu_F median {summary['mu_f']['median']:.3f}")
+              f"{rtf / limit:.3f} of the mj_step limit ({share}); {summary['sim_time_s']:.1f} s simulated in "
+              f"{wall:.1f} s, mu_F median {summary['mu_f']['median']:.3f}")
 
 
 _CLIENT = """
@@ -151,8 +154,8 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
     state = "off" if logging == "off" else f"on ({logging}, {compression})"
     print(f"real-time 1 kHz control, twin in its own process, logging {state}: {len(late)} ticks, late > 0.5 ms "
           f"{100 * np.mean(late > 5e-4):.2f}%, late > 1 ms {100 * np.mean(late > 1e-3):.2f}%, p99 lateness "
-          f"{np.percentile(late, 99) * 1e3:.3f} ms, max {late.max() * 1e3:.2f} ms; paced at {paced:.3f}x real time "
-          "(goal: <= 1)")
+          f"{np.percentile(late, 99) * 1e3:.3f} ms (goal <= 0.3 ms with logging), max {late.max() * 1e3:.2f} ms; "
+          f"paced at {paced:.3f}x real time (goal: <= 1)")
 
 
 def main() -> None:

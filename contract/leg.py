@@ -11,6 +11,7 @@ the F/T sensor FT_BELOW_KNEE below the knee; the foot centre SHANK below the kne
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 HIP_HEIGHT = 0.45
@@ -99,12 +100,37 @@ def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndar
 
 def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:
     """Foot centre from >= 3 visible markers by a rigid (Kabsch) fit of their known foot-frame positions."""
+    out = np.empty(3)
+    return out if _kabsch(np.asarray(observed, dtype=float), np.asarray(visible, dtype=np.bool_),
+                          np.asarray(model, dtype=float), out) else None
+
+
+@numba.njit(cache=True)
+def _kabsch(observed: np.ndarray, visible: np.ndarray, model: np.ndarray, out: np.ndarray) -> bool:
+    """`foot_from_markers` into `out`; False with fewer than 3 markers. Compiled: at the tracker's 200 Hz,
+    numpy's SVD wrapper alone cost the loop 8 us a tick."""
     idx = np.flatnonzero(visible)
-    if len(idx) < 3:
-        return None
+    n = len(idx)
+    if n < 3:
+        return False
     P, Q = model[idx], observed[idx]
-    pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    U, _, Vt = np.linalg.svd((P - pc).T @ (Q - qc))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return qc - R @ pc  # the foot frame's origin (model point 0, 0, 0) in the world
+    pc, qc = np.zeros(3), np.zeros(3)
+    for k in range(n):
+        pc += P[k]
+        qc += Q[k]
+    pc /= n
+    qc /= n
+    H = np.zeros((3, 3))
+    for k in range(n):
+        for i in range(3):
+            for j in range(3):
+                H[i, j] += (P[k, i] - pc[i]) * (Q[k, j] - qc[j])
+    U, _, Vt = np.linalg.svd(H)
+    V, Ut = Vt.T.copy(), U.T.copy()
+    d = np.sign(np.linalg.det(V @ Ut))
+    for i in range(3):
+        V[i, 2] *= d  # V diag(1, 1, d)
+    R = V @ Ut
+    for i in range(3):
+        out[i] = qc[i] - (R[i, 0] * pc[0] + R[i, 1] * pc[1] + R[i, 2] * pc[2])  # the foot frame's origin
+    return True

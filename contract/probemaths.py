@@ -190,6 +190,9 @@ def force_ratio(force: np.ndarray, fz_min: float) -> np.ndarray:
     """|F_T| / F_z of contact forces (..., 3); NaN where F_z <= fz_min (a sliding foot's normal force collapses
     and the ratio means nothing)."""
     f = np.asarray(force, dtype=float)
+    if f.shape == (3,) and fz_min >= 0:  # the control loop's one force a tick: np.errstate alone costs it ~5 us
+        fx, fy, fz = f.tolist()
+        return np.asarray(float(np.hypot(fx, fy)) / fz if fz > fz_min else np.nan)  # fz > 0: no 0/0
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(f[..., 2] > fz_min, np.hypot(f[..., 0], f[..., 1]) / f[..., 2], np.nan)
 
@@ -208,8 +211,8 @@ def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray) -> tuple[np.n
     d = xy - np.asarray(reference, dtype=float)[:2]
     old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
     j = np.maximum(old, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        speed = np.where(old >= 0, np.hypot(*(xy - xy[j]).T) / ((t - t[j]) * 1e-9), 0.0)
+    span = np.where(old >= 0, t - t[j], 1)  # no 0/0 where there is no older frame (no np.errstate: the prober
+    speed = np.where(old >= 0, np.hypot(*(xy - xy[j]).T) / (span * 1e-9), 0.0)  # calls this at 200 Hz)
     return np.hypot(d[:, 0], d[:, 1]), speed, np.arctan2(d[:, 1], d[:, 0])
 
 

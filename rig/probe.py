@@ -72,6 +72,7 @@ class Prober:
         self.p = protocol or ProbeProtocol()
         self.ctl = FootController(rig.kinematics, period=rig.period)
         self.obs: Observation | None = None
+        self._contact_at: tuple[Observation | None, np.ndarray] = (None, np.zeros(3))
         kin = rig.kinematics
         self.joint_ranges = np.array([kin.model.joint(j).range for j in ("hip_abduction", "hip_flexion", "knee")])
         m = self.p.joint_limit_margin_rad
@@ -326,10 +327,15 @@ class Prober:
         return self.rig.kinematics.foot_position(self._obs().q)
 
     def _contact(self, obs: Observation) -> np.ndarray:
+        """The contact force at `obs` (read-only: a tick asks for it twice, and gets it once)."""
+        if self._contact_at[0] is obs:
+            return self._contact_at[1]
         f = self.rig.contact_force(obs)
         if f is None:  # no record this tick: the latest one still describes the contact
             w = self.rig.ft.latest
             f = np.zeros(3) if w is None else self.rig.kinematics.contact_force(obs.q, w.force)
+        f.flags.writeable = False
+        self._contact_at = (obs, f)
         return f
 
     def _onset_mu(self, res: ProbeResult, slip_direction: float) -> float:

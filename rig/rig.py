@@ -147,7 +147,9 @@ class Rig:
         self.drives.receive(t)
         wrench = self.ft.receive(t)
         markers = self.tracker.receive(t)
-        obs = Observation(t, self.drives.positions(), self.drives.velocities(), self.drives.torques(), wrench)
+        fbs = self._feedback  # Drives.positions(), velocities(), torques() in one array: three rows, each contiguous
+        q, qd, tau = np.array([[f.position for f in fbs], [f.velocity for f in fbs], [f.torque for f in fbs]])
+        obs = Observation(t, q, qd, tau, wrench)
         if markers:
             self.last_markers = obs.markers = markers[-1]
             obs.foot_tracked = foot_from_markers(obs.markers.positions, obs.markers.visible,

@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 
 DEVICE_TYPE = 0x00020192  # CiA 402 servo drive
 _ENABLED, _CSP, _CST = co.State.OPERATION_ENABLED, int(co.Mode.CSP), int(co.Mode.CST)
+_STATUSWORDS = {state: co.statusword(state) for state in co.State}
+_NEXT_STATE: dict[tuple[co.State, int, int], co.State] = {}  # co.next_state, memoised (it is pure)
 
 if TYPE_CHECKING:
     import canopen
@@ -184,7 +186,7 @@ class EmulatedDrive:
 
     # -- protocol ---------------------------------------------------------------------------
     def statusword(self, encoder: float | None = None) -> int:
-        sw = co.statusword(self.state)
+        sw = _STATUSWORDS[self.state]
         if self.state == _ENABLED and self.mode == _CSP:
             position = self.encoder_position() if encoder is None else encoder
             if abs(self.target_position - position) < 0.01:
@@ -264,7 +266,13 @@ class EmulatedDrive:
     def latch(self, controlword: int, mode: int, torque_pm: int, offset_pm: int) -> bool:
         """What a SYNC does with a received RPDO1 (torques in per mille of rated); True if it cleared a fault."""
         was_fault = self.state == co.State.FAULT
-        self.state = co.next_state(self.state, controlword, self.controlword)
+        key = (self.state, controlword, self.controlword)
+        state = _NEXT_STATE.get(key)
+        if state is None:  # a few dozen combinations in a session: the walk is looked up, not re-run, every tick
+            if len(_NEXT_STATE) >= 4096:  # any controlword may arrive over the bus: the memo stays small
+                _NEXT_STATE.clear()
+            state = _NEXT_STATE[key] = co.next_state(*key)
+        self.state = state
         cleared = was_fault and self.state != co.State.FAULT
         if cleared:
             self.error_code = 0

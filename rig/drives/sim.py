@@ -14,6 +14,8 @@ from rig.config import DrivesConfig
 from rig.drives import canopen as co
 from rig.drives.base import Drives
 
+_CSP = int(co.Mode.CSP)
+
 if TYPE_CHECKING:
     from rig.sim.bench import SimBench
 
@@ -28,7 +30,10 @@ class SimDrives(Drives):
 
     def connect(self) -> None:
         models = self.bench.drive_models
-        self._cycle = [(n.node_id, models[n.node_id], self.commands[n.node_id]) for n in self.nodes]
+        # per drive, what the cycle needs, looked up once: it runs every tick
+        self._cycle = [(n.node_id, models[n.node_id], self.commands[n.node_id], self.feedback[n.node_id],
+                        1000 / models[n.node_id].rated_torque, n.rated_torque, n.rated_current, n.counts_per_rad)
+                       for n in self.nodes]
         for d in models.values():
             d.nmt = co.NmtState.OPERATIONAL
         self.connected = True
@@ -42,10 +47,10 @@ class SimDrives(Drives):
         bench = self.bench
         now = bench.sim.time
         q, qd = bench.sim.joint_positions().tolist(), bench.sim.joint_velocities().tolist()
-        i16, i32, csp = co.i16, co.i32, int(co.Mode.CSP)
-        for i, (node, d, c) in enumerate(self._cycle):
+        i16, i32, csp = co.i16, co.i32, _CSP
+        latched = self._latched
+        for i, (node, d, c, _, pm, _, _, _) in enumerate(self._cycle):
             d.q, d.qd = q[i], qd[i]
-            pm = 1000 / d.rated_torque
             d.latch(c.controlword, c.mode, i16(c.torque * pm), i16(c.torque_offset * pm))
             if c.mode == csp:
                 d.target_position = i32(c.position * d.counts_per_rad) / d.counts_per_rad
@@ -53,19 +58,19 @@ class SimDrives(Drives):
             if bench.faults.can.fault_node == node:
                 bench.faults.can.fault_node = None
                 d.fault(co.EMCY_GENERIC)
-            self._latched[node] = d.tpdo_values()
+            latched[node] = d.tpdo_values()
 
     def receive(self, t_ns: int) -> None:
         self.check_connected()
-        for n in self.nodes:
-            fb, d = self.feedback[n.node_id], self.bench.drive_models[n.node_id]
+        latched = self._latched
+        for node, d, _, fb, _, rated_torque, rated_current, counts_per_rad in self._cycle:
             if d.error_code != fb.error_code:
-                self._record_error(n.node_id, d.error_code)  # what an EMCY (or its reset) reports
-            values = self._latched.pop(n.node_id, None)
+                self._record_error(node, d.error_code)  # what an EMCY (or its reset) reports
+            values = latched.pop(node, None)
             if values is None:
                 continue
-            sw, mode, torque, current, pos, vel = values
-            fb.statusword, fb.mode = sw, mode
-            fb.torque, fb.current = torque * n.rated_torque / 1000, current * n.rated_current / 1000
-            fb.position, fb.velocity = pos / n.counts_per_rad, vel / n.counts_per_rad
+            sw, fb.mode, torque, current, pos, vel = values
+            fb.statusword = sw
+            fb.torque, fb.current = torque * rated_torque / 1000, current * rated_current / 1000
+            fb.position, fb.velocity = pos / counts_per_rad, vel / counts_per_rad
             fb.t_ns = t_ns

@@ -65,6 +65,7 @@ class SimBench:
         self._tracker_due = 0.0
         self._drop_rng = self.gauge.rng
         self.steps = 0
+        self._substeps: dict[float, int] = {}  # physics steps per `step(dt)`, by dt
 
     # -- time -------------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -72,7 +73,9 @@ class SimBench:
 
     def step(self, dt: float) -> None:
         """Advance the bench by `dt` (a whole number of physics steps)."""
-        n = max(1, int(round(dt / self.sim.timestep)))
+        n = self._substeps.get(dt)
+        if n is None:
+            n = self._substeps[dt] = max(1, int(round(dt / self.sim.timestep)))
         self._apply_faults()
         for _ in range(n):
             self._substep()
