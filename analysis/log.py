@@ -259,20 +259,50 @@ class Log:
                 yield channel.topic, record.log_time, self._decode(schema, channel, record)
 
     def _raw_messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
-        """One channel's (log_time, payload), using the message indexes to skip other channels' records.
+        """One channel's (log_time, payload) in log-time order (ties in file order), using the message indexes to
+        skip other channels' records.
 
         mcap's Python reader parses every record of every chunk it opens, so reading one 1 kHz stream
-        of a log with ten such streams costs as much as reading all of them; this reads only ours.
+        of a log with ten such streams costs as much as reading all of them; this reads only ours. Chunk by
+        chunk, in the order of the channel's first time in each; chunks whose times for the channel overlap
+        (legal MCAP: a writer that batches one topic while writing others) are merged as one.
         """
         (cid,) = [c for c, ch in self.summary.channels.items() if ch.topic == topic]
-        chunks = sorted((c for c in self.summary.chunk_indexes if cid in c.message_index_offsets),
-                        key=lambda c: c.message_start_time)
-        for chunk in chunks:
+        chunks = []
+        for chunk in self.summary.chunk_indexes:
+            if cid in chunk.message_index_offsets:
+                times = _index_times(self._stream, chunk, cid)
+                if len(times):
+                    chunks.append((int(times.min()), int(times.max()), chunk.chunk_start_offset, chunk))
+        chunks.sort(key=lambda c: (c[0], c[2]))
+        group: list[ChunkIndex] = []
+        group_end = 0
+        for first, last, _, chunk in chunks:
+            if group and first < group_end:  # overlaps the group: merged with it
+                group.append(chunk)
+            else:
+                yield from self._chunk_group_messages(group, cid)
+                group = [chunk]
+            group_end = max(group_end, last) if len(group) > 1 else last
+        yield from self._chunk_group_messages(group, cid)
+
+    def _chunk_group_messages(self, group: list[ChunkIndex], cid: int) -> Iterator[tuple[int, bytes]]:
+        """The channel's messages of these chunks, sorted by (log time, chunk's place in the file, offset)."""
+        entries: list[tuple[int, int, int, bytes, int, int]] = []
+        for chunk in group:
             data = _chunk_data(self._stream, chunk, self._verified)
             index, sizes = _message_index(self._stream, chunk, cid, data)
-            order = np.lexsort((index[:, 1], index[:, 0]))
-            for (t_ns, offset), size in zip(index[order].tolist(), sizes[order].tolist(), strict=True):
-                yield t_ns, data[offset + _MESSAGE_DATA: offset + _RECORD_HEAD + size]
+            if len(group) == 1:
+                order = np.lexsort((index[:, 1], index[:, 0]))
+                for (t_ns, offset), size in zip(index[order].tolist(), sizes[order].tolist(), strict=True):
+                    yield t_ns, data[offset + _MESSAGE_DATA: offset + _RECORD_HEAD + size]
+                return
+            entries += [(t_ns, chunk.chunk_start_offset, offset, data, offset + _MESSAGE_DATA,
+                         offset + _RECORD_HEAD + size)
+                        for (t_ns, offset), size in zip(index.tolist(), sizes.tolist(), strict=True)]
+        entries.sort(key=lambda e: (e[0], e[1], e[2]))
+        for t_ns, _, _, data, a, b in entries:
+            yield t_ns, data[a:b]
 
     def series(self, topic: str, fields: Iterable[str] | None = None) -> TimeSeries:
         """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
@@ -490,6 +520,16 @@ def _chunk_data(stream: io.BufferedReader, chunk: ChunkIndex, verified: set[int]
             raise _BadBytes(f"the chunk at byte {chunk.chunk_start_offset} fails its CRC")
         verified.add(chunk.chunk_start_offset)
     return data
+
+
+def _index_times(stream: io.BufferedReader, chunk: ChunkIndex, cid: int) -> np.ndarray:
+    """One channel's log times in a chunk, from its message index record alone (`_message_index` checks them
+    against the chunk when it is read)."""
+    stream.seek(chunk.message_index_offsets[cid])
+    opcode, length, channel, n = _MESSAGE_INDEX_HEAD.unpack(stream.read(_MESSAGE_INDEX_HEAD.size))
+    if opcode != Opcode.MESSAGE_INDEX or channel != cid or n % 16 or length != 2 + 4 + n:
+        raise _BadBytes(f"the message index of channel {cid} at byte {chunk.message_index_offsets[cid]} is damaged")
+    return np.frombuffer(stream.read(n), dtype="<u8").reshape(-1, 2)[:, 0]
 
 
 def _message_index(stream: io.BufferedReader, chunk: ChunkIndex, cid: int, data: bytes) -> tuple[np.ndarray,

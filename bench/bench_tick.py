@@ -68,7 +68,9 @@ PARTS: list[tuple[str, str, str]] = [
     ("rig.rig", "Rig._log_commands", "logging"),
     ("rig.recorder", "Recorder.write", "logging"),
     ("rig.recorder", "Recorder.write_deferred", "logging"),
-    ("rig.recorder", "Recorder.write_encoded", "logging"),
+    ("rig.recorder", "Rows.append", "logging"),
+    ("rig.recorder", "Recorder._hand_over", "logging"),
+    ("rig.probe", "Prober._log_force_command", "logging"),
 ]
 ORDER = ["MuJoCo step", "contact planes", "drive model", "sensors", "bench step", "rig tick", "controller",
          "contact force", "safety", "slip and ramp maths", "logging"]

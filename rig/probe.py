@@ -32,6 +32,7 @@ from contract.probemaths import (
     slide,
 )
 from rig.control import FootController
+from rig.recorder import Recorder, Rows
 from rig.rig import Observation, Rig
 
 __all__ = ["ProbeAbort", "ProbeProtocol", "ProbeResult", "Prober"]
@@ -73,6 +74,8 @@ class Prober:
         self.ctl = FootController(rig.kinematics, period=rig.period)
         self.obs: Observation | None = None
         self._contact_at: tuple[Observation | None, np.ndarray] = (None, np.zeros(3))
+        self._rows_of: Recorder | None = None
+        self._force_rows: Rows | None = None
         kin = rig.kinematics
         self.joint_ranges = np.array([kin.model.joint(j).range for j in ("hip_abduction", "hip_flexion", "knee")])
         m = self.p.joint_limit_margin_rad
@@ -280,11 +283,7 @@ class Prober:
     def _bounded_tick(self, torques: np.ndarray, res: ProbeResult, bound: float) -> float:
         """One retract tick under the force bound; returns |F| of the contact force (the latest F/T record)."""
         self.rig.drives.set_torques(torques)
-        if self.rig.recorder is not None:
-            f = self.ctl.last_force
-            self.rig.recorder.write("/probe/force_command", ForceCommand(frame_id="world", probe_id=res.probe_id,
-                                                                         fx=f[0], fy=f[1], fz=f[2]),
-                                    self.rig.clock.now_ns())
+        self._log_force_command(self.ctl.last_force, res)
         obs = self._tick(check=False)
         magnitude = float(np.linalg.norm(self._contact(obs)))
         if obs.wrench:  # the bound is checked on each new record
@@ -303,11 +302,18 @@ class Prober:
         measured = -self._contact(obs)
         self.rig.drives.set_torques(self.ctl.torques(obs.q, obs.qd, self._foot(), force, (True, True, True),
                                                      measured))
-        if self.rig.recorder is not None:
-            self.rig.recorder.write("/probe/force_command", ForceCommand(frame_id="world", probe_id=res.probe_id,
-                                                                         fx=force[0], fy=force[1], fz=force[2]),
-                                    self.rig.clock.now_ns())
+        self._log_force_command(force, res)
         return self._tick(check=False)  # the ramps check slip first: a slipping foot spikes the force
+
+    def _log_force_command(self, force: np.ndarray, res: ProbeResult) -> None:
+        rec = self.rig.recorder
+        if rec is None:
+            return
+        rows = self._force_rows
+        if rec is not self._rows_of or rows is None:  # the topic's rows, once per recorder
+            self._rows_of = rec
+            rows = self._force_rows = rec.rows("/probe/force_command", ForceCommand, {"frame_id": "world"})
+        rows.append(self.rig.clock.now_ns(), force.tolist(), (res.probe_id,))
 
     def _tick(self, check: bool = True) -> Observation:
         obs = self.rig.tick()

@@ -43,6 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from contract.errors import RecorderError
 from contract.logformat.checksum import with_crc
 from contract.logformat.messages.session_pb2 import SessionInfo
+from contract.logformat.rows import RowLayout
 from contract.logformat.topics import BY_NAME, SCHEMA_PACKAGE
 from contract.output import check_recording, hold_writing_lock, partial_path, publish
 from contract.version import git_commit, software_version
@@ -70,7 +71,8 @@ class RecorderConfig(BaseModel):
 
 
 # queue items besides (topic, message, t_ns)
-_METADATA, _ATTACHMENT, _DEFERRED, _ENCODED = object(), object(), object(), object()
+_METADATA, _ATTACHMENT, _DEFERRED, _ROWS = object(), object(), object(), object()
+ROWS_PER_BATCH = 64  # rows a topic gathers before they are written: at 1 kHz a 64 ms lag, and ~70 us of writing
 _IDLE_S = 0.002  # writer poll period when the queue is empty; latency here costs nothing
 SWITCH_INTERVAL_S = 0.0002
 
@@ -82,6 +84,37 @@ class _Channel:
         self.log = channel.base.log  # (data, log_time, sink_id): the Rust call itself, without a Python wrapper
         self.has_timestamp = has_timestamp
         self.count = 0
+
+
+class Rows:
+    """A topic logged as rows (`contract.logformat.rows`): `append` gathers one message's values, the recorder
+    encodes and writes them in batches of ROWS_PER_BATCH, and all of them at least every `flush_interval_s` (the
+    crash bound holds as for every other message) and before any other write to the topic."""
+
+    __slots__ = ("_recorder", "floats", "ints", "layout", "logs", "stamps", "topic")
+
+    def __init__(self, recorder: Recorder, topic: str, layout: RowLayout) -> None:
+        self.topic, self.layout, self._recorder = topic, layout, recorder
+        self.stamps: list[int] = []
+        self.logs: list[int] = []
+        self.floats: list[Sequence[float]] = []
+        self.ints: list[Sequence[int]] = []
+
+    def append(self, stamp_ns: int, floats: Sequence[float], ints: Sequence[int], log_ns: int | None = None) -> None:
+        """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order),
+        its log time (default: the timestamp)."""
+        self.stamps.append(stamp_ns)
+        self.logs.append(stamp_ns if log_ns is None else log_ns)
+        self.floats.append(floats)
+        self.ints.append(ints)
+        rec = self._recorder
+        if len(self.stamps) >= ROWS_PER_BATCH or time.monotonic() >= rec._rows_due:
+            rec._rows_full(self)
+
+    def take(self) -> tuple[list[int], list[int], list[Sequence[float]], list[Sequence[int]]]:
+        out = self.stamps, self.logs, self.floats, self.ints
+        self.stamps, self.logs, self.floats, self.ints = [], [], [], []
+        return out
 
 
 class Recorder:
@@ -129,6 +162,8 @@ class Recorder:
         self._stopping = False
         self._types: dict[str, type[Message]] = {t.name: t.message for t in BY_NAME.values()}
         self._channels: dict[str, _Channel] = {}
+        self._rows: dict[str, Rows] = {}
+        self._rows_due = 0.0
         self.dropped: Counter[str] = Counter()
         self.max_queue_depth = 0
         self._taps: list[Callable[[str, Message, int], None]] = []
@@ -154,7 +189,7 @@ class Recorder:
         logging.getLogger("foxglove.log_sink_set").addFilter(self._sink_failed)
         self._write_header_records()
         self._open = True
-        self._next_flush = time.monotonic() + self.config.flush_interval_s
+        self._next_flush = self._rows_due = time.monotonic() + self.config.flush_interval_s
         self._old_switch = sys.getswitchinterval()
         if self._inline:
             while self._queue:  # metadata or attachments added before open(): the thread would drain them
@@ -172,6 +207,8 @@ class Recorder:
         """Drain the queue, write the summary metadata and the index, close the file."""
         if self._closed or not self._open:
             return
+        for rows in self._rows.values():  # what the topics gathered, before the writer stops
+            self._hand_over(rows)
         self._closed = True
         self._stopping = True
         if self._thread is not None:
@@ -231,6 +268,8 @@ class Recorder:
         expected = self._types.get(topic)
         if expected is not type(message):
             self._check_type(topic, message)
+        if topic in self._rows:  # what its rows gathered goes first: a topic's messages stay in order
+            self._hand_over(self._rows[topic])
         if self._inline:
             self._write_inline(topic, message, t_ns)
             return True
@@ -268,6 +307,8 @@ class Recorder:
         if self._error is not None:
             self.dropped[topic] += count
             return False
+        if topic in self._rows:
+            self._hand_over(self._rows[topic])
         if self._inline:
             expected = self._types.get(topic)
             for message in build():
@@ -282,37 +323,66 @@ class Recorder:
         self._queue.append((_DEFERRED, topic, (build, t_ns)))
         return True
 
-    def write_encoded(self, topic: str, cls: type[Message], data: bytes, t_ns: int) -> bool:
-        """Queue one message already in its wire bytes, its timestamp `t_ns` set in them (the per-tick drive
-        messages, `contract.logformat.drives`: encoded there for a fifth of a protobuf object's cost)."""
-        if self._closed or not self._open:
-            raise RecorderError(f"recorder for {self.path} is not open")
-        if self._error is not None:
-            self.dropped[topic] += 1
-            return False
+    def rows(self, topic: str, cls: type[Message], constant: dict[str, object] | None = None,
+             repeat: dict[str, int] | int | None = None) -> Rows:
+        """The topic's rows (`Rows.append`), made at the first call: the per-tick messages of the control loop,
+        a fifth of a protobuf object's cost each. `constant`, `repeat`: see `contract.logformat.rows.RowLayout`."""
+        rows = self._rows.get(topic)
+        if rows is not None:
+            if rows.layout.cls is not cls:
+                raise TypeError(f"topic {topic!r} has rows of {rows.layout.cls.DESCRIPTOR.full_name}")
+            return rows
         if self._types.get(topic) is not cls:
             self._check_type(topic, cls())
-        if not self._inline:
-            if len(self._queue) >= self.config.queue_size:
-                self._drop(topic)
-                return False
-            self._queue.append((_ENCODED, topic, (cls, data, t_ns)))
-            return True
-        self._log_encoded(topic, cls, data, t_ns)
+        rows = self._rows[topic] = Rows(self, topic, RowLayout(cls, constant, repeat))
+        return rows
+
+    def _rows_full(self, rows: Rows) -> None:
+        """A topic's batch is full, or the time to write everything gathered has come (the crash bound)."""
         now = time.monotonic()
-        if now >= self._next_flush:
+        if now < self._rows_due:
+            self._hand_over(rows)
+            return
+        self._rows_due = now + self.config.flush_interval_s
+        for other in self._rows.values():
+            self._hand_over(other)
+        if self._inline and now >= self._next_flush and self._error is None:
             self._next_flush = now + self.config.flush_interval_s
             self._flush()
-        return True
 
-    def _log_encoded(self, topic: str, cls: type[Message], data: bytes, t_ns: int) -> None:
-        ch = self._channels.get(topic) or self._register(topic, cls)
-        ch.count += 1
-        ch.log(data, t_ns, None)
+    def _hand_over(self, rows: Rows) -> None:
+        if not rows.stamps:
+            return
+        batch = rows.take()
+        if self._inline:
+            self._write_rows(rows, *batch)
+        elif len(self._queue) >= self.config.queue_size:
+            self._drop(rows.topic, len(batch[0]))
+        else:
+            self._queue.append((_ROWS, rows, batch))
+
+    def _write_rows(self, rows: Rows, stamps: list[int], logs: list[int], floats: list[Sequence[float]],
+                    ints: list[Sequence[int]]) -> None:
+        if self._error is not None:
+            self.dropped[rows.topic] += len(stamps)
+            return
+        layout = rows.layout
+        try:
+            data, offsets = layout.encode(stamps, floats, ints)
+        except ValueError as exc:  # a value its field cannot carry: a bug upstream; the session stops at check()
+            self._error = exc
+            self.dropped[rows.topic] += len(stamps)
+            return
+        ch = self._channels.get(rows.topic) or self._register(rows.topic, layout.cls)
+        log_message = ch.log
+        for t_ns, a, b in zip(logs, offsets, offsets[1:], strict=False):
+            log_message(data[a:b], t_ns, None)
+        ch.count += len(stamps)
         if self._taps:  # a live view: it takes messages
-            message = cls.FromString(data)
-            for tap in self._taps:
-                tap(topic, message, t_ns)
+            for t_ns, a, b in zip(logs, offsets, offsets[1:], strict=False):
+                message = layout.cls.FromString(data[a:b])
+                for tap in self._taps:
+                    tap(rows.topic, message, t_ns)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """One metadata record. Names are unique in a log (readers key records by name): a second record of a
@@ -350,7 +420,9 @@ class Recorder:
         self._write_message(topic, message, t_ns)
         now = time.monotonic()
         if now >= self._next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
-            self._next_flush = now + self.config.flush_interval_s
+            self._next_flush = self._rows_due = now + self.config.flush_interval_s
+            for rows in self._rows.values():
+                self._hand_over(rows)
             self._flush()
 
     def _flush(self) -> None:
@@ -436,8 +508,8 @@ class Recorder:
             for message in build():
                 self._check_type(item[1], message)
                 self._write_message(item[1], message, t_ns)
-        elif kind is _ENCODED:
-            self._log_encoded(item[1], *item[2])
+        elif kind is _ROWS:
+            self._write_rows(item[1], *item[2])
         elif kind is _METADATA:
             self._write_metadata(item[1], item[2])
         elif kind is _ATTACHMENT:

@@ -22,7 +22,6 @@ import numpy as np
 from contract.errors import DeviceError
 from contract.leg import HOME, foot_from_markers
 from contract.logformat import wellknown as wk
-from contract.logformat.drives import drive_commands_encoder, drive_states_encoder
 from contract.logformat.messages.can_pb2 import CanFrameBatch
 from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.markers_pb2 import MarkerSample
@@ -65,11 +64,8 @@ class Rig:
         self.kinematics = LegKinematics()
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
-        ids, joints = [n.node_id for n in self.drives.nodes], [n.joint for n in self.drives.nodes]
-        self._feedback = [self.drives.feedback[i] for i in ids]
-        self._commands = [self.drives.commands[i] for i in ids]
-        self._encode_states = drive_states_encoder(ids, joints).encode
-        self._encode_commands = drive_commands_encoder(ids, joints).encode
+        self._feedback = [self.drives.feedback[n.node_id] for n in self.drives.nodes]
+        self._commands = [self.drives.commands[n.node_id] for n in self.drives.nodes]
         self._frames: list[tuple] = []
         self._last_wrench_ns = 0  # the last /ft/wrench stamp: a stamp never repeats or goes back
         self.recorder = recorder
@@ -85,6 +81,13 @@ class Rig:
         """Where everything read and sent goes (None: nowhere); the raw bus frames too, where there is a bus."""
         self._recorder = recorder
         self.drives.on_frame = self._on_frame if recorder is not None else None
+        if recorder is not None:  # the per-tick topics, as rows (contract.logformat.rows)
+            nodes = self.drives.nodes
+            joints = {"node_id": [n.node_id for n in nodes], "joint": [n.joint for n in nodes]}
+            self._state_rows = recorder.rows("/drives/state", DriveStates, joints, len(nodes))
+            self._command_rows = recorder.rows("/drives/command", DriveCommands, joints, len(nodes))
+            self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
+            self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": "world"})
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self, timeout_s: float = 2.0) -> None:
@@ -273,11 +276,10 @@ class Rig:
     def _log_commands(self) -> None:
         if self.recorder is None:
             return
-        t, cs = self.clock.now_ns(), self._commands
+        cs = self._commands
         zeros = [0.0] * len(cs)  # velocity and current targets: footprobe commands neither
-        data = self._encode_commands(t, [c.position for c in cs], zeros, [c.torque for c in cs], zeros,
-                                     tuple([c.controlword for c in cs] + [c.mode for c in cs]))
-        self.recorder.write_encoded("/drives/command", DriveCommands, data, t)
+        self._command_rows.append(self.clock.now_ns(), [c.position for c in cs] + zeros + [c.torque for c in cs]
+                                  + zeros, [c.controlword for c in cs] + [c.mode for c in cs])
 
     def _log_tick(self, obs: Observation, markers: list[MarkerObservation]) -> None:
         rec = self.recorder
@@ -287,20 +289,20 @@ class Rig:
             frames, self._frames = self._frames, []
             rec.write_deferred("/can/frames", lambda: [_can_batch(frames, self.cfg.drives.bus.channel)], obs.t_ns)
         fbs = self._feedback
-        data = self._encode_states(obs.t_ns, [f.position for f in fbs], [f.velocity for f in fbs],
-                                   [f.torque for f in fbs], [f.current for f in fbs],
-                                   tuple([f.statusword for f in fbs] + [f.mode for f in fbs]
-                                         + [f.error_code for f in fbs]))
-        rec.write_encoded("/drives/state", DriveStates, data, obs.t_ns)
+        self._state_rows.append(obs.t_ns, [f.position for f in fbs] + [f.velocity for f in fbs]
+                                + [f.torque for f in fbs] + [f.current for f in fbs],
+                                [f.statusword for f in fbs] + [f.mode for f in fbs] + [f.error_code for f in fbs])
         if obs.wrench:
             stamps = wrench_stamps(len(obs.wrench), obs.t_ns, self.cfg.forcetorque.rate_hz, self._last_wrench_ns)
             self._last_wrench_ns = stamps[-1]
-            rec.write_deferred("/ft/wrench", lambda: _wrench_messages(obs, stamps), obs.t_ns, len(obs.wrench))
+            rows = self._wrench_rows
+            for w, t_ns in zip(obs.wrench, stamps, strict=True):  # logged at the tick that received them
+                rows.append(t_ns, w.force.tolist() + w.torque.tolist(),
+                            (w.status, w.rdt_sequence, w.ft_sequence, w.saturated), obs.t_ns)
         for m in markers:
-            rec.write_deferred("/tracker/markers", lambda m=m: [  # type: ignore[misc]  # mypy infers no default-bound lambda
-                MarkerSample(frame_id="world", marker_id=i, x=p[0], y=p[1], z=p[2], visible=bool(vis),
-                             frame_number=m.frame_number)
-                for i, (p, vis) in enumerate(zip(m.positions, m.visible, strict=True))], m.t_ns, len(m.visible))
+            rows, n = self._marker_rows, m.frame_number
+            for i, (p, vis) in enumerate(zip(m.positions.tolist(), m.visible.tolist(), strict=True)):
+                rows.append(m.t_ns, p, (i, vis, n))
         if obs.foot_tracked is not None and obs.markers is not None:
             rec.write("/foot/pose", wk.pose_in_frame(obs.markers.t_ns, "world", obs.foot_tracked), obs.markers.t_ns)
 
@@ -336,14 +338,3 @@ def wrench_stamps(n: int, t_ns: int, rate_hz: float, previous_ns: int) -> list[i
         period = (t_ns - previous_ns) / n
         first = previous_ns + period
     return [int(first + k * period) for k in range(n)]
-
-
-def _wrench_messages(obs: Observation, stamps: list[int]) -> list[Wrench]:
-    out = []
-    for w, t_ns in zip(obs.wrench, stamps, strict=True):
-        msg = Wrench(frame_id="ft_sensor", fx=w.force[0], fy=w.force[1], fz=w.force[2], tx=w.torque[0],
-                     ty=w.torque[1], tz=w.torque[2], status=w.status, rdt_sequence=w.rdt_sequence,
-                     ft_sequence=w.ft_sequence, saturated=w.saturated)
-        msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
-        out.append(msg)
-    return out

@@ -13,6 +13,7 @@ from pydantic import ValidationError
 
 from analysis.log import Log
 from contract.logformat.messages.drive_pb2 import DriveState
+from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
 from contract.logformat.messages.wrench_pb2 import Wrench
 from rig.recorder import Recorder, RecorderConfig, RecorderError
 from tests.conftest import Output
@@ -111,3 +112,56 @@ def test_chunks_close_at_the_configured_size(sample_log: Path) -> None:
     print(f"{len(sizes)} chunks, largest {max(sizes)} bytes; chunk_size {limit}, largest message {largest}")
     assert len(sizes) > 1 and all(c.compression == "zstd" for c in chunks)
     assert max(sizes) <= limit + largest + 1024  # + the message's record header and index
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, threaded: bool) -> None:
+    """Rows gathered in batches and messages written directly, on one topic and beside others: each topic reads
+    back complete, in order, the values the producer gave (past a batch and a chunk, so chunks overlap)."""
+    path = tmp_path / "rows.mcap"
+    t0 = 1_700_000_000_000_000_000
+    with Recorder(path, RecorderConfig(threaded=threaded, chunk_size=4096)) as rec:
+        rows = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
+        assert rec.rows("/ft/wrench", Wrench) is rows
+        with pytest.raises(TypeError, match=r"rows of footprobe\.v1\.Wrench"):
+            rec.rows("/ft/wrench", DriveState)
+        for i in range(1000):
+            t = t0 + i * 1_000_000
+            if i % 97 == 0:  # directly, between the rows
+                rec.write("/ft/wrench", Wrench(frame_id="ft_sensor", fz=float(i), rdt_sequence=i), t)
+            else:
+                rows.append(t, (0.0, 0.0, float(i), 0.0, 0.0, 0.0), (0, i, i, False), t + 5)
+            rec.write("/probe/events", ProbeEvent(probe_id=i), t)
+    with Log.open(path) as log:
+        assert len(log.summary.chunk_indexes) > 2
+        w = log.series("/ft/wrench", ("fz", "rdt_sequence", "frame_id"))
+        assert w["rdt_sequence"].tolist() == list(range(1000)) and w["fz"].tolist() == [float(i) for i in range(1000)]
+        assert set(w["frame_id"]) == {"ft_sensor"}
+        assert all(t == t0 + i * 1_000_000 + (0 if i % 97 == 0 else 5) for i, t in enumerate(w["t_ns"].tolist()))
+        assert [m.probe_id for _, _, m in log.messages("/probe/events")] == list(range(1000))
+        assert int(log.metadata()["footprobe.recorder"]["messages_written"]) == 2000 + 1  # and /session
+
+
+def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
+    """The crash bound holds for rows: once the flush interval has passed (here at once), an append writes every
+    topic's gathered rows and flushes the file; a process killed then loses none of them (recover reads them
+    from the unfinished file)."""
+    import shutil
+
+    from analysis.recover import recover
+
+    path, copy = tmp_path / "bound.mcap", tmp_path / "killed.mcap"
+    rec = Recorder(path, RecorderConfig(flush_interval_s=1e-9)).open()
+    try:
+        force = rec.rows("/probe/force_command", ForceCommand, {"frame_id": "world"})
+        wrench = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
+        for i in range(5):
+            force.append(10**18 + i, (1.0, 2.0, float(i)), (7,))
+        wrench.append(10**18 + 5, (0.0,) * 6, (0, 1, 1, True))  # 6 rows in all, far below a batch
+        shutil.copyfile(rec.partial, copy)  # the file as a SIGKILL would leave it now
+    finally:
+        rec.close()
+    recover(copy, tmp_path / "fixed.mcap")
+    with Log.open(tmp_path / "fixed.mcap") as log:
+        assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+        assert log.series("/ft/wrench")["saturated"].tolist() == [1]

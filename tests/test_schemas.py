@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from contract.logformat import codegen
 from contract.logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
 
@@ -27,34 +29,70 @@ def test_the_docs_document_every_topic() -> None:
         "docs/log-format.md: the topic table is stale: paste contract.logformat.topics.markdown_table()"
 
 
-def test_the_drive_encoders_write_upbs_bytes() -> None:
-    """The hand encoders of the per-tick drive messages write, for any values, what upb writes for the same
-    message: NaN, inf, -0.0, negative modes, zero time parts and status words past a byte included."""
+
+def test_rows_are_the_bytes_upb_writes() -> None:
+    """Every message the control tick logs as rows encodes, for any values, to what upb writes for the same
+    message: NaN, inf, -0.0 and 0.0 (left out), negative int32, uint32 past a byte, bools, zero time parts."""
+    import itertools
     import math
 
     import numpy as np
 
-    from contract.logformat.drives import drive_commands_encoder, drive_states_encoder
     from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
+    from contract.logformat.messages.markers_pb2 import MarkerSample
+    from contract.logformat.messages.probe_pb2 import ForceCommand
+    from contract.logformat.messages.wrench_pb2 import Wrench
+    from contract.logformat.rows import RowLayout
 
     rng = np.random.default_rng(7)
-    ids, joints = [1, 2, 3], ["hip_abduction", "hip_flexion", "knee"]
-    specials = [math.nan, math.inf, -0.0, 0.0, -1e300]
-    for encoder, cls in ((drive_states_encoder(ids, joints), DriveStates),
-                         (drive_commands_encoder(ids, joints), DriveCommands)):
-        for k in range(300):
-            t_ns = [0, 999, 2_000_000_000, 1_765_000_000_000_000_001][k % 4] + int(rng.integers(0, 2)) * k
-            doubles = [[float(v) for v in rng.normal(size=3)] for _ in encoder.doubles]
-            doubles[k % len(doubles)][k % 3] = specials[k % len(specials)]
-            ints = [[int(v) for v in rng.integers(-300, 70_000, 3)] for _ in encoder.ints]
-            if cls is DriveStates:
-                ints[0] = [abs(v) for v in ints[0]]  # uint32 statusword; mode (int32) may be negative
-                ints[2] = [abs(v) for v in ints[2]]
-            else:
-                ints[0] = [abs(v) for v in ints[0]]
-            want = cls(node_id=ids, joint=joints, **dict(zip(encoder.doubles, doubles, strict=True)),
-                       **dict(zip(encoder.ints, ints, strict=True)))
-            want.timestamp.seconds, want.timestamp.nanos = divmod(t_ns, 1_000_000_000)  # set, as the recorder does
-            got = encoder.encode(t_ns, *doubles, tuple(v for row in ints for v in row))
-            assert got == want.SerializeToString(), (cls.__name__, k)
-            assert cls.FromString(got) == want or any(math.isnan(v) for d in doubles for v in d)
+    joints = {"node_id": [1, 2, 3], "joint": ["hip_abduction", "hip_flexion", "knee"]}
+    layouts = [RowLayout(Wrench, {"frame_id": "ft_sensor"}), RowLayout(ForceCommand, {"frame_id": "world"}),
+               RowLayout(MarkerSample, {"frame_id": ""}),
+               RowLayout(DriveStates, joints, 3),
+               RowLayout(DriveCommands, joints, {f: 3 for f in ("target_position", "target_velocity",
+                                                                 "target_torque", "target_current", "controlword",
+                                                                 "mode")})]
+    specials = [math.nan, math.inf, -math.inf, -0.0, 0.0, 5e-324]
+    for layout in layouts:
+        fields = layout.cls.DESCRIPTOR.fields_by_name
+        stamps, floats, ints, want = [], [], [], []
+        for k in range(400):
+            t = [0, 999, 2_000_000_000, 1_765_000_000_000_000_001][k % 4] + int(rng.integers(0, 2)) * k
+            f = [float(v) if rng.random() < 0.7 else specials[int(rng.integers(len(specials)))]
+                 for v in rng.normal(size=len(layout.floats))]
+            i = []
+            for name in layout.ints:
+                kind = fields[name.split("[")[0]].type
+                i.append(int(rng.integers(0, 2)) if kind == fields[name.split("[")[0]].TYPE_BOOL
+                         else int(rng.integers(-2**31, 2**31)) if kind == fields[name.split("[")[0]].TYPE_INT32
+                         else int(rng.integers(0, 2**32)) if rng.random() < 0.5 else int(rng.integers(0, 3)))
+            msg = layout.cls()
+            for names, values in ((layout.floats, f), (layout.ints, i)):
+                for name, v in zip(names, values, strict=True):
+                    base = name.split("[")[0]
+                    if "[" in name:
+                        getattr(msg, base).append(v)
+                    else:
+                        setattr(msg, base, v)
+            for name, v in (("frame_id", "ft_sensor" if layout.cls is Wrench else "world"),):
+                if name in fields and layout.cls in (Wrench, ForceCommand):
+                    setattr(msg, name, v)
+            if "node_id" in fields:
+                msg.node_id.extend(joints["node_id"])
+                msg.joint.extend(joints["joint"])
+            msg.timestamp.seconds, msg.timestamp.nanos = divmod(t, 1_000_000_000)  # set, as the recorder does
+            stamps.append(t)
+            floats.append(f)
+            ints.append(i)
+            want.append(msg.SerializeToString())
+        data, offsets = layout.encode(stamps, floats, ints)
+        got = [data[a:b] for a, b in itertools.pairwise(offsets)]
+        assert got == want, layout.cls.__name__
+    wrench = layouts[0]
+    for ints in ([0, 2**32, 0, 0], [0, 0, 0, 2], [-1, 0, 0, 0]):  # uint32 past its range, a bool of 2, a uint32 < 0
+        with pytest.raises(ValueError, match="outside its field's range"):
+            wrench.encode([1], [[0.0] * 6], [ints])
+    with pytest.raises(ValueError, match="negative timestamp"):
+        wrench.encode([-1], [[0.0] * 6], [[0] * 4])
+    with pytest.raises(TypeError, match="strings only as constants"):
+        RowLayout(Wrench)

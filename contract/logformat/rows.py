@@ -1,0 +1,182 @@
+"""Messages of the control tick logged as rows: values gathered per tick, encoded in batches by one compiled
+kernel straight to protobuf's wire bytes.
+
+Built as protobuf objects, the tick's messages (the wrench, the drives' state and command, the force command,
+the markers) cost the control loop ~6 us each: upb's constructor and the recorder's checks, in Python. A row
+costs an `append` of its values; every batch (`Recorder.rows`) the kernel writes the bytes of all of them, and
+the recorder hands each to Foxglove's writer. The bytes are the ones upb writes for the same message, field for
+field (tests/test_schemas.py compares them for every message logged this way), so a log is the same whichever
+wrote it; the layout is read from the message's descriptor, so a schema change cannot drift from it.
+
+A layout takes a timestamp first (always written, as the recorder sets it), then scalar fields (double, bool,
+uint32, int32: proto3 leaves out zeros, -0.0 is written) and repeated ones of a fixed count per message (packed,
+never empty), and strings only as constants of the topic (a frame id, the joint names).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numba
+import numpy as np
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.message import Message
+
+# the kernel's operations: (kind, key byte, first column, count)
+_CONST, _DOUBLE, _UINT32, _INT32, _BOOL, _PACKED_DOUBLES, _PACKED_UINT32, _PACKED_INT32 = range(8)
+_SCALAR = {FieldDescriptor.TYPE_DOUBLE: _DOUBLE, FieldDescriptor.TYPE_UINT32: _UINT32,
+           FieldDescriptor.TYPE_INT32: _INT32, FieldDescriptor.TYPE_BOOL: _BOOL}
+_PACKED = {_DOUBLE: _PACKED_DOUBLES, _UINT32: _PACKED_UINT32, _INT32: _PACKED_INT32}
+_WIRE = {_DOUBLE: 1, _UINT32: 0, _INT32: 0, _BOOL: 0}  # wire types of the scalars (fixed64, varint)
+
+
+class RowLayout:
+    """How rows of `cls` become messages: `constant` fields (the same in every message of a topic), `repeat`
+    fields with that many entries each (an int: every repeated field that is not constant); every other field
+    after the timestamp one value per row. A row is its
+    float fields' values, then its integer (and bool) fields', each in field-number order."""
+
+    def __init__(self, cls: type[Message], constant: Mapping[str, Any] | None = None,
+                 repeat: Mapping[str, int] | int | None = None) -> None:
+        fields: list[Any] = sorted(cls.DESCRIPTOR.fields, key=lambda f: f.number)  # upb: number order
+        constant = dict(constant or {})
+        if isinstance(repeat, int):  # every repeated field that is not a constant
+            repeat = {f.name: repeat for f in fields if f.is_repeated and f.name not in constant}
+        repeat = dict(repeat or {})
+        self.cls = cls
+        if fields[0].name != "timestamp" or fields[0].message_type.full_name != "google.protobuf.Timestamp":
+            raise TypeError(f"{cls.DESCRIPTOR.full_name}: rows need a timestamp as the first field")
+        unknown = (set(constant) | set(repeat)) - {f.name for f in fields}
+        if unknown:
+            raise ValueError(f"{cls.DESCRIPTOR.full_name} has no field {', '.join(sorted(unknown))}")
+        ops: list[tuple[int, int, int, int]] = []
+        consts = bytearray()
+        self.floats: list[str] = []  # column names, in row order
+        self.ints: list[str] = []
+        for f in fields[1:]:
+            if f.name in constant:  # upb's own bytes of the field alone: left out where it is the default
+                data = cls(**{f.name: constant[f.name]}).SerializeToString()
+                if data:
+                    ops.append((_CONST, 0, len(consts), len(data)))
+                    consts += data
+                continue
+            kind = _SCALAR.get(f.type)
+            if kind is None or f.number > 15:
+                raise TypeError(f"{cls.DESCRIPTOR.full_name}.{f.name}: rows take double, bool, uint32 and int32 "
+                                "fields numbered below 16 (strings only as constants)")
+            names = self.floats if kind == _DOUBLE else self.ints
+            if f.is_repeated:
+                n = repeat.get(f.name)
+                if not n or kind == _BOOL:
+                    raise TypeError(f"{cls.DESCRIPTOR.full_name}.{f.name}: repeated; give its count in `repeat`")
+                ops.append((_PACKED[kind], f.number << 3 | 2, len(names), n))
+                names += [f"{f.name}[{k}]" for k in range(n)]
+            else:
+                ops.append((kind, f.number << 3 | _WIRE[kind], len(names), 1))
+                names.append(f.name)
+        self._ops = np.array(ops, dtype=np.int64).reshape(-1, 4)
+        self._consts = np.frombuffer(bytes(consts), dtype=np.uint8) if consts else np.zeros(1, np.uint8)
+        self._row_bytes = 16 + len(consts) + sum(11 * c + 2 for _, _, _, c in ops)  # the most a row can take
+
+    def encode(self, stamps: Sequence[int], floats: Sequence[Sequence[float]],
+               ints: Sequence[Sequence[int]]) -> tuple[bytes, list[int]]:
+        """The messages of these rows: one bytes object and the offsets of each message in it (n + 1)."""
+        n = len(stamps)
+        f = np.array(floats, dtype=np.float64).reshape(n, len(self.floats))
+        i = np.array(ints, dtype=np.int64).reshape(n, len(self.ints))
+        out = np.empty(n * self._row_bytes, dtype=np.uint8)
+        offsets = np.empty(n + 1, dtype=np.int64)
+        end = _encode(np.asarray(stamps, dtype=np.int64), f.view(np.uint64), i, self._ops, self._consts, out, offsets)
+        if end < 0:
+            raise ValueError(f"{self.cls.DESCRIPTOR.full_name}: row {-end - 1} has an integer outside its field's "
+                             "range (uint32, int32, bool) or a negative timestamp")
+        return out[:end].tobytes(), offsets.tolist()
+
+
+@numba.njit(cache=True)
+def _varint(out: np.ndarray, k: int, v: np.uint64) -> int:
+    while v > 0x7F:
+        out[k] = np.uint8((v & np.uint64(0x7F)) | np.uint64(0x80))
+        v >>= np.uint64(7)
+        k += 1
+    out[k] = np.uint8(v)
+    return k + 1
+
+
+@numba.njit(cache=True)
+def _double(out: np.ndarray, k: int, bits: np.uint64) -> int:
+    """A double's 8 bytes, little-endian, from its bits."""
+    for b in range(8):
+        out[k + b] = np.uint8((bits >> np.uint64(8 * b)) & np.uint64(0xFF))
+    return k + 8
+
+
+@numba.njit(cache=True)
+def _in_range(kind: int, v: int) -> bool:
+    if kind == 2 or kind == 6:  # uint32
+        return 0 <= v <= 0xFFFFFFFF
+    if kind == 3 or kind == 7:  # int32
+        return -(2**31) <= v <= 2**31 - 1
+    return v == 0 or v == 1  # bool
+
+
+@numba.njit(cache=True)
+def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, consts: np.ndarray,
+            out: np.ndarray, offsets: np.ndarray) -> int:
+    """Every row's message into `out`, its start in `offsets`; the end, or -(row + 1) for a value out of range.
+    `f`: the float columns' bits (uint64)."""
+    k = 0
+    scratch = np.empty(16, dtype=np.uint8)
+    for r in range(len(stamps)):
+        offsets[r] = k
+        t = stamps[r]
+        if t < 0:
+            return -(r + 1)
+        seconds, nanos = t // 1_000_000_000, t % 1_000_000_000
+        m = 0  # the Timestamp's body, then field 1 around it
+        if seconds:
+            scratch[0] = 0x08
+            m = _varint(scratch, 1, np.uint64(seconds))
+        if nanos:
+            scratch[m] = 0x10
+            m = _varint(scratch, m + 1, np.uint64(nanos))
+        out[k], out[k + 1] = 0x0A, m
+        out[k + 2:k + 2 + m] = scratch[:m]
+        k += 2 + m
+        for op in range(len(ops)):
+            kind, key, col, count = ops[op, 0], ops[op, 1], ops[op, 2], ops[op, 3]
+            if kind == 0:
+                out[k:k + count] = consts[col:col + count]
+                k += count
+            elif kind == 1:
+                bits = f[r, col]
+                if bits != 0:  # proto3 leaves out +0.0 only
+                    out[k] = key
+                    k = _double(out, k + 1, bits)
+            elif kind <= 4:
+                v = i[r, col]
+                if not _in_range(kind, v):
+                    return -(r + 1)
+                if v != 0:
+                    out[k] = key
+                    k = _varint(out, k + 1, np.uint64(v))  # an int32 < 0: its 64-bit two's complement, as upb
+            elif kind == 5:
+                out[k] = key
+                k = _varint(out, k + 1, np.uint64(8 * count))
+                for c in range(count):
+                    k = _double(out, k, f[r, col + c])
+            else:
+                m = 0
+                body = np.empty(10 * count, dtype=np.uint8)
+                for c in range(count):
+                    v = i[r, col + c]
+                    if not _in_range(kind, v):
+                        return -(r + 1)
+                    m = _varint(body, m, np.uint64(v))
+                out[k] = key
+                k = _varint(out, k + 1, np.uint64(m))
+                out[k:k + m] = body[:m]
+                k += m
+    offsets[len(stamps)] = k
+    return k
