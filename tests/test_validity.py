@@ -60,10 +60,14 @@ def test_xie_beni_of_coincident_centres_is_inf() -> None:
 
     patches, _ = synthetic_footholds(noise=0.0, rotation="quarter")
     X, _ = foothold_features(patches, ("F2",))
-    for method in ("kmeans", "fcm"):
-        table = sweep(X, method, [6, 7], indices=("XB",))
-        assert np.isfinite(table.values["XB"][0]) and table.values["XB"][1] == np.inf
-        assert table.best_k("XB") == 6 and table.as_dict()["indices"]["XB"]["values"][1] is None  # JSON has no inf
+    table = sweep(X, "kmeans", [6, 7], indices=("XB",))  # 6 distinct points: two of K-means' 7 centres coincide
+    assert np.isfinite(table.values["XB"][0]) and table.values["XB"][1] == np.inf
+    assert table.best_k("XB") == 6 and table.as_dict()["indices"]["XB"]["values"][1] is None  # JSON has no inf
+    # FCM's 7th centre on 6 points is a saddle: merged with another (inf) or between two (finite), as the last
+    # bits of the arithmetic decide (numpy 2.4.6, scipy 1.17.1: between; the wheels before: merged); no error, 6 best
+    table = sweep(X, "fcm", [6, 7], indices=("XB",))
+    assert np.isfinite(table.values["XB"][0]) and table.values["XB"][1] > table.values["XB"][0]
+    assert table.best_k("XB") == 6
 
 
 def brute_dunn(X: np.ndarray, labels: np.ndarray) -> float:
