@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.clock import WallClock
+from rig.clock import WallClock, freeze_heap
 from rig.config import RigConfig
 from rig.control import FootController
 from rig.experiment import parse_footholds, probe_session
@@ -138,6 +138,9 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         rig = Rig(cfg, clock, make_devices(cfg))
         rig.connect(10.0)
         rig.enable(2.0)
+        freeze_heap()  # as open_rig does on the wall clock: a full collection of the numba-sized heap takes ~0.1 s
+        for _ in range(20):  # the clock catches up with the freeze's pause before it is measured
+            rig.tick()
         clock.lateness.clear()
         start = time.monotonic()
         if logging != "off":

@@ -33,6 +33,8 @@ class FootController:
         self._state = np.zeros(6)  # the integral (N) and the foot force of the latest command (N)
         self._gains = np.zeros(8)
         self._masks: dict[tuple[bool, bool, bool], np.ndarray] = {}
+        self.torques(np.zeros(3), np.zeros(3), np.zeros(3))  # foot_law compiled (or loaded) now, not in a loop
+        self._state[:] = 0.0
 
     @property
     def integral(self) -> np.ndarray:

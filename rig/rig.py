@@ -26,9 +26,11 @@ from contract.logformat.messages.can_pb2 import CanFrameBatch
 from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from contract.logformat.messages.markers_pb2 import MarkerSample
 from contract.logformat.messages.wrench_pb2 import Wrench
+from contract.logformat.rows import RowLayout
 from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
+from rig.control import FootController
 from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
@@ -62,6 +64,7 @@ class Rig:
         self.clock = clock
         self.period = cfg.drives.sync_period_s
         self.kinematics = LegKinematics()
+        _load_kernels(self.kinematics)
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
         self._feedback = [self.drives.feedback[n.node_id] for n in self.drives.nodes]
@@ -315,6 +318,14 @@ class Rig:
         rec.write("/tf", wk.frame_transforms(t, [tf]), t)
         rec.write("/depth/calibration", wk.camera_calibration(t, frame.K, cfg.width, cfg.height, "depth_camera"), t)
         rec.write("/depth/image", wk.depth_image(t, frame.depth_mm, "depth_camera"), t)
+
+
+def _load_kernels(kinematics: LegKinematics) -> None:
+    """Every numba kernel of the tick compiled, or loaded from numba's cache (~0.1 s), before the rig connects:
+    on the wall clock a load in the loop would stall it past the drives' watchdog."""
+    FootController(kinematics)  # foot_law (LegKinematics loaded its own)
+    foot_from_markers(np.eye(3), np.ones(3, bool), np.eye(3))
+    RowLayout(Wrench, {"frame_id": "ft_sensor"})  # the logging rows' encoder
 
 
 def _can_batch(frames: list[tuple], channel: str) -> CanFrameBatch:

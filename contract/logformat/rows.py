@@ -78,6 +78,7 @@ class RowLayout:
         self._ops = np.array(ops, dtype=np.int64).reshape(-1, 4)
         self._consts = np.frombuffer(bytes(consts), dtype=np.uint8) if consts else np.zeros(1, np.uint8)
         self._row_bytes = 16 + len(consts) + sum(11 * c + 2 for _, _, _, c in ops)  # the most a row can take
+        self.encode([], [], [])  # the kernel compiled (or loaded from numba's cache) now, not in a real-time loop
 
     def encode(self, stamps: Sequence[int], floats: Sequence[Sequence[float]],
                ints: Sequence[Sequence[int]]) -> tuple[bytes, list[int]]:

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 
     from rig.drives.startup import DriveIdentity
 
+_CST = int(co.Mode.CST)
 FrameHook = Callable[["can.Message", bool], None]  # (raw frame, sent) -> log it; drives without a bus never call it
 
 
@@ -66,6 +67,7 @@ class Drives(Device):
         self._node_cfg = {n.node_id: n for n in self.nodes}
         self.feedback = {n.node_id: JointFeedback(n.node_id, n.joint) for n in self.nodes}
         self.commands = {n.node_id: JointCommand() for n in self.nodes}
+        self._command_list = [self.commands[n.node_id] for n in self.nodes]  # in node order: set every tick
         self.emcy: list[tuple[int, int]] = []  # (node, error code) in the order they arrived
         self.protocol_errors = 0
         self.on_frame: FrameHook | None = None
@@ -104,9 +106,8 @@ class Drives(Device):
 
     # -- commands -------------------------------------------------------------------------------
     def set_torques(self, torques: np.ndarray) -> None:
-        for n, tau in zip(self.nodes, torques, strict=True):
-            c = self.commands[n.node_id]
-            c.mode, c.torque, c.torque_offset = int(co.Mode.CST), float(tau), 0.0
+        for c, tau in zip(self._command_list, np.asarray(torques, dtype=float).tolist(), strict=True):
+            c.mode, c.torque, c.torque_offset = _CST, tau, 0.0
 
     def set_positions(self, positions: np.ndarray, torque_offsets: np.ndarray | None = None) -> None:
         offsets = np.zeros(len(self.nodes)) if torque_offsets is None else torque_offsets

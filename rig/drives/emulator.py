@@ -129,6 +129,7 @@ class EmulatedDrive:
         # the model's constants, read once: this runs every physics step
         self.counts_per_rad = cfg.counts_per_rad
         self.rated_torque = cfg.rated_torque
+        self._rated_current = cfg.rated_current
         self._k = cfg.torque_constant * cfg.gear_ratio
         self._half_backlash = cfg.backlash / 2.0
         self.reset_communication()
@@ -197,8 +198,9 @@ class EmulatedDrive:
         """What TPDO1 and TPDO2 carry: statusword, mode, torque and current (per mille of rated),
         position and velocity (encoder counts) - quantised exactly as on the wire."""
         cpr, encoder = self.counts_per_rad, self.encoder_position()
-        return (self.statusword(encoder), self.mode, co.i16(1000 * self.torque / self.rated_torque),
-                co.i16(1000 * self.current / self.cfg.rated_current), co.i32(encoder * cpr), co.i32(self.qd * cpr))
+        i16, i32 = co.i16, co.i32
+        return (self.statusword(encoder), self.mode, i16(1000 * self.torque / self.rated_torque),
+                i16(1000 * self.current / self._rated_current), i32(encoder * cpr), i32(self.qd * cpr))
 
     def tpdos(self) -> list[can.Message]:
         """The TPDOs this SYNC triggers (every n-th SYNC for transmission type n; 0 counts as 1)."""
