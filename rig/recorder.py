@@ -103,11 +103,13 @@ class Rows:
     def append(self, stamp_ns: int, floats: Sequence[float], ints: Sequence[int], log_ns: int | None = None) -> None:
         """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order),
         its log time (default: the timestamp)."""
+        rec = self._recorder
+        if rec._closed or not rec._open:
+            raise RecorderError(f"recorder for {rec.path} is not open")
         self.stamps.append(stamp_ns)
         self.logs.append(stamp_ns if log_ns is None else log_ns)
         self.floats.append(floats)
         self.ints.append(ints)
-        rec = self._recorder
         if len(self.stamps) >= ROWS_PER_BATCH or time.monotonic() >= rec._rows_due:
             rec._rows_full(self)
 

@@ -165,3 +165,5 @@ def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
     with Log.open(tmp_path / "fixed.mcap") as log:
         assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert log.series("/ft/wrench")["saturated"].tolist() == [1]
+    with pytest.raises(RecorderError, match="not open"):  # a closed log takes no more rows
+        force.append(10**18 + 9, (1.0, 2.0, 3.0), (7,))
