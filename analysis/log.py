@@ -310,13 +310,7 @@ class Log:
         cls = self._message_type(topic)
         if _is_rows(cls.DESCRIPTOR):
             return self._row_series(topic, cls, fields)
-        every = _scalar_descriptors(cls.DESCRIPTOR)
-        if fields is not None:
-            wanted = list(fields)
-            unknown = sorted(set(wanted) - {name for name, _ in every})
-            if unknown:
-                raise LogError(f"{topic} has no field {', '.join(unknown)}")
-            every = [f for f in every if f[0] in wanted]
+        every = _selected(topic, _scalar_descriptors(cls.DESCRIPTOR), fields)
         paths = [tuple(name.split(".")) for name, _ in every]
         flat = all(len(p) == 1 for p in paths)
         values: list[list] = [[] for _ in every]
@@ -337,19 +331,14 @@ class Log:
     def _row_series(self, topic: str, cls: type[Message], fields: Iterable[str] | None) -> TimeSeries:
         """`series` of a message of parallel arrays (DriveStates: one entry per joint): a row per entry, each
         at its message's log time, as the one-message-per-joint layout of older logs reads."""
-        every: list[tuple[str, Any]] = [(fd.name, fd) for fd in cls.DESCRIPTOR.fields if fd.is_repeated]
-        if fields is not None:
-            wanted = list(fields)
-            unknown = sorted(set(wanted) - {name for name, _ in every})
-            if unknown:
-                raise LogError(f"{topic} has no field {', '.join(unknown)}")
-            every = [f for f in every if f[0] in wanted]
-        lengths = [name for name, _ in cls.DESCRIPTOR.fields_by_name.items() if name != "timestamp"]
+        arrays: list[tuple[str, Any]] = [(fd.name, fd) for fd in cls.DESCRIPTOR.fields if fd.is_repeated]
+        every = _selected(topic, arrays, fields)
+        first, *others = [name for name, _ in arrays]
         values: list[list] = [[] for _ in every]
         times: list[int] = []
         for _, t_ns, msg in self.messages(topic):
-            n = len(getattr(msg, lengths[0]))
-            if any(len(getattr(msg, name)) != n for name in lengths[1:]):
+            n = len(getattr(msg, first))
+            if any(len(getattr(msg, name)) != n for name in others):
                 raise LogError(f"{self.path}: a {topic} message at {t_ns} has arrays of different lengths")
             times += [t_ns] * n
             for column, (name, _) in zip(values, every, strict=True):
@@ -587,6 +576,17 @@ def _channel_time_spans(stream: io.BufferedReader, summary: Summary, verified: s
         if lo is not None and hi is not None:
             spans[cid] = (lo, hi)
     return spans
+
+
+def _selected(topic: str, every: list[tuple[str, Any]], fields: Iterable[str] | None) -> list[tuple[str, Any]]:
+    """The (name, field) pairs of `every` named in `fields` (all for None); a name not among them: LogError."""
+    if fields is None:
+        return every
+    wanted = list(fields)
+    unknown = sorted(set(wanted) - {name for name, _ in every})
+    if unknown:
+        raise LogError(f"{topic} has no field {', '.join(unknown)}")
+    return [f for f in every if f[0] in wanted]
 
 
 def _is_rows(desc: Any) -> bool:

@@ -523,26 +523,27 @@ class _Converter:
                    float(eff[i]) if len(eff) > i else 0.0)
 
     def _joint_states(self, m: Any) -> list[tuple[str, Any, int]]:
-        """One DriveStates of the mapped joints the message has (none: nothing)."""
-        rows = list(self._joints(m))
-        if not rows:
-            return []
-        k, p, v, e = (list(c) for c in zip(*rows, strict=True))
-        n = len(k)
-        ds = DriveStates(node_id=[i + 1 for i in k], joint=[JOINTS[i] for i in k], position=p, velocity=v,
-                         torque=e, current=[0.0] * n, statusword=[0] * n, mode=[0] * n, error_code=[0] * n)
-        return [("/drives/state", ds, _stamp(m.header))]
+        return self._drives(m, "/drives/state", DriveStates, ("position", "velocity", "torque"))
 
     def _joint_commands(self, m: Any) -> list[tuple[str, Any, int]]:
+        return self._drives(m, "/drives/command", DriveCommands, ("target_position", "target_velocity",
+                                                                  "target_torque"))
+
+    def _drives(self, m: Any, topic: str, cls: type[DriveStates | DriveCommands],
+                fields: tuple[str, str, str]) -> list[tuple[str, Any, int]]:
+        """One message of the mapped joints the JointState has (none: nothing): its position, velocity and
+        effort in `fields`, every other array zeros (a reader takes arrays of one length)."""
         rows = list(self._joints(m))
         if not rows:
             return []
-        k, p, v, e = (list(c) for c in zip(*rows, strict=True))
-        n = len(k)
-        dc = DriveCommands(node_id=[i + 1 for i in k], joint=[JOINTS[i] for i in k], target_position=p,
-                           target_velocity=v, target_torque=e, target_current=[0.0] * n, controlword=[0] * n,
-                           mode=[0] * n)
-        return [("/drives/command", dc, _stamp(m.header))]
+        k, *values = zip(*rows, strict=True)
+        msg = cls(node_id=[i + 1 for i in k], joint=[JOINTS[i] for i in k])
+        for name, column in zip(fields, values, strict=True):
+            getattr(msg, name).extend(column)
+        for f in cls.DESCRIPTOR.fields:
+            if f.is_repeated and not len(getattr(msg, f.name)):
+                getattr(msg, f.name).extend([0] * len(k))
+        return [(topic, msg, _stamp(m.header))]
 
     def _foot_pose(self, m: Any) -> list[tuple[str, Any, int]]:
         t = _stamp(m.header)

@@ -110,8 +110,10 @@ class Rows:
         self.logs.append(stamp_ns if log_ns is None else log_ns)
         self.floats.append(floats)
         self.ints.append(ints)
-        if len(self.stamps) >= ROWS_PER_BATCH or time.monotonic() >= rec._rows_due:
-            rec._rows_full(self)
+        if len(self.stamps) >= ROWS_PER_BATCH:
+            rec._hand_over(self)
+        elif (now := time.monotonic()) >= rec._next_flush:
+            rec._flush_due(now)
 
     def take(self) -> tuple[list[int], list[int], list[Sequence[float]], list[Sequence[int]]]:
         out = self.stamps, self.logs, self.floats, self.ints
@@ -165,7 +167,6 @@ class Recorder:
         self._types: dict[str, type[Message]] = {t.name: t.message for t in BY_NAME.values()}
         self._channels: dict[str, _Channel] = {}
         self._rows: dict[str, Rows] = {}
-        self._rows_due = 0.0
         self.dropped: Counter[str] = Counter()
         self.max_queue_depth = 0
         self._taps: list[Callable[[str, Message, int], None]] = []
@@ -191,7 +192,7 @@ class Recorder:
         logging.getLogger("foxglove.log_sink_set").addFilter(self._sink_failed)
         self._write_header_records()
         self._open = True
-        self._next_flush = self._rows_due = time.monotonic() + self.config.flush_interval_s
+        self._next_flush = time.monotonic() + self.config.flush_interval_s
         self._old_switch = sys.getswitchinterval()
         if self._inline:
             while self._queue:  # metadata or attachments added before open(): the thread would drain them
@@ -339,17 +340,13 @@ class Recorder:
         rows = self._rows[topic] = Rows(self, topic, RowLayout(cls, constant, repeat))
         return rows
 
-    def _rows_full(self, rows: Rows) -> None:
-        """A topic's batch is full, or the time to write everything gathered has come (the crash bound)."""
-        now = time.monotonic()
-        if now < self._rows_due:
+    def _flush_due(self, now: float) -> None:
+        """The crash bound, at least every flush_interval_s: every topic's gathered rows handed over, and inline
+        the file flushed (the writer thread flushes on its own clock)."""
+        self._next_flush = now + self.config.flush_interval_s
+        for rows in self._rows.values():
             self._hand_over(rows)
-            return
-        self._rows_due = now + self.config.flush_interval_s
-        for other in self._rows.values():
-            self._hand_over(other)
-        if self._inline and now >= self._next_flush and self._error is None:
-            self._next_flush = now + self.config.flush_interval_s
+        if self._inline and self._error is None:
             self._flush()
 
     def _hand_over(self, rows: Rows) -> None:
@@ -422,10 +419,7 @@ class Recorder:
         self._write_message(topic, message, t_ns)
         now = time.monotonic()
         if now >= self._next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
-            self._next_flush = self._rows_due = now + self.config.flush_interval_s
-            for rows in self._rows.values():
-                self._hand_over(rows)
-            self._flush()
+            self._flush_due(now)
 
     def _flush(self) -> None:
         try:

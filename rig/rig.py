@@ -67,8 +67,6 @@ class Rig:
         _load_kernels(self.kinematics)
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
-        self._feedback = [self.drives.feedback[n.node_id] for n in self.drives.nodes]
-        self._commands = [self.drives.commands[n.node_id] for n in self.drives.nodes]
         self._frames: list[tuple] = []
         self._last_wrench_ns = 0  # the last /ft/wrench stamp: a stamp never repeats or goes back
         self.recorder = recorder
@@ -153,9 +151,7 @@ class Rig:
         self.drives.receive(t)
         wrench = self.ft.receive(t)
         markers = self.tracker.receive(t)
-        fbs = self._feedback  # Drives.positions(), velocities(), torques() in one array: three rows, each contiguous
-        q, qd, tau = np.array([[f.position for f in fbs], [f.velocity for f in fbs], [f.torque for f in fbs]])
-        obs = Observation(t, q, qd, tau, wrench)
+        obs = Observation(t, *self.drives.joint_state(), wrench)
         if markers:
             self.last_markers = obs.markers = markers[-1]
             obs.foot_tracked = foot_from_markers(obs.markers.positions, obs.markers.visible,
@@ -279,7 +275,7 @@ class Rig:
     def _log_commands(self) -> None:
         if self.recorder is None:
             return
-        cs = self._commands
+        cs = self.drives.ordered_commands
         zeros = [0.0] * len(cs)  # velocity and current targets: footprobe commands neither
         self._command_rows.append(self.clock.now_ns(), [c.position for c in cs] + zeros + [c.torque for c in cs]
                                   + zeros, [c.controlword for c in cs] + [c.mode for c in cs])
@@ -291,7 +287,7 @@ class Rig:
         if self._frames:
             frames, self._frames = self._frames, []
             rec.write_deferred("/can/frames", lambda: [_can_batch(frames, self.cfg.drives.bus.channel)], obs.t_ns)
-        fbs = self._feedback
+        fbs = self.drives.ordered_feedback
         self._state_rows.append(obs.t_ns, [f.position for f in fbs] + [f.velocity for f in fbs]
                                 + [f.torque for f in fbs] + [f.current for f in fbs],
                                 [f.statusword for f in fbs] + [f.mode for f in fbs] + [f.error_code for f in fbs])

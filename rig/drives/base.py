@@ -67,7 +67,9 @@ class Drives(Device):
         self._node_cfg = {n.node_id: n for n in self.nodes}
         self.feedback = {n.node_id: JointFeedback(n.node_id, n.joint) for n in self.nodes}
         self.commands = {n.node_id: JointCommand() for n in self.nodes}
-        self._command_list = [self.commands[n.node_id] for n in self.nodes]  # in node order: set every tick
+        # the same objects in node order: what the tick reads and sets
+        self.ordered_feedback = [self.feedback[n.node_id] for n in self.nodes]
+        self.ordered_commands = [self.commands[n.node_id] for n in self.nodes]
         self.emcy: list[tuple[int, int]] = []  # (node, error code) in the order they arrived
         self.protocol_errors = 0
         self.on_frame: FrameHook | None = None
@@ -106,7 +108,7 @@ class Drives(Device):
 
     # -- commands -------------------------------------------------------------------------------
     def set_torques(self, torques: np.ndarray) -> None:
-        for c, tau in zip(self._command_list, np.asarray(torques, dtype=float).tolist(), strict=True):
+        for c, tau in zip(self.ordered_commands, np.asarray(torques, dtype=float).tolist(), strict=True):
             c.mode, c.torque, c.torque_offset = _CST, tau, 0.0
 
     def set_positions(self, positions: np.ndarray, torque_offsets: np.ndarray | None = None) -> None:
@@ -170,10 +172,16 @@ class Drives(Device):
             return False
 
     def positions(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].position for n in self.nodes])
+        return np.array([f.position for f in self.ordered_feedback])
 
     def velocities(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].velocity for n in self.nodes])
+        return np.array([f.velocity for f in self.ordered_feedback])
 
     def torques(self) -> np.ndarray:
-        return np.array([self.feedback[n.node_id].torque for n in self.nodes])
+        return np.array([f.torque for f in self.ordered_feedback])
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """positions(), velocities() and torques() in one array's rows (each contiguous): once a tick."""
+        fbs = self.ordered_feedback
+        q, qd, tau = np.array([[f.position for f in fbs], [f.velocity for f in fbs], [f.torque for f in fbs]])
+        return q, qd, tau
