@@ -1,28 +1,36 @@
 # The two commands a fresh machine needs:  `make demo`  and  `make test`.
-# Both set up what they need first, idempotently: system libraries, the venv, the package.
+# Both set up what they need first, idempotently: system libraries, the venv, the locked packages.
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.footprobe-installed
+# uv, pinned, in a small venv of its own: it installs exactly uv.lock into .venv (`make lock` moves the lock).
+UV_VERSION := 0.13.15
+UV := .uv/bin/uv
+UV_STAMP := .uv/uv-$(UV_VERSION).installed
+export UV_PYTHON := $(PYTHON)
+export UV_PYTHON_DOWNLOADS := never
+# the platform's certificate store too, as pip does: labs behind a TLS-inspecting proxy add their CA there
+export UV_SYSTEM_CERTS ?= 1
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
-.PHONY: demo test lint bench schemas setup system-libs browser js clean
+.PHONY: demo test lint bench schemas setup lock lock-check system-libs browser js clean
 
 demo: $(STAMP)
 	$(BIN)/footprobe demo --force
 
-test: $(STAMP) browser js
+test: lock-check $(STAMP) browser js
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 	$(BIN)/python -m contract.logformat.codegen --check
-	$(BIN)/python -m pytest -m serial
-	$(BIN)/python -m pytest -m "not serial" -n 2 --dist loadfile
+	$(BIN)/python -m pytest -m serial --durations=20
+	$(BIN)/python -m pytest -m "not serial" -n 2 --dist loadfile --durations=20
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install -q -e '.[bench]'
+	$(UV) sync --frozen --extra dev --extra bench
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 lint: $(STAMP)
@@ -34,11 +42,23 @@ schemas: $(STAMP)
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(UV_STAMP):
+	@rm -rf .uv
+	$(PYTHON) -m venv .uv
+	.uv/bin/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
+	@touch $@
+
+# Fails when pyproject.toml and uv.lock disagree: a dependency changed without `make lock`.
+lock-check: $(UV_STAMP)
+	@$(UV) lock --check || { echo "error: uv.lock does not match pyproject.toml: run 'make lock' and commit uv.lock" >&2; exit 1; }
+
+# Moves every locked package to the newest release that pyproject.toml allows; run it on purpose, test, commit uv.lock.
+lock: $(UV_STAMP)
+	$(UV) lock --upgrade
+
+$(STAMP): pyproject.toml uv.lock $(UV_STAMP)
 	@$(MAKE) --no-print-directory system-libs
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
+	$(UV) sync --frozen --extra dev
 	@touch $@
 
 # open3d needs libusb-1.0 at import time; the wheel does not bundle it.
@@ -74,4 +94,4 @@ browser:
 	fi
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .uv .pytest_cache .ruff_cache

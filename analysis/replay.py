@@ -276,7 +276,8 @@ def _log_markers(rec: RecordingStream, log: Log, hz: float) -> None:
     frames, start, count = np.unique(mk["t_ns"], return_index=True, return_counts=True)
     pos = np.stack([mk["x"], mk["y"], mk["z"]], axis=-1)
     keep = _decimate(frames, hz)
-    rows = np.concatenate([np.arange(start[k], start[k] + count[k]) for k in keep]) if len(keep) else np.empty(0, int)
+    rows = (np.concatenate([np.arange(int(start[k]), int(start[k] + count[k])) for k in keep]) if len(keep)
+            else np.empty(0, int))
     rows = rows[mk["visible"][rows].astype(bool)]
     lengths = np.bincount(np.searchsorted(frames[keep], mk["t_ns"][rows]), minlength=len(keep))
     rec.send_columns("/world/tracker/markers", indexes=[_times(frames[keep])],
