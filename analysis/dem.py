@@ -129,7 +129,7 @@ class Dem:
             # numpy's stub types **kwds like its allow_pickle argument
             np.savez_compressed(f, heights=self.heights.astype(np.float32), cell_size=self.cell_size,
                                 origin=np.asarray(self.origin), frame="world", info=json.dumps(self.info),
-                                **extra)  # type: ignore[arg-type]
+                                **extra)  # type: ignore[arg-type]  # numpy stubs: see above
         return path
 
     @classmethod

@@ -90,8 +90,8 @@ def _event(kind: int, pid: int, phase: int, target: np.ndarray,
            **fields: float | str) -> ProbeEvent:
     x, y, z = (float(v) for v in target)
     ev = ProbeEvent(probe_id=pid, foothold_id=f"found{pid:03d}", target_x=x, target_y=y, target_z=z,
-                    **fields)  # type: ignore[arg-type]
-    ev.kind, ev.phase = kind, phase  # type: ignore[assignment]
+                    **fields)  # type: ignore[arg-type]  # the stub types each keyword; these are the event's
+    ev.kind, ev.phase = kind, phase  # type: ignore[assignment]  # the enums' numbers, as the callers pass them
     return ev
 
 

@@ -163,7 +163,7 @@ class Prediction:
             # numpy's stub types **kwds like its allow_pickle argument
             np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
                                 test_pred=self.test_pred, summary=json.dumps(self.as_dict()),
-                                **extra)  # type: ignore[arg-type]
+                                **extra)  # type: ignore[arg-type]  # numpy stubs: see above
         return path
 
 

@@ -68,8 +68,8 @@ class Footholds:
     friction: np.ndarray = None  # type: ignore[assignment]  # (n,) the simulator's friction (virtual rig), else NaN
     # (n, K, 3) contact normals where the ball rests (analysis.forward.foothold_contacts), NaN-padded: on the
     # DEM, and on the simulator's own contact surface (virtual rig)
-    contacts: np.ndarray = None  # type: ignore[assignment]
-    true_contacts: np.ndarray = None  # type: ignore[assignment]
+    contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
+    true_contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
     # how the labels were probed (the forward model's sweep); None for footholds pooled from logs whose
     # protocols differ, which only the forward models refuse
     protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)

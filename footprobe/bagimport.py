@@ -469,7 +469,7 @@ def _session(reader: Any, conns: dict[str, Any], bag_map: BagMap, command: str) 
         if msg is not None:
             fields = {k: getattr(msg, k) for k in ("session_id", "software_version", "git_commit", "rig_kind",
                                                    "terrain", "command", "hostname", "schema_version", "seed")}
-            return from_fields(SessionInfo, fields, _stamp(msg.header))  # type: ignore[return-value]
+            return from_fields(SessionInfo, fields, _stamp(msg.header))
     return SessionInfo(rig_kind="imported", terrain=bag_map.terrain, command=command)
 
 

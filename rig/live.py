@@ -163,7 +163,7 @@ class RerunLive(LiveView):
         if now < self._due.get(topic, 0.0):
             return
         if topic == "/drives/state":
-            payload = dict(zip(message.joint, message.position, strict=True))  # type: ignore[attr-defined]
+            payload = dict(zip(message.joint, message.position, strict=True))  # type: ignore[attr-defined]  # DriveStates
             if len(payload) < 3:
                 return
         elif topic == "/tracker/markers":

@@ -231,7 +231,7 @@ class Recorder:
             logging.getLogger("foxglove.log_sink_set").removeFilter(self._sink_failed)
             # the Rust objects go now, while Python runs: a failed writer dropped at interpreter exit panics
             # (typed as always set: every use is between open and here)
-            self._writer = self._context = None  # type: ignore[assignment]
+            self._writer = self._context = None  # type: ignore[assignment]  # closed: see above
             self._channels.clear()
             if self._lock is not None:
                 self._lock.close()

@@ -20,6 +20,7 @@ from rig.drives import emulator, pdo
 from rig.drives.base import DriveError
 from rig.drives.emulator import DriveNetwork, object_dictionary
 from rig.drives.master import DriveChain, FastVirtualBus
+from tests.conftest import wait_until
 
 
 class Wire:
@@ -247,7 +248,7 @@ def test_canopen_package_reads_identity_and_remaps_a_tpdo(served: tuple[str, Dri
         node.tpdo[1].save()
         net.q[1] = 0.125
         network.nmt.state = "OPERATIONAL"
-        time.sleep(0.02)
+        wait_until(lambda: net.drives[2].nmt == co.NmtState.OPERATIONAL, what="drive 2 in NMT Operational")
         while sniffer.recv(0.0) is not None:
             pass
         network.sync.transmit()

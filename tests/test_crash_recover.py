@@ -18,23 +18,24 @@ from tests.conftest import REPO, Output, run_cli
 
 
 @pytest.fixture(scope="module")
-def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int]:
+def killed_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[tuple[int, int]], int]:
+    """The partial log, the child's progress as (tick time, tick index) every 100th tick, and the kill's time."""
     path = tmp_path_factory.mktemp("crash") / "killed.mcap"
     child = subprocess.Popen([sys.executable, "-m", "rig.samplelog", str(path), "--seconds", "120",
                               "--realtime", "--progress"], stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert child.stdout is not None
     lines = Output(child.stdout).wait_for_lines(40)  # ~4 s of data: it prints its tick time every 100 ms
-    first, last = int(lines[0].split()[1]), int(lines[-1].split()[1])
+    progress = [(int(line.split()[1]), int(line.split()[3])) for line in lines]
     child.send_signal(signal.SIGKILL)
     child.wait(timeout=10)
     killed_at = time.time_ns()
-    assert last <= killed_at
+    assert progress[-1][0] <= killed_at
     assert not path.exists()  # the log is NAME.partial until it is closed: the target never holds half a log
-    return path.with_name(path.name + ".partial"), first, killed_at
+    return path.with_name(path.name + ".partial"), progress, killed_at
 
 
 @pytest.mark.serial
-def test_truncated_log_names_recover(killed_log: tuple[Path, int, int]) -> None:
+def test_truncated_log_names_recover(killed_log: tuple[Path, list[tuple[int, int]], int]) -> None:
     path, _, _ = killed_log
     with pytest.raises(TruncatedLogError, match="footprobe recover"):
         Log.open(path)
@@ -43,8 +44,9 @@ def test_truncated_log_names_recover(killed_log: tuple[Path, int, int]) -> None:
 
 
 @pytest.mark.serial
-def test_recover_after_sigkill_loses_at_most_one_second(killed_log: tuple[Path, int, int], tmp_path: Path) -> None:
-    path, first_ns, killed_ns = killed_log
+def test_recover_after_sigkill_loses_at_most_one_second(killed_log: tuple[Path, list[tuple[int, int]], int],
+                                                        tmp_path: Path) -> None:
+    path, progress, killed_ns = killed_log
     fixed = tmp_path / "fixed.mcap"
     proc = run_cli("recover", str(path), "-o", str(fixed), "--json", check=True)
     report = json.loads(proc.stdout)
@@ -53,17 +55,18 @@ def test_recover_after_sigkill_loses_at_most_one_second(killed_log: tuple[Path, 
         n_depth = log.topics["/depth/image"].count
         assert "footprobe.recovered" in log.metadata()
     t = wrench["t_ns"]
-    missing_s = (killed_ns - t[-1]) * 1e-9
-    expected = (killed_ns - first_ns) * 1e-9 * 1000  # 1 kHz since the first tick
-    lost = expected - len(t)
-    print(f"recovered {len(t)} wrench samples, {n_depth} depth frames; missing tail {missing_s:.3f} s, "
-          f"{lost:.0f} samples; dropped {report['dropped_bytes']} bytes")
+    missing_s = (killed_ns - t[-1]) * 1e-9  # the ticks are stamped with the wall clock (--realtime)
+    # every tick the child had made more than the flush interval (1 s) before the kill is recovered, whatever pace
+    # it kept: its own progress lines say which tick it had reached when
+    flushed = [i for t_ns, i in progress if t_ns <= killed_ns - 1_000_000_000]
+    print(f"recovered {len(t)} wrench samples, {n_depth} depth frames; missing tail {missing_s:.3f} s; "
+          f"dropped {report['dropped_bytes']} bytes")
     assert report["messages"] > 0 and report["file_size"] == path.stat().st_size
     # what is dropped is at most the chunk being written when the writer died (1 MiB plus the record across it)
     assert report["readable_bytes"] + report["dropped_bytes"] == report["file_size"]
     assert report["dropped_bytes"] < 2 * 1024 * 1024
     assert missing_s <= 1.0
-    assert lost <= 1000 + 100  # 1 s at 1 kHz, plus the kill's own latency
+    assert flushed and len(t) > flushed[-1]
     assert np.array_equal(wrench["rdt_sequence"], np.arange(len(t)))  # nothing lost in the middle
     assert n_depth >= 30 * (len(t) / 1000) - 2
 

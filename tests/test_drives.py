@@ -96,8 +96,7 @@ def test_canopen_package_walks_the_drive_to_operation_enabled(network: tuple[str
         node = canopen.RemoteNode(2, canopen.ObjectDictionary())
         master.add_node(node)
         master.nmt.send_command(0x01)  # NMT start all
-        time.sleep(0.02)
-        assert net.drives[2].nmt == co.NmtState.OPERATIONAL
+        wait_until(lambda: net.drives[2].nmt == co.NmtState.OPERATIONAL, what="drive 2 in NMT Operational")
         read = lambda: int.from_bytes(node.sdo.upload(0x6041, 0), "little")  # noqa: E731
         assert co.state_from_statusword(read()) == S.SWITCH_ON_DISABLED
         for cw, state in ((co.CW_SHUTDOWN, S.READY_TO_SWITCH_ON), (co.CW_SWITCH_ON, S.SWITCHED_ON),

@@ -14,6 +14,9 @@ import numpy as np
 from tests.conftest import REPO
 
 HEAVY = ("can", "canopen", "mujoco", "foxglove", "pyrealsense2")
+# What the contract stands on (contract/__init__.py, the README's layout): at import, and inside functions only.
+CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic", "google", "foxglove_schemas_protobuf"}
+CONTRACT_IN_FUNCTIONS = {"rerun", "rerun_cli", "matplotlib", "grpc_tools"}
 
 
 def _loaded_after(module: str, env: dict[str, str] | None = None) -> set[str]:
@@ -60,6 +63,20 @@ def test_the_runtime_import_graph_has_no_circle() -> None:
     graph = grimp.build_graph("contract", "rig", "analysis", "footprobe", exclude_type_checking_imports=True)
     assert len(graph.modules) > 80  # the packages were found
     assert _strongly_connected(graph) == []
+
+
+def test_the_contract_stands_on_what_it_says() -> None:
+    graph = grimp.build_graph("contract", include_external_packages=True)
+    external = {m for m in graph.modules if not m.startswith("contract") and m not in sys.stdlib_module_names
+                and graph.find_modules_that_directly_import(m)}
+    assert external - CONTRACT_AT_IMPORT - CONTRACT_IN_FUNCTIONS == set()
+    code = ("import importlib, json, pkgutil, sys, contract\n"
+            "for m in pkgutil.walk_packages(contract.__path__, 'contract.'): importlib.import_module(m.name)\n"
+            "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    loaded = set(json.loads(out.stdout))
+    assert loaded >= CONTRACT_AT_IMPORT  # the packages were found, and the list names what is really loaded
+    assert loaded & CONTRACT_IN_FUNCTIONS == set()
 
 
 def test_the_circle_finder_finds_a_circle() -> None:

@@ -13,7 +13,7 @@ width (`double` -> `float64`, `uint32` -> `uint32`, ...).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
@@ -100,10 +100,13 @@ def to_fields(msg: Message) -> dict[str, Any]:
     return {fd.name: getattr(msg, fd.name) for fd in _fields(msg.DESCRIPTOR)}
 
 
-def from_fields(cls: type[Message], fields: Mapping[str, Any], t_ns: int, frame_id: str = "") -> Message:
+M = TypeVar("M", bound=Message)
+
+
+def from_fields(cls: type[M], fields: Mapping[str, Any], t_ns: int, frame_id: str = "") -> M:
     """The footprobe message of a decoded footprobe_msgs message's fields (and its header's stamp and frame)."""
     out = cls(**{fd.name: fields[fd.name] for fd in _fields(cls.DESCRIPTOR)})
     if "frame_id" in cls.DESCRIPTOR.fields_by_name:
-        out.frame_id = frame_id  # type: ignore[attr-defined]
-    out.timestamp.FromNanoseconds(t_ns)  # type: ignore[attr-defined]
+        out.frame_id = frame_id  # type: ignore[attr-defined]  # the field is there: the descriptor says so
+    out.timestamp.FromNanoseconds(t_ns)  # type: ignore[attr-defined]  # every footprobe message has a timestamp
     return out

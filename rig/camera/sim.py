@@ -138,7 +138,7 @@ class _Raycaster:
         verts = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], axis=1)
         tris = grid_triangles(*X.shape)
         mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(verts.astype(np.float32))  # type: ignore[call-overload]  # as above  # o3d's stub wants dtype
+        mesh.vertex.positions = o3d.core.Tensor(verts.astype(np.float32))  # type: ignore[call-overload]  # o3d's stub wants a dtype
         mesh.triangle.indices = o3d.core.Tensor(tris.astype(np.int32))  # type: ignore[call-overload]  # as above
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(mesh)
@@ -147,7 +147,7 @@ class _Raycaster:
         dirs_cam = pixel_rays(K, u, v)
         dirs = dirs_cam @ T[:3, :3].T
         origins = np.broadcast_to(T[:3, 3], dirs.shape)
-        self.rays = o3d.core.Tensor(np.concatenate([origins, dirs], -1).astype(np.float32))  # type: ignore[call-overload]
+        self.rays = o3d.core.Tensor(np.concatenate([origins, dirs], -1).astype(np.float32))  # type: ignore[call-overload]  # as above
 
     def depth(self) -> np.ndarray:
         t_hit = self.scene.cast_rays(self.rays)["t_hit"].numpy().astype(np.float64)

@@ -80,7 +80,7 @@ class FastVirtualBus(VirtualBus):
         with virtual.channels_lock:  # swap our queue in for the stock one, in place
             index = next(i for i, q in enumerate(self.channel) if q is self.queue)
             # python-can types the channel's queues as queue.Queue; ours is a drop-in subclass of its interface
-            self.queue = self.channel[index] = _FrameQueue()  # type: ignore[assignment,call-overload]
+            self.queue = self.channel[index] = _FrameQueue()  # type: ignore[assignment,call-overload]  # see above
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # The control loop drains the bus with recv(0.0) ~15 times per tick; BusABC.recv's filter and timeout
