@@ -13,6 +13,8 @@ export UV_PYTHON := $(PYTHON)
 export UV_PYTHON_DOWNLOADS := never
 # the platform's certificate store too, as pip does: labs behind a TLS-inspecting proxy add their CA there
 export UV_SYSTEM_CERTS ?= 1
+# bytecode at install, as pip does: the first import of each package is not paid by a session or a test
+export UV_COMPILE_BYTECODE := 1
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
@@ -59,6 +61,7 @@ lock: $(UV_STAMP)
 $(STAMP): pyproject.toml uv.lock $(UV_STAMP)
 	@$(MAKE) --no-print-directory system-libs
 	$(UV) sync --frozen --extra dev
+	$(BIN)/python -m rig.kernels
 	@touch $@
 
 # open3d needs libusb-1.0 at import time; the wheel does not bundle it.

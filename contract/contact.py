@@ -64,7 +64,7 @@ class Surface:
         # reach touches nothing, and most queries (the foot in the air) end there
         self._top = ndimage.maximum_filter(self.h, size=2 * self._reach_cells + 1, mode="nearest")
         self._geometry = np.array([self.cell, self.x0, self.y0, self.radius, self._reach_cells])
-        _compile()
+        compile_kernels()
 
     def _window(self, centre: np.ndarray, reach: float) -> tuple[int, int, int, int] | None:
         """The grid rows and columns (i0, i1, j0, j1) whose triangles a ball at `centre` may touch within
@@ -102,7 +102,7 @@ class Surface:
 _compiled = False
 
 
-def _compile() -> None:
+def compile_kernels() -> None:
     """Compile (or load from numba's cache) the kernels now, once per process: a twin process that met its
     first contact on the wall clock would stall for the compile (1-3 s) and its F/T stream with it."""
     global _compiled

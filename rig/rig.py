@@ -64,7 +64,7 @@ class Rig:
         self.clock = clock
         self.period = cfg.drives.sync_period_s
         self.kinematics = LegKinematics()
-        _load_kernels(self.kinematics)
+        load_kernels(self.kinematics)
         self.devices = devices
         self.drives, self.ft, self.tracker, self.camera = devices.all()
         self._frames: list[tuple] = []
@@ -316,7 +316,7 @@ class Rig:
         rec.write("/depth/image", wk.depth_image(t, frame.depth_mm, "depth_camera"), t)
 
 
-def _load_kernels(kinematics: LegKinematics) -> None:
+def load_kernels(kinematics: LegKinematics) -> None:
     """Every numba kernel of the tick compiled, or loaded from numba's cache (~0.1 s), before the rig connects:
     on the wall clock a load in the loop would stall it past the drives' watchdog."""
     FootController(kinematics)  # foot_law (LegKinematics loaded its own)

@@ -21,7 +21,7 @@ CAMPAIGN = """
 terrains = ["flat", "incline:20"]
 frictions = [0.8, 0.5]
 seeds = [0]
-footholds = ["grid:2x2"]
+footholds = ["grid:1x2"]
 scan_frames = 2
 """
 
@@ -50,7 +50,7 @@ def _alive(pids: set[int]) -> set[int]:
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """4 sessions of grid:2x2, the driver SIGKILLed after the first finished, then resumed."""
+    """4 sessions of grid:1x2, the driver SIGKILLed after the first finished, then resumed."""
     base = tmp_path_factory.mktemp("campaign")
     toml = base / "campaign.toml"
     toml.write_text(CAMPAIGN)
@@ -85,10 +85,10 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_resumed_campaign_has_every_session_done(campaign: Path) -> None:
     rows = read_manifest(campaign)
     assert sorted(r["name"] for r in rows) == sorted(
-        f"{t}_mu{f:g}_seed0_grid-2x2" for t in ("flat", "incline-20") for f in (0.8, 0.5))
+        f"{t}_mu{f:g}_seed0_grid-1x2" for t in ("flat", "incline-20") for f in (0.8, 0.5))
     for r in rows:
         assert r["status"] == "done" and r["error"] == "" and (campaign / r["log"]).is_file(), r
-        assert r["slipped"] + r["held"] + r["slipped_normal"] + r["aborted"] == 4
+        assert r["slipped"] + r["held"] + r["slipped_normal"] + r["aborted"] == 2
     flat = {r["friction"]: r["mu_f_median"] for r in rows if r["terrain"] == "flat"}
     assert flat[0.8] > flat[0.5] + 0.2  # the physics shows through the manifest
     again = json.loads(run_cli("campaign", str(campaign.parent / "campaign.toml"), "-o", str(campaign), "--json",

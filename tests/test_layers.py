@@ -108,10 +108,12 @@ def test_footprobe_info_loads_no_device_stack(sample_log) -> None:
 
 
 def test_the_analysis_loads_no_device_stack() -> None:
-    for module in ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem", "analysis.exploration"):
-        loaded = _loaded_after(module)
-        heavy = sorted(m for m in loaded if m.split(".")[0] in (*HEAVY, "rig"))
-        assert heavy == [], f"{module} loads {heavy}"
+    """All five in one process: what each loads alone is a part of what they load together."""
+    modules = ("analysis.labels", "analysis.predict", "analysis.replay", "analysis.dem", "analysis.exploration")
+    loaded = _loaded_after(", ".join(modules))
+    assert set(modules) <= loaded
+    heavy = sorted(m for m in loaded if m.split(".")[0] in (*HEAVY, "rig"))
+    assert heavy == [], f"the analysis loads {heavy}"
 
 
 def test_building_the_command_line_loads_no_analysis_stack() -> None:

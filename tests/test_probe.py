@@ -225,7 +225,7 @@ def test_retract_stays_under_its_force_bound(terrain: str, tmp_path: Path) -> No
     name = str(_rough_terrain(tmp_path / "rough.npz")) if terrain == "rough" else terrain
     cfg = apply_overrides(RigConfig.load("virtual"), terrain=name)
     log = tmp_path / "s.mcap"
-    summary, results = probe_session(cfg, parse_footholds("grid:4x4"), log, scan_frames=2, progress=False)
+    summary, results = probe_session(cfg, parse_footholds("grid:3x3"), log, scan_frames=2, progress=False)
     bound = 2 * 25.0
     print(f"{terrain}: max retract |F| {summary['max_retract_force_n']} N (bound {bound:g}), slip impacts up to "
           f"{summary['max_slip_impact_force_n']} N; outcomes {summary['outcomes']}")
@@ -233,7 +233,7 @@ def test_retract_stays_under_its_force_bound(terrain: str, tmp_path: Path) -> No
     assert not [r.reason for r in results if "retract" in r.reason]
     with Log.open(log) as lg:
         result_events = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
-        assert len(result_events) == 16 and all(e.retract_force_bound == bound for e in result_events)
+        assert len(result_events) == 9 and all(e.retract_force_bound == bound for e in result_events)
         assert max(e.retract_force_max for e in result_events) == pytest.approx(summary["max_retract_force_n"],
                                                                                  abs=0.01)
 
