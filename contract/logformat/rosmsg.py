@@ -22,6 +22,8 @@ from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgre
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
 from contract.logformat.messages.session_pb2 import SessionInfo
 
+M = TypeVar("M", bound=Message)
+
 PACKAGE = "footprobe_msgs"
 MESSAGES: tuple[type[Message], ...] = (ProbeEvent, ForceCommand, SessionInfo, ExploreChoice, ExploreProgress)
 
@@ -98,9 +100,6 @@ ament_package()
 def to_fields(msg: Message) -> dict[str, Any]:
     """A footprobe message's non-header fields as {name: value} in the .msg's order (enums as their numbers)."""
     return {fd.name: getattr(msg, fd.name) for fd in _fields(msg.DESCRIPTOR)}
-
-
-M = TypeVar("M", bound=Message)
 
 
 def from_fields(cls: type[M], fields: Mapping[str, Any], t_ns: int, frame_id: str = "") -> M:
