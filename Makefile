@@ -18,12 +18,12 @@ export UV_COMPILE_BYTECODE := 1
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
-.PHONY: demo test lint bench schemas setup lock lock-check system-libs browser js clean
+.PHONY: demo test lint bench schemas setup lock lock-check system-libs browser js ros1 clean
 
 demo: $(STAMP)
 	$(BIN)/footprobe demo --force
 
-test: lock-check $(STAMP) browser js
+test: lock-check $(STAMP) browser js ros1
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 	$(BIN)/mypy
@@ -94,6 +94,17 @@ browser:
 	  if command -v apt-get >/dev/null; then \
 	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; \
 	  else echo "chromium not installed: the browser test will be skipped" >&2; fi; \
+	fi
+
+# The ROS 1 import's test writes its bag with ROS 1's own library: Debian's python3-rosbag, in the system's python3.
+ROS1_PACKAGES := python3-rosbag python3-sensor-msgs python3-geometry-msgs python3-tf2-msgs
+ros1:
+	@if ! /usr/bin/python3 -c 'import rosbag, sensor_msgs.msg, geometry_msgs.msg, tf2_msgs.msg' 2>/dev/null; then \
+	  echo "installing $(ROS1_PACKAGES) (the ROS 1 bag import's test)"; \
+	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
+	  if command -v apt-get >/dev/null; then \
+	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(ROS1_PACKAGES); \
+	  else echo "ROS 1's python3-rosbag not installed: the ROS 1 bag test will be skipped" >&2; fi; \
 	fi
 
 clean:

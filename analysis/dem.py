@@ -380,12 +380,18 @@ def dem_error(dem: Dem, truth: Terrain, probed_xy: np.ndarray | None = None, foo
     # open3d's ICP sums in parallel: its last bits follow the thread count (a Dask worker runs one thread), so
     # the transform is rounded to 1e-9 (nm, nrad) and a campaign's DEM report equals the one of the log alone
     T = np.asarray(reg.transformation).round(9)
+    # A shift beyond the correspondence distance is no alignment: a patch too small or too flat leaves ICP's
+    # point-to-plane system unconstrained in the plane (seen: 28 km on a 3 cm square). Compare unaligned then.
+    unconstrained = not np.isfinite(T).all() or float(np.linalg.norm(T[:3, 3])) > icp_max_distance_m
+    if unconstrained:
+        T = np.eye(4)
     aligned = src @ T[:3, :3].T + T[:3, 3]
     residual = aligned[:, 2] - truth.height_at(aligned[:, 0], aligned[:, 1])
     raw = src[:, 2] - truth.height_at(src[:, 0], src[:, 1])
     out = {"rmse_m": _rms(residual), "rmse_unaligned_m": _rms(raw),
            "p95_abs_error_m": float(np.nanpercentile(np.abs(residual), 95)),
            "icp": {"fitness": float(reg.fitness), "translation_mm": (T[:3, 3] * 1e3).round(3).tolist(),
+                   "aligned": not unconstrained,
                    "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1))))},
            "coverage": float(np.mean(valid[inside])), "cells_compared": len(src)}
     if probed_xy is not None and len(probed_xy):

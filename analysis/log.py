@@ -90,6 +90,9 @@ class DepthFrame:
     frame_id: str
 
 
+STAMP = "stamp_ns"  # a series column asked for by name: the message's own timestamp (the sample's time), int64 ns
+
+
 class TimeSeries(Mapping[str, np.ndarray]):
     """Columns of one topic: ``t_ns`` (log time, int64 ns since epoch) plus every scalar field,
     nested fields flattened with dots (``pose.position.x``)."""
@@ -145,6 +148,8 @@ class Log:
     @contextlib.contextmanager
     def _damage_is_an_error(self) -> Iterator[None]:
         """Whatever a damaged byte makes the parsers raise becomes the one LogError that names `recover`."""
+        if self._stream.closed:  # not damage: the log was used after its `with` block (or close())
+            raise LogError(f"{self.path} is closed: read it inside `with Log.open(...) as log:`")
         try:
             yield
         except LogError:
@@ -223,6 +228,11 @@ class Log:
                 _chunk_data(self._stream, chunk, self._verified)
         return len(self.summary.chunk_indexes)
 
+    def chunks_without_crc(self) -> int:
+        """After `verify`: the chunks that carry no CRC (0, as rosbags' MCAP writer writes), whose bytes only their
+        decompressed size checked. footprobe's writers set every CRC."""
+        return sum(c.chunk_start_offset not in self._verified for c in self.summary.chunk_indexes)
+
     def attachment_names(self) -> list[str]:
         return [a.name for a in self.summary.attachment_indexes]
 
@@ -257,6 +267,15 @@ class Log:
                 return
             for schema, channel, record in self._reader.iter_messages(topics=wanted, log_time_order=True):
                 yield channel.topic, record.log_time, self._decode(schema, channel, record)
+
+    def raw_messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
+        """One topic's (log time, payload) in log-time order, not decoded (a ROS bag's CDR, say): its chunks
+        checked as every read is."""
+        self._require_topics([topic])
+        if sum(ch.topic == topic for ch in self.summary.channels.values()) != 1:
+            raise LogError(f"{self.path} has {topic} on more than one channel")
+        with self._damage_is_an_error():
+            yield from self._raw_messages(topic)
 
     def _raw_messages(self, topic: str) -> Iterator[tuple[int, bytes]]:
         """One channel's (log_time, payload) in log-time order (ties in file order), using the message indexes to
@@ -308,15 +327,25 @@ class Log:
         """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
         million-message topics, where reading each field is the cost)."""
         cls = self._message_type(topic)
+        fields = None if fields is None else list(fields)
+        stamped = fields is not None and STAMP in fields
+        if stamped:
+            fields = [f for f in fields or () if f != STAMP]
+            if "timestamp" not in cls.DESCRIPTOR.fields_by_name:
+                raise LogError(f"{topic} has no field timestamp")
         if _is_rows(cls.DESCRIPTOR):
-            return self._row_series(topic, cls, fields)
+            return self._row_series(topic, cls, fields, stamped)
         every = _selected(topic, _scalar_descriptors(cls.DESCRIPTOR), fields)
         paths = [tuple(name.split(".")) for name, _ in every]
         flat = all(len(p) == 1 for p in paths)
         values: list[list] = [[] for _ in every]
         times: list[int] = []
+        stamps: list[int] = []
         for _, t_ns, msg in self.messages(topic):
             times.append(t_ns)
+            if stamped:
+                ts = msg.timestamp
+                stamps.append(ts.seconds * 1_000_000_000 + ts.nanos)
             if flat:
                 for column, (name,) in zip(values, paths, strict=True):
                     column.append(getattr(msg, name))
@@ -324,11 +353,14 @@ class Log:
             for column, path in zip(values, paths, strict=True):
                 column.append(_get_path(msg, path))
         columns = {"t_ns": np.asarray(times, dtype=np.int64)}
+        if stamped:
+            columns[STAMP] = np.asarray(stamps, dtype=np.int64)
         for (name, fd), column in zip(every, values, strict=True):
             columns[name] = _to_array(column, fd)
         return TimeSeries(topic, columns)
 
-    def _row_series(self, topic: str, cls: type[Message], fields: Iterable[str] | None) -> TimeSeries:
+    def _row_series(self, topic: str, cls: type[Message], fields: Iterable[str] | None,
+                    stamped: bool = False) -> TimeSeries:
         """`series` of a message of parallel arrays (DriveStates: one entry per joint): a row per entry, each
         at its message's log time, as the one-message-per-joint layout of older logs reads."""
         arrays: list[tuple[str, Any]] = [(fd.name, fd) for fd in cls.DESCRIPTOR.fields if fd.is_repeated]
@@ -336,14 +368,19 @@ class Log:
         first, *others = [name for name, _ in arrays]
         values: list[list] = [[] for _ in every]
         times: list[int] = []
+        stamps: list[int] = []
         for _, t_ns, msg in self.messages(topic):
             n = len(getattr(msg, first))
             if any(len(getattr(msg, name)) != n for name in others):
                 raise LogError(f"{self.path}: a {topic} message at {t_ns} has arrays of different lengths")
             times += [t_ns] * n
+            if stamped:
+                stamps += [msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos] * n
             for column, (name, _) in zip(values, every, strict=True):
                 column += getattr(msg, name)
         columns = {"t_ns": np.asarray(times, dtype=np.int64)}
+        if stamped:
+            columns[STAMP] = np.asarray(stamps, dtype=np.int64)
         for (name, fd), column in zip(every, values, strict=True):
             columns[name] = _to_array(column, fd)
         return TimeSeries(topic, columns)

@@ -4,17 +4,19 @@ without the prober's events, all in one run.
     .venv/bin/python bench/bench_rosbag.py [--log LOG.mcap] [--probes 100]
 
 Without --log it records a blocks session of --probes footholds (the demo's 10x10: 3.3 M messages) first.
-Goals: export and import each <= 60 s here; the round trip's labels and DEM equal; with the events stripped, the
+Goals: export and import each <= 5x the reader and <= 60 s here, export's peak memory <= 300 MB (whatever the
+log's length: it merges per-topic streams); the round trip's labels and DEM equal; with the events stripped, the
 probes found in the streams are >= 98% of the probes, and >= 95% of the labels agree with the events' within 0.01.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,22 +27,37 @@ from analysis.dem import dem_from_log
 from analysis.labels import _label, _streams, compare_found, label_log, log_protocol, probe_events
 from analysis.log import Log
 from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
-from footprobe.bagimport import import_bag
-from footprobe.rosbag import export_ros2
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 
 LABELLED = ("slipped", "held", "slipped_normal")
+REPO = Path(__file__).resolve().parents[1]
 
 
-def read_everything(path: Path) -> tuple[int, float]:
-    """The baseline: every message of every topic through footprobe's reader, decoded."""
-    start, n = time.perf_counter(), 0
-    with Log.open(path) as log:
-        for topic in log.topics:
-            for _ in log.messages(topic):
-                n += 1
-    return n, time.perf_counter() - start
+def in_child(step: str, source: Path, out: Path | None = None) -> tuple[int, float, float]:
+    """(messages, seconds, peak resident MB) of one step alone in a fresh process: the peak is the step's own."""
+    code = ("import json, resource, sys, time\n"
+            "from pathlib import Path\n"
+            "sys.path.insert(0, sys.argv[4])\n"
+            "step, source, out = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])\n"
+            "if step == 'read':\n"
+            "    from analysis.log import Log\n"
+            "    start, n = time.perf_counter(), 0\n"
+            "    with Log.open(source) as log:\n"
+            "        for topic in log.topics:\n"
+            "            n += sum(1 for _ in log.messages(topic))\n"
+            "    t = time.perf_counter() - start\n"
+            "elif step == 'export':\n"
+            "    from footprobe.rosbag import export_ros2\n"
+            "    r = export_ros2(source, out); n, t = r.messages, r.seconds\n"
+            "else:\n"
+            "    from footprobe.bagimport import import_bag\n"
+            "    r = import_bag(source, out); n, t = sum(r.written.values()), r.seconds\n"
+            "print(json.dumps([n, t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024]))\n")
+    proc = subprocess.run([sys.executable, "-c", code, step, str(source), str(out or ""), str(REPO)],
+                          capture_output=True, text=True, check=True)
+    n, t, rss = json.loads(proc.stdout.strip().splitlines()[-1])
+    return int(n), float(t), float(rss)
 
 
 def strip_events(src: Path, dst: Path, drop: tuple[str, ...] = ("/probe/events",)) -> None:
@@ -92,17 +109,19 @@ def main() -> int:
         print(f"recording a {side}x{side} blocks session ...", flush=True)
         probe_session(RigConfig(sim=SimConfig(terrain="blocks")), parse_footholds(f"grid:{side}x{side}"), log,
                       scan_frames=10, progress=False)
-    n, t_read = read_everything(log)
     bag, back = work / "bag", work / "back.mcap"
-    exported = export_ros2(log, bag)
-    imported = import_bag(bag, back)
-    print(f"\n{log}: {n} messages")
-    print("| step | s | x reading the log | goal |\n| --- | --- | --- | --- |")
-    print(f"| footprobe's reader, every message | {t_read:.1f} | 1.00 | |")
-    print(f"| export ({exported.messages} bag messages) | {exported.seconds:.1f} | {exported.seconds / t_read:.2f} | "
-          f"<= 60 s: {'met' if exported.seconds <= 60 else 'MISSED'} |")
-    print(f"| import ({sum(imported.written.values())} log messages) | {imported.seconds:.1f} | "
-          f"{imported.seconds / t_read:.2f} | <= 60 s: {'met' if imported.seconds <= 60 else 'MISSED'} |")
+    n, t_read, rss_read = in_child("read", log)
+    n_bag, t_export, rss_export = in_child("export", log, bag)
+    n_back, t_import, rss_import = in_child("import", bag, back)
+    print(f"\n{log}: {n} messages; each step in a process of its own (its peak resident memory)")
+    print("| step | s | x reading the log | peak MB | goal |\n| --- | --- | --- | --- | --- |")
+    print(f"| footprobe's reader, every message | {t_read:.1f} | 1.00 | {rss_read:.0f} | |")
+    for name, count, what, t, rss in (("export", n_bag, "bag", t_export, rss_export),
+                                      ("import", n_back, "log", t_import, rss_import)):
+        ratio = t / t_read
+        met = ratio <= 5 and t <= 60 and (name == "import" or rss <= 300)
+        print(f"| {name} ({count} {what} messages) | {t:.1f} | {ratio:.2f} | {rss:.0f} | <= 5x and <= 60 s"
+              f"{', <= 300 MB' if name == 'export' else ''}: {'met' if met else 'MISSED'} |")
 
     la, lb = label_log(log)[0], label_log(back)[0]
     same = [(a.foothold_id, a.outcome) for a in la] == [(b.foothold_id, b.outcome) for b in lb]

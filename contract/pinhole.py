@@ -47,7 +47,14 @@ def depth_metres(mm: np.ndarray, dtype: type[np.floating] = np.float32) -> np.nd
     return out
 
 
+MAX_DEPTH_MM = 65535  # what 16UC1 holds
+
+
 def to_millimetres(z: np.ndarray) -> np.ndarray:
-    """Depth in metres as 16-bit millimetres, 0 where there is no return (NaN, <= 0), saturating at 65.535 m."""
-    mm = np.where(np.isfinite(z) & (z > 0), np.round(z * 1000.0), 0.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
+    """Depth in metres as 16-bit millimetres, 0 where there is no return: NaN and ±inf (REP 118's "no return"), <= 0,
+    and beyond what 16UC1 holds (65.535 m, far past any depth camera's range: a garbage value, not a distance)."""
+    z = np.asarray(z, dtype=np.float64)  # float64: 3e38 m in mm does not overflow
+    with np.errstate(invalid="ignore"):
+        mm = np.round(z * 1000.0)
+        ok = np.isfinite(mm) & (mm > 0) & (mm <= MAX_DEPTH_MM)
+    return np.where(ok, mm, 0.0).astype(np.uint16)

@@ -76,6 +76,13 @@ class ProbeProtocol(BaseModel):
     on_abort: str = Field("continue", pattern="^(continue|stop)$")
 
     @model_validator(mode="after")
+    def _contact_below_load(self) -> ProbeProtocol:
+        if self.contact_threshold_n >= self.fz_max_n:
+            raise ValueError(f"contact_threshold_n = {self.contact_threshold_n} N is not below fz_max_n = "
+                             f"{self.fz_max_n} N: contact would never be seen before the full load")
+        return self
+
+    @model_validator(mode="after")
     def _retract_bound(self) -> ProbeProtocol:
         if self.retract_force_limit_n is not None and self.retract_force_limit_n > 2 * self.fz_max_n:
             raise ValueError(f"retract_force_limit_n = {self.retract_force_limit_n} N is more than 2 fz_max_n "

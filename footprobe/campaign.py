@@ -87,10 +87,14 @@ class CampaignConfig(BaseModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CampaignConfig:
-        from rig.config import describe
+        from rig.config import beside, describe
 
         try:
-            return cls.model_validate(tomllib.loads(Path(path).read_text()))
+            data = tomllib.loads(Path(path).read_text())
+            for key, suffixes in (("terrains", (".npz",)), ("footholds", (".csv",))):  # files beside the TOML
+                if isinstance(data.get(key), list):
+                    data[key] = [beside(Path(path), v, suffixes) if isinstance(v, str) else v for v in data[key]]
+            return cls.model_validate(data)
         except OSError as exc:
             raise ValueError(f"cannot read {path}: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
@@ -301,6 +305,8 @@ def run_campaign(campaign: CampaignConfig, out: Path, workers: int | None = None
     if foreign and not force:
         raise ValueError(f"{out} holds another campaign: {len(foreign)} of its sessions ({foreign[0]}, ...) are not "
                          "in this one; choose another -o, or pass --force to drop their rows from the manifest")
+    if scheduler is not None:
+        check_scheduler(scheduler)  # before the folder and its manifest are made: a wrong address leaves nothing
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with driver_lock(out):
@@ -642,7 +648,10 @@ def write_report(folder: Path, force: bool = False) -> Path:
             ax.plot(*zip(*pts, strict=True), "o-", label=terrain)
     ax.set_xlabel("simulated friction μ")
     ax.set_ylabel("median μ_F of the session")
-    ax.legend(fontsize=8)
+    if ax.get_lines():
+        ax.legend(fontsize=8)
+    else:  # nothing to plot yet: say so on the figure, not in a matplotlib warning
+        ax.text(0.5, 0.5, "no session finished yet", transform=ax.transAxes, ha="center", va="center")
     fig.tight_layout()
     save_figure(fig, folder / "report.png", force=force)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "failed", "pending")}

@@ -150,6 +150,8 @@ def _cmd_import(args: argparse.Namespace) -> int:
     bag_map = load_map(args.map) if args.map else None
     report = import_bag(args.bag, args.output, bag_map, args.map, force=args.force,
                         command=" ".join(["footprobe", *sys.argv[1:]]))
+    for warning in report.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     print(json.dumps(asdict(report), indent=2) if args.json else format_import(report))
     return 0
 
@@ -619,9 +621,11 @@ def _cmd_dem(args: argparse.Namespace) -> int:
           f"{100 * d['hole_fraction']:.2f}% holes -> {report['output']}")
     e = report.get("error")
     if e:
-        print(f"vs ground truth after ICP: RMSE {e['rmse_m'] * 1e3:.2f} mm "
+        print(f"vs ground truth{' after ICP' if e['icp']['aligned'] else ''}: RMSE {e['rmse_m'] * 1e3:.2f} mm "
               f"(unaligned {e['rmse_unaligned_m'] * 1e3:.2f}), "
-              f"p95 {e['p95_abs_error_m'] * 1e3:.2f} mm, ICP shift {e['icp']['translation_mm']} mm"
+              f"p95 {e['p95_abs_error_m'] * 1e3:.2f} mm, "
+              + (f"ICP shift {e['icp']['translation_mm']} mm" if e["icp"]["aligned"] else
+                 "not aligned (the area is too small or too flat for ICP: the errors are unaligned)")
               + (f"; probed area: coverage {100 * e['coverage_probed']:.1f}%, RMSE {e['rmse_probed_m'] * 1e3:.2f} mm"
                  if "coverage_probed" in e else ""))
     return 0

@@ -19,7 +19,9 @@ from footprobe.rosbag import DESCRIPTION, STATIC_TF, TOPICS_ROS2
 
 
 def _plot(title: str, paths: list[str]) -> dict[str, Any]:
-    return {"title": title, "paths": [{"value": p, "enabled": True, "timestampMethod": "receiveTime"} for p in paths],
+    # a panel's title is not a field of the Plot panel's config: each app reads its own key
+    return {"foxglovePanelTitle": title, "lichtblickPanelTitle": title,
+            "paths": [{"value": p, "enabled": True, "timestampMethod": "receiveTime"} for p in paths],
             "showLegend": True, "legendDisplay": "floating", "isSynced": True}
 
 

@@ -25,10 +25,12 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import os
+import re
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +39,9 @@ import numpy as np
 from analysis.log import Log, LogError
 from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINTS, SHANK, THIGH
 from contract.logformat.rosmsg import MESSAGES, msg_text, ros_type, to_fields
-from contract.output import atomic_folder, check_folder
+from contract.output import atomic_folder, check_folder, current_umask
 from contract.urdf import BASE_FRAME, FOOT_FRAME, SENSOR_FRAME, WORLD_FRAME, leg_urdf
+from footprobe.cdr import Template, split_ns
 
 # mocap4r2_msgs (MOCAP4ROS2-Project/mocap4r2_msgs, Apache-2.0), as its packages define them: rosbags ships no copy
 MOCAP4R2 = {
@@ -47,6 +50,7 @@ MOCAP4R2 = {
     "mocap4r2_msgs/msg/Markers": "std_msgs/Header header\nuint32 frame_number\nmocap4r2_msgs/Marker[] markers\n",
 }
 USE_INDEX = 1
+ROS_DISTRO = "jazzy"  # the typestore's messages
 TF_RATE_HZ = 100.0  # the leg's link transforms on /tf: enough to watch; the joint states keep every tick
 
 # footprobe topic -> (bag topic, ROS type)
@@ -118,7 +122,7 @@ class _Ros:
         return self.store.serialize_cdr(msg, typename)
 
 
-Stream = tuple[np.ndarray, Iterable[bytes]]  # log times and the serialised messages in that order
+Stream = Iterator[tuple[int, bytes]]  # (log time, serialised message) in time order
 
 
 def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> ExportReport:
@@ -147,11 +151,14 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
                     qos = [latched] if topic in (STATIC_TF, DESCRIPTION) else []
                     connections[topic] = writer.add_connection(topic, typename, typestore=ros.store,
                                                                offered_qos_profiles=qos)
-                merged = heapq.merge(*(_tagged(k, topic, times, data) for k, (topic, _, times, data)
-                                       in enumerate(streams)))
+                merged = heapq.merge(*(_tagged(k, topic, stream) for k, (topic, _, stream) in enumerate(streams)))
+                counts = dict.fromkeys(connections, 0)
                 for t_ns, _, topic, data in merged:
                     writer.write(connections[topic], t_ns, data)
-                    report.per_topic[topic] = report.per_topic.get(topic, 0) + 1
+                    counts[topic] += 1
+                report.per_topic = {topic: n for topic, n in counts.items() if n}
+            (tmp / "metadata.yaml").write_text(with_distro((tmp / "metadata.yaml").read_text()))
+            os.chmod(tmp, 0o777 & ~current_umask())  # rosbags makes the folder 0755: it follows the umask as the rest
             if attachments:
                 (tmp / ATTACHMENTS_DIR).mkdir()
                 for name, blob in attachments.items():
@@ -172,6 +179,16 @@ def _bag_writer(path: Path) -> Any:
     class BagWriter(Writer):
         STORAGE_PLUGINS = {StoragePlugin.MCAP: _FoxgloveStorage}  # noqa: RUF012 - rosbags' own class attribute
 
+        def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+            """rosbags' write without its `connection in self.connections`, a scan of the list comparing dataclasses
+            field by field (a third of an export's time): every connection here is one this writer added."""
+            self.storage.write(connection, timestamp, data)  # type: ignore[union-attr]  # open: the `with` block
+            self.counts[connection.id] += 1
+            if timestamp < self.min_timestamp:
+                self.min_timestamp = timestamp
+            if timestamp > self.max_timestamp:
+                self.max_timestamp = timestamp
+
     return BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
 
 
@@ -191,6 +208,7 @@ class _FoxgloveStorage:
                                                                           profile="ros2", compression_threads=0))
         self._schemas: dict[str, Any] = {}
         self._channels: dict[int, Any] = {}
+        self._logs: dict[int, Any] = {}
 
     def add_msgtype(self, connection: Any) -> None:
         from rosbags.interfaces import MessageDefinitionFormat
@@ -200,16 +218,18 @@ class _FoxgloveStorage:
                                                                   data=connection.msgdef.data.encode())
 
     def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
-        self._channels[connection.id] = self._foxglove.Channel(
+        channel = self._channels[connection.id] = self._foxglove.Channel(
             connection.topic, schema=self._schemas[connection.msgtype],
             message_encoding=connection.ext.serialization_format, context=self._context,
-            metadata={"offered_qos_profiles": offered_qos_profiles})
+            # as rosbag2's own MCAP plugin writes them: rosbag2 reading a bare .mcap takes the hash from here
+            metadata={"offered_qos_profiles": offered_qos_profiles, "topic_type_hash": connection.digest or ""})
+        self._logs[connection.id] = channel.base.log  # Channel.log's type checks skipped: the data is bytes
 
     def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-        self._channels[connection.id].log(bytes(data), log_time=timestamp)
+        self._logs[connection.id](bytes(data), timestamp, None)  # bytes of bytes is the same object: no copy
 
     def close(self, version: int, metadata: str) -> None:
-        self._writer.write_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._writer.write_metadata("rosbag2", {"serialized_metadata": with_distro(metadata)})
         self._writer.close()
 
     def abort(self) -> None:
@@ -217,20 +237,27 @@ class _FoxgloveStorage:
         self.path.unlink(missing_ok=True)
 
 
-def _tagged(k: int, topic: str, times: np.ndarray, data: Iterable[bytes]) -> Iterator[tuple[int, int, str, bytes]]:
+def with_distro(yaml_text: str) -> str:
+    """rosbags' rosbag2 metadata names itself as the distro (`ros_distro: rosbags`, shown by `ros2 bag info`); the
+    messages are ROS 2 Jazzy's (typestore), so the bag says jazzy."""
+    return re.sub(r"^(\s*)ros_distro: rosbags$", rf"\g<1>ros_distro: {ROS_DISTRO}", yaml_text, flags=re.MULTILINE)
+
+
+def _tagged(k: int, topic: str, stream: Iterable[tuple[int, bytes]]) -> Iterator[tuple[int, int, str, bytes]]:
     """A stream's messages for the time-ordered merge; `k`, the stream's own index, breaks ties in time (the leg's and
     the camera's transforms share /tf) before the payloads would be compared."""
-    for t, d in zip(times.tolist(), data, strict=True):
+    for t, d in stream:
         yield t, k, topic, d
 
 
-def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str, str, np.ndarray, list[bytes]]]:
-    """Every exported topic's (bag topic, type, times, serialised messages), built from the log's columns."""
-    out = []
+def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str, str, Stream]]:
+    """Every exported topic's (bag topic, type, stream). Each stream reads its topic as the writer asks for the next
+    message (a k-way merge in time): what is held is one chunk per topic, whatever the log's length."""
+    out: list[tuple[str, str, Stream]] = []
     builders: dict[str, Callable[[Log, _Ros], Stream]] = {
         "/ft/wrench": _wrenches, "/drives/state": _joint_states, "/drives/command": _joint_commands,
         "/foot/pose": _poses, "/tracker/markers": _markers, "/depth/image": _images,
-        "/depth/calibration": _camera_infos, "/tf": _camera_tf,
+        "/depth/calibration": _camera_infos, "/tf": _camera_tf, "/probe/force_command": _force_commands,
     }
     for topic in log.topics:
         if topic in NOT_EXPORTED:
@@ -241,32 +268,168 @@ def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str
             continue
         name, typename = TOPICS_ROS2[topic]
         build = builders.get(topic)
-        times, data = build(log, ros) if build else _own_messages(log, topic, typename, ros)
-        out.append((name, typename, times, list(data)))
+        out.append((name, typename, build(log, ros) if build else _own_messages(log, topic, typename, ros)))
     if "/drives/state" in log.topics:  # on /tf with the camera's: the writer's time-ordered merge interleaves them
-        times, data = _leg_tf(log, ros)
-        out.append((LEG_TF, "tf2_msgs/msg/TFMessage", times, list(data)))
+        out.append((LEG_TF, "tf2_msgs/msg/TFMessage", _leg_tf(log, ros)))
     start = log.start_ns
-    out.append((STATIC_TF, "tf2_msgs/msg/TFMessage", np.array([start]), [_static_tf(ros, start)]))
-    out.append((DESCRIPTION, "std_msgs/msg/String", np.array([start]),
-                [ros.serialize(ros.types["std_msgs/msg/String"](leg_urdf()), "std_msgs/msg/String")]))
+    out.append((STATIC_TF, "tf2_msgs/msg/TFMessage", iter([(start, _static_tf(ros, start))])))
+    out.append((DESCRIPTION, "std_msgs/msg/String", iter([
+        (start, ros.serialize(ros.types["std_msgs/msg/String"](leg_urdf()), "std_msgs/msg/String"))])))
     return out
 
 
+def _stamp(m: Any, t_ns: int) -> tuple[int, int]:
+    """A header's (sec, nanosec): the sample's own time (what a ROS user reads header.stamp as); the log time, when
+    it was received, is the bag's receive time. A message without its own time: the log time."""
+    ts = m.timestamp
+    return (ts.seconds, ts.nanos) if ts.seconds or ts.nanos else split_ns(t_ns)
+
+
+class _Templates(dict[Any, Template]):
+    """Templates by message shape (frame, joint names, marker count), made as shapes appear."""
+
+    def __init__(self, make: Callable[[Any], Template]) -> None:
+        super().__init__()
+        self.make = make
+
+    def __missing__(self, key: Any) -> Template:
+        self[key] = self.make(key)
+        return self[key]
+
+
 def _wrenches(log: Log, ros: _Ros) -> Stream:
-    s = log.series("/ft/wrench", ("frame_id", "fx", "fy", "fz", "tx", "ty", "tz"))
     W, Wrench, V = ros.types["geometry_msgs/msg/WrenchStamped"], ros.types["geometry_msgs/msg/Wrench"], ros.Vector3
-    cols = [s[c].tolist() for c in ("fx", "fy", "fz", "tx", "ty", "tz")]
-    data = [ros.serialize(W(ros.header(t, frame), Wrench(V(fx, fy, fz), V(tx, ty, tz))),
-                          "geometry_msgs/msg/WrenchStamped")
-            for t, frame, fx, fy, fz, tx, ty, tz in zip(s["t_ns"].tolist(), s["frame_id"].tolist(), *cols,
-                                                        strict=True)]
-    return s["t_ns"], data
+    shapes = _Templates(lambda frame: Template(
+        partial(ros.serialize, typename="geometry_msgs/msg/WrenchStamped"),
+        lambda sec, ns, fx, fy, fz, tx, ty, tz: W(ros.Header(ros.Time(sec, ns), frame),
+                                                  Wrench(V(fx, fy, fz), V(tx, ty, tz))), "iI" + "d" * 6))
+    for _, t, m in log.messages("/ft/wrench"):
+        yield t, shapes[m.frame_id]((*_stamp(m, t), m.fx, m.fy, m.fz, m.tx, m.ty, m.tz))
+
+
+def _joint_template(ros: _Ros, names: tuple[str, ...]) -> Template:
+    JS, n = ros.types["sensor_msgs/msg/JointState"], len(names)
+    return Template(partial(ros.serialize, typename="sensor_msgs/msg/JointState"),
+                    lambda sec, ns, *v: JS(ros.Header(ros.Time(sec, ns), BASE_FRAME), list(names),
+                                           np.array(v[:n]), np.array(v[n:2 * n]), np.array(v[2 * n:])),
+                    "iI" + "d" * 3 * n)
+
+
+def _drive_ticks(log: Log, topic: str, fields: tuple[str, str, str]) -> Iterator[tuple[int, Any, list[float]]]:
+    """(log time, message, its three fields' values in JOINTS order, field by field) of a topic of one
+    message a tick (every joint in it); an older log of one message per joint goes through _per_tick."""
+    first = next((m for _, _, m in log.messages(topic)), None)
+    if first is None:
+        return
+    if sorted(first.joint) != sorted(JOINTS):
+        times, values = _per_tick(log, topic, fields)
+        for t, v in zip(times.tolist(), values, strict=True):
+            yield t, None, v.T.ravel().tolist()
+        return
+    order: dict[tuple[str, ...], list[int]] = {}
+    f0, f1, f2 = fields
+    for _, t, m in log.messages(topic):
+        joints = tuple(m.joint)
+        if joints == JOINTS:  # footprobe's own order: the arrays as they are
+            yield t, m, [*getattr(m, f0), *getattr(m, f1), *getattr(m, f2)]
+            continue
+        k = order.get(joints)
+        if k is None:
+            if sorted(joints) != sorted(JOINTS):
+                raise LogError(f"{log.path}: a {topic} message at {t} has joints {list(joints)}, not "
+                               f"{', '.join(JOINTS)}")
+            k = order.setdefault(joints, [joints.index(j) for j in JOINTS])
+        a, b, c = getattr(m, f0), getattr(m, f1), getattr(m, f2)
+        i, j, n = k
+        yield t, m, [a[i], a[j], a[n], b[i], b[j], b[n], c[i], c[j], c[n]]
+
+
+def _joint_stream(log: Log, ros: _Ros, topic: str, fields: tuple[str, str, str]) -> Stream:
+    tpl = _joint_template(ros, JOINTS)
+    for t, m, values in _drive_ticks(log, topic, fields):
+        yield t, tpl((*(_stamp(m, t) if m is not None else split_ns(t)), *values))
+
+
+def _joint_states(log: Log, ros: _Ros) -> Stream:
+    return _joint_stream(log, ros, "/drives/state", ("position", "velocity", "torque"))
+
+
+def _joint_commands(log: Log, ros: _Ros) -> Stream:
+    return _joint_stream(log, ros, "/drives/command", ("target_position", "target_velocity", "target_torque"))
+
+
+def _poses(log: Log, ros: _Ros) -> Stream:
+    PS = ros.types["geometry_msgs/msg/PoseStamped"]
+    shapes = _Templates(lambda frame: Template(
+        partial(ros.serialize, typename="geometry_msgs/msg/PoseStamped"),
+        lambda sec, ns, x, y, z, qx, qy, qz, qw: PS(ros.Header(ros.Time(sec, ns), frame),
+                                                    ros.Pose(ros.Point(x, y, z), ros.Quaternion(qx, qy, qz, qw))),
+        "iI" + "d" * 7))
+    for _, t, m in log.messages("/foot/pose"):
+        p, q = m.pose.position, m.pose.orientation
+        yield t, shapes[m.frame_id]((*_stamp(m, t), p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+
+
+def _markers(log: Log, ros: _Ros) -> Stream:
+    """One Markers message per tracker frame (the samples of one log time), with the markers seen in it (an occluded
+    one is left out, as the MOCAP4ROS2 drivers do)."""
+    Ms, M = ros.types["mocap4r2_msgs/msg/Markers"], ros.types["mocap4r2_msgs/msg/Marker"]
+
+    def make(shape: tuple[str, int]) -> Template:
+        frame, n = shape
+        return Template(partial(ros.serialize, typename="mocap4r2_msgs/msg/Markers"),
+                        lambda sec, ns, number, *v: Ms(ros.Header(ros.Time(sec, ns), frame), number, [
+                            M(USE_INDEX, v[4 * i], "", ros.Point(*v[4 * i + 1: 4 * i + 4])) for i in range(n)]),
+                        "iII" + "iddd" * n)
+
+    shapes = _Templates(make)
+    frame: list[Any] = []
+    for _, t, m in log.messages("/tracker/markers"):
+        if frame and t != frame[0][0]:
+            yield frame[0][0], _marker_frame(shapes, frame)
+            frame = []
+        frame.append((t, m))
+    if frame:
+        yield frame[0][0], _marker_frame(shapes, frame)
+
+
+def _marker_frame(shapes: _Templates, samples: list[tuple[int, Any]]) -> bytes:
+    t, first = samples[0]
+    seen = [m for _, m in samples if m.visible]
+    values: list[Any] = [*_stamp(first, t), first.frame_number]
+    for m in seen:
+        values += (m.marker_id, m.x, m.y, m.z)
+    return shapes[(first.frame_id, len(seen))](values)
+
+
+def _force_commands(log: Log, ros: _Ros) -> Stream:
+    FC = ros.types[TOPICS_ROS2["/probe/force_command"][1]]
+    shapes = _Templates(lambda frame: Template(
+        partial(ros.serialize, typename=TOPICS_ROS2["/probe/force_command"][1]),
+        lambda sec, ns, pid, fx, fy, fz: FC(ros.Header(ros.Time(sec, ns), frame), pid, fx, fy, fz), "iIIddd"))
+    for _, t, m in log.messages("/probe/force_command"):
+        yield t, shapes[m.frame_id]((*_stamp(m, t), m.probe_id, m.fx, m.fy, m.fz))
+
+
+def _images(log: Log, ros: _Ros) -> Stream:
+    Image = ros.types["sensor_msgs/msg/Image"]
+    for _, t, m in log.messages("/depth/image"):
+        yield t, ros.serialize(Image(ros.Header(ros.Time(*_stamp(m, t)), m.frame_id), m.height, m.width, m.encoding,
+                                     0, m.step, np.frombuffer(m.data, dtype=np.uint8)), "sensor_msgs/msg/Image")
+
+
+def _camera_infos(log: Log, ros: _Ros) -> Stream:
+    CI, ROI = ros.types["sensor_msgs/msg/CameraInfo"], ros.types["sensor_msgs/msg/RegionOfInterest"]
+    for _, t, m in log.messages("/depth/calibration"):
+        yield t, ros.serialize(CI(ros.Header(ros.Time(*_stamp(m, t)), m.frame_id), m.height, m.width,
+                                  m.distortion_model, np.asarray(m.D, dtype=float), np.asarray(m.K, dtype=float),
+                                  np.asarray(m.R, dtype=float), np.asarray(m.P, dtype=float), 0, 0,
+                                  ROI(0, 0, 0, 0, False)), "sensor_msgs/msg/CameraInfo")
 
 
 def _per_tick(log: Log, topic: str, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """A per-joint drive topic as ticks: the times of the first joint's messages, and (ticks, joints, fields),
-    each joint's message nearest in time (in sim all three share the tick's time; on a bus they follow it)."""
+    """An older log's per-joint drive topic as ticks: the times of the first joint's messages, and (ticks, joints,
+    fields), each joint's message nearest in time (on a bus they follow the tick)."""
     s = log.series(topic, ("joint", *fields))
     joints = s["joint"].astype(str)
     ref = s["t_ns"][joints == JOINTS[0]]
@@ -283,84 +446,18 @@ def _per_tick(log: Log, topic: str, fields: tuple[str, ...]) -> tuple[np.ndarray
     return ref, out
 
 
-def _joint_msgs(ros: _Ros, times: np.ndarray, values: np.ndarray) -> list[bytes]:
-    JS, names = ros.types["sensor_msgs/msg/JointState"], list(JOINTS)
-    return [ros.serialize(JS(ros.header(t, BASE_FRAME), names, v[:, 0].copy(), v[:, 1].copy(), v[:, 2].copy()),
-                          "sensor_msgs/msg/JointState") for t, v in zip(times.tolist(), values, strict=True)]
-
-
-def _joint_states(log: Log, ros: _Ros) -> Stream:
-    times, values = _per_tick(log, "/drives/state", ("position", "velocity", "torque"))
-    return times, _joint_msgs(ros, times, values)
-
-
-def _joint_commands(log: Log, ros: _Ros) -> Stream:
-    times, values = _per_tick(log, "/drives/command", ("target_position", "target_velocity", "target_torque"))
-    return times, _joint_msgs(ros, times, values)
-
-
-def _poses(log: Log, ros: _Ros) -> Stream:
-    cols = ("frame_id", *(f"pose.position.{a}" for a in "xyz"), *(f"pose.orientation.{a}" for a in "xyzw"))
-    s = log.series("/foot/pose", cols)
-    PS = ros.types["geometry_msgs/msg/PoseStamped"]
-    data = [ros.serialize(PS(ros.header(t, f), ros.Pose(ros.Point(x, y, z), ros.Quaternion(qx, qy, qz, qw))),
-                          "geometry_msgs/msg/PoseStamped")
-            for t, f, x, y, z, qx, qy, qz, qw in zip(s["t_ns"].tolist(), *(s[c].tolist() for c in cols), strict=True)]
-    return s["t_ns"], data
-
-
-def _markers(log: Log, ros: _Ros) -> Stream:
-    """One Markers message per tracker frame, with the markers seen in it (an occluded one is left out, as the
-    MOCAP4ROS2 drivers do)."""
-    s = log.series("/tracker/markers", ("frame_id", "marker_id", "x", "y", "z", "visible", "frame_number"))
-    Ms, M = ros.types["mocap4r2_msgs/msg/Markers"], ros.types["mocap4r2_msgs/msg/Marker"]
-    times, start = np.unique(s["t_ns"], return_index=True)
-    bounds = [*start.tolist(), len(s["t_ns"])]
-    ids, vis, frame_no = s["marker_id"].tolist(), s["visible"].tolist(), s["frame_number"].tolist()
-    xyz, frames = np.stack([s["x"], s["y"], s["z"]], axis=-1).tolist(), s["frame_id"].tolist()
-    data = []
-    for k, t in enumerate(times.tolist()):
-        a, b = bounds[k], bounds[k + 1]
-        seen = [M(USE_INDEX, ids[i], "", ros.Point(*xyz[i])) for i in range(a, b) if vis[i]]
-        data.append(ros.serialize(Ms(ros.header(t, frames[a]), frame_no[a], seen), "mocap4r2_msgs/msg/Markers"))
-    return times, data
-
-
-def _images(log: Log, ros: _Ros) -> Stream:
-    Image, times, data = ros.types["sensor_msgs/msg/Image"], [], []
-    for _, t, m in log.messages("/depth/image"):
-        times.append(t)
-        data.append(ros.serialize(Image(ros.header(t, m.frame_id), m.height, m.width, m.encoding, 0, m.step,
-                                        np.frombuffer(m.data, dtype=np.uint8)), "sensor_msgs/msg/Image"))
-    return np.asarray(times, dtype=np.int64), data
-
-
-def _camera_infos(log: Log, ros: _Ros) -> Stream:
-    CI, ROI = ros.types["sensor_msgs/msg/CameraInfo"], ros.types["sensor_msgs/msg/RegionOfInterest"]
-    times, data = [], []
-    for _, t, m in log.messages("/depth/calibration"):
-        times.append(t)
-        data.append(ros.serialize(CI(ros.header(t, m.frame_id), m.height, m.width, m.distortion_model,
-                                     np.asarray(m.D, dtype=float), np.asarray(m.K, dtype=float),
-                                     np.asarray(m.R, dtype=float), np.asarray(m.P, dtype=float), 0, 0,
-                                     ROI(0, 0, 0, 0, False)), "sensor_msgs/msg/CameraInfo"))
-    return np.asarray(times, dtype=np.int64), data
-
-
 def _transform(ros: _Ros, t_ns: int, parent: str, child: str, xyz: Iterable[float], quat: Iterable[float]) -> Any:
     return ros.TransformStamped(ros.header(t_ns, parent), child,
                                 ros.Transform(ros.Vector3(*xyz), ros.Quaternion(*quat)))
 
 
 def _camera_tf(log: Log, ros: _Ros) -> Stream:
-    TF, times, data = ros.types["tf2_msgs/msg/TFMessage"], [], []
+    TF = ros.types["tf2_msgs/msg/TFMessage"]
     for _, t, m in log.messages("/tf"):
         tfs = [_transform(ros, tf.timestamp.ToNanoseconds() or t, tf.parent_frame_id, tf.child_frame_id,
                           (tf.translation.x, tf.translation.y, tf.translation.z),
                           (tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w)) for tf in m.transforms]
-        times.append(t)
-        data.append(ros.serialize(TF(tfs), "tf2_msgs/msg/TFMessage"))
-    return np.asarray(times, dtype=np.int64), data
+        yield t, ros.serialize(TF(tfs), "tf2_msgs/msg/TFMessage")
 
 
 def _about(axis: str, angle: float) -> tuple[float, float, float, float]:
@@ -368,19 +465,50 @@ def _about(axis: str, angle: float) -> tuple[float, float, float, float]:
     return (s, 0.0, 0.0, c) if axis == "x" else (0.0, s, 0.0, c)
 
 
+LEG_CHAIN = ((BASE_FRAME, "hip", (0.0, 0.0, 0.0), "x"), ("hip", "thigh", (0.0, 0.0, 0.0), "y"),
+             ("thigh", "shank", (0.0, 0.0, -THIGH), "y"))  # the movable joints: parent, child, origin, axis
+
+
 def _leg_tf(log: Log, ros: _Ros) -> Stream:
     """The movable joints' transforms, as robot_state_publisher publishes them from the joint states, at
-    TF_RATE_HZ."""
-    times, q = _per_tick(log, "/drives/state", ("position",))
-    keep = np.flatnonzero(np.diff(times // int(1e9 / TF_RATE_HZ), prepend=-1) > 0)
-    TF, data = ros.types["tf2_msgs/msg/TFMessage"], []
-    for t, (a, f, k) in zip(times[keep].tolist(), q[keep, :, 0].tolist(), strict=True):
-        data.append(ros.serialize(TF([
-            _transform(ros, t, BASE_FRAME, "hip", (0, 0, 0), _about("x", a)),
-            _transform(ros, t, "hip", "thigh", (0, 0, 0), _about("y", f)),
-            _transform(ros, t, "thigh", "shank", (0, 0, -THIGH), _about("y", k)),
-        ]), "tf2_msgs/msg/TFMessage"))
-    return times[keep], data
+    TF_RATE_HZ (the first tick of each period)."""
+    TF = ros.types["tf2_msgs/msg/TFMessage"]
+    def build(*v: Any) -> Any:
+        return TF([ros.TransformStamped(ros.Header(ros.Time(v[9 * i], v[9 * i + 1]), parent), child, ros.Transform(
+            ros.Vector3(*v[9 * i + 2: 9 * i + 5]), ros.Quaternion(*v[9 * i + 5: 9 * i + 9])))
+            for i, (parent, child, _, _) in enumerate(LEG_CHAIN)])
+
+    tpl = Template(partial(ros.serialize, typename="tf2_msgs/msg/TFMessage"), build, ("iI" + "d" * 7) * 3)
+    period = int(1e9 / TF_RATE_HZ)
+    for t, angles in _tick_positions(log, period):
+        sec, ns = split_ns(t)
+        v: list[Any] = []
+        for (_, _, origin, axis), angle in zip(LEG_CHAIN, angles, strict=True):
+            v += (sec, ns, *origin, *_about(axis, angle))
+        yield t, tpl(v)
+
+
+def _tick_positions(log: Log, period: int) -> Iterator[tuple[int, list[float]]]:
+    """(time, joint positions in JOINTS order) of the first tick of each `period` ns: a message is decoded only
+    when its time starts a period (nine in ten at 100 Hz of a 1 kHz loop are not)."""
+    if "/drives/state" not in log.topics:
+        return
+    first = next((m for _, _, m in log.messages("/drives/state")), None)
+    last = None
+    if first is None or sorted(first.joint) != sorted(JOINTS):  # an older log: one message per joint
+        for t, _, values in _drive_ticks(log, "/drives/state", ("position", "velocity", "torque")):
+            if t // period != last:
+                last = t // period
+                yield t, values[:3]
+        return
+    cls = type(first)
+    for t, data in log.raw_messages("/drives/state"):
+        if t // period == last:
+            continue
+        last = t // period
+        m = cls.FromString(data)
+        k = [list(m.joint).index(j) for j in JOINTS] if tuple(m.joint) != JOINTS else (0, 1, 2)
+        yield t, [m.position[i] for i in k]
 
 
 def _static_tf(ros: _Ros, t_ns: int) -> bytes:
@@ -394,12 +522,9 @@ def _static_tf(ros: _Ros, t_ns: int) -> bytes:
 
 def _own_messages(log: Log, topic: str, typename: str, ros: _Ros) -> Stream:
     cls = ros.types[typename]
-    times, data = [], []
     for _, t, m in log.messages(topic):
-        times.append(t)
         frame = getattr(m, "frame_id", "")
-        data.append(ros.serialize(cls(ros.header(t, frame), **to_fields(m)), typename))
-    return np.asarray(times, dtype=np.int64), data
+        yield t, ros.serialize(cls(ros.Header(ros.Time(*_stamp(m, t)), frame), **to_fields(m)), typename)
 
 
 def format_export(r: ExportReport) -> str:

@@ -85,6 +85,10 @@ class CanBusConfig(_Model):
     port: int = Field(43113, ge=1, le=65535, description="udp_multicast only: UDP port of the group")
     bitrate: int = Field(1_000_000, gt=0)
     receive_own_messages: bool = False
+    loopback: bool = Field(True, description="udp_multicast only: keep the group on this machine's loopback (an "
+                                             "IPv4 group), so no frame from the network reaches the drives; false: "
+                                             "python-can's own socket, on every interface")
+
 
 
 class PdoMapping(_Model):
@@ -351,6 +355,9 @@ class RigConfig(_Model):
                               "'twin' for the wire-level twin)") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path} is not valid TOML: {exc}") from None
+        sim = data.get("sim")
+        if isinstance(sim, dict) and isinstance(sim.get("terrain"), str):
+            sim["terrain"] = beside(path, sim["terrain"], (".npz",))
         try:
             cfg = cls.model_validate(data)
         except ValidationError as exc:
@@ -370,6 +377,15 @@ class RigConfig(_Model):
 
 class ConfigError(ValueError):
     pass
+
+
+def beside(config: Path, spec: str, suffixes: tuple[str, ...]) -> str:
+    """A file a TOML configuration names (`spec` ending in one of `suffixes`), relative to that file's own folder
+    as TOML-configured tools resolve them, not to the working directory. Anything else (a built-in name such as
+    "blocks", an absolute path) as it is."""
+    if not spec.endswith(suffixes) or Path(spec).is_absolute():
+        return spec
+    return str(config.parent / spec)
 
 
 def describe(exc: ValidationError, prefix: str = "") -> str:

@@ -55,6 +55,18 @@ def drain_datagrams(sock: socket.socket, size: int) -> list[bytes]:
             return out
 
 
+def source_address(host: str) -> str:
+    """The local address this machine sends from to reach `host` (127.0.0.1 for a loopback one): a UDP socket's
+    connect() asks the routing table and sends nothing. A socket bound there is reachable on that interface only,
+    where binding 0.0.0.0 would listen on every one."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect((host, 9))
+        except OSError as exc:
+            raise OSError(f"no route to {host}: {exc.strerror or exc}") from None
+        return str(s.getsockname()[0])
+
+
 class UdpClient:
     """The receive side the Net F/T (RDT) and NatNet clients share: a non-blocking UDP socket, read to the end
     each tick; a datagram that does not decode is counted in `malformed` and logged, never fatal."""

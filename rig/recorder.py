@@ -340,6 +340,11 @@ class Recorder:
         rows = self._rows[topic] = Rows(self, topic, RowLayout(cls, constant, repeat))
         return rows
 
+    def hand_over_rows(self) -> None:
+        """Every topic's gathered rows to the writer now (so `written` counts them)."""
+        for rows in self._rows.values():
+            self._hand_over(rows)
+
     def _flush_due(self, now: float) -> None:
         """The crash bound, at least every flush_interval_s: every topic's gathered rows handed over, and inline
         the file flushed (the writer thread flushes on its own clock)."""

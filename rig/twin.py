@@ -24,7 +24,6 @@ import uuid
 
 import can
 import numpy as np
-from can.interfaces.udp_multicast import UdpMulticastBus
 
 from contract.terrain import Terrain
 from rig.clock import freeze_heap
@@ -132,6 +131,7 @@ class VirtualRig(SimBench):
         self.bus.shutdown()
 
 
+TWIN_CAN_GROUP = "239.74.163.1"  # administratively scoped (RFC 2365): never routed; on loopback here
 MAX_LAG_S = 0.02  # behind the wall clock by more than this, the real-time twin skips ahead
 
 
@@ -161,12 +161,12 @@ def _refuse_a_second_twin(bus: can.BusABC, cfg: RigConfig, listen_s: float = 0.3
 
 
 def twin_transports(cfg: RigConfig) -> RigConfig:
-    """A twin in its own process cannot use the in-process virtual CAN bus: it moves to udp_multicast
-    on python-can's default IPv6 group."""
+    """A twin in its own process cannot use the in-process virtual CAN bus: it moves to udp_multicast on
+    TWIN_CAN_GROUP, on loopback."""
     if cfg.drives.bus.interface != "virtual":
         return cfg
-    bus = cfg.drives.bus.model_copy(update={"interface": "udp_multicast",
-                                            "channel": UdpMulticastBus.DEFAULT_GROUP_IPv6})
+    bus = cfg.drives.bus.model_copy(update={"interface": "udp_multicast", "channel": TWIN_CAN_GROUP,
+                                            "loopback": True})
     return cfg.model_copy(update={"drives": cfg.drives.model_copy(update={"bus": bus})})
 
 

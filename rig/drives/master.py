@@ -23,6 +23,7 @@ from rig.config import CanBusConfig, DrivesConfig, JointDrive
 from rig.drives import canopen as co
 from rig.drives import pdo, startup
 from rig.drives.base import DriveError, Drives, FrameHook, JointCommand, JointFeedback
+from rig.drives.loopbackbus import LoopbackMulticastBus
 
 __all__ = ["DriveChain", "DriveError", "JointCommand", "JointFeedback", "open_bus"]
 
@@ -126,6 +127,8 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
     elif cfg.interface == "udp_multicast":
         kwargs["port"] = cfg.port
     try:
+        if cfg.interface == "udp_multicast" and cfg.loopback:
+            return LoopbackMulticastBus(cfg.channel, cfg.port)
         return can.Bus(**kwargs)  # type: ignore[arg-type]  # python-can takes interface-specific keywords
     except (OSError, can.CanError, ValueError) as exc:
         hint = " (create it: ip link add dev vcan0 type vcan && ip link set up vcan0)" \

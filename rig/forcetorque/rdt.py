@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.config import ForceTorqueConfig
-from rig.devices import UdpClient
+from rig.devices import UdpClient, source_address
 from rig.forcetorque.base import STATUS_ERROR, STATUS_SATURATED, ForceTorqueSensor, WrenchSample
 from rig.forcetorque.sim import GaugeModel
 
@@ -147,8 +147,7 @@ class NetFTClient(UdpClient, ForceTorqueSensor):
             cpf, cpt = read_calibration(self.cfg.host, self.cfg.http_port)
             self.set_calibration(self.cfg.counts_per_force or cpf, self.cfg.counts_per_torque or cpt)
             log.info("F/T calibration from the sensor: %g counts/N, %g counts/N m", cpf, cpt)
-        local = "0.0.0.0" if self.cfg.host not in ("127.0.0.1", "localhost") else "127.0.0.1"
-        sock = self._open_socket((local, 0), receive_buffer=1 << 22)
+        sock = self._open_socket((source_address(self.cfg.host), 0), receive_buffer=1 << 22)
         sock.sendto(encode_request(CMD_START_REALTIME, 0), (self.cfg.host, self.cfg.port))
         self.connected = True
 

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.config import TrackerConfig
-from rig.devices import UdpClient
+from rig.devices import UdpClient, source_address
 from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, RigidBody, Tracker
 from rig.tracker.sim import MarkerModel
 
@@ -266,7 +266,7 @@ class NatNetClient(UdpClient, Tracker):
             self._open_socket((cfg.host, cfg.port), reuse_address=True, receive_buffer=1 << 20)
         if cfg.server:
             self.command = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self.command.bind(("127.0.0.1" if cfg.server in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+            self.command.bind((source_address(cfg.server), 0))
             self.command.setblocking(False)
             self.command.sendto(connect_request(parse_version(cfg.natnet_version)), (cfg.server, cfg.command_port))
         else:
@@ -351,6 +351,8 @@ class NatNetEmulator:
             self.target = (cfg.multicast_group, cfg.port)
         else:
             self.target = (cfg.host, cfg.port)
+            # bound before its first send, which would bind it to 0.0.0.0: frames go out from the host's own side
+            self.sock.bind((source_address(cfg.host), 0))
         T = np.asarray(cfg.T_world_tracker, dtype=float)
         self._T_tracker_world = None if np.allclose(T, np.eye(4)) else np.linalg.inv(T)
         ids = cfg.marker_ids

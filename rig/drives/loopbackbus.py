@@ -1,0 +1,73 @@
+"""python-can's `udp_multicast` bus kept on this machine: the twin's CAN between processes.
+
+python-can's UdpMulticastBus binds its socket to every interface ("", port) and joins the group on the default
+one, so drive frames sent to the group from the network would reach the twin and the prober. This bus is the same
+wire format (python-can's own recv/send, msgpack frames) on a socket bound to the group address, joined on the
+loopback interface only, sending from 127.0.0.1 with IP_MULTICAST_ALL off (only this socket's group is received).
+IPv4: Linux's loopback carries no IPv6 multicast (lo has no MULTICAST flag), so a loopback group is 239.x.x.x.
+Written here because python-can has no option for the interface (4.6).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import socket
+import struct
+
+import can
+from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus, UdpMulticastBus
+
+LOOPBACK = "127.0.0.1"
+IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # Linux's; Python's socket module has no name for it
+
+
+def check_loopback_group(group: str) -> str:
+    """`group` if it is an IPv4 multicast address (what loopback carries); ValueError otherwise."""
+    try:
+        address = ipaddress.ip_address(group)
+    except ValueError:
+        raise ValueError(f"udp_multicast channel {group!r} is not an IP address: give a multicast group such as "
+                         "239.74.163.1") from None
+    if address.version != 4 or not address.is_multicast:
+        raise ValueError(f"udp_multicast channel {group} on loopback must be an IPv4 multicast group (224.0.0.0/4, "
+                         "e.g. 239.74.163.1): Linux's loopback carries no IPv6 multicast")
+    return group
+
+
+class _LoopbackGroup(GeneralPurposeUdpMulticastBus):
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        if address_family != socket.AF_INET:
+            raise OSError("a loopback group is IPv4")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # the twin and the prober share the group
+            if hasattr(socket, "SO_REUSEPORT"):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", self.hop_limit))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LOOPBACK))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            with contextlib.suppress(OSError):  # not Linux: binding to the group already limits what arrives
+                sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self.timestamp_nanosecond = True
+            except OSError:
+                self.timestamp_nanosecond = False
+            sock.bind((self.group, self.port))  # the group's datagrams only, never unicast from anywhere
+            request = socket.inet_aton(self.group) + socket.inet_aton(LOOPBACK)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, request)
+            return sock
+        except OSError:
+            sock.close()
+            raise
+
+
+class LoopbackMulticastBus(UdpMulticastBus):
+    """UdpMulticastBus on the loopback interface only (see the module's docstring)."""
+
+    def __init__(self, channel: str, port: int, hop_limit: int = 1) -> None:
+        check_loopback_group(channel)
+        can.BusABC.__init__(self, channel)
+        self._multicast = _LoopbackGroup(channel, port, hop_limit)
+        self._can_protocol = can.CanProtocol.CAN_FD
