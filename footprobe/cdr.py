@@ -43,19 +43,34 @@ class Template:
             if at < 0 or data.find(pattern, at + 1) >= 0:
                 raise ValueError(f"a sentinel of the template is not found once ({code} at {at})")
             offsets.append(at)
-        self.runs: list[tuple[int, struct.Struct, int, int]] = []  # adjacent slots packed by one Struct
-        start = 0
-        for k in range(1, len(codes) + 1):
-            if k == len(codes) or offsets[k] != offsets[k - 1] + struct.calcsize("<" + codes[k - 1]):
-                self.runs.append((offsets[start], struct.Struct("<" + codes[start:k]), start, k))
-                start = k
+        # one struct for the whole message, the bytes between the slots as constant "Ns" fields, and a lambda
+        # that packs them with the values in a single call (what rosbags does per field, field by field)
+        fmt, args, pos = "<", [], 0
+        consts: dict[str, bytes] = {}
+        for k in sorted(range(len(codes)), key=offsets.__getitem__):
+            if offsets[k] < pos:
+                raise ValueError("the template's slots overlap")
+            if offsets[k] > pos:
+                consts[f"c{len(consts)}"] = data[pos: offsets[k]]
+                fmt += f"{offsets[k] - pos}s"
+                args.append(f"c{len(consts) - 1}")
+            fmt += codes[k]
+            args.append(f"v[{k}]")
+            pos = offsets[k] + struct.calcsize("<" + codes[k])
+        if pos < len(data):
+            consts[f"c{len(consts)}"] = data[pos:]
+            fmt += f"{len(data) - pos}s"
+            args.append(f"c{len(consts) - 1}")
+        packer = struct.Struct(fmt)
+        # eval of a lambda made of our own names (c0, v[3], ...): no text from any file goes into it
+        self.fill: Callable[[Sequence[Any]], bytes] = eval(
+            f"lambda v: _pack({', '.join(args)})", {"_pack": packer.pack, **consts})
+        if self.fill(values) != data:
+            raise ValueError("the template does not reproduce its own bytes")
         self.data = data
 
     def __call__(self, values: Sequence[Any]) -> bytes:
-        buf = bytearray(self.data)
-        for offset, packer, a, b in self.runs:
-            packer.pack_into(buf, offset, *values[a:b])
-        return bytes(buf)
+        return self.fill(values)
 
 
 def _sentinel(code: str, k: int) -> float | int:

@@ -152,10 +152,7 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
                     connections[topic] = writer.add_connection(topic, typename, typestore=ros.store,
                                                                offered_qos_profiles=qos)
                 merged = heapq.merge(*(_tagged(k, topic, stream) for k, (topic, _, stream) in enumerate(streams)))
-                counts = dict.fromkeys(connections, 0)
-                for t_ns, _, topic, data in merged:
-                    writer.write(connections[topic], t_ns, data)
-                    counts[topic] += 1
+                counts = writer.write_merged(merged, connections)
                 report.per_topic = {topic: n for topic, n in counts.items() if n}
             (tmp / "metadata.yaml").write_text(with_distro((tmp / "metadata.yaml").read_text()))
             os.chmod(tmp, 0o777 & ~current_umask())  # rosbags makes the folder 0755: it follows the umask as the rest
@@ -179,15 +176,28 @@ def _bag_writer(path: Path) -> Any:
     class BagWriter(Writer):
         STORAGE_PLUGINS = {StoragePlugin.MCAP: _FoxgloveStorage}  # noqa: RUF012 - rosbags' own class attribute
 
-        def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-            """rosbags' write without its `connection in self.connections`, a scan of the list comparing dataclasses
-            field by field (a third of an export's time): every connection here is one this writer added."""
-            self.storage.write(connection, timestamp, data)  # type: ignore[union-attr]  # open: the `with` block
-            self.counts[connection.id] += 1
-            if timestamp < self.min_timestamp:
-                self.min_timestamp = timestamp
-            if timestamp > self.max_timestamp:
-                self.max_timestamp = timestamp
+        def write_merged(self, merged: Iterator[tuple[int, int, str, bytes]],
+                         connections: dict[str, Any]) -> dict[str, int]:
+            """rosbags' `write` for a time-ordered stream of (time, _, topic, data), the bookkeeping done once:
+            its own checks `connection in self.connections` per message, a scan of the list comparing dataclasses
+            field by field (a third of an export's time); every connection here is one this writer added."""
+            storage: _FoxgloveStorage = self.storage  # type: ignore[assignment]  # open: the `with` block
+            logs = {topic: storage.log_function(conn) for topic, conn in connections.items()}
+            counts = dict.fromkeys(connections, 0)
+            first = next(merged, None)
+            if first is None:
+                return counts
+            t_ns, _, topic, data = first
+            logs[topic](bytes(data), t_ns, None)  # rosbags' own serialiser gives memoryviews; bytes(bytes): no copy
+            counts[topic] += 1
+            start = t_ns
+            for t_ns, _, topic, data in merged:
+                logs[topic](bytes(data), t_ns, None)
+                counts[topic] += 1
+            for topic, conn in connections.items():
+                self.counts[conn.id] += counts[topic]
+            self.min_timestamp, self.max_timestamp = min(self.min_timestamp, start), max(self.max_timestamp, t_ns)
+            return counts
 
     return BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
 
@@ -227,6 +237,10 @@ class _FoxgloveStorage:
 
     def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
         self._logs[connection.id](bytes(data), timestamp, None)  # bytes of bytes is the same object: no copy
+
+    def log_function(self, connection: Any) -> Callable[[bytes, int, None], None]:
+        """The channel's (data: bytes, log_time, sink) call: foxglove's Rust log, no Python wrapper between."""
+        return self._logs[connection.id]
 
     def close(self, version: int, metadata: str) -> None:
         self._writer.write_metadata("rosbag2", {"serialized_metadata": with_distro(metadata)})
@@ -304,7 +318,9 @@ def _wrenches(log: Log, ros: _Ros) -> Stream:
         lambda sec, ns, fx, fy, fz, tx, ty, tz: W(ros.Header(ros.Time(sec, ns), frame),
                                                   Wrench(V(fx, fy, fz), V(tx, ty, tz))), "iI" + "d" * 6))
     for _, t, m in log.messages("/ft/wrench"):
-        yield t, shapes[m.frame_id]((*_stamp(m, t), m.fx, m.fy, m.fz, m.tx, m.ty, m.tz))
+        ts = m.timestamp
+        sec, ns = (ts.seconds, ts.nanos) if ts.seconds or ts.nanos else split_ns(t)  # see _stamp
+        yield t, shapes[m.frame_id]((sec, ns, m.fx, m.fy, m.fz, m.tx, m.ty, m.tz))
 
 
 def _joint_template(ros: _Ros, names: tuple[str, ...]) -> Template:
@@ -328,11 +344,12 @@ def _drive_ticks(log: Log, topic: str, fields: tuple[str, str, str]) -> Iterator
         return
     order: dict[tuple[str, ...], list[int]] = {}
     f0, f1, f2 = fields
+    own = list(JOINTS)
     for _, t, m in log.messages(topic):
-        joints = tuple(m.joint)
-        if joints == JOINTS:  # footprobe's own order: the arrays as they are
+        if m.joint == own:  # footprobe's own order: the arrays as they are (a C-level compare)
             yield t, m, [*getattr(m, f0), *getattr(m, f1), *getattr(m, f2)]
             continue
+        joints = tuple(m.joint)
         k = order.get(joints)
         if k is None:
             if sorted(joints) != sorted(JOINTS):
