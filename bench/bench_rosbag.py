@@ -35,8 +35,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def in_child(step: str, source: Path, out: Path | None = None) -> tuple[int, float, float]:
-    """(messages, seconds, peak resident MB) of one step alone in a fresh process: the peak is the step's own."""
-    code = ("import json, resource, sys, time\n"
+    """(messages, seconds, peak resident MB) of one step alone in a fresh process: the peak is the step's own
+    (VmHWM, which starts anew at exec; ru_maxrss would keep the forking parent's)."""
+    code = ("import json, sys, time\n"
             "from pathlib import Path\n"
             "sys.path.insert(0, sys.argv[4])\n"
             "step, source, out = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])\n"
@@ -53,7 +54,8 @@ def in_child(step: str, source: Path, out: Path | None = None) -> tuple[int, flo
             "else:\n"
             "    from footprobe.bagimport import import_bag\n"
             "    r = import_bag(source, out); n, t = sum(r.written.values()), r.seconds\n"
-            "print(json.dumps([n, t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024]))\n")
+            "hwm = next(line for line in open('/proc/self/status') if line.startswith('VmHWM'))\n"
+            "print(json.dumps([n, t, int(hwm.split()[1]) / 1024]))\n")
     proc = subprocess.run([sys.executable, "-c", code, step, str(source), str(out or ""), str(REPO)],
                           capture_output=True, text=True, check=True)
     n, t, rss = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -22,12 +22,12 @@ CiA 402 words and currents (JointState has no field for them).
 
 from __future__ import annotations
 
-import heapq
 import json
 import math
 import os
 import re
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import cache, partial
@@ -151,8 +151,8 @@ def export_ros2(source: str | Path, output: str | Path, force: bool = False) -> 
                     qos = [latched] if topic in (STATIC_TF, DESCRIPTION) else []
                     connections[topic] = writer.add_connection(topic, typename, typestore=ros.store,
                                                                offered_qos_profiles=qos)
-                merged = heapq.merge(*(_tagged(k, topic, stream) for k, (topic, _, stream) in enumerate(streams)))
-                counts = writer.write_merged(merged, connections)
+                counts = writer.write_merged(_merged_windows([(topic, stream) for topic, _, stream in streams]),
+                                             connections)
                 report.per_topic = {topic: n for topic, n in counts.items() if n}
             (tmp / "metadata.yaml").write_text(with_distro((tmp / "metadata.yaml").read_text()))
             os.chmod(tmp, 0o777 & ~current_umask())  # rosbags makes the folder 0755: it follows the umask as the rest
@@ -176,27 +176,22 @@ def _bag_writer(path: Path) -> Any:
     class BagWriter(Writer):
         STORAGE_PLUGINS = {StoragePlugin.MCAP: _FoxgloveStorage}  # noqa: RUF012 - rosbags' own class attribute
 
-        def write_merged(self, merged: Iterator[tuple[int, int, str, bytes]],
+        def write_merged(self, windows: Iterator[list[tuple[int, int, str, bytes]]],
                          connections: dict[str, Any]) -> dict[str, int]:
-            """rosbags' `write` for a time-ordered stream of (time, _, topic, data), the bookkeeping done once:
+            """rosbags' `write` for time-ordered windows of (time, _, topic, data), the bookkeeping done once:
             its own checks `connection in self.connections` per message, a scan of the list comparing dataclasses
             field by field (a third of an export's time); every connection here is one this writer added."""
             storage: _FoxgloveStorage = self.storage  # type: ignore[assignment]  # open: the `with` block
             logs = {topic: storage.log_function(conn) for topic, conn in connections.items()}
             counts = dict.fromkeys(connections, 0)
-            first = next(merged, None)
-            if first is None:
-                return counts
-            t_ns, _, topic, data = first
-            logs[topic](bytes(data), t_ns, None)  # rosbags' own serialiser gives memoryviews; bytes(bytes): no copy
-            counts[topic] += 1
-            start = t_ns
-            for t_ns, _, topic, data in merged:
-                logs[topic](bytes(data), t_ns, None)
-                counts[topic] += 1
+            for window in windows:
+                for t_ns, _, topic, data in window:
+                    logs[topic](bytes(data), t_ns, None)  # rosbags' serialiser gives memoryviews; bytes(bytes): no copy
+                counts.update({topic: counts[topic] + n for topic, n in Counter(w[2] for w in window).items()})
+                self.min_timestamp = min(self.min_timestamp, window[0][0])
+                self.max_timestamp = max(self.max_timestamp, window[-1][0])
             for topic, conn in connections.items():
                 self.counts[conn.id] += counts[topic]
-            self.min_timestamp, self.max_timestamp = min(self.min_timestamp, start), max(self.max_timestamp, t_ns)
             return counts
 
     return BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -257,11 +252,32 @@ def with_distro(yaml_text: str) -> str:
     return re.sub(r"^(\s*)ros_distro: rosbags$", rf"\g<1>ros_distro: {ROS_DISTRO}", yaml_text, flags=re.MULTILINE)
 
 
-def _tagged(k: int, topic: str, stream: Iterable[tuple[int, bytes]]) -> Iterator[tuple[int, int, str, bytes]]:
-    """A stream's messages for the time-ordered merge; `k`, the stream's own index, breaks ties in time (the leg's and
-    the camera's transforms share /tf) before the payloads would be compared."""
-    for t, d in stream:
-        yield t, k, topic, d
+MERGE_WINDOW_NS = 1_000_000_000  # a second of every stream at a time: ~90 k messages of the demo's log, ~10 MB
+
+
+def _merged_windows(streams: list[tuple[str, Stream]]) -> Iterator[list[tuple[int, int, str, bytes]]]:
+    """The streams merged in time, a window at a time: each stream's messages before the window's end, then one
+    stable sort by (time, stream) of the window (C's timsort on the streams' sorted runs: a third of heapq.merge's
+    cost a message). A stream's index breaks ties in time (the leg's and the camera's transforms share /tf)."""
+    heads: list[tuple[int, bytes] | None] = [next(stream, None) for _, stream in streams]
+    while True:
+        live = [head[0] for head in heads if head is not None]
+        if not live:
+            return
+        end = min(live) + MERGE_WINDOW_NS
+        window: list[tuple[int, int, str, bytes]] = []
+        for k, (topic, stream) in enumerate(streams):
+            head = heads[k]
+            while head is not None and head[0] < end:
+                window.append((head[0], k, topic, head[1]))
+                head = next(stream, None)
+            heads[k] = head
+        window.sort(key=_time_and_stream)
+        yield window
+
+
+def _time_and_stream(item: tuple[int, int, str, bytes]) -> tuple[int, int]:
+    return item[0], item[1]
 
 
 def _export_streams(log: Log, ros: _Ros, report: ExportReport) -> list[tuple[str, str, Stream]]:
@@ -346,8 +362,8 @@ def _drive_ticks(log: Log, topic: str, fields: tuple[str, str, str]) -> Iterator
     f0, f1, f2 = fields
     own = list(JOINTS)
     for _, t, m in log.messages(topic):
-        if m.joint == own:  # footprobe's own order: the arrays as they are (a C-level compare)
-            yield t, m, [*getattr(m, f0), *getattr(m, f1), *getattr(m, f2)]
+        if m.joint == own:  # footprobe's own order: the arrays as they are (a C-level compare; slices are
+            yield t, m, getattr(m, f0)[:] + getattr(m, f1)[:] + getattr(m, f2)[:]  # twice as quick as unpacking)
             continue
         joints = tuple(m.joint)
         k = order.get(joints)
