@@ -339,6 +339,8 @@ def _first(reader: Any, connection: Any) -> Any | None:
 
 
 def _check_joints(path: Path, bag_map: BagMap, conns: dict[str, Any], reader: Any) -> None:
+    if _first(reader, conns["wrench"]) is None:  # required: without it there is no probe to find
+        raise LogError(f"{path}: {bag_map.topics.wrench} has no messages (the map's wrench)")
     msg = _first(reader, conns["joint_states"])
     if msg is None:
         raise LogError(f"{path}: {bag_map.topics.joint_states} has no messages")

@@ -97,6 +97,24 @@ def test_import_force_never_writes_over_a_db3_bags_data(bag1: Path, tmp_path: Pa
     assert _digest(tmp_path) == before
 
 
+def test_a_bag_whose_wrench_topic_is_empty_is_refused_in_one_line(bag1: Path, tmp_path: Path) -> None:
+    """(#37's) a required topic with no messages: one line at import, not a log of 0 probes."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bag = tmp_path / "empty_wrench"
+    with AnyReader([bag1], default_typestore=typestore()) as reader, \
+            Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=typestore()) for c in reader.connections
+                 if c.topic in ("/ft/wrench", "/joint_states")}
+        for c, t, raw in reader.messages([c for c in reader.connections if c.topic == "/joint_states"]):
+            writer.write(conns[c.topic], t, raw)
+    (tmp_path / "MAP.toml").write_text(MAP)
+    _refused(run_cli("import", str(bag), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
+             "/ft/wrench has no messages")
+    assert not list(tmp_path.glob("out.mcap*"))
+
+
 # -- 2. chunks without CRCs ---------------------------------------------------------------------------------
 def test_a_bag_without_chunk_crcs_says_so_once_and_in_the_log(bag1: Path, tmp_path: Path) -> None:
     bag = tmp_path / "nocrc"
