@@ -322,6 +322,8 @@ def check_bag(path: Path, bag_map: BagMap, roles: set[str], reader: Any) -> dict
             raise LogError(f"{path}: {topic} is {msgtype}, which cannot be the {role} "
                            f"(it takes {' or '.join(ROLE_TYPES[role])})")
         out[role] = by_topic[topic]
+    if _first(reader, out["wrench"]) is None:  # required: without it there is no probe to find
+        raise LogError(f"{path}: {bag_map.topics.wrench} has no messages (the map's wrench)")
     _check_joints(path, bag_map, out, reader)
     return out
 
@@ -339,8 +341,6 @@ def _first(reader: Any, connection: Any) -> Any | None:
 
 
 def _check_joints(path: Path, bag_map: BagMap, conns: dict[str, Any], reader: Any) -> None:
-    if _first(reader, conns["wrench"]) is None:  # required: without it there is no probe to find
-        raise LogError(f"{path}: {bag_map.topics.wrench} has no messages (the map's wrench)")
     msg = _first(reader, conns["joint_states"])
     if msg is None:
         raise LogError(f"{path}: {bag_map.topics.joint_states} has no messages")
@@ -664,7 +664,7 @@ class _Converter:
         self.plans: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}
         self.joint_reader = cdr.JointStateReader()
         self.last_names: object = None
-        self.last_index: list[int] = []
+        self.last_plan: tuple[list[int], list[int]] = ([], [])
         self.R = _rpy_matrix(bag_map.rig.ft_rotation_rpy_deg)
         self.rotate = not np.allclose(self.R, np.eye(3))
         self.marker_ids: dict[tuple[int, str], int] = {}
@@ -718,24 +718,24 @@ class _Converter:
 
     def _wrench_cdr(self, data: bytes, bag_ns: int) -> list[tuple[str, Any, int]]:
         t, _, v = cdr.wrench_stamped(data)
+        v = self._in_shank(t, v)
+        self.rows["/ft/wrench"].append(t, v, (0, self.seq, self.seq, False), bag_ns if self.receive_time else t)
+        return []
+
+    def _wrench_values(self, t: int, v: tuple[float, ...]) -> list[tuple[str, Any, int]]:
+        fx, fy, fz, tx, ty, tz = self._in_shank(t, v)
+        out = Wrench(frame_id="ft_sensor", fx=fx, fy=fy, fz=fz, tx=tx, ty=ty, tz=tz, rdt_sequence=self.seq,
+                     ft_sequence=self.seq)
+        return [("/ft/wrench", out, t)]
+
+    def _in_shank(self, t: int, v: tuple[float, ...]) -> tuple[float, ...]:
+        """A wrench (force, torque) in the shank frame, checked finite, and the next sequence number taken."""
         if self.rotate:
             v = (*(self.R @ v[:3]).tolist(), *(self.R @ v[3:]).tolist())
         if not math.isfinite(sum(v)) and not all(math.isfinite(x) for x in v):  # a sum of huge ones can overflow
             raise LogError(f"a wrench at {t} ns is not finite: {v}")
         self.seq += 1
-        self.rows["/ft/wrench"].append(t, v, (0, self.seq, self.seq, False), bag_ns if self.receive_time else t)
-        return []
-
-    def _wrench_values(self, t: int, v: tuple[float, ...]) -> list[tuple[str, Any, int]]:
-        force, torque = v[:3], v[3:]
-        if self.rotate:
-            force, torque = tuple(self.R @ force), tuple(self.R @ torque)
-        if not all(math.isfinite(x) for x in v):
-            raise LogError(f"a wrench at {t} ns is not finite: {force}, {torque}")
-        self.seq += 1
-        out = Wrench(frame_id="ft_sensor", fx=force[0], fy=force[1], fz=force[2], tx=torque[0], ty=torque[1],
-                     tz=torque[2], rdt_sequence=self.seq, ft_sequence=self.seq)
-        return [("/ft/wrench", out, t)]
+        return v
 
     # -- the joints
     def _joint_states(self, m: Any) -> list[tuple[str, Any, int]]:
@@ -753,15 +753,7 @@ class _Converter:
     def _drive_rows(self, t: int, names: Any, pos: Any, vel: Any, eff: Any, kind: DriveKind,
                     bag_ns: int) -> list[tuple[str, Any, int]]:
         """A JointState with every joint: a row, as _drives would make its message; else _drives."""
-        if names is self.last_names:  # the JointStateReader's list, again: the same shape
-            index = self.last_index
-        else:
-            key = tuple(names)
-            plan = self.plans.get(key)
-            if plan is None:
-                plan = self.plans.setdefault(key, self._plan(key))
-            self.last_names, index = names, plan[0]
-            self.last_index = index
+        index = self._plan_for(names)[0]
         if len(index) != len(JOINTS) or len(pos) <= max(index):
             return self._drives(t, names, pos, vel, eff, kind)
         a, b, c = index
@@ -777,20 +769,23 @@ class _Converter:
         self.rows[kind[0]].append(t, values, ints, bag_ns if self.receive_time else t)
         return []
 
-    def _plan(self, names: tuple[str, ...]) -> tuple[list[int], list[int]]:
+    def _plan_for(self, names: Any) -> tuple[list[int], list[int]]:
         """For a JointState's names: the bag indices of the mapped joints present, in footprobe's joint order
-        (what readers index by position), and their footprobe indices."""
-        found = sorted((k, i) for i, name in enumerate(names) if (k := self.bag_joint.get(name)) is not None)
-        return [i for _, i in found], [k for k, _ in found]
+        (what readers index by position), and their footprobe indices; made once per list of names."""
+        if names is self.last_names:  # the JointStateReader's list, again: the same shape
+            return self.last_plan
+        key = tuple(names)
+        plan = self.plans.get(key)
+        if plan is None:
+            found = sorted((k, i) for i, name in enumerate(key) if (k := self.bag_joint.get(name)) is not None)
+            plan = self.plans[key] = [i for _, i in found], [k for k, _ in found]
+        self.last_names, self.last_plan = names, plan
+        return plan
 
     def _drives(self, t: int, names: Any, pos: Any, vel: Any, eff: Any, kind: DriveKind) -> list[tuple[str, Any, int]]:
         """One message of the mapped joints the JointState has (none: nothing): its position, velocity and effort
         in the kind's fields, every other array zeros (a reader takes arrays of one length)."""
-        key = tuple(names)
-        plan = self.plans.get(key)
-        if plan is None:
-            plan = self.plans.setdefault(key, self._plan(key))
-        index, ks = plan
+        index, ks = self._plan_for(names)
         if not index:
             return []
         position = [float(pos[i]) if len(pos) > i else math.nan for i in index]
@@ -839,11 +834,15 @@ class _Converter:
         self.frames += 1
         number, log_ns = number or self.frames, bag_ns if self.receive_time else t
         for key_index, key_name, xyz in markers:
-            if not all(math.isfinite(v) for v in xyz):
-                raise LogError(f"a marker at {t} ns is not finite")
-            mid = self.marker_ids.setdefault((key_index, key_name), len(self.marker_ids))
-            rows.append(t, xyz, (mid, True, number), log_ns)
+            rows.append(t, xyz, (self._marker_id(t, key_index, key_name, xyz), True, number), log_ns)
         return []
+
+    def _marker_id(self, t: int, index: int, name: str, xyz: tuple[float, ...]) -> int:
+        """A marker's footprobe id, checked finite: 0, 1, ... in the order markers first appear (by index or
+        name); the labeller's slip signal is the centroid of frames in which every marker is seen."""
+        if not all(math.isfinite(v) for v in xyz):
+            raise LogError(f"a marker at {t} ns is not finite")
+        return self.marker_ids.setdefault((index, name), len(self.marker_ids))
 
     def _frame_rows(self, topic: str, cls: type[Message], frame: str) -> Any | None:
         """The topic's rows if `frame` is the one its rows carry (the first message's), else None."""
@@ -854,14 +853,11 @@ class _Converter:
 
     def _marker_values(self, t: int, frame: str, number: int,
                        markers: list[tuple[int, str, tuple[float, ...]]]) -> list[tuple[str, Any, int]]:
-        """Markers get footprobe ids 0, 1, ... in the order they first appear (by index or name): the labeller's
-        slip signal is the centroid of frames in which every marker is seen."""
+        """A Markers message as MarkerSamples (ids: _marker_id)."""
         self.frames += 1
         frame, number, out = frame or self.map.frames.world, number or self.frames, []
         for key_index, key_name, (x, y, z) in markers:
-            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-                raise LogError(f"a marker at {t} ns is not finite")
-            mid = self.marker_ids.setdefault((key_index, key_name), len(self.marker_ids))
+            mid = self._marker_id(t, key_index, key_name, (x, y, z))
             out.append(("/tracker/markers", MarkerSample(frame_id=frame, marker_id=mid, x=x, y=y, z=z, visible=True,
                                                          frame_number=number), t))
         return out
