@@ -9,8 +9,11 @@ RETRACT, RESULT), so the labeller labels them as it labels any probe: the slip s
 
 The instants come from fits, not from where the noisy F_z first crosses a level: the normal ramp's from a line
 fitted to it, the tangential ramp's start from the phase of the rotating force (find_probes). The slip is measured
-from where the foot was when the tangential ramp began, and the direction of the slide (which picks the onset's
-samples) moves with that reference: a start 2 ms early moves a quarter of the labels by more than 0.01.
+against the mean of where the foot rested before the tangential ramp began, and its direction from the slide's own
+motion (contract.probemaths.find_slip), so a start a few ms off moves almost no label.
+
+A log that ends while the foot is still on the ground ends inside a probe: that probe gets no RESULT, and is
+labelled `incomplete`, as a probe the prober never finished.
 """
 
 from __future__ import annotations
@@ -18,12 +21,15 @@ from __future__ import annotations
 import numpy as np
 
 from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
-from contract.probemaths import ProbeProtocol
+from contract.probemaths import ProbeProtocol, sample_period_s
 
 OFF_FRACTION = 0.5  # F_z below this fraction of the contact threshold is off the ground (hysteresis: it settles at it)
-OFF_S = 0.05  # ... for this long
+OFF_S = 0.1  # ... for this long (longer than a landing's bounces on an edge, shorter than a swing)
+MIN_LOADED_S = 0.02  # a probe's F_z is above the contact threshold this long at least (bouncing off an edge: 50 ms)
 SMOOTH_S = 0.005  # F_z's trailing mean before the off threshold (the F/T's noise is ~0.06 N)
 RAMP_FIT = (1 / 3, 0.8)  # the normal ramp's line is fitted to F_z between these fractions of F_zmax
+RAMP_RATE = (0.5, 2.0)  # ... and is the protocol's ramp if its slope is within these factors of the commanded
+PLATEAU_TOLERANCE = 0.1  # ... and its plateau is F_zmax within this fraction
 PLATEAU_FRACTION = 0.95  # the ramp has ended once F_z passes this fraction of F_zmax ...
 PLATEAU_S = (0.03, 0.13)  # ... and the plateau's level is F_z's median this long after that
 AFTER_OFF_S = 0.03  # the slip search runs this far past lift-off: a foot sliding off an edge is seen just after
@@ -35,19 +41,21 @@ MAX_PHASE_JUMP_S = 0.004  # a probe whose phase start is further than this from 
 Events = list[tuple[int, ProbeEvent]]
 
 
-def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tuple[int, int]]:
-    """(first, last) sample indices of each stretch on the ground long enough to be a probe: on at the first record
-    above the contact threshold (as the prober decides it), off once the smoothed F_z has stayed below half of it
-    for OFF_S."""
+def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tuple[int, int, bool]]:
+    """(first, last, ended) sample indices of each stretch on the ground long enough to be a probe: on at the first
+    record above the contact threshold (as the prober decides it), off once the smoothed F_z has stayed below half
+    of it for OFF_S; `ended` False for the stretch the log ends in (the foot never came off). Not a probe: a
+    stretch loaded for less than MIN_LOADED_S (a foot dragged in a swing), or one that begins beyond the force
+    limit (a leg that starts its session on the ground: 272 N as the simulation settles)."""
     if len(t_ns) < 2:
         return []
-    period = float(np.median(np.diff(t_ns))) * 1e-9
+    period = sample_period_s(t_ns)
     win, run = max(1, round(SMOOTH_S / period)), max(1, round(OFF_S / period))
     smooth = np.convolve(fz, np.ones(win) / win, mode="full")[: len(fz)]  # trailing: a sample sees only the past
     low = (smooth < OFF_FRACTION * p.contact_threshold_n).astype(np.int32)
     off = np.flatnonzero(np.convolve(low, np.ones(run, dtype=np.int32), mode="valid") == run)  # a run starts here
     on = np.flatnonzero(fz > p.contact_threshold_n)
-    spans: list[tuple[int, int]] = []
+    spans: list[tuple[int, int, bool]] = []
     i = 0
     while True:
         k = int(np.searchsorted(on, i))
@@ -56,8 +64,11 @@ def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tu
         a = int(on[k])
         j = int(np.searchsorted(off, a))
         b = int(off[j]) if j < len(off) else len(fz) - 1
-        if (t_ns[b] - t_ns[a]) * 1e-9 >= p.settle_s + OFF_S:
-            spans.append((a, b))
+        loaded = np.count_nonzero(fz[a:b + 1] > p.contact_threshold_n) * period  # a drag in a swing: a few ms
+        landing = fz[a:a + max(1, round(p.settle_s / period))]  # a probe lands at the approach's speed
+        if ((t_ns[b] - t_ns[a]) * 1e-9 >= p.settle_s or j >= len(off)) and loaded >= MIN_LOADED_S \
+                and landing.max() <= p.force_limit_n:
+            spans.append((a, b, j < len(off)))
         i = b + 1
 
 
@@ -70,8 +81,11 @@ def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtoc
     if not len(reached):
         return None
     top = a + int(reached[0])
-    lo, hi = RAMP_FIT
-    ramp = np.flatnonzero((fz[a:top] > lo * p.fz_max_n) & (fz[a:top] < hi * p.fz_max_n)) + a
+    lo, hi = (f * p.fz_max_n for f in RAMP_FIT)
+    below = np.flatnonzero(fz[a:top] <= lo)  # the ramp's own crossing: not a landing's spike before it
+    first = a + int(below[-1]) + 1 if len(below) else a
+    above = np.flatnonzero(fz[first:top] >= hi)
+    ramp = np.arange(first, first + int(above[0]) if len(above) else top)
     t_top = int(t_ns[top])
     first, last = (int(np.searchsorted(t_ns, t_top + int(s * 1e9))) for s in PLATEAU_S)
     after = fz[first:last]
@@ -79,10 +93,12 @@ def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtoc
         return None
     x = (t_ns[ramp] - t_top) * 1e-9
     slope, offset = np.polyfit(x, fz[ramp], 1)
-    if slope <= 0:
-        return None
+    plateau = float(np.median(after))
+    if not RAMP_RATE[0] < slope / p.normal_ramp_n_per_s < RAMP_RATE[1] or \
+            abs(plateau - p.fz_max_n) > PLATEAU_TOLERANCE * p.fz_max_n:
+        return None  # not the protocol's ramp to F_zmax: the foot gave way in it, or a landing's spike
     start = t_top + int((p.contact_threshold_n - offset) / slope * 1e9)
-    end = t_top + int((float(np.median(after)) - offset) / slope * 1e9)
+    end = t_top + int((plateau - offset) / slope * 1e9)
     return start, end
 
 
@@ -115,20 +131,22 @@ def rotation_start(t_ns: np.ndarray, force: np.ndarray, near: int, p: ProbeProto
     return float(((p.start_direction_rad - np.angle(c)) / w + turn / 2) % turn - turn / 2)
 
 
-def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: ProbeProtocol) -> dict[int, Events]:
+def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: ProbeProtocol,
+                control_period_ns: int = 0) -> dict[int, Events]:
     """Probes from the world contact force (N, 3) at F/T times `t_ns`, as {probe id: [(time, event)]}; a probe's
-    target is where the foot was at contact (`foot_xyz` (N, 3) at the same times).
+    target is where the foot was at contact (`foot_xyz` (N, 3) at the same times). A probe the log ends in
+    has no RETRACT and no RESULT.
 
     The tangential ramp starts on the control tick after the normal ramp reached F_zmax (the prober's loop): the
-    fitted ramp's end plus one F/T period. That end is good to a ms or two; the rotating force's phase
+    fitted ramp's end plus one control period (`control_period_ns`, the log's: a Net F/T streams up to 7 kHz,
+    whatever the prober's tick). That end is good to a ms or two; the rotating force's phase
     (`rotation_start`) is good to a fraction of one, but lags by the force loop's delay at `rotation_hz`. With
     MIN_PROBES_FOR_LAG probes or more, that delay is the log's median of (phase start - ramp end), and each probe's
     start is its phase start less it."""
     fz = force[:, 2]
-    period = int(np.median(np.diff(t_ns))) if len(t_ns) > 1 else 0
     spans = contact_spans(t_ns, fz, p)
-    ramps = [normal_ramp(t_ns, fz, a, b, p) for a, b in spans]
-    starts = {k: r[1] + period for k, r in enumerate(ramps) if r and r[1] < t_ns[spans[k][1]]}
+    ramps = [normal_ramp(t_ns, fz, a, b, p) for a, b, _ in spans]
+    starts = {k: r[1] + control_period_ns for k, r in enumerate(ramps) if r and r[1] < t_ns[spans[k][1]]}
     phases = {k: rotation_start(t_ns, force, t, p) for k, t in starts.items()}
     lags = [ph * 1e9 for ph in phases.values() if ph is not None]
     if len(lags) >= MIN_PROBES_FOR_LAG:
@@ -137,7 +155,7 @@ def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: Pr
             if ph is not None and abs(ph * 1e9 - lag) < MAX_PHASE_JUMP_S * 1e9:
                 starts[k] += int(round(ph * 1e9 - lag))
     out: dict[int, Events] = {}
-    for k, (a, b) in enumerate(spans):
+    for k, (a, b, ended) in enumerate(spans):
         pid, target, t_contact, ramp = len(out) + 1, foot_xyz[a], int(t_ns[a]), ramps[k]
         t_off = int(t_ns[b]) + int(AFTER_OFF_S * 1e9)
         # no ramp to the plateau: the foot gave way in it (or the probe stopped); the ramp began after the settle
@@ -147,7 +165,8 @@ def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: Pr
                        (t_normal, _event(ProbeEvent.PHASE, pid, ProbePhase.NORMAL_RAMP, target))]
         if k in starts:
             evs.append((starts[k], _event(ProbeEvent.PHASE, pid, ProbePhase.TANGENTIAL_RAMP, target)))
-        evs.append((t_off, _event(ProbeEvent.PHASE, pid, ProbePhase.RETRACT, target)))
-        evs.append((t_off, _event(ProbeEvent.RESULT, pid, ProbePhase.DONE, target, reason="found in the streams")))
+        if ended:  # a probe the log ends in never retracted: no RESULT, so it is labelled incomplete
+            evs.append((t_off, _event(ProbeEvent.PHASE, pid, ProbePhase.RETRACT, target)))
+            evs.append((t_off, _event(ProbeEvent.RESULT, pid, ProbePhase.DONE, target, reason="found in the streams")))
         out[pid] = evs
     return out

@@ -408,7 +408,7 @@ def make_explore_model(params: ExploreParams) -> _Model:
     if params.model == "physics":
         return PhysicsModel()
     if params.model == "hybrid":
-        return HybridModel(random_state=params.seed)
+        return HybridModel(random_state=params.seed, alternatives=())  # refitted every probe: the corrections alone
     if params.model == "knn":
         return KnnModel()
     if params.model == "forward":

@@ -25,14 +25,18 @@ from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, Prob
 from contract.probemaths import (
     LABELLED,
     OUTCOME_NAMES,
+    REFERENCE_NS,
+    REST_REFERENCE_NS,
     ProbeProtocol,
+    find_slip,
     force_ratio,
-    is_slip,
     onset_mu,
     peak_mu,
     peak_window,
     push_direction,
-    slide,
+    sample_period_s,
+    slide_reference,
+    smoothing_frames,
 )
 
 
@@ -64,6 +68,7 @@ class _Streams:
     centroid: np.ndarray  # (M, 3), frames with every marker visible
     foot: np.ndarray  # (N, 3) the foot centre at each F/T record, from the joints (a found probe's target)
     tracked: bool = True  # False: nothing tracked the foot, the slip comes from the forces
+    control_period_ns: int = 0  # the prober's tick (control_period_ns)
 
 
 def label_log(path: str | Path, mu_tolerance: float = 0.03) -> tuple[list[ProbeLabel], dict]:
@@ -77,7 +82,8 @@ def _label_log(path: str, mu_tolerance: float) -> tuple[list[ProbeLabel], dict]:
         protocol = log_protocol(log)
         probes = probe_events(log)
         streams = _streams(log) if probes or _has_streams(log) else None
-    found = find_probes(streams.ft_t, streams.force, streams.foot, protocol) if streams is not None else {}
+    found = find_probes(streams.ft_t, streams.force, streams.foot, protocol, streams.control_period_ns) \
+        if streams is not None else {}
     source = "events" if probes else "streams"
     labels = [_label(pid, evs, streams, protocol, mu_tolerance, found=not probes)
               for pid, evs in sorted((probes or found).items())]
@@ -186,7 +192,17 @@ def _streams(log: Log) -> _Streams:
     else:
         mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
     foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
-    return _Streams(ft_t, force, mk_t, centroid, foot, tracked is not None)
+    return _Streams(ft_t, force, mk_t, centroid, foot, tracked is not None, control_period_ns(log))
+
+
+def control_period_ns(log: Log) -> int:
+    """The prober's control tick in the log: the period of `/drives/command` (one message a tick), else of the
+    drives' feedback; 0 if neither streams (never the F/T's rate: a Net F/T streams up to 7 kHz)."""
+    for topic in ("/drives/command", "/drives/state"):
+        info = log.topics.get(topic)
+        if info is not None and info.count > 1 and info.end_ns > info.start_ns:
+            return int((info.end_ns - info.start_ns) / (info.count - 1))
+    return 0
 
 
 def joint_angles(st: Mapping[str, np.ndarray], t: np.ndarray, source: object) -> np.ndarray:
@@ -240,7 +256,8 @@ def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: P
     elif s is None:
         lb.note = "no streams"
     else:
-        _measure(lb, phases, measured_until, s, p)
+        t_contact = next((t for t, ev in evs if ev.kind == ProbeEvent.CONTACT), evs[0][0])
+        _measure(lb, phases, measured_until, s, p, t_contact)
         if abort and not (phases.get(ProbePhase.RETRACT, np.inf) <= abort[0] and lb.outcome != "incomplete"):
             lb.outcome, lb.mu_f, lb.note = "aborted", float("nan"), f"aborted: {abort[1].reason}"
         elif abort:
@@ -253,19 +270,22 @@ def _label(pid: int, evs: list[tuple[int, ProbeEvent]], s: _Streams | None, p: P
     return lb
 
 
-def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _Streams, p: ProbeProtocol) -> None:
+def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _Streams, p: ProbeProtocol,
+             t_contact: int) -> None:
     normal, tangential = phases.get(ProbePhase.NORMAL_RAMP), phases.get(ProbePhase.TANGENTIAL_RAMP)
     if normal is None:
         lb.note = "the probe never reached the normal ramp"
         return
-    slip = _slip(s, normal, tangential if tangential is not None else until, p, tangential=False)
+    n = _smoothing(s, t_contact, normal, p)
+    slip = _slip(s, normal, tangential if tangential is not None else until, p, n, tangential=False,
+                 last=tangential is None)
     if slip is not None:  # gave way under the normal load alone: μ_F = 0, as the probe defines it
         lb.outcome, lb.mu_f, lb.t_slip_ns, lb.slip_direction = "slipped_normal", 0.0, *slip
         return
     if tangential is None:
         lb.note = "no tangential ramp and no slip in the normal ramp"
         return
-    slip = _slip(s, tangential, until, p)
+    slip = _slip(s, tangential, until, p, n, last=True)
     end = slip[0] + 10_000_000 if slip else until  # the onset window ends before the slip frame anyway
     f, t, period = _forces(s, tangential, end)
     if len(f) < 10:
@@ -280,11 +300,22 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     lb.mu_f = onset_mu(mu, direction, t, slip[1], slip[0], p.rotation_hz)
 
 
-def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential: bool = True) -> tuple[int, float] | None:
+def _smoothing(s: _Streams, t_contact: int, t_normal: int, p: ProbeProtocol) -> int:
+    """The slip test's trailing mean for this probe's tracking stream: its noise in the settle, the foot at rest
+    under the contact load (contract.probemaths.smoothing_frames), as the prober measures it."""
+    if not s.tracked or len(s.mk_t) < 2:
+        return 1
+    a, b = np.searchsorted(s.mk_t, t_contact, side="right"), np.searchsorted(s.mk_t, t_normal, side="right")
+    return smoothing_frames(s.mk_t[a:b], s.centroid[a:b], p)
+
+
+def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int = 1, tangential: bool = True,
+          last: bool = False) -> tuple[int, float] | None:
     """The slip between `start` and `end` and its direction: from the tracked foot (_tracked_slip), or from the
-    forces in a log where nothing tracked the foot (_force_slip)."""
+    forces in a log where nothing tracked the foot (_force_slip). `last`: the probe's last measured phase, which
+    the retract or an abort ended."""
     if s.tracked:
-        return _tracked_slip(s, start, end, p)
+        return _tracked_slip(s, start, end, p, n, last, rested=tangential)
     return _force_slip(s, start, end, p, tangential)
 
 
@@ -313,7 +344,7 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
     else:  # below the ramp's own F_z (a landing's bounce above it is no slip)
         asked_n = np.minimum(p.fz_max_n, p.contact_threshold_n + p.normal_ramp_n_per_s * (t - start) * 1e-9)
         bad = f[:, 2] < asked_n - FORCE_SLIP_N * p.fz_max_n
-    run = max(1, round(FORCE_SLIP_S / (float(np.median(np.diff(t))) * 1e-9)))
+    run = max(1, round(FORCE_SLIP_S / sample_period_s(t)))
     hits = np.flatnonzero(np.convolve(bad.astype(np.int32), np.ones(run, dtype=np.int32), mode="full")[: len(bad)]
                           >= run)
     if not len(hits):
@@ -322,28 +353,28 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
     return int(t[i]), float(push_direction(f[max(0, i - 1)]))
 
 
-def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol) -> tuple[int, float] | None:
-    """First tracker frame up to `end` where the foot has slid from where it was at `start`
-    (:func:`contract.probemaths.is_slip`, speed over the latest >= 20 ms) and the slide direction; None if it
-    did not."""
+def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int, last: bool = False,
+                  rested: bool = False) -> tuple[int, float] | None:
+    """The slip of the tracked foot between `start` and `end` (:func:`contract.probemaths.find_slip`, the
+    prober's rule) as (stamp, direction); None if it did not slide."""
     # a frame is stamped with its exposure time and reaches the rig a tick or so later: the frame that
-    # showed the slip can carry a time just after the phase ended
-    end += int(np.median(np.diff(s.mk_t))) if len(s.mk_t) > 1 else 0
-    a, b = np.searchsorted(s.mk_t, start), np.searchsorted(s.mk_t, end, side="right")  # reference: first at start
-    t, c = s.mk_t[a:b], s.centroid[a:b, :2]
-    if len(t) < 2:
+    # showed the slip can carry a time just after the phase ended. A probe's last phase is read REFERENCE_NS
+    # on: a foot already sliding as its phase began leaves the phase's mean reference later than it left the
+    # first frame, which a prober of another rule (footprobe's before 2026-12-22, another lab's) stopped on
+    end += max(int(sample_period_s(s.mk_t, fallback_s=0.0) * 1e9), REFERENCE_NS if last else 0)
+    a, b = np.searchsorted(s.mk_t, start), np.searchsorted(s.mk_t, end, side="right")  # the phase's frames
+    if b - a < 2:
         return None
-    dist, speed, direction = slide(t, c, c[0])  # the prober's own function
-    hit = np.flatnonzero(is_slip(dist, speed, p))
-    if not len(hit):
-        return None
-    return int(t[hit[0]]), float(direction[hit[0]])
+    lo = np.searchsorted(s.mk_t, start - REST_REFERENCE_NS)
+    ref = slide_reference(s.mk_t[lo:b], s.centroid[lo:b], start, rested)
+    found = find_slip(s.mk_t[a:b], s.centroid[a:b], ref, n, p)
+    return None if found is None else (found[1], found[2])
 
 
 def _forces(s: _Streams, start: int, end: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Contact forces recorded in (start, end], their times and their sample period, s."""
     a, b = np.searchsorted(s.ft_t, start, side="right"), np.searchsorted(s.ft_t, end, side="right")
-    period = float(np.median(np.diff(s.ft_t[a:b]))) * 1e-9 if b - a > 1 else 1e-3
+    period = sample_period_s(s.ft_t[a:b])
     return s.force[a:b], s.ft_t[a:b], period
 
 

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from sklearn.base import clone
 
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
@@ -43,14 +44,17 @@ from analysis.forward import (
     no_contacts,
     normal_map,
 )
+from analysis.intervals import COVERAGE, bounds, calibrated
 from analysis.labels import label_log, log_protocol
 from analysis.log import Log, LogError
 from analysis.predictors import (
+    FALLBACK,
     MODELS,
     ORACLES,
     ClusterModel,
     Footholds,
     KnnModel,
+    WithFallback,
     _Model,
     contact_slope,
     mae,
@@ -96,6 +100,8 @@ class PredictParams(BaseModel):
                                        "point this close to the resting ball on the DEM shares its load")
     settle_friction: float = Field(DEM_SETTLE_FRICTION, gt=0, le=3, description="the forward model: the friction "
                                    "a ball put down on the DEM slides under until it rests (the oracle: the true one)")
+    coverage: float = Field(COVERAGE, gt=0, lt=1, description="every prediction's interval covers a label with "
+                            "this probability (split conformal on the training footholds' cross-validation)")
 
     @field_validator("models")
     @classmethod
@@ -134,6 +140,11 @@ class Prediction:
     models: list[dict] = field(default_factory=list)  # {"name", "mae", "unknown_fraction", "n_test", ...}
     model_preds: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # on the tested footholds
     model_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # μ_F map per model
+    # every model with its fallback: the tested footholds' predictions and 90% bounds, and its maps' lower bound
+    filled_preds: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    test_bounds: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
+    lower_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    test_ids: list[str] = field(default_factory=list, repr=False)
     mu_map: np.ndarray | None = None  # the cluster method's map (the paper's Fig. 9)
     cluster_map: np.ndarray | None = None
     dem: Dem | None = field(default=None, repr=False)
@@ -158,7 +169,12 @@ class Prediction:
                      "cluster_map": self.cluster_map, "heights": self.dem.heights.astype(np.float32),
                      "cell_size": self.dem.cell_size, "origin": np.asarray(self.dem.origin)}
             extra |= {f"mu_map_{name}": m.astype(np.float32) for name, m in self.model_maps.items()}
+            extra |= {f"mu_lower_{name}": m.astype(np.float32) for name, m in self.lower_maps.items()}
         extra |= {f"test_pred_{name}": v for name, v in self.model_preds.items()}
+        extra |= {f"test_filled_{name}": v for name, v in self.filled_preds.items()}
+        extra |= {f"test_{side}_{name}": b[k] for name, b in self.test_bounds.items()
+                  for k, side in enumerate(("lower", "upper"))}
+        extra["test_ids"] = np.array(self.test_ids, dtype=str)
         with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
             # numpy's stub types **kwds like its allow_pickle argument
             np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
@@ -291,7 +307,30 @@ def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Pred
                             cluster.cluster_mu_, [])
     prediction.models.append(_model_row("cluster", pred, mu_te, {"k": cluster.k_}))
     prediction.model_preds["cluster"] = pred
+    prediction.test_ids = list(test.ids)
     return prediction, cluster
+
+
+def calibrate(name: str, model: _Model, split: Split, prediction: Prediction, params: PredictParams) -> _Model:
+    """The model `name` (unfitted) with its fallback and its interval (analysis.intervals) on the split: the
+    tested footholds' values, bounds and fallbacks into the prediction and its row; the fitted model returned."""
+    cal = calibrated(model, split.fit, params.coverage, params.random_state)
+    pred, source = cal["model"].predict_with_source(split.test)
+    lower, upper = bounds(pred, cal["half_width"])
+    truth = split.test.mu
+    known = np.isfinite(truth)
+    inside = (truth[known] >= lower[known]) & (truth[known] <= upper[known])
+    row = next(r for r in prediction.models if r["name"] == name)
+    row |= {"mae_with_fallback": mae(pred, truth),
+            "fallback": {"model": FALLBACK, "footholds": [i for i, s in zip(split.test.ids, source, strict=True)
+                                                           if s == FALLBACK],
+                         "mean": [i for i, s in zip(split.test.ids, source, strict=True) if s == "mean"]},
+            "interval": {"coverage": params.coverage, "half_width": cal["half_width"], "cv_mae": cal["cv_mae"],
+                         "n_cv": cal["n_cv"], "median_width": float(np.median(upper - lower)) if len(pred) else None,
+                         "test_coverage": float(np.mean(inside)) if known.any() else None}}
+    prediction.filled_preds[name] = pred
+    prediction.test_bounds[name] = (lower, upper)
+    return cal["model"]
 
 
 def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> dict[str, _Model]:
@@ -314,6 +353,13 @@ def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> d
         prediction.model_preds[name] = pred
         fitted[name] = model
     return fitted
+
+
+def calibrate_models(split: Split, prediction: Prediction, models: Mapping[str, _Model],
+                     params: PredictParams) -> dict[str, _Model]:
+    """Every fitted model's fallback and interval (:func:`calibrate`), refitted from its parameters: the
+    calibrated models, to map with."""
+    return {name: calibrate(name, clone(model), split, prediction, params) for name, model in models.items()}
 
 
 def _model_row(name: str, pred: np.ndarray, truth: np.ndarray, info: dict) -> dict:
@@ -371,12 +417,17 @@ def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, 
     for name, model in models.items():
         if name in ORACLES and truth is None:
             continue
-        mu = model.predict(cells).reshape(dem.shape)
+        filled = isinstance(model, WithFallback)
+        mu = (model.model_ if filled else model).predict(cells).reshape(dem.shape)
         if name == "cluster":
             prediction.mu_map = mu
-            prediction.cluster_map = model.clusters(cells.X).reshape(dem.shape)
+            prediction.cluster_map = (model.model_ if filled else model).clusters(cells.X).reshape(dem.shape)
         else:
             prediction.model_maps[name] = mu
+        row = next((r for r in prediction.models if r["name"] == name), {})
+        if filled and "interval" in row:
+            lower, _ = bounds(model.predict(cells), row["interval"]["half_width"])
+            prediction.lower_maps[name] = lower.reshape(dem.shape)
     prediction.dem = dem
 
 
@@ -420,7 +471,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
     prediction, cluster = near_to_far(split, params)
     prediction.features = feature_names(params.features)
-    models = {"cluster": cluster} | fit_models(split, prediction, params)
+    models = calibrate_models(split, prediction, {"cluster": cluster} | fit_models(split, prediction, params), params)
     foot = target_surface if params.surface == "foot" else foot_surface(target_dem, params.foot_radius_m)
     predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth,
                 protocol=split.fit.protocol)
@@ -463,6 +514,9 @@ def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[
     extent = (xs[0], xs[-1], ys[0], ys[-1])
     maps = {"cluster": prediction.mu_map} | prediction.model_maps
     scores = {m["name"]: m.get("mae") for m in prediction.as_dict()["models"]}
+    best = best_calibrated(prediction.models)
+    if best is not None and best in prediction.lower_maps:  # what a planner choosing by the lower bound reads
+        maps[f"{best}: {prediction.models[0]['interval']['coverage']:.0%} lower bound"] = prediction.lower_maps[best]
     cols = min(3, len(maps) + 1)
     rows = -(-(len(maps) + 1) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 4.4 * rows), dpi=100, squeeze=False, layout="constrained")
@@ -489,14 +543,26 @@ def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[
     return save_figure(fig, png, force=force)
 
 
+def best_calibrated(models: Sequence[dict]) -> str | None:
+    """The non-oracle model of the smallest cross-validated MAE on the training footholds (never the test's)."""
+    rows = [m for m in models if m["name"] not in ORACLES and (m.get("interval") or {}).get("cv_mae") is not None
+            and np.isfinite(m["interval"]["cv_mae"])]
+    return min(rows, key=lambda m: m["interval"]["cv_mae"])["name"] if rows else None
+
+
 def format_models(models: Sequence[dict]) -> str:
-    """The comparison table: one line per model."""
+    """The comparison table: one line per model; with its fallback, every tested foothold's MAE, and the 90%
+    interval's half-width (its coverage of the tested labels)."""
     fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    lines = ["  model      MAE  unknown  tested  notes"]
+    lines = ["  model            MAE  unknown  all (fallback)  interval +-  covers  tested  notes"]
     for m in models:
         notes = ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}" for k, v in m.items()
                           if k in ("k", "friction", "correction", "note"))
-        lines.append(f"  {m['name']:<8} {fmt(m['mae'])}    {fmt(m['unknown_fraction'])}  {m['n_test']:6d}  {notes}")
+        iv, fb = m.get("interval") or {}, m.get("fallback") or {}
+        n_fb = len(fb.get("footholds", ())) + len(fb.get("mean", ()))
+        lines.append(f"  {m['name']:<14} {fmt(m['mae'])}    {fmt(m['unknown_fraction'])}  "
+                     f"{fmt(m.get('mae_with_fallback'))} ({n_fb:3d})     {fmt(iv.get('half_width'))}   "
+                     f"{fmt(iv.get('test_coverage'))}  {m['n_test']:6d}  {notes}")
     return "\n".join(lines)
 
 

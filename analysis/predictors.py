@@ -51,6 +51,8 @@ from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
 MODELS = ("cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle")
 ORACLES = ("oracle", "forward_oracle")  # need a virtual rig's ground truth; reported, never used to choose
+FALLBACK = "physics"  # where a model cannot say (WithFallback): known wherever the DEM is
+FOLDS = 5
 
 
 @dataclass
@@ -293,17 +295,23 @@ def fit_friction(alpha: np.ndarray, mu: np.ndarray, mu_range: tuple[float, float
 
 
 class HybridModel(_Model):
-    """Physics plus a learned correction of its residual μ_F - μ̂_F from the patch features and α.
+    """The model that cross-validates best on the training footholds: physics plus a learned correction of its
+    residual μ_F - μ̂_F from the patch features and α, or one of the `alternatives`, the forward model and the
+    cluster method (each with the physics model where it cannot say).
 
     ``correction``: "cluster" (the mean residual of each feature cluster, no correction in an unknown
     one), "gbm" (scikit-learn's gradient boosting, small and regularised), "none", or "auto": the one
     with the smallest cross-validated MAE over the labelled training footholds (``cv`` folds; physics
-    refitted in every fold), so a correction that does not help is not used. ``cv_mae_`` holds all three."""
+    refitted in every fold), so a correction that does not help is not used. With "auto", the
+    ``alternatives`` ("forward", "near_to_far") join the same folds, and the smallest MAE of all is used
+    (``correction_`` names it). ``cv_mae_`` holds every candidate's."""
 
     name = "hybrid"
 
-    def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12) -> None:
+    def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12,
+                 alternatives: tuple[str, ...] = ("forward", "near_to_far")) -> None:
         self.correction, self.cv, self.random_state, self.cluster_k = correction, cv, random_state, cluster_k
+        self.alternatives = alternatives
 
     def _corrector(self, kind: str) -> BaseEstimator:
         if kind == "cluster":
@@ -316,14 +324,27 @@ class HybridModel(_Model):
                                              random_state=self.random_state)
         raise ValueError(f"correction must be auto, none, cluster or gbm, got {kind!r}")
 
+    def _alternative(self, kind: str) -> _Model:
+        if kind == "forward":
+            return ForwardModel()
+        if kind == "near_to_far":
+            return ClusterModel(random_state=self.random_state)
+        raise ValueError(f"alternatives must be forward or near_to_far, got {kind!r}")
+
     def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> HybridModel:
         y = footholds.mu if y is None else np.asarray(y, dtype=float)
         kinds = ("none", "cluster", "gbm") if self.correction == "auto" else (self.correction,)
+        alternatives = tuple(self.alternatives) if self.correction == "auto" else ()
         for kind in kinds:
             self._corrector(kind)  # a bad name fails before any fit
-        self.cv_mae_ = self._cross_validate(footholds, y, kinds) if len(kinds) > 1 else {}
-        self.correction_ = min(kinds, key=lambda k: self.cv_mae_.get(k, 0.0))
-        self.physics_, self.corrector_ = self._fit_once(footholds, y, self.correction_)
+        for kind in alternatives:
+            self._alternative(kind)
+        self.cv_mae_ = self._cross_validate(footholds, y, kinds, alternatives) if len(kinds) > 1 else {}
+        self.correction_ = min(self.cv_mae_, key=lambda k: self.cv_mae_[k]) if self.cv_mae_ else kinds[0]
+        self.physics_, self.corrector_ = self._fit_once(footholds, y, self.correction_ if self.correction_ in kinds
+                                                        else "none")
+        self.alternative_ = WithFallback(self._alternative(self.correction_)).fit(footholds, y) \
+            if self.correction_ in alternatives else None
         return self
 
     def _fit_once(self, footholds: Footholds, y: np.ndarray, kind: str) -> tuple[PhysicsModel, BaseEstimator]:
@@ -339,11 +360,15 @@ class HybridModel(_Model):
             corrector.fit(_gbm_inputs(footholds)[ok], residual[ok])
         return physics, corrector
 
-    def _cross_validate(self, footholds: Footholds, y: np.ndarray, kinds: Sequence[str]) -> dict[str, float]:
+    def _cross_validate(self, footholds: Footholds, y: np.ndarray, kinds: Sequence[str],
+                        alternatives: Sequence[str] = ()) -> dict[str, float]:
+        """Every candidate's MAE over the same folds; an alternative that cannot be fitted on a fold (no
+        contacts known, footholds of mixed protocols) is no candidate."""
         labelled = np.flatnonzero(np.isfinite(y) & footholds.complete & np.isfinite(footholds.slope))
         folds = KFold(min(self.cv, len(labelled)), shuffle=True, random_state=self.random_state)
-        errors: dict[str, list[np.ndarray]] = {k: [] for k in kinds}
+        errors: dict[str, list[np.ndarray]] = {k: [] for k in (*kinds, *alternatives)}
         truth = []
+        failed: set[str] = set()
         for fit_idx, test_idx in folds.split(labelled):
             y_fold = np.full(len(y), np.nan)
             y_fold[labelled[fit_idx]] = y[labelled[fit_idx]]
@@ -352,8 +377,13 @@ class HybridModel(_Model):
             for kind in kinds:
                 physics, corrector = self._fit_once(footholds, y_fold, kind)
                 errors[kind].append(self._combine(physics, corrector, kind, test))
+            for kind in alternatives:
+                try:
+                    errors[kind].append(WithFallback(self._alternative(kind)).fit(footholds, y_fold).predict(test))
+                except ValueError:
+                    failed.add(kind)
         t = np.concatenate(truth)
-        return {k: mae(np.concatenate(v), t) for k, v in errors.items()}
+        return {k: mae(np.concatenate(v), t) for k, v in errors.items() if k not in failed}
 
     @staticmethod
     def _combine(physics: PhysicsModel, corrector: BaseEstimator, kind: str, footholds: Footholds) -> np.ndarray:
@@ -370,6 +400,8 @@ class HybridModel(_Model):
         return np.maximum(0.0, base + correction)
 
     def predict(self, footholds: Footholds) -> np.ndarray:
+        if self.alternative_ is not None:
+            return self.alternative_.predict(footholds)
         return self._combine(self.physics_, self.corrector_, self.correction_, footholds)
 
 
@@ -451,6 +483,61 @@ class ForwardOracleModel(_Model):
 
     def predict(self, footholds: Footholds) -> np.ndarray:
         return forward_mu_f(footholds.true_contacts, footholds.friction, _protocol(footholds))
+
+
+class WithFallback(_Model):
+    """`model`, and where it predicts NaN the physics model, then the training labels' mean."""
+
+    def __init__(self, model: _Model) -> None:
+        self.model = model
+
+    @property
+    def name(self) -> str:  # type: ignore[override]  # the wrapped model's
+        return self.model.name
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> WithFallback:
+        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+        self.model_ = clone(self.model).fit(footholds, y)
+        try:
+            self.fallback_: PhysicsModel | None = PhysicsModel().fit(footholds, y)
+        except ValueError:  # no labelled foothold with a known slope: the mean alone
+            self.fallback_ = None
+        self.mean_ = float(np.nanmean(y)) if np.isfinite(y).any() else float("nan")
+        return self
+
+    def predict(self, footholds: Footholds) -> np.ndarray:
+        return self.predict_with_source(footholds)[0]
+
+    def predict_with_source(self, footholds: Footholds) -> tuple[np.ndarray, np.ndarray]:
+        """Predictions and, per foothold, what made it: "model" (the model itself), FALLBACK or "mean"."""
+        pred = np.asarray(self.model_.predict(footholds), dtype=float)
+        source = np.full(len(pred), "model", dtype=object)
+        missing = ~np.isfinite(pred)
+        if missing.any() and self.fallback_ is not None:
+            pred[missing] = self.fallback_.predict(footholds.take(missing))
+            source[missing] = FALLBACK
+        missing = ~np.isfinite(pred)
+        pred[missing], source[missing] = self.mean_, "mean"
+        return pred, source
+
+
+def out_of_fold(model: _Model, footholds: Footholds, folds: int = FOLDS, seed: int = 0) -> tuple[np.ndarray,
+                                                                                                   np.ndarray]:
+    """(predictions, labels) of the labelled footholds, each predicted by `model` fitted with its fold's labels
+    hidden. Fewer than 2 labels: empty."""
+    labelled = np.flatnonzero(footholds.labelled)
+    if len(labelled) < 2:
+        return np.empty(0), np.empty(0)
+    pred = np.full(len(labelled), np.nan)
+    for fit_idx, test_idx in KFold(min(folds, len(labelled)), shuffle=True, random_state=seed).split(labelled):
+        y = np.full(len(footholds), np.nan)
+        y[labelled[fit_idx]] = footholds.mu[labelled[fit_idx]]
+        try:
+            fitted = clone(model).fit(footholds, y)
+        except ValueError:  # a fold too small for this model: its footholds count as missed by the most
+            continue
+        pred[test_idx] = fitted.predict(footholds.take(labelled[test_idx]))
+    return pred, footholds.mu[labelled]
 
 
 def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:

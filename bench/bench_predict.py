@@ -6,14 +6,17 @@ model end to end on a 1 m² map at 1 mm.
 The sessions (`natural`: a 15x15 grid over ±0.10 m in two chessboard sessions; `blocks`: the demo's
 10x10) are probed into `--data` the first time (~3 min) and reused afterwards.
 
-Goals (#13, then #26 for the forward model; means over 4 split seeds, natural with both targets):
+Goals (#13, then #26 for the forward model, then #37; means over 4 split seeds, natural with both targets):
 - natural: the best non-oracle model's MAE <= 0.08 and <= 1.25x the oracle's; #26: <= 0.05, and
   `forward_oracle` <= 0.04;
 - blocks: the best model no worse than the cluster method's 0.046; #26: the best non-oracle <= 0.035, and
   `forward_oracle` <= 0.05;
 - #26: the friction the physics-based models fit within 0.03 of the simulated one (0.8);
 - the 1e6-cell map: the time per model, beside the features' own time (the baseline of the same run); #26:
-  the forward model's map <= 10 s.
+  the forward model's map <= 10 s;
+- #37: the best non-oracle model (every tested foothold, with its fallback) <= 1.25x `forward_oracle`, `forward`
+  no worse than `physics` by more than the split seeds' spread, no foothold unpredicted, and the 90% intervals
+  covering 87-93% of the tested footholds pooled over the splits, with their median width.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ def sessions(data: Path) -> dict[str, Path]:
 
 
 def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
-    from analysis.predict import PredictParams, log_footholds, make_split, near_to_far
+    from analysis.predict import PredictParams, calibrate_models, log_footholds, make_split, near_to_far
     from analysis.predict import fit_models as fit_others
     from analysis.predictors import ORACLES
 
@@ -63,15 +66,23 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
         natural_parts = natural_parts or parts
         scores: dict[str, list[float]] = {}
         fitted: dict[str, list[float]] = {}
+        calib: dict[str, dict[str, list]] = {}
         for seed in range(seeds):
             for t in targets:
                 split = make_split(parts, None, t, seed)
-                prediction, _ = near_to_far(split, params)
-                fit_others(split, prediction, params)
+                prediction, cluster = near_to_far(split, params)
+                models = {"cluster": cluster} | fit_others(split, prediction, params)
+                calibrate_models(split, prediction, models, params)
                 for m in prediction.models:
                     scores.setdefault(m["name"], []).append(m["mae"])
                     if "friction" in m:
                         fitted.setdefault(m["name"], []).append(m["friction"])
+                    c = calib.setdefault(m["name"], {"covered": [], "width": [], "unknown": [], "all": []})
+                    lower, upper = prediction.test_bounds[m["name"]]
+                    c["covered"] += list((split.test.mu >= lower) & (split.test.mu <= upper))
+                    c["width"] += list(upper - lower)
+                    c["unknown"].append(m["unknown_fraction"])
+                    c["all"].append(m["mae_with_fallback"])
         oracle = np.mean(scores["oracle"])
         best = min((np.mean(v), k) for k, v in scores.items() if k not in ORACLES)
         print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets)")
@@ -88,7 +99,30 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
         for name, v in fitted.items():
             print(f"  {name} fits friction {np.mean(v):.3f} ({min(v):.3f}-{max(v):.3f}; simulated 0.8, "
                   "goal within 0.03)")
+        goals_37(terrain, scores, calib)
     return natural_parts, params
+
+
+def goals_37(terrain: str, scores: dict[str, list[float]], calib: dict[str, dict[str, list]]) -> None:
+    """The goals of predictions that generalise: against the forward oracle of the same splits; every tested
+    foothold a value (with its fallback); the 90% intervals' coverage pooled over the splits."""
+    from analysis.predictors import ORACLES
+
+    met = {True: "met", False: "MISSED"}
+    fo = np.mean(scores["forward_oracle"])
+    best = min((np.mean(calib[k]["all"]), k) for k in calib if k not in ORACLES)
+    spread = np.ptp(scores["physics"]) if len(scores["physics"]) > 1 else 0.0
+    gap = np.mean(calib["forward"]["all"]) - np.mean(calib["physics"]["all"])
+    print(f"  goals: best non-oracle with its fallback {best[1]} {best[0]:.4f} = {best[0] / fo:.2f}x forward_oracle "
+          f"(goal <= 1.25x: {met[best[0] <= 1.25 * fo]}"
+          + (f"; blocks goal <= 0.035: {met[best[0] <= 0.035]}" if terrain == "blocks" else "") + ")")
+    print(f"  forward - physics, every foothold: {gap:+.4f} (goal <= the split seeds' spread of physics, "
+          f"{spread:.4f}: {met[gap <= spread]}); unpredicted after the fallback: 0 by construction, the models' own "
+          + ", ".join(f"{k} {np.mean(v['unknown']):.1%}" for k, v in calib.items()))
+    for name, c in calib.items():
+        cov = float(np.mean(c["covered"]))
+        print(f"  {name:14s} 90% interval covers {cov:.1%} of {len(c['covered'])} tested footholds (goal 87-93%: "
+              f"{met[0.87 <= cov <= 0.93]}), median width {np.median(c['width']):.3f}")
 
 
 def map_speed(parts: list, params: object, size_m: float) -> None:

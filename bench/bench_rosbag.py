@@ -1,12 +1,14 @@
 """ROS 2 bags (#27): export and import of a 100-probe log against reading it, the round trip, and the labels found
 without the prober's events, all in one run.
 
-    .venv/bin/python bench/bench_rosbag.py [--log LOG.mcap] [--probes 100]
+    .venv/bin/python bench/bench_rosbag.py [--log LOG.mcap] [--probes 100] [--labels-only]
 
 Without --log it records a blocks session of --probes footholds (the demo's 10x10: 3.3 M messages) first.
 Goals: export and import each <= 5x the reader and <= 60 s here, export's peak memory <= 300 MB (whatever the
-log's length: it merges per-topic streams); the round trip's labels and DEM equal; with the events stripped, the
-probes found in the streams are >= 98% of the probes, and >= 95% of the labels agree with the events' within 0.01.
+log's length: it merges per-topic streams); the round trip's labels and DEM equal; with the events stripped and the
+slip from each tracking stream (markers, a rigid-body pose, the forces alone), the events' outcome for >= 98% of
+the probes and mu_F within 0.01 of the events' for >= 95% (markers, pose), within 0.03 for >= 90% (forces); moving
+the tangential start by +-2 ms moves <= 2% of the labels by more than 0.01, by +-5 ms <= 5%.
 """
 
 from __future__ import annotations
@@ -98,19 +100,8 @@ def reference_sensitivity(path: Path, shift_ms: float) -> tuple[int, int]:
     return moved, n
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--log", type=Path, help="a footprobe log (default: record a blocks session)")
-    ap.add_argument("--probes", type=int, default=100, help="footholds of the recorded session (a square grid)")
-    args = ap.parse_args()
-    work = Path(tempfile.mkdtemp(prefix="bench_rosbag."))
-    log = args.log
-    if log is None:
-        side = max(1, round(math.sqrt(args.probes)))
-        log = work / "blocks.mcap"
-        print(f"recording a {side}x{side} blocks session ...", flush=True)
-        probe_session(RigConfig(sim=SimConfig(terrain="blocks")), parse_footholds(f"grid:{side}x{side}"), log,
-                      scan_frames=10, progress=False)
+def bag_steps(log: Path, work: Path, la: list) -> None:
+    """Export and import, each timed in a process of its own against reading the log, and the round trip."""
     bag, back = work / "bag", work / "back.mcap"
     n, t_read, rss_read = in_child("read", log)
     n_bag, t_export, rss_export = in_child("export", log, bag)
@@ -125,7 +116,7 @@ def main() -> int:
         print(f"| {name} ({count} {what} messages) | {t:.1f} | {ratio:.2f} | {rss:.0f} | <= 5x and <= 60 s"
               f"{', <= 300 MB' if name == 'export' else ''}: {'met' if met else 'MISSED'} |")
 
-    la, lb = label_log(log)[0], label_log(back)[0]
+    lb = label_log(back)[0]
     same = [(a.foothold_id, a.outcome) for a in la] == [(b.foothold_id, b.outcome) for b in lb]
     dmu = max((abs(a.mu_f - b.mu_f) for a, b in zip(la, lb, strict=True) if np.isfinite(a.mu_f)), default=0.0)
     da, db = dem_from_log(log), dem_from_log(back)
@@ -133,6 +124,39 @@ def main() -> int:
     print(f"\nround trip: outcomes equal {same}, max |d mu_F| {dmu:.3g}, max |d DEM| {ddem:.3g} m, "
           f"NaN cells equal {np.array_equal(np.isnan(da.heights), np.isnan(db.heights))}")
 
+
+def stream_line(name: str, events: list, found: list, within: float = 0.01, goal_within: float = 95) -> str:
+    """How the labels found in the streams with only this tracking match the events': the goals are the events'
+    outcome for >= 98% of the probes, μ_F within `within` for >= `goal_within`%."""
+    check = compare_found(events, found, within)
+    n = max(1, check["event_probes"])
+    same, close = 100 * check["same_outcome"] / n, 100 * check["within_count"] / max(1, check["labelled_pairs"])
+    met = {True: "met", False: "MISSED"}
+    return (f"events stripped, slip from {name}: {check['found']} of {check['event_probes']} found, "
+            f"{check['extra']} extra; same outcome {check['same_outcome']} ({same:.1f}%, goal >= 98%: "
+            f"{met[same >= 98]}); mu_F within {within} for {check['within_count']} of {check['labelled_pairs']} "
+            f"({close:.1f}%, goal >= {goal_within:g}%: {met[close >= goal_within]}); "
+            f"max |d mu_F| {check['max_abs_diff']:.3f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--log", type=Path, help="a footprobe log (default: record a blocks session)")
+    ap.add_argument("--probes", type=int, default=100, help="footholds of the recorded session (a square grid)")
+    ap.add_argument("--labels-only", action="store_true", help="only the labels from each tracking stream and the "
+                    "onset's stability, not the bag's speed and round trip")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="bench_rosbag."))
+    log = args.log
+    if log is None:
+        side = max(1, round(math.sqrt(args.probes)))
+        log = work / "blocks.mcap"
+        print(f"recording a {side}x{side} blocks session ...", flush=True)
+        probe_session(RigConfig(sim=SimConfig(terrain="blocks")), parse_footholds(f"grid:{side}x{side}"), log,
+                      scan_frames=10, progress=False)
+    la = label_log(log)[0]
+    if not args.labels_only:
+        bag_steps(log, work, la)
     stripped = work / "no_events.mcap"
     strip_events(log, stripped)
     found, _ = label_log(stripped)
@@ -144,18 +168,19 @@ def main() -> int:
           f"same outcome {check['same_outcome']}; mu_F within 0.01 for {check['within_count']} of "
           f"{check['labelled_pairs']} ({within_pc:.1f}%, goal >= 95%: {'met' if within_pc >= 95 else 'MISSED'}); "
           f"max |d mu_F| {check['max_abs_diff']:.3f}")
+    print(stream_line("markers", la, found))
+    pose_only = work / "no_events_pose.mcap"
+    strip_events(log, pose_only, ("/probe/events", "/tracker/markers"))
+    print(stream_line("rigid-body pose (/foot/pose)", la, label_log(pose_only)[0]))
     untracked = work / "no_events_no_tracking.mcap"
     strip_events(log, untracked, ("/probe/events", "/tracker/markers", "/foot/pose"))
-    by_force = label_log(untracked)[0]
-    counts = {w: compare_found(la, by_force, w) for w in (0.01, 0.03, 0.05)}
-    c = counts[0.01]
-    print(f"events and tracking stripped (the slip from the forces): {c['found']} of {c['event_probes']} found, "
-          f"same outcome {c['same_outcome']}; mu_F within 0.01 / 0.03 / 0.05 for "
-          f"{' / '.join(str(counts[w]['within_count']) for w in counts)} of {c['labelled_pairs']}; "
-          f"max |d mu_F| {c['max_abs_diff']:.3f}")
-    for shift in (-2.0, 2.0):
+    print(stream_line("forces alone", la, label_log(untracked)[0], within=0.03, goal_within=90))
+    for shift in (-5.0, -2.0, 2.0, 5.0):
         moved, total = reference_sensitivity(log, shift)
-        print(f"the event labels themselves, tangential start moved {shift:+.0f} ms: {moved} of {total} move by > 0.01")
+        goal = 2 if abs(shift) <= 2 else 5
+        pc = 100 * moved / max(1, total)
+        print(f"the event labels themselves, tangential start moved {shift:+.0f} ms: {moved} of {total} move by > 0.01 "
+              f"({pc:.1f}%, goal <= {goal}%: {'met' if pc <= goal else 'MISSED'}; 24% at -2 ms on 2026-12-22's main)")
     return 0
 
 

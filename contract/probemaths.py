@@ -31,6 +31,21 @@ HELD_S = 0.2  # a ramp that reached max_mu holds it this long before the probe c
 LOADED_FRACTION = 0.5  # |F_T|/F_z counts only while F_z exceeds this fraction of the plateau F_zmax
 
 
+def sample_period_s(t_ns: np.ndarray, fallback_s: float = 1e-3) -> float:
+    """A stream's sample period (s) from its stamps, robust to what drivers do to them: the median over spans
+    of 60 samples, so stamps repeated in twos, threes, fours, fives or sixes (some drivers stamp a burst of
+    records alike) give the true rate, a lost record moves it by 1/60 at most, and it is never 0. `fallback_s`
+    for fewer than 2 samples or stamps that do not advance."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if len(t) < 2:
+        return fallback_s
+    m = min(60, len(t) - 1)
+    period = float(np.median(t[m:] - t[:-m])) / m * 1e-9
+    if period <= 0:
+        period = float(t[-1] - t[0]) / (len(t) - 1) * 1e-9
+    return period if period > 0 else fallback_s
+
+
 def peak_window(period_s: float) -> int:
     """Samples in a :data:`PEAK_WINDOW_S` mean at sample period `period_s` (at least one)."""
     return max(1, round(PEAK_WINDOW_S / period_s))
@@ -136,11 +151,131 @@ class ProbeProtocol(BaseModel):
 
 
 SPEED_SPAN_NS = 20_000_000  # slip speed: tracked displacement over the latest >= 20 ms
+REFERENCE_NS = 25_000_000  # the slide's reference: the tracked point's mean over its phase's first 25 ms, or ...
+REST_REFERENCE_NS = 50_000_000  # ... over the 50 ms before it, where the foot rested under load
+NOISE_SIGMAS = 5.0  # half the slip distance is at least this many σ of the smoothed displacement's noise
+MAX_SMOOTHING_NS = 100_000_000  # the trailing mean spans at most 100 ms of frames
 
 
 def is_slip(distance: float | np.ndarray, speed: float | np.ndarray, p: ProbeProtocol) -> bool | np.ndarray:
     """The foot slid: further than the slip distance, or faster than the slip speed once half way there."""
     return (distance > p.slip_distance_m) | ((speed > p.slip_speed_m_s) & (distance > 0.5 * p.slip_distance_m))
+
+
+def track_noise(xy: np.ndarray) -> float:
+    """σ (m) of the noisier horizontal coordinate of a tracked point at rest (frames (n, >= 2) of the settle, the
+    foot loaded on its foothold): the RMS of successive frames' differences over √2, leaving out those beyond 5
+    MADs (a landing's few frames of bounce). The RMS, not the MAD alone: over a settle's 30 frames the MAD read
+    a rigid body's noise 10-30% low, and the test then fired on it. NaN with fewer than 5 frames."""
+    xy = np.asarray(xy, dtype=float)
+    if len(xy) < 5:
+        return float("nan")
+    d = np.diff(xy[:, :2], axis=0)
+    d = d - np.median(d, axis=0)
+    spread = 1.4826 * np.median(np.abs(d), axis=0)
+    keep = np.abs(d) <= 5 * np.maximum(spread, 1e-12)
+    rms = np.sqrt(np.sum(np.where(keep, d**2, 0.0), axis=0) / np.maximum(keep.sum(axis=0), 1))
+    return float(rms.max() / np.sqrt(2))
+
+
+def smoothing_frames(t_ns: np.ndarray, xy: np.ndarray, p: ProbeProtocol) -> int:
+    """Frames in the trailing mean the slip test reads a stream through, from its frames (t_ns, xy) in the settle
+    (:func:`track_noise`): the fewest that keep half the slip distance NOISE_SIGMAS σ of the displacement's noise
+    away (the mean of n frames against a reference of m, REFERENCE_NS of frames: σ² (1/n + 1/m)). 1 for markers'
+    centroids (σ ~0.1 mm); 3-4 for a rigid body's origin 5 cm below its markers, whose rotation noise the lever
+    arm multiplies (σ ~0.45 mm); at most MAX_SMOOTHING_NS of frames. A stream of unknown noise is read frame by
+    frame."""
+    noise, frame_ns = track_noise(xy), sample_period_s(t_ns, fallback_s=0.0) * 1e9
+    if not np.isfinite(noise) or noise <= 0 or not frame_ns > 0:
+        return 1
+    cap = max(1, int(MAX_SMOOTHING_NS // frame_ns))
+    m = max(1, round(REFERENCE_NS / frame_ns))
+    budget = (0.5 * p.slip_distance_m / (NOISE_SIGMAS * noise)) ** 2 - 1 / m
+    return cap if budget * cap <= 1 else max(1, min(cap, int(np.ceil(1 / budget - 1e-9))))
+
+
+def slide_reference(t_ns: np.ndarray, xy: np.ndarray, start_ns: int, rested: bool = False) -> np.ndarray:
+    """The slide's reference for each frame of a phase that began at `start_ns`, from frames (t_ns, xy) that
+    may begin before it: (m, 2) for its m frames stamped at or after the start.
+
+    After a phase where the foot rested under load (`rested`: the tangential ramp follows F_zmax held for
+    0.1 s), the mean of the frames of the REST_REFERENCE_NS before the start. Otherwise (the normal ramp: a foot
+    may still be sliding from its settle as it begins), for each frame the mean of the phase's frames before it
+    that were stamped in its first REFERENCE_NS, the first frame itself for the first. Either way a start moved
+    by a few ms moves the reference by a frame's share of a mean, not by a frame's noise, and the prober, which
+    has only the frames before, computes the same."""
+    t = np.asarray(t_ns)
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    a = int(np.searchsorted(t, start_ns))
+    phase = xy[a:]
+    if rested:
+        before = xy[int(np.searchsorted(t, start_ns - REST_REFERENCE_NS)):a]
+        if len(before):
+            return np.broadcast_to(before.mean(axis=0), phase.shape)
+    if not len(phase):
+        return phase
+    window = max(1, int(np.searchsorted(t[a:], start_ns + REFERENCE_NS)))
+    count = np.clip(np.arange(len(phase)), 1, window)
+    return np.cumsum(phase, axis=0)[count - 1] / count[:, None]
+
+
+def smoothed(xy: np.ndarray, n: int) -> np.ndarray:
+    """The trailing mean of n frames (fewer at the start)."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    if n <= 1:
+        return xy
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), xy]), axis=0)
+    k = np.arange(1, len(xy) + 1)
+    lo = np.maximum(k - n, 0)
+    return (c[k] - c[lo]) / (k - lo)[:, None]
+
+
+def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Per tracked frame of a phase: the distance of the trailing n-frame mean from the reference (one point, or
+    one a frame), and its speed
+    over the latest >= SPEED_SPAN_NS (0 before there is such a frame)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    s = smoothed(xy, n)
+    d = s - np.asarray(reference, dtype=float)[..., :2]
+    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
+    j = np.maximum(old, 0)
+    span = np.where(old >= 0, t - t[j], 1)  # no 0/0 where there is no older frame (no np.errstate: the prober
+    speed = np.where(old >= 0, np.hypot(*(s - s[j]).T) / (span * 1e-9), 0.0)  # calls this at 200 Hz)
+    return np.hypot(d[:, 0], d[:, 1]), speed
+
+
+def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p: ProbeProtocol,
+              last: bool = False) -> tuple[int, int, float] | None:
+    """The first of a phase's tracked frames (t_ns, xy) where the foot has slid (:func:`is_slip` of
+    :func:`slide`) against its reference (:func:`slide_reference`: one a frame, or one point for all), as
+    (index, stamp, direction). The stamp is when the slide crossed the threshold, interpolated between that
+    frame and the one before and taken back by half the trailing mean: a reference a little off moves it by a
+    fraction of a frame, not by a frame (the onset's μ_F, read over the turns before it, steps by 0.05 a turn).
+    The direction is the slide's from the reference. None if it did not slide. `last`: only the newest frame is
+    asked, as the prober asks on each new frame (its frames may start later than the phase's, by more than the
+    rule looks back: SLIDE_HISTORY_NS). The prober and the labeller: one rule."""
+    if len(t_ns) < 1:
+        return None
+    dist, speed = slide(t_ns, xy, reference, n)
+    lo = len(t_ns) - 1 if last else 0
+    hit = np.flatnonzero(is_slip(dist[lo:], speed[lo:], p))
+    if not len(hit):
+        return None
+    i = lo + int(hit[0])
+    ref = np.asarray(reference, dtype=float)[..., :2]
+    ref = ref[i] if ref.ndim == 2 else ref
+    s = smoothed(np.asarray(xy)[max(0, i - n):i + 1], n)[-2:]  # frames i - 1 and i, as the trailing mean has them
+    d = s[-1] - ref
+    stamp = float(t_ns[i])
+    if i > 0 and len(s) == 2:
+        threshold = p.slip_distance_m if dist[i] > p.slip_distance_m else 0.5 * p.slip_distance_m
+        before, frame = float(np.hypot(*(s[0] - ref))), float(t_ns[i] - t_ns[i - 1])
+        crossing = (threshold - before) / (dist[i] - before) if dist[i] > before else 1.0
+        stamp -= frame * (1.0 - min(1.0, max(0.0, crossing)) + 0.5 * (n - 1))
+    return i, int(round(stamp)), float(np.arctan2(d[1], d[0]))
+
+
+SLIDE_HISTORY_NS = MAX_SMOOTHING_NS + SPEED_SPAN_NS + 50_000_000  # what find_slip looks back at most
 
 
 def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direction: float, t_slip_ns: int,
@@ -159,8 +294,7 @@ def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direc
     keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))
     window = np.array(mu, dtype=float)[keep]
     off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
-    period = float(np.median(np.diff(t_ns))) * 1e-9 if len(t_ns) > 1 else 1e-3
-    win = peak_window(period)
+    win = peak_window(sample_period_s(t_ns))
     aimed = peak_mu(np.where(np.abs(off) <= sector, window, np.nan), win)
     # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
     return aimed if np.isfinite(aimed) else peak_mu(window, win)
@@ -208,19 +342,6 @@ def push_direction(force: np.ndarray) -> np.ndarray:
     """Direction (rad) of the tangential force the foot applies: opposite to the ground's reaction."""
     f = np.asarray(force, dtype=float)
     return np.arctan2(-f[..., 1], -f[..., 0])
-
-
-def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per tracked frame: distance from the reference, speed over the latest >= SPEED_SPAN_NS (0 before there
-    is such a frame), and the direction of the slide (rad)."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    xy = np.asarray(xy, dtype=float)[:, :2]
-    d = xy - np.asarray(reference, dtype=float)[:2]
-    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
-    j = np.maximum(old, 0)
-    span = np.where(old >= 0, t - t[j], 1)  # no 0/0 where there is no older frame (no np.errstate: the prober
-    speed = np.where(old >= 0, np.hypot(*(xy - xy[j]).T) / (span * 1e-9), 0.0)  # calls this at 200 Hz)
-    return np.hypot(d[:, 0], d[:, 1]), speed, np.arctan2(d[:, 1], d[:, 0])
 
 
 class Outcome(StrEnum):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,17 +19,19 @@ from contract.leg import FOOT_RADIUS, marker_centroid
 from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
     OUTCOMES,
-    SPEED_SPAN_NS,
+    REFERENCE_NS,
+    REST_REFERENCE_NS,
+    SLIDE_HISTORY_NS,
     Outcome,
     ProbeProtocol,
+    find_slip,
     force_ratio,
-    is_slip,
     lift_direction,
     onset_mu,
     peak_mu,
     peak_window,
     push_direction,
-    slide,
+    smoothing_frames,
 )
 from rig.control import FootController
 from rig.recorder import Recorder, Rows
@@ -88,8 +90,14 @@ class Prober:
         self._last_ft_t = 0  # time of the latest F/T record, ns
         self._last_track_t = 0  # time of the latest frame with every marker visible, ns
         self._ft_lost_at_start = 0
-        self._track_history: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) for the speed
-        self._slide = 0.0  # latest tracked displacement from the phase's reference, m
+        self._frames: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) of the latest complete frames
+        self._phase_frames: deque[tuple[int, np.ndarray]] = deque()  # ... of the ramp's phase, for the slip test
+        self._t_contact = 0  # ns: the settle's frames, from here to the normal ramp, give the stream's noise
+        self._smoothing = 1  # frames in the slip test's trailing mean (contract.probemaths.smoothing_frames)
+        self._slip_stamp = 0  # ns: when the foot was where the slip test saw it slid
+        self._phase_start = 0  # ns: the ramp's phase began then
+        self._reference: tuple[np.ndarray, int] | None = None  # sum and count of the phase's reference frames
+        self._rested = False  # the reference is the frames before the phase (slide_reference)
         self._retract_measured_from = 0  # ns: the retract's force bound holds from here on
 
     # -- one probe ---------------------------------------------------------------------------
@@ -114,6 +122,7 @@ class Prober:
             self._phase(ProbePhase.APPROACH, res)
             res.target[2] = self._approach(np.array([x, y, hover])) - FOOT_RADIUS
             self._event(ProbeEvent.CONTACT, ProbePhase.APPROACH, res)
+            self._t_contact = self.rig.clock.now_ns()
             self._settle(res)
             self._phase(ProbePhase.NORMAL_RAMP, res)
             if self._normal_ramp(res):
@@ -184,14 +193,14 @@ class Prober:
     def _normal_ramp(self, res: ProbeResult) -> bool:
         """b1: F_z up to F_zmax with zero tangential force. False if the foot slipped already.
 """
-        ref = self._tracked()
+        self._tracked(noise_since=self._t_contact)
         fz = self.p.contact_threshold_n
         t = 0.0
         while fz < self.p.fz_max_n or t < 0.1:
             fz = min(self.p.fz_max_n, fz + self.p.normal_ramp_n_per_s * self.rig.period)
             obs = self._force_tick(np.array([0.0, 0.0, -fz]), res)
             t += self.rig.period
-            slip = self._slipped(ref, obs)
+            slip = self._slipped(obs)
             if slip is None:
                 self._safety(obs)
             else:  # the foothold gave way before any tangential load: no margin at all
@@ -204,7 +213,7 @@ class Prober:
 
     def _tangential_ramp(self, res: ProbeResult) -> None:
         """b2: |F_T| rises while its direction turns, until slip or the maximum tested μ."""
-        ref = self._tracked()
+        self._tracked(rested=True)
         fz = self.p.fz_max_n
         t = 0.0
         while True:
@@ -218,7 +227,7 @@ class Prober:
             res.mu_trace.append(float(force_ratio(f, self.p.loaded_n)))
             res.dir_trace.append(float(push_direction(f)))
             res.t_trace.append(obs.t_ns)
-            slip = self._slipped(ref, obs)
+            slip = self._slipped(obs)
             if slip is None:
                 self._safety(obs)
             else:
@@ -322,6 +331,12 @@ class Prober:
             self._last_ft_t = obs.t_ns
         if obs.markers is not None and obs.markers.visible.all():
             self._last_track_t = obs.t_ns
+            t = obs.markers.t_ns
+            if not self._frames or self._frames[-1][0] != t:
+                self._frames.append((t, marker_centroid(obs.markers.positions, obs.markers.visible)[0]))
+                keep = self.p.settle_s * 1e9 + SLIDE_HISTORY_NS
+                while t - self._frames[0][0] > keep:
+                    self._frames.popleft()
         if check:
             self._safety(obs)
         return obs
@@ -345,52 +360,68 @@ class Prober:
         return f
 
     def _onset_mu(self, res: ProbeResult, slip_direction: float) -> float:
-        stamp = self._track_history[-1][0] if self._track_history else res.t_trace[-1]  # the frame that slid
         return onset_mu(np.asarray(res.mu_trace), np.asarray(res.dir_trace), np.asarray(res.t_trace), slip_direction,
-                        stamp, self.p.rotation_hz)
+                        self._slip_stamp, self.p.rotation_hz)
 
     def _peak_mu(self, trace: list[float]) -> float:
         return peak_mu(np.asarray(trace, dtype=float), peak_window(self.rig.period))
 
-    @staticmethod
-    def _marker_centroid(obs: Observation) -> np.ndarray | None:
-        if obs.markers is None:
-            return None
-        centroid, complete = marker_centroid(obs.markers.positions, obs.markers.visible)
-        return centroid if complete else None
-
-    def _tracked(self) -> np.ndarray:
-        """The slip reference: the first complete tracker frame stamped at or after now. By stamp, not by
-        arrival (frames arrive a few ms after their exposure), so the offline labels find the same frame."""
+    def _tracked(self, noise_since: int | None = None, rested: bool = False) -> None:
+        """Start a phase's slip test once the first complete tracker frame stamped at or after now is in: by
+        stamp, not by arrival (frames arrive a few ms after their exposure), so the offline labels read the
+        same frames. `noise_since`: the settle began then; its frames give the stream's noise, and so the slip
+        test's trailing mean (contract.probemaths.smoothing_frames). `rested`: the foot rested under load
+        before the phase, whose frames are then its reference (contract.probemaths.slide_reference)."""
         since = self._obs().t_ns
         for _ in range(int(self.p.tracker_timeout_s / self.rig.period) + 1):
-            m = self.rig.last_markers
-            if m is not None and m.t_ns >= since and m.visible.all():
-                self._track_history.clear()
-                self._slide = 0.0
-                return m.positions.mean(axis=0)
+            if self._frames and self._frames[-1][0] >= since:
+                if noise_since is not None:
+                    settle = [f for f in self._frames if noise_since < f[0] <= since]
+                    self._smoothing = smoothing_frames(*self._frame_arrays(settle), self.p) if settle else 1
+                self._phase_start, self._reference, self._phase_frames = since, None, deque()
+                rest = [xy[:2] for t, xy in self._frames if since - REST_REFERENCE_NS <= t < since] if rested else []
+                self._rested = bool(rest)
+                if rest:
+                    self._reference = (np.sum(rest, axis=0), len(rest))
+                for t, xy in [f for f in self._frames if f[0] >= since]:
+                    self._slide_frame(t, xy)  # the phase's first frame: no slide yet
+                return
             self._tick()
         raise ProbeAbort("tracker dropout: no foot position")
 
-    def _slipped(self, ref: np.ndarray, obs: Observation) -> float | None:
-        """Slip direction (rad) if the tracked foot moved too far (or too fast while half way), else None."""
-        c = self._marker_centroid(obs)
-        if c is None:
+    @staticmethod
+    def _frame_arrays(frames: Iterable[tuple[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+        times, xy = zip(*frames, strict=True)
+        return np.asarray(times, dtype=np.int64), np.asarray(xy)
+
+    def _slipped(self, obs: Observation) -> float | None:
+        """Slip direction (rad) if the tracked foot slid (contract.probemaths.find_slip on the phase's newest
+        frame, the labeller's rule), else None."""
+        if obs.markers is None or not obs.markers.visible.all():
             if obs.t_ns - self._last_track_t > self.p.tracker_timeout_s * 1e9:
                 raise ProbeAbort("tracker dropout during the probe")
             return None
-        t = obs.markers.t_ns  # type: ignore[union-attr]  # a centroid came from these markers above
-        hist = self._track_history
-        if not hist or hist[-1][0] != t:  # a new frame (a tick without one sees the last frame again)
-            hist.append((t, c))
-        while len(hist) > 2 and t - hist[1][0] >= SPEED_SPAN_NS:
+        if self._phase_frames and self._phase_frames[-1][0] == self._frames[-1][0]:
+            return None  # no new frame (a tick without one sees the last frame again)
+        found = self._slide_frame(*self._frames[-1])
+        if found is None:
+            return None
+        self._slip_stamp = found[1]
+        return found[2]
+
+    def _slide_frame(self, t: int, xy: np.ndarray) -> tuple[int, int, float] | None:
+        """The slip test on the phase's new frame (t, xy), then the frame joins the reference while in its
+        window (contract.probemaths.slide_reference)."""
+        hist = self._phase_frames
+        hist.append((t, xy))
+        ref = self._reference
+        found = find_slip(*self._frame_arrays(hist), xy if ref is None else ref[0] / ref[1], self._smoothing,
+                          self.p, last=True)  # against the frames before this one (slide_reference)
+        if ref is None or (not self._rested and t < self._phase_start + REFERENCE_NS):  # its first frames
+            self._reference = (xy[:2].copy(), 1) if ref is None else (ref[0] + xy[:2], ref[1] + 1)
+        while hist[-1][0] - hist[0][0] > SLIDE_HISTORY_NS:
             hist.popleft()
-        times, xy = zip(*hist, strict=True)
-        distance, speed, direction = slide(np.asarray(times), np.asarray(xy), ref)  # the labeller's own function
-        self._slide = float(distance[-1])
-        if is_slip(distance[-1], speed[-1], self.p):
-            return float(direction[-1])
-        return None
+        return found
 
     def _safety(self, obs: Observation, force: bool = True) -> None:
         oldest = obs.t_ns - self._can_timeout_ns
@@ -424,7 +455,7 @@ class Prober:
             for _ in range(3):
                 self.rig.tick()
         self.rig.enable()
-        self._track_history.clear()
+        self._phase_frames.clear()
 
     def _phase(self, phase: ProbePhase, res: ProbeResult) -> None:
         self.current_phase = phase

@@ -194,7 +194,20 @@ def test_predict_every_model(session: Path, tmp_path: Path) -> None:
         assert {"name", "mae", "unknown_fraction", "n_test"} <= set(m) and m["n_test"] == d["n_test"] > 0
         assert 0 <= m["mae"] < d["global_mean_mae"] * 1.5
     assert models["cluster"]["mae"] == d["mae"]  # today's fields are the cluster method's
-    assert 0.3 < models["physics"]["friction"] < 2.0 and models["hybrid"]["correction"] in ("none", "cluster", "gbm")
+    for name, m in models.items():  # every tested foothold a value (the model's or its fallback's) and an interval
+        iv = m["interval"]
+        # 9 labels or more say a finite 90% half-width ((n + 1) 0.9 <= n); fewer say nothing (JSON null: inf)
+        assert iv["coverage"] == 0.9 and (iv["half_width"] is None) == (iv["n_cv"] < 9)
+        assert iv["half_width"] is None or iv["half_width"] > 0
+        assert m["fallback"]["model"] == "physics" and m["mae_with_fallback"] is not None
+        with np.load(out) as p:
+            filled, lower, upper = (p[f"test_{k}_{name}"] for k in ("filled", "lower", "upper"))
+            own, ids = p[f"test_pred_{name}"], list(p["test_ids"])
+        assert np.isfinite(filled).all() and (lower <= filled).all() and (filled <= upper).all() and (lower >= 0).all()
+        fell_back = [i for i, v in zip(ids, own, strict=True) if not np.isfinite(v)]
+        assert sorted(m["fallback"]["footholds"] + m["fallback"]["mean"]) == sorted(fell_back)
+    assert 0.3 < models["physics"]["friction"] < 2.0
+    assert models["hybrid"]["correction"] in ("none", "cluster", "gbm", "forward", "near_to_far")
     assert models["forward"]["friction"] == pytest.approx(0.8, abs=0.05)  # the sweep and contacts: no bias left
     # the session's terrain is flat for x < 0 and a 25° slope for x > 0
     with np.load(out) as p:

@@ -8,12 +8,14 @@ import pytest
 from contract.probemaths import (
     SPEED_SPAN_NS,
     ProbeProtocol,
+    find_slip,
     force_ratio,
     is_slip,
     onset_mu,
     peak_mu,
     push_direction,
     slide,
+    slide_reference,
 )
 from rig.kinematics import LegKinematics
 
@@ -36,14 +38,18 @@ def test_force_ratio_and_direction() -> None:
     assert push_direction(np.array([0.0, -2.0, 20.0])) == pytest.approx(np.pi / 2)
 
 
-def test_slide_distance_speed_and_direction() -> None:
+def test_slide_distance_speed_direction_and_stamp() -> None:
     t = np.arange(0, 100_000_000, 5_000_000)  # 200 Hz for 0.1 s
     xy = np.stack([0.05 * t * 1e-9, np.zeros(len(t))], axis=-1)  # 5 cm/s along +x
-    dist, speed, direction = slide(t, xy, xy[0])
+    dist, speed = slide(t, xy, xy[0])
     np.testing.assert_allclose(dist, 0.05 * t * 1e-9)
     assert np.all(speed[t < SPEED_SPAN_NS] == 0.0)  # no frame 20 ms older yet
     np.testing.assert_allclose(speed[t >= SPEED_SPAN_NS], 0.05)
-    np.testing.assert_allclose(direction[1:], 0.0)
+    found = find_slip(t, xy, slide_reference(t, xy, 0), 1, P)
+    assert found is not None and found[2] == pytest.approx(0.0)  # along +x
+    # the reference is the mean of the phase's first 25 ms (0.5 mm along); 1.5 mm beyond it, at 40 ms, the
+    # speed is past 30 mm/s: the stamp is interpolated there
+    assert found[1] == pytest.approx(40_000_000, abs=1_000_000)
 
 
 def test_peak_mu_is_the_best_windowed_mean() -> None:

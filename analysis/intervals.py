@@ -1,0 +1,51 @@
+"""Every prediction a value and a calibrated interval: a model's fallback where it cannot say, and a split-
+conformal 90% interval from the residuals of cross-validation on the training footholds.
+
+- **Fallback** (:class:`WithFallback`): a model predicts NaN where it cannot say (an unknown cluster, a ball the
+  DEM cannot place). Those footholds get the `physics` model's prediction (the contact slope and one fitted
+  friction: known wherever the DEM is), and where even that is unknown, the training labels' mean. Which
+  footholds fell back, and to what, is in the output.
+- **Interval** (:func:`conformal_half_width`): the model with its fallback is refitted on K folds of the labelled
+  training footholds, each fold's labels hidden (the footholds stay in the fit unlabelled, as the predicted ones
+  do); the out-of-fold absolute residuals' ⌈(n + 1) 0.9⌉-th smallest is the half-width: μ̂_F ± q covers a new
+  foothold's label with probability >= 90% when the footholds are exchangeable (split conformal; cross-
+  validation's residuals, so every label serves once). The lower bound is clipped at 0, the least μ_F there is.
+
+Written here rather than taken from MAPIE (scikit-learn-contrib): its regressors validate X as an array, and
+footprobe's estimators take `Footholds` (features, slopes, contact sets, protocol); what is left is a quantile of
+residuals.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from analysis.predictors import Footholds, WithFallback, _Model, out_of_fold
+
+COVERAGE = 0.9
+
+
+def conformal_half_width(residuals: np.ndarray, coverage: float = COVERAGE) -> float:
+    """The half-width q of μ̂ ± q that covers a new label with probability >= `coverage`, from n exchangeable
+    absolute residuals: their ⌈(n + 1) coverage⌉-th smallest (a NaN residual, a fold the model could not fit,
+    counts as the largest). inf with too few residuals to say."""
+    r = np.sort(np.where(np.isfinite(residuals), np.abs(residuals), np.inf))
+    rank = int(np.ceil((len(r) + 1) * coverage))
+    return float(r[rank - 1]) if 0 < rank <= len(r) else float("inf")
+
+
+def calibrated(model: _Model, footholds: Footholds, coverage: float = COVERAGE, seed: int = 0) -> dict[str, Any]:
+    """The model with its fallback fitted on the footholds, and its interval: {"model": WithFallback,
+    "half_width": q, "cv_mae": the out-of-fold MAE, "n_cv": labels}."""
+    wrapped = WithFallback(model)
+    pred, truth = out_of_fold(wrapped, footholds, seed=seed)
+    q = conformal_half_width(pred - truth, coverage)
+    cv_mae = float(np.mean(np.abs(pred - truth)[np.isfinite(pred)])) if np.isfinite(pred).any() else float("nan")
+    return {"model": wrapped.fit(footholds), "half_width": q, "cv_mae": cv_mae, "n_cv": len(truth)}
+
+
+def bounds(pred: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """The interval's lower and upper bound (the lower clipped at 0: no foothold bears less than nothing)."""
+    return np.maximum(0.0, pred - half_width), pred + half_width
