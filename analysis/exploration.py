@@ -14,8 +14,8 @@ labels so far, and refits its predictor after each probe. The pieces:
 
 A candidate is available when it is at least ``min_distance_m`` (a foot radius) from every earlier probe.
 The learning curve is the MAE of the predicted μ_F map against the ground-truth map (virtual rig: the
-physics oracle of :mod:`analysis.predictors`, the true friction on the ground truth's contact slope) or,
-without a ground truth, the cross-validated MAE over the probed footholds.
+forward oracle of :mod:`analysis.predictors`, what the probe reads with the true friction where the simulated
+ball rests, :func:`true_map`) or, without a ground truth, the cross-validated MAE over the probed footholds.
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.dem import Dem, foot_surface
 from analysis.features import FeatureParams, FeatureSet, foothold_features
-from analysis.forward import foothold_contacts, no_contacts
+from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, forward_mu_f, no_contacts
+from analysis.predict import Truth
 from analysis.predictors import (
     ClusterModel,
     Footholds,
@@ -119,27 +120,31 @@ def lattice(reach_m: float, spacing_m: float) -> np.ndarray:
     return np.column_stack([X.ravel(), Y.ravel()])
 
 
-def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: tuple[float, Dem] | None = None,
+def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: Truth | None = None,
              feature_params: FeatureParams | None = None, ids: Sequence[str] = (),
              protocol: ProbeProtocol | None = None) -> tuple[Footholds, np.ndarray]:
     """Footholds at `xy` as the models see them (features, contact slope, with the forward model the contacts
-    where the ball rests and the `protocol` that will probe them, and, with `truth` - the simulator's
-    friction and the ground truth's foot surface - the oracle's slope), and the foot surface's height there."""
+    where the ball rests and the `protocol` that will probe them, and, with a virtual rig's `truth`, the
+    simulator's friction, the ground truth's slope and the contacts where its ball rests: the forward oracle's),
+    and the foot surface's height there."""
     fp = feature_params or FeatureParams(cell_size_m=dem.cell_size)
     foot = foot_surface(dem, params.foot_radius_m)
     X, _ = foothold_features(foot.patches(xy, fp.patch_cells), params.features, fp)
     slope = contact_slope(foot, xy, params.slope_step_m)
     true_slope = friction = np.full(len(xy), np.nan)
+    true_contacts = no_contacts(len(xy))
     if truth is not None:
-        true_slope = contact_slope(truth[1], xy, params.slope_step_m)
-        friction = np.full(len(xy), truth[0])
+        true_slope = contact_slope(truth.surface, xy, params.slope_step_m)
+        friction = np.full(len(xy), truth.friction)
+        true_contacts = foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
+                                          truth.contact_surface.cell_size, truth.friction)
     contacts = foothold_contacts(dem, xy, params.foot_radius_m) if params.model == "forward" else no_contacts(len(xy))
     fh = Footholds(xy, X, np.full(len(xy), np.nan), ["explore"] * len(xy), list(ids), slope, true_slope, friction,
-                   contacts, no_contacts(len(xy)), protocol or ProbeProtocol())
+                   contacts, true_contacts, protocol or ProbeProtocol())
     return fh, _sample(foot, xy)
 
 
-def candidate_set(dem: Dem, params: ExploreParams, truth: tuple[float, Dem] | None = None,
+def candidate_set(dem: Dem, params: ExploreParams, truth: Truth | None = None,
                   feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> Candidates:
     """The lattice and the grid's points whose foot patch is complete in the DEM (see `describe`)."""
     cells = lattice(params.reach_m, params.spacing_m)
@@ -466,6 +471,16 @@ class CurvePoint:
     mae_holdout: float = float("nan")  # MAE on the held-out probed footholds (with a holdout)
 
 
+def true_map(cells: Footholds) -> np.ndarray | None:
+    """The learning curve's ground truth on a virtual rig: what the probe reads there, the forward oracle (the
+    simulator's friction, the contacts where its ball rests, the protocol's sweep), which the labels follow; the
+    planar oracle where its ball could not be placed. None without a ground truth."""
+    if not np.isfinite(cells.friction).any():
+        return None
+    forward = forward_mu_f(cells.true_contacts, cells.friction, cells.protocol or ProbeProtocol())
+    return np.where(np.isfinite(forward), forward, planar_mu_f(cells.friction, cells.true_slope))
+
+
 class Explorer:
     """The exploration between probes: `choose()` the next candidate, `observe()` its label (refit and
     score), until `done`."""
@@ -480,13 +495,15 @@ class Explorer:
         self.stop_reason = ""
         self._map: np.ndarray | None = None
         self._model = make_explore_model(params)
-        cells = candidates.map_cells()
-        self._truth_map = planar_mu_f(cells.friction, cells.true_slope) if np.isfinite(cells.friction).any() \
-            else None
+        self._truth_map = true_map(candidates.map_cells())
 
     @property
     def has_truth(self) -> bool:
         return self._truth_map is not None
+
+    @property
+    def truth_map(self) -> np.ndarray | None:
+        return self._truth_map
 
     @property
     def done(self) -> bool:

@@ -66,7 +66,7 @@ from analysis.validity import INDICES
 from contract.leg import FOOT_RADIUS
 from contract.output import json_ready, same_file, save_figure
 from contract.probemaths import LABELLED, ProbeProtocol
-from contract.terrain import collision_terrain
+from contract.terrain import Terrain, collision_terrain
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 
@@ -208,8 +208,15 @@ def log_truth(path: str | Path, params: PredictParams) -> Truth | None:
     if terrain is None or not isinstance(friction, (int, float)):
         return None
     cell = sim.get("collision_cell_m")
-    contact = collision_terrain(terrain, float(cell)) if isinstance(cell, (int, float)) else terrain
-    return Truth(float(friction), foot_surface(terrain_dem(terrain), params.foot_radius_m), terrain_dem(contact))
+    return sim_truth(terrain, float(friction), float(cell) if isinstance(cell, (int, float)) else None,
+                     params.foot_radius_m)
+
+
+def sim_truth(terrain: Terrain, friction: float, collision_cell_m: float | None, foot_radius_m: float) -> Truth:
+    """The Truth of a simulated terrain: its foot surface, and the surface its ball met (the terrain resampled at
+    the simulator's `collision_cell_m`, the terrain itself without one)."""
+    contact = collision_terrain(terrain, collision_cell_m) if collision_cell_m is not None else terrain
+    return Truth(friction, foot_surface(terrain_dem(terrain), foot_radius_m), terrain_dem(contact))
 
 
 def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,

@@ -21,7 +21,7 @@ import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
 from tqdm import tqdm
 
-from analysis.dem import Dem, DemParams, dem_from_frames, foot_surface, terrain_dem
+from analysis.dem import Dem, DemParams, dem_from_frames
 from analysis.exploration import (
     STRATEGIES,
     Candidates,
@@ -37,6 +37,7 @@ from analysis.exploration import (
     holdout_points,
 )
 from analysis.log import DepthFrame
+from analysis.predict import sim_truth
 from analysis.predictors import Footholds
 from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from contract.output import check_output, save_figure
@@ -122,7 +123,7 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
         rec.add_metadata("footprobe.explore.params", {"json": params.model_dump_json()})
         if dem is None:
             dem = dem_from_frames(depth_frames(rig.scan(scan_frames)), DemParams())
-        truth = (cfg.sim.friction, foot_surface(terrain_dem(bench.terrain), params.foot_radius_m)) \
+        truth = sim_truth(bench.terrain, cfg.sim.friction, cfg.sim.collision_cell_m, params.foot_radius_m) \
             if bench is not None else None
         candidates = candidate_set(dem, params, truth, protocol=protocol)
         prepare(rig)

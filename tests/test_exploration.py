@@ -23,8 +23,10 @@ from analysis.exploration import (
     friction_bootstrap,
     holdout_points,
     make_strategy,
+    true_map,
 )
 from analysis.log import Log
+from analysis.predict import Truth
 from analysis.predictors import PhysicsModel, fit_friction
 from contract.probemaths import planar_mu_f
 from rig.config import RigConfig
@@ -47,12 +49,13 @@ def wavy_dem() -> Dem:
 @pytest.fixture(scope="module")
 def candidates() -> object:
     dem = wavy_dem()
-    return candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), (FRICTION, foot_surface(dem)))
+    return candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), Truth(FRICTION, foot_surface(dem), dem))
 
 
 def label(c: object, index: int, rng: np.random.Generator) -> float:
-    """What the probe would measure there: the physics with the true friction, and noise."""
-    return float(planar_mu_f(FRICTION, c.footholds.true_slope[index]) + rng.normal(0, 0.02))
+    """What the probe would measure there: the forward oracle (the true friction where the ball rests, the
+    protocol's sweep), the learning curve's ground truth, and noise."""
+    return float(true_map(c.footholds)[index] + rng.normal(0, 0.02))
 
 
 def explore(c: object, params: ExploreParams, seed: int = 0) -> Explorer:
@@ -142,8 +145,10 @@ def test_friction_bootstrap_is_the_friction_fit_of_each_resample() -> None:
 def test_the_curve_falls_to_the_oracle_and_the_map_change_rule_stops_early(candidates: object) -> None:
     ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random"))
     maes = [p.mae for p in ex.curve]
-    assert np.isnan(maes[0]) and maes[-1] < 0.02 < maes[1]  # one label fits nothing; the physics then converges
-    assert isinstance(ex.state.model, PhysicsModel) and ex.state.model.friction_ == pytest.approx(FRICTION, abs=0.03)
+    # one label fits nothing; the physics then converges, to its own limit against the true map (the forward
+    # oracle: the planar formula misses what the sweep reads on the slopes, 0.036 here)
+    assert np.isnan(maes[0]) and maes[-1] < 0.05 < maes[1] and maes[-1] < 0.5 * maes[1]
+    assert isinstance(ex.state.model, PhysicsModel) and ex.state.model.friction_ == pytest.approx(FRICTION, abs=0.05)
     early = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random", stop="map_change",
                                               stop_tolerance=0.01, stop_window=3))
     assert 10 <= len(early.state.probed) < 40 and "moved less than" in early.stop_reason
@@ -154,7 +159,8 @@ def test_without_a_ground_truth_the_curve_is_cross_validated() -> None:
     c = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01))
     rng = np.random.default_rng(0)
     ex = Explorer(c, ExploreParams(spacing_m=0.01, budget=12, strategy="coverage"))
-    truth_slope = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01), (FRICTION, foot_surface(wavy_dem())))
+    dem = wavy_dem()
+    truth_slope = candidate_set(dem, ExploreParams(spacing_m=0.01), Truth(FRICTION, foot_surface(dem), dem))
     while not ex.done:
         choice = ex.choose()
         ex.observe(choice.index, float(planar_mu_f(FRICTION, truth_slope.footholds.true_slope[choice.index])
@@ -275,7 +281,7 @@ def test_grid_points_the_features_cannot_describe_are_still_probed_by_the_grid_o
     dem = wavy_dem()
     # a small hole 12 mm beside the grid point (-0.1, -0.1): its patch is incomplete, the grid probes it anyway
     dem.heights[50 - 1:50 + 2, 62 - 1:62 + 2] = np.nan
-    c = candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), (FRICTION, foot_surface(dem)))
+    c = candidate_set(dem, ExploreParams(spacing_m=0.01, budget=16), Truth(FRICTION, foot_surface(dem), dem))
     assert len(c.grid_order) == 16 and not c.footholds.complete[c.grid_order].all()
     assert c.footholds.complete[c.on_map].all()
     for strategy in STRATEGIES:
