@@ -53,6 +53,7 @@ from analysis.predictors import (
     ORACLES,
     ClusterModel,
     Footholds,
+    HybridModel,
     KnnModel,
     WithFallback,
     _Model,
@@ -364,9 +365,23 @@ def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> d
 
 def calibrate_models(split: Split, prediction: Prediction, models: Mapping[str, _Model],
                      params: PredictParams) -> dict[str, _Model]:
-    """Every fitted model's fallback and interval (:func:`calibrate`), refitted from its parameters: the
-    calibrated models, to map with."""
-    return {name: calibrate(name, clone(model), split, prediction, params) for name, model in models.items()}
+    """Every fitted model's fallback and interval (:func:`calibrate`), refitted in each fold with what it chose
+    on all the training footholds (`as_chosen`): the calibrated models, to map with."""
+    return {name: calibrate(name, as_chosen(model), split, prediction, params) for name, model in models.items()}
+
+
+def as_chosen(model: _Model) -> _Model:
+    """An unfitted copy of a fitted model that refits without choosing again: the cluster method with the k
+    its index chose, hybrid with the candidate its cross-validation chose. The intervals' folds then cost one
+    fit each, not a sweep of 29 k or a nested cross-validation (the choice, made on every training label, is
+    the one thing the folds do not redo)."""
+    if isinstance(model, ClusterModel) and model.k is None:
+        return clone(model).set_params(k=model.k_)
+    if isinstance(model, HybridModel):
+        alternative = getattr(model, "alternative_", None)
+        return as_chosen(alternative.model_) if alternative is not None else \
+            clone(model).set_params(correction=model.correction_, alternatives=())
+    return clone(model)
 
 
 def _model_row(name: str, pred: np.ndarray, truth: np.ndarray, info: dict) -> dict:
@@ -432,8 +447,9 @@ def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, 
         else:
             prediction.model_maps[name] = mu
         row = next((r for r in prediction.models if r["name"] == name), {})
-        if filled and "interval" in row:
-            lower, _ = bounds(model.predict(cells), row["interval"]["half_width"])
+        if filled and "interval" in row:  # a cell without terrain to say anything of stays unknown on the map
+            pred, source = model.predict_with_source(cells)
+            lower, _ = bounds(np.where(source == "mean", np.nan, pred), row["interval"]["half_width"] or np.inf)
             prediction.lower_maps[name] = lower.reshape(dem.shape)
     prediction.dem = dem
 
