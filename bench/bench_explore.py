@@ -7,9 +7,10 @@ against the probe it precedes.
 Each seed runs `footprobe explore --compare` on `natural` (the sessions go to `--data`, replaced each run).
 
 Goals:
-- the best strategy reaches, within `--budget` probes, the MAE the grid reaches with `--grid-budget`
-  (against the ground-truth map, and on the held-out probed footholds), over the seeds; printed too: the
-  probe from which each strategy stays within 1% of that MAE;
+- the best strategy reaches, within `--budget` probes (#37: within 25), the MAE the grid reaches with
+  `--grid-budget` (against the ground-truth map, the forward oracle's since 2026-12-22, and on the held-out probed
+  footholds), over the seeds; printed too: the probe from which each strategy stays within 1% of that MAE;
+- #37: every strategy's curve against the ground-truth map ends below its first fit;
 - the decision time per probe (the refit after the last label, and the choice) <= 5% of a probe's duration,
   measured in the same run: its rig time, and its wall time in lock-step simulation.
 """
@@ -38,17 +39,21 @@ def run(seed: int, args: argparse.Namespace) -> dict:
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode:
         raise SystemExit(f"seed {seed}: {proc.stderr.strip().splitlines()[-1]}")
+    out.with_suffix(".json").write_text(proc.stdout)  # kept beside the logs: a summary that fails loses no run
     return json.loads(proc.stdout)
 
 
 def at(curve: list[dict], n: int, key: str) -> float:
-    values = [c[key] for c in curve if c["n"] <= n and c[key] is not None]
+    values = [c[key] for c in curve if c["n"] <= n and c.get(key) is not None]
     return values[-1] if values else float("nan")
 
 
 def summarise(results: dict[int, dict], budget: int) -> None:
     names = [s["name"] for s in next(iter(results.values()))["strategies"]]
-    for key, what in (("mae", "against the ground-truth map (oracle)"), ("mae_holdout", "on the held-out probes")):
+    for key, what in (("mae", "against the ground-truth map (the forward oracle)"),
+                      ("mae_holdout", "on the held-out probes")):
+        if not any(c.get(key) is not None for r in results.values() for s in r["strategies"] for c in s["curve"]):
+            continue  # --holdout 0: no held-out probes
         print(f"\nMAE {what}: mean (min-max) over seeds {sorted(results)}")
         print("  strategy       @10                   @25                   @50                   @last")
         for name in names:
@@ -57,7 +62,9 @@ def summarise(results: dict[int, dict], budget: int) -> None:
             for n in (10, 25, 50, 10_000):
                 v = np.array([at(c, n, key) for c in rows])
                 cells.append(f"{np.nanmean(v):.4f} ({np.nanmin(v):.4f}-{np.nanmax(v):.4f})")
-            print(f"  {name:<12} " + "  ".join(cells))
+            fitted = [[c[key] for c in curve if c.get(key) is not None] for curve in rows]
+            lower = sum(f[-1] < f[0] for f in fitted if f)
+            print(f"  {name:<12} " + "  ".join(cells) + f"  ends below its first fit on {lower} of {len(rows)} seeds")
         ref = "reference" if key == "mae" else "reference_holdout"
         for seed, r in results.items():
             if r.get(ref):
