@@ -9,8 +9,8 @@ RETRACT, RESULT), so the labeller labels them as it labels any probe: the slip s
 
 The instants come from fits, not from where the noisy F_z first crosses a level: the normal ramp's from a line
 fitted to it, the tangential ramp's start from the phase of the rotating force (find_probes). The slip is measured
-against the mean of where the foot rested before the tangential ramp began, and its direction from the slide's own
-motion (contract.probemaths.find_slip), so a start a few ms off moves almost no label.
+against the mean of where the foot rested before the tangential ramp began, and stamped where it crossed the slip
+distance between frames (contract.probemaths.find_slip), so a start a few ms off moves few labels.
 
 A log that ends while the foot is still on the ground ends inside a probe: that probe gets no RESULT, and is
 labelled `incomplete`, as a probe the prober never finished.

@@ -502,10 +502,6 @@ class Explorer:
         return self._truth_map is not None
 
     @property
-    def truth_map(self) -> np.ndarray | None:
-        return self._truth_map
-
-    @property
     def done(self) -> bool:
         return bool(self.stop_reason)
 

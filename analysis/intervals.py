@@ -1,11 +1,11 @@
 """Every prediction a value and a calibrated interval: a model's fallback where it cannot say, and a split-
 conformal 90% interval from the residuals of cross-validation on the training footholds.
 
-- **Fallback** (:class:`WithFallback`): a model predicts NaN where it cannot say (an unknown cluster, a ball the
-  DEM cannot place). Those footholds get the `physics` model's prediction (the contact slope and one fitted
-  friction: known wherever the DEM is), and where even that is unknown, the training labels' mean. Which
-  footholds fell back, and to what, is in the output.
-- **Interval** (:func:`conformal_half_width`): the model with its fallback is refitted on K folds of the labelled
+- **Fallback** (:class:`analysis.predictors.WithFallback`): a model predicts NaN where it cannot say (an unknown
+  cluster, a ball the DEM cannot place). Those footholds get the `physics` model's prediction (the contact slope
+  and one fitted friction: known wherever the DEM is), and where even that is unknown, the training labels'
+  mean. Which footholds fell back, and to what, is in the output.
+- **Interval** (:func:`conformal_half_width`): the model with its fallback is refitted on 5 folds of the labelled
   training footholds, each fold's labels hidden (the footholds stay in the fit unlabelled, as the predicted ones
   do); the out-of-fold absolute residuals' ⌈(n + 1) 0.9⌉-th smallest is the half-width: μ̂_F ± q covers a new
   foothold's label with probability >= 90% when the footholds are exchangeable (split conformal; cross-
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.predictors import Footholds, WithFallback, _Model, out_of_fold
+from analysis.predictors import Footholds, WithFallback, _Model, mae, out_of_fold
 
 COVERAGE = 0.9
 
@@ -42,8 +42,7 @@ def calibrated(model: _Model, footholds: Footholds, coverage: float = COVERAGE, 
     wrapped = WithFallback(model)
     pred, truth = out_of_fold(wrapped, footholds, seed=seed)
     q = conformal_half_width(pred - truth, coverage)
-    cv_mae = float(np.mean(np.abs(pred - truth)[np.isfinite(pred)])) if np.isfinite(pred).any() else float("nan")
-    return {"model": wrapped.fit(footholds), "half_width": q, "cv_mae": cv_mae, "n_cv": len(truth)}
+    return {"model": wrapped.fit(footholds), "half_width": q, "cv_mae": mae(pred, truth), "n_cv": len(truth)}
 
 
 def bounds(pred: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:

@@ -430,27 +430,26 @@ def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndar
     return out
 
 
-def predict_map(prediction: Prediction, models: Mapping[str, _Model], dem: Dem, surface: Dem, foot: Dem,
+def predict_map(prediction: Prediction, models: Mapping[str, WithFallback], dem: Dem, surface: Dem, foot: Dem,
                 sets: Sequence[FeatureSet], params: PredictParams, truth: Truth | None = None,
                 feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> None:
-    """μ_F of every cell's foothold on the DEM (Fig. 9), per model, as probed with `protocol` (the training
-    labels'); NaN where a model cannot say (no labelled cluster, holes)."""
+    """μ_F of every cell's foothold on the DEM (Fig. 9), per calibrated model (:func:`calibrate_models`), as
+    probed with `protocol` (the training labels'): the model's own map, NaN where it cannot say (no labelled
+    cluster, holes), and its interval's lower bound with the fallback, NaN where no terrain says anything."""
     cells = map_footholds(surface, foot, sets, params, truth, feature_params, protocol)
     for name, model in models.items():
         if name in ORACLES and truth is None:
             continue
-        filled = isinstance(model, WithFallback)
-        mu = (model.model_ if filled else model).predict(cells).reshape(dem.shape)
+        pred, source = model.predict_with_source(cells)  # one prediction a cell: the map and its bound share it
+        mu = np.where(source == "model", pred, np.nan).reshape(dem.shape)
         if name == "cluster":
             prediction.mu_map = mu
-            prediction.cluster_map = (model.model_ if filled else model).clusters(cells.X).reshape(dem.shape)
+            prediction.cluster_map = model.model_.clusters(cells.X).reshape(dem.shape)
         else:
             prediction.model_maps[name] = mu
-        row = next((r for r in prediction.models if r["name"] == name), {})
-        if filled and "interval" in row:  # a cell without terrain to say anything of stays unknown on the map
-            pred, source = model.predict_with_source(cells)
-            lower, _ = bounds(np.where(source == "mean", np.nan, pred), row["interval"]["half_width"] or np.inf)
-            prediction.lower_maps[name] = lower.reshape(dem.shape)
+        half_width = next(r for r in prediction.models if r["name"] == name)["interval"]["half_width"]
+        lower, _ = bounds(np.where(source == "mean", np.nan, pred), half_width)
+        prediction.lower_maps[name] = lower.reshape(dem.shape)
     prediction.dem = dem
 
 

@@ -126,13 +126,14 @@ def bag_steps(log: Path, work: Path, la: list) -> None:
 
 
 def stream_line(name: str, events: list, found: list, within: float = 0.01, goal_within: float = 95) -> str:
-    """How the labels found in the streams with only this tracking match the events': the goals are the events'
-    outcome for >= 98% of the probes, μ_F within `within` for >= `goal_within`%."""
+    """How the labels found in the streams with only this tracking match the events': the goals are >= 98% of the
+    probes found and with the events' outcome, μ_F within `within` for >= `goal_within`%."""
     check = compare_found(events, found, within)
     n = max(1, check["event_probes"])
     same, close = 100 * check["same_outcome"] / n, 100 * check["within_count"] / max(1, check["labelled_pairs"])
     met = {True: "met", False: "MISSED"}
-    return (f"events stripped, slip from {name}: {check['found']} of {check['event_probes']} found, "
+    return (f"events stripped, slip from {name}: {check['found']} of {check['event_probes']} found "
+            f"({100 * check['found'] / n:.1f}%, goal >= 98%: {met[check['found'] >= 0.98 * n]}), "
             f"{check['extra']} extra; same outcome {check['same_outcome']} ({same:.1f}%, goal >= 98%: "
             f"{met[same >= 98]}); mu_F within {within} for {check['within_count']} of {check['labelled_pairs']} "
             f"({close:.1f}%, goal >= {goal_within:g}%: {met[close >= goal_within]}); "
@@ -159,16 +160,8 @@ def main() -> int:
         bag_steps(log, work, la)
     stripped = work / "no_events.mcap"
     strip_events(log, stripped)
-    found, _ = label_log(stripped)
-    check = compare_found(la, found)
-    found_pc = 100 * check["found"] / max(1, check["event_probes"])
-    within_pc = 100 * check["within_count"] / max(1, check["labelled_pairs"])
-    print(f"\nevents stripped: {len(found)} probes found, {check['found']} of {check['event_probes']} event probes "
-          f"({found_pc:.1f}%, goal >= 98%: {'met' if found_pc >= 98 else 'MISSED'}), {check['extra']} extra; "
-          f"same outcome {check['same_outcome']}; mu_F within 0.01 for {check['within_count']} of "
-          f"{check['labelled_pairs']} ({within_pc:.1f}%, goal >= 95%: {'met' if within_pc >= 95 else 'MISSED'}); "
-          f"max |d mu_F| {check['max_abs_diff']:.3f}")
-    print(stream_line("markers", la, found))
+    print()
+    print(stream_line("markers", la, label_log(stripped)[0]))
     pose_only = work / "no_events_pose.mcap"
     strip_events(log, pose_only, ("/probe/events", "/tracker/markers"))
     print(stream_line("rigid-body pose (/foot/pose)", la, label_log(pose_only)[0]))

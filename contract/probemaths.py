@@ -267,7 +267,7 @@ def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p
     s = smoothed(np.asarray(xy)[max(0, i - n):i + 1], n)[-2:]  # frames i - 1 and i, as the trailing mean has them
     d = s[-1] - ref
     stamp = float(t_ns[i])
-    if i > 0 and len(s) == 2:
+    if i > 0:
         threshold = p.slip_distance_m if dist[i] > p.slip_distance_m else 0.5 * p.slip_distance_m
         before, frame = float(np.hypot(*(s[0] - ref))), float(t_ns[i] - t_ns[i - 1])
         crossing = (threshold - before) / (dist[i] - before) if dist[i] > before else 1.0

@@ -91,7 +91,7 @@ class Prober:
         self._last_track_t = 0  # time of the latest frame with every marker visible, ns
         self._ft_lost_at_start = 0
         self._frames: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) of the latest complete frames
-        self._phase_frames: deque[tuple[int, np.ndarray]] = deque()  # ... of the ramp's phase, for the slip test
+        self._tested_ns = 0  # stamp of the newest frame the slip test has read
         self._t_contact = 0  # ns: the settle's frames, from here to the normal ramp, give the stream's noise
         self._smoothing = 1  # frames in the slip test's trailing mean (contract.probemaths.smoothing_frames)
         self._slip_stamp = 0  # ns: when the foot was where the slip test saw it slid
@@ -378,13 +378,12 @@ class Prober:
                 if noise_since is not None:
                     settle = [f for f in self._frames if noise_since < f[0] <= since]
                     self._smoothing = smoothing_frames(*self._frame_arrays(settle), self.p) if settle else 1
-                self._phase_start, self._reference, self._phase_frames = since, None, deque()
+                self._phase_start, self._reference, self._tested_ns = since, None, since - 1
                 rest = [xy[:2] for t, xy in self._frames if since - REST_REFERENCE_NS <= t < since] if rested else []
                 self._rested = bool(rest)
                 if rest:
                     self._reference = (np.sum(rest, axis=0), len(rest))
-                for t, xy in [f for f in self._frames if f[0] >= since]:
-                    self._slide_frame(t, xy)  # the phase's first frame: no slide yet
+                self._slide_frames()  # the phase's first frame: no slide yet
                 return
             self._tick()
         raise ProbeAbort("tracker dropout: no foot position")
@@ -401,27 +400,28 @@ class Prober:
             if obs.t_ns - self._last_track_t > self.p.tracker_timeout_s * 1e9:
                 raise ProbeAbort("tracker dropout during the probe")
             return None
-        if self._phase_frames and self._phase_frames[-1][0] == self._frames[-1][0]:
-            return None  # no new frame (a tick without one sees the last frame again)
-        found = self._slide_frame(*self._frames[-1])
+        found = self._slide_frames()  # None too on a tick without a new frame
         if found is None:
             return None
         self._slip_stamp = found[1]
         return found[2]
 
-    def _slide_frame(self, t: int, xy: np.ndarray) -> tuple[int, int, float] | None:
-        """The slip test on the phase's new frame (t, xy), then the frame joins the reference while in its
-        window (contract.probemaths.slide_reference)."""
-        hist = self._phase_frames
-        hist.append((t, xy))
-        ref = self._reference
-        found = find_slip(*self._frame_arrays(hist), xy if ref is None else ref[0] / ref[1], self._smoothing,
-                          self.p, last=True)  # against the frames before this one (slide_reference)
-        if ref is None or (not self._rested and t < self._phase_start + REFERENCE_NS):  # its first frames
-            self._reference = (xy[:2].copy(), 1) if ref is None else (ref[0] + xy[:2], ref[1] + 1)
-        while hist[-1][0] - hist[0][0] > SLIDE_HISTORY_NS:
-            hist.popleft()
-        return found
+    def _slide_frames(self) -> tuple[int, int, float] | None:
+        """The slip test on each of the phase's frames it has not read yet, against the frames before it (the
+        latest SLIDE_HISTORY_NS of them and more, as `_tick` keeps them); each frame then joins the reference
+        while in its window (contract.probemaths.slide_reference). The first slip found, or None."""
+        phase = [f for f in self._frames if f[0] >= self._phase_start]
+        for k, (t, xy) in enumerate(phase):
+            if t <= self._tested_ns:
+                continue
+            self._tested_ns, ref = t, self._reference
+            found = find_slip(*self._frame_arrays(phase[:k + 1]), xy if ref is None else ref[0] / ref[1],
+                              self._smoothing, self.p, last=True)
+            if ref is None or (not self._rested and t < self._phase_start + REFERENCE_NS):  # its first frames
+                self._reference = (xy[:2].copy(), 1) if ref is None else (ref[0] + xy[:2], ref[1] + 1)
+            if found is not None:
+                return found
+        return None
 
     def _safety(self, obs: Observation, force: bool = True) -> None:
         oldest = obs.t_ns - self._can_timeout_ns
@@ -455,7 +455,6 @@ class Prober:
             for _ in range(3):
                 self.rig.tick()
         self.rig.enable()
-        self._phase_frames.clear()
 
     def _phase(self, phase: ProbePhase, res: ProbeResult) -> None:
         self.current_phase = phase
