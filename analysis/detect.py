@@ -77,18 +77,16 @@ def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtoc
     threshold (where the prober starts it) and the plateau after it. None without a ramp to F_zmax. The landing's
     impact, in the settle, can spike past F_zmax: the ramp is looked for after it."""
     a = int(np.searchsorted(t_ns, t_ns[a] + int(p.settle_s * 1e9)))
-    reached = np.flatnonzero(fz[a:b] >= PLATEAU_FRACTION * p.fz_max_n)
-    if not len(reached):
+    top = _ramp_top(t_ns, fz, a, b, p)
+    if top is None:
         return None
-    top = a + int(reached[0])
     lo, hi = (f * p.fz_max_n for f in RAMP_FIT)
     below = np.flatnonzero(fz[a:top] <= lo)  # the ramp's own crossing: not a landing's spike before it
     first = a + int(below[-1]) + 1 if len(below) else a
     above = np.flatnonzero(fz[first:top] >= hi)
     ramp = np.arange(first, first + int(above[0]) if len(above) else top)
     t_top = int(t_ns[top])
-    first, last = (int(np.searchsorted(t_ns, t_top + int(s * 1e9))) for s in PLATEAU_S)
-    after = fz[first:last]
+    after = _plateau(t_ns, fz, top)
     if len(ramp) < 10 or len(after) < 10:
         return None
     x = (t_ns[ramp] - t_top) * 1e-9
@@ -100,6 +98,24 @@ def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtoc
     start = t_top + int((p.contact_threshold_n - offset) / slope * 1e9)
     end = t_top + int((plateau - offset) / slope * 1e9)
     return start, end
+
+
+def _plateau(t_ns: np.ndarray, fz: np.ndarray, top: int) -> np.ndarray:
+    """F_z over PLATEAU_S after the sample `top`."""
+    first, last = (int(np.searchsorted(t_ns, int(t_ns[top]) + int(s * 1e9))) for s in PLATEAU_S)
+    return fz[first:last]
+
+
+def _ramp_top(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtocol) -> int | None:
+    """The first sample in a..b where F_z reaches PLATEAU_FRACTION of F_zmax and holds F_zmax after it: a foot
+    bouncing on an edge as it lands spikes there too (28 N within a 0-12 N settle, on blocks)."""
+    reached = np.flatnonzero(fz[a:b] >= PLATEAU_FRACTION * p.fz_max_n)
+    starts = reached[np.r_[True, np.diff(reached) > 1]] if len(reached) else reached
+    for k in starts:
+        after = _plateau(t_ns, fz, a + int(k))
+        if len(after) >= 10 and abs(float(np.median(after)) - p.fz_max_n) <= PLATEAU_TOLERANCE * p.fz_max_n:
+            return a + int(k)
+    return a + int(starts[0]) if len(starts) else None
 
 
 def _event(kind: int, pid: int, phase: int, target: np.ndarray,

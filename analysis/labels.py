@@ -27,6 +27,7 @@ from contract.probemaths import (
     OUTCOME_NAMES,
     REFERENCE_NS,
     REST_REFERENCE_NS,
+    SPEED_SPAN_NS,
     ProbeProtocol,
     find_slip,
     force_ratio,
@@ -187,12 +188,47 @@ def _streams(log: Log) -> _Streams:
     if tracked == "/tracker/markers":
         mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
     elif tracked == "/foot/pose":
-        pose = log.series("/foot/pose", tuple(f"pose.position.{a}" for a in "xyz"))
+        pose = log.series("/foot/pose", tuple(f"pose.{k}.{a}" for k, axes in (("position", "xyz"),
+                                                                              ("orientation", "xyzw")) for a in axes))
         mk_t, centroid = pose["t_ns"], np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
+        quat = np.stack([pose[f"pose.orientation.{a}"] for a in "xyzw"], axis=-1)
+        loaded = np.interp(mk_t, ft_t, force[:, 2]) > log_protocol(log).contact_threshold_n if len(ft_t) else None
+        centroid = steadiest_point(centroid, quat, loaded) if loaded is not None else centroid
     else:
         mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
     foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
     return _Streams(ft_t, force, mk_t, centroid, foot, tracked is not None, control_period_ns(log))
+
+
+STEADY_GAIN = 0.8  # the steadiest point is tracked if its frame-to-frame noise is below 0.8 of the origin's
+
+
+def steadiest_point(position: np.ndarray, quat: np.ndarray, still: np.ndarray) -> np.ndarray:
+    """A rigid body's track (positions (n, 3), orientations (n, 4) as x, y, z, w) moved to the point of the body
+    that moves least from frame to frame while the foot is at rest (`still`: loaded on a foothold), if that is
+    clearly steadier than the body's origin: otherwise the origin's track.
+
+    Why: a rigid body's origin set at the ball (as the README's map does) carries the fit's tilt noise times the
+    lever arm from its markers, 0.35-0.65 mm where their centroid has 0.1 mm. Between two frames of a foot at
+    rest the point o of the body (body frame) moves by dp + dR o, so o is a least-squares fit over those frame
+    pairs (pairs beyond 5 MADs out: a slip's few frames), and it lands at the markers' centroid, the point the
+    fit's rotation turns about. A body that does not rotate leaves o undetermined and the origin is kept."""
+    from scipy.spatial.transform import Rotation
+
+    still = np.asarray(still, dtype=bool)
+    pair = still[1:] & still[:-1]
+    if pair.sum() < 20 or not np.isfinite(quat).all() or np.any(np.linalg.norm(quat, axis=-1) == 0):
+        return position
+    R = Rotation.from_quat(quat).as_matrix()
+    dp, dR = np.diff(position, axis=0)[pair], np.diff(R, axis=0)[pair]
+    keep = np.ones(len(dp), dtype=bool)
+    for _ in range(2):
+        o = np.linalg.lstsq(dR[keep].reshape(-1, 3), -dp[keep].reshape(-1), rcond=None)[0]
+        r = np.linalg.norm(dp + dR @ o, axis=-1)
+        keep = r <= np.median(r) + 5 * 1.4826 * np.median(np.abs(r - np.median(r)))
+    moved = position + R @ o
+    noise = [np.sqrt(np.mean(np.sum(np.diff(x, axis=0)[pair][keep] ** 2, axis=-1))) for x in (moved, position)]
+    return moved if noise[0] < STEADY_GAIN * noise[1] else position
 
 
 def control_period_ns(log: Log) -> int:
@@ -276,8 +312,8 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     if normal is None:
         lb.note = "the probe never reached the normal ramp"
         return
-    n = _smoothing(s, t_contact, normal, p)
-    slip = _slip(s, normal, tangential if tangential is not None else until, p, n, tangential=False,
+    n_normal, n_rested = _smoothing(s, t_contact, normal, p)
+    slip = _slip(s, normal, tangential if tangential is not None else until, p, n_normal, tangential=False,
                  last=tangential is None)
     if slip is not None:  # gave way under the normal load alone: μ_F = 0, as the probe defines it
         lb.outcome, lb.mu_f, lb.t_slip_ns, lb.slip_direction = "slipped_normal", 0.0, *slip
@@ -285,7 +321,7 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     if tangential is None:
         lb.note = "no tangential ramp and no slip in the normal ramp"
         return
-    slip = _slip(s, tangential, until, p, n, last=True)
+    slip = _slip(s, tangential, until, p, n_rested, last=True)
     end = slip[0] + 10_000_000 if slip else until  # the onset window ends before the slip frame anyway
     f, t, period = _forces(s, tangential, end)
     if len(f) < 10:
@@ -300,13 +336,15 @@ def _measure(lb: ProbeLabel, phases: Mapping[ProbePhase, int], until: int, s: _S
     lb.mu_f = onset_mu(mu, direction, t, slip[1], slip[0], p.rotation_hz)
 
 
-def _smoothing(s: _Streams, t_contact: int, t_normal: int, p: ProbeProtocol) -> int:
-    """The slip test's trailing mean for this probe's tracking stream: its noise in the settle, the foot at rest
-    under the contact load (contract.probemaths.smoothing_frames), as the prober measures it."""
+def _smoothing(s: _Streams, t_contact: int, t_normal: int, p: ProbeProtocol) -> tuple[int, int]:
+    """The slip test's trailing means for this probe's tracking stream, in the normal ramp and in the tangential
+    ramp (against their references' spans): its noise in the settle, the foot at rest under the contact load
+    (contract.probemaths.smoothing_frames), as the prober measures it."""
     if not s.tracked or len(s.mk_t) < 2:
-        return 1
+        return 1, 1
     a, b = np.searchsorted(s.mk_t, t_contact, side="right"), np.searchsorted(s.mk_t, t_normal, side="right")
-    return smoothing_frames(s.mk_t[a:b], s.centroid[a:b], p)
+    t, xy = s.mk_t[a:b], s.centroid[a:b]
+    return smoothing_frames(t, xy, p), smoothing_frames(t, xy, p, REST_REFERENCE_NS)
 
 
 def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int = 1, tangential: bool = True,
@@ -321,6 +359,7 @@ def _slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int = 1, tange
 
 FORCE_SLIP_N = 0.3  # without tracking: F_z leaving F_zmax by this fraction of it, or ...
 FORCE_SLIP_MU = 0.1  # ... |F_T|/F_z this far below what the ramp asks, is the foot giving way
+JOINT_SLIDE_M = 0.0003  # ... and its direction the joints' foot's slide over 20 ms, once that is this long
 FORCE_SLIP_S = 0.01  # for this long (a transient as the ball rolls onto an edge lasts a few ms)
 
 
@@ -350,7 +389,14 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
     if not len(hits):
         return None
     i = max(0, int(hits[0]) - run + 1)  # the run's first sample
-    return int(t[i]), float(push_direction(f[max(0, i - 1)]))
+    direction = float(push_direction(f[max(0, i - 1)]))
+    if tangential:  # the slide over the latest SPEED_SPAN_NS, as its speed is read: the leg's give under the
+        # turning load (backlash, stiffness) grows with the load, and from the rest before the ramp a foot pushed at
+        # μ 1 read that give's direction, 0.12 off
+        moved = s.foot[a + i, :2] - s.foot[int(np.searchsorted(s.ft_t, t[i] - SPEED_SPAN_NS)), :2]
+        if np.hypot(*moved) >= JOINT_SLIDE_M:
+            direction = float(np.arctan2(moved[1], moved[0]))
+    return int(t[i]), direction
 
 
 def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int, last: bool = False,
@@ -361,7 +407,8 @@ def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int, l
     # showed the slip can carry a time just after the phase ended. A probe's last phase is read REFERENCE_NS
     # on: a foot already sliding as its phase began leaves the phase's mean reference later than it left the
     # first frame, which a prober of another rule (footprobe's before 2026-12-22, another lab's) stopped on
-    end += max(int(sample_period_s(s.mk_t, fallback_s=0.0) * 1e9), REFERENCE_NS if last else 0)
+    frame = int(sample_period_s(s.mk_t, fallback_s=0.0) * 1e9)
+    end += max(frame, REFERENCE_NS + n * frame if last else 0)
     a, b = np.searchsorted(s.mk_t, start), np.searchsorted(s.mk_t, end, side="right")  # the phase's frames
     if b - a < 2:
         return None

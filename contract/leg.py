@@ -100,15 +100,24 @@ def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndar
 
 def foot_from_markers(observed: np.ndarray, visible: np.ndarray, model: np.ndarray) -> np.ndarray | None:
     """Foot centre from >= 3 visible markers by a rigid (Kabsch) fit of their known foot-frame positions."""
-    out = np.empty(3)
-    return out if _kabsch(np.asarray(observed, dtype=float), np.asarray(visible, dtype=np.bool_),
-                          np.asarray(model, dtype=float), out) else None
+    pose = foot_pose_from_markers(observed, visible, model)
+    return None if pose is None else pose[0]
+
+
+def foot_pose_from_markers(observed: np.ndarray, visible: np.ndarray,
+                           model: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The foot frame's pose from >= 3 visible markers (a rigid, Kabsch, fit of their known foot-frame
+    positions): its origin, the foot centre, and its rotation R (world = origin + R foot), what a motion-capture
+    rigid body publishes."""
+    out, rot = np.empty(3), np.empty((3, 3))
+    return (out, rot) if _kabsch(np.asarray(observed, dtype=float), np.asarray(visible, dtype=np.bool_),
+                                 np.asarray(model, dtype=float), out, rot) else None
 
 
 @numba.njit(cache=True)
-def _kabsch(observed: np.ndarray, visible: np.ndarray, model: np.ndarray, out: np.ndarray) -> bool:
-    """`foot_from_markers` into `out`; False with fewer than 3 markers. Compiled: at the tracker's 200 Hz,
-    numpy's SVD wrapper alone cost the loop 8 us a tick."""
+def _kabsch(observed: np.ndarray, visible: np.ndarray, model: np.ndarray, out: np.ndarray, rot: np.ndarray) -> bool:
+    """`foot_pose_from_markers` into `out` and `rot`; False with fewer than 3 markers. Compiled: at the tracker's
+    200 Hz, numpy's SVD wrapper alone cost the loop 8 us a tick."""
     idx = np.flatnonzero(visible)
     n = len(idx)
     if n < 3:
@@ -133,4 +142,5 @@ def _kabsch(observed: np.ndarray, visible: np.ndarray, model: np.ndarray, out: n
     R = V @ Ut
     for i in range(3):
         out[i] = qc[i] - (R[i, 0] * pc[0] + R[i, 1] * pc[1] + R[i, 2] * pc[2])  # the foot frame's origin
+    rot[:] = R
     return True

@@ -178,18 +178,19 @@ def track_noise(xy: np.ndarray) -> float:
     return float(rms.max() / np.sqrt(2))
 
 
-def smoothing_frames(t_ns: np.ndarray, xy: np.ndarray, p: ProbeProtocol) -> int:
+def smoothing_frames(t_ns: np.ndarray, xy: np.ndarray, p: ProbeProtocol, reference_ns: int = REFERENCE_NS) -> int:
     """Frames in the trailing mean the slip test reads a stream through, from its frames (t_ns, xy) in the settle
     (:func:`track_noise`): the fewest that keep half the slip distance NOISE_SIGMAS σ of the displacement's noise
-    away (the mean of n frames against a reference of m, REFERENCE_NS of frames: σ² (1/n + 1/m)). 1 for markers'
-    centroids (σ ~0.1 mm); 3-4 for a rigid body's origin 5 cm below its markers, whose rotation noise the lever
-    arm multiplies (σ ~0.45 mm); at most MAX_SMOOTHING_NS of frames. A stream of unknown noise is read frame by
+    away (the mean of n frames against a reference of m, `reference_ns` of frames: σ² (1/n + 1/m); the normal
+    ramp's reference spans REFERENCE_NS, the tangential ramp's REST_REFERENCE_NS). 1 for markers' centroids
+    (σ ~0.1 mm); 2-10 for a rigid body's origin 5 cm below its markers, whose rotation noise the lever arm
+    multiplies (σ 0.35-0.65 mm); at most MAX_SMOOTHING_NS of frames. A stream of unknown noise is read frame by
     frame."""
     noise, frame_ns = track_noise(xy), sample_period_s(t_ns, fallback_s=0.0) * 1e9
     if not np.isfinite(noise) or noise <= 0 or not frame_ns > 0:
         return 1
     cap = max(1, int(MAX_SMOOTHING_NS // frame_ns))
-    m = max(1, round(REFERENCE_NS / frame_ns))
+    m = max(1, round(reference_ns / frame_ns))
     budget = (0.5 * p.slip_distance_m / (NOISE_SIGMAS * noise)) ** 2 - 1 / m
     return cap if budget * cap <= 1 else max(1, min(cap, int(np.ceil(1 / budget - 1e-9))))
 
@@ -232,15 +233,18 @@ def smoothed(xy: np.ndarray, n: int) -> np.ndarray:
 
 def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Per tracked frame of a phase: the distance of the trailing n-frame mean from the reference (one point, or
-    one a frame), and its speed
-    over the latest >= SPEED_SPAN_NS (0 before there is such a frame)."""
+    one a frame), and its speed over the latest >= SPEED_SPAN_NS (0 before there is such a frame). A trailing
+    mean spreads a step over its n frames, so the speed is the mean's displacement over SPEED_SPAN_NS plus that
+    spread, per SPEED_SPAN_NS: a foot that slid 1.5 mm within 20 ms reads the same speed through any mean (a
+    rigid body's 5-frame mean read 0.02 m/s of a 0.05 m/s slide, and a short slide was no slip)."""
     t = np.asarray(t_ns, dtype=np.int64)
     s = smoothed(xy, n)
     d = s - np.asarray(reference, dtype=float)[..., :2]
-    old = np.searchsorted(t, t - SPEED_SPAN_NS, side="right") - 1  # newest frame at least 20 ms older
+    spread = int((n - 1) * sample_period_s(t, fallback_s=0.0) * 1e9) if n > 1 else 0
+    old = np.searchsorted(t, t - SPEED_SPAN_NS - spread, side="right") - 1  # newest frame at least that older
     j = np.maximum(old, 0)
-    span = np.where(old >= 0, t - t[j], 1)  # no 0/0 where there is no older frame (no np.errstate: the prober
-    speed = np.where(old >= 0, np.hypot(*(s - s[j]).T) / (span * 1e-9), 0.0)  # calls this at 200 Hz)
+    span = np.where(old >= 0, t - t[j] - spread, 1)  # no 0/0 where there is no older frame (no np.errstate: the
+    speed = np.where(old >= 0, np.hypot(*(s - s[j]).T) / (span * 1e-9), 0.0)  # prober calls this at 200 Hz)
     return np.hypot(d[:, 0], d[:, 1]), speed
 
 
@@ -275,29 +279,62 @@ def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p
     return i, int(round(stamp)), float(np.arctan2(d[1], d[0]))
 
 
-SLIDE_HISTORY_NS = MAX_SMOOTHING_NS + SPEED_SPAN_NS + 50_000_000  # what find_slip looks back at most
+SLIDE_HISTORY_NS = 2 * MAX_SMOOTHING_NS + SPEED_SPAN_NS + 50_000_000  # what find_slip looks back at most
+
+
+ONSET_PASS_SEEN = 0.2  # the latest pass of the force through the sector counts fully once this much of it is seen
 
 
 def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direction: float, t_slip_ns: int,
              rotation_hz: float, sector: float = np.radians(30)) -> float:
     """μ_F at slip onset from the tangential ramp's |F_T|/F_z samples at times `t_ns` (NaN while unloaded) and
-    the directions the foot pushed in: the peak 10 ms mean over the last turn of the force before the
-    tracker frame that showed the slip (`t_slip_ns`, its exposure time), leaving out the final 30 ms, when
-    the foot was already sliding, and counting only the samples whose force pointed within ±30° of the
-    direction the foot then slid. On a slope the limit depends on the direction: uphill the foot holds
-    more than downhill, where it finally breaks. The sector is that wide because the force keeps turning
-    (1.8°/ms at 5 Hz) while the foot gathers the slide the tracker sees, so the slide's direction lags the
-    force's at onset by 10-30°: with ±12° a third of the flat-ground probes at μ 0.3 missed the onset's own
-    samples and read the turn before it, 0.025 low. The probe and the offline labels both use this."""
+    the directions the foot pushed in: the peak of the 10 ms means (:func:`trailing_means`, each over the
+    samples as recorded) that end within the last turn of the force before the tracker frame that showed the
+    slip (`t_slip_ns`, its exposure time), leaving out the final 30 ms, when the foot was already sliding, and
+    counting only the means whose middle sample's force pointed within ±30° of the direction the foot then
+    slid. On a slope the limit depends on the direction: uphill the foot holds more than downhill, where it
+    finally breaks. The sector is that wide because the force keeps turning (1.8°/ms at 5 Hz) while the foot
+    gathers the slide the tracker sees, so the slide's direction lags the force's at onset by 10-30°: with
+    ±12° a third of the flat-ground probes at μ 0.3 missed the onset's own samples and read the turn before it,
+    0.025 low. The means are taken first and chosen after: a sample on the sector's or the window's edge then
+    adds or drops one mean, close to its neighbours, where choosing samples first made a mean of the few inside
+    jump (5 of 100 blocks labels moved by 0.01-0.05 when the reference moved 2 ms). The latest pass of the force
+    through the sector, where the window's end cut it, counts by how much of it was seen before that end, fully
+    from ONSET_PASS_SEEN of it: between the pass before, which held, and the few samples of this one a label would
+    otherwise step by a turn's growth of the ramp (0.05) as its slip's stamp moved by a ms. 0.2 of a pass (6.7 ms
+    at 5 Hz) is the shortest blend that keeps a 1 ms move of the stamp under 0.01 of μ_F, so the least change to
+    the labels that removes the step. The probe and the offline labels both use this."""
     t_ns = np.asarray(t_ns)
-    end = t_slip_ns - 30_000_000
-    keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3))
-    window = np.array(mu, dtype=float)[keep]
-    off = np.angle(np.exp(1j * (np.asarray(direction)[keep] - slip_direction)))
     win = peak_window(sample_period_s(t_ns))
-    aimed = peak_mu(np.where(np.abs(off) <= sector, window, np.nan), win)
-    # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
-    return aimed if np.isfinite(aimed) else peak_mu(window, win)
+    means = trailing_means(mu, win)
+    end = t_slip_ns - 30_000_000
+    keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3)) & np.isfinite(means)
+    middle = np.clip(np.arange(len(t_ns)) - win // 2, 0, max(0, len(t_ns) - 1))
+    off = np.angle(np.exp(1j * (np.asarray(direction, dtype=float)[middle] - slip_direction)))
+    aimed = np.flatnonzero(keep & (np.abs(off) <= sector))
+    if not len(aimed):  # no push within the sector (the foot slid off sideways, e.g. over a crest): the turn's peak
+        return float(np.max(means[keep])) if keep.any() else float("nan")
+    pass_ns = sector / (np.pi * max(rotation_hz, 1e-3)) * 1e9  # the force's time within the sector, each turn
+    gaps = np.flatnonzero(np.diff(t_ns[aimed]) > 0.5 * pass_ns)
+    now, before = (aimed[gaps[-1] + 1:], aimed[:gaps[-1] + 1]) if len(gaps) else (aimed, aimed[:0])
+    latest = float(np.max(means[now]))
+    if not len(before):
+        return latest
+    held = float(np.max(means[before]))
+    seen = min(1.0, (end - int(t_ns[now[0]])) / (ONSET_PASS_SEEN * pass_ns))
+    return held + seen * max(0.0, latest - held)
+
+
+def trailing_means(mu: np.ndarray, win: int) -> np.ndarray:
+    """The mean of each sample's `win` samples up to it (NaN samples left out; NaN for a mean with less than half
+    its window, and for the first win - 1)."""
+    mu = np.asarray(mu, dtype=float)
+    valid = np.isfinite(mu)
+    num = np.convolve(np.where(valid, mu, 0.0), np.ones(win))[: len(mu)]
+    cnt = np.convolve(valid.astype(float), np.ones(win))[: len(mu)]
+    means = np.where(cnt >= 0.5 * win, num / np.maximum(cnt, 1), np.nan)
+    means[: win - 1] = np.nan
+    return means
 
 
 def lift_direction(contact: np.ndarray, threshold: float, min_up: float = 0.5) -> np.ndarray:
@@ -317,14 +354,8 @@ def lift_direction(contact: np.ndarray, threshold: float, min_up: float = 0.5) -
 
 def peak_mu(mu: np.ndarray, win: int) -> float:
     """The peak of the `win`-sample means of |F_T|/F_z (NaN samples left out; a mean needs half its window)."""
-    mu = np.asarray(mu, dtype=float)
-    if len(mu) < win or np.all(np.isnan(mu)):
-        return float("nan")
-    valid = np.isfinite(mu)
-    num = np.convolve(np.where(valid, mu, 0.0), np.ones(win), mode="valid")
-    cnt = np.convolve(valid.astype(float), np.ones(win), mode="valid")
-    smooth = np.where(cnt >= 0.5 * win, num / np.maximum(cnt, 1), np.nan)
-    return float(np.nanmax(smooth)) if np.isfinite(smooth).any() else float("nan")
+    means = trailing_means(mu, win)
+    return float(np.nanmax(means)) if np.isfinite(means).any() else float("nan")
 
 
 def force_ratio(force: np.ndarray, fz_min: float) -> np.ndarray:

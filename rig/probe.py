@@ -93,7 +93,9 @@ class Prober:
         self._frames: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) of the latest complete frames
         self._tested_ns = 0  # stamp of the newest frame the slip test has read
         self._t_contact = 0  # ns: the settle's frames, from here to the normal ramp, give the stream's noise
-        self._smoothing = 1  # frames in the slip test's trailing mean (contract.probemaths.smoothing_frames)
+        # frames in the slip test's trailing mean, the normal ramp's and the tangential's against their
+        # references (contract.probemaths.smoothing_frames), and the current phase's
+        self._smoothing, self._n = (1, 1), 1
         self._slip_stamp = 0  # ns: when the foot was where the slip test saw it slid
         self._phase_start = 0  # ns: the ramp's phase began then
         self._reference: tuple[np.ndarray, int] | None = None  # sum and count of the phase's reference frames
@@ -377,7 +379,10 @@ class Prober:
             if self._frames and self._frames[-1][0] >= since:
                 if noise_since is not None:
                     settle = [f for f in self._frames if noise_since < f[0] <= since]
-                    self._smoothing = smoothing_frames(*self._frame_arrays(settle), self.p) if settle else 1
+                    frames = self._frame_arrays(settle) if settle else None
+                    self._smoothing = (1, 1) if frames is None else (
+                        smoothing_frames(*frames, self.p), smoothing_frames(*frames, self.p, REST_REFERENCE_NS))
+                self._n = self._smoothing[1] if rested else self._smoothing[0]
                 self._phase_start, self._reference, self._tested_ns = since, None, since - 1
                 rest = [xy[:2] for t, xy in self._frames if since - REST_REFERENCE_NS <= t < since] if rested else []
                 self._rested = bool(rest)
@@ -416,7 +421,7 @@ class Prober:
                 continue
             self._tested_ns, ref = t, self._reference
             found = find_slip(*self._frame_arrays(phase[:k + 1]), xy if ref is None else ref[0] / ref[1],
-                              self._smoothing, self.p, last=True)
+                              self._n, self.p, last=True)
             if ref is None or (not self._rested and t < self._phase_start + REFERENCE_NS):  # its first frames
                 self._reference = (xy[:2].copy(), 1) if ref is None else (ref[0] + xy[:2], ref[1] + 1)
             if found is not None:

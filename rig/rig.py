@@ -20,7 +20,7 @@ import can
 import numpy as np
 
 from contract.errors import DeviceError
-from contract.leg import HOME, foot_from_markers
+from contract.leg import HOME, foot_pose_from_markers
 from contract.logformat import wellknown as wk
 from contract.logformat.messages.can_pb2 import CanFrameBatch
 from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
@@ -52,6 +52,7 @@ class Observation:
     wrench: list[WrenchSample] = field(default_factory=list)
     markers: MarkerObservation | None = None
     foot_tracked: np.ndarray | None = None  # foot centre from the markers, world, m
+    foot_rotation: np.ndarray | None = None  # and the foot frame's rotation (world = centre + R foot)
 
     @property
     def latest_wrench(self) -> WrenchSample | None:
@@ -154,8 +155,9 @@ class Rig:
         obs = Observation(t, *self.drives.joint_state(), wrench)
         if markers:
             self.last_markers = obs.markers = markers[-1]
-            obs.foot_tracked = foot_from_markers(obs.markers.positions, obs.markers.visible,
-                                                 self.kinematics.marker_model)
+            pose = foot_pose_from_markers(obs.markers.positions, obs.markers.visible, self.kinematics.marker_model)
+            if pose is not None:
+                obs.foot_tracked, obs.foot_rotation = pose
         self._log_tick(obs, markers)
         return obs
 
@@ -303,7 +305,8 @@ class Rig:
             for i, (p, vis) in enumerate(zip(m.positions.tolist(), m.visible.tolist(), strict=True)):
                 rows.append(m.t_ns, p, (i, vis, n))
         if obs.foot_tracked is not None and obs.markers is not None:
-            rec.write("/foot/pose", wk.pose_in_frame(obs.markers.t_ns, "world", obs.foot_tracked), obs.markers.t_ns)
+            rec.write("/foot/pose", wk.pose_in_frame(obs.markers.t_ns, "world", obs.foot_tracked, obs.foot_rotation),
+                      obs.markers.t_ns)
 
     def _log_depth(self, frame: DepthObservation) -> None:
         rec = self.recorder
@@ -320,7 +323,7 @@ def load_kernels(kinematics: LegKinematics) -> None:
     """Every numba kernel of the tick compiled, or loaded from numba's cache (~0.1 s), before the rig connects:
     on the wall clock a load in the loop would stall it past the drives' watchdog."""
     FootController(kinematics)  # foot_law (LegKinematics loaded its own)
-    foot_from_markers(np.eye(3), np.ones(3, bool), np.eye(3))
+    foot_pose_from_markers(np.eye(3), np.ones(3, bool), np.eye(3))
     RowLayout(Wrench, {"frame_id": "ft_sensor"})  # the logging rows' encoder
 
 

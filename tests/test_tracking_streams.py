@@ -11,14 +11,27 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
+from scipy.spatial.transform import Rotation
 
-from analysis.detect import find_probes
-from analysis.labels import ProbeLabel, _label, _streams, compare_found, label_log, log_protocol, probe_events
+from analysis.detect import find_probes, normal_ramp
+from analysis.labels import (
+    ProbeLabel,
+    _label,
+    _streams,
+    compare_found,
+    label_log,
+    log_protocol,
+    probe_events,
+    steadiest_point,
+)
 from analysis.log import Log
+from contract.leg import foot_pose_from_markers
 from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
 from contract.probemaths import (
+    REST_REFERENCE_NS,
     ProbeProtocol,
     find_slip,
+    onset_mu,
     sample_period_s,
     slide_reference,
     smoothing_frames,
@@ -89,20 +102,66 @@ def test_markers_alone_give_the_events_labels(blocks: Path, event_labels: list[P
     assert check["same_outcome"] == check["within_count"] == check["labelled_pairs"] == check["event_probes"]
 
 
-def test_a_rigid_body_pose_alone_gives_the_events_outcomes(blocks: Path, event_labels: list[ProbeLabel],
-                                                            tmp_path: Path) -> None:
-    """What Vicon and OptiTrack publish: the foot centre's pose, whose noise is 3-4x the markers' centroid's
-    (their rotation noise times the 5 cm lever to the ball). Before the slip test read each stream's own noise,
-    7 of 9 probes here read slipped_normal, μ_F 0."""
+def test_a_rigid_body_pose_alone_gives_the_events_labels(blocks: Path, event_labels: list[ProbeLabel],
+                                                          tmp_path: Path) -> None:
+    """What Vicon and OptiTrack publish: the foot centre's pose, whose position is 3-5x noisier than the markers'
+    centroid (their rotation noise times the 5 cm lever to the ball). The labeller tracks the body's steadiest
+    point instead, from the pose's orientation, and so reads the markers' labels. Before the slip test read each
+    stream's own noise, 7 of 9 probes here read slipped_normal, μ_F 0."""
     copy_log(blocks, tmp_path / "p.mcap", without("/probe/events", "/tracker/markers"))
     with Log.open(tmp_path / "p.mcap") as log:
         assert "/foot/pose" in log.topics and "/tracker/markers" not in log.topics
     found, _ = label_log(tmp_path / "p.mcap")
+    check = _matched(event_labels, found, 0.01)
+    assert check["same_outcome"] == check["within_count"] == check["labelled_pairs"] == check["event_probes"]
+
+
+def test_a_pose_without_its_orientation_still_gives_the_events_outcomes(blocks: Path, event_labels: list[ProbeLabel],
+                                                                         tmp_path: Path) -> None:
+    """A rigid body's position alone (its orientation constant, as footprobe logged it before 2026-12-22): the
+    slip test reads it through the trailing mean its noise asks for."""
+    copy_log(blocks, tmp_path / "p.mcap", without("/probe/events", "/tracker/markers"))
+    with Log.open(tmp_path / "p.mcap") as log:
+        s = _streams(log)
+    with Log.open(blocks) as log:
+        pose = log.series("/foot/pose", tuple(f"pose.position.{a}" for a in "xyz"))
+    position = np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
+    assert not np.allclose(s.centroid, position)  # the steadiest point, not the origin
+    still = np.ones(len(position), dtype=bool)
+    np.testing.assert_array_equal(steadiest_point(position, np.tile([0.0, 0.0, 0.0, 1.0], (len(position), 1)),
+                                                  still), position)
+    s.centroid = position
+    found = [_label(pid, evs, s, P, 0.03, found=True)
+             for pid, evs in find_probes(s.ft_t, s.force, s.foot, P, s.control_period_ns).items()]
     check = _matched(event_labels, found, 0.03)
     n = check["event_probes"]
     assert check["same_outcome"] >= n - 1 and check["within_count"] >= n - 2
-    assert sum(lb.outcome == "slipped_normal" for lb in found) <= sum(lb.outcome == "slipped_normal"
-                                                                      for lb in event_labels) + 1
+
+
+def test_the_steadiest_point_of_a_rigid_body_is_its_markers_centroid() -> None:
+    """Three markers 18 mm about their centroid, 0.2 mm noise each, the body's origin 5 cm below them at the
+    ball: the origin's track is 3-5x noisier than the centroid's, and the point found from the frames at rest
+    is the centroid, as steady."""
+    rng = np.random.default_rng(4)
+    model = np.array([[0.018 * np.cos(a), 0.018 * np.sin(a), 0.05] for a in 2 * np.pi * np.arange(3) / 3])
+    n = 600
+    truth = np.column_stack([np.linspace(0, 0.01, n), np.zeros(n), np.full(n, 0.02)])  # a slow drift
+    origin, quat, centroid = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 3))
+    for k in range(n):
+        observed = truth[k] + model + rng.normal(0.0, 2e-4, model.shape)
+        pose = foot_pose_from_markers(observed, np.ones(3, dtype=bool), model)
+        assert pose is not None
+        origin[k], R = pose
+        quat[k] = Rotation.from_matrix(R).as_quat()
+        centroid[k] = observed.mean(axis=0)
+    moved = steadiest_point(origin, quat, np.ones(n, dtype=bool))
+
+    def noise(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.sum(np.diff(x, axis=0) ** 2, axis=-1))))
+    assert noise(origin) > 3 * noise(centroid)
+    assert noise(moved) < 1.1 * noise(centroid)
+    offset = np.linalg.norm(moved - centroid, axis=-1)
+    assert offset.max() < 3e-3 < 4.5e-2 < np.linalg.norm(origin - centroid, axis=-1).min()  # at the markers
 
 
 def test_forces_alone_give_the_events_outcomes(blocks: Path, event_labels: list[ProbeLabel], tmp_path: Path) -> None:
@@ -229,3 +288,60 @@ def test_the_reference_is_causal_and_the_prober_reads_the_same() -> None:
     np.testing.assert_allclose(ref[-1], xy[20:25].mean(axis=0))  # frames at 0, 5, ..., 20 ms of the phase
     rested = slide_reference(t, xy, start, rested=True)
     np.testing.assert_allclose(rested, np.broadcast_to(xy[10:20].mean(axis=0), (20, 2)))
+
+
+def test_a_short_fast_slide_is_a_slip_through_any_trailing_mean() -> None:
+    """A prober that stopped the foot 1.6 mm into a 5 cm/s slide (the markers saw it): a rigid body's origin,
+    noise 0.55 mm, read through the trailing mean its noise asks for, sees the same slip. The mean spreads the
+    slide over its frames, so the speed is read over that spread too (before: 0.02 m/s, and no slip)."""
+    sigma = 5.5e-4
+    settle_t, settle = _track(30, sigma, 0)
+    n = smoothing_frames(settle_t, settle, P, REST_REFERENCE_NS)
+    assert n > 2
+    t, xy = _track(300, sigma, 11)
+    start, slide_from = int(t[100]), 180
+    xy[slide_from:, 1] += np.minimum(0.05 * (t[slide_from:] - t[slide_from]) * 1e-9, 0.0016)
+    phase = t >= start
+    found = find_slip(t[phase], xy[phase], slide_reference(t, xy, start, rested=True), n, P)
+    assert found is not None
+    assert abs(found[1] - t[slide_from]) < 40_000_000
+    assert abs(np.angle(np.exp(1j * (found[2] - np.pi / 2)))) < np.radians(30)
+
+
+def _turning_ramp(weak: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|F_T|/F_z at 1 kHz growing 0.25/s while the push turns at 5 Hz, 0.1 higher when aimed away from `weak`
+    (a slope: the foot holds more uphill), with 0.003 of noise."""
+    t = np.arange(4000, dtype=np.int64) * 1_000_000
+    direction = 2 * np.pi * 5.0 * t * 1e-9
+    mu = 0.25 * t * 1e-9 + 0.05 * (1 - np.cos(direction - weak)) + np.random.default_rng(2).normal(0, 3e-3, len(t))
+    return mu, np.angle(np.exp(1j * direction)), t
+
+
+def test_the_onset_does_not_step_as_the_slip_stamp_moves() -> None:
+    """The slip's stamp swept over two turns in 0.25 ms steps: μ_F moves by far less than 0.01 a step, where the
+    window's end cutting the latest pass through the sector stepped it by a turn's growth (0.05)."""
+    mu, direction, t = _turning_ramp(weak=1.0)
+    stamps = np.arange(2_000_000_000, 2_400_000_000, 250_000)
+    values = np.array([onset_mu(mu, direction, t, 1.0, int(s), 5.0) for s in stamps])
+    assert np.all(np.isfinite(values))
+    assert np.max(np.abs(np.diff(values))) < 0.006
+    # the value is the ramp in the weak direction at the last pass before the onset window ends: within a turn
+    ramp = 0.25 * (stamps - 30_000_000) * 1e-9
+    assert np.all(values <= ramp + 0.02) and np.all(values >= ramp - 0.06)
+
+
+def test_a_landing_that_bounces_on_an_edge_keeps_its_normal_ramp() -> None:
+    """A foot landing on a block's edge bounces: F_z spikes to 28 N within a 0-12 N settle. The ramp's top is
+    where F_z reaches F_zmax and holds it, not the spike (4 of 36 blocks probes lost their tangential ramp)."""
+    t = np.arange(1500, dtype=np.int64) * 1_000_000
+    fz = np.zeros(len(t))
+    fz[5:8], fz[40:45], fz[160:170] = 28.0, 10.0, 24.0  # bounces, the last within the normal ramp's start
+    ramp_start = 200
+    since = (t[ramp_start:] - t[ramp_start]) * 1e-9
+    fz[ramp_start:] = np.minimum(P.fz_max_n, P.contact_threshold_n + P.normal_ramp_n_per_s * since)
+    fz[ramp_start - 50:ramp_start] = np.maximum(fz[ramp_start - 50:ramp_start], P.contact_threshold_n)
+    found = normal_ramp(t, fz, 0, len(t) - 1, P)
+    assert found is not None
+    start, end = found
+    assert abs(start - t[ramp_start]) < 3_000_000
+    assert abs(end - (t[ramp_start] + (P.fz_max_n - P.contact_threshold_n) / P.normal_ramp_n_per_s * 1e9)) < 3_000_000
