@@ -5,7 +5,7 @@ conformal 90% interval from the residuals of cross-validation on the training fo
   cluster, a ball the DEM cannot place). Those footholds get the `physics` model's prediction (the contact slope
   and one fitted friction: known wherever the DEM is), and where even that is unknown, the training labels'
   mean. Which footholds fell back, and to what, is in the output.
-- **Interval** (:func:`conformal_half_width`): the model with its fallback is refitted on 5 folds of the labelled
+- **Interval** (:func:`conformal_half_width`): the model with its fallback is refitted on 10 folds of the labelled
   training footholds, each fold's labels hidden (the footholds stay in the fit unlabelled, as the predicted ones
   do); the out-of-fold absolute residuals' ⌈(n + 1) 0.9⌉-th smallest is the half-width: μ̂_F ± q covers a new
   foothold's label with probability >= 90% when the footholds are exchangeable (split conformal; cross-
@@ -25,6 +25,10 @@ import numpy as np
 from analysis.predictors import Footholds, WithFallback, _Model, mae, out_of_fold
 
 COVERAGE = 0.9
+# folds of the residuals: each fold's model fits 90% of the labels, nearer the model that predicts (fitted on all
+# of them), whose errors the interval is for. With 5 (80%) the residuals overstate its errors: 4 of 7 models'
+# intervals covered 93.2-93.6% on natural (bench/bench_predict.py, 2026-12-22), against 87-93%
+INTERVAL_FOLDS = 10
 
 
 def conformal_half_width(residuals: np.ndarray, coverage: float = COVERAGE) -> float:
@@ -40,7 +44,7 @@ def calibrated(model: _Model, footholds: Footholds, coverage: float = COVERAGE, 
     """The model with its fallback fitted on the footholds, and its interval: {"model": WithFallback,
     "half_width": q, "cv_mae": the out-of-fold MAE, "n_cv": labels}."""
     wrapped = WithFallback(model)
-    pred, truth = out_of_fold(wrapped, footholds, seed=seed)
+    pred, truth = out_of_fold(wrapped, footholds, INTERVAL_FOLDS, seed)
     q = conformal_half_width(pred - truth, coverage)
     return {"model": wrapped.fit(footholds), "half_width": q, "cv_mae": mae(pred, truth), "n_cv": len(truth)}
 
