@@ -192,8 +192,9 @@ def _streams(log: Log) -> _Streams:
                                                                               ("orientation", "xyzw")) for a in axes))
         mk_t, centroid = pose["t_ns"], np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
         quat = np.stack([pose[f"pose.orientation.{a}"] for a in "xyzw"], axis=-1)
-        loaded = np.interp(mk_t, ft_t, force[:, 2]) > log_protocol(log).contact_threshold_n if len(ft_t) else None
-        centroid = steadiest_point(centroid, quat, loaded) if loaded is not None else centroid
+        loaded = np.interp(mk_t, ft_t, force[:, 2]) > log_protocol(log).contact_threshold_n if len(ft_t) \
+            else np.zeros(len(mk_t), dtype=bool)
+        centroid = steadiest_point(centroid, quat, loaded)
     else:
         mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
     foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
@@ -406,7 +407,8 @@ def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int, l
     # a frame is stamped with its exposure time and reaches the rig a tick or so later: the frame that
     # showed the slip can carry a time just after the phase ended. A probe's last phase is read REFERENCE_NS
     # on: a foot already sliding as its phase began leaves the phase's mean reference later than it left the
-    # first frame, which a prober of another rule (footprobe's before 2026-12-22, another lab's) stopped on
+    # first frame, which a prober of another rule (footprobe's before 2026-12-22, another lab's) stopped on;
+    # and n frames more, by which a trailing mean of n frames lags the slide
     frame = int(sample_period_s(s.mk_t, fallback_s=0.0) * 1e9)
     end += max(frame, REFERENCE_NS + n * frame if last else 0)
     a, b = np.searchsorted(s.mk_t, start), np.searchsorted(s.mk_t, end, side="right")  # the phase's frames

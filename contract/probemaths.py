@@ -183,7 +183,7 @@ def smoothing_frames(t_ns: np.ndarray, xy: np.ndarray, p: ProbeProtocol, referen
     (:func:`track_noise`): the fewest that keep half the slip distance NOISE_SIGMAS σ of the displacement's noise
     away (the mean of n frames against a reference of m, `reference_ns` of frames: σ² (1/n + 1/m); the normal
     ramp's reference spans REFERENCE_NS, the tangential ramp's REST_REFERENCE_NS). 1 for markers' centroids
-    (σ ~0.1 mm); 2-10 for a rigid body's origin 5 cm below its markers, whose rotation noise the lever arm
+    (σ ~0.1 mm); 2-20 for a rigid body's origin 5 cm below its markers, whose rotation noise the lever arm
     multiplies (σ 0.35-0.65 mm); at most MAX_SMOOTHING_NS of frames. A stream of unknown noise is read frame by
     frame."""
     noise, frame_ns = track_noise(xy), sample_period_s(t_ns, fallback_s=0.0) * 1e9

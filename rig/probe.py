@@ -415,6 +415,8 @@ class Prober:
         """The slip test on each of the phase's frames it has not read yet, against the frames before it (the
         latest SLIDE_HISTORY_NS of them and more, as `_tick` keeps them); each frame then joins the reference
         while in its window (contract.probemaths.slide_reference). The first slip found, or None."""
+        if not self._frames or self._frames[-1][0] <= self._tested_ns:
+            return None  # no new frame since the last tick (the tracker runs at 200 Hz, the loop at 1 kHz)
         phase = [f for f in self._frames if f[0] >= self._phase_start]
         for k, (t, xy) in enumerate(phase):
             if t <= self._tested_ns:
