@@ -29,17 +29,27 @@ Where the original leaves room, this implementation chooses:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from analysis.features import FeatureParams
+
+class TamuraParams(Protocol):
+    """What the Tamura features read of `analysis.features.FeatureParams`."""
+
+    @property
+    def grey_full_scale_m(self) -> float: ...
+    @property
+    def direction_threshold(self) -> float: ...
+    @property
+    def direction_bins(self) -> int: ...
+    @property
+    def line_distance(self) -> int: ...
 
 _PEAK_SHARE = 1.5  # a direction peak holds at least this many times the uniform share 1/bins
 
 
-def tamura_features(patches: np.ndarray, params: FeatureParams) -> np.ndarray:
+def tamura_features(patches: np.ndarray, params: TamuraParams) -> np.ndarray:
     """(N, w, w) heights in metres -> (N, 6): coarseness, contrast, directionality, line-likeness,
     regularity, roughness."""
     g = np.asarray(patches, dtype=np.float64) * (255.0 / params.grey_full_scale_m)
@@ -52,7 +62,7 @@ def tamura_features(patches: np.ndarray, params: FeatureParams) -> np.ndarray:
     return out
 
 
-def _four(g: np.ndarray, params: FeatureParams) -> tuple[np.ndarray, ...]:
+def _four(g: np.ndarray, params: TamuraParams) -> tuple[np.ndarray, ...]:
     dirn, lin = directionality_linelikeness(g, params)
     return coarseness(g), contrast(g), dirn, lin
 
@@ -94,7 +104,7 @@ def contrast(g: np.ndarray) -> np.ndarray:
     return np.divide(var, root4, out=np.zeros_like(var), where=root4 > 0)  # σ / (μ4/σ⁴)^(1/4)
 
 
-def _edge_bins(g: np.ndarray, params: FeatureParams) -> np.ndarray:
+def _edge_bins(g: np.ndarray, params: TamuraParams) -> np.ndarray:
     """Direction bin of every interior pixel, -1 where |ΔG| < t."""
     d_h = (g[:, :-2, 2:] + g[:, 1:-1, 2:] + g[:, 2:, 2:] - g[:, :-2, :-2] - g[:, 1:-1, :-2] - g[:, 2:, :-2]) / 3
     d_v = (g[:, 2:, :-2] + g[:, 2:, 1:-1] + g[:, 2:, 2:] - g[:, :-2, :-2] - g[:, :-2, 1:-1] - g[:, :-2, 2:]) / 3
@@ -105,7 +115,7 @@ def _edge_bins(g: np.ndarray, params: FeatureParams) -> np.ndarray:
     return np.where(mag >= params.direction_threshold, bins, -1)
 
 
-def directionality_linelikeness(g: np.ndarray, params: FeatureParams) -> tuple[np.ndarray, np.ndarray]:
+def directionality_linelikeness(g: np.ndarray, params: TamuraParams) -> tuple[np.ndarray, np.ndarray]:
     n = g.shape[0]
     if g.shape[1] < 3:
         return np.zeros(n), np.zeros(n)
@@ -144,7 +154,7 @@ def _significant_peaks(H: np.ndarray, nb: int) -> np.ndarray:
     return tops & (_PEAK_SHARE / nb <= H)
 
 
-def _linelikeness(bins: np.ndarray, params: FeatureParams) -> np.ndarray:
+def _linelikeness(bins: np.ndarray, params: TamuraParams) -> np.ndarray:
     n, m, _ = bins.shape
     nb, dist = params.direction_bins, params.line_distance
     padded = np.full((n, m + 2 * dist, m + 2 * dist), -1, dtype=np.int64)
@@ -165,7 +175,7 @@ def _linelikeness(bins: np.ndarray, params: FeatureParams) -> np.ndarray:
     return np.divide(total, count, out=np.zeros(n), where=count > 0)
 
 
-def _regularity(g: np.ndarray, params: FeatureParams, crs: np.ndarray, con: np.ndarray) -> np.ndarray:
+def _regularity(g: np.ndarray, params: TamuraParams, crs: np.ndarray, con: np.ndarray) -> np.ndarray:
     n, w, _ = g.shape
     q = w // 2
     if q < 3:

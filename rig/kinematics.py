@@ -1,56 +1,66 @@
-"""The leg's kinematics and statics from its model, for the rig side (real or virtual alike).
+"""The leg's kinematics and statics, for the rig side (real or virtual alike), from `contract.leg` alone.
 
-The bench's MJCF on flat ground is the robot description: its bodies, joints and masses are read once, and a
-compiled kernel (`_chain`) answers the control loop's questions from them (the foot position, its Jacobian,
-the F/T sensor's orientation and the gravity torques at given joint angles) in one pass, ~1 µs. Through
-MuJoCo the same answers took four calls (mj_kinematics, mj_comPos, mj_jac, mj_rne) and their indexing, ~15 µs a
-tick; a test holds the two equal to 1e-12. The controller's law is compiled beside it (`foot_law`).
+The leg's constants (`contract.leg`: lengths, joint axes, masses) give a chain table: each body's place in its
+parent, its centre of mass, mass and joint axis. A compiled kernel (`_chain`) answers the control loop's
+questions from it (the foot position, its Jacobian, the F/T sensor's orientation and the gravity torques at
+given joint angles) in one pass, ~1 µs. The simulator's MJCF is built from the same constants; a test holds the
+kernel equal to MuJoCo's own functions on that model to 1e-12. No MuJoCo here: a hardware rig compiles no model.
+The controller's law is compiled beside it (`foot_law`).
 """
 
 from __future__ import annotations
 
-import mujoco
 import numba
 import numpy as np
 
-from contract.leg import GRAVITY, JOINTS, MARKERS
-from contract.terrain import Terrain
-from rig.config import DepthConfig, SimConfig
-from rig.sim.world import bench_xml
+from contract.leg import (
+    FOOT_MASS,
+    FOOT_RADIUS,
+    FT_BELOW_KNEE,
+    GRAVITY,
+    HIP_HEIGHT,
+    HIP_MASS,
+    JOINT_AXES,
+    JOINT_RANGES,
+    JOINTS,
+    LOWER_SHANK_MASS,
+    MARKERS,
+    MASS_BELOW_SENSOR,
+    SHANK,
+    THIGH,
+    THIGH_MASS,
+    UPPER_SHANK_MASS,
+)
 
-# a row of the chain table: parent row (-1: the world), joint's qpos index (-1: welded), position in the
+# a row of the chain table: parent row (-1: the world), joint's index in q (-1: welded), position in the
 # parent (3), centre of mass in the body (3), mass, joint axis in the body (3)
 _PARENT, _JOINT, _POS, _COM, _MASS, _AXIS = 0, 1, 2, 5, 8, 9
+CHAIN_BODIES = ("base", "hip", "thigh", "shank", "lower_shank", "foot")  # the MJCF's names (`rig.sim.world`)
+FT_BODY = CHAIN_BODIES.index("lower_shank")  # the F/T site sits at this body's origin
 
 
-def chain_table(model: mujoco.MjModel, leaf: str) -> tuple[np.ndarray, int, int]:
-    """The serial chain from the world to body `leaf`: (table (n, 12), row of `leaf`, row of the F/T site's
-    body). Only what this leg is: bodies without rotation offsets, hinges at the body origins."""
-    ids = [model.body(leaf).id]
-    while model.body_parentid[ids[-1]] != 0:
-        ids.append(int(model.body_parentid[ids[-1]]))
-    ids.reverse()
-    table = np.zeros((len(ids), 12))
-    for row, b in enumerate(ids):
-        if not np.allclose(model.body_quat[b], [1, 0, 0, 0]):
-            raise ValueError(f"body {model.body(b).name} is rotated in its parent: not the leg this kernel models")
-        table[row, _PARENT] = ids.index(model.body_parentid[b]) if model.body_parentid[b] else -1
-        table[row, _JOINT] = -1
-        if model.body_jntnum[b]:
-            j = model.body_jntadr[b]
-            if model.body_jntnum[b] != 1 or model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE \
-                    or np.any(model.jnt_pos[j]):
-                raise ValueError(f"body {model.body(b).name}: only one hinge at the body origin is modelled")
-            table[row, _JOINT] = model.jnt_qposadr[j]
-            table[row, _AXIS:_AXIS + 3] = model.jnt_axis[j]
-        table[row, _POS:_POS + 3] = model.body_pos[b]
-        table[row, _COM:_COM + 3] = model.body_ipos[b]
-        table[row, _MASS] = model.body_mass[b]
-    site_body = ids.index(model.site_bodyid[model.site("ft").id])
-    if np.any(model.site_pos[model.site("ft").id]) or not np.allclose(model.site_quat[model.site("ft").id],
-                                                                        [1, 0, 0, 0]):
-        raise ValueError("the F/T site must sit at its body's origin")
-    return table, len(ids) - 1, site_body
+def chain_table() -> np.ndarray:
+    """The serial chain from the world to the foot (one row per `CHAIN_BODIES`), as the bench's MJCF builds it:
+    each link's mass at the middle of its segment (a capsule from the body origin down its length)."""
+    lower = SHANK - FT_BELOW_KNEE
+    rows = (  # parent, joint, position in the parent, centre of mass, mass
+        (-1, None, (0, 0, HIP_HEIGHT), (0, 0, 0), 0.0),
+        (0, JOINTS[0], (0, 0, 0), (0, 0, 0), HIP_MASS),
+        (1, JOINTS[1], (0, 0, 0), (0, 0, -THIGH / 2), THIGH_MASS),
+        (2, JOINTS[2], (0, 0, -THIGH), (0, 0, -FT_BELOW_KNEE / 2), UPPER_SHANK_MASS),
+        (3, None, (0, 0, -FT_BELOW_KNEE), (0, 0, -(lower - FOOT_RADIUS) / 2), LOWER_SHANK_MASS),
+        (4, None, (0, 0, -lower), (0, 0, 0), FOOT_MASS),
+    )
+    table = np.zeros((len(rows), 12))
+    for row, (parent, joint, pos, com, mass) in enumerate(rows):
+        table[row, _PARENT] = parent
+        table[row, _JOINT] = -1 if joint is None else JOINTS.index(joint)
+        table[row, _POS:_POS + 3] = pos
+        table[row, _COM:_COM + 3] = com
+        table[row, _MASS] = mass
+        if joint is not None:
+            table[row, _AXIS:_AXIS + 3] = JOINT_AXES[joint]
+    return table
 
 
 @numba.njit(cache=True)
@@ -87,19 +97,19 @@ def _chain(q: np.ndarray, table: np.ndarray, leaf: int, site: int, gravity: floa
     axes = np.zeros((3, 3))
     offset = np.empty(3)
     for b in range(n):
-        parent = int(table[b, 0])
-        j = int(table[b, 1])
+        parent = int(table[b, _PARENT])
+        j = int(table[b, _JOINT])
         if parent < 0:
             R[b] = np.eye(3)
-            x[b] = table[b, 2:5]
+            x[b] = table[b, _POS:_POS + 3]
         else:
-            _rotate(R[parent], table[b, 2:5], offset)
+            _rotate(R[parent], table[b, _POS:_POS + 3], offset)
             x[b] = x[parent] + offset
             R[b] = R[parent]
         if j >= 0:
-            _rotate(R[b], table[b, 9:12], axes[j])
+            _rotate(R[b], table[b, _AXIS:_AXIS + 3], axes[j])
             anchors[j] = x[b]
-            _turn(R[b].copy(), table[b, 9:12], q[j], R[b])
+            _turn(R[b].copy(), table[b, _AXIS:_AXIS + 3], q[j], R[b])
     p[:] = x[leaf]
     for j in range(3):
         a, r = axes[j], p - anchors[j]
@@ -107,18 +117,18 @@ def _chain(q: np.ndarray, table: np.ndarray, leaf: int, site: int, gravity: floa
     R_site[:, :] = R[site]
     g[:] = 0.0
     for b in range(n):  # each body's weight, through every joint above it
-        m = table[b, 8]
+        m = table[b, _MASS]
         if m == 0.0:
             continue
-        _rotate(R[b], table[b, 5:8], offset)
+        _rotate(R[b], table[b, _COM:_COM + 3], offset)
         com = x[b] + offset
         k = b
         while k >= 0:
-            j = int(table[k, 1])
+            j = int(table[k, _JOINT])
             if j >= 0:
                 a, r = axes[j], com - anchors[j]
                 g[j] += m * gravity * (a[0] * r[1] - a[1] * r[0])  # (a x r) . (0, 0, m g)
-            k = int(table[k, 0])
+            k = int(table[k, _PARENT])
 
 
 @numba.njit(cache=True)
@@ -152,15 +162,11 @@ def foot_law(qd: np.ndarray, target: np.ndarray, force: np.ndarray, mask: np.nda
 
 class LegKinematics:
     def __init__(self) -> None:
-        flat = Terrain("flat", np.zeros((16, 16)), 0.02)
-        self.model = mujoco.MjModel.from_xml_string(bench_xml(flat, SimConfig(collision_cell_m=0.02), DepthConfig()))
-        below = [self.model.body(b).id for b in ("lower_shank", "foot")]
-        self.mass_below_sensor = float(sum(self.model.body_mass[b] for b in below))
+        self.mass_below_sensor = MASS_BELOW_SENSOR
         self.marker_model = np.asarray(MARKERS)
-        self.table, self.leaf, self.site = chain_table(self.model, "foot")
-        if [self.model.joint(j).qposadr[0] for j in JOINTS] != [0, 1, 2]:
-            raise ValueError("the kernel indexes q by the joints' qpos addresses: they must be 0, 1, 2")
-        self.gravity = -float(self.model.opt.gravity[2])
+        self.joint_ranges = np.array([JOINT_RANGES[j] for j in JOINTS])
+        self.table, self.leaf, self.site = chain_table(), len(CHAIN_BODIES) - 1, FT_BODY
+        self.gravity = GRAVITY
         self._q = b""
         self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         self._weight = np.array([0.0, 0.0, -self.mass_below_sensor * GRAVITY])

@@ -79,7 +79,7 @@ class Prober:
         self._rows_of: Recorder | None = None
         self._force_rows: Rows | None = None
         kin = rig.kinematics
-        self.joint_ranges = np.array([kin.model.joint(j).range for j in ("hip_abduction", "hip_flexion", "knee")])
+        self.joint_ranges = kin.joint_ranges
         m = self.p.joint_limit_margin_rad
         self._q_low = (self.joint_ranges[:, 0] + m).tolist()
         self._q_high = (self.joint_ranges[:, 1] - m).tolist()

@@ -5,7 +5,7 @@ Every device the rig, the simulated bench and the bring-up check use is built he
 - drives: ``canopen`` (CiA 402 over python-can, ``rig.drives.master``), ``sim``;
 - force/torque: ``netft`` (ATI RDT over UDP, ``rig.forcetorque.rdt``), ``sim``;
 - tracker: ``natnet`` (OptiTrack NatNet over UDP, ``rig.tracker.natnet``), ``sim``;
-- depth camera: ``mujoco``, ``raycast`` (``rig.camera.sim``), ``realsense``, ``azure_kinect``, ``none``.
+- depth camera: ``mujoco``, ``raycast`` (``rig.sim.camera``), ``realsense``, ``azure_kinect``, ``none``.
 
 Each backend's module is imported only when its kind is chosen, so a simulated rig never loads pyrealsense2
 and a real one never loads the simulated camera's renderer.
@@ -51,7 +51,7 @@ def _bench(kind: str, bench: SimBench | None) -> SimBench:
 
 
 def _sim_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
-    from rig.drives.sim import SimDrives
+    from rig.sim.devices import SimDrives
 
     return SimDrives(cfg.drives, _bench("drives", bench))
 
@@ -63,7 +63,7 @@ def _canopen_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
 
 
 def _sim_forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
-    from rig.forcetorque.sim import SimForceTorque
+    from rig.sim.devices import SimForceTorque
 
     return SimForceTorque(cfg.forcetorque, _bench("forcetorque", bench))
 
@@ -75,7 +75,7 @@ def _netft(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
 
 
 def _sim_tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
-    from rig.tracker.sim import SimTracker
+    from rig.sim.devices import SimTracker
 
     return SimTracker(cfg.tracker, _bench("tracker", bench), n_markers=len(MARKERS))
 
@@ -86,15 +86,12 @@ def _natnet(cfg: RigConfig, bench: SimBench | None) -> Tracker:
     return NatNetClient(cfg.tracker, n_markers=len(MARKERS))
 
 
-def _simulated_camera(gl: bool) -> Callable[[RigConfig, Simulation | None], DepthCamera]:
-    def build(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
-        from rig.camera.sim import VirtualDepthCamera
+def _simulated_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
+    from rig.sim.camera import simulated_camera
 
-        if scene is None:
-            raise DeviceError(f"depth.kind = {cfg.depth.kind!r} renders a simulated scene, and none was given")
-        return VirtualDepthCamera(cfg.depth, scene, _pose(cfg), cfg.sim.seed, gl=gl)
-
-    return build
+    if scene is None:
+        raise DeviceError(f"depth.kind = {cfg.depth.kind!r} renders a simulated scene, and none was given")
+    return simulated_camera(cfg, scene)
 
 
 def _realsense(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
@@ -124,7 +121,7 @@ FORCETORQUE: dict[str, Callable[[RigConfig, SimBench | None], ForceTorqueSensor]
     "sim": _sim_forcetorque, "netft": _netft}
 TRACKERS: dict[str, Callable[[RigConfig, SimBench | None], Tracker]] = {"sim": _sim_tracker, "natnet": _natnet}
 CAMERAS: dict[str, Callable[[RigConfig, Simulation | None], DepthCamera]] = {
-    "mujoco": _simulated_camera(gl=True), "raycast": _simulated_camera(gl=False), "realsense": _realsense,
+    "mujoco": _simulated_camera, "raycast": _simulated_camera, "realsense": _realsense,
     "azure_kinect": _azure_kinect, "none": _no_camera}
 
 

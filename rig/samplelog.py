@@ -26,8 +26,8 @@ from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, Prob
 from contract.logformat.messages.session_pb2 import SessionInfo
 from contract.logformat.messages.wrench_pb2 import Wrench
 from contract.pinhole import camera_pose, intrinsics, pixel_rays, to_millimetres
-from rig.camera.sim import axial_sigma
 from rig.recorder import Recorder, RecorderConfig
+from rig.sim.camera import axial_sigma
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 580.0
 K = intrinsics(WIDTH, HEIGHT, FOCAL, FOCAL)

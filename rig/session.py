@@ -26,7 +26,7 @@ from contract.viewer import die_with_parent
 from rig.clock import LockstepClock, WallClock, freeze_heap
 from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
 from rig.recorder import Recorder
-from rig.registry import make_devices
+from rig.registry import make_camera, make_devices
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench
 from rig.sim.world import Simulation
@@ -91,12 +91,12 @@ def _simulation(cfg: RigConfig, stack: contextlib.ExitStack, realtime: bool, fau
     if cfg.mode == "hardware":
         return None, cfg, None
     if cfg.mode == "sim":
-        bench = stack.enter_context(SimBench(cfg, faults=faults, epoch_ns=epoch_ns))
+        bench = stack.enter_context(SimBench(cfg, faults=faults, epoch_ns=epoch_ns, camera=make_camera))
         return bench, cfg, None
     if not realtime:
         from rig.twin import VirtualRig
 
-        twin = stack.enter_context(VirtualRig(cfg, faults=faults, epoch_ns=epoch_ns))
+        twin = stack.enter_context(VirtualRig(cfg, faults=faults, epoch_ns=epoch_ns, camera=make_camera))
         return twin, twin.config, None
     from rig.twin import twin_transports
 

@@ -29,12 +29,13 @@ from contract.terrain import Terrain
 from rig.clock import freeze_heap
 from rig.config import RigConfig
 from rig.drives import canopen as co
-from rig.drives.emulator import DriveNetwork
 from rig.drives.master import open_bus
-from rig.forcetorque.rdt import NetFTEmulator
 from rig.sim.bench import Faults, SimBench
+from rig.sim.camera import CameraFactory, simulated_camera
+from rig.sim.canbus import DriveNetwork
 from rig.sim.gl import headless_default
-from rig.tracker.natnet import NatNetEmulator
+from rig.sim.natnet import NatNetEmulator
+from rig.sim.netft import NetFTEmulator
 
 __all__ = ["Faults", "VirtualRig", "free_tcp_port", "free_udp_port"]
 
@@ -55,10 +56,11 @@ def free_udp_port() -> int:
 
 class VirtualRig(SimBench):
     def __init__(self, cfg: RigConfig, *, lockstep: bool = True, terrain: Terrain | None = None,
-                 faults: Faults | None = None, epoch_ns: int | None = None) -> None:
+                 faults: Faults | None = None, epoch_ns: int | None = None,
+                 camera: CameraFactory = simulated_camera) -> None:
         if lockstep:
             cfg = _lockstep_transports(cfg)
-        super().__init__(cfg, terrain=terrain, faults=faults, epoch_ns=epoch_ns)
+        super().__init__(cfg, terrain=terrain, faults=faults, epoch_ns=epoch_ns, camera=camera)
         self.lockstep = lockstep
         self.interrupted: KeyboardInterrupt | None = None  # what ended serve_forever, if not its duration
         with contextlib.ExitStack() as undo:  # a taken port or bus: close what was opened, then refuse

@@ -16,10 +16,11 @@ import pytest
 
 from rig.config import ConfigError, DrivesConfig, PdoMapping, RigConfig
 from rig.drives import canopen as co
-from rig.drives import emulator, pdo
+from rig.drives import pdo
 from rig.drives.base import DriveError
-from rig.drives.emulator import DriveNetwork, object_dictionary
 from rig.drives.master import DriveChain, FastVirtualBus
+from rig.sim import canopen as emulator
+from rig.sim.canbus import DriveNetwork, object_dictionary
 from tests.conftest import wait_until
 
 

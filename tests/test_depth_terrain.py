@@ -10,8 +10,8 @@ import pytest
 from contract.pinhole import camera_pose
 from contract.terrain import load_terrain
 from rig.camera.base import intrinsics
-from rig.camera.sim import VirtualDepthCamera, kinect_noise
 from rig.config import DepthConfig, SimConfig
+from rig.sim.camera import VirtualDepthCamera, kinect_noise
 from rig.sim.world import Simulation
 
 

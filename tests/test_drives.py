@@ -15,8 +15,9 @@ from hypothesis import strategies as st
 from rig.config import DrivesConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
-from rig.drives.emulator import DriveNetwork, EmulatedDrive, FaultInjection
 from rig.drives.master import DriveChain, FastVirtualBus
+from rig.sim.canbus import DriveNetwork
+from rig.sim.canopen import EmulatedDrive, FaultInjection
 from tests.conftest import wait_until
 
 S = co.State

@@ -13,6 +13,7 @@ import numpy as np
 
 from tests.conftest import REPO
 
+PACKAGES = ("contract", "rig", "analysis", "footprobe")
 HEAVY = ("can", "canopen", "mujoco", "foxglove", "pyrealsense2")
 # What the contract stands on (contract/__init__.py, the README's layout): at import, and inside functions only.
 CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic", "google", "foxglove_schemas_protobuf"}
@@ -59,8 +60,9 @@ def _strongly_connected(graph: grimp.ImportGraph) -> list[list[str]]:
     return circles
 
 
-def test_the_runtime_import_graph_has_no_circle() -> None:
-    graph = grimp.build_graph("contract", "rig", "analysis", "footprobe", exclude_type_checking_imports=True)
+def test_the_import_graph_has_no_circle() -> None:
+    """Every import counts: at module level, inside functions and under TYPE_CHECKING."""
+    graph = grimp.build_graph(*PACKAGES, exclude_type_checking_imports=False)
     assert len(graph.modules) > 80  # the packages were found
     assert _strongly_connected(graph) == []
 
@@ -138,44 +140,6 @@ def test_the_import_contracts_hold() -> None:
     proc = subprocess.run([str(REPO / ".venv" / "bin" / "lint-imports")] if (REPO / ".venv" / "bin").exists()
                           else ["lint-imports"], capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0 and "0 broken" in proc.stdout, proc.stdout
-
-
-def test_the_closed_form_leg_is_the_mujoco_model() -> None:
-    from contract import leg
-    from rig.kinematics import LegKinematics
-
-    kin = LegKinematics()
-    rng = np.random.default_rng(0)
-    q = rng.uniform([-0.8, -2.2, -2.6], [0.8, 2.2, 0.05], size=(200, 3))
-    f = rng.normal(0, 20, size=(200, 3))
-    np.testing.assert_allclose(leg.foot_position(q), [kin.foot_position(qi) for qi in q], atol=1e-12)
-    np.testing.assert_allclose(leg.shank_rotation(q), [kin.sensor_rotation(qi) for qi in q], atol=1e-12)
-    expected = [kin.contact_force(qi, fi) for qi, fi in zip(q, f, strict=True)]
-    np.testing.assert_allclose(leg.contact_force(q, f), expected, atol=1e-9)
-    assert kin.mass_below_sensor == leg.MASS_BELOW_SENSOR
-
-
-def test_the_compiled_leg_kinematics_are_mujocos() -> None:
-    """The control loop's compiled kinematics answer what MuJoCo's own functions answer on the bench model."""
-    import mujoco
-
-    from rig.kinematics import LegKinematics
-
-    kin = LegKinematics()
-    m = kin.model
-    d = mujoco.MjData(m)
-    foot, site = m.body("foot").id, m.site("ft").id
-    jac, bias = np.zeros((3, m.nv)), np.zeros(m.nv)
-    for q in np.random.default_rng(1).uniform([-0.8, -2.2, -2.6], [0.8, 2.2, 0.05], size=(200, 3)):
-        d.qpos[:3] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_jac(m, d, jac, None, d.xpos[foot], foot)
-        mujoco.mj_rne(m, d, 0, bias)
-        np.testing.assert_allclose(kin.foot_position(q), d.xpos[foot], atol=1e-12)
-        np.testing.assert_allclose(kin.jacobian(q), jac[:, :3], atol=1e-12)
-        np.testing.assert_allclose(kin.sensor_rotation(q), d.site_xmat[site].reshape(3, 3), atol=1e-12)
-        np.testing.assert_allclose(kin.gravity_torques(q), bias[:3], atol=1e-12)
 
 
 def test_the_log_formats_quaternions_are_mujocos() -> None:

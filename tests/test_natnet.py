@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rig.config import TrackerConfig
+from rig.sim.natnet import NatNetEmulator
 from rig.tracker import natnet
 from rig.twin import free_udp_port
 from tests.conftest import collect
@@ -62,7 +63,7 @@ def test_truncated_rich_frames_are_errors(cut: int, version: tuple[int, int]) ->
 
 def _stream(cfg: TrackerConfig, twin_cfg: TrackerConfig, points: np.ndarray, frames: int = 3) -> natnet.NatNetClient:
     client = natnet.NatNetClient(cfg)
-    emu = natnet.NatNetEmulator(twin_cfg)
+    emu = NatNetEmulator(twin_cfg)
     client.connect()
     try:
         deadline = time.monotonic() + 2.0
@@ -110,7 +111,7 @@ def test_marker_ids_and_the_world_transform() -> None:
     cfg = TrackerConfig(port=free_udp_port(), noise_m=0.0, T_world_tracker=T, marker_ids=[65537, 65538, 65539])
     pts = np.array([[0.0, 0.0, 0.1], [0.01, 0.0, 0.1], [0.0, 0.01, 0.1]])
     client = natnet.NatNetClient(cfg)
-    emu = natnet.NatNetEmulator(cfg)  # streams tracker-frame positions under the Motive ids
+    emu = NatNetEmulator(cfg)  # streams tracker-frame positions under the Motive ids
     client.connect()
     try:
         tracker_pts = (pts - [1.0, 0, 0]) @ np.array(T)[:3, :3]  # what Motive sends
@@ -153,7 +154,7 @@ def test_optitracks_own_client_gets_unicast_frames_from_the_twin() -> None:
     from natnetsdk.NatNetClient import NatNetClient as OptiTrackClient
 
     cfg = TrackerConfig(host="127.0.0.1", port=free_udp_port(), server="127.0.0.1", command_port=free_udp_port())
-    emu = natnet.NatNetEmulator(cfg)
+    emu = NatNetEmulator(cfg)
     frames: list[dict] = []
     client = OptiTrackClient()
     client.set_client_address("127.0.0.1")

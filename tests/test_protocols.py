@@ -13,6 +13,8 @@ from hypothesis import strategies as st
 from contract import leg
 from rig.config import ForceTorqueConfig, TrackerConfig
 from rig.forcetorque import rdt
+from rig.sim.natnet import NatNetEmulator
+from rig.sim.netft import NetFTEmulator
 from rig.tracker import natnet
 from rig.twin import free_tcp_port, free_udp_port
 from tests.conftest import collect, wait_until
@@ -44,7 +46,7 @@ def test_rdt_request_layout() -> None:
         rdt.decode_request(bytes.fromhex("4321000200000000"))
 
 
-def _stream(ft: rdt.NetFTEmulator, n: int) -> None:
+def _stream(ft: NetFTEmulator, n: int) -> None:
     for _ in range(n):
         ft.emit(np.array([1.0, -2.0, 25.0]), np.array([0.01, 0.02, -0.03]))
 
@@ -53,7 +55,7 @@ def test_client_scales_counts_and_counts_losses() -> None:
     cfg = ForceTorqueConfig(port=free_udp_port(), http_port=free_tcp_port(), counts_per_force=1e6,
                             counts_per_torque=1e6, noise_force=0.0,
                             noise_torque=0.0, offset_force=(0.0, 0.0, 0.0))
-    emu = rdt.NetFTEmulator(cfg)
+    emu = NetFTEmulator(cfg)
     client = rdt.NetFTClient(cfg)
     client.connect()
     try:
@@ -133,7 +135,7 @@ def test_tracker_client_and_emulator() -> None:
     cfg = TrackerConfig(port=free_udp_port(), noise_m=0.0)
     client = natnet.NatNetClient(cfg)
     client.connect()
-    emu = natnet.NatNetEmulator(cfg)
+    emu = NatNetEmulator(cfg)
     try:
         pts = np.array([[0.0, 0.0, 0.1], [0.01, 0.0, 0.1], [0.0, 0.01, 0.1]])
         emu.emit(0.0, pts)
@@ -164,7 +166,7 @@ def test_calibration_is_read_from_the_sensors_web_server() -> None:
     twin = ForceTorqueConfig(port=free_udp_port(), http_port=free_tcp_port(), counts_per_force=2_500_000.0,
                              counts_per_torque=400_000.0, noise_force=0.0, noise_torque=0.0,
                              offset_force=(0.0, 0.0, 0.0))
-    emu = rdt.NetFTEmulator(twin)
+    emu = NetFTEmulator(twin)
     client = rdt.NetFTClient(twin.model_copy(update={"counts_per_force": None, "counts_per_torque": None}))
     try:
         client.connect()

@@ -2,7 +2,7 @@
 and the camera's optical-frame pose in the world (z forward, x right, y down), logged as foxglove.RawImage
 16UC1, foxglove.CameraCalibration and a world -> depth_camera frame transform.
 
-Implementations (``rig.registry`` builds them by ``[depth] kind``): ``rig.camera.sim`` (the simulated terrain,
+Implementations (``rig.registry`` builds them by ``[depth] kind``): ``rig.sim.camera`` (the simulated terrain,
 rendered by MuJoCo or ray cast by open3d), ``rig.camera.realsense`` (Intel's SDK), ``rig.camera.azure_kinect``
 (open3d's reader), and :class:`NoDepthCamera`.
 """

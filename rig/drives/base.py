@@ -1,7 +1,7 @@
 """The drives interface: the three CiA 402 joint drives as the control code sees them.
 
 Implementations: ``rig.drives.master.DriveChain`` (CANopen over any python-can bus: hardware and the twin)
-and ``rig.drives.sim.SimDrives`` (the same drive model in-process, no frames). One cycle per control tick:
+and ``rig.sim.devices.SimDrives`` (the same drive model in-process, no frames). One cycle per control tick:
 ``send_commands()`` hands this tick's targets to the drives, the clock advances, ``receive(t_ns)`` reads
 their feedback. Everything else (the CiA 402 walk, fault checks, arrays of feedback) is shared here.
 """

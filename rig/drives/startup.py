@@ -24,10 +24,10 @@ from typing import TYPE_CHECKING, TypeVar
 
 import can
 
+from contract.errors import DriveError
 from rig.config import DrivesConfig, JointDrive, PdoMapping
 from rig.drives import canopen as co
 from rig.drives import pdo
-from rig.drives.base import DriveError
 
 T = TypeVar("T")
 

@@ -1,7 +1,7 @@
 """The force/torque sensor interface: wrench samples with their sequence numbers and status.
 
 Implementations: ``rig.forcetorque.rdt.NetFTClient`` (ATI Net F/T over UDP: hardware and the twin) and
-``rig.forcetorque.sim.SimForceTorque`` (the same gauge model in-process). Both turn raw records (sequence
+``rig.sim.devices.SimForceTorque`` (the same gauge model in-process). Both turn raw records (sequence
 numbers, status word, counts) into :class:`WrenchSample` here, with the same loss accounting and bias.
 """
 

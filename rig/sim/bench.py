@@ -18,14 +18,13 @@ import numpy as np
 
 from contract.terrain import Terrain, load_terrain
 from rig.camera.base import DepthCamera
-from rig.camera.sim import VirtualDepthCamera
 from rig.config import RigConfig
-from rig.drives.emulator import EmulatedDrive, FaultInjection, emulated_drives
-from rig.forcetorque.sim import GaugeModel
-from rig.registry import make_camera
+from rig.sim.camera import CameraFactory, VirtualDepthCamera, simulated_camera
+from rig.sim.canopen import EmulatedDrive, FaultInjection, emulated_drives
+from rig.sim.gauge import GaugeModel
+from rig.sim.markers import MarkerModel
 from rig.sim.world import Simulation
 from rig.tracker.base import MocapFrame
-from rig.tracker.sim import MarkerModel
 
 
 @dataclass
@@ -43,7 +42,8 @@ class SimBench:
     """One simulated bench. ``step(dt)`` advances it; sensors emit at their rates into whoever listens."""
 
     def __init__(self, cfg: RigConfig, *, terrain: Terrain | None = None, faults: Faults | None = None,
-                 epoch_ns: int | None = None) -> None:
+                 epoch_ns: int | None = None, camera: CameraFactory = simulated_camera) -> None:
+        """`camera` builds the depth camera that sees this bench's world (the rig's registry passes its own)."""
         self.config = cfg
         s = cfg.sim
         self.terrain = terrain or load_terrain(s.terrain, s.terrain_size_m, seed=s.seed)
@@ -53,7 +53,7 @@ class SimBench:
         self._order = [self.drive_models[n.node_id] for n in cfg.drives.nodes]
         self.gauge = GaugeModel(cfg.forcetorque, seed=s.seed)
         self.markers = MarkerModel(cfg.tracker, seed=s.seed)
-        self.camera: DepthCamera = make_camera(cfg, self.sim)  # the config allows simulated kinds or none here
+        self.camera: DepthCamera = camera(cfg, self.sim)  # the config allows simulated kinds or none here
         self.epoch_ns = epoch_ns or time.time_ns()  # log time of simulated t = 0
         self.ft_sink: deque | None = None  # where F/T records go once a sensor streams
         self.tracker_sink: deque[MocapFrame] | None = None

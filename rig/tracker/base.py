@@ -1,7 +1,7 @@
 """The tracker interface: frames of labelled foot markers in the world frame.
 
 Implementations: ``rig.tracker.natnet.NatNetClient`` (OptiTrack NatNet over UDP: hardware and the twin) and
-``rig.tracker.sim.SimTracker`` (the same marker model in-process). Both turn a :class:`MocapFrame` into a
+``rig.sim.devices.SimTracker`` (the same marker model in-process). Both turn a :class:`MocapFrame` into a
 :class:`MarkerObservation` here: the latest position of every marker id, which are visible, and the
 acquisition time on the rig clock (arrival minus the configured latency).
 """

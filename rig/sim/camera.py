@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from contract.pinhole import pixel_rays, to_millimetres
+from contract.errors import DeviceError
+from contract.pinhole import depth_extrinsic, pixel_rays, to_millimetres
 from contract.terrain import grid_triangles
-from rig.camera.base import DepthCamera, DepthObservation, intrinsics
-from rig.config import DepthConfig
+from rig.camera.base import DepthCamera, DepthObservation, NoDepthCamera, intrinsics
+from rig.config import DepthConfig, RigConfig
 
 if TYPE_CHECKING:
     import mujoco
@@ -44,6 +46,19 @@ def kinect_noise(z: np.ndarray, rng: np.random.Generator, fx: float = 580.0) -> 
     with np.errstate(divide="ignore", invalid="ignore"):
         disparity = np.round(bf / noisy * SUBPIXEL) / SUBPIXEL
         return bf / disparity
+
+
+CameraFactory = Callable[["RigConfig", "Simulation"], DepthCamera]
+
+
+def simulated_camera(cfg: RigConfig, scene: Simulation) -> DepthCamera:
+    """The configured depth camera when it sees a simulated scene: ``mujoco``, ``raycast`` or ``none``."""
+    if cfg.depth.kind == "none":
+        return NoDepthCamera(cfg.depth)
+    if cfg.depth.kind not in ("mujoco", "raycast"):
+        raise DeviceError(f"depth.kind = {cfg.depth.kind!r} is a real camera: it sees no simulated scene")
+    pose = depth_extrinsic(cfg.depth.T_world_camera, cfg.depth.height_above_terrain_m)
+    return VirtualDepthCamera(cfg.depth, scene, pose, cfg.sim.seed, gl=cfg.depth.kind == "mujoco")
 
 
 class VirtualDepthCamera(DepthCamera):

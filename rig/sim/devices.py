@@ -1,18 +1,23 @@
-"""Simulated drives: the twin's CiA 402 drive model (motor, gear backlash, encoder counts, current and speed
-limits, watchdog, state machine) driven in-process, without CAN frames.
+"""The in-process devices of ``sim`` mode: each reads and writes the simulated bench directly, no frames, no sockets.
 
-Targets and feedback pass through the same quantisation as the PDOs (per mille of rated torque, encoder
-counts), latched at the start of each tick as a SYNC would, so the control loop sees what it sees over
-CANopen, minus the bus.
+- ``SimDrives``: the twin's CiA 402 drive model (motor, gear backlash, encoder counts, current and speed limits,
+  watchdog, state machine) without CAN frames. Targets and feedback pass through the same quantisation as the
+  PDOs (per mille of rated torque, encoder counts), latched at the start of each tick as a SYNC would, so the
+  control loop sees what it sees over CANopen, minus the bus.
+- ``SimForceTorque``: the gauge's records as the bench emits them (what RDT would carry).
+- ``SimTracker``: the marker model's frames as the bench emits them (what NatNet would carry).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import TYPE_CHECKING
 
-from rig.config import DrivesConfig
+from rig.config import DrivesConfig, ForceTorqueConfig, TrackerConfig
 from rig.drives import canopen as co
 from rig.drives.base import Drives
+from rig.forcetorque.base import ForceTorqueSensor, WrenchSample
+from rig.tracker.base import MarkerObservation, MocapFrame, Tracker
 
 _CSP = int(co.Mode.CSP)
 
@@ -74,3 +79,56 @@ class SimDrives(Drives):
             fb.torque, fb.current = torque * rated_torque / 1000, current * rated_current / 1000
             fb.position, fb.velocity = pos / counts_per_rad, vel / counts_per_rad
             fb.t_ns = t_ns
+
+
+class SimForceTorque(ForceTorqueSensor):
+    """The sensor in-process: the bench hands it (rdt_sequence, ft_sequence, status, counts) records."""
+
+    name = "simulated force/torque sensor"
+
+    def __init__(self, cfg: ForceTorqueConfig, bench: SimBench) -> None:
+        super().__init__(cfg)
+        self.bench = bench
+        self.records: deque[tuple[int, int, int, list[int]]] = deque()
+
+    def connect(self) -> None:
+        self.bench.ft_sink = self.records  # streaming starts, as RDT's start command does
+        self.connected = True
+
+    def disconnect(self) -> None:
+        if self.bench.ft_sink is self.records:
+            self.bench.ft_sink = None
+        self.connected = False
+
+    def receive(self, t_ns: int) -> list[WrenchSample]:
+        self.check_connected()
+        out = []
+        records = self.records
+        while records:
+            out.append(self._sample(*records.popleft(), t_ns))
+        return out
+
+
+class SimTracker(Tracker):
+    name = "simulated tracker"
+
+    def __init__(self, cfg: TrackerConfig, bench: SimBench, n_markers: int = 3) -> None:
+        super().__init__(cfg, n_markers)
+        self.bench = bench
+        self.frames: deque[MocapFrame] = deque()
+
+    def connect(self) -> None:
+        self.bench.tracker_sink = self.frames
+        self.connected = True
+
+    def disconnect(self) -> None:
+        if self.bench.tracker_sink is self.frames:
+            self.bench.tracker_sink = None
+        self.connected = False
+
+    def receive(self, t_ns: int) -> list[MarkerObservation]:
+        self.check_connected()
+        out = []
+        while self.frames:
+            out.append(self._observe(self.frames.popleft(), t_ns))
+        return out

@@ -1,4 +1,4 @@
-"""Emulated CiA 402 drives: CANopen slaves on a python-can bus, driving the MuJoCo joints.
+"""Emulated CiA 402 drives: CANopen slaves (on the bus of `rig.sim.canbus`), driving the MuJoCo joints.
 
 Each node answers like a real drive: NMT, heartbeat, expedited SDO on its object dictionary, RPDOs
 latched on SYNC, TPDOs after every SYNC, EMCY on faults. The motor model: current = torque /
@@ -13,9 +13,8 @@ from __future__ import annotations
 import logging
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -30,9 +29,6 @@ DEVICE_TYPE = 0x00020192  # CiA 402 servo drive
 _ENABLED, _CSP, _CST = co.State.OPERATION_ENABLED, int(co.Mode.CSP), int(co.Mode.CST)
 _STATUSWORDS = {state: co.statusword(state) for state in co.State}
 _NEXT_STATE: dict[tuple[co.State, int, int], co.State] = {}  # co.next_state, memoised (it is pure)
-
-if TYPE_CHECKING:
-    import canopen
 
 
 @dataclass
@@ -474,144 +470,5 @@ class EmulatedDrive:
         return co.sdo_download_response(self.node_id, req.index, req.subindex)
 
 
-MAX_FRAMES_PER_STEP = 64  # ~10 control ticks of a 3-drive master: enough to catch up, few enough not to stall
-
-
 def emulated_drives(cfg: DrivesConfig) -> dict[int, EmulatedDrive]:
     return {n.node_id: EmulatedDrive(n, cfg.watchdog_s, cfg.heartbeat_s, cfg.emulated_mapping) for n in cfg.nodes}
-
-
-class DriveNetwork:
-    """All emulated nodes on one bus, as they would share a real CAN bus."""
-
-    def __init__(self, bus: can.BusABC, cfg: DrivesConfig, faults: FaultInjection | None = None,
-                 drives: dict[int, EmulatedDrive] | None = None) -> None:
-        self.bus = bus
-        self.cfg = cfg
-        self.faults = faults or FaultInjection()
-        self.drives = drives if drives is not None else emulated_drives(cfg)
-        self.order = [n.node_id for n in cfg.nodes]
-        self.protocol_errors = 0
-        self._booted = False
-
-    def poll(self, now: float, q: Sequence[float], qd: Sequence[float]) -> None:
-        """Handle every frame waiting on the bus; answer SYNCs with the state at time `now`."""
-        if not self._booted:  # power-on: boot-up messages
-            self._booted = True
-            for d in self.drives.values():
-                self._send(co.heartbeat_frame(d.node_id, co.NmtState.BOOTUP))
-                d.nmt = co.NmtState.PRE_OPERATIONAL
-        for node, qi, qdi in zip(self.order, q, qd, strict=True):  # floats or arrays: both iterate
-            self.drives[node].q, self.drives[node].qd = qi, qdi
-        # Bounded: a twin starved of CPU would otherwise drain forever while the master keeps sending, answering
-        # SYNCs with a frozen world while its sensors fall silent. The rest waits for the next physics step.
-        for _ in range(MAX_FRAMES_PER_STEP):
-            if (msg := self.bus.recv(0.0)) is None:
-                break
-            try:
-                self._dispatch(msg, now)
-            except co.CanProtocolError as exc:
-                self.protocol_errors += 1
-                log.warning("drive emulator: %s", exc)
-        for d in self.drives.values():
-            for out in (d.check_watchdog(now), d.check_consumer(now), d.heartbeat(now)):
-                if out is not None:
-                    self._send(out)
-            if d.nmt == co.NmtState.OPERATIONAL:
-                for out in d.timed_tpdos(now):
-                    self._send(out)
-
-    def torques(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.array([self.drives[n].compute_torque(a, b) for n, a, b in zip(self.order, q.tolist(), qd.tolist(),
-                                                                                  strict=True)])
-
-    def _dispatch(self, msg: can.Message, now: float) -> None:
-        if msg.is_error_frame or msg.is_extended_id:
-            raise co.CanProtocolError(f"unexpected frame 0x{msg.arbitration_id:X} (error or extended id)")
-        base, node = co.node_of(msg.arbitration_id)
-        if msg.arbitration_id == co.NMT_ID:
-            self._nmt(msg)
-        elif msg.arbitration_id == co.SYNC_ID:
-            self._sync()
-        elif base == co.SDO_RX_BASE and node in self.drives:
-            self._send(self.drives[node].on_sdo(msg))
-        elif base == co.HEARTBEAT_BASE:
-            for d in self.drives.values():
-                d.consume_heartbeat(node, now)
-        else:
-            for d in self.drives.values():
-                number = d.rx_cobs.get(msg.arbitration_id)
-                if number is not None and d.nmt == co.NmtState.OPERATIONAL:  # PDOs only in OPERATIONAL
-                    d.on_rpdo(number, msg, now)
-
-    def _nmt(self, msg: can.Message) -> None:
-        if len(msg.data) != 2:
-            raise co.CanProtocolError(f"NMT frame has {len(msg.data)} bytes, expected 2")
-        command, target = msg.data[0], msg.data[1]
-        for d in self.drives.values():
-            if target in (0, d.node_id):
-                for out in d.on_nmt(command):
-                    self._send(out)
-
-    def _sync(self) -> None:
-        injected = self.faults.fault_node
-        for node in self.order:
-            d = self.drives[node]
-            if d.nmt != co.NmtState.OPERATIONAL:
-                continue
-            for out in d.on_sync():
-                self._send(out)
-            if injected == node:
-                self.faults.fault_node = None
-                self._send(d.fault(co.EMCY_GENERIC))
-            for out in d.tpdos():
-                self._send(out)
-
-    def _send(self, msg: can.Message) -> None:
-        f = self.faults
-        if f.drop_probability and f.rng.random() < f.drop_probability:
-            return
-        if f.corrupt_probability and f.rng.random() < f.corrupt_probability and msg.data:
-            msg = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data[:-1]), is_extended_id=False)
-        self.bus.send(msg)
-
-
-_DATA_TYPES = {"b": 0x2, "h": 0x3, "i": 0x4, "B": 0x5, "H": 0x6, "I": 0x7}  # CiA 301 INTEGER8 ... UNSIGNED32
-
-
-def object_dictionary(drive: EmulatedDrive) -> canopen.ObjectDictionary:
-    """The emulated drive's object dictionary as a `canopen` ObjectDictionary: export it as the twin's EDS
-    (``canopen.export_od(od, "drive.eds")``), or hand it to a `canopen` RemoteNode."""
-    import canopen
-    from canopen.objectdictionary import ODRecord, ODVariable
-
-    entries = dict(drive._objects())
-    for base in (pdo.RPDO_COMM, pdo.RPDO_MAP, pdo.TPDO_COMM, pdo.TPDO_MAP):
-        for n in range(4):
-            for sub in range(9):
-                found = drive._pdo_object(base + n, sub)
-                if found is not None:
-                    entries[(base + n, sub)] = found
-    od = canopen.ObjectDictionary()
-    od.node_id = drive.node_id
-    by_index: dict[int, list[tuple[int, tuple]]] = {}
-    for (index, sub), entry in sorted(entries.items()):
-        by_index.setdefault(index, []).append((sub, entry))
-    mappable = set(pdo.RPDO_OBJECTS) | set(pdo.TPDO_OBJECTS)
-    for index, subs in by_index.items():
-        def variable(sub: int, entry: tuple, name: str, index: int = index) -> ODVariable:
-            var = ODVariable(name, index, sub)
-            var.data_type = _DATA_TYPES[entry[0][1]]
-            var.access_type = "ro" if entry[2] is None else "rw"
-            var.pdo_mappable = index in mappable
-            var.default = int(entry[1]())
-            return var
-
-        if len(subs) == 1 and subs[0][0] == 0:
-            od.add_object(variable(0, subs[0][1], f"object_{index:04X}"))
-            continue
-        record = ODRecord(f"object_{index:04X}", index)
-        for sub, entry in subs:
-            record.add_member(variable(sub, entry, f"sub{sub}"))
-        od.add_object(record)
-    return od

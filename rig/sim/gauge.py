@@ -1,5 +1,4 @@
-"""The simulated Mini45: the gauge model the twin's Net F/T emulator and the in-process sensor share, and the
-in-process sensor itself.
+"""The simulated Mini45's gauge, which the twin's Net F/T emulator and the in-process sensor share.
 
 The gauge model adds white noise and a fixed offset, saturates per axis at the sensor's range and quantises
 to counts, as the real sensor's DSP hands its records to the Net F/T box.
@@ -7,16 +6,10 @@ to counts, as the real sensor's DSP hands its records to the Net F/T box.
 
 from __future__ import annotations
 
-from collections import deque
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from rig.config import ForceTorqueConfig
-from rig.forcetorque.base import STATUS_SATURATED, ForceTorqueSensor, WrenchSample
-
-if TYPE_CHECKING:
-    from rig.sim.bench import SimBench
+from rig.forcetorque.base import STATUS_SATURATED
 
 
 class GaugeModel:
@@ -56,31 +49,3 @@ class GaugeModel:
             block = self.rng.normal(size=(4096, 6)) * np.array([cfg.noise_force] * 3 + [cfg.noise_torque] * 3)
             self._noise_block = block.tolist()[::-1]
         return self._noise_block.pop()
-
-
-class SimForceTorque(ForceTorqueSensor):
-    """The sensor in-process: the bench hands it (rdt_sequence, ft_sequence, status, counts) records."""
-
-    name = "simulated force/torque sensor"
-
-    def __init__(self, cfg: ForceTorqueConfig, bench: SimBench) -> None:
-        super().__init__(cfg)
-        self.bench = bench
-        self.records: deque[tuple[int, int, int, list[int]]] = deque()
-
-    def connect(self) -> None:
-        self.bench.ft_sink = self.records  # streaming starts, as RDT's start command does
-        self.connected = True
-
-    def disconnect(self) -> None:
-        if self.bench.ft_sink is self.records:
-            self.bench.ft_sink = None
-        self.connected = False
-
-    def receive(self, t_ns: int) -> list[WrenchSample]:
-        self.check_connected()
-        out = []
-        records = self.records
-        while records:
-            out.append(self._sample(*records.popleft(), t_ns))
-        return out

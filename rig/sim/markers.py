@@ -1,0 +1,25 @@
+"""The simulated markers, which the twin's NatNet emulator and the in-process tracker share: white noise per
+coordinate, random occlusion per marker and frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rig.config import TrackerConfig
+from rig.tracker.base import LabeledMarker, MocapFrame
+
+
+class MarkerModel:
+    def __init__(self, cfg: TrackerConfig, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed + 1)
+        self.frame = 0
+        self.dropout_override: float | None = None  # fault injection
+
+    def frame_of(self, t: float, markers: np.ndarray) -> MocapFrame:
+        self.frame += 1
+        p_drop = self.cfg.dropout_probability if self.dropout_override is None else self.dropout_override
+        noisy = (markers + self.rng.normal(0.0, self.cfg.noise_m, markers.shape)).tolist()
+        occluded = (self.rng.random(len(markers)) < p_drop).tolist()
+        return MocapFrame(self.frame, t, tuple(LabeledMarker(i, tuple(p), o)
+                                               for i, (p, o) in enumerate(zip(noisy, occluded, strict=True))))
