@@ -27,7 +27,7 @@ test: lock-check $(STAMP) browser js ros1
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 	$(BIN)/mypy
-	$(BIN)/python -m contract.logformat.codegen --check
+	$(BIN)/python -m logformat.codegen --check
 	$(BIN)/python -m pytest -m serial --durations=20
 	$(BIN)/python -m pytest -m "not serial" -n 2 --dist loadfile --durations=20
 
@@ -38,9 +38,9 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-# Regenerate contract/logformat/messages from schemas/ after editing a .proto file.
+# Regenerate logformat/messages from schemas/ after editing a .proto file.
 schemas: $(STAMP)
-	$(BIN)/python -m contract.logformat.codegen
+	$(BIN)/python -m logformat.codegen
 
 setup: $(STAMP)
 

@@ -37,11 +37,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
-from analysis.log import DepthFrame, Log, LogError, cached_per_file
 from contract import pinhole
 from contract.leg import FOOT_RADIUS
 from contract.output import save_figure
 from contract.terrain import Terrain
+from logformat.reader import DepthFrame, Log, LogError, cached_per_file
 
 MAX_DEM_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: ~1.6 GiB while the filters run
 

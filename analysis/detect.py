@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
 from contract.probemaths import ProbeProtocol, sample_period_s
+from logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
 
 OFF_FRACTION = 0.5  # F_z below this fraction of the contact threshold is off the ground (hysteresis: it settles at it)
 OFF_S = 0.1  # ... for this long (longer than a landing's bounces on an edge, shorter than a swing)

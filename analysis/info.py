@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 
-from analysis.log import Log
+from logformat.reader import Log
 
 
 def log_info(path: str | os.PathLike[str]) -> dict:

@@ -19,12 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from analysis.detect import find_probes
-from analysis.log import Log, LogError, cached_per_file
 from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
-from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
     LABELLED,
-    OUTCOME_NAMES,
     REFERENCE_NS,
     REST_REFERENCE_NS,
     SPEED_SPAN_NS,
@@ -39,6 +36,9 @@ from contract.probemaths import (
     slide_reference,
     smoothing_frames,
 )
+from logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
+from logformat.reader import Log, LogError, cached_per_file
+from logformat.topics import OUTCOME_NAMES
 
 
 @dataclass

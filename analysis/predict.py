@@ -46,7 +46,6 @@ from analysis.forward import (
 )
 from analysis.intervals import COVERAGE, bounds, calibrated
 from analysis.labels import label_log, log_protocol
-from analysis.log import Log, LogError
 from analysis.predictors import (
     FALLBACK,
     MODELS,
@@ -68,6 +67,7 @@ from contract.leg import FOOT_RADIUS
 from contract.output import json_ready, same_file, save_figure
 from contract.probemaths import LABELLED, ProbeProtocol
 from contract.terrain import Terrain, collision_terrain
+from logformat.reader import Log, LogError
 
 __all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
 

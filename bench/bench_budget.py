@@ -67,9 +67,9 @@ def sessions(data: Path, seeds: int) -> dict[str, list[Path]]:
 def landings(path: Path) -> dict[str, np.ndarray]:
     """Where the tracked foot rested (x, y) when each probe's normal ramp began, by foothold id."""
     from analysis.labels import probe_events
-    from analysis.log import Log
     from contract.leg import MARKERS, foot_from_markers
-    from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+    from logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+    from logformat.reader import Log
 
     with Log.open(path) as log:
         events = probe_events(log)
@@ -97,11 +97,11 @@ def budget(name: str, logs: list[Path]) -> dict[str, float]:
     from analysis.dem import dem_from_log, ground_truth, terrain_dem
     from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, forward_mu_f
     from analysis.labels import label_log, log_protocol
-    from analysis.log import Log
     from analysis.predictors import Footholds, ForwardModel, contact_slope
     from contract.contact import capacity, sweep_directions
     from contract.probemaths import LABELLED, planar_mu_f
     from contract.terrain import collision_terrain
+    from logformat.reader import Log
 
     with Log.open(logs[0]) as log:
         protocol, terrain, config = log_protocol(log), ground_truth(log), log.config() or {}
@@ -163,9 +163,9 @@ def budget(name: str, logs: list[Path]) -> dict[str, float]:
 
 def incline(logs: list[Path]) -> None:
     from analysis.labels import label_log, log_protocol
-    from analysis.log import Log
     from contract.contact import capacity_one_contact, sweep_label
     from contract.probemaths import planar_mu_f
+    from logformat.reader import Log
 
     with Log.open(logs[0]) as log:
         protocol, config = log_protocol(log), log.config() or {}

@@ -24,13 +24,14 @@ from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
-from analysis.log import Log
-from contract.logformat import wellknown as wk
-from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
-from contract.logformat.messages.probe_pb2 import ForceCommand
-from contract.logformat.messages.wrench_pb2 import Wrench
 from contract.pinhole import camera_pose
-from rig.recorder import Recorder, RecorderConfig
+from logformat import wellknown as wk
+from logformat.header import RecorderConfig
+from logformat.messages.drive_pb2 import DriveCommands, DriveStates
+from logformat.messages.probe_pb2 import ForceCommand
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.reader import Log
+from logformat.writer import Recorder
 from rig.samplelog import CAMERA_HEIGHT_M, plane_depth
 
 T0 = 1_700_000_000_000_000_000

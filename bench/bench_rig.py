@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from logformat.header import RecorderConfig
+from logformat.writer import Recorder
 from rig.clock import WallClock, freeze_heap
 from rig.config import RigConfig
 from rig.control import FootController
 from rig.experiment import parse_footholds, probe_session
-from rig.recorder import Recorder, RecorderConfig
 from rig.registry import make_devices
 from rig.rig import Rig
 from rig.session import apply_overrides, open_rig, twin_process

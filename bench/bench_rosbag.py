@@ -27,8 +27,8 @@ from mcap.writer import CompressionType, Writer
 
 from analysis.dem import dem_from_log
 from analysis.labels import _label, _streams, compare_found, label_log, log_protocol, probe_events
-from analysis.log import Log
-from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+from logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 
@@ -44,17 +44,17 @@ def in_child(step: str, source: Path, out: Path | None = None) -> tuple[int, flo
             "sys.path.insert(0, sys.argv[4])\n"
             "step, source, out = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])\n"
             "if step == 'read':\n"
-            "    from analysis.log import Log\n"
+            "    from logformat.reader import Log\n"
             "    start, n = time.perf_counter(), 0\n"
             "    with Log.open(source) as log:\n"
             "        for topic in log.topics:\n"
             "            n += sum(1 for _ in log.messages(topic))\n"
             "    t = time.perf_counter() - start\n"
             "elif step == 'export':\n"
-            "    from footprobe.rosbag import export_ros2\n"
+            "    from ros.export import export_ros2\n"
             "    r = export_ros2(source, out); n, t = r.messages, r.seconds\n"
             "else:\n"
-            "    from footprobe.bagimport import import_bag\n"
+            "    from ros.bagimport import import_bag\n"
             "    r = import_bag(source, out); n, t = sum(r.written.values()), r.seconds\n"
             "hwm = next(line for line in open('/proc/self/status') if line.startswith('VmHWM'))\n"
             "print(json.dumps([n, t, int(hwm.split()[1]) / 1024]))\n")

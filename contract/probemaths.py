@@ -11,8 +11,6 @@ from enum import StrEnum
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from contract.logformat.messages.probe_pb2 import ProbeOutcome
-
 MAX_GRID_FOOTHOLDS = 10_000  # 100 x 100: hours of probing, beyond any session's --max-hours
 
 
@@ -389,9 +387,6 @@ class Outcome(StrEnum):
 # statistics use RAMP_MEASURED: they describe what the tangential ramp read, which a slipped_normal never ran.
 LABELLED = (Outcome.SLIPPED, Outcome.HELD, Outcome.SLIPPED_NORMAL)
 RAMP_MEASURED = (Outcome.SLIPPED, Outcome.HELD)
-OUTCOMES = {Outcome.SLIPPED: ProbeOutcome.SLIPPED, Outcome.HELD: ProbeOutcome.HELD,
-            Outcome.SLIPPED_NORMAL: ProbeOutcome.SLIPPED_NORMAL, Outcome.ABORTED: ProbeOutcome.ABORTED}
-OUTCOME_NAMES = {v: str(k) for k, v in OUTCOMES.items()} | {ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}
 
 
 # -- the planar contact model --------------------------------------------------------------------------------

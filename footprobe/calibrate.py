@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.log import Log
 from contract.output import atomic_output, check_output
 from contract.pinhole import depth_extrinsic
+from logformat.reader import Log
 from rig.camera.extrinsic import (
     CalibrationError,
     ExtrinsicFit,

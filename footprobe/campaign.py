@@ -31,8 +31,8 @@ from typing import TYPE_CHECKING, Any, Literal
 from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from contract.logformat.topics import STOPPED_METADATA
 from contract.probemaths import ProbeProtocol
+from logformat.topics import STOPPED_METADATA
 
 if TYPE_CHECKING:
     from distributed import Nanny, Worker
@@ -252,9 +252,10 @@ def _outcomes(row: Row, log: Path) -> None:
     """Probe counts by outcome and the μ_F median, from the log's RESULT events."""
     import numpy as np
 
-    from analysis.log import Log
-    from contract.logformat.messages.probe_pb2 import ProbeEvent
-    from contract.probemaths import OUTCOME_NAMES, RAMP_MEASURED, Outcome
+    from contract.probemaths import RAMP_MEASURED, Outcome
+    from logformat.messages.probe_pb2 import ProbeEvent
+    from logformat.reader import Log
+    from logformat.topics import OUTCOME_NAMES
 
     with Log.open(log) as lg:
         results = [e for e in lg.events() if e.kind == ProbeEvent.RESULT]
@@ -268,7 +269,7 @@ def _outcomes(row: Row, log: Path) -> None:
 def recorded(log: Path, config_hash: str) -> dict[str, dict[str, str]] | None:
     """The metadata of `log` if it is whole (footer, index) and was recorded for this session's configuration;
     whether it ran to its end is whether it lacks `STOPPED_METADATA`."""
-    from analysis.log import Log, LogError
+    from logformat.reader import Log, LogError
 
     if not log.is_file():
         return None

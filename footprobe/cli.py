@@ -15,12 +15,12 @@ import sys
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, NoReturn
 
 from pydantic import ValidationError
 
 from contract.errors import REPORTED
+from contract.signals import Terminated, interrupted
 from rig.sim.gl import headless_default
 
 if TYPE_CHECKING:
@@ -98,7 +98,7 @@ def _recover_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("recover", "save what is readable from a truncated log into an indexed copy", _recover_arguments)
 def _cmd_recover(args: argparse.Namespace) -> int:
-    from analysis.recover import recover
+    from logformat.recover import recover
 
     report = recover(args.log, args.output, force=args.force)
     if args.json:
@@ -125,7 +125,7 @@ def _export_arguments(p: argparse.ArgumentParser) -> None:
 def _cmd_export(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from footprobe.rosbag import export_ros2, format_export
+    from ros.export import export_ros2, format_export
 
     report = export_ros2(args.log, args.output, force=args.force)
     print(json.dumps(asdict(report), indent=2) if args.json else format_export(report))
@@ -145,7 +145,8 @@ def _import_arguments(p: argparse.ArgumentParser) -> None:
 def _cmd_import(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from footprobe.bagimport import format_import, import_bag, load_map
+    from ros.bagimport import format_import, import_bag
+    from ros.bagmap import load_map
 
     bag_map = load_map(args.map) if args.map else None
     report = import_bag(args.bag, args.output, bag_map, args.map, force=args.force,
@@ -167,7 +168,7 @@ def _layout_arguments(p: argparse.ArgumentParser) -> None:
          _layout_arguments)
 def _cmd_layout(args: argparse.Namespace) -> int:
     from contract.output import write_text
-    from footprobe.layouts import layout_json
+    from ros.layouts import layout_json
 
     path = write_text(args.output, layout_json(args.kind), force=args.force)
     print(f"-> {path}")
@@ -815,18 +816,6 @@ def _build_parser() -> _Parser:
     return parser
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as Ctrl-C is: it unwinds through every context manager (logs close, drives disable)."""
-
-
-def _interrupted(signum: int, frame: FrameType | None) -> None:
-    """The first Ctrl-C or SIGTERM unwinds the command (logs close, drives disable); the ones after it are
-    ignored, so that pressing Ctrl-C again cannot cut that short, nor break MuJoCo's exit handlers."""
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, signal.SIG_IGN)
-    raise Terminated(signum) if signum == signal.SIGTERM else KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     headless_default()  # before anything imports MuJoCo
     parser = _build_parser()
@@ -840,7 +829,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.getLogger(noisy).setLevel(logging.WARNING)
     # started in the background (`&`, nohup), a process inherits SIGINT ignored: footprobe still stops cleanly
     for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, _interrupted)
+        signal.signal(s, interrupted)
     try:
         return args.handler(args)
     except ValidationError as exc:

@@ -36,18 +36,18 @@ from analysis.exploration import (
     describe,
     holdout_points,
 )
-from analysis.log import DepthFrame
 from analysis.predict import sim_truth
 from analysis.predictors import Footholds
-from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from contract.output import check_output, save_figure
 from contract.pinhole import depth_metres
 from contract.probemaths import LABELLED
+from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
+from logformat.reader import DepthFrame
+from logformat.writer import Recorder
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, session_log
 from rig.probe import ProbeProtocol, Prober, ProbeResult
-from rig.recorder import Recorder
 from rig.rig import Rig
 
 log = logging.getLogger(__name__)

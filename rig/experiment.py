@@ -18,16 +18,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from contract.logformat.messages.session_pb2 import SessionInfo
-from contract.logformat.topics import STOPPED_METADATA
 from contract.output import check_output, check_recording, save_figure
 from contract.pinhole import back_project, depth_metres
 from contract.probemaths import RAMP_MEASURED, Outcome, foothold_grid, planar_mu_f
+from logformat.header import RecorderConfig
+from logformat.messages.session_pb2 import SessionInfo
+from logformat.topics import STOPPED_METADATA
+from logformat.writer import Recorder
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
 from rig.probe import ProbeProtocol, Prober, ProbeResult
-from rig.recorder import Recorder, RecorderConfig
 from rig.rig import Rig
 from rig.session import on_wall_clock, open_rig
 

@@ -31,14 +31,15 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract import viewer
-from contract.logformat.messages.markers_pb2 import MarkerSample
-from contract.logformat.topics import TOPICS
-from rig.recorder import Recorder, protobuf_channel
+from logformat.header import protobuf_channel
+from logformat.messages.markers_pb2 import MarkerSample
+from logformat.topics import TOPICS
+from logformat.writer import Recorder
 
 if TYPE_CHECKING:
     from google.protobuf.message import Message
 
-    from contract.logformat.messages.probe_pb2 import ProbeEvent
+    from logformat.messages.probe_pb2 import ProbeEvent
 
 log = logging.getLogger(__name__)
 
@@ -297,7 +298,7 @@ class RerunLive(LiveView):
 
 
 def _event_text(ev: ProbeEvent) -> str:
-    from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
+    from logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
 
     kind = ProbeEvent.Kind.Name(ev.kind)
     text = f"probe {ev.probe_id} {ev.foothold_id}: {kind.lower()} {ProbePhase.Name(ev.phase).lower()}"

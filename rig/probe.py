@@ -16,9 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from contract.leg import FOOT_RADIUS, marker_centroid
-from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
 from contract.probemaths import (
-    OUTCOMES,
     REFERENCE_NS,
     REST_REFERENCE_NS,
     SLIDE_HISTORY_NS,
@@ -33,8 +31,11 @@ from contract.probemaths import (
     push_direction,
     smoothing_frames,
 )
+from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome, ProbePhase
+from logformat.rows import Rows
+from logformat.topics import OUTCOMES
+from logformat.writer import Recorder
 from rig.control import FootController
-from rig.recorder import Recorder, Rows
 from rig.rig import Observation, Rig
 
 __all__ = ["ProbeAbort", "ProbeProtocol", "ProbeResult", "Prober"]

@@ -21,12 +21,13 @@ import numpy as np
 
 from contract.errors import DeviceError
 from contract.leg import HOME, foot_pose_from_markers
-from contract.logformat import wellknown as wk
-from contract.logformat.messages.can_pb2 import CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
-from contract.logformat.messages.markers_pb2 import MarkerSample
-from contract.logformat.messages.wrench_pb2 import Wrench
-from contract.logformat.rows import RowLayout
+from logformat import wellknown as wk
+from logformat.messages.can_pb2 import CanFrameBatch
+from logformat.messages.drive_pb2 import DriveCommands, DriveStates
+from logformat.messages.markers_pb2 import MarkerSample
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.rows import RowLayout
+from logformat.writer import Recorder
 from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
@@ -34,7 +35,6 @@ from rig.control import FootController
 from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
-from rig.recorder import Recorder
 from rig.registry import Devices
 from rig.tracker.base import MarkerObservation
 
@@ -83,7 +83,7 @@ class Rig:
         """Where everything read and sent goes (None: nowhere); the raw bus frames too, where there is a bus."""
         self._recorder = recorder
         self.drives.on_frame = self._on_frame if recorder is not None else None
-        if recorder is not None:  # the per-tick topics, as rows (contract.logformat.rows)
+        if recorder is not None:  # the per-tick topics, as rows (logformat.rows)
             nodes = self.drives.nodes
             joints = {"node_id": [n.node_id for n in nodes], "joint": [n.joint for n in nodes]}
             self._state_rows = recorder.rows("/drives/state", DriveStates, joints, len(nodes))

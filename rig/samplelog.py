@@ -18,15 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from contract.leg import JOINTS
-from contract.logformat import wellknown as wk
-from contract.logformat.messages.can_pb2 import CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
-from contract.logformat.messages.markers_pb2 import MarkerSample
-from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
-from contract.logformat.messages.session_pb2 import SessionInfo
-from contract.logformat.messages.wrench_pb2 import Wrench
 from contract.pinhole import camera_pose, intrinsics, pixel_rays, to_millimetres
-from rig.recorder import Recorder, RecorderConfig
+from logformat import wellknown as wk
+from logformat.header import RecorderConfig
+from logformat.messages.can_pb2 import CanFrameBatch
+from logformat.messages.drive_pb2 import DriveCommands, DriveStates
+from logformat.messages.markers_pb2 import MarkerSample
+from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbePhase
+from logformat.messages.session_pb2 import SessionInfo
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.writer import Recorder
 from rig.sim.camera import axial_sigma
 
 WIDTH, HEIGHT, FOCAL = 640, 480, 580.0

@@ -23,9 +23,9 @@ from pydantic import ValidationError
 
 from contract.terrain import Terrain, load_terrain
 from contract.viewer import die_with_parent
+from logformat.writer import Recorder
 from rig.clock import LockstepClock, WallClock, freeze_heap
 from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
-from rig.recorder import Recorder
 from rig.registry import make_camera, make_devices
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.log import Log
 from contract.leg import JOINTS
-from footprobe.rosbag import TOPICS_ROS2, typestore
+from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
+from ros.typestore import TOPICS_ROS2, typestore
 from tests.conftest import REPO, run_cli
 
 ROS1_PYTHON = "/usr/bin/python3"  # Debian's, with python3-rosbag (make test installs it)

@@ -1,4 +1,4 @@
-"""footprobe.cdr against rosbags, the library it speeds up: every template's bytes are rosbags' bytes, and every
+"""ros.cdr against rosbags, the library it speeds up: every template's bytes are rosbags' bytes, and every
 reader gives the values rosbags decodes, for frames, joint names and marker counts of any shape."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from footprobe import cdr
-from footprobe.rosbag import typestore
+from ros import cdr
+from ros.typestore import typestore
 
 STORE = typestore()
 T = STORE.types

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.log import Log, LogError, TruncatedLogError
-from analysis.recover import recover
+from logformat.reader import Log, LogError, TruncatedLogError
+from logformat.recover import recover
 from tests.conftest import REPO, Output, run_cli
 
 

@@ -25,10 +25,10 @@ from analysis.exploration import (
     make_strategy,
     true_map,
 )
-from analysis.log import Log
 from analysis.predict import Truth
 from analysis.predictors import PhysicsModel, fit_friction
 from contract.probemaths import planar_mu_f
+from logformat.reader import Log
 from rig.config import RigConfig
 from rig.experiment import parse_footholds
 from rig.session import twin_process

@@ -13,11 +13,11 @@ import numpy as np
 
 from tests.conftest import REPO
 
-PACKAGES = ("contract", "rig", "analysis", "footprobe")
+PACKAGES = ("contract", "logformat", "rig", "analysis", "ros", "footprobe")
 HEAVY = ("can", "canopen", "mujoco", "foxglove", "pyrealsense2")
 # What the contract stands on (contract/__init__.py, the README's layout): at import, and inside functions only.
-CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic", "google", "foxglove_schemas_protobuf"}
-CONTRACT_IN_FUNCTIONS = {"rerun", "rerun_cli", "matplotlib", "grpc_tools"}
+CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic"}
+CONTRACT_IN_FUNCTIONS = {"rerun", "rerun_cli", "matplotlib"}
 
 
 def _loaded_after(module: str, env: dict[str, str] | None = None) -> set[str]:
@@ -146,7 +146,7 @@ def test_the_log_formats_quaternions_are_mujocos() -> None:
     import mujoco
     from scipy.spatial.transform import Rotation
 
-    from contract.logformat.wellknown import _rotation_to_quaternion
+    from logformat.wellknown import _rotation_to_quaternion
 
     for R in Rotation.random(500, random_state=1).as_matrix():
         ours = np.array(_rotation_to_quaternion(R))
@@ -158,10 +158,10 @@ def test_the_log_formats_quaternions_are_mujocos() -> None:
 
 def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -> None:
     from analysis.labels import MARKER_COLUMNS, marker_centroids
-    from analysis.log import Log
     from analysis.replay import foot_trajectory
-    from contract.logformat.messages.markers_pb2 import MarkerSample
-    from rig.recorder import Recorder
+    from logformat.messages.markers_pb2 import MarkerSample
+    from logformat.reader import Log
+    from logformat.writer import Recorder
 
     path = tmp_path / "occluded.mcap"
     with Recorder(path, handle_sigterm=False) as rec:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from analysis.log import Log
-from contract.logformat.messages.probe_pb2 import ProbeEvent
-from contract.logformat.messages.wrench_pb2 import Wrench
+from logformat.messages.probe_pb2 import ProbeEvent
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.reader import Log
 from tests.conftest import REPO, Output
 
 

@@ -9,10 +9,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from analysis.log import Log, LogError
-from contract.logformat.messages.markers_pb2 import MarkerSample
-from contract.logformat.messages.wrench_pb2 import Wrench
-from rig.recorder import Recorder, RecorderConfig
+from logformat.header import RecorderConfig
+from logformat.messages.markers_pb2 import MarkerSample
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.reader import Log, LogError
+from logformat.writer import Recorder
 from tests.conftest import run_cli
 
 

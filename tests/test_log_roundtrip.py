@@ -11,10 +11,10 @@ from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 from mcap.reader import make_reader
 
-from analysis.log import Log
-from contract.logformat.topics import TOPICS
 from contract.pinhole import camera_pose
-from rig.recorder import Recorder
+from logformat.reader import Log
+from logformat.topics import TOPICS
+from logformat.writer import Recorder
 from rig.samplelog import CAMERA_HEIGHT_M, K, plane_depth
 
 T0 = 1_700_000_000_000_000_000

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.log import Log
+from logformat.reader import Log
 from rig.config import RigConfig
 from rig.experiment import incline_experiment, parse_footholds, probe_session
 from rig.session import twin_process

@@ -197,10 +197,10 @@ def test_every_float_setting_refuses_inf_and_nan() -> None:
     from analysis.dem import DemParams
     from analysis.features import FeatureParams
     from analysis.predict import PredictParams
+    from logformat.header import RecorderConfig
     from rig.config import RigConfig
     from rig.live import LiveConfig
     from rig.probe import ProbeProtocol
-    from rig.recorder import RecorderConfig
 
     checked = 0
     for model in (RigConfig, ProbeProtocol, DemParams, FeatureParams, PredictParams, LiveConfig, RecorderConfig):
@@ -249,7 +249,7 @@ def test_malformed_input_files_are_one_line(tmp_path: Path, probe_log: Path) -> 
 # -- the log contract ----------------------------------------------------------------------------------------
 def test_metadata_names_are_unique(tmp_path: Path) -> None:
     from contract.terrain import load_terrain
-    from rig.recorder import Recorder, RecorderError
+    from logformat.writer import Recorder, RecorderError
     from rig.session import attach_ground_truth
 
     with Recorder(tmp_path / "m.mcap", handle_sigterm=False) as rec:
@@ -257,7 +257,7 @@ def test_metadata_names_are_unique(tmp_path: Path) -> None:
             attach_ground_truth(rec, load_terrain(f"incline:{angle}"))
         with pytest.raises(RecorderError, match="already has"):
             rec.add_metadata("footprobe.terrain", {})
-    from analysis.log import Log
+    from logformat.reader import Log
 
     with Log.open(tmp_path / "m.mcap") as log:
         names = [m.name for m in log.summary.metadata_indexes]
@@ -268,7 +268,7 @@ def test_metadata_names_are_unique(tmp_path: Path) -> None:
 
 
 def test_wrench_stamps_never_repeat_or_go_back(probe_log: Path) -> None:
-    from analysis.log import Log
+    from logformat.reader import Log
     from rig.rig import wrench_stamps
 
     assert wrench_stamps(3, 10_000_000, 1000.0, 0) == [8_000_000, 9_000_000, 10_000_000]

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 
 from analysis.labels import label_log
-from analysis.log import Log
 from contract.contact import capacity_one_contact, sweep_label
-from contract.logformat.messages.probe_pb2 import ProbeEvent
 from contract.probemaths import ProbeProtocol
+from logformat.messages.probe_pb2 import ProbeEvent
+from logformat.reader import Log
+from logformat.writer import Recorder
 from rig.config import RigConfig, SimConfig
 from rig.drives import canopen as co
 from rig.probe import Prober
-from rig.recorder import Recorder
 from rig.session import open_rig
 from rig.sim.bench import Faults
 from tests.conftest import REPO, Output, run_cli

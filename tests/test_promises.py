@@ -157,9 +157,9 @@ def test_predict_on_a_campaign_without_a_finished_session_is_one_line(tmp_path: 
 # -- 5. a campaign stopped by a signal: its sessions close their logs -----------------------------------------------
 @pytest.mark.parametrize("how", ["SIGTERM to the driver", "Ctrl-C to the process group"])
 def test_a_stopped_campaign_closes_every_log(tmp_path: Path, how: str) -> None:
-    from analysis.log import Log
-    from contract.logformat.topics import STOPPED_METADATA
     from footprobe.campaign import read_manifest
+    from logformat.reader import Log
+    from logformat.topics import STOPPED_METADATA
 
     toml = tmp_path / "c.toml"
     toml.write_text('frictions = [0.8, 0.5]\nfootholds = ["grid:3x3"]\nscan_frames = 2\n')
@@ -193,9 +193,9 @@ def test_a_stopped_campaign_closes_every_log(tmp_path: Path, how: str) -> None:
 
 def test_a_stopped_log_in_a_sessions_place_is_set_aside_and_rerun(tmp_path: Path) -> None:
     """The driver died between the worker closing its log and setting it aside: the next run reruns it."""
-    from contract.logformat.topics import STOPPED_METADATA
     from footprobe.campaign import CAMPAIGN_METADATA, CampaignConfig, _plan, _row
-    from rig.recorder import Recorder
+    from logformat.topics import STOPPED_METADATA
+    from logformat.writer import Recorder
 
     campaign = CampaignConfig()
     session = campaign.sessions()[0]
@@ -475,7 +475,7 @@ def test_a_scheduler_address_that_is_no_scheduler_is_one_line(tmp_path: Path, pe
 
 # -- 13. Ctrl-C pressed again and again -----------------------------------------------------------------------------
 def test_repeated_ctrl_c_closes_the_log_and_exits_130_without_a_traceback(tmp_path: Path) -> None:
-    from analysis.log import Log
+    from logformat.reader import Log
 
     log = tmp_path / "int.mcap"
     exe = Path(sys.executable).with_name("footprobe")

@@ -11,11 +11,12 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from analysis.log import Log
-from contract.logformat.messages.drive_pb2 import DriveState
-from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
-from contract.logformat.messages.wrench_pb2 import Wrench
-from rig.recorder import Recorder, RecorderConfig, RecorderError
+from logformat.header import RecorderConfig
+from logformat.messages.drive_pb2 import DriveState
+from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.reader import Log
+from logformat.writer import Recorder, RecorderError
 from tests.conftest import Output
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,8 +74,9 @@ def test_signal_closes_the_log_cleanly(tmp_path: Path, sig: signal.Signals) -> N
 
 _FULL_DISK = """
 import resource, signal, sys
-from contract.logformat.messages.wrench_pb2 import Wrench
-from rig.recorder import Recorder, RecorderConfig, RecorderError
+from logformat.messages.wrench_pb2 import Wrench
+from logformat.header import RecorderConfig
+from logformat.writer import Recorder, RecorderError
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG instead of killing us
 resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))  # the disk is full at 200 kB
 rec = Recorder(sys.argv[1], RecorderConfig(threaded=sys.argv[2] == "thread", flush_interval_s=0.05)).open()
@@ -148,7 +150,7 @@ def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
     from the unfinished file)."""
     import shutil
 
-    from analysis.recover import recover
+    from logformat.recover import recover
 
     path, copy = tmp_path / "bound.mcap", tmp_path / "killed.mcap"
     rec = Recorder(path, RecorderConfig(flush_interval_s=1e-9)).open()

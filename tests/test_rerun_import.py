@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from rerun.chunk import RrdReader
 
-from analysis.log import LogError
 from analysis.replay import mcap_to_rrd
+from logformat.reader import LogError
 
 
 def components(rrd: Path) -> dict[str, set[str]]:

@@ -14,12 +14,13 @@ import pytest
 
 from analysis.dem import dem_from_log
 from analysis.labels import label_log
-from analysis.log import Log
 from contract.errors import LogError
-from footprobe.bagimport import BagMap, import_bag
-from footprobe.rosbag import TOPICS_ROS2, typestore
+from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
+from ros.bagimport import import_bag
+from ros.bagmap import BagMap
+from ros.typestore import TOPICS_ROS2, typestore
 from tests.conftest import REPO, run_cli
 
 JS = REPO / "tests" / "js"
@@ -328,7 +329,7 @@ def test_footprobe_msgs_as_committed_match_the_proto_schemas() -> None:
     but the header's, in order, with the same widths."""
     from rosbags.typesys import get_types_from_msg
 
-    from contract.logformat.rosmsg import MESSAGES, ros_type
+    from logformat.rosmsg import MESSAGES, ros_type
 
     # the .msg's base type for each protobuf field type (FieldDescriptor.TYPE_*): double, uint32, uint64, int32,
     # string, bool, enum
@@ -364,14 +365,14 @@ def test_the_urdf_is_the_leg(tmp_path: Path) -> None:
 @pytest.mark.parametrize("kind", ["log", "ros2"])
 def test_every_path_a_layout_names_is_in_a_real_log_or_bag(session: Path, bag: Path, kind: str,
                                                            tmp_path: Path) -> None:
-    from footprobe.layouts import message_paths
+    from ros.layouts import message_paths
 
     out = tmp_path / f"{kind}.json"
     run_cli("layout", "--for", kind, "-o", str(out), check=True)
     paths = message_paths(json.loads(out.read_text()))
     assert len(paths) > 10
     if kind == "log":
-        from contract.logformat.topics import MESSAGE_TYPES
+        from logformat.topics import MESSAGE_TYPES
 
         with Log.open(session) as log:
             topics = log.topics

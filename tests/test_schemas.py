@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from contract.logformat import codegen
-from contract.logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
+from logformat import codegen
+from logformat.topics import SCHEMA_PACKAGE, TOPICS, markdown_table
 
 
 def test_generated_code_matches_schemas() -> None:
     assert codegen.proto_files(), "no .proto files found under schemas/"
-    assert codegen.drift() == [], "run `make schemas`; commit contract/logformat/messages/, schemas/footprobe_msgs/"
+    assert codegen.drift() == [], "run `make schemas`; commit logformat/messages/, schemas/footprobe_msgs/"
 
 
 def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
@@ -26,7 +26,7 @@ def test_every_topic_uses_a_versioned_or_foxglove_schema() -> None:
 def test_the_docs_document_every_topic() -> None:
     readme = (codegen.REPO / "docs" / "log-format.md").read_text()
     assert markdown_table() in readme, \
-        "docs/log-format.md: the topic table is stale: paste contract.logformat.topics.markdown_table()"
+        "docs/log-format.md: the topic table is stale: paste logformat.topics.markdown_table()"
 
 
 
@@ -38,11 +38,11 @@ def test_rows_are_the_bytes_upb_writes() -> None:
 
     import numpy as np
 
-    from contract.logformat.messages.drive_pb2 import DriveCommands, DriveStates
-    from contract.logformat.messages.markers_pb2 import MarkerSample
-    from contract.logformat.messages.probe_pb2 import ForceCommand
-    from contract.logformat.messages.wrench_pb2 import Wrench
-    from contract.logformat.rows import RowLayout
+    from logformat.messages.drive_pb2 import DriveCommands, DriveStates
+    from logformat.messages.markers_pb2 import MarkerSample
+    from logformat.messages.probe_pb2 import ForceCommand
+    from logformat.messages.wrench_pb2 import Wrench
+    from logformat.rows import RowLayout
 
     rng = np.random.default_rng(7)
     joints = {"node_id": [1, 2, 3], "joint": ["hip_abduction", "hip_flexion", "knee"]}

@@ -24,9 +24,7 @@ from analysis.labels import (
     probe_events,
     steadiest_point,
 )
-from analysis.log import Log
 from contract.leg import foot_pose_from_markers
-from contract.logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
 from contract.probemaths import (
     REST_REFERENCE_NS,
     ProbeProtocol,
@@ -37,6 +35,8 @@ from contract.probemaths import (
     smoothing_frames,
     track_noise,
 )
+from logformat.messages.probe_pb2 import ProbeEvent, ProbePhase
+from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 

@@ -1,4 +1,4 @@
-# footprobe.v1.ProbeEvent, generated from schemas/footprobe/v1 by contract.logformat.rosmsg: do not edit
+# footprobe.v1.ProbeEvent, generated from schemas/footprobe/v1 by logformat.rosmsg: do not edit
 std_msgs/Header header
 uint8 KIND_UNSPECIFIED=0
 uint8 KIND_PROBE_START=1

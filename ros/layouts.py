@@ -15,7 +15,7 @@ import json
 import re
 from typing import Any
 
-from footprobe.rosbag import DESCRIPTION, STATIC_TF, TOPICS_ROS2
+from ros.typestore import DESCRIPTION, STATIC_TF, TOPICS_ROS2
 
 
 def _plot(title: str, paths: list[str]) -> dict[str, Any]:

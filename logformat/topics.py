@@ -16,13 +16,14 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
 
-from contract.logformat.messages.can_pb2 import CanFrame, CanFrameBatch
-from contract.logformat.messages.drive_pb2 import DriveCommand, DriveCommands, DriveState, DriveStates
-from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
-from contract.logformat.messages.markers_pb2 import MarkerSample
-from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
-from contract.logformat.messages.session_pb2 import SessionInfo
-from contract.logformat.messages.wrench_pb2 import Wrench
+from contract.probemaths import Outcome
+from logformat.messages.can_pb2 import CanFrame, CanFrameBatch
+from logformat.messages.drive_pb2 import DriveCommand, DriveCommands, DriveState, DriveStates
+from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
+from logformat.messages.markers_pb2 import MarkerSample
+from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent, ProbeOutcome
+from logformat.messages.session_pb2 import SessionInfo
+from logformat.messages.wrench_pb2 import Wrench
 
 SCHEMA_PACKAGE = "footprobe.v1"
 # a session stopped on request before its last foothold (a campaign stopping): probes done and planned
@@ -89,3 +90,9 @@ def markdown_table() -> str:
     rows = ["| topic | schema | rate | units | content |", "| --- | --- | --- | --- | --- |"]
     rows += [f"| `{t.name}` | `{t.schema}` | {t.rate} | {t.units} | {t.description} |" for t in TOPICS]
     return "\n".join(rows)
+
+
+# A probe's outcome on the wire (ProbeEvent.outcome) and back; a probe without a RESULT is incomplete.
+OUTCOMES = {Outcome.SLIPPED: ProbeOutcome.SLIPPED, Outcome.HELD: ProbeOutcome.HELD,
+            Outcome.SLIPPED_NORMAL: ProbeOutcome.SLIPPED_NORMAL, Outcome.ABORTED: ProbeOutcome.ABORTED}
+OUTCOME_NAMES = {v: str(k) for k, v in OUTCOMES.items()} | {ProbeOutcome.OUTCOME_UNSPECIFIED: "incomplete"}

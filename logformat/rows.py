@@ -15,13 +15,17 @@ never empty), and strings only as constants of the topic (a frame id, the joint 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 import numba
 import numpy as np
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
+
+from contract.errors import RecorderError
 
 # the kernel's operations: (kind, key byte, first column, count)
 _CONST, _DOUBLE, _UINT32, _INT32, _BOOL, _PACKED_DOUBLES, _PACKED_UINT32, _PACKED_INT32 = range(8)
@@ -181,3 +185,53 @@ def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, c
                 k += m
     offsets[len(stamps)] = k
     return k
+
+
+ROWS_PER_BATCH = 64  # rows a topic gathers before they are written: at 1 kHz a 64 ms lag, and ~70 us of writing
+
+
+class RowSink(Protocol):
+    """What rows are gathered for: `logformat.writer.Recorder`."""
+
+    path: Path
+    accepting: bool  # between open() and close()
+    next_flush: float  # time.monotonic() by which every topic's rows are handed over (the crash bound)
+
+    def hand_over(self, rows: Rows) -> None: ...
+
+    def flush_due(self, now: float) -> None: ...
+
+
+class Rows:
+    """A topic logged as rows (`logformat.rows`): `append` gathers one message's values, the recorder
+    encodes and writes them in batches of ROWS_PER_BATCH, and all of them at least every `flush_interval_s` (the
+    crash bound holds as for every other message) and before any other write to the topic."""
+
+    __slots__ = ("_recorder", "floats", "ints", "layout", "logs", "stamps", "topic")
+
+    def __init__(self, recorder: RowSink, topic: str, layout: RowLayout) -> None:
+        self.topic, self.layout, self._recorder = topic, layout, recorder
+        self.stamps: list[int] = []
+        self.logs: list[int] = []
+        self.floats: list[Sequence[float]] = []
+        self.ints: list[Sequence[int]] = []
+
+    def append(self, stamp_ns: int, floats: Sequence[float], ints: Sequence[int], log_ns: int | None = None) -> None:
+        """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order),
+        its log time (default: the timestamp)."""
+        rec = self._recorder
+        if not rec.accepting:
+            raise RecorderError(f"recorder for {rec.path} is not open")
+        self.stamps.append(stamp_ns)
+        self.logs.append(stamp_ns if log_ns is None else log_ns)
+        self.floats.append(floats)
+        self.ints.append(ints)
+        if len(self.stamps) >= ROWS_PER_BATCH:
+            rec.hand_over(self)
+        elif (now := time.monotonic()) >= rec.next_flush:
+            rec.flush_due(now)
+
+    def take(self) -> tuple[list[int], list[int], list[Sequence[float]], list[Sequence[int]]]:
+        out = self.stamps, self.logs, self.floats, self.ints
+        self.stamps, self.logs, self.floats, self.ints = [], [], [], []
+        return out

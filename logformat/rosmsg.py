@@ -18,9 +18,9 @@ from typing import Any, TypeVar
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 
-from contract.logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
-from contract.logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
-from contract.logformat.messages.session_pb2 import SessionInfo
+from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
+from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
+from logformat.messages.session_pb2 import SessionInfo
 
 M = TypeVar("M", bound=Message)
 
@@ -55,7 +55,7 @@ def _constant(field: str, value: str) -> str:
 def msg_text(cls: type[Message]) -> str:
     """The `.msg` definition of one footprobe message, comments from nowhere but this generator."""
     desc = cls.DESCRIPTOR
-    lines = [f"# {desc.full_name}, generated from schemas/footprobe/v1 by contract.logformat.rosmsg: do not edit",
+    lines = [f"# {desc.full_name}, generated from schemas/footprobe/v1 by logformat.rosmsg: do not edit",
              "std_msgs/Header header"]
     for fd in _fields(desc):
         if fd.is_repeated or fd.type == FieldDescriptor.TYPE_MESSAGE or fd.type not in _SCALAR:

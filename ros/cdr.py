@@ -1,6 +1,6 @@
 """CDR, ROS 2's serialisation (little-endian XCDR1), for the few message types a bag carries in volume.
 
-rosbags (footprobe.rosbag says why rosbags) serialises and reads any message, but field by field in Python:
+rosbags (ros.export says why rosbags) serialises and reads any message, but field by field in Python:
 ~9 us to build and serialise a WrenchStamped, ~8 us to read one back, which made an export and an import of the
 demo's 1.7 M-message log 9x and 14x the time footprobe's own reader takes. mcap-ros2-support-fast is quicker but
 GPL-3.0. So, for WrenchStamped, JointState, PoseStamped, TransformStamped, TFMessage, footprobe's ForceCommand and

@@ -1,8 +1,8 @@
 """Generate the Python protobuf modules and the ROS 2 `footprobe_msgs` package from `schemas/footprobe/v1` (the
 single source of truth).
 
-    python -m contract.logformat.codegen          # rewrite contract/logformat/messages/ and schemas/footprobe_msgs/
-    python -m contract.logformat.codegen --check  # exit 1 if the committed code drifted
+    python -m logformat.codegen          # rewrite logformat/messages/ and schemas/footprobe_msgs/
+    python -m logformat.codegen --check  # exit 1 if the committed code drifted
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 SCHEMAS = REPO / "schemas"
 PACKAGE_DIR = Path("footprobe") / "v1"
 OUT = Path(__file__).resolve().parent / "messages"
@@ -56,7 +56,7 @@ def drift() -> list[str]:
 
 
 def _ros_package() -> dict[str, str]:
-    from contract.logformat.rosmsg import package_files
+    from logformat.rosmsg import package_files
 
     return package_files()
 

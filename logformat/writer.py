@@ -1,9 +1,9 @@
-"""The recorder: the only way footprobe writes a log.
+"""The session log's writer, `Recorder`: every log a session records or `footprobe import` makes is written here
+(`footprobe recover` copies what a damaged log holds with `mcap`'s own writer, `logformat.recover`).
 
-Producers (the control loop, device threads) call :meth:`Recorder.write`, which only puts the
-message on a bounded queue. One writer thread serializes, chunks, compresses and writes, and closes
-the current chunk at least every ``flush_interval_s`` so that a crash (SIGKILL, power loss of the
-process) loses at most that much data; ``footprobe recover`` reads the rest back.
+:meth:`Recorder.write` writes on the caller's thread; with ``threaded`` it puts the message on a bounded queue
+that one writer thread drains. Either way the open chunk is closed at least every ``flush_interval_s``, so that a
+crash (SIGKILL, power loss) loses at most that much; ``footprobe recover`` reads the rest back.
 
 The MCAP framing, chunking, compression and index are Foxglove's own writer (foxglove-sdk, MIT, Rust):
 it writes a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us, all of it holding the
@@ -15,64 +15,41 @@ chunk close holds the GIL 2-4 ms); from a writer thread 0.48-3.5 ms, because Fox
 the GIL either and the thread's Python work contends with the loop. So sessions write inline, with lz4 in
 real time and zstd (a third smaller) in simulated time; the writer thread stays for many producers.
 """
-
 from __future__ import annotations
 
 import json
 import logging
 import os
-import platform
-import signal
-import socket
 import sys
 import threading
 import time
-import uuid
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from types import FrameType, TracebackType
-from typing import IO, Literal
+from types import TracebackType
+from typing import IO
 
 import foxglove
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from google.protobuf.message import Message
-from mcap_protobuf.schema import build_file_descriptor_set
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel
 
 from contract.errors import RecorderError
-from contract.logformat.checksum import with_crc
-from contract.logformat.messages.session_pb2 import SessionInfo
-from contract.logformat.rows import RowLayout
-from contract.logformat.topics import BY_NAME, SCHEMA_PACKAGE
 from contract.output import check_recording, hold_writing_lock, partial_path, publish
-from contract.version import git_commit, software_version
+from contract.signals import SigtermExit
+from logformat.checksum import with_crc
+from logformat.header import PROFILE, RecorderConfig, protobuf_channel, session_message, software_metadata
+from logformat.messages.session_pb2 import SessionInfo
+from logformat.rows import RowLayout, Rows
+from logformat.topics import BY_NAME
 
 log = logging.getLogger(__name__)
 
-PROFILE = "footprobe"
 _COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
-
-
-class RecorderConfig(BaseModel):
-    """How logs are written."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    chunk_size: int = Field(1 << 20, gt=0, le=1 << 20, description="max uncompressed chunk size, bytes")
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
-    flush_interval_s: float = Field(
-        0.5, gt=0.0, le=1.0, description="close the open chunk and flush to the OS at least this often"
-    )
-    queue_size: int = Field(200_000, gt=0, description="messages buffered before new ones are dropped")
-    threaded: bool = Field(False, description="write from a bounded queue on a background thread (for many "
-                                              "producer threads); the default writes on the caller's thread, the "
-                                              "cheapest and, measured, the least late at 1 kHz as well")
 
 
 # queue items besides (topic, message, t_ns)
 _METADATA, _ATTACHMENT, _DEFERRED, _ROWS = object(), object(), object(), object()
-ROWS_PER_BATCH = 64  # rows a topic gathers before they are written: at 1 kHz a 64 ms lag, and ~70 us of writing
 _IDLE_S = 0.002  # writer poll period when the queue is empty; latency here costs nothing
 SWITCH_INTERVAL_S = 0.0002
 
@@ -86,43 +63,8 @@ class _Channel:
         self.count = 0
 
 
-class Rows:
-    """A topic logged as rows (`contract.logformat.rows`): `append` gathers one message's values, the recorder
-    encodes and writes them in batches of ROWS_PER_BATCH, and all of them at least every `flush_interval_s` (the
-    crash bound holds as for every other message) and before any other write to the topic."""
-
-    __slots__ = ("_recorder", "floats", "ints", "layout", "logs", "stamps", "topic")
-
-    def __init__(self, recorder: Recorder, topic: str, layout: RowLayout) -> None:
-        self.topic, self.layout, self._recorder = topic, layout, recorder
-        self.stamps: list[int] = []
-        self.logs: list[int] = []
-        self.floats: list[Sequence[float]] = []
-        self.ints: list[Sequence[int]] = []
-
-    def append(self, stamp_ns: int, floats: Sequence[float], ints: Sequence[int], log_ns: int | None = None) -> None:
-        """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order),
-        its log time (default: the timestamp)."""
-        rec = self._recorder
-        if rec._closed or not rec._open:
-            raise RecorderError(f"recorder for {rec.path} is not open")
-        self.stamps.append(stamp_ns)
-        self.logs.append(stamp_ns if log_ns is None else log_ns)
-        self.floats.append(floats)
-        self.ints.append(ints)
-        if len(self.stamps) >= ROWS_PER_BATCH:
-            rec._hand_over(self)
-        elif (now := time.monotonic()) >= rec._next_flush:
-            rec._flush_due(now)
-
-    def take(self) -> tuple[list[int], list[int], list[Sequence[float]], list[Sequence[int]]]:
-        out = self.stamps, self.logs, self.floats, self.ints
-        self.stamps, self.logs, self.floats, self.ints = [], [], [], []
-        return out
-
-
 class Recorder:
-    """Writes protobuf messages to an indexed, chunked MCAP file from a background thread.
+    """Writes protobuf messages to an indexed, chunked MCAP file (inline, or from a writer thread: ``threaded``).
 
     >>> with Recorder("logs/session.mcap", rig_config=cfg) as rec:
     ...     rec.write("/ft/wrench", wrench, t_ns)
@@ -160,9 +102,10 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._open = False
         self._inline = not self.config.threaded
-        self._next_flush = 0.0
+        self.next_flush = 0.0
         self._error: BaseException | None = None
         self._closed = False
+        self.accepting = False
         self._stopping = False
         self._types: dict[str, type[Message]] = {t.name: t.message for t in BY_NAME.values()}
         self._channels: dict[str, _Channel] = {}
@@ -171,7 +114,7 @@ class Recorder:
         self.max_queue_depth = 0
         self._taps: list[Callable[[str, Message, int], None]] = []
         self._lock: IO[bytes] | None = None
-        self._old_sigterm: object = None
+        self._sigterm: SigtermExit | None = None
         self._metadata_names = {"footprobe.recorder", "footprobe.software", "footprobe.config"}
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -192,7 +135,8 @@ class Recorder:
         logging.getLogger("foxglove.log_sink_set").addFilter(self._sink_failed)
         self._write_header_records()
         self._open = True
-        self._next_flush = time.monotonic() + self.config.flush_interval_s
+        self.accepting = True  # what Rows.append checks: between open() and close()
+        self.next_flush = time.monotonic() + self.config.flush_interval_s
         self._old_switch = sys.getswitchinterval()
         if self._inline:
             while self._queue:  # metadata or attachments added before open(): the thread would drain them
@@ -203,7 +147,8 @@ class Recorder:
             sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL_S))
             self._thread = threading.Thread(target=self._run, name=f"recorder:{self.path.name}", daemon=True)
             self._thread.start()
-        self._install_sigterm()
+        if self._handle_sigterm:
+            self._sigterm = SigtermExit.install()
         return self
 
     def close(self) -> None:
@@ -211,8 +156,9 @@ class Recorder:
         if self._closed or not self._open:
             return
         for rows in self._rows.values():  # what the topics gathered, before the writer stops
-            self._hand_over(rows)
+            self.hand_over(rows)
         self._closed = True
+        self.accepting = False
         self._stopping = True
         if self._thread is not None:
             self._thread.join()
@@ -226,7 +172,8 @@ class Recorder:
         except RuntimeError as exc:  # the Rust writer reports a failed write here (disk full, file gone)
             self._error = self._error or exc
         finally:
-            self._restore_sigterm()
+            if self._sigterm is not None:
+                self._sigterm.restore()
             sys.setswitchinterval(self._old_switch)
             logging.getLogger("foxglove.log_sink_set").removeFilter(self._sink_failed)
             # the Rust objects go now, while Python runs: a failed writer dropped at interpreter exit panics
@@ -272,7 +219,7 @@ class Recorder:
         if expected is not type(message):
             self._check_type(topic, message)
         if topic in self._rows:  # what its rows gathered goes first: a topic's messages stay in order
-            self._hand_over(self._rows[topic])
+            self.hand_over(self._rows[topic])
         if self._inline:
             self._write_inline(topic, message, t_ns)
             return True
@@ -311,7 +258,7 @@ class Recorder:
             self.dropped[topic] += count
             return False
         if topic in self._rows:
-            self._hand_over(self._rows[topic])
+            self.hand_over(self._rows[topic])
         if self._inline:
             expected = self._types.get(topic)
             for message in build():
@@ -329,7 +276,7 @@ class Recorder:
     def rows(self, topic: str, cls: type[Message], constant: dict[str, object] | None = None,
              repeat: dict[str, int] | int | None = None) -> Rows:
         """The topic's rows (`Rows.append`), made at the first call: the per-tick messages of the control loop,
-        a fifth of a protobuf object's cost each. `constant`, `repeat`: see `contract.logformat.rows.RowLayout`."""
+        a fifth of a protobuf object's cost each. `constant`, `repeat`: see `logformat.rows.RowLayout`."""
         rows = self._rows.get(topic)
         if rows is not None:
             if rows.layout.cls is not cls:
@@ -343,18 +290,19 @@ class Recorder:
     def hand_over_rows(self) -> None:
         """Every topic's gathered rows to the writer now (so `written` counts them)."""
         for rows in self._rows.values():
-            self._hand_over(rows)
+            self.hand_over(rows)
 
-    def _flush_due(self, now: float) -> None:
+    def flush_due(self, now: float) -> None:
         """The crash bound, at least every flush_interval_s: every topic's gathered rows handed over, and inline
         the file flushed (the writer thread flushes on its own clock)."""
-        self._next_flush = now + self.config.flush_interval_s
+        self.next_flush = now + self.config.flush_interval_s
         for rows in self._rows.values():
-            self._hand_over(rows)
+            self.hand_over(rows)
         if self._inline and self._error is None:
             self._flush()
 
-    def _hand_over(self, rows: Rows) -> None:
+    def hand_over(self, rows: Rows) -> None:
+        """A topic's gathered rows to the writer (inline: written now)."""
         if not rows.stamps:
             return
         batch = rows.take()
@@ -423,8 +371,8 @@ class Recorder:
             return
         self._write_message(topic, message, t_ns)
         now = time.monotonic()
-        if now >= self._next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
-            self._flush_due(now)
+        if now >= self.next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
+            self.flush_due(now)
 
     def _flush(self) -> None:
         try:
@@ -543,53 +491,10 @@ class Recorder:
 
     def _write_header_records(self) -> None:
         now = time.time_ns()
-        self._write_metadata("footprobe.software", {
-            "version": software_version(),
-            "git_commit": git_commit(),
-            "schema_package": SCHEMA_PACKAGE,
-            "python": platform.python_version(),
-            "platform": platform.platform(),
-            "hostname": socket.gethostname(),
-        })
+        self._write_metadata("footprobe.software", software_metadata())
         if self._rig_config is not None:
             text = self._rig_config.model_dump_json(indent=2)
-            self._write_metadata("footprobe.config", {
-                "model": type(self._rig_config).__name__, "json": text,
-            })
+            self._write_metadata("footprobe.config", {"model": type(self._rig_config).__name__, "json": text})
             self._writer.attach(log_time=now, create_time=now, name="rig_config.json", media_type="application/json",
                                 data=text.encode())
-        session = self._session or SessionInfo()
-        if not session.session_id:
-            session.session_id = uuid.uuid4().hex
-        session.software_version = session.software_version or software_version()
-        session.git_commit = session.git_commit or git_commit()
-        session.hostname = session.hostname or socket.gethostname()
-        session.schema_version = SCHEMA_PACKAGE
-        if not session.HasField("timestamp"):
-            session.timestamp.FromNanoseconds(now)
-        self._write_message("/session", session, None)
-
-    # -- signals ------------------------------------------------------------------------------
-    def _install_sigterm(self) -> None:
-        if not self._handle_sigterm or threading.current_thread() is not threading.main_thread():
-            return
-        if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
-            return  # somebody (e.g. the CLI) already handles it
-        self._old_sigterm = signal.signal(signal.SIGTERM, _raise_system_exit)
-
-    def _restore_sigterm(self) -> None:
-        if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, self._old_sigterm)  # type: ignore[arg-type]  # what signal.signal returned earlier
-            self._old_sigterm = None
-
-
-def protobuf_channel(topic: str, cls: type[Message], context: foxglove.Context) -> foxglove.Channel:
-    """A foxglove channel for protobuf messages of `cls`, its schema the file descriptor set readers expect."""
-    schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
-                             data=build_file_descriptor_set(message_class=cls).SerializeToString())
-    return foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=context)
-
-
-def _raise_system_exit(signum: int, frame: FrameType | None) -> None:
-    # Unwinds the main thread through every `with Recorder(...)`, which closes the log cleanly.
-    raise SystemExit(128 + signum)
+        self._write_message("/session", session_message(self._session, now), None)

@@ -1,1 +1,0 @@
-"""Generated protobuf modules for footprobe.v1 (do not edit; see contract.logformat.codegen)."""
