@@ -33,6 +33,7 @@ from sklearn.cluster import KMeans
 from sklearn.model_selection import KFold
 from sklearn.preprocessing import MinMaxScaler
 
+from analysis.choices import STRATEGIES
 from analysis.dem import Dem, foot_surface
 from analysis.features import FeatureParams, FeatureSet, foothold_features
 from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, forward_mu_f, no_contacts
@@ -53,9 +54,6 @@ from analysis.predictors import (
 )
 from contract.leg import FOOT_RADIUS
 from contract.probemaths import ProbeProtocol, foothold_grid, planar_mu_f
-
-STRATEGIES = ("grid", "random", "coverage", "uncertainty", "spread")
-EXPLORE_MODELS = ("physics", "hybrid", "knn", "cluster", "forward")
 
 
 class ExploreParams(BaseModel):

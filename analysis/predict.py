@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sklearn.base import clone
 
+from analysis.choices import MODELS, ORACLES
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
 from analysis.forward import (
@@ -48,8 +49,6 @@ from analysis.intervals import COVERAGE, bounds, calibrated
 from analysis.labels import label_log, log_protocol
 from analysis.predictors import (
     FALLBACK,
-    MODELS,
-    ORACLES,
     ClusterModel,
     Footholds,
     HybridModel,

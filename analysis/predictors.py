@@ -43,14 +43,13 @@ from sklearn.model_selection import KFold
 from sklearn.neighbors import KNeighborsRegressor
 from sklearn.preprocessing import MinMaxScaler
 
+from analysis.choices import MODELS
 from analysis.cluster import make_estimator
 from analysis.dem import Dem
 from analysis.forward import forward_mu_f, no_contacts
 from analysis.validity import INDICES, best_k, evaluate, partition_of
 from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
-MODELS = ("cluster", "knn", "physics", "hybrid", "oracle", "forward", "forward_oracle")
-ORACLES = ("oracle", "forward_oracle")  # need a virtual rig's ground truth; reported, never used to choose
 FALLBACK = "physics"  # where a model cannot say (WithFallback): known wherever the DEM is
 FOLDS = 5
 

@@ -54,9 +54,9 @@ def sessions(data: Path) -> dict[str, Path]:
 
 
 def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
+    from analysis.choices import ORACLES
     from analysis.predict import PredictParams, calibrate_models, log_footholds, make_split, near_to_far
     from analysis.predict import fit_models as fit_others
-    from analysis.predictors import ORACLES
 
     params = PredictParams(models=("all",))
     cases = {"natural": ([logs["A"], logs["B"]], (0, 1)), "blocks": ([logs["blocks"]], (0,))}
@@ -106,7 +106,7 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
 def goals_37(terrain: str, scores: dict[str, list[float]], calib: dict[str, dict[str, list]]) -> None:
     """The goals of predictions that generalise: against the forward oracle of the same splits; every tested
     foothold a value (with its fallback); the 90% intervals' coverage pooled over the splits."""
-    from analysis.predictors import ORACLES
+    from analysis.choices import ORACLES
 
     met = {True: "met", False: "MISSED"}
     fo = np.mean(scores["forward_oracle"])
@@ -126,9 +126,10 @@ def goals_37(terrain: str, scores: dict[str, list[float]], calib: dict[str, dict
 
 
 def map_speed(parts: list, params: object, size_m: float) -> None:
+    from analysis.choices import MODELS
     from analysis.dem import Dem, foot_surface
     from analysis.predict import make_split, map_footholds
-    from analysis.predictors import MODELS, make_model
+    from analysis.predictors import make_model
     from contract.terrain import load_terrain
 
     terrain = load_terrain("natural", size_m=size_m, cell_size=1e-3, seed=3)

@@ -18,6 +18,10 @@ class DriveError(DeviceError):
     """A drive faulted, stopped answering, or refused a command."""
 
 
+class ConfigError(ValueError):
+    """A configuration (a TOML file, a field) that cannot be used; the message names the file and the field."""
+
+
 class RecorderError(RuntimeError):
     """The recorder cannot open, write or close its log."""
 

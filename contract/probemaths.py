@@ -1,15 +1,18 @@
 """The probe's maths, shared by the online prober (`rig.probe`) and the offline labeller (`analysis.labels`):
 the protocol's thresholds, μ_F from contact forces, slip from tracked positions, the outcome names.
 
-numpy, pydantic and the log's message types only: the analysis imports it without the device stack.
+numpy and pydantic only: the analysis imports it without the device stack.
 """
 
 from __future__ import annotations
 
 from enum import StrEnum
+from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from contract.configfile import load_toml
 
 MAX_GRID_FOOTHOLDS = 10_000  # 100 x 100: hours of probing, beyond any session's --max-hours
 
@@ -53,6 +56,11 @@ class ProbeProtocol(BaseModel):
     """Every threshold and rate of a probe; the paper's values where it gives them (F_zmax = 25 N)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @classmethod
+    def load(cls, path: str | Path) -> ProbeProtocol:
+        """A protocol from its TOML file (`footprobe probe --protocol P.toml`): the fields above, by name."""
+        return load_toml(cls, path)
 
     contact_threshold_n: float = Field(3.0, gt=0, description="F_z that counts as contact")
     fz_max_n: float = Field(25.0, gt=0, le=290, description="normal force of the tangential phase (paper: 25 N; "

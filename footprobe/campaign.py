@@ -22,7 +22,6 @@ import struct
 import sys
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -87,20 +86,14 @@ class CampaignConfig(BaseModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CampaignConfig:
-        from rig.config import beside, describe
+        from contract.configfile import beside, load_toml
 
-        try:
-            data = tomllib.loads(Path(path).read_text())
+        def files_beside(data: dict) -> None:
             for key, suffixes in (("terrains", (".npz",)), ("footholds", (".csv",))):  # files beside the TOML
                 if isinstance(data.get(key), list):
                     data[key] = [beside(Path(path), v, suffixes) if isinstance(v, str) else v for v in data[key]]
-            return cls.model_validate(data)
-        except OSError as exc:
-            raise ValueError(f"cannot read {path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path} is not valid TOML: {exc}") from None
-        except ValidationError as exc:
-            raise ValueError(f"{path}: {describe(exc)}") from None
+
+        return load_toml(cls, path, prepare=files_beside)
 
     @model_validator(mode="after")
     def _bounded_and_named_apart(self) -> CampaignConfig:
@@ -237,7 +230,7 @@ def _stamp() -> str:
 
 
 def _one_line(exc: BaseException) -> str:
-    from rig.config import describe
+    from contract.configfile import describe
 
     text = describe(exc) if isinstance(exc, ValidationError) else f"{type(exc).__name__}: {exc}"
     return " ".join(text.split())

@@ -22,12 +22,13 @@ than 0``), never with a traceback from deep inside a driver.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-from pydantic_core import ErrorDetails
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from contract.configfile import beside, load_toml
+from contract.errors import ConfigError
 
 Mode = Literal["hardware", "twin", "sim"]
 DrivesKind = Literal["canopen", "sim"]
@@ -348,20 +349,14 @@ class RigConfig(_Model):
         if str(source) == "twin":
             return cls(mode="twin")
         path = Path(source)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"no rig config {path} (use 'virtual' for the built-in simulated rig, "
-                              "'twin' for the wire-level twin)") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path} is not valid TOML: {exc}") from None
-        sim = data.get("sim")
-        if isinstance(sim, dict) and isinstance(sim.get("terrain"), str):
-            sim["terrain"] = beside(path, sim["terrain"], (".npz",))
-        try:
-            cfg = cls.model_validate(data)
-        except ValidationError as exc:
-            raise ConfigError(f"{path}: " + describe(exc)) from None
+
+        def terrain_beside(data: dict) -> None:
+            sim = data.get("sim")
+            if isinstance(sim, dict) and isinstance(sim.get("terrain"), str):
+                sim["terrain"] = beside(path, sim["terrain"], (".npz",))
+
+        cfg = load_toml(cls, path, prepare=terrain_beside, missing=f"no rig config {path} (use 'virtual' for the "
+                        "built-in simulated rig, 'twin' for the wire-level twin)")
         for n in cfg.drives.nodes:  # an EDS path is relative to the file that names it
             if n.eds is not None:
                 n.eds = n.eds if n.eds.is_absolute() else path.parent / n.eds
@@ -373,25 +368,3 @@ class RigConfig(_Model):
             if not cfg.depth.bag.is_file():
                 raise ConfigError(f"{path}: depth.bag: no file {cfg.depth.bag}")
         return cfg
-
-
-class ConfigError(ValueError):
-    pass
-
-
-def beside(config: Path, spec: str, suffixes: tuple[str, ...]) -> str:
-    """A file a TOML configuration names (`spec` ending in one of `suffixes`), relative to that file's own folder
-    as TOML-configured tools resolve them, not to the working directory. Anything else (a built-in name such as
-    "blocks", an absolute path) as it is."""
-    if not spec.endswith(suffixes) or Path(spec).is_absolute():
-        return spec
-    return str(config.parent / spec)
-
-
-def describe(exc: ValidationError, prefix: str = "") -> str:
-    """Field-level, one line per problem."""
-    def one(e: ErrorDetails) -> str:
-        loc, msg = ".".join(str(p) for p in e["loc"]), e["msg"].removeprefix("Value error, ")
-        return f"{prefix}{loc}: {msg}" if loc else f"{prefix.removesuffix('.')}: {msg}" if prefix else msg
-
-    return "; ".join(one(e) for e in exc.errors())

@@ -21,11 +21,13 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from contract.configfile import describe
+from contract.errors import ConfigError
 from contract.terrain import Terrain, load_terrain
 from contract.viewer import die_with_parent
 from logformat.writer import Recorder
 from rig.clock import LockstepClock, WallClock, freeze_heap
-from rig.config import SIMULATED_DEPTH, ConfigError, RigConfig, SimConfig, describe
+from rig.config import SIMULATED_DEPTH, RigConfig, SimConfig
 from rig.registry import make_camera, make_devices
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench

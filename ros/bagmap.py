@@ -13,12 +13,12 @@ and the map of a bag `footprobe export` wrote (`EXPORT_MAP`).
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from contract.configfile import load_toml
 from contract.errors import LogError
 from contract.leg import FOOT_RADIUS, JOINTS, MASS_BELOW_SENSOR
 from contract.probemaths import ProbeProtocol
@@ -155,19 +155,4 @@ EXPORT_MAP = BagMap(topics=TopicsMap(
 
 def load_map(path: str | Path) -> BagMap:
     """MAP.toml as a BagMap; one-line errors (a TOML syntax error, an unknown key, a missing topic)."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise LogError(f"cannot read the map {path}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise LogError(f"{path}: not UTF-8 text (byte {exc.start}): a MAP.toml is TOML, which is UTF-8") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise LogError(f"{path}: not TOML: {exc}") from None
-    try:
-        return BagMap.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p)[:40] for p in err["loc"]) or "map"
-        more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
-        raise LogError(f"{path}: {where}: {err['msg']}{more}") from None
+    return load_toml(BagMap, path, error=LogError, missing=f"no map {path}")

@@ -14,7 +14,8 @@ import canopen
 import numpy as np
 import pytest
 
-from rig.config import ConfigError, DrivesConfig, PdoMapping, RigConfig
+from contract.errors import ConfigError
+from rig.config import DrivesConfig, PdoMapping, RigConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
 from rig.drives.base import DriveError

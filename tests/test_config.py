@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from rig.config import ConfigError, RigConfig
+from contract.errors import ConfigError
+from rig.config import RigConfig
 
 
 def test_virtual_is_complete() -> None:

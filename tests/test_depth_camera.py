@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from contract.errors import ConfigError
 from contract.pinhole import back_project, camera_pose
 from rig.camera.realsense import RealSenseCamera, RealSenseError
-from rig.config import ConfigError, DepthConfig, RigConfig
+from rig.config import DepthConfig, RigConfig
 from rig.sim.bench import SimBench
 from tests.conftest import run_cli
 

@@ -16,7 +16,7 @@ from tests.conftest import REPO
 PACKAGES = ("contract", "logformat", "rig", "analysis", "ros", "footprobe")
 HEAVY = ("can", "canopen", "mujoco", "foxglove", "pyrealsense2")
 # What the contract stands on (contract/__init__.py, the README's layout): at import, and inside functions only.
-CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic"}
+CONTRACT_AT_IMPORT = {"numpy", "scipy", "numba", "pydantic", "pydantic_core"}
 CONTRACT_IN_FUNCTIONS = {"rerun", "rerun_cli", "matplotlib"}
 
 
@@ -125,15 +125,7 @@ def test_building_the_command_line_loads_no_analysis_stack() -> None:
             "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('sklearn', 'scipy', 'open3d', "
             "'analysis'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
-    assert json.loads(out.stdout) == []
-
-
-def test_the_cli_spells_out_the_exploration_choices() -> None:
-    from analysis.exploration import EXPLORE_MODELS, STRATEGIES
-    from analysis.predictors import MODELS
-    from footprobe import cli
-
-    assert cli._STRATEGIES == STRATEGIES and cli._EXPLORE_MODELS == EXPLORE_MODELS and cli._MODELS == MODELS
+    assert json.loads(out.stdout) == ["analysis", "analysis.choices"]  # the choices' names, which import nothing
 
 
 def test_the_import_contracts_hold() -> None:

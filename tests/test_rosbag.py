@@ -261,7 +261,7 @@ def test_a_map_that_does_not_fit_the_bag_is_one_line_and_writes_nothing(bag: Pat
 
 def test_a_bad_map_file_is_one_line(bag: Path, tmp_path: Path) -> None:
     m = tmp_path / "MAP.toml"
-    for text, message in (("[topics\n", "not TOML"), ('[topics]\nwrench = "/ft/wrench"\n', "joint_states"),
+    for text, message in (("[topics\n", "not valid TOML"), ('[topics]\nwrench = "/ft/wrench"\n', "joint_states"),
                           ('[topics]\nwrench="/a"\njoint_states="/b"\n[joints]\nknee="j3"\n', "must name exactly"),
                           ('[topics]\nwrench="/a"\njoint_states="/b"\nfoo="/c"\n', "foo")):
         m.write_text(text)
