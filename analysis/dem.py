@@ -38,10 +38,11 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
 from contract import pinhole
+from contract.errors import LogError
 from contract.leg import FOOT_RADIUS
 from contract.output import save_figure
 from contract.terrain import Terrain
-from logformat.reader import DepthFrame, Log, LogError, cached_per_file
+from logformat.reader import DepthFrame, Log, cached_per_file
 
 MAX_DEM_CELLS = 25_000_000  # 5 m x 5 m at 1 mm: ~1.6 GiB while the filters run
 

@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from analysis.predictors import Footholds, WithFallback, _Model, mae, out_of_fold
+from analysis.footholds import Footholds
+from analysis.prediction import COVERAGE
+from analysis.predictors import WithFallback, _Model, mae, out_of_fold
 
-COVERAGE = 0.9
 # folds of the residuals: each fold's model fits 90% of the labels, nearer the model that predicts (fitted on all
 # of them), whose errors the interval is for. With 5 (80%) the residuals overstate its errors: 4 of 7 models'
 # intervals covered 93.2-93.6% on natural (bench/bench_predict.py, 2026-12-22), against 87-93%

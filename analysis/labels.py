@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.detect import find_probes
+from contract.errors import LogError
 from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
 from contract.probemaths import (
     LABELLED,
@@ -37,7 +38,7 @@ from contract.probemaths import (
     smoothing_frames,
 )
 from logformat.messages.probe_pb2 import ProbeEvent, ProbeOutcome, ProbePhase
-from logformat.reader import Log, LogError, cached_per_file
+from logformat.reader import Log, cached_per_file
 from logformat.topics import OUTCOME_NAMES
 
 

@@ -23,266 +23,52 @@ reported with its MAE on the same tested footholds.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sklearn.base import clone
 
-from analysis.choices import MODELS, ORACLES
-from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
-from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names, foothold_features
+from analysis.choices import ORACLES
+from analysis.dem import Dem, DemParams, foot_surface
+from analysis.features import FeatureParams, FeatureSet, feature_maps, feature_names
+from analysis.footholds import (
+    Footholds,
+    Split,
+    Truth,
+    described_surface,
+    log_footholds,
+    make_split,
+    slope_map,
+)
 from analysis.forward import (
-    DEM_CONTACT_CELL_M,
-    DEM_CONTACT_TOLERANCE_M,
-    DEM_SETTLE_FRICTION,
-    SIM_CONTACT_TOLERANCE_M,
     as_contacts,
-    foothold_contacts,
     no_contacts,
     normal_map,
 )
-from analysis.intervals import COVERAGE, bounds, calibrated
-from analysis.labels import label_log, log_protocol
+from analysis.intervals import bounds, calibrated
+from analysis.prediction import Prediction, PredictParams, best_calibrated
 from analysis.predictors import (
     FALLBACK,
     ClusterModel,
-    Footholds,
     HybridModel,
     KnnModel,
     WithFallback,
     _Model,
-    contact_slope,
     mae,
     make_model,
-    slope_map,
     unknown_fraction,
 )
-from analysis.validity import INDICES
-from contract.leg import FOOT_RADIUS
-from contract.output import json_ready, same_file, save_figure
-from contract.probemaths import LABELLED, ProbeProtocol
-from contract.terrain import Terrain, collision_terrain
-from logformat.reader import Log, LogError
+from contract.errors import LogError
+from contract.output import same_file, save_figure
+from contract.probemaths import ProbeProtocol
 
-__all__ = ["Footholds", "PredictParams", "Prediction", "log_footholds", "make_split", "run"]
+__all__ = ["near_to_far", "predict_to_files", "prediction_figure", "run"]
 
 
-class PredictParams(BaseModel):
-    """Everything the near-to-far prediction depends on."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
-
-    features: tuple[FeatureSet, ...] = ("F2",)
-    method: str = "kmeans"
-    k: int | None = Field(None, ge=2, description="None: chosen by `index` over `ks`")
-    ks: tuple[int, ...] = tuple(range(2, 31))
-    index: str = Field("DI", description="validity index choosing k (analysis.validity.INDICES)")
-    split_seed: int = 0
-    random_state: int = 0
-    knn_neighbours: int = Field(5, ge=1)
-    surface: Literal["foot", "terrain"] = Field(
-        "foot", description="features of the DEM as the ball foot meets it (analysis.dem.foot_surface), "
-                            "or of the bare DEM as in the paper")
-    foot_radius_m: float = Field(FOOT_RADIUS, gt=0, description="the ball foot's radius (4 cm diameter)")
-    models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.predictors.MODELS); "
-                                                              "the cluster method always runs: it is the reference")
-    slope_step_m: float = Field(0.004, gt=0, le=0.02, description="central differences of the contact slope α")
-    # the forward model's contacts on the DEM. Chosen on the bench's natural sessions (bench/bench_predict.py,
-    # one log fitted, the other predicted): 4 mm and 0.2 mm, the simulator's own, gave 0.054; 6 mm and 1 mm
-    # 0.044, the DEM's depth noise averaged out
-    contact_cell_m: float = Field(DEM_CONTACT_CELL_M, gt=0, le=0.02, description="the forward model: the DEM "
-                                  "averaged over blocks this wide for the ball's contacts")
-    contact_tolerance_m: float = Field(DEM_CONTACT_TOLERANCE_M, gt=0, le=0.005, description="the forward model: a "
-                                       "point this close to the resting ball on the DEM shares its load")
-    settle_friction: float = Field(DEM_SETTLE_FRICTION, gt=0, le=3, description="the forward model: the friction "
-                                   "a ball put down on the DEM slides under until it rests (the oracle: the true one)")
-    coverage: float = Field(COVERAGE, gt=0, lt=1, description="every prediction's interval covers a label with "
-                            "this probability (split conformal on the training footholds' cross-validation)")
-
-    @field_validator("models")
-    @classmethod
-    def _known_models(cls, v: tuple[str, ...]) -> tuple[str, ...]:
-        names = MODELS if "all" in v else v
-        unknown = [m for m in names if m not in MODELS]
-        if unknown or not names:
-            raise ValueError(f"unknown model(s) {unknown}; choose from {', '.join(MODELS)} or all")
-        return tuple(dict.fromkeys(("cluster", *names)))
-
-    @field_validator("index")
-    @classmethod
-    def _known_index(cls, v: str) -> str:
-        if v not in INDICES or INDICES[v].fuzzy_only:
-            raise ValueError(f"index must be one of {', '.join(k for k, i in INDICES.items() if not i.fuzzy_only)}")
-        return v
 
 
-@dataclass
-class Prediction:
-    """The cluster method's result (the paper's reference: today's fields) and every model's."""
-
-    k: int
-    k_rule: str
-    mae: float
-    unknown_fraction: float
-    n_train: int
-    n_test: int
-    sweep: list[dict]
-    baseline: dict
-    global_mean_mae: float
-    test_mu: np.ndarray
-    test_pred: np.ndarray
-    cluster_mu: np.ndarray  # (k,) NaN = unknown
-    features: list[str]
-    models: list[dict] = field(default_factory=list)  # {"name", "mae", "unknown_fraction", "n_test", ...}
-    model_preds: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # on the tested footholds
-    model_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # μ_F map per model
-    # every model with its fallback: the tested footholds' predictions and 90% bounds, and its maps' lower bound
-    filled_preds: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
-    test_bounds: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
-    lower_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
-    test_ids: list[str] = field(default_factory=list, repr=False)
-    mu_map: np.ndarray | None = None  # the cluster method's map (the paper's Fig. 9)
-    cluster_map: np.ndarray | None = None
-    dem: Dem | None = field(default=None, repr=False)
-
-    def as_dict(self) -> dict:
-        return json_ready({"k": self.k, "k_rule": self.k_rule, "mae": self.mae,
-                           "unknown_fraction": self.unknown_fraction,
-                           "n_train": self.n_train, "n_test": self.n_test, "sweep": self.sweep,
-                           "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
-                           "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models})
-
-    def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
-        """Written whole or not at all; `out` becomes out.npz (the path returned)."""
-        import json
-
-        from contract.output import atomic_output, npz_path
-
-        path = npz_path(path)
-        extra: dict[str, np.ndarray | float | None] = {}
-        if self.mu_map is not None and self.dem is not None:
-            extra = {"mu_map": self.mu_map.astype(np.float32), "unknown": ~np.isfinite(self.mu_map),
-                     "cluster_map": self.cluster_map, "heights": self.dem.heights.astype(np.float32),
-                     "cell_size": self.dem.cell_size, "origin": np.asarray(self.dem.origin)}
-            extra |= {f"mu_map_{name}": m.astype(np.float32) for name, m in self.model_maps.items()}
-            extra |= {f"mu_lower_{name}": m.astype(np.float32) for name, m in self.lower_maps.items()}
-        extra |= {f"test_pred_{name}": v for name, v in self.model_preds.items()}
-        extra |= {f"test_filled_{name}": v for name, v in self.filled_preds.items()}
-        extra |= {f"test_{side}_{name}": b[k] for name, b in self.test_bounds.items()
-                  for k, side in enumerate(("lower", "upper"))}
-        extra["test_ids"] = np.array(self.test_ids, dtype=str)
-        with atomic_output(path, inputs, force) as tmp, open(tmp, "wb") as f:
-            # numpy's stub types **kwds like its allow_pickle argument
-            np.savez_compressed(f, k=self.k, cluster_mu=self.cluster_mu, test_mu=self.test_mu,
-                                test_pred=self.test_pred, summary=json.dumps(self.as_dict()),
-                                **extra)  # type: ignore[arg-type]  # numpy stubs: see above
-        return path
-
-
-# -- footholds from logs ------------------------------------------------------------------------------
-def described_surface(dem: Dem, params: PredictParams) -> Dem:
-    """The surface whose patches the features describe."""
-    return foot_surface(dem, params.foot_radius_m) if params.surface == "foot" else dem
-
-
-@dataclass
-class Truth:
-    """What only a virtual rig's log knows: the simulator's friction, the ground truth's foot surface and the
-    surface the simulated ball really met (the terrain resampled at the log's `collision_cell_m`)."""
-
-    friction: float
-    surface: Dem
-    contact_surface: Dem
-
-
-def log_truth(path: str | Path, params: PredictParams) -> Truth | None:
-    with Log.open(path) as log:
-        terrain = ground_truth(log)
-        config = log.config() or {}
-    sim = config.get("sim") or {}
-    friction = sim.get("friction")
-    if terrain is None or not isinstance(friction, (int, float)):
-        return None
-    cell = sim.get("collision_cell_m")
-    return sim_truth(terrain, float(friction), float(cell) if isinstance(cell, (int, float)) else None,
-                     params.foot_radius_m)
-
-
-def sim_truth(terrain: Terrain, friction: float, collision_cell_m: float | None, foot_radius_m: float) -> Truth:
-    """The Truth of a simulated terrain: its foot surface, and the surface its ball met (the terrain resampled at
-    the simulator's `collision_cell_m`, the terrain itself without one)."""
-    contact = collision_terrain(terrain, collision_cell_m) if collision_cell_m is not None else terrain
-    return Truth(friction, foot_surface(terrain_dem(terrain), foot_radius_m), terrain_dem(contact))
-
-
-def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams | None = None,
-                  feature_params: FeatureParams | None = None) -> tuple[Footholds, Dem, Dem, Truth | None]:
-    """The probed footholds of a log, its DEM, the `described_surface` their features describe, and the
-    log's ground truth (None from a real rig)."""
-    labels, _ = label_log(path)
-    with Log.open(path) as log:
-        protocol = log_protocol(log)
-    dem = dem_from_log(path, dem_params)
-    surface = described_surface(dem, params)
-    xy = np.array([[lb.target_x, lb.target_y] for lb in labels]).reshape(-1, 2)
-    patches = surface.patches(xy, (feature_params or FeatureParams()).patch_cells)
-    X, _ = foothold_features(patches, params.features, feature_params) if len(xy) else (np.empty((0, 0)), [])
-    mu = np.array([lb.mu_f if lb.outcome in LABELLED else np.nan for lb in labels], dtype=float)
-    truth = log_truth(path, params)
-    # α is the contact slope, whatever the features describe
-    foot = surface if params.surface == "foot" else foot_surface(dem, params.foot_radius_m)
-    footholds = Footholds(xy, X, mu, [str(path)] * len(labels), [lb.foothold_id for lb in labels],
-                          contact_slope(foot, xy, params.slope_step_m),
-                          contact_slope(truth.surface, xy, params.slope_step_m) if truth else np.full(len(xy), np.nan),
-                          np.full(len(xy), truth.friction if truth else np.nan),
-                          foothold_contacts(dem, xy, params.foot_radius_m, params.contact_tolerance_m,
-                                            params.contact_cell_m, params.settle_friction),
-                          foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
-                                            truth.contact_surface.cell_size, truth.friction) if truth
-                          else no_contacts(len(xy)),
-                          protocol)
-    return footholds, dem, surface, truth
-
-
-def half_split(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    order = np.random.default_rng(seed).permutation(n)
-    return np.sort(order[: (n + 1) // 2]), np.sort(order[(n + 1) // 2:])
-
-
-@dataclass
-class Split:
-    """The footholds the models fit on (every one with a complete patch; the tested ones unlabelled) and
-    the tested footholds with their labels."""
-
-    fit: Footholds
-    test: Footholds
-
-
-def make_split(train: Sequence[Footholds], target: Footholds | None, target_in_train: int | None,
-               seed: int = 0) -> Split:
-    """All training labels; with the target being training log `target_in_train`, half of its labelled
-    probes label and the other half are the test; with a separate target, all its labelled probes are
-    the test; with a bare DEM as target, there is no test."""
-    fit, tests = [], []
-    for n, f in enumerate(train):
-        f = f.take(f.complete)
-        if n == target_in_train:
-            idx = np.flatnonzero(f.labelled)
-            _, b = half_split(len(idx), seed)
-            tests.append(f.take(idx[b]))
-            f = replace(f, mu=f.mu.copy())
-            f.mu[idx[b]] = np.nan  # tested: in the fit (its patch clusters), its label hidden; order kept
-        fit.append(f)
-    if target is not None and target_in_train is None:
-        t = target.take(target.complete)
-        tests.append(t.take(t.labelled))
-        fit.append(t.unlabelled())
-    empty = train[0].take(np.zeros(len(train[0]), dtype=bool))
-    return Split(Footholds.concat(fit), Footholds.concat(tests) if tests else empty)
 
 
 # -- the methods ------------------------------------------------------------------------------------------
@@ -452,19 +238,6 @@ def predict_map(prediction: Prediction, models: Mapping[str, WithFallback], dem:
     prediction.dem = dem
 
 
-def read_prediction(path: str | Path) -> dict[str, np.ndarray]:
-    """The arrays of a `footprobe predict` output, checked (a one-line LogError otherwise)."""
-    from contract.npz import NpzError, read_npz
-
-    try:
-        d = read_npz(path, ("k", "cluster_mu"), "prediction")
-    except NpzError as exc:
-        raise LogError(str(exc)) from None
-    if "mu_map" in d:
-        shapes = {k: d[k].shape for k in ("mu_map", "cluster_map", "heights") if k in d}
-        if len(shapes) != 3 or len(set(shapes.values())) != 1 or d["mu_map"].ndim != 2:
-            raise LogError(f"{path}: mu_map, cluster_map and heights must be 2-D grids of one shape, got {shapes}")
-    return d
 
 
 def run(train: Sequence[str | Path], target: str | Path, params: PredictParams | None = None,
@@ -562,42 +335,3 @@ def prediction_figure(prediction: Prediction, png: str | Path, probes: Sequence[
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     return save_figure(fig, png, force=force)
-
-
-def best_calibrated(models: Sequence[dict]) -> str | None:
-    """The non-oracle model of the smallest cross-validated MAE on the training footholds (never the test's)."""
-    rows = [m for m in models if m["name"] not in ORACLES and (m.get("interval") or {}).get("cv_mae") is not None
-            and np.isfinite(m["interval"]["cv_mae"])]
-    return min(rows, key=lambda m: m["interval"]["cv_mae"])["name"] if rows else None
-
-
-def format_models(models: Sequence[dict]) -> str:
-    """The comparison table: one line per model; with its fallback, every tested foothold's MAE, and the 90%
-    interval's half-width (its coverage of the tested labels)."""
-    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    lines = ["  model            MAE  unknown  all (fallback)  interval +-  covers  tested  notes"]
-    for m in models:
-        notes = ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}" for k, v in m.items()
-                          if k in ("k", "friction", "correction", "note"))
-        iv, fb = m.get("interval") or {}, m.get("fallback") or {}
-        n_fb = len(fb.get("footholds", ())) + len(fb.get("mean", ()))
-        lines.append(f"  {m['name']:<14} {fmt(m['mae'])}    {fmt(m['unknown_fraction'])}  "
-                     f"{fmt(m.get('mae_with_fallback'))} ({n_fb:3d})     {fmt(iv.get('half_width'))}   "
-                     f"{fmt(iv.get('test_coverage'))}  {m['n_test']:6d}  {notes}")
-    return "\n".join(lines)
-
-
-def format_prediction(p: Prediction) -> str:
-    d = p.as_dict()
-    fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-    lines = [f"k = {d['k']} ({d['k_rule']}): MAE {fmt(d['mae'])}, unknown {fmt(d['unknown_fraction'])} "
-             f"({d['n_train']} labelled footholds train, {d['n_test']} tested)",
-             f"baseline {d['baseline']['name']}: MAE {fmt(d['baseline']['mae'])}; global mean: MAE "
-             f"{fmt(d['global_mean_mae'])}", "     k    MAE  unknown  index"]
-    key = next((k for k in d["sweep"][0] if k not in ("k", "mae", "unknown_fraction")), None) if d["sweep"] else None
-    for r in d["sweep"]:
-        mark = " <" if r["k"] == d["k"] else ""
-        lines.append(f"  {r['k']:4d}  {fmt(r['mae'])}    {fmt(r['unknown_fraction'])}  {fmt(r.get(key))}{mark}")
-    if len(d["models"]) > 1:
-        lines += ["models on the same tested footholds:", format_models(d["models"])]
-    return "\n".join(lines)

@@ -33,7 +33,6 @@ noise it picks the worst of.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -45,110 +44,13 @@ from sklearn.preprocessing import MinMaxScaler
 
 from analysis.choices import MODELS
 from analysis.cluster import make_estimator
-from analysis.dem import Dem
-from analysis.forward import forward_mu_f, no_contacts
+from analysis.footholds import Footholds
+from analysis.forward import forward_mu_f
 from analysis.validity import INDICES, best_k, evaluate, partition_of
 from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
 FALLBACK = "physics"  # where a model cannot say (WithFallback): known wherever the DEM is
 FOLDS = 5
-
-
-@dataclass
-class Footholds:
-    """Footholds of one or more logs: where, their patch features, their labels and their contact slopes."""
-
-    xy: np.ndarray  # (n, 2)
-    X: np.ndarray  # (n, F) features, NaN rows = the patch has holes
-    mu: np.ndarray  # (n,) μ_F, NaN = not labelled (aborted, incomplete, or hidden because it is tested)
-    source: list[str] = field(default_factory=list)  # log of each foothold
-    ids: list[str] = field(default_factory=list)
-    # None fills with NaN in __post_init__: after construction these are always arrays
-    slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the DEM's foot surface, radians
-    true_slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the ground truth (virtual rig), else NaN
-    friction: np.ndarray = None  # type: ignore[assignment]  # (n,) the simulator's friction (virtual rig), else NaN
-    # (n, K, 3) contact normals where the ball rests (analysis.forward.foothold_contacts), NaN-padded: on the
-    # DEM, and on the simulator's own contact surface (virtual rig)
-    contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
-    true_contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
-    # how the labels were probed (the forward model's sweep); None for footholds pooled from logs whose
-    # protocols differ, which only the forward models refuse
-    protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)
-
-    def __post_init__(self) -> None:
-        n = len(self.X)
-        for name in ("slope", "true_slope", "friction"):
-            if getattr(self, name) is None:
-                setattr(self, name, np.full(n, np.nan))
-        for name in ("contacts", "true_contacts"):
-            if getattr(self, name) is None:
-                setattr(self, name, no_contacts(n))
-        if not self.source:
-            self.source = [""] * n
-        if not self.ids:
-            self.ids = [str(i) for i in range(n)]
-
-    def __len__(self) -> int:
-        return len(self.X)
-
-    @property
-    def complete(self) -> np.ndarray:
-        return np.isfinite(self.X).all(axis=1) if self.X.size else np.zeros(len(self), dtype=bool)
-
-    @property
-    def labelled(self) -> np.ndarray:
-        return np.isfinite(self.mu)
-
-    def take(self, index: np.ndarray) -> Footholds:
-        index = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index, dtype=int)
-        return Footholds(self.xy[index], self.X[index], self.mu[index], [self.source[i] for i in index],
-                         [self.ids[i] for i in index], self.slope[index], self.true_slope[index],
-                         self.friction[index], self.contacts[index], self.true_contacts[index], self.protocol)
-
-    def unlabelled(self) -> Footholds:
-        """The same footholds with their labels hidden (how a tested foothold joins a fit)."""
-        return replace(self, mu=np.full(len(self), np.nan))
-
-    @classmethod
-    def concat(cls, parts: Sequence[Footholds]) -> Footholds:
-        parts = [p for p in parts if len(p)] or list(parts[:1])
-        protocols = {p.protocol.model_dump_json() if p.protocol else None for p in parts}
-        return cls(np.concatenate([p.xy for p in parts]), np.concatenate([p.X for p in parts]),
-                   np.concatenate([p.mu for p in parts]), [s for p in parts for s in p.source],
-                   [i for p in parts for i in p.ids], np.concatenate([p.slope for p in parts]),
-                   np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]),
-                   np.concatenate([p.contacts for p in parts]), np.concatenate([p.true_contacts for p in parts]),
-                   parts[0].protocol if len(protocols) == 1 else None)
-
-
-# -- the contact slope --------------------------------------------------------------------------------
-def slope_map(surface: Dem, step_m: float = 0.004) -> np.ndarray:
-    """α (radians) of every cell's foothold, on the corners the feature maps use
-    (`analysis.features.feature_maps`: value [i, j] = the foothold centred before cell (i, j)).
-
-    Central differences over ±`step_m` of the foot surface, then the mean of the 2 x 2 cells around the
-    corner. NaN where the surface is unknown."""
-    h = surface.heights
-    s = max(1, int(round(step_m / surface.cell_size)))
-    gx = np.full(h.shape, np.nan)
-    gy = np.full(h.shape, np.nan)
-    gx[:, s:-s] = (h[:, 2 * s:] - h[:, :-2 * s]) / (2 * s * surface.cell_size)
-    gy[s:-s] = (h[2 * s:] - h[:-2 * s]) / (2 * s * surface.cell_size)
-    alpha = np.arctan(np.hypot(gx, gy))
-    corners = np.full(h.shape, np.nan)  # slices, not a running-sum filter, so a NaN stays local
-    corners[1:, 1:] = 0.25 * (alpha[1:, 1:] + alpha[:-1, 1:] + alpha[1:, :-1] + alpha[:-1, :-1])
-    return corners
-
-
-def contact_slope(surface: Dem, xy: np.ndarray, step_m: float = 0.004) -> np.ndarray:
-    """α at footholds (x, y): :func:`slope_map` read at the corner each foothold's patch is centred on."""
-    xy = np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2)
-    alpha = slope_map(surface, step_m)
-    i, j = surface.corner_index(xy[:, 0], xy[:, 1])
-    inside = (i >= 0) & (i < alpha.shape[0]) & (j >= 0) & (j < alpha.shape[1])
-    out = np.full(len(xy), np.nan)
-    out[inside] = alpha[i[inside], j[inside]]
-    return out
 
 
 def friction_angle_grid(mu_range: tuple[float, float]) -> np.ndarray:

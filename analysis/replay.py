@@ -23,11 +23,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from analysis.predict import read_prediction
+from analysis.prediction import read_prediction
+from contract.errors import LogError
 from contract.pinhole import to_millimetres
 from contract.terrain import grid_triangles
 from contract.viewer import FORCE_SCALE_M_PER_N, TIMELINE, blueprint, rerun_executable, start_viewer
-from logformat.reader import Log, LogError
+from logformat.reader import Log
 
 if TYPE_CHECKING:
     import rerun as rr

@@ -95,9 +95,10 @@ def landings(path: Path) -> dict[str, np.ndarray]:
 
 def budget(name: str, logs: list[Path]) -> dict[str, float]:
     from analysis.dem import dem_from_log, ground_truth, terrain_dem
+    from analysis.footholds import Footholds, contact_slope
     from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, forward_mu_f
     from analysis.labels import label_log, log_protocol
-    from analysis.predictors import Footholds, ForwardModel, contact_slope
+    from analysis.predictors import ForwardModel
     from contract.contact import capacity, sweep_directions
     from contract.probemaths import LABELLED, planar_mu_f
     from contract.terrain import collision_terrain

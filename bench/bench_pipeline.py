@@ -18,7 +18,8 @@ import numpy as np
 
 from analysis.dem import DemParams, back_project, dem_error, dem_from_frames, ground_truth
 from analysis.labels import label_log
-from analysis.predict import PredictParams, run
+from analysis.predict import run
+from analysis.prediction import PredictParams
 from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session

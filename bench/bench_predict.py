@@ -55,8 +55,10 @@ def sessions(data: Path) -> dict[str, Path]:
 
 def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
     from analysis.choices import ORACLES
-    from analysis.predict import PredictParams, calibrate_models, log_footholds, make_split, near_to_far
+    from analysis.footholds import log_footholds, make_split
+    from analysis.predict import calibrate_models, near_to_far
     from analysis.predict import fit_models as fit_others
+    from analysis.prediction import PredictParams
 
     params = PredictParams(models=("all",))
     cases = {"natural": ([logs["A"], logs["B"]], (0, 1)), "blocks": ([logs["blocks"]], (0,))}
@@ -128,7 +130,8 @@ def goals_37(terrain: str, scores: dict[str, list[float]], calib: dict[str, dict
 def map_speed(parts: list, params: object, size_m: float) -> None:
     from analysis.choices import MODELS
     from analysis.dem import Dem, foot_surface
-    from analysis.predict import make_split, map_footholds
+    from analysis.footholds import make_split
+    from analysis.predict import map_footholds
     from analysis.predictors import make_model
     from contract.terrain import load_terrain
 

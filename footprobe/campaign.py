@@ -12,31 +12,21 @@ import contextlib
 import hashlib
 import itertools
 import json
-import logging
 import math
 import os
 import re
-import signal
-import socket
-import struct
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
-from distributed.diagnostics.plugin import NannyPlugin, WorkerPlugin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from contract.probemaths import ProbeProtocol
+from footprobe.engine import check_scheduler, engine
 from logformat.topics import STOPPED_METADATA
-
-if TYPE_CHECKING:
-    from distributed import Nanny, Worker
-
-    from analysis.predict import Prediction, PredictParams
 
 CAMPAIGN_METADATA = "footprobe.campaign"
 MANIFEST = "manifest.parquet"
@@ -262,7 +252,8 @@ def _outcomes(row: Row, log: Path) -> None:
 def recorded(log: Path, config_hash: str) -> dict[str, dict[str, str]] | None:
     """The metadata of `log` if it is whole (footer, index) and was recorded for this session's configuration;
     whether it ran to its end is whether it lacks `STOPPED_METADATA`."""
-    from logformat.reader import Log, LogError
+    from contract.errors import LogError
+    from logformat.reader import Log
 
     if not log.is_file():
         return None
@@ -427,107 +418,6 @@ def _plan(campaign: CampaignConfig, sessions: list[Session], out: Path, previous
     return rows, todo
 
 
-SCHEDULER_TIMEOUT_S = 5.0
-MAX_HANDSHAKE_BYTES = 1 << 20  # a scheduler's handshake is a few hundred bytes
-
-
-def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> None:
-    """One line, within `timeout_s`, unless `address` answers as a Dask scheduler does: on connection it sends
-    its handshake first (a length-prefixed frame that decodes to its settings). Dask's own client would wait
-    minutes on a silent peer, and take an HTTP server's reply for a frame length of exabytes."""
-    from urllib.parse import urlsplit
-
-    from distributed.protocol.core import loads
-    from distributed.protocol.utils import unpack_frames
-
-    url = urlsplit(address)
-    if url.scheme != "tcp" or not url.hostname or not url.port:
-        raise ValueError(f"--scheduler {address}: give the scheduler as tcp://HOST:PORT")
-    deadline = time.monotonic() + timeout_s
-    body = None
-    try:
-        with socket.create_connection((url.hostname, url.port), timeout=timeout_s) as sock:
-            (size,) = struct.unpack("Q", _receive(sock, 8, deadline))
-            if 0 < size <= MAX_HANDSHAKE_BYTES:
-                body = _receive(sock, size, deadline)
-    except TimeoutError:
-        raise ValueError(f"--scheduler {address}: no Dask handshake within {timeout_s:g} s; is it a Dask "
-                         "scheduler?") from None
-    except EOFError as exc:
-        raise ValueError(f"--scheduler {address} is not a Dask scheduler: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
-    if body is None:
-        raise ValueError(f"--scheduler {address} is not a Dask scheduler: its first frame claims {size} bytes")
-    try:
-        info = loads(unpack_frames(body))
-    except Exception:  # whatever the bytes were, they were not a handshake: any decoder error says so
-        info = None
-    if not isinstance(info, dict) or "compression" not in info:
-        raise ValueError(f"--scheduler {address} is not a Dask scheduler: its handshake has no settings")
-
-
-def _receive(sock: socket.socket, n: int, deadline: float) -> bytes:
-    data = bytearray()
-    while len(data) < n:
-        sock.settimeout(max(deadline - time.monotonic(), 1e-3))
-        chunk = sock.recv(n - len(data))
-        if not chunk:
-            raise EOFError(f"the peer closed after {len(data)} of {n} bytes")
-        data += chunk
-    return bytes(data)
-
-
-@contextlib.contextmanager
-def engine(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask client: on a running scheduler, or on an embedded LocalCluster of worker processes (one per core,
-    each single-threaded: a session holds the GIL), its dashboard on 127.0.0.1 only."""
-    from distributed import Client, LocalCluster
-
-    # Dask's own lines (a failed task's traceback, its shutdown chatter) stay out of a command's output: the
-    # command reports what failed in its one line. Set after the import, which configures these loggers; -v
-    # (the root logger at DEBUG) keeps them.
-    logging.getLogger("distributed").setLevel(
-        logging.INFO if logging.getLogger().getEffectiveLevel() <= logging.DEBUG else logging.CRITICAL)
-    if scheduler is not None:
-        check_scheduler(scheduler)
-        with Client(scheduler, timeout=SCHEDULER_TIMEOUT_S) as client:
-            yield client
-        return
-    n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster, \
-            Client(cluster) as client:  # a failed task is footprobe's one line, not the workers' tracebacks
-        # nannies and workers go when the driver does, even by SIGKILL (else they outlive it for a minute)
-        client.register_plugin(_NannyDiesWithParent(), name="footprobe-nanny-dies-with-parent")
-        client.register_plugin(_WorkerDiesWithParent(), name="footprobe-worker-dies-with-parent")
-        if client.dashboard_link:
-            print(f"dask dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
-        yield client
-
-
-class _NannyDiesWithParent(NannyPlugin):
-    idempotent = True
-
-    def setup(self, nanny: Nanny) -> None:
-        from contract.viewer import die_with_parent
-
-        die_with_parent()  # the nanny's parent is the driver
-
-
-class _WorkerDiesWithParent(WorkerPlugin):
-    idempotent = True
-
-    def setup(self, worker: Worker) -> None:
-        from contract.viewer import die_with_parent
-
-        die_with_parent()  # the worker's parent is its nanny
-        if threading.current_thread() is threading.main_thread():
-            # a terminal's Ctrl-C reaches the whole process group: the driver stops the sessions between probes,
-            # a worker that took the signal itself would die with its session's log open
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 # -- the manifest --------------------------------------------------------------------------------------------
 def read_manifest(out: Path) -> list[dict]:
     import pyarrow.parquet as pq
@@ -557,66 +447,6 @@ def write_manifest(out: Path, rows: dict[str, Row]) -> Path:
     with atomic_output(out / MANIFEST, force=True) as tmp:
         pq.write_table(table, tmp)
     return out / MANIFEST
-
-
-def predict_campaigns(train: Sequence[str | Path], target: str | Path, params: PredictParams, output: str | Path,
-                      png: str | Path | None = None, force: bool = False, workers: int | None = None,
-                      scheduler: str | None = None) -> tuple[Prediction, Path, Path]:
-    """`footprobe predict` where a training entry may be a campaign folder: its finished sessions train, and
-    their footholds are computed on the campaign's engine (Dask); plain logs are read in this process."""
-    from analysis.predict import predict_to_files
-
-    logs = [log for t in train for log in (campaign_logs(Path(t)) if Path(t).is_dir() else [Path(t)])]
-    if not any(Path(t).is_dir() for t in train):
-        return predict_to_files(logs, target, params, output, png, force)
-    with engine(workers, scheduler) as client:
-        return predict_to_files(logs, target, params, output, png, force,
-                                mapper=lambda f, xs: client.gather(client.map(f, xs, pure=False)))
-
-
-def campaign_logs(folder: Path) -> list[Path]:
-    """The finished sessions' logs of a campaign folder, in manifest order."""
-    rows = read_manifest(folder)
-    if not rows:
-        raise ValueError(f"{folder} has no {MANIFEST}: not a campaign folder")
-    # the log beside its manifest (manifests before footprobe stored paths relative to where they ran)
-    return [folder / Path(r["log"]).name for r in rows if r["status"] == "done"]
-
-
-# -- the analysis, fanned out over a campaign's logs ---------------------------------------------------------
-def fan_out(task: Callable[[Path], Any], logs: list[Path], workers: int | None = None,
-            scheduler: str | None = None) -> list[Any]:
-    """`task` on every log, on the campaign's engine; results in the order of `logs`."""
-    if not logs:
-        return []
-    with engine(workers, scheduler) as client:
-        return client.gather(client.map(task, logs, pure=False))
-
-
-def label_one(log: Path, out_dir: Path, tolerance: float, force: bool) -> dict:
-    """`footprobe label LOG -o OUT_DIR/LOG.parquet`, in a worker."""
-    from analysis.labels import label_log, write_labels
-
-    labels, summary = label_log(log, mu_tolerance=tolerance)
-    summary["output"] = str(write_labels(labels, out_dir / f"{log.stem}.parquet", [log], force))
-    return summary
-
-
-def dem_one(log: Path, out_dir: Path, params: Any, png: bool, force: bool) -> dict:
-    """`footprobe dem LOG -o OUT_DIR/LOG.npz`, in a worker."""
-    from analysis.dem import dem_report
-
-    return dem_report(log, out_dir / f"{log.stem}.npz", params, png=png, force=force)
-
-
-def per_log_outputs(logs: list[Path], out_dir: Path, suffix: str, force: bool) -> None:
-    """Every output of a fan-out checked before any worker starts (the output policy, for a folder)."""
-    from contract.output import check_output
-
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"{out_dir} is a file; a campaign's outputs go into a folder")
-    for log in logs:
-        check_output(out_dir / f"{log.stem}{suffix}", [log], force)
 
 
 # -- the report ----------------------------------------------------------------------------------------------

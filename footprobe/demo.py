@@ -71,7 +71,8 @@ def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
     """Labels, DEM, prediction and the rerun recording of one session; the report's lines."""
     from analysis.dem import dem_report
     from analysis.labels import format_labels, label_log, write_labels
-    from analysis.predict import PredictParams, format_prediction, prediction_figure, run
+    from analysis.predict import prediction_figure, run
+    from analysis.prediction import PredictParams, format_prediction
     from analysis.replay import replay
 
     print("== offline labels", flush=True)
@@ -139,7 +140,7 @@ EXPLORE_BUDGET, EXPLORE_GRID, EXPLORE_HOLDOUT = 20, 36, 6
 def explore_report(folder: Path, force: bool = False) -> list[str]:
     """Every exploration strategy on `natural` with a small budget (the grid with 6 x 6), scored against the
     ground-truth map and on 6 x 6 held-out probes; the report's lines."""
-    from analysis.exploration import ExploreParams
+    from analysis.candidates import ExploreParams
     from footprobe.explore import compare, format_compare
 
     result = compare(RigConfig(sim=SimConfig(terrain="natural", friction=FRICTION)),

@@ -21,23 +21,12 @@ import numpy as np
 from google.protobuf.timestamp_pb2 import Timestamp
 from tqdm import tqdm
 
+from analysis.candidates import Candidates, ExploreParams, candidate_set, check_candidates, describe, holdout_points
+from analysis.choices import STRATEGIES
 from analysis.dem import Dem, DemParams, dem_from_frames
-from analysis.exploration import (
-    STRATEGIES,
-    Candidates,
-    Choice,
-    CurvePoint,
-    ExploreParams,
-    Explorer,
-    NoCandidateError,
-    candidate_set,
-    check_candidates,
-    curve_json,
-    describe,
-    holdout_points,
-)
-from analysis.predict import sim_truth
-from analysis.predictors import Footholds
+from analysis.exploration import CurvePoint, Explorer, curve_json
+from analysis.footholds import Footholds, sim_truth
+from analysis.strategies import Choice, NoCandidateError
 from contract.output import check_output, save_figure
 from contract.pinhole import depth_metres
 from contract.probemaths import LABELLED

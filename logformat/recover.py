@@ -18,8 +18,8 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from contract.errors import LogError
 from logformat.checksum import crc_matches, with_crc
-from logformat.reader import LogError
 from logformat.records import MAGIC
 
 

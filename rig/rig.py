@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from contract.errors import DeviceError
+from contract.errors import DeviceError, DriveError
 from contract.leg import HOME, foot_pose_from_markers
 from logformat import wellknown as wk
 from logformat.messages.can_pb2 import CanFrameBatch
@@ -32,7 +32,6 @@ from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.control import FootController
-from rig.drives.base import DriveError
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
 from rig.registry import Devices

@@ -269,7 +269,9 @@ class Converter:
         else:
             mm = data.view("<u2" if not m.is_bigendian else ">u2").reshape(m.height, -1)[:, : m.width]
         out: list[tuple[str, Any, int]] = [("/depth/image", wk.depth_image(t, mm, frame), t)]
-        assert self.tree is not None
+        if self.tree is None:  # the import reads the transforms first wherever a depth topic is mapped
+            raise LogError(f"{self.map.topics.depth}: a depth image needs the world -> camera transforms "
+                           "(map tf or tf_static)")
         T = self.tree.lookup(self.map.frames.world, frame, t)
         if T is None:
             raise LogError(f"no transform from {self.map.frames.world!r} to {frame!r} at {t} ns")

@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from contract.errors import LogError
 from contract.output import atomic_folder, check_folder, current_umask
 from contract.urdf import leg_urdf
-from logformat.reader import Log, LogError
+from logformat.reader import Log
 from ros.streams import (
     camera_infos,
     camera_tf,

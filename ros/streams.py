@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from contract.errors import LogError
 from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINTS, SHANK, THIGH
 from contract.urdf import BASE_FRAME, FOOT_FRAME, SENSOR_FRAME, WORLD_FRAME
-from logformat.reader import Log, LogError
+from logformat.reader import Log
 from logformat.rosmsg import to_fields
 from ros.cdr import Template, split_ns
 from ros.typestore import TF_RATE_HZ, TOPICS_ROS2, USE_INDEX, RosTypes, Stream

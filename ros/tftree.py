@@ -1,5 +1,4 @@
-"""A bag's transforms as a tree: the world -> depth camera pose at a frame's time, from /tf and /tf_static.
-"""
+"""A bag's transforms as a tree: the world -> depth camera pose at a frame's time, from /tf and /tf_static."""
 
 from __future__ import annotations
 

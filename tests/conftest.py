@@ -12,13 +12,17 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, TypeVar
+from typing import IO, TYPE_CHECKING, TypeVar
 
 import hypothesis
 import hypothesis.core
+import numpy as np
 import pytest
 
 from rig.sim.gl import headless_default
+
+if TYPE_CHECKING:
+    from rig.config import RigConfig
 
 headless_default()  # before any test imports MuJoCo: it reads MUJOCO_GL once
 REPO = Path(__file__).resolve().parents[1]
@@ -159,3 +163,63 @@ class Output:
         """Everything, once the stream has closed (the process ended)."""
         self._thread.join(timeout_s)
         return self.text
+
+
+# -- helpers shared by test modules -------------------------------------------------------------------------
+def refused(proc: subprocess.CompletedProcess[str], *words: str) -> str:
+    """The command refused: exit 2, one `footprobe CMD: error: ...` line naming `words`, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout[-1000:], proc.stderr[-2000:])
+    assert "Traceback" not in proc.stderr, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("footprobe ") and "error: " in line, proc.stderr
+    for w in words:
+        assert w in line, line
+    return line
+
+
+PATIENT = "ft_timeout_s = 0.2\ncan_timeout_s = 0.2\ntracker_timeout_s = 0.2\n"  # 2 cores: the twin shares them
+
+
+def hardware_toml(twin: RigConfig, path: Path) -> Path:
+    """A real rig's file: mode hardware, every address spelled out, no camera. Nothing in it says 'twin'."""
+    b, f, t = twin.drives.bus, twin.forcetorque, twin.tracker
+    path.write_text(f'name = "bench"\nmode = "hardware"\n'
+                    '[drives]\nheartbeat_timeout_s = 2.0\n'  # 2 cores: the twin process shares them
+                    f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "{b.channel}"\nport = {b.port}\n'
+                    f'[forcetorque]\nhost = "{f.host}"\nport = {f.port}\nhttp_port = {f.http_port}\n'
+                    f'[tracker]\nhost = "{t.host}"\nport = {t.port}\n[depth]\nkind = "none"\n')
+    return path
+
+
+def realsense_recording(path: Path, depth_frames: list[np.ndarray], units_m: float, fx: float, fy: float,
+                        ppx: float, ppy: float, t0_ms: float, period_ms: float) -> None:
+    """A RealSense recording without a camera: pyrealsense2's software device, through its recorder."""
+    rs = pytest.importorskip("pyrealsense2")
+    h, w = depth_frames[0].shape
+    dev = rs.software_device()
+    sensor = dev.add_sensor("Depth")
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = w, h, fx, fy, ppx, ppy
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    vs = rs.video_stream()
+    vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt = rs.stream.depth, 0, 0, w, h, 30, 2, \
+        rs.format.z16
+    vs.intrinsics = intr
+    profile = sensor.add_video_stream(vs)
+    sensor.add_read_only_option(rs.option.depth_units, units_m)
+    recorder = rs.recorder(str(path), dev)
+    sensor.open(profile)
+    queue = rs.frame_queue(len(depth_frames))
+    sensor.start(queue)
+    for i, d in enumerate(depth_frames):
+        f = rs.software_video_frame()
+        f.pixels, f.bpp, f.stride = np.ascontiguousarray(d, dtype=np.uint16), 2, 2 * w
+        f.timestamp, f.domain, f.frame_number = t0_ms + i * period_ms, rs.timestamp_domain.hardware_clock, i
+        f.profile = profile.as_video_stream_profile()
+        sensor.on_video_frame(f)
+        # the next frame only once this one has come through the recorder to the queue: a sensor's frame
+        # dispatcher drops frames that arrive while it is busy (a paced loop lost one under load)
+        assert queue.wait_for_frame(10_000).get_frame_number() == i
+    sensor.stop()
+    sensor.close()
+    del recorder  # the recording is written when the recorder goes

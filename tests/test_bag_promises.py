@@ -20,7 +20,7 @@ from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 from ros.typestore import TOPICS_ROS2, typestore
-from tests.conftest import REPO, run_cli
+from tests.conftest import REPO, refused, run_cli
 
 ROS1_PYTHON = "/usr/bin/python3"  # Debian's, with python3-rosbag (make test installs it)
 
@@ -41,13 +41,6 @@ def bag1(base: Path) -> Path:
     return out
 
 
-def _refused(proc: subprocess.CompletedProcess[str], *words: str) -> str:
-    assert proc.returncode == 2, (proc.returncode, proc.stdout[-1000:], proc.stderr[-2000:])
-    assert "Traceback" not in proc.stderr, proc.stderr
-    line = proc.stderr.strip().splitlines()[-1]
-    for w in words:
-        assert w in line, line
-    return line
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -81,7 +74,7 @@ def test_import_force_never_writes_over_its_bag_or_its_map(bag1: Path, tmp_path:
     (tmp_path / "MAP.toml").write_text(MAP)
     before = _digest(tmp_path)
     proc = run_cli("import", str(bag), "-o", str(tmp_path / target), "--map", str(tmp_path / "MAP.toml"), "--force")
-    _refused(proc)
+    refused(proc)
     assert _digest(tmp_path) == before  # nothing changed, nothing added
     run_cli("import", str(bag), "-o", str(tmp_path / "ok.mcap"), check=True)  # the bag still imports
 
@@ -92,8 +85,8 @@ def test_import_force_never_writes_over_a_db3_bags_data(bag1: Path, tmp_path: Pa
     (tmp_path / "MAP.toml").write_text(MAP)
     (db3,) = bag.glob("*.db3")
     before = _digest(tmp_path)
-    _refused(run_cli("import", str(bag), "-o", str(db3), "--map", str(tmp_path / "MAP.toml"), "--force"))
-    _refused(run_cli("import", str(db3), "-o", str(db3), "--map", str(tmp_path / "MAP.toml"), "--force"))
+    refused(run_cli("import", str(bag), "-o", str(db3), "--map", str(tmp_path / "MAP.toml"), "--force"))
+    refused(run_cli("import", str(db3), "-o", str(db3), "--map", str(tmp_path / "MAP.toml"), "--force"))
     assert _digest(tmp_path) == before
 
 
@@ -110,7 +103,7 @@ def test_a_bag_whose_wrench_topic_is_empty_is_refused_in_one_line(bag1: Path, tm
         for c, t, raw in reader.messages([c for c in reader.connections if c.topic == "/joint_states"]):
             writer.write(conns[c.topic], t, raw)
     (tmp_path / "MAP.toml").write_text(MAP)
-    _refused(run_cli("import", str(bag), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
+    refused(run_cli("import", str(bag), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
              "/ft/wrench has no messages")
     assert not list(tmp_path.glob("out.mcap*"))
 
@@ -292,13 +285,13 @@ def test_a_metadata_yaml_beyond_its_bound_is_refused_before_it_is_parsed(bag1: P
     shutil.copytree(bag1, bag)
     with open(bag / "metadata.yaml", "a") as f:
         f.write("# padding\n" * 600_000)
-    _refused(run_cli("import", str(bag), "-o", str(tmp_path / "out.mcap")), "metadata.yaml is", "MB",
+    refused(run_cli("import", str(bag), "-o", str(tmp_path / "out.mcap")), "metadata.yaml is", "MB",
              "footprobe import")  # and the way out: the data file on its own
 
 
 def test_a_map_with_300000_unknown_joints_is_one_short_line(bag1: Path, tmp_path: Path) -> None:
     (tmp_path / "MAP.toml").write_text(MAP + "[joints]\n" + "".join(f'j{i} = "x{i}"\n' for i in range(300_000)))
-    line = _refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map",
+    line = refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map",
                             str(tmp_path / "MAP.toml")), "'j0'", "300000 in all")
     assert len(line) < 600, len(line)
     assert not (tmp_path / "out.mcap").exists()
@@ -314,16 +307,9 @@ def test_a_map_with_300000_unknown_joints_is_one_short_line(bag1: Path, tmp_path
 ])
 def test_a_map_beyond_what_a_rig_can_be_is_refused(bag1: Path, tmp_path: Path, table: str, words: str) -> None:
     (tmp_path / "MAP.toml").write_text(MAP + table)
-    _refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
+    refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
              words)
     assert not (tmp_path / "out.mcap").exists()
-
-
-def test_a_protocol_whose_contact_threshold_is_above_its_load_is_refused_by_probe(tmp_path: Path) -> None:
-    (tmp_path / "P.toml").write_text("contact_threshold_n = 30.0\nfz_max_n = 5.0\n")
-    _refused(run_cli("probe", "--footholds", "grid:1x1", "--protocol", str(tmp_path / "P.toml"), "-o",
-                     str(tmp_path / "s.mcap")), "contact_threshold_n")
-    assert not list(tmp_path.glob("s.mcap*"))
 
 
 # -- 9. a DEM extent too small to align ----------------------------------------------------------------------
@@ -338,82 +324,7 @@ def test_a_dem_of_an_extent_too_small_to_align_is_reported_honestly(base: Path, 
         shift = report.split("ICP shift")[1] if "ICP shift" in report else ""
         assert "e+" not in shift
     else:
-        _refused(proc, "extent")
-
-
-# -- 11. sockets ------------------------------------------------------------------------------------------
-def _inet_sockets(pid: int) -> list[tuple[str, str, int]]:
-    import psutil
-
-    return [(c.type.name, c.laddr.ip, c.laddr.port) for c in psutil.Process(pid).net_connections(kind="inet")
-            if c.laddr]
-
-
-def _on_this_machine_only(ip: str) -> bool:
-    import ipaddress
-
-    address = ipaddress.ip_address(ip)
-    # a multicast group is bound as the group (rig.drives.loopbackbus): joined on loopback only
-    return address.is_loopback or (address.version == 4 and address.is_multicast)
-
-
-def test_every_socket_of_the_twin_and_its_prober_is_on_loopback(tmp_path: Path) -> None:
-    """`footprobe twin` (a process) and a prober connected to it: `ss -ltnup` shows no socket on another
-    interface, so no drive frame, F/T record or tracker frame can come from the network."""
-    import psutil
-
-    from rig.clock import WallClock
-    from rig.registry import make_devices
-    from rig.rig import Rig
-    from rig.session import twin_process
-
-    before = {s for s in _inet_sockets(os.getpid())}
-    with twin_process(tmp_path, drives={"watchdog_s": 0.4}) as toml:
-        (child,) = [p for p in psutil.Process().children(recursive=True) if "rig.twin" in " ".join(p.cmdline())]
-        cfg = RigConfig.load(toml)
-        cfg.depth.kind = "none"
-        rig = Rig(cfg, WallClock(), make_devices(cfg))
-        rig.connect(timeout_s=10.0)
-        try:
-            ours = [s for s in _inet_sockets(os.getpid()) if s not in before]
-            theirs = _inet_sockets(child.pid)
-        finally:
-            rig.close()
-    assert ours and theirs
-    assert [s for s in ours + theirs if not _on_this_machine_only(s[1])] == [], (ours, theirs)
-
-
-def test_the_in_process_twin_holds_no_socket_beyond_loopback() -> None:
-    """`probe --rig twin`: the lock-step twin and its clients in one process."""
-    from rig.clock import LockstepClock
-    from rig.registry import make_devices
-    from rig.rig import Rig
-    from rig.twin import VirtualRig
-
-    before = set(_inet_sockets(os.getpid()))
-    cfg = RigConfig(mode="twin", depth={"kind": "none"})
-    with VirtualRig(cfg) as twin:
-        rig = Rig(twin.config, LockstepClock(twin), make_devices(twin.config, twin))
-        with rig:
-            rig.enable()
-            for _ in range(50):
-                rig.tick()
-            opened = [s for s in _inet_sockets(os.getpid()) if s not in before]
-    assert opened and [s for s in opened if not _on_this_machine_only(s[1])] == [], opened
-
-
-def test_udp_multicast_can_on_loopback_takes_an_ipv4_group_only() -> None:
-    from rig.config import CanBusConfig
-    from rig.drives.base import DriveError
-    from rig.drives.master import open_bus
-
-    with pytest.raises(DriveError, match="IPv4 multicast group"):
-        open_bus(CanBusConfig(interface="udp_multicast", channel="ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"))
-    bus = open_bus(CanBusConfig(interface="udp_multicast", channel="239.74.163.9", port=43998))
-    try:
-        assert bus._multicast._socket.getsockname() == ("239.74.163.9", 43998)  # the group's datagrams only
-    finally:
-        bus.shutdown()
+        refused(proc, "extent")
 
 
 # -- 12. the umask --------------------------------------------------------------------------------------------
@@ -426,39 +337,6 @@ def test_an_export_follows_the_umask(base: Path, tmp_path: Path) -> None:
     modes = {str(p.relative_to(tmp_path)): p.stat().st_mode & 0o777 for p in [tmp_path / "bag",
                                                                                *(tmp_path / "bag").rglob("*")]}
     assert all(mode == (0o775 if (tmp_path / name).is_dir() else 0o664) for name, mode in modes.items()), modes
-
-
-# -- 13, 14. configuration files and the scheduler ----------------------------------------------------------
-def test_relative_paths_in_rig_and_campaign_toml_are_beside_the_file(tmp_path: Path,
-                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
-    from contract.terrain import load_terrain
-    from footprobe.campaign import CampaignConfig
-
-    lab = tmp_path / "lab"
-    lab.mkdir()
-    (lab / "t.npz").write_bytes(load_terrain("blocks").to_npz())
-    (lab / "f.csv").write_text("x,y\n0.0,0.0\n")
-    (lab / "RIG.toml").write_text('[sim]\nterrain = "t.npz"\n')
-    (lab / "CAMPAIGN.toml").write_text('terrains = ["t.npz", "flat"]\nfootholds = ["f.csv", "grid:1x1"]\n')
-    elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
-    monkeypatch.chdir(elsewhere)
-    cfg = RigConfig.load(Path("../lab/RIG.toml"))
-    assert Path(cfg.sim.terrain).resolve() == (lab / "t.npz").resolve()
-    campaign = CampaignConfig.load(Path("../lab/CAMPAIGN.toml"))
-    assert [Path(t).resolve() for t in campaign.terrains[:1]] == [(lab / "t.npz").resolve()]
-    assert campaign.terrains[1] == "flat" and campaign.footholds[1] == "grid:1x1"
-    assert Path(campaign.footholds[0]).resolve() == (lab / "f.csv").resolve()
-
-
-def test_a_bad_scheduler_leaves_no_campaign_folder(tmp_path: Path) -> None:
-    from rig.twin import free_tcp_port
-
-    (tmp_path / "C.toml").write_text('footholds = ["grid:1x1"]\nscan_frames = 0\n')
-    out = tmp_path / "campaign"
-    _refused(run_cli("campaign", str(tmp_path / "C.toml"), "-o", str(out), "--scheduler",
-                     f"tcp://127.0.0.1:{free_tcp_port()}"), "--scheduler")
-    assert not out.exists()
 
 
 # -- 15-19: what ROS and Foxglove users see ---------------------------------------------------------------------
@@ -573,10 +451,10 @@ def test_a_bag_without_or_with_a_garbled_metadata_yaml_gets_the_right_hint(bag1:
     bag = tmp_path / "lab"
     shutil.copytree(bag1, bag)
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [garbled\n")
-    line = _refused(run_cli("import", str(bag), "-o", str(tmp_path / "a.mcap")), "metadata.yaml", "footprobe import")
+    line = refused(run_cli("import", str(bag), "-o", str(tmp_path / "a.mcap")), "metadata.yaml", "footprobe import")
     assert "recover" not in line
     (bag / "metadata.yaml").unlink()
-    line = _refused(run_cli("import", str(bag), "-o", str(tmp_path / "b.mcap")), "no metadata.yaml",
+    line = refused(run_cli("import", str(bag), "-o", str(tmp_path / "b.mcap")), "no metadata.yaml",
                     "footprobe import")
     assert "recover" not in line
     (mcap,) = bag.glob("*.mcap")
@@ -585,19 +463,8 @@ def test_a_bag_without_or_with_a_garbled_metadata_yaml_gets_the_right_hint(bag1:
 
 def test_a_map_that_is_not_utf8_names_its_file(bag1: Path, tmp_path: Path) -> None:
     (tmp_path / "MAP.toml").write_bytes(MAP.encode() + b'terrain = "\xff\xfe"\n')
-    _refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
+    refused(run_cli("import", str(bag1), "-o", str(tmp_path / "out.mcap"), "--map", str(tmp_path / "MAP.toml")),
              str(tmp_path / "MAP.toml"), "UTF-8")
-
-
-def test_a_campaign_report_with_no_finished_session_says_so_without_a_warning(tmp_path: Path) -> None:
-    from footprobe.campaign import Row, write_manifest
-
-    write_manifest(tmp_path, {"a": Row("a", "flat", 0.8, 0, "grid:1x1", "pending", "a.mcap", "0")})
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        proc = run_cli("campaign", "--report", str(tmp_path), check=True)
-    assert "Warning" not in proc.stderr, proc.stderr
-    assert "0 done" in (tmp_path / "report.md").read_text()
 
 
 def test_a_log_read_after_its_with_block_says_it_is_closed(base: Path) -> None:

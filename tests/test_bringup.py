@@ -10,9 +10,7 @@ import pytest
 from rig.config import RigConfig
 from rig.session import twin_process
 from rig.twin import free_udp_port
-from tests.conftest import run_cli
-from tests.test_depth_camera import _record
-from tests.test_modes import hardware_toml
+from tests.conftest import hardware_toml, realsense_recording, run_cli
 
 pytestmark = pytest.mark.serial  # a process paced to the wall clock: the machine to itself
 
@@ -22,7 +20,7 @@ def test_check_passes_against_a_twin_and_fails_naming_a_dead_device(tmp_path: Pa
     with twin_process(tmp_path, drives={"emulated_mapping": "alternate"}) as twin_toml:
         rig = hardware_toml(RigConfig.load(twin_toml), tmp_path / "rig.toml")
         frames = [np.full((48, 64), 750, np.uint16)] * 6  # the camera: a recording, relative to the file
-        _record(tmp_path / "camera.db3", frames, 0.001, 60.0, 60.0, 31.5, 23.5, 0.0, 33.3)
+        realsense_recording(tmp_path / "camera.db3", frames, 0.001, 60.0, 60.0, 31.5, 23.5, 0.0, 33.3)
         rig.write_text(rig.read_text().replace('kind = "none"', 'kind = "realsense"\nbag = "camera.db3"'))
         good = run_cli("check", "--rig", str(rig), "--duration", "1.5", timeout=120)
         dead = tmp_path / "dead-ft.toml"  # the F/T at a port nothing serves

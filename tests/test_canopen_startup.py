@@ -14,11 +14,10 @@ import canopen
 import numpy as np
 import pytest
 
-from contract.errors import ConfigError
+from contract.errors import ConfigError, DriveError
 from rig.config import DrivesConfig, PdoMapping, RigConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
-from rig.drives.base import DriveError
 from rig.drives.master import DriveChain, FastVirtualBus
 from rig.sim import canopen as emulator
 from rig.sim.canbus import DriveNetwork, object_dictionary

@@ -217,8 +217,9 @@ def test_the_forward_model_fits_the_friction_that_made_the_labels() -> None:
     """An sklearn estimator: fitted on labels the forward model itself made with μ 0.6, it finds 0.6."""
     from sklearn.base import clone
 
+    from analysis.footholds import Footholds
     from analysis.forward import as_contacts, forward_mu_f
-    from analysis.predictors import Footholds, ForwardModel
+    from analysis.predictors import ForwardModel
 
     rng = np.random.default_rng(0)
     a, phi = rng.uniform(0, 0.4, 60), rng.uniform(0, 2 * np.pi, 60)

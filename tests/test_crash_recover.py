@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from logformat.reader import Log, LogError, TruncatedLogError
+from contract.errors import LogError, TruncatedLogError
+from logformat.reader import Log
 from logformat.recover import recover
 from tests.conftest import REPO, Output, run_cli
 

@@ -13,7 +13,7 @@ from contract.pinhole import back_project, camera_pose
 from rig.camera.realsense import RealSenseCamera, RealSenseError
 from rig.config import DepthConfig, RigConfig
 from rig.sim.bench import SimBench
-from tests.conftest import run_cli
+from tests.conftest import realsense_recording, run_cli
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:
@@ -144,38 +144,6 @@ def test_calibrate_camera_from_a_plane_recovers_tilt_and_height(tmp_path: Path) 
     np.testing.assert_allclose(fitted[:2, 3], camera_pose(0.75)[:2, 3])  # x, y: the prior's
 
 
-def _record(path: Path, depth_frames: list[np.ndarray], units_m: float, fx: float, fy: float, ppx: float, ppy: float,
-            t0_ms: float, period_ms: float) -> None:
-    """A RealSense recording without a camera: pyrealsense2's software device, through its recorder."""
-    rs = pytest.importorskip("pyrealsense2")
-    h, w = depth_frames[0].shape
-    dev = rs.software_device()
-    sensor = dev.add_sensor("Depth")
-    intr = rs.intrinsics()
-    intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy = w, h, fx, fy, ppx, ppy
-    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
-    vs = rs.video_stream()
-    vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt = rs.stream.depth, 0, 0, w, h, 30, 2, \
-        rs.format.z16
-    vs.intrinsics = intr
-    profile = sensor.add_video_stream(vs)
-    sensor.add_read_only_option(rs.option.depth_units, units_m)
-    recorder = rs.recorder(str(path), dev)
-    sensor.open(profile)
-    queue = rs.frame_queue(len(depth_frames))
-    sensor.start(queue)
-    for i, d in enumerate(depth_frames):
-        f = rs.software_video_frame()
-        f.pixels, f.bpp, f.stride = np.ascontiguousarray(d, dtype=np.uint16), 2, 2 * w
-        f.timestamp, f.domain, f.frame_number = t0_ms + i * period_ms, rs.timestamp_domain.hardware_clock, i
-        f.profile = profile.as_video_stream_profile()
-        sensor.on_video_frame(f)
-        # the next frame only once this one has come through the recorder to the queue: a sensor's frame
-        # dispatcher drops frames that arrive while it is busy (a paced loop lost one under load)
-        assert queue.wait_for_frame(10_000).get_frame_number() == i
-    sensor.stop()
-    sensor.close()
-    del recorder  # the recording is written when the recorder goes
 
 
 @pytest.mark.parametrize("units_m", [0.001, 0.00025])  # a D4xx's 1 mm, an L515's 0.25 mm
@@ -185,7 +153,7 @@ def test_the_realsense_reader_plays_a_recording_with_the_devices_calibration(tmp
     for f in frames:
         f[0, :5] = 0  # no return
     bag = tmp_path / "scan.db3"
-    _record(bag, frames, units_m, fx=61.5, fy=62.25, ppx=31.25, ppy=23.75, t0_ms=5000.0, period_ms=33.25)
+    realsense_recording(bag, frames, units_m, fx=61.5, fy=62.25, ppx=31.25, ppy=23.75, t0_ms=5000.0, period_ms=33.25)
     cfg = DepthConfig(kind="realsense", bag=bag, fx=580.0)  # the config's fx is the simulated camera's
     cam = RealSenseCamera(cfg, camera_pose(0.75))
     cam.connect()

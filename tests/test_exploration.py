@@ -10,30 +10,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis.candidates import ExploreParams, candidate_set, holdout_points
+from analysis.choices import STRATEGIES
 from analysis.dem import Dem, foot_surface
-from analysis.exploration import (
-    STRATEGIES,
+from analysis.exploration import Explorer, true_map
+from analysis.footholds import Truth
+from analysis.predictors import PhysicsModel, fit_friction
+from analysis.strategies import (
     CoverageStrategy,
-    ExploreParams,
-    Explorer,
     ExploreState,
     NoCandidateError,
     UncertaintyStrategy,
-    candidate_set,
     friction_bootstrap,
-    holdout_points,
     make_strategy,
-    true_map,
 )
-from analysis.predict import Truth
-from analysis.predictors import PhysicsModel, fit_friction
 from contract.probemaths import planar_mu_f
 from logformat.reader import Log
 from rig.config import RigConfig
 from rig.experiment import parse_footholds
 from rig.session import twin_process
-from tests.conftest import run_cli
-from tests.test_modes import PATIENT, hardware_toml
+from tests.conftest import PATIENT, hardware_toml, run_cli
 
 FRICTION = 0.7
 

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from analysis.footholds import Footholds
 from analysis.intervals import bounds, calibrated, conformal_half_width
-from analysis.predictors import FALLBACK, ClusterModel, Footholds, PhysicsModel
+from analysis.predictors import FALLBACK, ClusterModel, PhysicsModel
 from contract.probemaths import planar_mu_f
 
 NOISE = 0.05  # the labels' noise: a 90% interval is then about +-1.645 x 0.05

@@ -9,10 +9,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from contract.errors import LogError
 from logformat.header import RecorderConfig
 from logformat.messages.markers_pb2 import MarkerSample
 from logformat.messages.wrench_pb2 import Wrench
-from logformat.reader import Log, LogError
+from logformat.reader import Log
 from logformat.writer import Recorder
 from tests.conftest import run_cli
 

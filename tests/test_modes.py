@@ -15,20 +15,7 @@ from logformat.reader import Log
 from rig.config import RigConfig
 from rig.experiment import incline_experiment, parse_footholds, probe_session
 from rig.session import twin_process
-from tests.conftest import REPO, run_cli
-
-PATIENT = "ft_timeout_s = 0.2\ncan_timeout_s = 0.2\ntracker_timeout_s = 0.2\n"  # 2 cores: the twin shares them
-
-
-def hardware_toml(twin: RigConfig, path: Path) -> Path:
-    """A real rig's file: mode hardware, every address spelled out, no camera. Nothing in it says 'twin'."""
-    b, f, t = twin.drives.bus, twin.forcetorque, twin.tracker
-    path.write_text(f'name = "bench"\nmode = "hardware"\n'
-                    '[drives]\nheartbeat_timeout_s = 2.0\n'  # 2 cores: the twin process shares them
-                    f'[drives.bus]\ninterface = "udp_multicast"\nchannel = "{b.channel}"\nport = {b.port}\n'
-                    f'[forcetorque]\nhost = "{f.host}"\nport = {f.port}\nhttp_port = {f.http_port}\n'
-                    f'[tracker]\nhost = "{t.host}"\nport = {t.port}\n[depth]\nkind = "none"\n')
-    return path
+from tests.conftest import PATIENT, REPO, hardware_toml, run_cli
 
 
 @pytest.mark.serial

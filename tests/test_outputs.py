@@ -196,7 +196,7 @@ def _float_fields(model: type[BaseModel], prefix: str = "") -> list[str]:
 def test_every_float_setting_refuses_inf_and_nan() -> None:
     from analysis.dem import DemParams
     from analysis.features import FeatureParams
-    from analysis.predict import PredictParams
+    from analysis.prediction import PredictParams
     from logformat.header import RecorderConfig
     from rig.config import RigConfig
     from rig.live import LiveConfig
@@ -248,8 +248,9 @@ def test_malformed_input_files_are_one_line(tmp_path: Path, probe_log: Path) -> 
 
 # -- the log contract ----------------------------------------------------------------------------------------
 def test_metadata_names_are_unique(tmp_path: Path) -> None:
+    from contract.errors import RecorderError
     from contract.terrain import load_terrain
-    from logformat.writer import Recorder, RecorderError
+    from logformat.writer import Recorder
     from rig.session import attach_ground_truth
 
     with Recorder(tmp_path / "m.mcap", handle_sigterm=False) as rec:

@@ -30,10 +30,12 @@ from analysis.dem import (
 )
 from analysis.features import foothold_features
 from analysis.labels import label_log, read_labels, write_labels
-from analysis.predict import PredictParams, run
+from analysis.predict import run
+from analysis.prediction import PredictParams
 from analysis.replay import replay
 from contract.contact import capacity_one_contact, sweep_label
-from logformat.reader import Log, LogError, TruncatedLogError
+from contract.errors import LogError, TruncatedLogError
+from logformat.reader import Log
 from rig.config import RigConfig, SimConfig
 from rig.experiment import parse_footholds, probe_session
 from tests.conftest import REPO, run_cli

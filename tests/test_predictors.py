@@ -7,19 +7,9 @@ import pytest
 from sklearn.base import clone
 
 from analysis.dem import Dem, foot_surface
+from analysis.footholds import Footholds, contact_slope, slope_map
 from analysis.forward import as_contacts
-from analysis.predictors import (
-    MODELS,
-    ClusterModel,
-    Footholds,
-    HybridModel,
-    OracleModel,
-    PhysicsModel,
-    contact_slope,
-    mae,
-    make_model,
-    slope_map,
-)
+from analysis.predictors import MODELS, ClusterModel, HybridModel, OracleModel, PhysicsModel, mae, make_model
 from contract.probemaths import planar_mu_f
 
 

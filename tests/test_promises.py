@@ -24,15 +24,7 @@ from numpy.lib import format as npy
 from analysis.dem import Dem
 from contract.output import hold_writing_lock, write_text
 from contract.viewer import check_ports
-from tests.conftest import REPO, Output, run_cli, wait_until
-
-
-def _refused(proc: subprocess.CompletedProcess[str], *words: str) -> None:
-    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
-    line = proc.stderr.strip().splitlines()[-1]
-    assert line.startswith("footprobe ") and "error: " in line and "Traceback" not in proc.stderr, proc.stderr
-    for w in words:
-        assert w in line, line
+from tests.conftest import REPO, Output, refused, run_cli, wait_until
 
 
 # -- 1. an input is never an output, --force or not ------------------------------------------------------------
@@ -57,7 +49,7 @@ def test_no_session_writes_over_what_it_reads(inputs: dict[str, Path], command: 
     before = target.read_bytes()
     extra = ["--budget", "2", "--holdout", "1"] if command == "explore" else []
     proc = run_cli(command, option, str(target), *extra, "-o", str(target), "--force")
-    _refused(proc, "is the input")
+    refused(proc, "is the input")
     assert target.read_bytes() == before and not (target.parent / (target.name + ".partial")).exists()
 
 
@@ -68,10 +60,10 @@ def test_explore_refuses_a_useless_dem_before_touching_the_log(tmp_path: Path, h
     log = tmp_path / "earlier.mcap"
     log.write_bytes(b"an earlier session's log")
     proc = run_cli("explore", "--dem", str(dem), "--budget", "2", "--holdout", "1", "-o", str(log), "--force")
-    _refused(proc)
+    refused(proc)
     assert log.read_bytes() == b"an earlier session's log"
     fresh = tmp_path / "new.mcap"
-    _refused(run_cli("explore", "--dem", str(dem), "--budget", "2", "--holdout", "1", "-o", str(fresh)))
+    refused(run_cli("explore", "--dem", str(dem), "--budget", "2", "--holdout", "1", "-o", str(fresh)))
     assert not fresh.exists() and not (tmp_path / "new.mcap.partial").exists()
 
 
@@ -79,7 +71,7 @@ def test_explore_refuses_a_useless_dem_before_touching_the_log(tmp_path: Path, h
 def test_two_sessions_of_one_name_are_refused(tmp_path: Path) -> None:
     toml = tmp_path / "c.toml"
     toml.write_text("frictions = [0.8, 0.8000001]\n")
-    _refused(run_cli("campaign", str(toml), "-o", str(tmp_path / "out")), "would both be")
+    refused(run_cli("campaign", str(toml), "-o", str(tmp_path / "out")), "would both be")
     assert not (tmp_path / "out").exists()
 
 
@@ -93,12 +85,13 @@ def test_a_folder_of_another_campaign_is_refused(tmp_path: Path) -> None:
     before = (out / "manifest.parquet").read_bytes()
     toml = tmp_path / "other.toml"
     toml.write_text('terrains = ["flat"]\n')
-    _refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign")
+    refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign")
     assert (out / "manifest.parquet").read_bytes() == before
 
 
 def test_a_copied_campaign_folder_is_read_from_its_own_logs(tmp_path: Path) -> None:
-    from footprobe.campaign import CampaignConfig, _row, campaign_logs, write_manifest
+    from footprobe.campaign import CampaignConfig, _row, write_manifest
+    from footprobe.fanout import campaign_logs
 
     out = tmp_path / "study"
     out.mkdir()
@@ -122,7 +115,7 @@ def test_a_campaign_product_is_bounded_before_the_folder_is_made(tmp_path: Path)
     toml = tmp_path / "huge.toml"
     values = ", ".join(f"{0.1 + i * 1e-3:.4f}" for i in range(2000))
     toml.write_text(f"frictions = [{values}]\nseeds = [{', '.join(map(str, range(2000)))}]\n")
-    _refused(run_cli("campaign", str(toml), "-o", str(tmp_path / "out")), "100000")
+    refused(run_cli("campaign", str(toml), "-o", str(tmp_path / "out")), "100000")
     assert not (tmp_path / "out").exists()
     part = CampaignConfig(frictions=[0.5 + i * 1e-3 for i in range(2000)], seeds=list(range(2000)), max_sessions=2)
     assert len(part.sessions()) == 2  # never the whole product
@@ -137,9 +130,9 @@ def test_a_foreign_manifest_is_one_line(tmp_path: Path) -> None:
     pq.write_table(pa.table({"something": [1, 2]}), out / "manifest.parquet")
     toml = tmp_path / "c.toml"
     toml.write_text("")
-    _refused(run_cli("campaign", str(toml), "-o", str(out)), "not a footprobe campaign manifest")
-    _refused(run_cli("label", str(out), "-o", str(tmp_path / "labels")), "not a footprobe campaign manifest")
-    _refused(run_cli("campaign", "--report", str(out)), "not a footprobe campaign manifest")
+    refused(run_cli("campaign", str(toml), "-o", str(out)), "not a footprobe campaign manifest")
+    refused(run_cli("label", str(out), "-o", str(tmp_path / "labels")), "not a footprobe campaign manifest")
+    refused(run_cli("campaign", "--report", str(out)), "not a footprobe campaign manifest")
 
 
 def test_predict_on_a_campaign_without_a_finished_session_is_one_line(tmp_path: Path) -> None:
@@ -150,7 +143,7 @@ def test_predict_on_a_campaign_without_a_finished_session_is_one_line(tmp_path: 
     campaign = CampaignConfig()
     write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "pending") for s in campaign.sessions()})
     dem = Dem(np.zeros((301, 301)), 0.001, (-0.15, -0.15)).save(tmp_path / "target.npz")
-    _refused(run_cli("predict", "--train", str(out), "--target", str(dem), "-o", str(tmp_path / "p.npz")),
+    refused(run_cli("predict", "--train", str(out), "--target", str(dem), "-o", str(tmp_path / "p.npz")),
              "nothing to train on")
 
 
@@ -247,13 +240,13 @@ def test_an_npz_whose_header_claims_terabytes_is_one_line(tmp_path: Path, sample
     bomb = _bomb(tmp_path / "bomb.npz")
     assert bomb.stat().st_size < 1000
     filled = [a.format(bomb=bomb, out=tmp_path / "out", log=sample_log) for a in args]
-    _refused(run_cli(*filled), "GiB")
+    refused(run_cli(*filled), "GiB")
 
 
 # -- 8. unbounded sizes -----------------------------------------------------------------------------------------------
 def test_a_huge_foothold_grid_is_refused_at_once(tmp_path: Path) -> None:
-    _refused(run_cli("probe", "--footholds", "grid:100000x100000", "-o", str(tmp_path / "x.mcap")), "at most")
-    _refused(run_cli("synthetic", "--k", "3..100000000000"), "cluster counts")
+    refused(run_cli("probe", "--footholds", "grid:100000x100000", "-o", str(tmp_path / "x.mcap")), "at most")
+    refused(run_cli("synthetic", "--k", "3..100000000000"), "cluster counts")
 
 
 # -- 10, 14, 15, 16, 19 ------------------------------------------------------------------------------------
@@ -280,7 +273,7 @@ def test_physical_parameters_have_physical_ranges(tmp_path: Path, option: str, v
         path = tmp_path / f"{option}.toml"
         path.write_text(value + "\n")
         args += [f"--{option}", str(path)]
-    _refused(run_cli(*args), field)
+    refused(run_cli(*args), field)
     assert not (tmp_path / "x.mcap").exists()
 
 
@@ -301,7 +294,7 @@ def test_a_refused_report_writes_neither_file(tmp_path: Path) -> None:
     campaign = CampaignConfig()
     write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "pending") for s in campaign.sessions()})
     (out / "report.md").write_text("an earlier report")
-    _refused(run_cli("campaign", "--report", str(out)), "report.md")
+    refused(run_cli("campaign", "--report", str(out)), "report.md")
     assert not (out / "report.png").exists() and (out / "report.md").read_text() == "an earlier report"
 
 
@@ -310,12 +303,12 @@ def test_a_log_being_written_is_said_to_be(tmp_path: Path) -> None:
     partial.write_bytes(b"recording")
     lock = hold_writing_lock(partial)  # what a live Recorder holds
     try:
-        _refused(run_cli("probe", "--footholds", "grid:1x1", "-o", str(tmp_path / "x.mcap")),
+        refused(run_cli("probe", "--footholds", "grid:1x1", "-o", str(tmp_path / "x.mcap")),
                  "being written by another session")
     finally:
         assert lock is not None
         lock.close()
-    _refused(run_cli("probe", "--footholds", "grid:1x1", "-o", str(tmp_path / "x.mcap")), "did not finish")
+    refused(run_cli("probe", "--footholds", "grid:1x1", "-o", str(tmp_path / "x.mcap")), "did not finish")
 
 
 def test_a_port_with_only_time_wait_sockets_is_free() -> None:
@@ -352,7 +345,7 @@ def test_a_second_campaign_driver_on_one_folder_is_refused(tmp_path: Path) -> No
     toml = tmp_path / "c.toml"
     toml.write_text("")
     try:
-        _refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign driver is running")
+        refused(run_cli("campaign", str(toml), "-o", str(out)), "another campaign driver is running")
     finally:
         assert lock is not None
         lock.close()
@@ -440,7 +433,7 @@ def test_a_fan_out_failure_is_one_line(tmp_path: Path) -> None:
     campaign = CampaignConfig(frictions=[0.5, 0.8])
     write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "done") for s in campaign.sessions()})
     proc = run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--workers", "1", script=True, timeout=120)
-    _refused(proc, "cannot open")
+    refused(proc, "cannot open")
     lines = [line for line in proc.stderr.splitlines() if not line.startswith("dask dashboard: ")]
     assert len(lines) == 1 and "Compute Failed" not in proc.stderr, proc.stderr
 
@@ -469,7 +462,7 @@ def test_a_scheduler_address_that_is_no_scheduler_is_one_line(tmp_path: Path, pe
     campaign = CampaignConfig()
     write_manifest(out, {s.name: _row(s, campaign, out / f"{s.name}.mcap", "done") for s in campaign.sessions()})
     port = _serve_once(peer, read_first=False)
-    _refused(run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--scheduler", f"tcp://127.0.0.1:{port}"),
+    refused(run_cli("label", str(out), "-o", str(tmp_path / "labels"), "--scheduler", f"tcp://127.0.0.1:{port}"),
              words)
 
 

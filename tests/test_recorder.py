@@ -11,12 +11,13 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
+from contract.errors import RecorderError
 from logformat.header import RecorderConfig
 from logformat.messages.drive_pb2 import DriveState
 from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
 from logformat.messages.wrench_pb2 import Wrench
 from logformat.reader import Log
-from logformat.writer import Recorder, RecorderError
+from logformat.writer import Recorder
 from tests.conftest import Output
 
 REPO = Path(__file__).resolve().parents[1]

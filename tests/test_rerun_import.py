@@ -8,7 +8,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from analysis.replay import mcap_to_rrd
-from logformat.reader import LogError
+from contract.errors import LogError
 
 
 def components(rrd: Path) -> dict[str, set[str]]:

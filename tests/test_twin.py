@@ -8,13 +8,13 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from contract.errors import DeviceError, DriveError
 from rig.clock import LockstepClock
 from rig.config import RigConfig, SimConfig
 from rig.control import FootController
 from rig.drives import canopen as co
-from rig.drives.base import DriveError
 from rig.registry import make_devices
-from rig.rig import DeviceError, Observation, Rig
+from rig.rig import Observation, Rig
 from rig.sim.bench import SimBench
 from rig.twin import VirtualRig
 

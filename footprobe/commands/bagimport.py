@@ -1,15 +1,11 @@
-"""`footprobe import`: a ROS 2 or ROS 1 bag as a footprobe log, by a MAP.toml.
-"""
+"""`footprobe import`: a ROS 2 or ROS 1 bag as a footprobe log, by a MAP.toml."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force, add_json
 

@@ -1,15 +1,11 @@
-"""`footprobe calibrate-camera`: the depth camera's extrinsic from a scan and touched points (or a plane).
-"""
+"""`footprobe calibrate-camera`: the depth camera's extrinsic from a scan and touched points (or a plane)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force, add_json
 

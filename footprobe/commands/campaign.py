@@ -1,15 +1,11 @@
-"""`footprobe campaign`: many probe sessions on Dask (local by default), resumable, with a manifest.
-"""
+"""`footprobe campaign`: many probe sessions on Dask (local by default), resumable, with a manifest."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_engine, add_force, add_json
 

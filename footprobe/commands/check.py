@@ -1,14 +1,10 @@
-"""`footprobe check`: bring-up check of a real rig: identify, configure (never enable) and stream every device.
-"""
+"""`footprobe check`: bring-up check of a real rig: identify, configure (never enable) and stream every device."""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import POSITIVE
 

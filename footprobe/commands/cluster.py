@@ -1,15 +1,11 @@
-"""`footprobe cluster`: validity sweep over k on any feature table (.csv or .parquet).
-"""
+"""`footprobe cluster`: validity sweep over k on any feature table (.csv or .parquet)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_json
 

@@ -1,5 +1,4 @@
-"""`footprobe dem`: a 1 mm elevation map from a log's depth frames (and its error, if simulated).
-"""
+"""`footprobe dem`: a 1 mm elevation map from a log's depth frames (and its error, if simulated)."""
 
 from __future__ import annotations
 
@@ -7,10 +6,7 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import POSITIVE, add_engine, add_force, add_json, print_fan_out
 
@@ -29,20 +25,14 @@ def _dem_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("dem", "a 1 mm elevation map from a log's depth frames (and its error, if simulated)", _dem_arguments)
 def _cmd_dem(args: argparse.Namespace) -> int:
-
     from analysis.dem import DemParams, dem_report
 
     params = DemParams(cell_size_m=args.cell * 1e-3, extent_m=_extent(args.extent)) if args.extent else \
         DemParams(cell_size_m=args.cell * 1e-3)
     if Path(args.log).is_dir():
-        from functools import partial
+        from footprobe.fanout import dem_campaign
 
-        from footprobe.campaign import campaign_logs, dem_one, fan_out, per_log_outputs
-
-        logs, out = campaign_logs(Path(args.log)), Path(args.output or Path(args.log) / "dem")
-        per_log_outputs(logs, out, ".npz", args.force)
-        done = fan_out(partial(dem_one, out_dir=out, params=params, png=args.png, force=args.force), logs,
-                       args.workers, args.scheduler)
+        done = dem_campaign(Path(args.log), args.output, params, args.png, args.force, args.workers, args.scheduler)
         return print_fan_out(args, done, lambda r: f"DEM {r['dem']['shape'][1]} x {r['dem']['shape'][0]}")
     report = dem_report(args.log, args.output or "logs/dem.npz", params, png=args.png, force=args.force)
     if args.json:

@@ -1,13 +1,9 @@
-"""`footprobe demo`: the end-to-end demo on the virtual rig (what `make demo` runs).
-"""
+"""`footprobe demo`: the end-to-end demo on the virtual rig (what `make demo` runs)."""
 
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import number
 

@@ -1,15 +1,11 @@
-"""`footprobe explore`: active exploration: choose each foothold to probe from the DEM and the labels so far.
-"""
+"""`footprobe explore`: active exploration: choose each foothold to probe from the DEM and the labels so far."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from analysis.choices import EXPLORE_MODELS, STRATEGIES
 from footprobe.commands import command
 from footprobe.options import (
@@ -62,8 +58,8 @@ def _explore_arguments(p: argparse.ArgumentParser) -> None:
          _explore_arguments)
 def _cmd_explore(args: argparse.Namespace) -> int:
 
+    from analysis.candidates import ExploreParams
     from analysis.dem import Dem
-    from analysis.exploration import ExploreParams
     from footprobe.explore import compare, explore_session, format_compare, format_explore
 
     cfg = rig_config(args)

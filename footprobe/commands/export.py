@@ -1,14 +1,10 @@
-"""`footprobe export`: a footprobe log as a ROS 2 bag (standard messages, the leg's URDF, footprobe_msgs).
-"""
+"""`footprobe export`: a footprobe log as a ROS 2 bag (standard messages, the leg's URDF, footprobe_msgs)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force, add_json
 

@@ -1,14 +1,10 @@
-"""`footprobe info`: topics, rates, duration and embedded config of a log.
-"""
+"""`footprobe info`: topics, rates, duration and embedded config of a log."""
 
 from __future__ import annotations
 
 import argparse
 import json
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_json
 

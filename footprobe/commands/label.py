@@ -1,14 +1,10 @@
-"""`footprobe label`: offline mu_F labels of every probe, recomputed from the raw streams.
-"""
+"""`footprobe label`: offline mu_F labels of every probe, recomputed from the raw streams."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_engine, add_force, add_json, number, print_fan_out
 
@@ -25,18 +21,13 @@ def _label_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("label", "offline mu_F labels of every probe, recomputed from the raw streams", _label_arguments)
 def _cmd_label(args: argparse.Namespace) -> int:
-    from functools import partial
-
     from analysis.labels import format_labels, label_log, summary_json, write_labels
     from contract.output import check_output
 
     if Path(args.log).is_dir():
-        from footprobe.campaign import campaign_logs, fan_out, label_one, per_log_outputs
+        from footprobe.fanout import label_campaign
 
-        logs, out = campaign_logs(Path(args.log)), Path(args.output or Path(args.log) / "labels")
-        per_log_outputs(logs, out, ".parquet", args.force)
-        done = fan_out(partial(label_one, out_dir=out, tolerance=args.tolerance, force=args.force), logs,
-                       args.workers, args.scheduler)
+        done = label_campaign(Path(args.log), args.output, args.tolerance, args.force, args.workers, args.scheduler)
         return print_fan_out(args, done, lambda s: f"{s['probes']} probes, {len(s['disagreements'])} disagree")
     args.output = args.output or "logs/labels.parquet"
     check_output(args.output, [args.log], args.force)  # before reading: a refused output costs no time

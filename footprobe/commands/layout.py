@@ -1,13 +1,9 @@
-"""`footprobe layout`: a Foxglove layout for footprobe logs or exported bags: leg, forces, depth, events.
-"""
+"""`footprobe layout`: a Foxglove layout for footprobe logs or exported bags: leg, forces, depth, events."""
 
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force
 

@@ -1,14 +1,10 @@
-"""`footprobe predict`: near-to-far: cluster footholds, label clusters, predict mu_F.
-"""
+"""`footprobe predict`: near-to-far: cluster footholds, label clusters, predict mu_F."""
 
 from __future__ import annotations
 
 import argparse
 import json
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from analysis.choices import MODELS
 from footprobe.commands import command
 from footprobe.options import add_engine, add_force, add_json
@@ -36,8 +32,8 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("predict", "near-to-far: cluster footholds, label clusters, predict mu_F", _predict_arguments)
 def _cmd_predict(args: argparse.Namespace) -> int:
-    from analysis.predict import PredictParams, format_prediction
-    from footprobe.campaign import predict_campaigns
+    from analysis.prediction import PredictParams, format_prediction
+    from footprobe.fanout import predict_campaigns
 
     try:
         k = None if args.k == "auto" else int(args.k)

@@ -1,14 +1,10 @@
-"""`footprobe recover`: save what is readable from a truncated log into an indexed copy.
-"""
+"""`footprobe recover`: save what is readable from a truncated log into an indexed copy."""
 
 from __future__ import annotations
 
 import argparse
 import json
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force, add_json
 

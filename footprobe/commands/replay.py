@@ -1,13 +1,9 @@
-"""`footprobe replay`: replay a log in rerun (the viewer, a saved .rrd, or a local web viewer).
-"""
+"""`footprobe replay`: replay a log in rerun (the viewer, a saved .rrd, or a local web viewer)."""
 
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import PORT, add_force
 

@@ -1,15 +1,11 @@
-"""`footprobe scan`: record a depth scan of the terrain.
-"""
+"""`footprobe scan`: record a depth scan of the terrain."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import (
     add_force,

@@ -1,15 +1,11 @@
-"""`footprobe synthetic`: the paper's Tables I/II and Fig. 5 on the synthetic footholds.
-"""
+"""`footprobe synthetic`: the paper's Tables I/II and Fig. 5 on the synthetic footholds."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import add_force, add_json, number
 

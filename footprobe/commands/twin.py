@@ -1,13 +1,9 @@
-"""`footprobe twin`: run the virtual rig in real time as its own process, serving every device.
-"""
+"""`footprobe twin`: run the virtual rig in real time as its own process, serving every device."""
 
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    pass
 from footprobe.commands import command
 from footprobe.options import POSITIVE, add_terrain, add_virtual_rig_options, rig_config
 

@@ -19,10 +19,11 @@ from collections.abc import Callable
 import can
 from can.interfaces.virtual import VirtualBus
 
+from contract.errors import DriveError
 from rig.config import CanBusConfig, DrivesConfig, JointDrive
 from rig.drives import canopen as co
 from rig.drives import pdo, startup
-from rig.drives.base import DriveError, Drives, FrameHook, JointCommand, JointFeedback
+from rig.drives.base import Drives, FrameHook, JointCommand, JointFeedback
 from rig.drives.loopbackbus import LoopbackMulticastBus
 
 __all__ = ["DriveChain", "DriveError", "JointCommand", "JointFeedback", "open_bus"]

@@ -1,0 +1,297 @@
+"""How the explorer chooses the next foothold: the state a strategy sees (`ExploreState`), the strategies (grid,
+random, coverage, uncertainty, spread) and the models' spread they read (bootstrap refits, cluster means).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from sklearn.base import clone
+from sklearn.cluster import KMeans
+from sklearn.preprocessing import MinMaxScaler
+
+from analysis.candidates import Candidates, ExploreParams
+from analysis.choices import STRATEGIES
+from analysis.footholds import Footholds
+from analysis.predictors import (
+    ClusterModel,
+    ForwardModel,
+    HybridModel,
+    KnnModel,
+    PhysicsModel,
+    _Model,
+    friction_angle_grid,
+    group_mean,
+    planar_residuals,
+)
+from contract.probemaths import planar_mu_f
+
+
+# -- the state strategies see ---------------------------------------------------------------------------
+@dataclass
+class ExploreState:
+    candidates: Candidates
+    params: ExploreParams
+    probed: list[int] = field(default_factory=list)  # candidate indices, in order
+    mu: list[float] = field(default_factory=list)  # their labels (NaN: aborted)
+    model: _Model | None = None  # fitted on the labels so far (None before two labels)
+    rng: np.random.Generator = field(default_factory=np.random.default_rng)
+
+    @property
+    def labelled(self) -> int:
+        return int(np.isfinite(self.mu).sum()) if self.mu else 0
+
+    def available(self) -> np.ndarray:
+        """Candidates at least min_distance from every earlier probe."""
+        ok = np.ones(len(self.candidates), bool)
+        if self.probed and self.params.min_distance_m > 0:
+            xy = self.candidates.xy
+            d2 = ((xy[:, None, :] - xy[self.probed][None, :, :]) ** 2).sum(-1).min(axis=1)
+            ok &= d2 >= self.params.min_distance_m ** 2 - 1e-12
+        return ok
+
+    def training(self) -> Footholds:
+        """The probed footholds with their labels, then every map cell unlabelled (the cluster model
+        clusters them too, as the paper's near-to-far method does)."""
+        probed = self.candidates.footholds.take(np.array(self.probed, dtype=int))
+        probed.mu = np.array(self.mu, dtype=float)
+        return Footholds.concat([probed, self.candidates.map_cells()])
+
+
+@dataclass(frozen=True)
+class Choice:
+    index: int  # into the candidates
+    score: float  # the strategy's (larger = more wanted)
+
+
+class Strategy(Protocol):
+    name: str
+
+    def choose(self, state: ExploreState) -> Choice: ...
+
+
+class NoCandidateError(ValueError):
+    pass
+
+
+def _best(scores: np.ndarray, available: np.ndarray) -> Choice:
+    scores = np.where(available, scores, -np.inf)
+    if not np.isfinite(scores).any():
+        raise NoCandidateError("no candidate foothold is left at least min_distance_m from the earlier probes")
+    i = int(np.argmax(scores))
+    return Choice(i, float(scores[i]))
+
+
+class GridStrategy:
+    """Today's `probe --footholds grid:NxN`, in its order; score: the fraction of the grid still to go."""
+
+    name = "grid"
+
+    def choose(self, state: ExploreState) -> Choice:
+        order = state.candidates.grid_order
+        done = set(state.probed)
+        todo = [i for i in order if i not in done]
+        if not todo:
+            raise NoCandidateError(f"the {state.params.grid_size()}x{state.params.grid_size()} grid is done")
+        return Choice(int(todo[0]), len(todo) / max(len(order), 1))
+
+
+class RandomStrategy:
+    """Uniform over the available lattice cells; score 0."""
+
+    name = "random"
+
+    def choose(self, state: ExploreState) -> Choice:
+        ok = state.available() & state.candidates.on_map
+        if not ok.any():
+            raise NoCandidateError("no candidate foothold is left at least min_distance_m from the earlier probes")
+        return Choice(int(state.rng.choice(np.flatnonzero(ok))), 0.0)
+
+
+class CoverageStrategy:
+    """K-means over the map cells' features and contact slope (range-scaled): the cluster with the fewest
+    labels so far, the largest of those (so every cluster gets a label before any gets two), and in it the
+    available member nearest its centre. Score: the cluster's share of the map minus its labels."""
+
+    name = "coverage"
+
+    def __init__(self) -> None:
+        self._labels: np.ndarray | None = None
+        self._distance: np.ndarray | None = None
+
+    @staticmethod
+    def _fit(state: ExploreState) -> tuple[np.ndarray, np.ndarray]:
+        """Each candidate's feature cluster (-1: a grid point the features cannot describe, never chosen here)
+        and its distance to the cluster's centre."""
+        c = state.candidates
+        Z = _describe(c.footholds, c.on_map)
+        km = KMeans(min(state.params.coverage_k, int(c.on_map.sum())), n_init=4,
+                    random_state=state.params.seed).fit(Z[c.on_map])
+        labels, distance = np.full(len(c), -1), np.zeros(len(c))
+        known = np.isfinite(Z).all(axis=1)
+        labels[known] = km.predict(Z[known])
+        distance[known] = np.linalg.norm(Z[known] - km.cluster_centers_[labels[known]], axis=1)
+        return labels, distance
+
+    def scores(self, state: ExploreState) -> np.ndarray:
+        if self._labels is None or self._distance is None:
+            self._labels, self._distance = self._fit(state)
+        labels, distance = self._labels, self._distance
+        c = state.candidates
+        k = int(labels.max()) + 1
+        size = np.bincount(labels[c.on_map], minlength=k)
+        labelled = [labels[i] for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)]
+        labelled = [g for g in labelled if g >= 0]
+        count = np.bincount(labelled, minlength=k) if labelled else np.zeros(k)
+        # the fewest labels first, then the largest (size as a fraction of the map: below one label)
+        wanted = size / (max(int(c.on_map.sum()), 1) + 1) - count
+        # within a cluster, the most representative member wins (a tie-break far below the cluster score)
+        return np.where(labels >= 0, wanted[labels] - 1e-6 * distance / (1 + distance.max()),
+                        -np.inf)
+
+    def choose(self, state: ExploreState) -> Choice:
+        s = self.scores(state)
+        best = _best(s, state.available() & state.candidates.on_map)
+        return Choice(best.index, float(s[best.index]))
+
+
+def _describe(fh: Footholds, on_map: np.ndarray) -> np.ndarray:
+    """Features and contact slope, range-scaled over the map cells (NaN rows stay NaN)."""
+    Z = np.column_stack([fh.X, fh.slope])
+    return MinMaxScaler().fit(Z[on_map]).transform(Z)
+
+
+class UncertaintyStrategy:
+    """The largest predictive spread: the standard deviation of the model's μ_F over a bootstrap of the
+    labels so far (`bootstrap_predictions`). Coverage choices until `warmup` labels. Score: the spread."""
+
+    name = "uncertainty"
+
+    def __init__(self) -> None:
+        self._coverage = CoverageStrategy()
+
+    def scores(self, state: ExploreState) -> np.ndarray:
+        """The spread; where the model cannot predict at all (a cluster without a label), 1: more than any
+        spread of μ_F (at most 0.6 on 0..1.2), so those footholds come first."""
+        pred = bootstrap_predictions(state)
+        known = np.isfinite(pred).sum(axis=0) >= 2
+        spread = np.ones(pred.shape[1])
+        spread[known] = np.nanstd(pred[:, known], axis=0)
+        return spread
+
+    def choose(self, state: ExploreState) -> Choice:
+        if state.labelled < state.params.warmup or state.model is None:
+            return self._coverage.choose(state)
+        return _best(self.scores(state), state.available() & state.candidates.on_map)
+
+
+class SpreadStrategy(UncertaintyStrategy):
+    """The predictive spread times how much of the map the candidate stands for: the spread of μ_F is the
+    error the model may make there, and a foothold like many others fixes that error for all of them.
+    Representativeness: the fraction of map cells within `radius` in the scaled feature space (slope
+    included), so an outlier with a large spread does not win over a typical foothold. Score: the product."""
+
+    name = "spread"
+
+    def __init__(self, radius: float = 0.15) -> None:
+        super().__init__()
+        self.radius = radius
+        self._density: np.ndarray | None = None
+
+    def density(self, state: ExploreState) -> np.ndarray:
+        if self._density is None:
+            from sklearn.neighbors import KDTree
+
+            c = state.candidates
+            Z = _describe(c.footholds, c.on_map)
+            known = np.isfinite(Z).all(axis=1)
+            self._density = np.zeros(len(c))
+            tree = KDTree(Z[c.on_map])
+            self._density[known] = tree.query_radius(Z[known], self.radius, count_only=True) / int(c.on_map.sum())
+        return self._density
+
+    def scores(self, state: ExploreState) -> np.ndarray:
+        return super().scores(state) * self.density(state)
+
+
+def make_strategy(name: str) -> Strategy:
+    try:
+        kinds: dict[str, type[Strategy]] = {"grid": GridStrategy, "random": RandomStrategy,
+                                            "coverage": CoverageStrategy, "uncertainty": UncertaintyStrategy,
+                                            "spread": SpreadStrategy}
+        return kinds[name]()
+    except KeyError:
+        raise ValueError(f"unknown strategy {name!r}; choose from {', '.join(STRATEGIES)}") from None
+
+
+# -- models and their spread ------------------------------------------------------------------------------
+class ExploreClusters(ClusterModel):
+    """The paper's cluster method in a loop that refits after every probe. The clustering (of the map cells and
+    the probed footholds) does not depend on the labels, so K-means runs at the first fit only (0.3-0.5 s on
+    the 5 mm lattice, a tenth of a probe) and every later fit recomputes the clusters' mean μ_F."""
+
+    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ExploreClusters:
+        if getattr(self, "estimator_", None) is None:
+            return super().fit(footholds, y)
+        self.cluster_mu_ = cluster_means(self, footholds.X, footholds.mu if y is None else np.asarray(y, float))
+        self.fitted_[self.k_] = (self.estimator_, self.cluster_mu_)
+        return self
+
+
+def cluster_means(model: ClusterModel, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    labels = model.clusters(X)
+    ok = (labels >= 0) & np.isfinite(y)
+    return group_mean(labels[ok], y[ok], model.k_)
+
+
+def make_explore_model(params: ExploreParams) -> _Model:
+    if params.model == "physics":
+        return PhysicsModel()
+    if params.model == "hybrid":
+        return HybridModel(random_state=params.seed, alternatives=())  # refitted every probe: the corrections alone
+    if params.model == "knn":
+        return KnnModel()
+    if params.model == "forward":
+        return ForwardModel()
+    return ExploreClusters(k=params.cluster_k, random_state=params.seed)
+
+
+def bootstrap_predictions(state: ExploreState) -> np.ndarray:
+    """(B, n candidates) μ_F predictions of the model refitted on bootstrap resamples of the labels. The
+    physics model has one parameter: its B fits are one matrix product over a grid of frictions."""
+    c, p = state.candidates, state.params
+    idx = np.array([i for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)], dtype=int)
+    y = np.array([m for m in state.mu if np.isfinite(m)])
+    counts = state.rng.multinomial(len(idx), np.full(len(idx), 1 / len(idx)), size=p.bootstrap)
+    if isinstance(state.model, PhysicsModel):
+        alpha = c.footholds.slope[idx]
+        counts = counts * np.isfinite(alpha)  # as the fit: a foothold without a slope does not count
+        frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, state.model.mu_range)
+        return planar_mu_f(frictions[:, None], c.footholds.slope[None, :])
+    if isinstance(state.model, ExploreClusters):  # the clusters stay; their means are resampled
+        labels = state.model.clusters(c.footholds.X)
+        X = c.footholds.X[idx]
+        means = np.stack([cluster_means(state.model, np.repeat(X, n, axis=0), np.repeat(y, n)) for n in counts])
+        return np.where(labels >= 0, means[:, np.maximum(labels, 0)], np.nan)
+    out = np.full((min(p.bootstrap, 8), len(c)), np.nan)  # a refit each: a few suffice for a spread
+    for b in range(len(out)):
+        take = np.repeat(np.arange(len(idx)), counts[b])
+        fit = c.footholds.take(idx[take])
+        fit.mu = y[take]
+        try:
+            model = clone(state.model).fit(Footholds.concat([fit, c.map_cells()]))
+        except ValueError:
+            continue
+        out[b] = model.predict(c.footholds)
+    return out
+
+
+def friction_bootstrap(alpha: np.ndarray, mu: np.ndarray, counts: np.ndarray,
+                       mu_range: tuple[float, float] = (0.05, 3.0)) -> np.ndarray:
+    """Least-absolute-error friction of each resample (`counts`: (B, n) multiplicities), on the 1e-3 grid
+    in atan μ that :func:`analysis.predictors.fit_friction` starts from."""
+    grid = friction_angle_grid(mu_range)
+    loss = planar_residuals(grid, alpha, mu) @ counts.T.astype(float)  # (G, B)
+    return np.tan(grid[np.argmin(loss, axis=0)])

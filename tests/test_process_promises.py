@@ -1,0 +1,141 @@
+"""The promises of round three about processes and files rather than bags: every socket of the twin and its prober
+on loopback, a CAN group on loopback, TOML paths beside their file, a bad scheduler or an empty campaign, a protocol
+that cannot load its foot; each as a user meets it, on real processes and files.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import pytest
+
+from rig.config import RigConfig
+from tests.conftest import refused, run_cli
+
+
+def test_a_protocol_whose_contact_threshold_is_above_its_load_is_refused_by_probe(tmp_path: Path) -> None:
+    (tmp_path / "P.toml").write_text("contact_threshold_n = 30.0\nfz_max_n = 5.0\n")
+    refused(run_cli("probe", "--footholds", "grid:1x1", "--protocol", str(tmp_path / "P.toml"), "-o",
+                     str(tmp_path / "s.mcap")), "contact_threshold_n")
+    assert not list(tmp_path.glob("s.mcap*"))
+
+
+# -- 11. sockets ------------------------------------------------------------------------------------------
+def _inet_sockets(pid: int) -> list[tuple[str, str, int]]:
+    import psutil
+
+    return [(c.type.name, c.laddr.ip, c.laddr.port) for c in psutil.Process(pid).net_connections(kind="inet")
+            if c.laddr]
+
+
+def _on_this_machine_only(ip: str) -> bool:
+    import ipaddress
+
+    address = ipaddress.ip_address(ip)
+    # a multicast group is bound as the group (rig.drives.loopbackbus): joined on loopback only
+    return address.is_loopback or (address.version == 4 and address.is_multicast)
+
+
+def test_every_socket_of_the_twin_and_its_prober_is_on_loopback(tmp_path: Path) -> None:
+    """`footprobe twin` (a process) and a prober connected to it: `ss -ltnup` shows no socket on another
+    interface, so no drive frame, F/T record or tracker frame can come from the network."""
+    import psutil
+
+    from rig.clock import WallClock
+    from rig.registry import make_devices
+    from rig.rig import Rig
+    from rig.session import twin_process
+
+    before = {s for s in _inet_sockets(os.getpid())}
+    with twin_process(tmp_path, drives={"watchdog_s": 0.4}) as toml:
+        (child,) = [p for p in psutil.Process().children(recursive=True) if "rig.twin" in " ".join(p.cmdline())]
+        cfg = RigConfig.load(toml)
+        cfg.depth.kind = "none"
+        rig = Rig(cfg, WallClock(), make_devices(cfg))
+        rig.connect(timeout_s=10.0)
+        try:
+            ours = [s for s in _inet_sockets(os.getpid()) if s not in before]
+            theirs = _inet_sockets(child.pid)
+        finally:
+            rig.close()
+    assert ours and theirs
+    assert [s for s in ours + theirs if not _on_this_machine_only(s[1])] == [], (ours, theirs)
+
+
+def test_the_in_process_twin_holds_no_socket_beyond_loopback() -> None:
+    """`probe --rig twin`: the lock-step twin and its clients in one process."""
+    from rig.clock import LockstepClock
+    from rig.registry import make_devices
+    from rig.rig import Rig
+    from rig.twin import VirtualRig
+
+    before = set(_inet_sockets(os.getpid()))
+    cfg = RigConfig(mode="twin", depth={"kind": "none"})
+    with VirtualRig(cfg) as twin:
+        rig = Rig(twin.config, LockstepClock(twin), make_devices(twin.config, twin))
+        with rig:
+            rig.enable()
+            for _ in range(50):
+                rig.tick()
+            opened = [s for s in _inet_sockets(os.getpid()) if s not in before]
+    assert opened and [s for s in opened if not _on_this_machine_only(s[1])] == [], opened
+
+
+def test_udp_multicast_can_on_loopback_takes_an_ipv4_group_only() -> None:
+    from contract.errors import DriveError
+    from rig.config import CanBusConfig
+    from rig.drives.master import open_bus
+
+    with pytest.raises(DriveError, match="IPv4 multicast group"):
+        open_bus(CanBusConfig(interface="udp_multicast", channel="ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"))
+    bus = open_bus(CanBusConfig(interface="udp_multicast", channel="239.74.163.9", port=43998))
+    try:
+        assert bus._multicast._socket.getsockname() == ("239.74.163.9", 43998)  # the group's datagrams only
+    finally:
+        bus.shutdown()
+
+
+# -- 13, 14. configuration files and the scheduler ----------------------------------------------------------
+def test_relative_paths_in_rig_and_campaign_toml_are_beside_the_file(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    from contract.terrain import load_terrain
+    from footprobe.campaign import CampaignConfig
+
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    (lab / "t.npz").write_bytes(load_terrain("blocks").to_npz())
+    (lab / "f.csv").write_text("x,y\n0.0,0.0\n")
+    (lab / "RIG.toml").write_text('[sim]\nterrain = "t.npz"\n')
+    (lab / "CAMPAIGN.toml").write_text('terrains = ["t.npz", "flat"]\nfootholds = ["f.csv", "grid:1x1"]\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    cfg = RigConfig.load(Path("../lab/RIG.toml"))
+    assert Path(cfg.sim.terrain).resolve() == (lab / "t.npz").resolve()
+    campaign = CampaignConfig.load(Path("../lab/CAMPAIGN.toml"))
+    assert [Path(t).resolve() for t in campaign.terrains[:1]] == [(lab / "t.npz").resolve()]
+    assert campaign.terrains[1] == "flat" and campaign.footholds[1] == "grid:1x1"
+    assert Path(campaign.footholds[0]).resolve() == (lab / "f.csv").resolve()
+
+
+def test_a_bad_scheduler_leaves_no_campaign_folder(tmp_path: Path) -> None:
+    from rig.twin import free_tcp_port
+
+    (tmp_path / "C.toml").write_text('footholds = ["grid:1x1"]\nscan_frames = 0\n')
+    out = tmp_path / "campaign"
+    refused(run_cli("campaign", str(tmp_path / "C.toml"), "-o", str(out), "--scheduler",
+                     f"tcp://127.0.0.1:{free_tcp_port()}"), "--scheduler")
+    assert not out.exists()
+
+
+def test_a_campaign_report_with_no_finished_session_says_so_without_a_warning(tmp_path: Path) -> None:
+    from footprobe.campaign import Row, write_manifest
+
+    write_manifest(tmp_path, {"a": Row("a", "flat", 0.8, 0, "grid:1x1", "pending", "a.mcap", "0")})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        proc = run_cli("campaign", "--report", str(tmp_path), check=True)
+    assert "Warning" not in proc.stderr, proc.stderr
+    assert "0 done" in (tmp_path / "report.md").read_text()
