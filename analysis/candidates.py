@@ -18,7 +18,7 @@ from analysis.features import FeatureParams, FeatureSet, foothold_features
 from analysis.footholds import Footholds, Truth, contact_slope
 from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, no_contacts
 from contract.leg import FOOT_RADIUS
-from contract.probemaths import ProbeProtocol, foothold_grid
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, foothold_grid
 
 
 class ExploreParams(BaseModel):
@@ -85,7 +85,7 @@ def lattice(reach_m: float, spacing_m: float) -> np.ndarray:
 
 def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: Truth | None = None,
              feature_params: FeatureParams | None = None, ids: Sequence[str] = (),
-             protocol: ProbeProtocol | None = None) -> tuple[Footholds, np.ndarray]:
+             protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> tuple[Footholds, np.ndarray]:
     """Footholds at `xy` as the models see them (features, contact slope, with the forward model the contacts
     where the ball rests and the `protocol` that will probe them, and, with a virtual rig's `truth`, the
     simulator's friction, the ground truth's slope and the contacts where its ball rests: the forward oracle's),
@@ -103,19 +103,20 @@ def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: Truth | Non
                                           truth.contact_surface.cell_size, truth.friction)
     contacts = foothold_contacts(dem, xy, params.foot_radius_m) if params.model == "forward" else no_contacts(len(xy))
     fh = Footholds(xy, X, np.full(len(xy), np.nan), ["explore"] * len(xy), list(ids), slope, true_slope, friction,
-                   contacts, true_contacts, protocol or ProbeProtocol())
+                   contacts, true_contacts, protocol or ProbeProtocol(), period_s)
     return fh, _sample(foot, xy)
 
 
 def candidate_set(dem: Dem, params: ExploreParams, truth: Truth | None = None,
-                  feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> Candidates:
+                  feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None,
+                  period_s: float = CONTROL_PERIOD_S) -> Candidates:
     """The lattice and the grid's points whose foot patch is complete in the DEM (see `describe`)."""
     cells = lattice(params.reach_m, params.spacing_m)
     n = params.grid_size()
     grid_ids, *grid_xy = zip(*foothold_grid(n, n, params.reach_m), strict=True)
     grid = np.column_stack(grid_xy)
     ids = [f"c{i:04d}" for i in range(len(cells))] + list(grid_ids)
-    fh, z = describe(dem, np.concatenate([cells, grid]), params, truth, feature_params, ids, protocol)
+    fh, z = describe(dem, np.concatenate([cells, grid]), params, truth, feature_params, ids, protocol, period_s)
     on_map = np.r_[np.ones(len(cells), bool), np.zeros(len(grid), bool)]
     order = np.r_[np.full(len(cells), -1), np.arange(len(grid))]
     # a lattice cell needs its whole foot patch in the DEM; the grid's points are probed wherever they fall,

@@ -52,7 +52,7 @@ def true_map(cells: Footholds) -> np.ndarray | None:
     planar oracle where its ball could not be placed. None without a ground truth."""
     if not np.isfinite(cells.friction).any():
         return None
-    forward = forward_mu_f(cells.true_contacts, cells.friction, cells.protocol or ProbeProtocol())
+    forward = forward_mu_f(cells.true_contacts, cells.friction, cells.protocol or ProbeProtocol(), cells.period_s)
     return np.where(np.isfinite(forward), forward, planar_mu_f(cells.friction, cells.true_slope))
 
 

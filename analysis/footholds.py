@@ -17,9 +17,9 @@ from analysis.forward import (
     foothold_contacts,
     no_contacts,
 )
-from analysis.labels import label_log, log_protocol
+from analysis.labels import label_log, log_control_period_s, log_protocol
 from analysis.prediction import PredictParams
-from contract.probemaths import LABELLED, ProbeProtocol
+from contract.probemaths import CONTROL_PERIOD_S, LABELLED, ProbeProtocol
 from contract.terrain import Terrain, collision_terrain
 from logformat.reader import Log
 
@@ -44,6 +44,7 @@ class Footholds:
     # how the labels were probed (the forward model's sweep); None for footholds pooled from logs whose
     # protocols differ, which only the forward models refuse
     protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)
+    period_s: float = CONTROL_PERIOD_S  # the prober's control tick: the forward model's sweep steps by it
 
     def __post_init__(self) -> None:
         n = len(self.X)
@@ -73,7 +74,8 @@ class Footholds:
         index = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index, dtype=int)
         return Footholds(self.xy[index], self.X[index], self.mu[index], [self.source[i] for i in index],
                          [self.ids[i] for i in index], self.slope[index], self.true_slope[index],
-                         self.friction[index], self.contacts[index], self.true_contacts[index], self.protocol)
+                         self.friction[index], self.contacts[index], self.true_contacts[index], self.protocol,
+                         self.period_s)
 
     def unlabelled(self) -> Footholds:
         """The same footholds with their labels hidden (how a tested foothold joins a fit)."""
@@ -88,7 +90,8 @@ class Footholds:
                    [i for p in parts for i in p.ids], np.concatenate([p.slope for p in parts]),
                    np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]),
                    np.concatenate([p.contacts for p in parts]), np.concatenate([p.true_contacts for p in parts]),
-                   parts[0].protocol if len(protocols) == 1 else None)
+                   parts[0].protocol if len(protocols) == 1 else None,
+                   parts[0].period_s if len({p.period_s for p in parts}) == 1 else float("nan"))
 
 
 # -- the contact slope --------------------------------------------------------------------------------
@@ -163,7 +166,7 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
     log's ground truth (None from a real rig)."""
     labels, _ = label_log(path)
     with Log.open(path) as log:
-        protocol = log_protocol(log)
+        protocol, period_s = log_protocol(log), log_control_period_s(log)
     dem = dem_from_log(path, dem_params)
     surface = described_surface(dem, params)
     xy = np.array([[lb.target_x, lb.target_y] for lb in labels]).reshape(-1, 2)
@@ -182,7 +185,7 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
                           foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
                                             truth.contact_surface.cell_size, truth.friction) if truth
                           else no_contacts(len(xy)),
-                          protocol)
+                          protocol, period_s)
     return footholds, dem, surface, truth
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from analysis.dem import Dem
 from contract.contact import Contacts, Surface, capacity, sweep, sweep_directions, sweep_one_contact
 from contract.leg import FOOT_RADIUS
-from contract.probemaths import ProbeProtocol
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
 MAX_CONTACTS = 4
 # on a DEM from depth: its noise averaged over 6 mm blocks, a point within 1 mm shares the load (chosen on the
@@ -114,7 +114,7 @@ def _rest(surface: Surface, x: float, y: float, z: float) -> np.ndarray | None:
 
 
 def forward_mu_f(normals: np.ndarray, mu: float | np.ndarray, protocol: ProbeProtocol,
-                 period_s: float = 1e-3) -> np.ndarray:
+                 period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
     """μ_F the probe reads at footholds with these contacts (n, K, 3) and friction `mu` (scalar or (n,)):
     the sweep of `protocol` against their capacity. NaN where a foothold has no contact."""
     normals = np.asarray(normals, dtype=float)

@@ -22,6 +22,7 @@ from analysis.detect import find_probes
 from contract.errors import LogError
 from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
 from contract.probemaths import (
+    CONTROL_PERIOD_S,
     LABELLED,
     REFERENCE_NS,
     REST_REFERENCE_NS,
@@ -231,6 +232,16 @@ def steadiest_point(position: np.ndarray, quat: np.ndarray, still: np.ndarray) -
     moved = position + R @ o
     noise = [np.sqrt(np.mean(np.sum(np.diff(x, axis=0)[pair][keep] ** 2, axis=-1))) for x in (moved, position)]
     return moved if noise[0] < STEADY_GAIN * noise[1] else position
+
+
+def log_control_period_s(log: Log) -> float:
+    """The prober's control period: its rig's configured tick (`drives.sync_period_s`) if the log carries the rig's
+    config, else the drives' stream's tick (`control_period_ns`, an imported bag), else CONTROL_PERIOD_S."""
+    drives = (log.config() or {}).get("drives") or {}
+    if isinstance(drives.get("sync_period_s"), (int, float)) and drives["sync_period_s"] > 0:
+        return float(drives["sync_period_s"])
+    tick = control_period_ns(log)
+    return tick * 1e-9 if tick > 0 else CONTROL_PERIOD_S
 
 
 def control_period_ns(log: Log) -> int:

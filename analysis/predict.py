@@ -62,7 +62,7 @@ from analysis.predictors import (
 )
 from contract.errors import LogError
 from contract.output import same_file, save_figure
-from contract.probemaths import ProbeProtocol
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
 __all__ = ["near_to_far", "predict_to_files", "prediction_figure", "run"]
 
@@ -184,7 +184,7 @@ def _model_info(model: Any) -> dict:
 
 def map_footholds(surface: Dem, foot: Dem, sets: Sequence[FeatureSet], params: PredictParams,
                   truth: Truth | None = None, feature_params: FeatureParams | None = None,
-                  protocol: ProbeProtocol | None = None) -> Footholds:
+                  protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> Footholds:
     """Every cell's foothold of a DEM as `Footholds`: the features of `surface` (see `described_surface`),
     the contact slope and normal of `foot` and, with a ground truth, its slope and normal read at the same
     corners."""
@@ -203,7 +203,7 @@ def map_footholds(surface: Dem, foot: Dem, sets: Sequence[FeatureSet], params: P
                                               for k in range(3)], axis=-1))
         friction = np.full(len(X), truth.friction)
     return Footholds(np.empty((len(X), 2)), X, np.full(len(X), np.nan), ["map"] * len(X), ["map"] * len(X),
-                     alpha, true_alpha, friction, contacts, true_contacts, protocol or ProbeProtocol())
+                     alpha, true_alpha, friction, contacts, true_contacts, protocol or ProbeProtocol(), period_s)
 
 
 def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -217,11 +217,12 @@ def _sample(grid: np.ndarray, dem: Dem, x: np.ndarray, y: np.ndarray) -> np.ndar
 
 def predict_map(prediction: Prediction, models: Mapping[str, WithFallback], dem: Dem, surface: Dem, foot: Dem,
                 sets: Sequence[FeatureSet], params: PredictParams, truth: Truth | None = None,
-                feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None) -> None:
+                feature_params: FeatureParams | None = None, protocol: ProbeProtocol | None = None,
+                period_s: float = CONTROL_PERIOD_S) -> None:
     """μ_F of every cell's foothold on the DEM (Fig. 9), per calibrated model (:func:`calibrate_models`), as
     probed with `protocol` (the training labels'): the model's own map, NaN where it cannot say (no labelled
     cluster, holes), and its interval's lower bound with the fallback, NaN where no terrain says anything."""
-    cells = map_footholds(surface, foot, sets, params, truth, feature_params, protocol)
+    cells = map_footholds(surface, foot, sets, params, truth, feature_params, protocol, period_s)
     for name, model in models.items():
         if name in ORACLES and truth is None:
             continue
@@ -268,7 +269,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
     models = calibrate_models(split, prediction, {"cluster": cluster} | fit_models(split, prediction, params), params)
     foot = target_surface if params.surface == "foot" else foot_surface(target_dem, params.foot_radius_m)
     predict_map(prediction, models, target_dem, target_surface, foot, params.features, params, truth,
-                protocol=split.fit.protocol)
+                protocol=split.fit.protocol, period_s=split.fit.period_s)
     probes = [parts[same[0]]] if same else ([target_fh] if target_fh is not None else [])
     return prediction, probes
 

@@ -346,10 +346,10 @@ class ForwardModel(_Model):
         ok = np.isfinite(y) & np.isfinite(footholds.contacts[:, 0, 2])
         if not ok.any():
             raise ValueError("no labelled footholds where the ball's contacts on the DEM are known")
-        normals, labels, protocol = footholds.contacts[ok], y[ok], _protocol(footholds)
+        normals, labels, (protocol, period) = footholds.contacts[ok], y[ok], _sweep(footholds)
 
         def loss(mu: float) -> float:
-            return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol) - labels)))
+            return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol, period) - labels)))
 
         grid = np.arange(self.mu_range[0], self.mu_range[1], 0.01)
         g = float(grid[int(np.argmin([loss(m) for m in grid]))])
@@ -359,14 +359,18 @@ class ForwardModel(_Model):
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.contacts, self.friction_, _protocol(footholds))
+        return forward_mu_f(footholds.contacts, self.friction_, *_sweep(footholds))
 
 
-def _protocol(footholds: Footholds) -> ProbeProtocol:
+def _sweep(footholds: Footholds) -> tuple[ProbeProtocol, float]:
+    """The protocol and the control period the forward model's sweep steps by: one of each for all footholds."""
     if footholds.protocol is None:
         raise ValueError("these footholds come from logs probed with different protocols: the forward model's sweep "
                          "is one protocol's (predict from logs of one protocol)")
-    return footholds.protocol
+    if not np.isfinite(footholds.period_s):
+        raise ValueError("these footholds come from rigs of different control periods: the forward model's sweep "
+                         "steps by one (predict from logs of one rig)")
+    return footholds.protocol, footholds.period_s
 
 
 class ForwardOracleModel(_Model):
@@ -376,14 +380,14 @@ class ForwardOracleModel(_Model):
     name = "forward_oracle"
 
     def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardOracleModel:
-        _protocol(footholds)
+        _sweep(footholds)
         if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_contacts[:, 0, 2]).any():
             raise ValueError("the forward oracle needs virtual-rig logs (the simulator's friction and terrain)")
         self.fitted_ = True
         return self
 
     def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.true_contacts, footholds.friction, _protocol(footholds))
+        return forward_mu_f(footholds.true_contacts, footholds.friction, *_sweep(footholds))
 
 
 class WithFallback(_Model):

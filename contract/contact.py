@@ -21,6 +21,8 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from contract.probemaths import CONTROL_PERIOD_S
+
 # closest-point regions of a triangle (a, b, c), in Ericson's order (Real-Time Collision Detection, 5.1.5)
 _VA, _VB, _VC, _EAB, _EAC, _EBC, _FACE = range(7)
 _VERTEX, _EDGE, _TRIANGLE = 0, 1, 2
@@ -363,7 +365,7 @@ def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: i
     return reach.min(axis=0)
 
 
-def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = 1e-3) -> np.ndarray:
+def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
     """The directions of the tangential force over one turn of the probe's ramp, one per control tick from
     the ramp's first (t = period), as `rig.probe` turns it: D = 1 / (rotation_hz period) directions."""
     if rotation_hz <= 0:
@@ -372,8 +374,8 @@ def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = 1e-
     return start_rad + 2 * np.pi * np.arange(1, d + 1) / d
 
 
-def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float, period_s: float = 1e-3) -> tuple[np.ndarray,
-                                                                                                        np.ndarray]:
+def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float,
+          period_s: float = CONTROL_PERIOD_S) -> tuple[np.ndarray, np.ndarray]:
     """What the probe's tangential ramp reads against footholds of capacity `capacity_at` (n, D), sampled at
     `sweep_directions`: |F_T|/F_z grows by ramp_per_s·period each tick while its direction steps through the D
     directions, and the foot slips the first time the ramp exceeds the capacity where it points.
@@ -397,7 +399,7 @@ def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float, period_s: f
 
 
 def sweep_label(capacity_curve: np.ndarray, ramp_per_s: float, rotation_hz: float, start_rad: float, max_mu: float,
-                period_s: float = 1e-3) -> tuple[float, bool]:
+                period_s: float = CONTROL_PERIOD_S) -> tuple[float, bool]:
     """:func:`sweep` for one foothold whose capacity is given on an even grid over [0, 2π) (interpolated to the
     sweep's directions)."""
     cap = np.asarray(capacity_curve, dtype=float)
@@ -435,7 +437,7 @@ def _sweep_one(normals: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: flo
 
 
 def sweep_one_contact(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, ramp_per_s: float,
-                      max_mu: float, period_s: float = 1e-3) -> np.ndarray:
+                      max_mu: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
     """:func:`sweep` of :func:`capacity_one_contact` fused and compiled, for footholds of one contact (n, 3):
     a dense map has a million of them, and the (n, D) capacity array alone would take gigabytes."""
     normals = np.ascontiguousarray(normals, dtype=float).reshape(-1, 3)

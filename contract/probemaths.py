@@ -52,6 +52,9 @@ def peak_window(period_s: float) -> int:
     return max(1, round(PEAK_WINDOW_S / period_s))
 
 
+CONTROL_PERIOD_S = 1e-3  # the rig's control tick unless its config says otherwise (rig.config: drives.sync_period_s)
+
+
 class ProbeProtocol(BaseModel):
     """Every threshold and rate of a probe; the paper's values where it gives them (F_zmax = 25 N)."""
 

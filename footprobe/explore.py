@@ -114,13 +114,14 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
             dem = dem_from_frames(depth_frames(rig.scan(scan_frames)), DemParams())
         truth = sim_truth(bench.terrain, cfg.sim.friction, cfg.sim.collision_cell_m, params.foot_radius_m) \
             if bench is not None else None
-        candidates = candidate_set(dem, params, truth, protocol=protocol)
+        candidates = candidate_set(dem, params, truth, protocol=protocol, period_s=cfg.drives.sync_period_s)
         prepare(rig)
         prober = Prober(rig, protocol)
         held = None
         if holdout is not None or to_hold_out:  # probed here, or their labels from an earlier session
             xy = holdout[0] if holdout is not None else holdout_points(params.holdout, params.reach_m)
-            held, z = describe(dem, xy, params, truth, ids=[f"h{i:03d}" for i in range(len(xy))], protocol=protocol)
+            held, z = describe(dem, xy, params, truth, ids=[f"h{i:03d}" for i in range(len(xy))], protocol=protocol,
+                               period_s=cfg.drives.sync_period_s)
             held.mu = np.asarray(holdout[1], dtype=float) if holdout is not None else \
                 _probe_holdout(prober, held, z, progress)
             holdout = (xy, held.mu)

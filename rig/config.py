@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract.configfile import beside, load_toml
 from contract.errors import ConfigError
+from contract.probemaths import CONTROL_PERIOD_S
 
 Mode = Literal["hardware", "twin", "sim"]
 DrivesKind = Literal["canopen", "sim"]
@@ -124,7 +125,7 @@ class DrivesConfig(_Device):
         JointDrive(joint="hip_flexion", node_id=2),
         JointDrive(joint="knee", node_id=3),
     ])
-    sync_period_s: float = Field(0.001, gt=0, description="control and SYNC period")
+    sync_period_s: float = Field(CONTROL_PERIOD_S, gt=0, description="control and SYNC period")
     watchdog_s: float = Field(0.05, gt=0, description="no RPDO for this long: the drive faults, torque off")
     heartbeat_s: float = Field(0.1, gt=0, description="heartbeat producer period, drives (0x1017) and master")
     heartbeat_timeout_s: float = Field(0.5, gt=0, description="a heartbeat missing this long: the node is lost "

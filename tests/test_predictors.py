@@ -102,3 +102,37 @@ def test_logs_of_different_protocols_pool_for_every_model_but_the_forward_ones()
         with pytest.raises(ValueError, match="different protocols"):
             make_model(name).fit(pooled)
     assert Footholds.concat([a, footholds(seed=3)]).protocol == a.protocol
+
+
+def test_the_forward_models_sweep_steps_by_the_logs_control_period(tmp_path) -> None:
+    """A rig ticking at 2 ms reads a coarser sweep than one at 1 ms: the footholds carry their log's control period
+    (its rig config's `drives.sync_period_s`), and the forward models sweep with it."""
+    from analysis.footholds import Footholds
+    from analysis.forward import forward_mu_f
+    from analysis.labels import log_control_period_s
+    from analysis.predictors import ForwardOracleModel
+    from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
+    from logformat.reader import Log
+    from logformat.writer import Recorder
+    from rig.config import RigConfig
+
+    rng = np.random.default_rng(4)
+    tilt = rng.uniform(0.05, 0.4, 40)
+    normals = np.full((40, 4, 3), np.nan)
+    normals[:, 0] = np.column_stack([np.sin(tilt), np.zeros(40), np.cos(tilt)])
+    p = ProbeProtocol(rotation_hz=7.0)
+    fh = Footholds(np.zeros((40, 2)), np.zeros((40, 1)), np.full(40, np.nan), friction=np.full(40, 0.7),
+                   true_contacts=normals, protocol=p, period_s=2e-3)
+    got = ForwardOracleModel().fit(fh).predict(fh)
+    np.testing.assert_array_equal(got, forward_mu_f(normals, 0.7, p, 2e-3))
+    assert np.abs(got - forward_mu_f(normals, 0.7, p, CONTROL_PERIOD_S)).max() > 1e-3  # the period matters
+    cfg = RigConfig()
+    cfg.drives.sync_period_s = 2e-3
+    with Recorder(tmp_path / "slow.mcap", rig_config=cfg, handle_sigterm=False):
+        pass
+    with Log.open(tmp_path / "slow.mcap") as log:
+        assert log_control_period_s(log) == 2e-3
+    with Recorder(tmp_path / "none.mcap", handle_sigterm=False):
+        pass
+    with Log.open(tmp_path / "none.mcap") as log:
+        assert log_control_period_s(log) == CONTROL_PERIOD_S
