@@ -35,6 +35,8 @@ PLATEAU_S = (0.03, 0.13)  # ... and the plateau's level is F_z's median this lon
 AFTER_OFF_S = 0.03  # the slip search runs this far past lift-off: a foot sliding off an edge is seen just after
 PHASE_WINDOW_S = (0.03, 0.2)  # the rotating force's phase is read here after the ramp's start (before any slip:
 #                               at 0.25/s the ramp asks μ 0.05 by then; the lowest footholds measured slip at 0.09)
+MIN_FIT_SAMPLES = 10  # F/T records a ramp's line and its plateau's median are fitted to, at least
+MIN_PHASE_SAMPLES = 20  # ... and the rotating force's phase is read from
 MIN_PROBES_FOR_LAG = 5  # probes whose phase and ramp end give the force loop's lag
 MAX_PHASE_JUMP_S = 0.004  # a probe whose phase start is further than this from the log's lag keeps its ramp end
 
@@ -87,7 +89,7 @@ def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtoc
     ramp = np.arange(first, first + int(above[0]) if len(above) else top)
     t_top = int(t_ns[top])
     after = _plateau(t_ns, fz, top)
-    if len(ramp) < 10 or len(after) < 10:
+    if len(ramp) < MIN_FIT_SAMPLES or len(after) < MIN_FIT_SAMPLES:
         return None
     x = (t_ns[ramp] - t_top) * 1e-9
     slope, offset = np.polyfit(x, fz[ramp], 1)
@@ -113,7 +115,8 @@ def _ramp_top(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtocol
     starts = reached[np.r_[True, np.diff(reached) > 1]] if len(reached) else reached
     for k in starts:
         after = _plateau(t_ns, fz, a + int(k))
-        if len(after) >= 10 and abs(float(np.median(after)) - p.fz_max_n) <= PLATEAU_TOLERANCE * p.fz_max_n:
+        level = float(np.median(after)) if len(after) >= MIN_FIT_SAMPLES else np.nan
+        if abs(level - p.fz_max_n) <= PLATEAU_TOLERANCE * p.fz_max_n:
             return a + int(k)
     return a + int(starts[0]) if len(starts) else None
 
@@ -135,7 +138,7 @@ def rotation_start(t_ns: np.ndarray, force: np.ndarray, near: int, p: ProbeProto
     if p.rotation_hz <= 0:
         return None
     lo, hi = (int(np.searchsorted(t_ns, near + int(x * 1e9))) for x in PHASE_WINDOW_S)
-    if hi - lo < 20:
+    if hi - lo < MIN_PHASE_SAMPLES:
         return None
     t = (t_ns[lo:hi] - near) * 1e-9
     z = -(force[lo:hi, 0] + 1j * force[lo:hi, 1])  # the foot's push: the reaction's opposite

@@ -30,6 +30,9 @@ SETTLE_STEP_M = 5e-4
 # Chosen on the bench's sessions (forward_oracle MAE, natural A / B / blocks: 1 mm 0.038 / 0.028 / 0.096,
 # 5 mm 0.037 / 0.028 / 0.047, 2 cm 0.066 / 0.038 / 0.070)
 SETTLE_SLIP_M = 0.005
+REST_ITERATIONS = 60  # Newton steps lowering the ball; one that has not touched by then never will (None)
+REST_GAP_M = 1e-7  # touching: the closest contact's gap under this (a ten-thousandth of the DEM's noise)
+MIN_REST_NZ = 0.05  # a contact steeper than 87 deg closes its gap slowly: step down as if it were this steep at most
 _UP = np.zeros(1)  # any one direction: a contact set that bears some F_T bears F_z alone
 
 
@@ -101,15 +104,15 @@ def _rest(surface: Surface, x: float, y: float, z: float) -> np.ndarray | None:
     closest contact's gap: lowering by dz closes it by dz n_z)."""
     centre = np.array([x, y, z])
     reach = surface.max_reach
-    for _ in range(60):
+    for _ in range(REST_ITERATIONS):
         found = surface.contacts(centre, reach=reach)
         if not len(found):
             centre[2] -= 0.5 * reach  # still above everything in reach: step down
             continue
         gap, nz = float(found.gaps[0]), float(found.normals[0, 2])
-        if abs(gap) < 1e-7:
+        if abs(gap) < REST_GAP_M:
             return centre
-        centre[2] -= gap / max(nz, 0.05)
+        centre[2] -= gap / max(nz, MIN_REST_NZ)
     return None
 
 

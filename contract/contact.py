@@ -338,6 +338,12 @@ def capacity(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, sam
     return out
 
 
+# the friction cones' sections on the plane z = 1: a cone's own axis for its circle's frame, unless it is nearly x
+AXIS_NEARLY = 0.9
+MIN_CONE_Z = 1e-3  # a cone reaching below the horizontal: its section runs off, far out; cut there
+CAPACITY_CAP = 1e6  # a capacity beyond any ramp (an upright contact's): finite, so the turn count stays an integer
+
+
 def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: int) -> np.ndarray:
     from scipy.spatial import ConvexHull, QhullError
 
@@ -345,11 +351,11 @@ def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: i
     phi = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
     pts = []
     for n in normals:
-        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < AXIS_NEARLY else [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
         w = np.cross(n, u)
         v = np.cos(beta) * n + np.sin(beta) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
-        vz = np.maximum(v[:, 2], 1e-3)  # a cone reaching below the horizontal: its section runs off, far out
+        vz = np.maximum(v[:, 2], MIN_CONE_Z)
         pts.append(v[:, :2] / vz[:, None])
     try:
         hull = ConvexHull(np.concatenate(pts))
@@ -388,7 +394,7 @@ def sweep(capacity_at: np.ndarray, ramp_per_s: float, max_mu: float,
     # direction k points at ticks j = k + 1 + turn d; the first turn whose ramp exceeds its capacity
     k = np.arange(d)[None, :]
     with np.errstate(invalid="ignore", over="ignore"):
-        turn = np.maximum(0.0, np.floor((np.minimum(cap, 1e6) / step - k - 1) / d) + 1)
+        turn = np.maximum(0.0, np.floor((np.minimum(cap, CAPACITY_CAP) / step - k - 1) / d) + 1)
         tick = np.where(np.isfinite(cap), k + 1 + turn * d, np.inf)
     first = tick.min(axis=1)
     held = ~(cap < max_mu).any(axis=1)

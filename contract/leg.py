@@ -1,4 +1,5 @@
-"""The leg itself: dimensions, joints, markers, and its kinematics in closed form (numpy only).
+"""The leg itself: dimensions, joints, markers, and its kinematics in closed form (numpy, and numba for the
+Kabsch fit the tick runs).
 
 The bench's MJCF (`rig.sim.world`) is built from these constants, and `rig.kinematics.LegKinematics` answers
 the control loop's questions (Jacobian, gravity torques) from that model. The offline analysis needs only where
@@ -78,14 +79,19 @@ def marker_positions(q: np.ndarray) -> np.ndarray:
     return foot_position(q)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(MARKERS))
 
 
-def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: float = MASS_BELOW_SENSOR) -> np.ndarray:
+def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: float = MASS_BELOW_SENSOR,
+                  R: np.ndarray | None = None) -> np.ndarray:
     """(..., 3): the force the ground applies to the foot (world frame) from the sensor's force reading.
 
     The sensor carries the lower shank and the foot (`mass_below_sensor`, another rig's in an imported log):
-    F_sensor = R^T (-F_contact - m g)."""
-    R = shank_rotation(q)
+    F_sensor = R^T (-F_contact - m g). `R`: the sensor's orientation when it is known already (the control tick's
+    kinematics), else from the joint angles `q`."""
+    R = shank_rotation(q) if R is None else R
+    f = np.asarray(force_sensor, dtype=float)
     weight = np.array([0.0, 0.0, -mass_below_sensor * GRAVITY])
-    return -np.einsum("...ij,...j->...i", R, np.asarray(force_sensor, dtype=float)) - weight
+    if R.ndim == 2 and f.ndim == 1:  # one reading (the tick): a 3 x 3 product, a tenth of einsum's cost
+        return -(R @ f) - weight
+    return -np.einsum("...ij,...j->...i", R, f) - weight
 
 
 def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,11 @@ from contract.leg import (
 
 ROBOT = "footprobe_leg"
 WORLD_FRAME, BASE_FRAME, SENSOR_FRAME, FOOT_FRAME = "world", "base", "ft_sensor", "foot"
+CAMERA_FRAME = "depth_camera"  # the depth camera's optical frame in the logs' transforms and images
+# the leg's movable joints as the URDF and the exported /tf name them: joint, parent link, child link, the child's
+# origin below its parent (m)
+LEG_JOINTS = (("hip_abduction", BASE_FRAME, "hip", 0.0), ("hip_flexion", "hip", "thigh", 0.0),
+              ("knee", "thigh", "shank", -THIGH))
 EFFORT_LIMIT_NM, VELOCITY_LIMIT_RAD_S = 20.0, 10.0  # URDF requires them; the drives' own limits are in RIG.toml
 
 
@@ -67,11 +72,11 @@ def leg_urdf() -> str:
         + _fixed("base_joint", WORLD_FRAME, BASE_FRAME, HIP_HEIGHT)
         + f'  <link name="hip"><inertial><mass value="{HIP_MASS:g}"/>'
         f'<inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>\n'
-        + _revolute("hip_abduction", BASE_FRAME, "hip", 0.0)
+        + _revolute(*LEG_JOINTS[0])
         + _capsule_link("thigh", THIGH, 0.02, THIGH_MASS)
-        + _revolute("hip_flexion", "hip", "thigh", 0.0)
+        + _revolute(*LEG_JOINTS[1])
         + _capsule_link("shank", FT_BELOW_KNEE, 0.015, UPPER_SHANK_MASS)
-        + _revolute("knee", "thigh", "shank", -THIGH)
+        + _revolute(*LEG_JOINTS[2])
         + _capsule_link(SENSOR_FRAME, SHANK - FT_BELOW_KNEE - FOOT_RADIUS, 0.012, LOWER_SHANK_MASS)
         + _fixed("ft_sensor_joint", "shank", SENSOR_FRAME, -FT_BELOW_KNEE)
         + f'  <link name="{FOOT_FRAME}">\n'

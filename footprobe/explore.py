@@ -30,6 +30,7 @@ from analysis.strategies import Choice, NoCandidateError
 from contract.output import check_output, save_figure
 from contract.pinhole import depth_metres
 from contract.probemaths import LABELLED
+from contract.urdf import CAMERA_FRAME
 from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from logformat.reader import DepthFrame
 from logformat.writer import Recorder
@@ -84,7 +85,7 @@ def _stamp(t_ns: int) -> Timestamp:
 
 def depth_frames(observations: list[DepthObservation]) -> list[DepthFrame]:
     """The rig's scan as the DEM pipeline reads it back from the log: the same DEM either way."""
-    return [DepthFrame(o.t_ns, depth_metres(o.depth_mm), o.K, o.T_world_camera, "depth_camera")
+    return [DepthFrame(o.t_ns, depth_metres(o.depth_mm), o.K, o.T_world_camera, CAMERA_FRAME)
             for o in observations]
 
 

@@ -119,9 +119,9 @@ def _double(out: np.ndarray, k: int, bits: np.uint64) -> int:
 
 @numba.njit(cache=True)
 def _in_range(kind: int, v: int) -> bool:
-    if kind == 2 or kind == 6:  # uint32
+    if kind in (_UINT32, _PACKED_UINT32):
         return 0 <= v <= 0xFFFFFFFF
-    if kind == 3 or kind == 7:  # int32
+    if kind in (_INT32, _PACKED_INT32):
         return -(2**31) <= v <= 2**31 - 1
     return v == 0 or v == 1  # bool
 
@@ -151,27 +151,27 @@ def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, c
         k += 2 + m
         for op in range(len(ops)):
             kind, key, col, count = ops[op, 0], ops[op, 1], ops[op, 2], ops[op, 3]
-            if kind == 0:
+            if kind == _CONST:
                 out[k:k + count] = consts[col:col + count]
                 k += count
-            elif kind == 1:
+            elif kind == _DOUBLE:
                 bits = f[r, col]
                 if bits != 0:  # proto3 leaves out +0.0 only
                     out[k] = key
                     k = _double(out, k + 1, bits)
-            elif kind <= 4:
+            elif kind <= _BOOL:  # _UINT32, _INT32, _BOOL: a varint
                 v = i[r, col]
                 if not _in_range(kind, v):
                     return -(r + 1)
                 if v != 0:
                     out[k] = key
                     k = _varint(out, k + 1, np.uint64(v))  # an int32 < 0: its 64-bit two's complement, as upb
-            elif kind == 5:
+            elif kind == _PACKED_DOUBLES:
                 out[k] = key
                 k = _varint(out, k + 1, np.uint64(8 * count))
                 for c in range(count):
                     k = _double(out, k, f[r, col + c])
-            else:
+            else:  # _PACKED_UINT32, _PACKED_INT32
                 m = 0
                 body = np.empty(10 * count, dtype=np.uint8)
                 for c in range(count):

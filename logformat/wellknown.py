@@ -104,11 +104,19 @@ def depth_from_message(msg: RawImage) -> np.ndarray:
     return depth_metres(rows[:, : msg.width])
 
 
-def transform_matrix(msg: FrameTransform) -> np.ndarray:
+def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """The rotation of the quaternion (x, y, z, w), the order of ROS, Foxglove and scipy, normalised; the identity
+    for a zero one (a rotation nobody set)."""
     from scipy.spatial.transform import Rotation
 
+    if x == y == z == w == 0:
+        return np.eye(3)
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def transform_matrix(msg: FrameTransform) -> np.ndarray:
     T = np.eye(4)
     q = msg.rotation
-    T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+    T[:3, :3] = quaternion_matrix(q.x, q.y, q.z, q.w)
     T[:3, 3] = [msg.translation.x, msg.translation.y, msg.translation.z]
     return T

@@ -30,6 +30,7 @@ from contract.leg import (
     THIGH,
     THIGH_MASS,
     UPPER_SHANK_MASS,
+    contact_force,
 )
 
 # a row of the chain table: parent row (-1: the world), joint's index in q (-1: welded), position in the
@@ -169,7 +170,6 @@ class LegKinematics:
         self.gravity = GRAVITY
         self._q = b""
         self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
-        self._weight = np.array([0.0, 0.0, -self.mass_below_sensor * GRAVITY])
         self.update(np.zeros(3))  # compiles (or loads numba's cache) now, not in the first tick
 
     def update(self, q: np.ndarray) -> None:
@@ -217,11 +217,10 @@ class LegKinematics:
         return q
 
     def contact_force(self, q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
-        """Force the ground applies to the foot (world frame) from the sensor's force reading.
-
-        The sensor carries the lower shank and the foot: F_sensor = R^T (-F_contact - m g)."""
+        """Force the ground applies to the foot (world frame) from the sensor's force reading
+        (`contract.leg.contact_force`, with this tick's sensor orientation)."""
         self.update(q)
-        return -(self._R @ force_sensor) - self._weight
+        return contact_force(q, force_sensor, self.mass_below_sensor, R=self._R)
 
     def expected_unloaded_reading(self, q: np.ndarray) -> np.ndarray:
         """What an ideal sensor reads in the air: only the weight below it."""

@@ -31,6 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from contract import viewer
+from contract.urdf import CAMERA_FRAME
 from logformat.header import protobuf_channel
 from logformat.messages.markers_pb2 import MarkerSample
 from logformat.topics import TOPICS
@@ -276,7 +277,7 @@ class RerunLive(LiveView):
                                                       camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.1))
         elif topic == "/tf":
             for tf in msg.transforms:
-                if tf.child_frame_id == "depth_camera":
+                if tf.child_frame_id == CAMERA_FRAME:
                     r, p = tf.rotation, tf.translation
                     rec.log("/world/depth_camera", rr.Transform3D(translation=[p.x, p.y, p.z],
                                                                   quaternion=rr.Quaternion(xyzw=[r.x, r.y, r.z, r.w])))

@@ -21,6 +21,7 @@ import numpy as np
 
 from contract.errors import DeviceError, DriveError
 from contract.leg import HOME, foot_pose_from_markers
+from contract.urdf import CAMERA_FRAME, SENSOR_FRAME, WORLD_FRAME
 from logformat import wellknown as wk
 from logformat.messages.can_pb2 import CanFrameBatch
 from logformat.messages.drive_pb2 import DriveCommands, DriveStates
@@ -87,8 +88,8 @@ class Rig:
             joints = {"node_id": [n.node_id for n in nodes], "joint": [n.joint for n in nodes]}
             self._state_rows = recorder.rows("/drives/state", DriveStates, joints, len(nodes))
             self._command_rows = recorder.rows("/drives/command", DriveCommands, joints, len(nodes))
-            self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
-            self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": "world"})
+            self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": SENSOR_FRAME})
+            self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": WORLD_FRAME})
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self, timeout_s: float = 2.0) -> None:
@@ -304,18 +305,18 @@ class Rig:
             for i, (p, vis) in enumerate(zip(m.positions.tolist(), m.visible.tolist(), strict=True)):
                 rows.append(m.t_ns, p, (i, vis, n))
         if obs.foot_tracked is not None and obs.markers is not None:
-            rec.write("/foot/pose", wk.pose_in_frame(obs.markers.t_ns, "world", obs.foot_tracked, obs.foot_rotation),
-                      obs.markers.t_ns)
+            pose = wk.pose_in_frame(obs.markers.t_ns, WORLD_FRAME, obs.foot_tracked, obs.foot_rotation)
+            rec.write("/foot/pose", pose, obs.markers.t_ns)
 
     def _log_depth(self, frame: DepthObservation) -> None:
         rec = self.recorder
         if rec is None:
             return
         t, cfg = frame.t_ns, self.cfg.depth
-        tf = wk.frame_transform(t, "world", "depth_camera", frame.T_world_camera)
+        tf = wk.frame_transform(t, WORLD_FRAME, CAMERA_FRAME, frame.T_world_camera)
         rec.write("/tf", wk.frame_transforms(t, [tf]), t)
-        rec.write("/depth/calibration", wk.camera_calibration(t, frame.K, cfg.width, cfg.height, "depth_camera"), t)
-        rec.write("/depth/image", wk.depth_image(t, frame.depth_mm, "depth_camera"), t)
+        rec.write("/depth/calibration", wk.camera_calibration(t, frame.K, cfg.width, cfg.height, CAMERA_FRAME), t)
+        rec.write("/depth/image", wk.depth_image(t, frame.depth_mm, CAMERA_FRAME), t)
 
 
 def load_kernels(kinematics: LegKinematics) -> None:
@@ -323,7 +324,7 @@ def load_kernels(kinematics: LegKinematics) -> None:
     on the wall clock a load in the loop would stall it past the drives' watchdog."""
     FootController(kinematics)  # foot_law (LegKinematics loaded its own)
     foot_pose_from_markers(np.eye(3), np.ones(3, bool), np.eye(3))
-    RowLayout(Wrench, {"frame_id": "ft_sensor"})  # the logging rows' encoder
+    RowLayout(Wrench, {"frame_id": SENSOR_FRAME})  # the logging rows' encoder
 
 
 def _can_batch(frames: list[tuple], channel: str) -> CanFrameBatch:

@@ -19,6 +19,7 @@ import numpy as np
 
 from contract.leg import JOINTS
 from contract.pinhole import camera_pose, intrinsics, pixel_rays, to_millimetres
+from contract.urdf import CAMERA_FRAME, SENSOR_FRAME, WORLD_FRAME
 from logformat import wellknown as wk
 from logformat.header import RecorderConfig
 from logformat.messages.can_pb2 import CanFrameBatch
@@ -91,10 +92,10 @@ def _write_tick(rec: Recorder, i: int, t_ns: int, t: float, rng: np.random.Gener
     ft = 0.5 * fz * max(0.0, t - 1.0)
     phi = 2.0 * np.pi * 0.25 * t
     noise = rng.normal(0.0, 0.05, 6)
-    rec.write("/ft/wrench", Wrench(frame_id="ft_sensor", fx=ft * np.cos(phi) + noise[0],
+    rec.write("/ft/wrench", Wrench(frame_id=SENSOR_FRAME, fx=ft * np.cos(phi) + noise[0],
                                    fy=ft * np.sin(phi) + noise[1], fz=fz + noise[2], tx=noise[3], ty=noise[4],
                                    tz=noise[5], rdt_sequence=i, ft_sequence=i), t_ns)
-    rec.write("/probe/force_command", ForceCommand(frame_id="world", fx=ft * np.cos(phi), fy=ft * np.sin(phi),
+    rec.write("/probe/force_command", ForceCommand(frame_id=WORLD_FRAME, fx=ft * np.cos(phi), fy=ft * np.sin(phi),
                                                    fz=fz), t_ns)
     nodes = range(1, len(JOINTS) + 1)
     rec.write("/drives/state", DriveStates(
@@ -116,15 +117,15 @@ def _write_markers(rec: Recorder, frame: int, t_ns: int, t: float, rng: np.rando
     for marker in range(3):
         p = foot + 0.01 * np.array([np.cos(2 * np.pi * marker / 3), np.sin(2 * np.pi * marker / 3), 0.03])
         p = p + rng.normal(0.0, 0.0002, 3)
-        rec.write("/tracker/markers", MarkerSample(frame_id="world", marker_id=marker, x=p[0], y=p[1], z=p[2],
+        rec.write("/tracker/markers", MarkerSample(frame_id=WORLD_FRAME, marker_id=marker, x=p[0], y=p[1], z=p[2],
                                                    visible=True, frame_number=frame), t_ns)
-    rec.write("/foot/pose", wk.pose_in_frame(t_ns, "world", foot), t_ns)
+    rec.write("/foot/pose", wk.pose_in_frame(t_ns, WORLD_FRAME, foot), t_ns)
 
 
 def _write_depth(rec: Recorder, t_ns: int, T_cam: np.ndarray, depth_mm: np.ndarray) -> None:
-    rec.write("/tf", wk.frame_transforms(t_ns, [wk.frame_transform(t_ns, "world", "depth_camera", T_cam)]), t_ns)
-    rec.write("/depth/calibration", wk.camera_calibration(t_ns, K, WIDTH, HEIGHT, "depth_camera"), t_ns)
-    rec.write("/depth/image", wk.depth_image(t_ns, depth_mm, "depth_camera"), t_ns)
+    rec.write("/tf", wk.frame_transforms(t_ns, [wk.frame_transform(t_ns, WORLD_FRAME, CAMERA_FRAME, T_cam)]), t_ns)
+    rec.write("/depth/calibration", wk.camera_calibration(t_ns, K, WIDTH, HEIGHT, CAMERA_FRAME), t_ns)
+    rec.write("/depth/image", wk.depth_image(t_ns, depth_mm, CAMERA_FRAME), t_ns)
 
 
 def main(argv: list[str] | None = None) -> int:

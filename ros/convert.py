@@ -15,6 +15,7 @@ from google.protobuf.message import Message
 from contract.errors import LogError
 from contract.leg import JOINTS
 from contract.pinhole import to_millimetres
+from contract.urdf import SENSOR_FRAME
 from logformat import wellknown as wk
 from logformat.messages.drive_pb2 import DriveCommands, DriveStates
 from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
@@ -24,7 +25,7 @@ from logformat.messages.wrench_pb2 import Wrench
 from logformat.rosmsg import from_fields
 from ros import cdr
 from ros.bagmap import BagMap, full_type
-from ros.tftree import TfTree, quat_matrix, rpy_matrix, stamp_ns
+from ros.tftree import TfTree, rpy_matrix, stamp_ns
 
 DriveKind = tuple[str, type[DriveStates | DriveCommands], tuple[str, str, str]]  # topic, message, its 3 fields
 STATE: DriveKind = ("/drives/state", DriveStates, ("position", "velocity", "torque"))
@@ -75,7 +76,7 @@ class Converter:
         object's cost), each at its header's stamp, logged then or, with `receive_time`, at the bag's time."""
         self.rec, self.receive_time = rec, receive_time
         joints = {"node_id": [k + 1 for k in range(len(JOINTS))], "joint": list(JOINTS)}
-        self.rows = {"/ft/wrench": rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"}),
+        self.rows = {"/ft/wrench": rec.rows("/ft/wrench", Wrench, {"frame_id": SENSOR_FRAME}),
                      STATE[0]: rec.rows(STATE[0], DriveStates, joints, len(JOINTS)),
                      COMMAND[0]: rec.rows(COMMAND[0], DriveCommands, joints, len(JOINTS))}
         self.frame_rows: dict[str, tuple[str, Any]] = {}  # topic -> (its frame, its rows): one frame per topic
@@ -110,7 +111,7 @@ class Converter:
 
     def _wrench_values(self, t: int, v: tuple[float, ...]) -> list[tuple[str, Any, int]]:
         fx, fy, fz, tx, ty, tz = self._in_shank(t, v)
-        out = Wrench(frame_id="ft_sensor", fx=fx, fy=fy, fz=fz, tx=tx, ty=ty, tz=tz, rdt_sequence=self.seq,
+        out = Wrench(frame_id=SENSOR_FRAME, fx=fx, fy=fy, fz=fz, tx=tx, ty=ty, tz=tz, rdt_sequence=self.seq,
                      ft_sequence=self.seq)
         return [("/ft/wrench", out, t)]
 
@@ -204,7 +205,7 @@ class Converter:
     def _pose_values(self, t: int, frame: str, v: tuple[float, ...]) -> list[tuple[str, Any, int]]:
         if not all(math.isfinite(x) for x in v):
             raise LogError(f"a foot pose at {t} ns is not finite")
-        msg = wk.pose_in_frame(t, frame or self.map.frames.world, np.array(v[:3]), quat_matrix(*v[3:]))
+        msg = wk.pose_in_frame(t, frame or self.map.frames.world, np.array(v[:3]), wk.quaternion_matrix(*v[3:]))
         return [("/foot/pose", msg, t)]
 
     def _markers(self, m: Any) -> list[tuple[str, Any, int]]:

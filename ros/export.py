@@ -30,7 +30,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from contract.errors import LogError
 from contract.output import atomic_folder, check_folder, current_umask
@@ -61,6 +61,8 @@ from ros.typestore import (
     RosTypes,
     Stream,
 )
+
+ROSBAG2_VERSION: Literal[9] = 9  # metadata.yaml's format version, as rosbags writes it
 
 
 # -- export -----------------------------------------------------------------------------------------------
@@ -143,7 +145,7 @@ def _bag_writer(path: Path) -> Any:
                 self.counts[conn.id] += counts[topic]
             return counts
 
-    return BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    return BagWriter(path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
 
 
 class _FoxgloveStorage:

@@ -15,6 +15,7 @@ import json
 import re
 from typing import Any
 
+from contract.urdf import WORLD_FRAME
 from ros.typestore import DESCRIPTION, STATIC_TF, TOPICS_ROS2
 
 
@@ -27,13 +28,13 @@ def _plot(title: str, paths: list[str]) -> dict[str, Any]:
 
 def _three_d(topics: list[str], urdf_topic: str | None) -> dict[str, Any]:
     config: dict[str, Any] = {
-        "followTf": "world", "followMode": "follow-pose",
+        "followTf": WORLD_FRAME, "followMode": "follow-pose",
         "scene": {"transforms": {"showLabel": False, "axisScale": 0.3}},
         "cameraState": {"distance": 1.0, "perspective": True, "phi": 60, "thetaOffset": 45,
                         "targetOffset": [0, 0, 0.2]},
         "topics": {t: {"visible": True} for t in topics},
         "layers": {"grid": {"visible": True, "layerId": "foxglove.Grid", "instanceId": "grid", "size": 1,
-                            "divisions": 20, "frameId": "world"}},
+                            "divisions": 20, "frameId": WORLD_FRAME}},
     }
     if urdf_topic:
         config["layers"]["leg"] = {"visible": True, "layerId": "foxglove.Urdf", "instanceId": "leg",

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from contract.errors import LogError
-from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINTS, SHANK, THIGH
-from contract.urdf import BASE_FRAME, FOOT_FRAME, SENSOR_FRAME, WORLD_FRAME
+from contract.leg import FT_BELOW_KNEE, HIP_HEIGHT, JOINT_AXES, JOINTS, SHANK
+from contract.urdf import BASE_FRAME, FOOT_FRAME, LEG_JOINTS, SENSOR_FRAME, WORLD_FRAME
 from logformat.reader import Log
 from logformat.rosmsg import to_fields
 from ros.cdr import Template, split_ns
@@ -206,13 +206,15 @@ def camera_tf(log: Log, ros: RosTypes) -> Stream:
         yield t, ros.serialize(TF(tfs), "tf2_msgs/msg/TFMessage")
 
 
-def _about(axis: str, angle: float) -> tuple[float, float, float, float]:
+def _about(axis: tuple[int, int, int], angle: float) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w) of `angle` about a coordinate `axis`."""
     s, c = math.sin(angle / 2), math.cos(angle / 2)
-    return (s, 0.0, 0.0, c) if axis == "x" else (0.0, s, 0.0, c)
+    x, y, z = (s * a if a else 0.0 for a in axis)
+    return x, y, z, c
 
 
-LEG_CHAIN = ((BASE_FRAME, "hip", (0.0, 0.0, 0.0), "x"), ("hip", "thigh", (0.0, 0.0, 0.0), "y"),
-             ("thigh", "shank", (0.0, 0.0, -THIGH), "y"))  # the movable joints: parent, child, origin, axis
+# the movable joints (contract.urdf's): parent, child, origin, axis
+LEG_CHAIN = tuple((parent, child, (0.0, 0.0, z), JOINT_AXES[joint]) for joint, parent, child, z in LEG_JOINTS)
 
 
 def leg_tf(log: Log, ros: RosTypes) -> Stream:

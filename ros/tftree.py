@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from logformat.wellknown import quaternion_matrix
 from ros import cdr
 
 
@@ -45,18 +45,10 @@ class TfTree:
                 i = 0  # a pose that starts just after the frame: the first one
             x, y, z, *q = poses[i]
             edge = np.eye(4)
-            edge[:3, :3] = quat_matrix(*q)
+            edge[:3, :3] = quaternion_matrix(*q)
             edge[:3, 3] = (x, y, z)
             T, node = edge @ T, parent
         return T
-
-
-def quat_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    n = math.sqrt(x * x + y * y + z * z + w * w) or 1.0
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def rpy_matrix(rpy_deg: tuple[float, float, float]) -> np.ndarray:
