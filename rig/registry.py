@@ -7,30 +7,36 @@ Every device the rig, the simulated bench and the bring-up check use is built he
 - tracker: ``natnet`` (OptiTrack NatNet over UDP, ``rig.tracker.natnet``), ``sim``;
 - depth camera: ``mujoco``, ``raycast`` (``rig.sim.camera``), ``realsense``, ``azure_kinect``, ``none``.
 
-Each backend's module is imported only when its kind is chosen, so a simulated rig never loads pyrealsense2
-and a real one never loads the simulated camera's renderer.
+The kinds are `rig.kinds`' names, which the configs' `kind` fields take: the tables below cover exactly those
+(checked as this module loads). Each backend's module is imported only when its kind is chosen, so a simulated
+rig never loads pyrealsense2 and a real one never loads the simulated camera's renderer.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, get_args
 
 import numpy as np
 
 from contract.errors import DeviceError
 from contract.leg import MARKERS
 from contract.pinhole import depth_extrinsic
+from rig.kinds import DepthKind, DrivesKind, ForceTorqueKind, TrackerKind
 
 if TYPE_CHECKING:
     from rig.camera.base import DepthCamera
+    from rig.camera.config import DepthConfig
     from rig.config import RigConfig
     from rig.drives.base import Drives
+    from rig.drives.config import DrivesConfig
     from rig.forcetorque.base import ForceTorqueSensor
+    from rig.forcetorque.config import ForceTorqueConfig
     from rig.sim.bench import SimBench
     from rig.sim.world import Simulation
     from rig.tracker.base import Tracker
+    from rig.tracker.config import TrackerConfig
 
 
 @dataclass
@@ -50,40 +56,40 @@ def _bench(kind: str, bench: SimBench | None) -> SimBench:
     return bench
 
 
-def _sim_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
+def _sim_drives(cfg: DrivesConfig, bench: SimBench | None) -> Drives:
     from rig.sim.devices import SimDrives
 
-    return SimDrives(cfg.drives, _bench("drives", bench))
+    return SimDrives(cfg, _bench("drives", bench))
 
 
-def _canopen_drives(cfg: RigConfig, bench: SimBench | None) -> Drives:
+def _canopen_drives(cfg: DrivesConfig, bench: SimBench | None) -> Drives:
     from rig.drives.master import DriveChain
 
-    return DriveChain(cfg.drives)
+    return DriveChain(cfg)
 
 
-def _sim_forcetorque(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
+def _sim_forcetorque(cfg: ForceTorqueConfig, bench: SimBench | None) -> ForceTorqueSensor:
     from rig.sim.devices import SimForceTorque
 
-    return SimForceTorque(cfg.forcetorque, _bench("forcetorque", bench))
+    return SimForceTorque(cfg, _bench("forcetorque", bench))
 
 
-def _netft(cfg: RigConfig, bench: SimBench | None) -> ForceTorqueSensor:
+def _netft(cfg: ForceTorqueConfig, bench: SimBench | None) -> ForceTorqueSensor:
     from rig.forcetorque.rdt import NetFTClient
 
-    return NetFTClient(cfg.forcetorque)
+    return NetFTClient(cfg)
 
 
-def _sim_tracker(cfg: RigConfig, bench: SimBench | None) -> Tracker:
+def _sim_tracker(cfg: TrackerConfig, bench: SimBench | None) -> Tracker:
     from rig.sim.devices import SimTracker
 
-    return SimTracker(cfg.tracker, _bench("tracker", bench), n_markers=len(MARKERS))
+    return SimTracker(cfg, _bench("tracker", bench), n_markers=len(MARKERS))
 
 
-def _natnet(cfg: RigConfig, bench: SimBench | None) -> Tracker:
+def _natnet(cfg: TrackerConfig, bench: SimBench | None) -> Tracker:
     from rig.tracker.natnet import NatNetClient
 
-    return NatNetClient(cfg.tracker, n_markers=len(MARKERS))
+    return NatNetClient(cfg, n_markers=len(MARKERS))
 
 
 def _simulated_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
@@ -97,13 +103,13 @@ def _simulated_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
 def _realsense(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
     from rig.camera.realsense import RealSenseCamera
 
-    return RealSenseCamera(cfg.depth, _pose(cfg))
+    return RealSenseCamera(cfg.depth, _pose(cfg.depth))
 
 
 def _azure_kinect(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
     from rig.camera.azure_kinect import AzureKinectCamera
 
-    return AzureKinectCamera(cfg.depth, _pose(cfg))
+    return AzureKinectCamera(cfg.depth, _pose(cfg.depth))
 
 
 def _no_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
@@ -112,17 +118,30 @@ def _no_camera(cfg: RigConfig, scene: Simulation | None) -> DepthCamera:
     return NoDepthCamera(cfg.depth)
 
 
-def _pose(cfg: RigConfig) -> np.ndarray:
-    return depth_extrinsic(cfg.depth.T_world_camera, cfg.depth.height_above_terrain_m)
+def _pose(cfg: DepthConfig) -> np.ndarray:
+    return depth_extrinsic(cfg.T_world_camera, cfg.height_above_terrain_m)
 
 
-DRIVES: dict[str, Callable[[RigConfig, SimBench | None], Drives]] = {"sim": _sim_drives, "canopen": _canopen_drives}
-FORCETORQUE: dict[str, Callable[[RigConfig, SimBench | None], ForceTorqueSensor]] = {
+# kind -> factory, per device; a device's factory takes its own config (a camera's the rig's: a simulated one
+# draws its noise from the simulation's seed)
+DRIVES: dict[str, Callable[[DrivesConfig, SimBench | None], Drives]] = {"sim": _sim_drives, "canopen": _canopen_drives}
+FORCETORQUE: dict[str, Callable[[ForceTorqueConfig, SimBench | None], ForceTorqueSensor]] = {
     "sim": _sim_forcetorque, "netft": _netft}
-TRACKERS: dict[str, Callable[[RigConfig, SimBench | None], Tracker]] = {"sim": _sim_tracker, "natnet": _natnet}
+TRACKERS: dict[str, Callable[[TrackerConfig, SimBench | None], Tracker]] = {"sim": _sim_tracker, "natnet": _natnet}
 CAMERAS: dict[str, Callable[[RigConfig, Simulation | None], DepthCamera]] = {
     "mujoco": _simulated_camera, "raycast": _simulated_camera, "realsense": _realsense,
     "azure_kinect": _azure_kinect, "none": _no_camera}
+
+
+def _covers(table: dict[str, Callable], kinds: object, device: str) -> None:
+    """Every kind the configs take has its factory here, and no other (rig.kinds names them)."""
+    if set(table) != set(get_args(kinds)):
+        raise ImportError(f"rig.registry's {device} factories {sorted(table)} are not rig.kinds' {get_args(kinds)}")
+
+
+for _table, _kinds, _device in ((DRIVES, DrivesKind, "drives"), (FORCETORQUE, ForceTorqueKind, "forcetorque"),
+                                (TRACKERS, TrackerKind, "tracker"), (CAMERAS, DepthKind, "depth")):
+    _covers(_table, _kinds, _device)
 
 
 def _kind(table: dict[str, Callable], kind: str | None, device: str) -> Callable:
@@ -132,15 +151,15 @@ def _kind(table: dict[str, Callable], kind: str | None, device: str) -> Callable
 
 
 def make_drives(cfg: RigConfig, bench: SimBench | None = None) -> Drives:
-    return _kind(DRIVES, cfg.drives.kind, "drives")(cfg, bench)
+    return _kind(DRIVES, cfg.drives.kind, "drives")(cfg.drives, bench)
 
 
 def make_forcetorque(cfg: RigConfig, bench: SimBench | None = None) -> ForceTorqueSensor:
-    return _kind(FORCETORQUE, cfg.forcetorque.kind, "forcetorque")(cfg, bench)
+    return _kind(FORCETORQUE, cfg.forcetorque.kind, "forcetorque")(cfg.forcetorque, bench)
 
 
 def make_tracker(cfg: RigConfig, bench: SimBench | None = None) -> Tracker:
-    return _kind(TRACKERS, cfg.tracker.kind, "tracker")(cfg, bench)
+    return _kind(TRACKERS, cfg.tracker.kind, "tracker")(cfg.tracker, bench)
 
 
 def make_camera(cfg: RigConfig, scene: Simulation | None = None) -> DepthCamera:

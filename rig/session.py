@@ -27,7 +27,8 @@ from contract.terrain import Terrain, load_terrain
 from contract.viewer import die_with_parent
 from logformat.writer import Recorder
 from rig.clock import LockstepClock, WallClock, freeze_heap
-from rig.config import SIMULATED_DEPTH, RigConfig, SimConfig
+from rig.config import RigConfig, SimConfig
+from rig.kinds import SIMULATED_DEPTH
 from rig.registry import make_camera, make_devices
 from rig.rig import Rig
 from rig.sim.bench import Faults, SimBench

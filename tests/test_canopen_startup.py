@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from contract.errors import ConfigError, DriveError
-from rig.config import DrivesConfig, PdoMapping, RigConfig
+from rig.config import RigConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.config import DrivesConfig, PdoMapping
 from rig.drives.master import DriveChain, FastVirtualBus
 from rig.sim import canopen as emulator
 from rig.sim.canbus import DriveNetwork, object_dictionary

@@ -73,3 +73,16 @@ def test_invalid_configs_name_the_field(tmp_path: Path, text: str, field: str) -
 def test_missing_file() -> None:
     with pytest.raises(ConfigError, match="no rig config"):
         RigConfig.load("/nonexistent/rig.toml")
+
+
+def test_the_registry_builds_every_kind_the_configs_take_and_no_other() -> None:
+    from typing import get_args
+
+    from rig import registry
+    from rig.kinds import DepthKind, DrivesKind, ForceTorqueKind, TrackerKind
+
+    for table, kinds in ((registry.DRIVES, DrivesKind), (registry.FORCETORQUE, ForceTorqueKind),
+                         (registry.TRACKERS, TrackerKind), (registry.CAMERAS, DepthKind)):
+        assert set(table) == set(get_args(kinds))
+    with pytest.raises(ImportError, match=r"not rig\.kinds'"):
+        registry._covers({"sim": registry._sim_drives}, DrivesKind, "drives")  # a kind without its factory

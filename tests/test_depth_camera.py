@@ -10,8 +10,9 @@ import pytest
 
 from contract.errors import ConfigError
 from contract.pinhole import back_project, camera_pose
+from rig.camera.config import DepthConfig
 from rig.camera.realsense import RealSenseCamera, RealSenseError
-from rig.config import DepthConfig, RigConfig
+from rig.config import RigConfig
 from rig.sim.bench import SimBench
 from tests.conftest import realsense_recording, run_cli
 

@@ -10,7 +10,8 @@ import pytest
 from contract.pinhole import camera_pose
 from contract.terrain import load_terrain
 from rig.camera.base import intrinsics
-from rig.config import DepthConfig, SimConfig
+from rig.camera.config import DepthConfig
+from rig.config import SimConfig
 from rig.sim.camera import VirtualDepthCamera, kinect_noise
 from rig.sim.world import Simulation
 

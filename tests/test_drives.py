@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rig.config import DrivesConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.config import DrivesConfig
 from rig.drives.master import DriveChain, FastVirtualBus
 from rig.sim.canbus import DriveNetwork
 from rig.sim.canopen import EmulatedDrive, FaultInjection

@@ -10,7 +10,8 @@ import pytest
 
 from contract import leg
 from contract.terrain import Terrain
-from rig.config import DepthConfig, SimConfig
+from rig.camera.config import DepthConfig
+from rig.config import SimConfig
 from rig.kinematics import _AXIS, _COM, _JOINT, _MASS, _PARENT, _POS, CHAIN_BODIES, LegKinematics, chain_table
 from rig.sim.world import bench_xml
 

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rig.config import TrackerConfig
 from rig.sim.natnet import NatNetEmulator
 from rig.tracker import natnet
+from rig.tracker.config import TrackerConfig
 from rig.twin import free_udp_port
 from tests.conftest import collect
 from tests.natnet_frames import Body, Frame, write

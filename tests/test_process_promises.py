@@ -85,7 +85,7 @@ def test_the_in_process_twin_holds_no_socket_beyond_loopback() -> None:
 
 def test_udp_multicast_can_on_loopback_takes_an_ipv4_group_only() -> None:
     from contract.errors import DriveError
-    from rig.config import CanBusConfig
+    from rig.drives.config import CanBusConfig
     from rig.drives.master import open_bus
 
     with pytest.raises(DriveError, match="IPv4 multicast group"):

@@ -11,11 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from contract import leg
-from rig.config import ForceTorqueConfig, TrackerConfig
 from rig.forcetorque import rdt
+from rig.forcetorque.config import ForceTorqueConfig
 from rig.sim.natnet import NatNetEmulator
 from rig.sim.netft import NetFTEmulator
 from rig.tracker import natnet
+from rig.tracker.config import TrackerConfig
 from rig.twin import free_tcp_port, free_udp_port
 from tests.conftest import collect, wait_until
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from contract.errors import DeviceError
 from rig.camera.base import DepthCamera, DepthObservation, intrinsics
-from rig.config import DepthConfig
+from rig.camera.config import DepthConfig
 
 if TYPE_CHECKING:
     import open3d as o3d

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contract import pinhole
-from rig.config import DepthConfig
+from rig.camera.config import DepthConfig
 from rig.devices import Device
 
 

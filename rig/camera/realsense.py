@@ -23,7 +23,7 @@ import numpy as np
 
 from contract.errors import DeviceError, NotConnectedError
 from rig.camera.base import DepthCamera, DepthObservation
-from rig.config import DepthConfig
+from rig.camera.config import DepthConfig
 
 log = logging.getLogger(__name__)
 

@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from contract.errors import DriveError
-from rig.config import DrivesConfig, JointDrive
 from rig.devices import Device
 from rig.drives import canopen as co
+from rig.drives.config import DrivesConfig, JointDrive
 
 if TYPE_CHECKING:
     import can

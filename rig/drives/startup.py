@@ -25,9 +25,9 @@ from typing import TYPE_CHECKING, TypeVar
 import can
 
 from contract.errors import DriveError
-from rig.config import DrivesConfig, JointDrive, PdoMapping
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.config import DrivesConfig, JointDrive, PdoMapping
 
 T = TypeVar("T")
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.config import ForceTorqueConfig
 from rig.devices import Device
+from rig.forcetorque.config import ForceTorqueConfig
 
 STATUS_SATURATED = 0x00020000  # the gauge-saturation flag of the RDT status word
 STATUS_ERROR = 0x80000000

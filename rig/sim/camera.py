@@ -19,7 +19,8 @@ from contract.errors import DeviceError
 from contract.pinhole import depth_extrinsic, pixel_rays, to_millimetres
 from contract.terrain import grid_triangles
 from rig.camera.base import DepthCamera, DepthObservation, NoDepthCamera, intrinsics
-from rig.config import DepthConfig, RigConfig
+from rig.camera.config import DepthConfig
+from rig.config import RigConfig
 
 if TYPE_CHECKING:
     import mujoco

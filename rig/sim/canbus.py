@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING
 import can
 import numpy as np
 
-from rig.config import DrivesConfig
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.config import DrivesConfig
 from rig.sim.canopen import EmulatedDrive, FaultInjection, emulated_drives
 
 if TYPE_CHECKING:

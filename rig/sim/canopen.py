@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from rig.config import DrivesConfig, JointDrive
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.config import DrivesConfig, JointDrive
 
 log = logging.getLogger(__name__)
 

@@ -13,11 +13,13 @@ from __future__ import annotations
 from collections import deque
 from typing import TYPE_CHECKING
 
-from rig.config import DrivesConfig, ForceTorqueConfig, TrackerConfig
 from rig.drives import canopen as co
 from rig.drives.base import Drives
+from rig.drives.config import DrivesConfig
 from rig.forcetorque.base import ForceTorqueSensor, WrenchSample
+from rig.forcetorque.config import ForceTorqueConfig
 from rig.tracker.base import MarkerObservation, MocapFrame, Tracker
+from rig.tracker.config import TrackerConfig
 
 _CSP = int(co.Mode.CSP)
 

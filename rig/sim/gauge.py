@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig.config import ForceTorqueConfig
 from rig.forcetorque.base import STATUS_SATURATED
+from rig.forcetorque.config import ForceTorqueConfig
 
 
 class GaugeModel:

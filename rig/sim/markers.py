@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig.config import TrackerConfig
 from rig.tracker.base import LabeledMarker, MocapFrame
+from rig.tracker.config import TrackerConfig
 
 
 class MarkerModel:

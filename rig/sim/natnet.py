@@ -8,10 +8,10 @@ import struct
 
 import numpy as np
 
-from rig.config import TrackerConfig
 from rig.devices import source_address
 from rig.sim.markers import MarkerModel
 from rig.tracker.base import LabeledMarker, MocapFrame
+from rig.tracker.config import TrackerConfig
 from rig.tracker.natnet import NAT_CONNECT, NAT_KEEPALIVE, ServerInfo, encode_frame, encode_server_info, parse_version
 
 

@@ -10,7 +10,7 @@ import threading
 
 import numpy as np
 
-from rig.config import ForceTorqueConfig
+from rig.forcetorque.config import ForceTorqueConfig
 from rig.forcetorque.rdt import (
     CALIBRATION_PATH,
     CMD_SET_BIAS,

@@ -46,7 +46,8 @@ from contract.leg import (
 )
 from contract.pinhole import depth_extrinsic
 from contract.terrain import Terrain, collision_terrain
-from rig.config import DepthConfig, SimConfig
+from rig.camera.config import DepthConfig
+from rig.config import SimConfig
 
 LEG_GROUP = 1
 

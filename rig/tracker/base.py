@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.config import TrackerConfig
 from rig.devices import Device
+from rig.tracker.config import TrackerConfig
 
 
 @dataclass(frozen=True)

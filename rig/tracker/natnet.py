@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.config import TrackerConfig
 from rig.devices import UdpClient, source_address
 from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, RigidBody, Tracker
+from rig.tracker.config import TrackerConfig
 
 __all__ = ["LabeledMarker", "MarkerObservation", "MocapFrame", "NatNetClient", "NatNetError",
            "RigidBody", "ServerInfo", "decode_frame", "decode_server_info", "encode_frame", "parse_version"]
