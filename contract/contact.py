@@ -16,6 +16,7 @@ has no such edges; this module finds the contacts of the union.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numba
 import numpy as np
@@ -170,7 +171,7 @@ def _place(h: np.ndarray, cell: float, x0: float, y0: float, radius: float, px: 
 # Compiled: the simulator asks once per physics step while the foot is near the ground, ~50-300 triangles
 # each time; as numpy array operations the same query took 340 us, ten times MuJoCo's whole step.
 @numba.njit(cache=True)
-def _closest(px: float, py: float, pz: float, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple:
+def _closest(px: float, py: float, pz: float, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float, float, int]:
     """The closest point on triangle (a, b, c) to p, and its region (Ericson 5.1.5)."""
     abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
@@ -368,7 +369,7 @@ def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: i
     dots = a @ toward.T  # (facets, D)
     with np.errstate(divide="ignore", invalid="ignore"):
         reach = np.where(dots > 0, -c0[:, None] / dots, np.inf)
-    return reach.min(axis=0)
+    return cast(np.ndarray, reach.min(axis=0))
 
 
 def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:

@@ -12,6 +12,8 @@ the F/T sensor FT_BELOW_KNEE below the knee; the foot centre SHANK below the kne
 
 from __future__ import annotations
 
+from typing import cast
+
 import numba
 import numpy as np
 
@@ -45,13 +47,13 @@ def _ry(a: np.ndarray) -> np.ndarray:
 
 
 def _down(R: np.ndarray, length: float) -> np.ndarray:
-    return -length * R[..., :, 2]
+    return cast(np.ndarray, -length * R[..., :, 2])
 
 
 def shank_rotation(q: np.ndarray) -> np.ndarray:
     """(..., 3, 3): the lower shank's (and the sensor's, and the foot's) orientation in the world."""
     q = np.asarray(q, dtype=float)
-    return _rx(q[..., 0]) @ _ry(q[..., 1] + q[..., 2])  # both pitch joints turn about the same y axis
+    return cast(np.ndarray, _rx(q[..., 0]) @ _ry(q[..., 1] + q[..., 2]))  # both pitch joints turn about the same y axis
 
 
 def foot_position(q: np.ndarray) -> np.ndarray:
@@ -59,7 +61,7 @@ def foot_position(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     thigh = _rx(q[..., 0]) @ _ry(q[..., 1])
     knee = np.array([0.0, 0.0, HIP_HEIGHT]) + _down(thigh, THIGH)
-    return knee + _down(shank_rotation(q), SHANK)
+    return cast(np.ndarray, knee + _down(shank_rotation(q), SHANK))
 
 
 def chain_points(q: np.ndarray) -> np.ndarray:
@@ -76,7 +78,7 @@ def chain_points(q: np.ndarray) -> np.ndarray:
 def marker_positions(q: np.ndarray) -> np.ndarray:
     """(..., n, 3): the tracking markers in the world."""
     R = shank_rotation(q)
-    return foot_position(q)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(MARKERS))
+    return cast(np.ndarray, foot_position(q)[..., None, :] + np.einsum("...ij,nj->...ni", R, np.asarray(MARKERS)))
 
 
 def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: float = MASS_BELOW_SENSOR,
@@ -90,8 +92,8 @@ def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: fl
     f = np.asarray(force_sensor, dtype=float)
     weight = np.array([0.0, 0.0, -mass_below_sensor * GRAVITY])
     if R.ndim == 2 and f.ndim == 1:  # one reading (the tick): a 3 x 3 product, a tenth of einsum's cost
-        return -(R @ f) - weight
-    return -np.einsum("...ij,...j->...i", R, f) - weight
+        return cast(np.ndarray, -(R @ f) - weight)
+    return cast(np.ndarray, -np.einsum("...ij,...j->...i", R, f) - weight)
 
 
 def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

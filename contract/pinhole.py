@@ -4,6 +4,8 @@ millimetres, 0 = no return). numpy only."""
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 
@@ -37,14 +39,14 @@ def back_project(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray)
     z = np.asarray(depth_m, dtype=np.float64)
     v, u = np.mgrid[0:z.shape[0], 0:z.shape[1]]
     camera = pixel_rays(K, u, v) * z[..., None]
-    return camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+    return cast(np.ndarray, camera @ T_world_camera[:3, :3].T + T_world_camera[:3, 3])
 
 
 def depth_metres(mm: np.ndarray, dtype: type[np.floating] = np.float32) -> np.ndarray:
     """16-bit millimetres as metres, NaN where 0 (no return). float32 is what a logged frame reads back as."""
     out = np.asarray(mm).astype(dtype) * dtype(1e-3)
     out[np.asarray(mm) == 0] = np.nan
-    return out
+    return cast(np.ndarray, out)
 
 
 MAX_DEPTH_MM = 65535  # what 16UC1 holds

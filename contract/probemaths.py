@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -226,7 +227,7 @@ def slide_reference(t_ns: np.ndarray, xy: np.ndarray, start_ns: int, rested: boo
         return phase
     window = max(1, int(np.searchsorted(t[a:], start_ns + REFERENCE_NS)))
     count = np.clip(np.arange(len(phase)), 1, window)
-    return np.cumsum(phase, axis=0)[count - 1] / count[:, None]
+    return cast(np.ndarray, np.cumsum(phase, axis=0)[count - 1] / count[:, None])
 
 
 def smoothed(xy: np.ndarray, n: int) -> np.ndarray:
@@ -237,7 +238,7 @@ def smoothed(xy: np.ndarray, n: int) -> np.ndarray:
     c = np.cumsum(np.vstack([np.zeros((1, 2)), xy]), axis=0)
     k = np.arange(1, len(xy) + 1)
     lo = np.maximum(k - n, 0)
-    return (c[k] - c[lo]) / (k - lo)[:, None]
+    return cast(np.ndarray, (c[k] - c[lo]) / (k - lo)[:, None])
 
 
 def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -358,7 +359,7 @@ def lift_direction(contact: np.ndarray, threshold: float, min_up: float = 0.5) -
         horizontal = float(np.hypot(n[0], n[1]))
         scale = np.sqrt(1 - min_up**2) / horizontal if horizontal > 0 else 0.0
         n = np.array([n[0] * scale, n[1] * scale, min_up])
-    return n / np.linalg.norm(n)
+    return cast(np.ndarray, n / np.linalg.norm(n))
 
 
 def peak_mu(mu: np.ndarray, win: int) -> float:
@@ -381,7 +382,7 @@ def force_ratio(force: np.ndarray, fz_min: float) -> np.ndarray:
 def push_direction(force: np.ndarray) -> np.ndarray:
     """Direction (rad) of the tangential force the foot applies: opposite to the ground's reaction."""
     f = np.asarray(force, dtype=float)
-    return np.arctan2(-f[..., 1], -f[..., 0])
+    return cast(np.ndarray, np.arctan2(-f[..., 1], -f[..., 0]))
 
 
 class Outcome(StrEnum):
@@ -403,7 +404,7 @@ RAMP_MEASURED = (Outcome.SLIPPED, Outcome.HELD)
 # -- the planar contact model --------------------------------------------------------------------------------
 def planar_mu_f_at_angle(friction_angle: np.ndarray | float, alpha: np.ndarray | float) -> np.ndarray:
     """:func:`planar_mu_f` of the friction angle atan μ (the friction fits search on a grid of it)."""
-    return np.maximum(0.0, np.tan(np.asarray(friction_angle) - alpha))
+    return cast(np.ndarray, np.maximum(0.0, np.tan(np.asarray(friction_angle) - alpha)))
 
 
 def planar_mu_f(friction: np.ndarray | float, alpha: np.ndarray | float) -> np.ndarray:

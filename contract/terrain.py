@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -49,7 +50,7 @@ class Terrain:
         xs, ys = self.axes()
         interp = RegularGridInterpolator((ys, xs), self.heights, bounds_error=False, fill_value=np.nan)
         yy, xx = np.broadcast_arrays(np.asarray(y, dtype=float), np.asarray(x, dtype=float))
-        return interp(np.stack([yy.ravel(), xx.ravel()], axis=-1)).reshape(yy.shape)
+        return cast(np.ndarray, interp(np.stack([yy.ravel(), xx.ravel()], axis=-1)).reshape(yy.shape))
 
     def to_npz(self) -> bytes:
         buf = io.BytesIO()
@@ -175,4 +176,4 @@ def _natural(n: int, rng: np.random.Generator, cell: float = 1e-3, beta: float =
     spectrum[kr > cell / finest_m] = 0.0
     h = np.real(np.fft.ifft2(spectrum))
     h -= h.min()
-    return h * (relief / h.max())
+    return cast(np.ndarray, h * (relief / h.max()))

@@ -95,7 +95,7 @@ def check_ports(host: str, ports: Mapping[str, int], what: str) -> None:
 
 
 def start_viewer(host: str, grpc_port: int, web_port: int | None = None, files: Sequence[str | os.PathLike[str]] = (),
-                 timeout_s: float = 20.0) -> subprocess.Popen:
+                 timeout_s: float = 20.0) -> subprocess.Popen[bytes]:
     """The rerun executable as a server (and, with a display, its window) of `files` and what is sent to its
     gRPC port; with `web_port`, the web viewer too. It is the viewer binary itself, not the Python wrapper, so
     that it dies with us."""
