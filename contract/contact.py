@@ -171,7 +171,8 @@ def _place(h: np.ndarray, cell: float, x0: float, y0: float, radius: float, px: 
 # Compiled: the simulator asks once per physics step while the foot is near the ground, ~50-300 triangles
 # each time; as numpy array operations the same query took 340 us, ten times MuJoCo's whole step.
 @numba.njit(cache=True)
-def _closest(px: float, py: float, pz: float, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float, float, int]:
+def _closest(px: float, py: float, pz: float, a: np.ndarray, b: np.ndarray,
+             c: np.ndarray) -> tuple[float, float, float, int]:
     """The closest point on triangle (a, b, c) to p, and its region (Ericson 5.1.5)."""
     abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
