@@ -1,7 +1,8 @@
 """The log format: every topic footprobe writes, with its schema, nominal rate and units.
 
 This table is the one place that says which message goes on which topic; the recorder registers
-schemas from it, the reader decodes with it and the README's log-format table is generated from it.
+schemas from it and the reader decodes with it. docs/log-format.md shows it as `markdown_table()` prints it
+(pasted there; tests/test_schemas.py fails when the two differ).
 """
 
 from __future__ import annotations

@@ -171,3 +171,25 @@ def test_the_replayed_foot_path_skips_frames_with_an_occluded_marker(tmp_path) -
     assert len(path_xyz) == 4 and np.all(np.abs(path_xyz) < 1)  # not the stale row's 9 m
     np.testing.assert_allclose(path_xyz, centroid)
     assert 10**18 + 2 * 5_000_000 not in frames
+
+
+def test_the_readmes_layout_names_every_module() -> None:
+    """README.md's layout block names each package, each subfolder and each module's file (a new module without a
+    line there fails here), and no file that is gone."""
+    import re
+
+    readme = (REPO / "README.md").read_text()
+    block = readme.split("## Layout", 1)[1].split("```", 2)[1]
+    named = set(re.findall(r"[\w.]+\.py\b", block))
+    folders = set(re.findall(r"\b(\w+)/", block))
+    modules = {p for pkg in PACKAGES for p in (REPO / pkg).rglob("*.py")
+               if p.name not in ("__init__.py", "__main__.py") and "messages" not in p.parts
+               and p.parent.name != "commands"}  # "commands/ (one module per command)"
+    missing = sorted(str(p.relative_to(REPO)) for p in modules if p.name not in named)
+    assert missing == [], f"README.md's layout does not name {missing}"
+    assert set(PACKAGES) <= folders
+    subfolders = {p.parent.name for p in modules if p.parent.name not in PACKAGES}
+    assert subfolders <= folders, subfolders - folders
+    every = {p.name for p in modules} | {"pyproject.toml"}
+    gone = sorted(n for n in named if n not in every and not n.startswith(("rig.", "analysis.")))
+    assert gone == [], f"README.md's layout names files that are gone: {gone}"
