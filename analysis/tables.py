@@ -9,6 +9,8 @@ import numpy as np
 
 from analysis.validity import INDICES, Sweep
 
+PAPER_TABLES = {"kmeans": "Table I", "fcm": "Table II"}  # the paper's table of each method's sweep
+
 
 def format_sweep(sweep: Sweep, title: str = "") -> str:
     keys = list(sweep.values)

@@ -29,7 +29,7 @@ from analysis.footholds import Footholds, sim_truth
 from analysis.strategies import Choice, NoCandidateError
 from contract.output import check_output, save_figure
 from contract.pinhole import depth_metres
-from contract.probemaths import LABELLED
+from contract.probemaths import LABELLED, ProbeProtocol
 from contract.urdf import CAMERA_FRAME
 from logformat.messages.explore_pb2 import ExploreChoice, ExploreProgress
 from logformat.reader import DepthFrame
@@ -37,7 +37,7 @@ from logformat.writer import Recorder
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.experiment import check_outputs, check_session_length, prepare, session_log
-from rig.probe import ProbeProtocol, Prober, ProbeResult
+from rig.probe import Prober, ProbeResult
 from rig.rig import Rig
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from contract.output import check_output, check_recording, save_figure
 from contract.pinhole import back_project, depth_metres
-from contract.probemaths import RAMP_MEASURED, Outcome, foothold_grid, planar_mu_f
+from contract.probemaths import RAMP_MEASURED, Outcome, ProbeProtocol, foothold_grid, planar_mu_f
 from logformat.header import RecorderConfig
 from logformat.messages.session_pb2 import SessionInfo
 from logformat.topics import STOPPED_METADATA
@@ -28,7 +28,7 @@ from logformat.writer import Recorder
 from rig.camera.base import DepthObservation
 from rig.config import RigConfig
 from rig.live import LiveConfig, check_ports, live_view
-from rig.probe import ProbeProtocol, Prober, ProbeResult
+from rig.probe import Prober, ProbeResult
 from rig.rig import Rig
 from rig.session import on_wall_clock, open_rig
 

@@ -38,7 +38,7 @@ from logformat.writer import Recorder
 from rig.control import FootController
 from rig.rig import Observation, Rig
 
-__all__ = ["ProbeAbort", "ProbeProtocol", "ProbeResult", "Prober"]
+__all__ = ["ProbeAbort", "ProbeResult", "Prober"]
 
 log = logging.getLogger(__name__)
 

@@ -38,7 +38,7 @@ from rig.kinematics import LegKinematics
 from rig.registry import Devices
 from rig.tracker.base import MarkerObservation
 
-__all__ = ["DeviceError", "Observation", "Rig"]
+__all__ = ["Observation", "Rig"]
 
 log = logging.getLogger(__name__)
 

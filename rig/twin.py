@@ -37,7 +37,7 @@ from rig.sim.gl import headless_default
 from rig.sim.natnet import NatNetEmulator
 from rig.sim.netft import NetFTEmulator
 
-__all__ = ["Faults", "VirtualRig", "free_tcp_port", "free_udp_port"]
+__all__ = ["VirtualRig", "free_tcp_port", "free_udp_port"]
 
 log = logging.getLogger(__name__)
 

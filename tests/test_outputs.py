@@ -197,10 +197,10 @@ def test_every_float_setting_refuses_inf_and_nan() -> None:
     from analysis.dem import DemParams
     from analysis.features import FeatureParams
     from analysis.prediction import PredictParams
+    from contract.probemaths import ProbeProtocol
     from logformat.header import RecorderConfig
     from rig.config import RigConfig
     from rig.live import LiveConfig
-    from rig.probe import ProbeProtocol
 
     checked = 0
     for model in (RigConfig, ProbeProtocol, DemParams, FeatureParams, PredictParams, LiveConfig, RecorderConfig):

@@ -241,7 +241,7 @@ def test_retract_stays_under_its_force_bound(terrain: str, tmp_path: Path) -> No
 def test_retract_bound_is_at_most_twice_the_probe_force() -> None:
     from pydantic import ValidationError
 
-    from rig.probe import ProbeProtocol
+    from contract.probemaths import ProbeProtocol
 
     assert ProbeProtocol().retract_bound_n == 50.0 and ProbeProtocol(fz_max_n=10).retract_bound_n == 20.0
     with pytest.raises(ValidationError, match="retract_force_limit_n"):

@@ -54,8 +54,8 @@ def test_rig_talks_to_a_twin_in_another_process(tmp_path: Path) -> None:
 
 
 def test_realtime_probe_with_the_twin_in_another_process(tmp_path: Path) -> None:
+    from contract.probemaths import ProbeProtocol
     from rig.experiment import parse_footholds, probe_session
-    from rig.probe import ProbeProtocol
 
     # On this 2-core machine the twin, the control loop and the log writer share the cores: the loop stalls
     # up to ~50 ms at times (chunk writes, GC), which the default 50 ms drive watchdog would trip, and a shared

@@ -40,7 +40,7 @@ def _cmd_synthetic(args: argparse.Namespace) -> int:
         silhouette_paths,
         synthetic_study,
     )
-    from analysis.tables import format_sweep
+    from analysis.tables import PAPER_TABLES, format_sweep
 
     methods = [args.method] if args.method else ["kmeans", "fcm"]
     reading = READINGS[args.reading]
@@ -56,9 +56,8 @@ def _cmd_synthetic(args: argparse.Namespace) -> int:
         print(json.dumps({"reading": reading.model_dump(), "tables": [s.as_dict() for s in sweeps],
                           "ari_k6": ari, "plots": [str(f) for f in figures]}, indent=2))
         return 0
-    titles = {"kmeans": "Table I", "fcm": "Table II"}
     for sw in sweeps:
-        name = titles.get(sw.method, sw.method)
+        name = PAPER_TABLES.get(sw.method, sw.method)
         print(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, {sw.features} ({sw.scale} scaling, "
                                f"{reading.name} reading)"))
         print()

@@ -22,11 +22,11 @@ from can.interfaces.virtual import VirtualBus
 from contract.errors import DriveError
 from rig.drives import canopen as co
 from rig.drives import pdo, startup
-from rig.drives.base import Drives, FrameHook, JointCommand, JointFeedback
+from rig.drives.base import Drives, FrameHook
 from rig.drives.config import CanBusConfig, DrivesConfig, JointDrive
 from rig.drives.loopbackbus import LoopbackMulticastBus
 
-__all__ = ["DriveChain", "DriveError", "JointCommand", "JointFeedback", "open_bus"]
+__all__ = ["DriveChain", "open_bus"]
 
 log = logging.getLogger(__name__)
 

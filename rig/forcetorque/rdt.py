@@ -27,10 +27,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 from rig.devices import UdpClient, source_address
-from rig.forcetorque.base import STATUS_ERROR, STATUS_SATURATED, ForceTorqueSensor, WrenchSample
+from rig.forcetorque.base import ForceTorqueSensor, WrenchSample
 
-__all__ = ["STATUS_ERROR", "STATUS_SATURATED", "NetFTClient", "RdtError", "RdtRecord",
-           "WrenchSample", "decode_record", "decode_request", "encode_record", "encode_request"]
+__all__ = ["NetFTClient", "RdtError", "RdtRecord", "decode_record", "decode_request", "encode_record", "encode_request"]
 
 log = logging.getLogger(__name__)
 

@@ -43,8 +43,8 @@ from rig.devices import UdpClient, source_address
 from rig.tracker.base import LabeledMarker, MarkerObservation, MocapFrame, RigidBody, Tracker
 from rig.tracker.config import TrackerConfig
 
-__all__ = ["LabeledMarker", "MarkerObservation", "MocapFrame", "NatNetClient", "NatNetError",
-           "RigidBody", "ServerInfo", "decode_frame", "decode_server_info", "encode_frame", "parse_version"]
+__all__ = ["NatNetClient", "NatNetError", "ServerInfo", "decode_frame", "decode_server_info", "encode_frame",
+           "parse_version"]
 
 log = logging.getLogger(__name__)
 
