@@ -19,9 +19,9 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from contract.viewer import die_with_parent
 from rig.config import RigConfig, SimConfig
 
 FRICTION = 0.8
@@ -44,8 +44,11 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
     grid = parse_footholds(footholds)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        side = pool.submit(side_jobs, str(out), incline_cycles, force)
+    # the second process dies with this one (SIGKILL too), and a Ctrl-C or an error here stops it at once: its log
+    # closes as SIGTERM unwinds it, where a process pool's exit would wait for it to finish the incline
+    pool = multiprocessing.get_context("spawn").Pool(1, initializer=die_with_parent)
+    try:
+        side = pool.apply_async(side_jobs, (str(out), incline_cycles, force))
         print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the incline "
               "experiment and the synthetic study run in a second process", flush=True)
         log = out / "blocks.mcap"
@@ -58,7 +61,13 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
                   "this folder.", "", "## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
         report += analyse_session(log, out, force)
         print("== waiting for the incline experiment and the synthetic study", flush=True)
-        report += side.result()
+        report += side.get()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.close()
+        pool.join()
     write_text(out / "info.json", json.dumps(info, indent=2), force=force)
     write_text(out / "README.md", "\n".join(report) + "\n", force=force)
     files = sorted(p.name for p in out.iterdir() if p.is_file())

@@ -6,13 +6,16 @@ that cannot load its foot; each as a user meets it, on real processes and files.
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
 import pytest
 
 from rig.config import RigConfig
-from tests.conftest import refused, run_cli
+from tests.conftest import REPO, refused, run_cli, wait_until
 
 
 def test_a_protocol_whose_contact_threshold_is_above_its_load_is_refused_by_probe(tmp_path: Path) -> None:
@@ -139,3 +142,29 @@ def test_a_campaign_report_with_no_finished_session_says_so_without_a_warning(tm
         proc = run_cli("campaign", "--report", str(tmp_path), check=True)
     assert "Warning" not in proc.stderr, proc.stderr
     assert "0 done" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
+def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> None:
+    """`footprobe demo` killed (SIGKILL: nothing of it runs on) or stopped (SIGTERM, as Ctrl-C): its second process,
+    the incline experiment's, stops too, and writes nothing into the report folder after it (it wrote the whole
+    incline log into a killed demo's folder minutes later, and a stopped demo waited for it to finish)."""
+    import psutil
+
+    exe = Path(sys.executable).with_name("footprobe")
+    out = tmp_path / "demo"
+    demo = subprocess.Popen([str(exe), "demo", "--out", str(out), "--footholds", "grid:2x2"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        parent = psutil.Process(demo.pid)
+        wait_until(lambda: (out / "incline.mcap.partial").exists(), 120, "the second process's incline log")
+        children = parent.children(recursive=True)
+        assert children, "the demo started no second process"
+        os.kill(demo.pid, signum)
+        demo.wait(60)
+        _, alive = psutil.wait_procs(children, timeout=60)
+        assert alive == [], [p.cmdline() for p in alive]
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    assert not (out / "incline.mcap").exists()  # never published by a process that outlived its demo
