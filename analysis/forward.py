@@ -20,7 +20,7 @@ from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
 MAX_CONTACTS = 4
 # on a DEM from depth: its noise averaged over 6 mm blocks, a point within 1 mm shares the load (chosen on the
-# bench's natural sessions, analysis.predict.PredictParams says how)
+# bench's natural sessions, analysis.prediction.PredictParams says how)
 DEM_CONTACT_CELL_M = 0.006
 DEM_CONTACT_TOLERANCE_M = 1e-3
 DEM_SETTLE_FRICTION = 0.8  # a ball put down on a DEM slides under this friction until it rests (rubber on wood)
@@ -139,7 +139,7 @@ def forward_mu_f(normals: np.ndarray, mu: float | np.ndarray, protocol: ProbePro
 def normal_map(foot: Dem) -> np.ndarray:
     """(ny, nx, 3): the contact normal of every cell's foothold from the foot surface (the ball's lowest point
     where it rests, `analysis.dem.foot_surface`), on the corners the feature maps use (as
-    `analysis.predictors.slope_map`). One contact per foothold: where the ball rests on two or more (a
+    `analysis.footholds.slope_map`). One contact per foothold: where the ball rests on two or more (a
     crease of the foot surface), the differences across the crease give their mean. The dense map's
     approximation; probed footholds get their whole contact set (:func:`foothold_contacts`)."""
     h = foot.heights

@@ -44,7 +44,7 @@ class PredictParams(BaseModel):
         "foot", description="features of the DEM as the ball foot meets it (analysis.dem.foot_surface), "
                             "or of the bare DEM as in the paper")
     foot_radius_m: float = Field(FOOT_RADIUS, gt=0, description="the ball foot's radius (4 cm diameter)")
-    models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.predictors.MODELS); "
+    models: tuple[str, ...] = Field(("cluster",), description="predictors to run (analysis.choices.MODELS); "
                                                               "the cluster method always runs: it is the reference")
     slope_step_m: float = Field(0.004, gt=0, le=0.02, description="central differences of the contact slope α")
     # the forward model's contacts on the DEM. Chosen on the bench's natural sessions (bench/bench_predict.py,
