@@ -30,7 +30,12 @@ from sklearn.model_selection import KFold
 from analysis.candidates import Candidates, ExploreParams
 from analysis.footholds import Footholds
 from analysis.forward import forward_mu_f
-from analysis.predictors import _Model, mae
+from analysis.predictors import (
+    _Model,
+    fit_on,
+    mae,
+    predict_on,
+)
 from analysis.strategies import Choice, ExploreState, NoCandidateError, make_explore_model, make_strategy
 from contract.probemaths import ProbeProtocol, planar_mu_f
 
@@ -69,7 +74,7 @@ class Explorer:
         self.curve: list[CurvePoint] = []
         self.stop_reason = ""
         self._map: np.ndarray | None = None
-        self._model = make_explore_model(params)
+        self._model = make_explore_model(params, candidates.footholds)
         self._truth_map = true_map(candidates.map_cells())
 
     @property
@@ -91,11 +96,11 @@ class Explorer:
         model = self.state.model
         if model is None:
             return float("nan")
-        return float(model.predict(self.state.candidates.footholds.take(np.array([index])))[0])
+        return float(predict_on(model, self.state.candidates.footholds.take(np.array([index])))[0])
 
     def predicted_map(self) -> np.ndarray | None:
         model = self.state.model
-        return None if model is None else model.predict(self.state.candidates.map_cells())
+        return None if model is None else predict_on(model, self.state.candidates.map_cells())
 
     def observe(self, index: int, mu_f: float) -> CurvePoint:
         """Record the probe's label (NaN: aborted), refit, and append the learning curve's point."""
@@ -116,7 +121,7 @@ class Explorer:
         if self.state.labelled < 2:
             return None
         try:  # one instance throughout: a model may keep what the labels do not change (ExploreClusters)
-            return self._model.fit(self.state.training())
+            return fit_on(self._model, self.state.training())
         except ValueError:
             return None  # too few labelled footholds for this model yet
 
@@ -128,7 +133,7 @@ class Explorer:
     def _holdout_mae(self) -> float:
         if self.holdout is None or not len(self.holdout) or self.state.model is None:
             return float("nan")
-        return mae(self.state.model.predict(self.holdout), self.holdout.mu)
+        return mae(predict_on(self.state.model, self.holdout), self.holdout.mu)
 
     def cross_validated(self, folds: int = 5) -> float:
         """MAE of each labelled probe predicted by the model fitted without it (k folds)."""
@@ -143,11 +148,11 @@ class Explorer:
             train = c.footholds.take(idx[fit])
             train.mu = y[fit]
             try:  # a copy of the fitted model: what it keeps across fits, it keeps here too
-                model = copy.deepcopy(s.model) if s.model is not None else make_explore_model(self.params)
-                model = model.fit(Footholds.concat([train, c.map_cells()]))
+                model = copy.deepcopy(s.model) if s.model is not None else make_explore_model(self.params, c.footholds)
+                model = fit_on(model, Footholds.concat([train, c.map_cells()]))
             except ValueError:
                 continue
-            pred[test] = model.predict(c.footholds.take(idx[test]))
+            pred[test] = predict_on(model, c.footholds.take(idx[test]))
         return mae(pred, y)
 
     def _check_stop(self) -> None:

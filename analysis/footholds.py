@@ -4,7 +4,7 @@ the footholds a model learns from and those it predicts (`make_split`)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -13,6 +13,7 @@ import numpy as np
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, foothold_features
 from analysis.forward import (
+    MAX_CONTACTS,
     SIM_CONTACT_TOLERANCE_M,
     foothold_contacts,
     no_contacts,
@@ -22,6 +23,45 @@ from analysis.prediction import PredictParams
 from contract.probemaths import CONTROL_PERIOD_S, LABELLED, ProbeProtocol
 from contract.terrain import Terrain, collision_terrain
 from logformat.reader import Log
+
+# The columns a predictor's X is made of (`Footholds.matrix`), by name, and how many each takes: the patch
+# features all that remain, one α, one true α, one friction, MAX_CONTACTS normals (x, y, z) of each contact set.
+COLUMNS: dict[str, int | None] = {"features": None, "slope": 1, "true_slope": 1, "friction": 1,
+                                  "contacts": 3 * MAX_CONTACTS, "true_contacts": 3 * MAX_CONTACTS}
+
+
+def split_columns(X: np.ndarray, inputs: Sequence[str]) -> dict[str, np.ndarray]:
+    """The blocks `inputs` of a predictor's X, by name: features (n, F), a column (n,), contacts (n, K, 3). The
+    named blocks are X's last columns, in the order of `inputs`; the features are all the columns before them (a
+    model that takes no features ignores those), so that any array of enough columns is some model's X."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2:
+        raise ValueError(f"X must be 2-D (footholds x columns), got shape {X.shape}")
+    unknown = [b for b in inputs if b not in COLUMNS]
+    if unknown or "features" in inputs[1:]:
+        raise ValueError(f"columns {list(inputs)}: a foothold has {', '.join(COLUMNS)}, the features first")
+    fixed = sum(COLUMNS[b] or 0 for b in inputs)
+    free = X.shape[1] - fixed
+    if free < ("features" in inputs):  # sklearn's words for a too narrow X, which its checks look for
+        raise ValueError(f"X has {X.shape[1]} feature(s) (n_features = {X.shape[1]}); {', '.join(inputs)} take "
+                         f"{fixed}" + (" and a feature at least" if "features" in inputs else ""))
+    out: dict[str, np.ndarray] = {"features": np.ascontiguousarray(X[:, :free])} if "features" in inputs else {}
+    at = free
+    for b in inputs:
+        width = COLUMNS[b]
+        if width is None:
+            continue
+        block = np.ascontiguousarray(X[:, at:at + width])
+        at += width
+        out[b] = block[:, 0] if width == 1 else block.reshape(len(X), -1, 3)
+    return out
+
+
+def join_columns(blocks: Mapping[str, np.ndarray], inputs: Sequence[str]) -> np.ndarray:
+    """X of the blocks `inputs`, in that order (split_columns' inverse)."""
+    n = len(next(iter(blocks.values())))
+    return np.column_stack([np.asarray(blocks[b], dtype=float).reshape(n, -1) for b in inputs]) if inputs else \
+        np.empty((n, 0))
 
 
 @dataclass
@@ -58,6 +98,12 @@ class Footholds:
             self.source = [""] * n
         if not self.ids:
             self.ids = [str(i) for i in range(n)]
+
+    def matrix(self, inputs: Sequence[str]) -> np.ndarray:
+        """The columns `inputs` (`COLUMNS`' names) of these footholds: a predictor's X."""
+        blocks = {"features": self.X, "slope": self.slope, "true_slope": self.true_slope, "friction": self.friction,
+                  "contacts": self.contacts, "true_contacts": self.true_contacts}
+        return join_columns(blocks, inputs)
 
     def __len__(self) -> int:
         return len(self.X)

@@ -45,9 +45,10 @@ def calibrated(model: _Model, footholds: Footholds, coverage: float = COVERAGE, 
     """The model with its fallback fitted on the footholds, and its interval: {"model": WithFallback,
     "half_width": q, "cv_mae": the out-of-fold MAE, "n_cv": labels}."""
     wrapped = WithFallback(model)
-    pred, truth = out_of_fold(wrapped, footholds, INTERVAL_FOLDS, seed)
+    X = footholds.matrix(wrapped.inputs)
+    pred, truth = out_of_fold(wrapped, X, footholds.mu, INTERVAL_FOLDS, seed)
     q = conformal_half_width(pred - truth, coverage)
-    return {"model": wrapped.fit(footholds), "half_width": q, "cv_mae": mae(pred, truth), "n_cv": len(truth)}
+    return {"model": wrapped.fit(X, footholds.mu), "half_width": q, "cv_mae": mae(pred, truth), "n_cv": len(truth)}
 
 
 def bounds(pred: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:

@@ -56,8 +56,10 @@ from analysis.predictors import (
     KnnModel,
     WithFallback,
     _Model,
+    fit_on,
     mae,
     make_model,
+    predict_on,
     unknown_fraction,
 )
 from contract.errors import LogError
@@ -79,21 +81,22 @@ def near_to_far(split: Split, params: PredictParams | None = None) -> tuple[Pred
     if labelled.sum() < 2:
         raise LogError(f"only {int(labelled.sum())} labelled footholds with complete patches to learn from")
     try:
-        cluster = ClusterModel(params.method, params.k, params.ks, params.index, params.random_state).fit(split.fit)
+        cluster = fit_on(ClusterModel(params.method, params.k, params.ks, params.index, params.random_state), split.fit)
     except ValueError as exc:
         raise LogError(str(exc)) from None
     test, mu_te = split.test, split.test.mu
+    X_te = test.matrix(ClusterModel.inputs)
     rows: list[dict[str, Any]] = []
     for row in cluster.sweep_:
-        pred = cluster.predict(test, int(row["k"]))
+        pred = cluster.predict(X_te, int(row["k"]))
         rows.append({"k": row["k"], "mae": mae(pred, mu_te), "unknown_fraction": unknown_fraction(pred)}
                     | {key: v for key, v in row.items() if key != "k"})
-    pred = cluster.predict(test)
+    pred = cluster.predict(X_te)
     row = next(r for r in rows if r["k"] == cluster.k_)
     baseline = {"name": "knn", "mae": float("nan")}
     if len(test):
-        knn = KnnModel(params.knn_neighbours).fit(split.fit)
-        baseline = {"name": f"knn{knn.regressor_.n_neighbors}", "mae": mae(knn.predict(test), mu_te)}
+        knn = fit_on(KnnModel(params.knn_neighbours), split.fit)
+        baseline = {"name": f"knn{knn.regressor_.n_neighbors}", "mae": mae(predict_on(knn, test), mu_te)}
     mu_tr = split.fit.mu[labelled]
     prediction = Prediction(cluster.k_, cluster.k_rule_, row["mae"], row["unknown_fraction"], int(labelled.sum()),
                             len(test), rows, baseline, mae(np.full(len(mu_te), mu_tr.mean()), mu_te), mu_te, pred,
@@ -108,7 +111,7 @@ def calibrate(name: str, model: _Model, split: Split, prediction: Prediction, pa
     """The model `name` (unfitted) with its fallback and its interval (analysis.intervals) on the split: the
     tested footholds' values, bounds and fallbacks into the prediction and its row; the fitted model returned."""
     cal = calibrated(model, split.fit, params.coverage, params.random_state)
-    pred, source = cal["model"].predict_with_source(split.test)
+    pred, source = cal["model"].predict_with_source(split.test.matrix(cal["model"].inputs))
     lower, upper = bounds(pred, cal["half_width"])
     truth = split.test.mu
     known = np.isfinite(truth)
@@ -132,16 +135,16 @@ def fit_models(split: Split, prediction: Prediction, params: PredictParams) -> d
     for name in params.models:
         if name == "cluster":
             continue
-        model = make_model(name, params.random_state)
+        model = make_model(name, params.random_state, split.fit.protocol, split.fit.period_s)
         try:
-            model.fit(split.fit)
+            fit_on(model, split.fit)
         except ValueError as exc:
             if name not in ORACLES:
                 raise LogError(f"model {name}: {exc}") from None
             prediction.models.append({"name": name, "mae": None, "unknown_fraction": None,
                                       "n_test": len(split.test), "note": str(exc)})
             continue
-        pred = model.predict(split.test)
+        pred = predict_on(model, split.test)
         prediction.models.append(_model_row(name, pred, split.test.mu, _model_info(model)))
         prediction.model_preds[name] = pred
         fitted[name] = model
@@ -226,7 +229,8 @@ def predict_map(prediction: Prediction, models: Mapping[str, WithFallback], dem:
     for name, model in models.items():
         if name in ORACLES and truth is None:
             continue
-        pred, source = model.predict_with_source(cells)  # one prediction a cell: the map and its bound share it
+        # one prediction a cell: the map and its bound share it
+        pred, source = model.predict_with_source(cells.matrix(model.inputs))
         mu = np.where(source == "model", pred, np.nan).reshape(dem.shape)
         if name == "cluster":
             prediction.mu_map = mu

@@ -1,11 +1,13 @@
 """Predictors of μ_F for footholds nobody has probed: the paper's cluster method and four others.
 
-Every predictor is a scikit-learn estimator: parameters in ``__init__``, ``fit(footholds)``,
-``predict(footholds)`` and fitted attributes with a trailing underscore, so ``sklearn.base.clone`` and
-``get_params`` work. ``fit`` takes every foothold that may inform it: the labelled ones (finite ``mu``)
-label, and the unlabelled ones (``mu`` NaN: the ones to predict, never their labels) join the
-clustering as in the paper. ``predict`` returns NaN where a model cannot say (an unknown cluster, a
-patch with holes).
+Every predictor is a scikit-learn estimator: parameters in ``__init__``, ``fit(X, y)``, ``predict(X)`` and
+fitted attributes with a trailing underscore, so that ``clone``, ``cross_val_score``, ``GridSearchCV`` and a
+``Pipeline`` take them, and scikit-learn's estimator checks pass (tests/test_predictors.py). X holds the columns a
+model's ``inputs`` name (the patch features, the contact slope α, the contacts, the virtual rig's truth):
+``Footholds.matrix(model.inputs)`` builds it, ``fit_on`` and ``predict_on`` do both. ``fit`` takes every foothold
+that may inform it: the labelled ones (finite y) label, and the unlabelled ones (y NaN: the ones to predict, never
+their labels) join the clustering as in the paper. ``predict`` returns NaN where a model cannot say (an unknown
+cluster, a patch with holes).
 
 - :class:`ClusterModel` (``cluster``): the paper. Clusters of the patch features (k by a validity index),
   each labelled with the mean μ_F of its labelled members.
@@ -41,13 +43,15 @@ from sklearn.ensemble import GradientBoostingRegressor
 from sklearn.model_selection import KFold
 from sklearn.neighbors import KNeighborsRegressor
 from sklearn.preprocessing import MinMaxScaler
+from sklearn.utils import Tags
+from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_data
 
 from analysis.choices import MODELS
 from analysis.cluster import make_estimator
-from analysis.footholds import Footholds
+from analysis.footholds import Footholds, join_columns, split_columns
 from analysis.forward import forward_mu_f
 from analysis.validity import INDICES, best_k, evaluate, partition_of
-from contract.probemaths import ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
 FALLBACK = "physics"  # where a model cannot say (WithFallback): known wherever the DEM is
 FOLDS = 5
@@ -66,38 +70,77 @@ def planar_residuals(grid: np.ndarray, alpha: np.ndarray, mu: np.ndarray) -> np.
 
 # -- the models -------------------------------------------------------------------------------------------
 class _Model(RegressorMixin, BaseEstimator):
-    name = ""
+    """A predictor of μ_F: ``fit(X, y)`` and ``predict(X)`` on the columns `inputs` names, in that order
+    (`analysis.footholds.Footholds.matrix` builds them; `split_columns` says how any array is read). A label NaN is a
+    foothold to predict, which informs the fit only where a model learns from unlabelled footholds (the cluster
+    method's clustering); a NaN in X (a patch with holes, a contact not found) is a foothold it may not know."""
 
-    def score(self, footholds: Footholds, y: np.ndarray | None = None, sample_weight: None = None) -> float:
+    name = ""
+    inputs: tuple[str, ...] = ("features",)
+    _min_samples = 1
+
+    def _fit_data(self, X: np.ndarray, y: np.ndarray | None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        if y is None:
+            raise ValueError(f"{type(self).__name__} requires y to be passed, but the target y is None")
+        X = validate_data(self, X, reset=True, ensure_all_finite="allow-nan", dtype=np.float64,
+                          ensure_min_samples=self._min_samples)
+        y = column_or_1d(y, warn=True).astype(float)
+        if np.isinf(y).any():  # NaN is a foothold to predict; infinity is no label
+            raise ValueError("Input y contains infinity")
+        if not np.isfinite(y).any():
+            raise ValueError(f"{type(self).__name__}: no labelled foothold (every label is NaN)")
+        if len(y) != len(X):
+            raise ValueError(f"{len(y)} labels for {len(X)} footholds")
+        return split_columns(X, self.inputs), y
+
+    def _predict_data(self, X: np.ndarray) -> dict[str, np.ndarray]:
+        check_is_fitted(self)
+        return split_columns(validate_data(self, X, reset=False, ensure_all_finite="allow-nan", dtype=np.float64),
+                             self.inputs)
+
+    def score(self, X: np.ndarray, y: np.ndarray, sample_weight: None = None) -> float:
         """Negative MAE over the footholds it can predict (larger is better, as scikit-learn scores)."""
-        return -mae(self.predict(footholds), footholds.mu if y is None else y)
+        return -mae(self.predict(X), np.asarray(y, dtype=float))
+
+    def __sklearn_tags__(self) -> Tags:
+        tags = super().__sklearn_tags__()
+        tags.input_tags.allow_nan = True  # a patch with holes, a contact not found: NaN in, NaN (unknown) out
+        if tags.regressor_tags is not None:
+            tags.regressor_tags.poor_score = True  # the score is -MAE, never the R² > 0.5 sklearn's checks ask
+        return tags
+
+
+def _complete(features: np.ndarray) -> np.ndarray:
+    return np.isfinite(features).all(axis=1) if features.size else np.zeros(len(features), dtype=bool)
 
 
 class ClusterModel(_Model):
-    """The paper's near-to-far method (§IV.C)."""
+    """The paper's near-to-far method (§IV.C) on the patch features (X: the features)."""
 
     name = "cluster"
+    _min_samples = 2
 
     def __init__(self, method: str = "kmeans", k: int | None = None, ks: Sequence[int] = tuple(range(2, 31)),
                  index: str = "DI", random_state: int = 0, target: str = "mu") -> None:
         self.method, self.k, self.ks, self.index, self.random_state = method, k, ks, index, random_state
         self.target = target
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ClusterModel:
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
-        ok = footholds.complete
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ClusterModel:
+        b, y = self._fit_data(X, y)
+        features = b["features"]
+        ok = _complete(features)
         labelled = ok & np.isfinite(y)
         if labelled.sum() < 2:
             raise ValueError(f"only {int(labelled.sum())} labelled footholds with complete patches to learn from")
-        self.scaler_ = MinMaxScaler().fit(footholds.X[ok])
-        Z = self._scaled(footholds.X[ok])
+        self.scaler_ = MinMaxScaler().fit(features[ok])
+        Z = self._scaled(features[ok])
         ks = [k for k in self.ks if k < len(Z)] if self.k is None else [self.k]
         if not ks or max(ks) > len(Z):
             raise ValueError(f"cannot make {self.k or min(self.ks)} clusters of {len(Z)} footholds")
         self.fitted_, self.sweep_ = {}, []
         for k in ks:
             est = make_estimator(self.method, k, self.random_state).fit(Z)
-            labels = np.full(len(footholds), -1)
+            labels = np.full(len(features), -1)
             labels[ok] = est.labels_
             self.fitted_[k] = (est, group_mean(labels[labelled], y[labelled], k))
             row: dict[str, float] = {"k": k}
@@ -120,66 +163,71 @@ class ClusterModel(_Model):
         """The cluster of each feature row (-1 where the patch has holes)."""
         est = self.fitted_[k or self.k_][0]
         out = np.full(len(X), -1, dtype=np.int32)
-        ok = np.isfinite(X).all(axis=1) if X.size else np.zeros(len(X), dtype=bool)
+        ok = _complete(X)
         if ok.any():
             out[ok] = est.predict(self._scaled(X[ok]))
         return out
 
-    def predict(self, footholds: Footholds, k: int | None = None) -> np.ndarray:
-        labels = self.clusters(footholds.X, k)
+    def predict(self, X: np.ndarray, k: int | None = None) -> np.ndarray:
+        labels = self.clusters(self._predict_data(X)["features"], k)
         cmu = self.fitted_[k or self.k_][1]
         return np.where(labels >= 0, cmu[np.maximum(labels, 0)], np.nan)
 
 
 class KnnModel(_Model):
-    """k-nearest-neighbours regression on the range-scaled features (the scaling of every foothold)."""
+    """k-nearest-neighbours regression on the range-scaled features (the scaling of every foothold; X: the features)."""
 
     name = "knn"
 
     def __init__(self, n_neighbors: int = 5) -> None:
         self.n_neighbors = n_neighbors
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> KnnModel:
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
-        ok = footholds.complete
+    def fit(self, X: np.ndarray, y: np.ndarray) -> KnnModel:
+        b, y = self._fit_data(X, y)
+        features = b["features"]
+        ok = _complete(features)
         labelled = ok & np.isfinite(y)
         if not labelled.any():
             raise ValueError("no labelled footholds with complete patches to learn from")
-        self.scaler_ = MinMaxScaler().fit(footholds.X[ok])
+        self.scaler_ = MinMaxScaler().fit(features[ok])
         self.regressor_ = KNeighborsRegressor(n_neighbors=min(self.n_neighbors, int(labelled.sum())))
-        self.regressor_.fit(self._scaled(footholds.X[labelled]), y[labelled])
+        self.regressor_.fit(self._scaled(features[labelled]), y[labelled])
         return self
 
     def _scaled(self, X: np.ndarray) -> np.ndarray:
         return np.clip(self.scaler_.transform(X), -1, 2)
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        out = np.full(len(footholds), np.nan)
-        ok = footholds.complete
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        features = self._predict_data(X)["features"]
+        out = np.full(len(features), np.nan)
+        ok = _complete(features)
         if ok.any():
-            out[ok] = self.regressor_.predict(self._scaled(footholds.X[ok]))
+            out[ok] = self.regressor_.predict(self._scaled(features[ok]))
         return out
 
 
 class PhysicsModel(_Model):
     """μ̂_F = max(0, tan(atan μ̂ - α)) with μ̂ the friction that fits the labels best (least absolute
-    error, a 1-D search), α the contact slope of each foothold."""
+    error, a 1-D search), α the contact slope of each foothold (X: α)."""
 
     name = "physics"
+    inputs = ("slope",)
 
     def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0)) -> None:
         self.mu_range = mu_range
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> PhysicsModel:
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
-        ok = np.isfinite(y) & np.isfinite(footholds.slope)
+    def fit(self, X: np.ndarray, y: np.ndarray) -> PhysicsModel:
+        b, y = self._fit_data(X, y)
+        slope = b["slope"]
+        ok = np.isfinite(y) & np.isfinite(slope)
         if not ok.any():
             raise ValueError("no labelled footholds with a known contact slope to fit the friction to")
-        self.friction_ = fit_friction(footholds.slope[ok], y[ok], self.mu_range)
+        self.friction_ = fit_friction(slope[ok], y[ok], self.mu_range)
         return self
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        return planar_mu_f(self.friction_, footholds.slope)
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        slope = self._predict_data(X)["slope"]
+        return planar_mu_f(self.friction_, slope)
 
 
 def fit_friction(alpha: np.ndarray, mu: np.ndarray, mu_range: tuple[float, float] = (0.05, 3.0)) -> float:
@@ -198,21 +246,24 @@ def fit_friction(alpha: np.ndarray, mu: np.ndarray, mu_range: tuple[float, float
 class HybridModel(_Model):
     """The model that cross-validates best on the training footholds: physics plus a learned correction of its
     residual μ_F - μ̂_F from the patch features and α, or one of the `alternatives`, the forward model and the
-    cluster method (each with the physics model where it cannot say).
+    cluster method (each with the physics model where it cannot say). X: the features, α and the contacts.
 
     ``correction``: "cluster" (the mean residual of each feature cluster, no correction in an unknown
     one), "gbm" (scikit-learn's gradient boosting, small and regularised), "none", or "auto": the one
     with the smallest cross-validated MAE over the labelled training footholds (``cv`` folds; physics
     refitted in every fold), so a correction that does not help is not used. With "auto", the
     ``alternatives`` ("forward", "near_to_far") join the same folds, and the smallest MAE of all is used
-    (``correction_`` names it). ``cv_mae_`` holds every candidate's."""
+    (``correction_`` names it). ``cv_mae_`` holds every candidate's. `protocol`, `period_s`: the forward
+    alternative's sweep."""
 
     name = "hybrid"
+    inputs = ("features", "slope", "contacts")
 
     def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12,
-                 alternatives: tuple[str, ...] = ("forward", "near_to_far")) -> None:
+                 alternatives: tuple[str, ...] = ("forward", "near_to_far"), protocol: ProbeProtocol | None = None,
+                 period_s: float = CONTROL_PERIOD_S) -> None:
         self.correction, self.cv, self.random_state, self.cluster_k = correction, cv, random_state, cluster_k
-        self.alternatives = alternatives
+        self.alternatives, self.protocol, self.period_s = alternatives, protocol, period_s
 
     def _corrector(self, kind: str) -> BaseEstimator:
         if kind == "cluster":
@@ -227,45 +278,49 @@ class HybridModel(_Model):
 
     def _alternative(self, kind: str) -> _Model:
         if kind == "forward":
-            return ForwardModel()
+            return ForwardModel(protocol=self.protocol, period_s=self.period_s)
         if kind == "near_to_far":
             return ClusterModel(random_state=self.random_state)
         raise ValueError(f"alternatives must be forward or near_to_far, got {kind!r}")
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> HybridModel:
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
+    def fit(self, X: np.ndarray, y: np.ndarray) -> HybridModel:
+        b, y = self._fit_data(X, y)
         kinds = ("none", "cluster", "gbm") if self.correction == "auto" else (self.correction,)
         alternatives = tuple(self.alternatives) if self.correction == "auto" else ()
         for kind in kinds:
             self._corrector(kind)  # a bad name fails before any fit
         for kind in alternatives:
             self._alternative(kind)
-        self.cv_mae_ = self._cross_validate(footholds, y, kinds, alternatives) if len(kinds) > 1 else {}
+        self.cv_mae_ = self._cross_validate(b, y, kinds, alternatives) if len(kinds) > 1 else {}
         self.correction_ = min(self.cv_mae_, key=lambda k: self.cv_mae_[k]) if self.cv_mae_ else kinds[0]
-        self.physics_, self.corrector_ = self._fit_once(footholds, y, self.correction_ if self.correction_ in kinds
+        self.physics_, self.corrector_ = self._fit_once(b, y, self.correction_ if self.correction_ in kinds
                                                         else "none")
-        self.alternative_ = WithFallback(self._alternative(self.correction_)).fit(footholds, y) \
-            if self.correction_ in alternatives else None
+        self.alternative_ = self._fit_alternative(self.correction_, b, y) if self.correction_ in alternatives else None
         return self
 
-    def _fit_once(self, footholds: Footholds, y: np.ndarray, kind: str) -> tuple[PhysicsModel, BaseEstimator]:
-        physics = PhysicsModel().fit(footholds, y)
-        residual = y - physics.predict(footholds)
+    def _fit_alternative(self, kind: str, b: dict[str, np.ndarray], y: np.ndarray) -> WithFallback:
+        model = WithFallback(self._alternative(kind))
+        return model.fit(join_columns(b, model.inputs), y)
+
+    def _fit_once(self, b: dict[str, np.ndarray], y: np.ndarray, kind: str) -> tuple[PhysicsModel, BaseEstimator]:
+        slope = join_columns(b, PhysicsModel.inputs)
+        physics = PhysicsModel().fit(slope, y)
+        residual = y - physics.predict(slope)
         corrector = clone(self._corrector(kind))
         if kind == "none":
             return physics, corrector
         if kind == "cluster":
-            corrector.fit(footholds, residual)
+            corrector.fit(b["features"], residual)
         else:
-            ok = footholds.complete & np.isfinite(residual)
-            corrector.fit(_gbm_inputs(footholds)[ok], residual[ok])
+            ok = _complete(b["features"]) & np.isfinite(residual)
+            corrector.fit(_gbm_inputs(b)[ok], residual[ok])
         return physics, corrector
 
-    def _cross_validate(self, footholds: Footholds, y: np.ndarray, kinds: Sequence[str],
+    def _cross_validate(self, b: dict[str, np.ndarray], y: np.ndarray, kinds: Sequence[str],
                         alternatives: Sequence[str] = ()) -> dict[str, float]:
         """Every candidate's MAE over the same folds; an alternative that cannot be fitted on a fold (no
         contacts known, footholds of mixed protocols) is no candidate."""
-        labelled = np.flatnonzero(np.isfinite(y) & footholds.complete & np.isfinite(footholds.slope))
+        labelled = np.flatnonzero(np.isfinite(y) & _complete(b["features"]) & np.isfinite(b["slope"]))
         folds = KFold(min(self.cv, len(labelled)), shuffle=True, random_state=self.random_state)
         errors: dict[str, list[np.ndarray]] = {k: [] for k in (*kinds, *alternatives)}
         truth = []
@@ -273,80 +328,90 @@ class HybridModel(_Model):
         for fit_idx, test_idx in folds.split(labelled):
             y_fold = np.full(len(y), np.nan)
             y_fold[labelled[fit_idx]] = y[labelled[fit_idx]]
-            test = footholds.take(labelled[test_idx])
+            test = {name: block[labelled[test_idx]] for name, block in b.items()}
             truth.append(y[labelled[test_idx]])
             for kind in kinds:
-                physics, corrector = self._fit_once(footholds, y_fold, kind)
+                physics, corrector = self._fit_once(b, y_fold, kind)
                 errors[kind].append(self._combine(physics, corrector, kind, test))
             for kind in alternatives:
                 try:
-                    errors[kind].append(WithFallback(self._alternative(kind)).fit(footholds, y_fold).predict(test))
+                    model = self._fit_alternative(kind, b, y_fold)
+                    errors[kind].append(model.predict(join_columns(test, model.inputs)))
                 except ValueError:
                     failed.add(kind)
         t = np.concatenate(truth)
         return {k: mae(np.concatenate(v), t) for k, v in errors.items() if k not in failed}
 
     @staticmethod
-    def _combine(physics: PhysicsModel, corrector: BaseEstimator, kind: str, footholds: Footholds) -> np.ndarray:
-        base = physics.predict(footholds)
+    def _combine(physics: PhysicsModel, corrector: BaseEstimator, kind: str, b: dict[str, np.ndarray]) -> np.ndarray:
+        base = physics.predict(join_columns(b, PhysicsModel.inputs))
         if kind == "none":
             return base
         if kind == "cluster":
-            correction = np.nan_to_num(corrector.predict(footholds), nan=0.0)  # unknown cluster: physics alone
+            correction = np.nan_to_num(corrector.predict(b["features"]), nan=0.0)  # unknown cluster: physics alone
         else:
-            correction = np.zeros(len(footholds))
-            ok = footholds.complete & np.isfinite(footholds.slope)
+            correction = np.zeros(len(base))
+            ok = _complete(b["features"]) & np.isfinite(b["slope"])
             if ok.any():
-                correction[ok] = corrector.predict(_gbm_inputs(footholds)[ok])
+                correction[ok] = corrector.predict(_gbm_inputs(b)[ok])
         return np.maximum(0.0, base + correction)
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        b = self._predict_data(X)
         if self.alternative_ is not None:
-            return self.alternative_.predict(footholds)
-        return self._combine(self.physics_, self.corrector_, self.correction_, footholds)
+            return self.alternative_.predict(join_columns(b, self.alternative_.inputs))
+        return self._combine(self.physics_, self.corrector_, self.correction_, b)
 
 
 class _NoCorrection(BaseEstimator):
     """The physics alone (a correction that cross-validation found not to help)."""
 
 
-def _gbm_inputs(footholds: Footholds) -> np.ndarray:
-    return np.column_stack([footholds.X, footholds.slope])
+def _gbm_inputs(b: dict[str, np.ndarray]) -> np.ndarray:
+    return np.column_stack([b["features"], b["slope"]])
 
 
 class OracleModel(_Model):
     """The physics formula with the true friction and the ground truth's contact slope. Fits nothing."""
 
     name = "oracle"
+    inputs = ("true_slope", "friction")
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> OracleModel:
-        if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_slope).any():
+    def fit(self, X: np.ndarray, y: np.ndarray) -> OracleModel:
+        b, _ = self._fit_data(X, y)
+        if not np.isfinite(b["friction"]).any() or not np.isfinite(b["true_slope"]).any():
             raise ValueError("the oracle needs virtual-rig logs (the simulator's friction and ground-truth terrain)")
         self.fitted_ = True
         return self
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        return planar_mu_f(footholds.friction, footholds.true_slope)
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        b = self._predict_data(X)
+        return planar_mu_f(b["friction"], b["true_slope"])
 
 
 class ForwardModel(_Model):
     """The probe's forward model (`analysis.forward`): the contacts where the ball rests on the DEM, what they
-    bear per direction under Coulomb friction μ̂, and the protocol's sweep against it; μ̂ the one friction
-    that fits the labels best (least absolute error: a grid of 0.01, then a bounded refinement)."""
+    bear per direction under Coulomb friction μ̂, and the protocol's sweep against it (`protocol`, stepped by the
+    control period `period_s`); μ̂ the one friction that fits the labels best (least absolute error: a grid of
+    0.01, then a bounded refinement). X: the contacts."""
 
     name = "forward"
+    inputs = ("contacts",)
 
-    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0)) -> None:
-        self.mu_range = mu_range
+    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0), protocol: ProbeProtocol | None = None,
+                 period_s: float = CONTROL_PERIOD_S) -> None:
+        self.mu_range, self.protocol, self.period_s = mu_range, protocol, period_s
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardModel:
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ForwardModel:
         from scipy.optimize import minimize_scalar
 
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
-        ok = np.isfinite(y) & np.isfinite(footholds.contacts[:, 0, 2])
+        b, y = self._fit_data(X, y)
+        contacts = b["contacts"]
+        protocol, period = _sweep(self.protocol, self.period_s)
+        ok = np.isfinite(y) & np.isfinite(contacts[:, 0, 2])
         if not ok.any():
             raise ValueError("no labelled footholds where the ball's contacts on the DEM are known")
-        normals, labels, (protocol, period) = footholds.contacts[ok], y[ok], _sweep(footholds)
+        normals, labels = contacts[ok], y[ok]
 
         def loss(mu: float) -> float:
             return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol, period) - labels)))
@@ -358,19 +423,20 @@ class ForwardModel(_Model):
         self.friction_ = float(res.x) if res.fun <= loss(g) else g
         return self
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.contacts, self.friction_, *_sweep(footholds))
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        contacts = self._predict_data(X)["contacts"]
+        return forward_mu_f(contacts, self.friction_, *_sweep(self.protocol, self.period_s))
 
 
-def _sweep(footholds: Footholds) -> tuple[ProbeProtocol, float]:
+def _sweep(protocol: ProbeProtocol | None, period_s: float) -> tuple[ProbeProtocol, float]:
     """The protocol and the control period the forward model's sweep steps by: one of each for all footholds."""
-    if footholds.protocol is None:
+    if protocol is None:
         raise ValueError("these footholds come from logs probed with different protocols: the forward model's sweep "
                          "is one protocol's (predict from logs of one protocol)")
-    if not np.isfinite(footholds.period_s):
+    if not np.isfinite(period_s):
         raise ValueError("these footholds come from rigs of different control periods: the forward model's sweep "
                          "steps by one (predict from logs of one rig)")
-    return footholds.protocol, footholds.period_s
+    return protocol, period_s
 
 
 class ForwardOracleModel(_Model):
@@ -378,20 +444,27 @@ class ForwardOracleModel(_Model):
     limit of a predictor of geometry and one friction. Fits nothing; virtual-rig logs only."""
 
     name = "forward_oracle"
+    inputs = ("true_contacts", "friction")
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ForwardOracleModel:
-        _sweep(footholds)
-        if not np.isfinite(footholds.friction).any() or not np.isfinite(footholds.true_contacts[:, 0, 2]).any():
+    def __init__(self, protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> None:
+        self.protocol, self.period_s = protocol, period_s
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ForwardOracleModel:
+        b, _ = self._fit_data(X, y)
+        _sweep(self.protocol, self.period_s)
+        if not np.isfinite(b["friction"]).any() or not np.isfinite(b["true_contacts"][:, 0, 2]).any():
             raise ValueError("the forward oracle needs virtual-rig logs (the simulator's friction and terrain)")
         self.fitted_ = True
         return self
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        return forward_mu_f(footholds.true_contacts, footholds.friction, *_sweep(footholds))
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        b = self._predict_data(X)
+        return forward_mu_f(b["true_contacts"], b["friction"], *_sweep(self.protocol, self.period_s))
 
 
 class WithFallback(_Model):
-    """`model`, and where it predicts NaN the physics model, then the training labels' mean."""
+    """`model`, and where it predicts NaN the physics model, then the training labels' mean. X: the model's
+    columns, then α if the model does not take it."""
 
     def __init__(self, model: _Model) -> None:
         self.model = model
@@ -400,52 +473,72 @@ class WithFallback(_Model):
     def name(self) -> str:  # type: ignore[override]  # the wrapped model's
         return self.model.name
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> WithFallback:
-        y = footholds.mu if y is None else np.asarray(y, dtype=float)
-        self.model_ = clone(self.model).fit(footholds, y)
+    @property
+    def inputs(self) -> tuple[str, ...]:  # type: ignore[override]  # the wrapped model's, and α
+        own = tuple(self.model.inputs)
+        return own if "slope" in own else (*own, "slope")
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> WithFallback:
+        b, y = self._fit_data(X, y)
+        self.model_ = clone(self.model).fit(join_columns(b, self.model.inputs), y)
         try:
-            self.fallback_: PhysicsModel | None = PhysicsModel().fit(footholds, y)
+            self.fallback_: PhysicsModel | None = PhysicsModel().fit(join_columns(b, PhysicsModel.inputs), y)
         except ValueError:  # no labelled foothold with a known slope: the mean alone
             self.fallback_ = None
         self.mean_ = float(np.nanmean(y)) if np.isfinite(y).any() else float("nan")
         return self
 
-    def predict(self, footholds: Footholds) -> np.ndarray:
-        return self.predict_with_source(footholds)[0]
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return self.predict_with_source(X)[0]
 
-    def predict_with_source(self, footholds: Footholds) -> tuple[np.ndarray, np.ndarray]:
+    def predict_with_source(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predictions and, per foothold, what made it: "model" (the model itself), FALLBACK or "mean"."""
-        pred = np.asarray(self.model_.predict(footholds), dtype=float)
+        b = self._predict_data(X)
+        pred = np.asarray(self.model_.predict(join_columns(b, self.model.inputs)), dtype=float)
         source = np.full(len(pred), "model", dtype=object)
         missing = ~np.isfinite(pred)
         if missing.any() and self.fallback_ is not None:
-            pred[missing] = self.fallback_.predict(footholds.take(missing))
+            pred[missing] = self.fallback_.predict(join_columns(b, PhysicsModel.inputs)[missing])
             source[missing] = FALLBACK
         missing = ~np.isfinite(pred)
         pred[missing], source[missing] = self.mean_, "mean"
         return pred, source
 
 
-def out_of_fold(model: _Model, footholds: Footholds, folds: int = FOLDS, seed: int = 0) -> tuple[np.ndarray,
-                                                                                                   np.ndarray]:
+def out_of_fold(model: _Model, X: np.ndarray, y: np.ndarray, folds: int = FOLDS, seed: int = 0) -> tuple[
+        np.ndarray, np.ndarray]:
     """(predictions, labels) of the labelled footholds, each predicted by `model` fitted with its fold's labels
-    hidden. Fewer than 2 labels: empty."""
-    labelled = np.flatnonzero(footholds.labelled)
+    hidden (the unlabelled footholds join every fit). Fewer than 2 labels: empty."""
+    y = np.asarray(y, dtype=float)
+    labelled = np.flatnonzero(np.isfinite(y))
     if len(labelled) < 2:
         return np.empty(0), np.empty(0)
     pred = np.full(len(labelled), np.nan)
     for fit_idx, test_idx in KFold(min(folds, len(labelled)), shuffle=True, random_state=seed).split(labelled):
-        y = np.full(len(footholds), np.nan)
-        y[labelled[fit_idx]] = footholds.mu[labelled[fit_idx]]
+        y_fold = np.full(len(y), np.nan)
+        y_fold[labelled[fit_idx]] = y[labelled[fit_idx]]
         try:
-            fitted = clone(model).fit(footholds, y)
+            fitted = clone(model).fit(X, y_fold)
         except ValueError:  # a fold too small for this model: its footholds count as missed by the most
             continue
-        pred[test_idx] = fitted.predict(footholds.take(labelled[test_idx]))
-    return pred, footholds.mu[labelled]
+        pred[test_idx] = fitted.predict(X[labelled[test_idx]])
+    return pred, y[labelled]
 
 
-def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:
+def fit_on(model: _Model, footholds: Footholds, y: np.ndarray | None = None) -> _Model:
+    """`model` fitted on the footholds' columns it takes (`Footholds.matrix`) and their labels (or `y`)."""
+    return model.fit(footholds.matrix(model.inputs), footholds.mu if y is None else y)
+
+
+def predict_on(model: _Model, footholds: Footholds) -> np.ndarray:
+    """`model`'s μ̂_F at the footholds."""
+    return np.asarray(model.predict(footholds.matrix(model.inputs)), dtype=float)
+
+
+def make_model(name: str, random_state: int = 0, protocol: ProbeProtocol | None = None,
+               period_s: float = CONTROL_PERIOD_S, **cluster: Any) -> _Model:
+    """The predictor `name` (analysis.choices.MODELS); `protocol` and `period_s` (the footholds'): the sweep of the
+    forward models."""
     if name == "cluster":
         return ClusterModel(random_state=random_state, **cluster)
     if name == "knn":
@@ -453,13 +546,13 @@ def make_model(name: str, random_state: int = 0, **cluster: Any) -> _Model:
     if name == "physics":
         return PhysicsModel()
     if name == "hybrid":
-        return HybridModel(random_state=random_state)
+        return HybridModel(random_state=random_state, protocol=protocol, period_s=period_s)
     if name == "oracle":
         return OracleModel()
     if name == "forward":
-        return ForwardModel()
+        return ForwardModel(protocol=protocol, period_s=period_s)
     if name == "forward_oracle":
-        return ForwardOracleModel()
+        return ForwardOracleModel(protocol=protocol, period_s=period_s)
     raise ValueError(f"unknown model {name!r}; choose from {', '.join(MODELS)} or all")
 
 

@@ -22,9 +22,11 @@ from analysis.predictors import (
     KnnModel,
     PhysicsModel,
     _Model,
+    fit_on,
     friction_angle_grid,
     group_mean,
     planar_residuals,
+    predict_on,
 )
 from contract.probemaths import planar_mu_f
 
@@ -232,10 +234,11 @@ class ExploreClusters(ClusterModel):
     the probed footholds) does not depend on the labels, so K-means runs at the first fit only (0.3-0.5 s on
     the 5 mm lattice, a tenth of a probe) and every later fit recomputes the clusters' mean μ_F."""
 
-    def fit(self, footholds: Footholds, y: np.ndarray | None = None) -> ExploreClusters:
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ExploreClusters:
         if getattr(self, "estimator_", None) is None:
-            return super().fit(footholds, y)
-        self.cluster_mu_ = cluster_means(self, footholds.X, footholds.mu if y is None else np.asarray(y, float))
+            super().fit(X, y)
+            return self
+        self.cluster_mu_ = cluster_means(self, self._fit_data(X, y)[0]["features"], np.asarray(y, float))
         self.fitted_[self.k_] = (self.estimator_, self.cluster_mu_)
         return self
 
@@ -246,7 +249,9 @@ def cluster_means(model: ClusterModel, X: np.ndarray, y: np.ndarray) -> np.ndarr
     return group_mean(labels[ok], y[ok], model.k_)
 
 
-def make_explore_model(params: ExploreParams) -> _Model:
+def make_explore_model(params: ExploreParams, footholds: Footholds) -> _Model:
+    """The explorer's model (`footholds`: the candidates, whose protocol and control period the forward model's sweep
+    takes)."""
     if params.model == "physics":
         return PhysicsModel()
     if params.model == "hybrid":
@@ -254,7 +259,7 @@ def make_explore_model(params: ExploreParams) -> _Model:
     if params.model == "knn":
         return KnnModel()
     if params.model == "forward":
-        return ForwardModel()
+        return ForwardModel(protocol=footholds.protocol, period_s=footholds.period_s)
     return ExploreClusters(k=params.cluster_k, random_state=params.seed)
 
 
@@ -281,10 +286,10 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
         fit = c.footholds.take(idx[take])
         fit.mu = y[take]
         try:
-            model = clone(state.model).fit(Footholds.concat([fit, c.map_cells()]))
+            model = fit_on(clone(state.model), Footholds.concat([fit, c.map_cells()]))
         except ValueError:
             continue
-        out[b] = model.predict(c.footholds)
+        out[b] = predict_on(model, c.footholds)
     return out
 
 

@@ -98,7 +98,7 @@ def budget(name: str, logs: list[Path]) -> dict[str, float]:
     from analysis.footholds import Footholds, contact_slope
     from analysis.forward import SIM_CONTACT_TOLERANCE_M, foothold_contacts, forward_mu_f
     from analysis.labels import label_log, log_protocol
-    from analysis.predictors import ForwardModel
+    from analysis.predictors import ForwardModel, fit_on, predict_on
     from contract.contact import capacity, sweep_directions
     from contract.probemaths import LABELLED, planar_mu_f
     from contract.terrain import collision_terrain
@@ -143,7 +143,7 @@ def budget(name: str, logs: list[Path]) -> dict[str, float]:
     fh = Footholds(np.repeat(xy[None], len(logs), 0).reshape(-1, 2), np.zeros((labels.size, 1)), labels.ravel(),
                    contacts=np.repeat(dem_contacts[None], len(logs), 0).reshape(-1, *dem_contacts.shape[1:]),
                    protocol=protocol)
-    fitted = ForwardModel().fit(fh)
+    fitted = fit_on(ForwardModel(protocol=fh.protocol, period_s=fh.period_s), fh)
     offsets = np.linalg.norm(landed - xy[None], axis=-1)
     row = {
         "floor (repeatability)": err(np.nanmedian(labels, axis=0)),
@@ -152,7 +152,7 @@ def budget(name: str, logs: list[Path]) -> dict[str, float]:
         "+ sweep (forward_oracle)": err(forward_mu_f(contacts, mu_true, protocol)),
         "+ where the foot landed": err(at_land),
         "forward on the DEM, true μ": err(forward_mu_f(dem_contacts, mu_true, protocol)),
-        f"forward, fitted μ {fitted.friction_:.3f}": err(fitted.predict(fh).reshape(labels.shape)),
+        f"forward, fitted μ {fitted.friction_:.3f}": err(predict_on(fitted, fh).reshape(labels.shape)),
     }
     print(f"{name}: {len(logs)} seeds x {len(ids)} footholds, {int(known.sum())} labels; landing "
           f"{1e3 * np.nanmedian(offsets):.1f} mm from the target (median; 90th percentile "

@@ -132,7 +132,7 @@ def map_speed(parts: list, params: object, size_m: float) -> None:
     from analysis.dem import Dem, foot_surface
     from analysis.footholds import make_split
     from analysis.predict import map_footholds
-    from analysis.predictors import make_model
+    from analysis.predictors import fit_on, make_model, predict_on
     from contract.terrain import load_terrain
 
     terrain = load_terrain("natural", size_m=size_m, cell_size=1e-3, seed=3)
@@ -150,9 +150,9 @@ def map_speed(parts: list, params: object, size_m: float) -> None:
     print(f"map {dem.shape[1]}x{dem.shape[0]} = {dem.heights.size:.0e} cells: foot surface {t_foot:.2f} s, "
           f"features + contact slope {t_cells:.2f} s (the baseline)")
     for name in MODELS:
-        model = make_model(name).fit(split.fit)
+        model = fit_on(make_model(name, protocol=split.fit.protocol, period_s=split.fit.period_s), split.fit)
         t0 = time.perf_counter()
-        mu = model.predict(cells)
+        mu = predict_on(model, cells)
         t = time.perf_counter() - t0
         print(f"  {name:8s} predict {t:.2f} s ({t / t_cells:.2f}x the features); end to end "
               f"{t_foot + t_cells + t:.2f} s; {np.isfinite(mu).mean():.1%} of the cells known")

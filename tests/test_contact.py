@@ -227,6 +227,6 @@ def test_the_forward_model_fits_the_friction_that_made_the_labels() -> None:
     p = ProbeProtocol()
     mu = forward_mu_f(normals, 0.6, p)
     fh = Footholds(np.zeros((60, 2)), np.zeros((60, 1)), mu, contacts=normals, protocol=p)
-    model = clone(ForwardModel()).fit(fh)
+    model = clone(ForwardModel(protocol=p)).fit(fh.matrix(ForwardModel.inputs), fh.mu)
     assert model.friction_ == pytest.approx(0.6, abs=0.003)
-    assert np.abs(model.predict(fh) - mu).max() < 0.005
+    assert np.abs(model.predict(fh.matrix(ForwardModel.inputs)) - mu).max() < 0.005

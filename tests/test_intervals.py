@@ -37,7 +37,7 @@ def test_intervals_cover_ninety_percent_of_new_labels(model: PhysicsModel | Clus
         data = synthetic(600, seed)
         train, test = data.take(np.arange(150)), data.take(np.arange(150, 600))
         cal = calibrated(model, Footholds.concat([train, test.unlabelled()]), 0.9, seed)
-        lower, upper = bounds(cal["model"].predict(test), cal["half_width"])
+        lower, upper = bounds(cal["model"].predict(test.matrix(cal["model"].inputs)), cal["half_width"])
         covered.append(np.mean((test.mu >= lower) & (test.mu <= upper)))
         widths.append(cal["half_width"])
     print(f"{type(model).__name__}: coverage {np.round(covered, 3)}, half-widths {np.round(widths, 3)}")
@@ -53,7 +53,7 @@ def test_a_model_that_cannot_say_falls_back_and_says_so() -> None:
     data.X[:10] = np.nan  # holes: no cluster
     data.slope[:3] = np.nan  # ... and no slope either
     cal = calibrated(ClusterModel(k=5), data, 0.9)
-    pred, source = cal["model"].predict_with_source(data)
+    pred, source = cal["model"].predict_with_source(data.matrix(cal["model"].inputs))
     assert np.isfinite(pred).all()
     assert list(source[:3]) == ["mean"] * 3 and list(source[3:10]) == [FALLBACK] * 7
     assert set(source[10:]) == {"model"}

@@ -1,15 +1,29 @@
-"""The predictors: scikit-learn estimators, the contact slope, the physics fit and the hybrid's choice."""
+"""The predictors: scikit-learn estimators on the footholds' columns (`Footholds.matrix`), the contact slope, the
+physics fit and the hybrid's choice."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from sklearn.base import clone
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
+from analysis.choices import MODELS
 from analysis.dem import Dem, foot_surface
 from analysis.footholds import Footholds, contact_slope, slope_map
 from analysis.forward import as_contacts
-from analysis.predictors import MODELS, ClusterModel, HybridModel, OracleModel, PhysicsModel, mae, make_model
+from analysis.predictors import (
+    ClusterModel,
+    HybridModel,
+    KnnModel,
+    OracleModel,
+    PhysicsModel,
+    WithFallback,
+    fit_on,
+    mae,
+    make_model,
+    predict_on,
+)
 from contract.probemaths import planar_mu_f
 
 
@@ -29,49 +43,49 @@ def footholds(n: int = 240, seed: int = 0, friction: float = 0.7, bonus: float =
 def test_models_are_sklearn_estimators() -> None:
     train, test = footholds(seed=1), footholds(seed=2)
     for name in MODELS:
-        model = make_model(name)
+        model = make_model(name, protocol=train.protocol)
         assert clone(model).get_params() == model.get_params()
-        pred = model.fit(train).predict(test)
+        pred = model.fit(train.matrix(model.inputs), train.mu).predict(test.matrix(model.inputs))
         assert pred.shape == (len(test),) and np.isfinite(pred).mean() > 0.9
         assert mae(pred, test.mu) < 0.2, name
-        assert model.score(test) == pytest.approx(-mae(pred, test.mu))
+        assert model.score(test.matrix(model.inputs), test.mu) == pytest.approx(-mae(pred, test.mu))
         assert any(k.endswith("_") and not k.startswith("_") for k in vars(model)), name  # fitted attributes
 
 
 def test_physics_recovers_the_friction() -> None:
-    model = PhysicsModel().fit(footholds(friction=0.62))
+    model = fit_on(PhysicsModel(), footholds(friction=0.62))
     assert model.friction_ == pytest.approx(0.62, abs=0.01)
     assert planar_mu_f(0.8, np.radians([0.0, 60.0])).tolist() == [pytest.approx(0.8), 0.0]  # too steep: 0
 
 
 def test_hybrid_learns_what_the_slope_does_not_show() -> None:
     train, test = footholds(seed=3, bonus=0.25), footholds(seed=4, bonus=0.25)
-    hybrid = HybridModel().fit(train)
+    hybrid = fit_on(HybridModel(protocol=train.protocol), train)
     assert hybrid.correction_ in ("cluster", "gbm") and hybrid.cv_mae_[hybrid.correction_] < hybrid.cv_mae_["none"]
-    physics = PhysicsModel().fit(train)
-    assert mae(hybrid.predict(test), test.mu) < 0.6 * mae(physics.predict(test), test.mu)
+    physics = fit_on(PhysicsModel(), train)
+    assert mae(predict_on(hybrid, test), test.mu) < 0.6 * mae(predict_on(physics, test), test.mu)
     with pytest.raises(ValueError, match="correction"):
-        HybridModel(correction="forest").fit(train)
+        fit_on(HybridModel(correction="forest"), train)
 
 
 def test_cluster_model_is_the_paper_method() -> None:
     f = footholds(seed=5)
     f.mu[::2] = np.nan  # unlabelled footholds join the clustering, not the labels
-    model = ClusterModel(k=4).fit(f)
+    model = ClusterModel(k=4).fit(f.X, f.mu)
     labels = model.clusters(f.X)
     for c in range(4):
         members = (labels == c) & np.isfinite(f.mu)
         assert model.cluster_mu_[c] == pytest.approx(f.mu[members].mean())
     holes = f.X.copy()
     holes[0, 0] = np.nan
-    assert np.isnan(model.predict(Footholds(f.xy, holes, f.mu))[0])  # a patch with holes: unknown
+    assert np.isnan(model.predict(holes)[0])  # a patch with holes: unknown
 
 
 def test_oracle_needs_a_ground_truth() -> None:
     f = footholds()
     with pytest.raises(ValueError, match="virtual-rig"):
-        OracleModel().fit(Footholds(f.xy, f.X, f.mu, slope=f.slope))
-    assert mae(OracleModel().fit(f).predict(f), f.mu) < 0.03
+        fit_on(OracleModel(), Footholds(f.xy, f.X, f.mu, slope=f.slope))
+    assert mae(predict_on(fit_on(OracleModel(), f), f), f.mu) < 0.03
 
 
 def test_contact_slope_of_a_plane_and_of_a_valley() -> None:
@@ -97,10 +111,10 @@ def test_logs_of_different_protocols_pool_for_every_model_but_the_forward_ones()
     b.protocol = ProbeProtocol(tangential_ramp_per_s=0.5)
     pooled = Footholds.concat([a, b])
     assert pooled.protocol is None
-    assert np.isfinite(PhysicsModel().fit(pooled).predict(pooled)).all()
+    assert np.isfinite(predict_on(fit_on(PhysicsModel(), pooled), pooled)).all()
     for name in ("forward", "forward_oracle"):
         with pytest.raises(ValueError, match="different protocols"):
-            make_model(name).fit(pooled)
+            fit_on(make_model(name, protocol=pooled.protocol), pooled)
     assert Footholds.concat([a, footholds(seed=3)]).protocol == a.protocol
 
 
@@ -121,9 +135,10 @@ def test_the_forward_models_sweep_steps_by_the_logs_control_period(tmp_path) -> 
     normals = np.full((40, 4, 3), np.nan)
     normals[:, 0] = np.column_stack([np.sin(tilt), np.zeros(40), np.cos(tilt)])
     p = ProbeProtocol(rotation_hz=7.0)
-    fh = Footholds(np.zeros((40, 2)), np.zeros((40, 1)), np.full(40, np.nan), friction=np.full(40, 0.7),
+    fh = Footholds(np.zeros((40, 2)), np.zeros((40, 1)), np.full(40, 0.5), friction=np.full(40, 0.7),
                    true_contacts=normals, protocol=p, period_s=2e-3)
-    got = ForwardOracleModel().fit(fh).predict(fh)
+    model = fit_on(ForwardOracleModel(protocol=fh.protocol, period_s=fh.period_s), fh)
+    got = predict_on(model, fh)
     np.testing.assert_array_equal(got, forward_mu_f(normals, 0.7, p, 2e-3))
     assert np.abs(got - forward_mu_f(normals, 0.7, p, CONTROL_PERIOD_S)).max() > 1e-3  # the period matters
     cfg = RigConfig()
@@ -136,3 +151,36 @@ def test_the_forward_models_sweep_steps_by_the_logs_control_period(tmp_path) -> 
         pass
     with Log.open(tmp_path / "none.mcap") as log:
         assert log_control_period_s(log) == CONTROL_PERIOD_S
+
+
+@parametrize_with_checks([ClusterModel(k=3), KnnModel(), PhysicsModel(), OracleModel(), WithFallback(KnnModel())])
+def test_the_predictors_pass_scikit_learns_estimator_checks(estimator, check) -> None:
+    """On any array: X's last columns are the named ones a model takes (α; true α, friction), the features all
+    before them. The forward models and the hybrid take 12-13 columns of contacts, wider than the checks' arrays:
+    the test below puts them through scikit-learn's tools on their own columns."""
+    check(estimator)
+
+
+@pytest.mark.parametrize("name", ["forward", "forward_oracle", "hybrid", "cluster", "physics"])
+def test_the_predictors_compose_with_scikit_learns_tools(name: str) -> None:
+    """cross_val_score, GridSearchCV and a Pipeline take them on the footholds' matrix; a pickle round trip
+    predicts the same."""
+    import pickle
+
+    from sklearn.model_selection import GridSearchCV, KFold, cross_val_score
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import FunctionTransformer
+
+    f = footholds(n=120, seed=6)
+    model = make_model(name, protocol=f.protocol)
+    X, y = f.matrix(model.inputs), f.mu
+    scores = cross_val_score(model, X, y, cv=KFold(3, shuffle=True, random_state=0))
+    assert scores.shape == (3,) and np.all(scores > -0.2), scores  # -MAE on held-out folds
+    grid = {"forward": {"mu_range": [(0.05, 3.0), (0.05, 1.0)]}, "forward_oracle": {"period_s": [1e-3, 2e-3]},
+            "hybrid": {"cluster_k": [4, 8]}, "cluster": {"k": [3, 6]}, "physics": {"mu_range": [(0.05, 3.0)]}}[name]
+    search = GridSearchCV(model, grid, cv=KFold(2, shuffle=True, random_state=0)).fit(X, y)
+    assert search.best_params_.keys() == grid.keys()
+    pipe = make_pipeline(FunctionTransformer(lambda a: a), clone(model)).fit(X, y)
+    fitted = clone(model).fit(X, y)
+    np.testing.assert_array_equal(pipe.predict(X), fitted.predict(X))
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(fitted)).predict(X), fitted.predict(X))
