@@ -30,12 +30,7 @@ from sklearn.model_selection import KFold
 from analysis.candidates import Candidates, ExploreParams
 from analysis.footholds import Footholds
 from analysis.forward import forward_mu_f
-from analysis.predictors import (
-    _Model,
-    fit_on,
-    mae,
-    predict_on,
-)
+from analysis.predictors import _Model, fit_on, mae, predict_on
 from analysis.strategies import Choice, ExploreState, NoCandidateError, make_explore_model, make_strategy
 from contract.probemaths import ProbeProtocol, planar_mu_f
 

@@ -47,18 +47,18 @@ from analysis.forward import (
     no_contacts,
     normal_map,
 )
+from analysis.hybrid import HybridModel
 from analysis.intervals import bounds, calibrated
+from analysis.models import make_model
 from analysis.prediction import Prediction, PredictParams, best_calibrated
 from analysis.predictors import (
     FALLBACK,
     ClusterModel,
-    HybridModel,
     KnnModel,
     WithFallback,
     _Model,
     fit_on,
     mae,
-    make_model,
     predict_on,
     unknown_fraction,
 )

@@ -15,10 +15,10 @@ from sklearn.preprocessing import MinMaxScaler
 from analysis.candidates import Candidates, ExploreParams
 from analysis.choices import STRATEGIES
 from analysis.footholds import Footholds
+from analysis.hybrid import HybridModel
 from analysis.predictors import (
     ClusterModel,
     ForwardModel,
-    HybridModel,
     KnnModel,
     PhysicsModel,
     _Model,

@@ -131,8 +131,9 @@ def map_speed(parts: list, params: object, size_m: float) -> None:
     from analysis.choices import MODELS
     from analysis.dem import Dem, foot_surface
     from analysis.footholds import make_split
+    from analysis.models import make_model
     from analysis.predict import map_footholds
-    from analysis.predictors import fit_on, make_model, predict_on
+    from analysis.predictors import fit_on, predict_on
     from contract.terrain import load_terrain
 
     terrain = load_terrain("natural", size_m=size_m, cell_size=1e-3, seed=3)

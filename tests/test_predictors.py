@@ -12,18 +12,9 @@ from analysis.choices import MODELS
 from analysis.dem import Dem, foot_surface
 from analysis.footholds import Footholds, contact_slope, slope_map
 from analysis.forward import as_contacts
-from analysis.predictors import (
-    ClusterModel,
-    HybridModel,
-    KnnModel,
-    OracleModel,
-    PhysicsModel,
-    WithFallback,
-    fit_on,
-    mae,
-    make_model,
-    predict_on,
-)
+from analysis.hybrid import HybridModel
+from analysis.models import make_model
+from analysis.predictors import ClusterModel, KnnModel, OracleModel, PhysicsModel, WithFallback, fit_on, mae, predict_on
 from contract.probemaths import planar_mu_f
 
 
