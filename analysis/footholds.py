@@ -64,6 +64,10 @@ def join_columns(blocks: Mapping[str, np.ndarray], inputs: Sequence[str]) -> np.
         np.empty((n, 0))
 
 
+def _not_given() -> np.ndarray:
+    return np.empty(0)
+
+
 @dataclass
 class Footholds:
     """Footholds of one or more logs: where, their patch features, their labels and their contact slopes."""
@@ -73,14 +77,14 @@ class Footholds:
     mu: np.ndarray  # (n,) μ_F, NaN = not labelled (aborted, incomplete, or hidden because it is tested)
     source: list[str] = field(default_factory=list)  # log of each foothold
     ids: list[str] = field(default_factory=list)
-    # None fills with NaN in __post_init__: after construction these are always arrays
-    slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the DEM's foot surface, radians
-    true_slope: np.ndarray = None  # type: ignore[assignment]  # (n,) α from the ground truth (virtual rig), else NaN
-    friction: np.ndarray = None  # type: ignore[assignment]  # (n,) the simulator's friction (virtual rig), else NaN
+    # not given: unknown (NaN; contacts: none), filled in by __post_init__ to the footholds' count
+    slope: np.ndarray = field(default_factory=_not_given)  # (n,) α from the DEM's foot surface, radians
+    true_slope: np.ndarray = field(default_factory=_not_given)  # (n,) α from the ground truth (virtual rig)
+    friction: np.ndarray = field(default_factory=_not_given)  # (n,) the simulator's friction (virtual rig)
     # (n, K, 3) contact normals where the ball rests (analysis.forward.foothold_contacts), NaN-padded: on the
     # DEM, and on the simulator's own contact surface (virtual rig)
-    contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
-    true_contacts: np.ndarray = None  # type: ignore[assignment]  # an array after __post_init__
+    contacts: np.ndarray = field(default_factory=_not_given)
+    true_contacts: np.ndarray = field(default_factory=_not_given)
     # how the labels were probed (the forward model's sweep); None for footholds pooled from logs whose
     # protocols differ, which only the forward models refuse
     protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)
@@ -89,10 +93,10 @@ class Footholds:
     def __post_init__(self) -> None:
         n = len(self.X)
         for name in ("slope", "true_slope", "friction"):
-            if getattr(self, name) is None:
+            if getattr(self, name) is None or not np.size(getattr(self, name)):
                 setattr(self, name, np.full(n, np.nan))
         for name in ("contacts", "true_contacts"):
-            if getattr(self, name) is None:
+            if getattr(self, name) is None or not np.size(getattr(self, name)):
                 setattr(self, name, no_contacts(n))
         if not self.source:
             self.source = [""] * n
