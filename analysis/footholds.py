@@ -60,8 +60,12 @@ def split_columns(X: np.ndarray, inputs: Sequence[str]) -> dict[str, np.ndarray]
 def join_columns(blocks: Mapping[str, np.ndarray], inputs: Sequence[str]) -> np.ndarray:
     """X of the blocks `inputs`, in that order (split_columns' inverse)."""
     n = len(next(iter(blocks.values())))
-    return np.column_stack([np.asarray(blocks[b], dtype=float).reshape(n, -1) for b in inputs]) if inputs else \
-        np.empty((n, 0))
+    parts = []
+    for b in inputs:
+        block = np.asarray(blocks[b], dtype=float)
+        width = COLUMNS[b] or (block.shape[1] if block.ndim == 2 else 0)  # no footholds: the widths still hold
+        parts.append(block.reshape(n, width))
+    return np.column_stack(parts) if parts else np.empty((n, 0))
 
 
 def _not_given() -> np.ndarray:

@@ -92,8 +92,8 @@ class _Model(RegressorMixin, BaseEstimator):
 
     def _predict_data(self, X: np.ndarray) -> dict[str, np.ndarray]:
         check_is_fitted(self)
-        return split_columns(validate_data(self, X, reset=False, ensure_all_finite="allow-nan", dtype=np.float64),
-                             self.inputs)
+        X = validate_data(self, X, reset=False, ensure_all_finite="allow-nan", dtype=np.float64, ensure_min_samples=0)
+        return split_columns(X, self.inputs)  # no footholds to predict: no predictions
 
     def score(self, X: np.ndarray, y: np.ndarray, sample_weight: None = None) -> float:
         """Negative MAE over the footholds it can predict (larger is better, as scikit-learn scores)."""

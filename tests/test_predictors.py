@@ -175,3 +175,12 @@ def test_the_predictors_compose_with_scikit_learns_tools(name: str) -> None:
     fitted = clone(model).fit(X, y)
     np.testing.assert_array_equal(pipe.predict(X), fitted.predict(X))
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(fitted)).predict(X), fitted.predict(X))
+
+
+def test_no_footholds_to_predict_is_no_prediction() -> None:
+    """A target with no footholds (a DEM the training half leaves nothing of): every model predicts nothing."""
+    train = footholds(seed=7)
+    none = train.take(np.zeros(len(train), dtype=bool))
+    for name in MODELS:
+        model = fit_on(make_model(name, protocol=train.protocol), train)
+        assert predict_on(model, none).shape == (0,), name
