@@ -53,7 +53,7 @@ def split_columns(X: np.ndarray, inputs: Sequence[str]) -> dict[str, np.ndarray]
             continue
         block = np.ascontiguousarray(X[:, at:at + width])
         at += width
-        out[b] = block[:, 0] if width == 1 else block.reshape(len(X), -1, 3)
+        out[b] = block[:, 0] if width == 1 else block.reshape(len(X), width // 3, 3)
     return out
 
 
