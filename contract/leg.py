@@ -86,14 +86,23 @@ def contact_force(q: np.ndarray, force_sensor: np.ndarray, mass_below_sensor: fl
     """(..., 3): the force the ground applies to the foot (world frame) from the sensor's force reading.
 
     The sensor carries the lower shank and the foot (`mass_below_sensor`, another rig's in an imported log):
-    F_sensor = R^T (-F_contact - m g). `R`: the sensor's orientation when it is known already (the control tick's
-    kinematics), else from the joint angles `q`."""
+    F_sensor = R^T (-F_contact - m g). `R`: the sensor's orientation when it is known already, else from the joint
+    angles `q`."""
     R = shank_rotation(q) if R is None else R
-    f = np.asarray(force_sensor, dtype=float)
-    weight = np.array([0.0, 0.0, -mass_below_sensor * GRAVITY])
-    if R.ndim == 2 and f.ndim == 1:  # one reading (the tick): a 3 x 3 product, a tenth of einsum's cost
-        return cast(np.ndarray, -(R @ f) - weight)
-    return cast(np.ndarray, -np.einsum("...ij,...j->...i", R, f) - weight)
+    return sensor_to_contact(R, np.asarray(force_sensor, dtype=float), weight_below_sensor(mass_below_sensor))
+
+
+def weight_below_sensor(mass_below_sensor: float = MASS_BELOW_SENSOR) -> np.ndarray:
+    """m g of what the sensor carries, in the world (z up)."""
+    return np.array([0.0, 0.0, -mass_below_sensor * GRAVITY])
+
+
+def sensor_to_contact(R: np.ndarray, force_sensor: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """F_contact = -R F_sensor - m g (`contact_force`), for the control tick's one reading (a 3 x 3 product, a tenth
+    of einsum's cost) or many."""
+    if R.ndim == 2 and force_sensor.ndim == 1:
+        return cast(np.ndarray, -(R @ force_sensor) - weight)
+    return cast(np.ndarray, -np.einsum("...ij,...j->...i", R, force_sensor) - weight)
 
 
 def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,8 @@ from contract.leg import (
     THIGH,
     THIGH_MASS,
     UPPER_SHANK_MASS,
-    contact_force,
+    sensor_to_contact,
+    weight_below_sensor,
 )
 
 # a row of the chain table: parent row (-1: the world), joint's index in q (-1: welded), position in the
@@ -168,6 +169,7 @@ class LegKinematics:
         self.joint_ranges = np.array([JOINT_RANGES[j] for j in JOINTS])
         self.table, self.leaf, self.site = chain_table(), len(CHAIN_BODIES) - 1, FT_BODY
         self.gravity = GRAVITY
+        self._weight = weight_below_sensor(self.mass_below_sensor)
         self._q = b""
         self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         self.update(np.zeros(3))  # compiles (or loads numba's cache) now, not in the first tick
@@ -218,9 +220,9 @@ class LegKinematics:
 
     def contact_force(self, q: np.ndarray, force_sensor: np.ndarray) -> np.ndarray:
         """Force the ground applies to the foot (world frame) from the sensor's force reading
-        (`contract.leg.contact_force`, with this tick's sensor orientation)."""
+        (`contract.leg.contact_force`, with this tick's sensor orientation and the weight computed once)."""
         self.update(q)
-        return contact_force(q, force_sensor, self.mass_below_sensor, R=self._R)
+        return sensor_to_contact(self._R, np.asarray(force_sensor, dtype=float), self._weight)
 
     def expected_unloaded_reading(self, q: np.ndarray) -> np.ndarray:
         """What an ideal sensor reads in the air: only the weight below it."""
