@@ -19,6 +19,8 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 from contract.viewer import die_with_parent
@@ -45,10 +47,14 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # the second process dies with this one (SIGKILL too), and a Ctrl-C or an error here stops it at once: its log
-    # closes as SIGTERM unwinds it, where a process pool's exit would wait for it to finish the incline
-    pool = multiprocessing.get_context("spawn").Pool(1, initializer=die_with_parent)
+    # closes as SIGTERM unwinds it (a process pool's exit waited for it to finish the incline; its terminate() could
+    # hang on a worker stopped mid-task, so it is one plain process and a pipe)
+    ctx = multiprocessing.get_context("spawn")
+    receive, send = ctx.Pipe(duplex=False)
+    side = ctx.Process(target=_side_process, args=(send, str(out), incline_cycles, force), name="demo-side")
+    side.start()
+    send.close()
     try:
-        side = pool.apply_async(side_jobs, (str(out), incline_cycles, force))
         print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the incline "
               "experiment and the synthetic study run in a second process", flush=True)
         log = out / "blocks.mcap"
@@ -61,19 +67,50 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
                   "this folder.", "", "## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
         report += analyse_session(log, out, force)
         print("== waiting for the incline experiment and the synthetic study", flush=True)
-        report += side.get()
+        report += _side_result(receive, side)
     except BaseException:
-        pool.terminate()
+        _stop(side)
         raise
     finally:
-        pool.close()
-        pool.join()
+        receive.close()
+        side.join()
     write_text(out / "info.json", json.dumps(info, indent=2), force=force)
     write_text(out / "README.md", "\n".join(report) + "\n", force=force)
     files = sorted(p.name for p in out.iterdir() if p.is_file())
     print(f"\ndone in {time.perf_counter() - t0:.0f} s: {out}/README.md\n  " + ", ".join(files))
     print(f"  open the recording with: .venv/bin/footprobe replay {log}  (or .venv/bin/rerun {out / 'blocks.rrd'})")
     return 0
+
+
+def _side_process(send: Connection, out: str, incline_cycles: int, force: bool) -> None:
+    """The second process: `side_jobs`, its report's lines (or its error) back through the pipe."""
+    die_with_parent()
+    try:
+        send.send(("lines", side_jobs(out, incline_cycles, force)))
+    except Exception as exc:
+        send.send(("error", exc))
+
+
+def _side_result(receive: Connection, side: BaseProcess) -> list[str]:
+    try:
+        kind, value = receive.recv()
+    except EOFError:  # it died without a word (killed)
+        side.join()
+        raise RuntimeError(f"the demo's second process (incline, synthetic study) died: exit {side.exitcode}") from None
+    if kind == "error":
+        raise value
+    return list(value)
+
+
+SIDE_STOP_S = 30.0  # SIGTERM closes its logs as it unwinds; one that has not ended by then is killed
+
+
+def _stop(side: BaseProcess) -> None:
+    if side.is_alive():
+        side.terminate()
+        side.join(SIDE_STOP_S)
+    if side.is_alive():
+        side.kill()
 
 
 def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
