@@ -125,7 +125,7 @@ _LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None  # loade
 _PR_SET_PDEATHSIG = 1
 
 
-def die_with_parent() -> None:
-    """preexec_fn for the processes footprobe starts (twins, viewers): SIGTERM when we die, even by SIGKILL."""
+def die_with_parent(signum: int = signal.SIGTERM) -> None:
+    """preexec_fn for the processes footprobe starts (twins, viewers): `signum` when we die, even by SIGKILL."""
     if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signum))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import signal
 import time
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -83,8 +84,10 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
 
 
 def _side_process(send: Connection, out: str, incline_cycles: int, force: bool) -> None:
-    """The second process: `side_jobs`, its report's lines (or its error) back through the pipe."""
-    die_with_parent()
+    """The second process: `side_jobs`, its report's lines (or its error) back through the pipe. It is killed
+    outright when the demo dies (it runs simulated sessions only: nothing to disable, and its log stays recoverable);
+    a demo that is only stopped first asks it with SIGTERM (`_stop`), which closes its logs."""
+    die_with_parent(signal.SIGKILL)
     try:
         send.send(("lines", side_jobs(out, incline_cycles, force)))
     except Exception as exc:
