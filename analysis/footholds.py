@@ -68,6 +68,11 @@ def join_columns(blocks: Mapping[str, np.ndarray], inputs: Sequence[str]) -> np.
     return np.column_stack(parts) if parts else np.empty((n, 0))
 
 
+def complete_rows(features: np.ndarray) -> np.ndarray:
+    """The rows (footholds) whose patch features are all known: no hole in the patch."""
+    return np.isfinite(features).all(axis=1) if features.size else np.zeros(len(features), dtype=bool)
+
+
 def _not_given() -> np.ndarray:
     return np.empty(0)
 
@@ -118,7 +123,7 @@ class Footholds:
 
     @property
     def complete(self) -> np.ndarray:
-        return np.isfinite(self.X).all(axis=1) if self.X.size else np.zeros(len(self), dtype=bool)
+        return complete_rows(self.X)
 
     @property
     def labelled(self) -> np.ndarray:

@@ -11,8 +11,8 @@ from sklearn.base import BaseEstimator, clone
 from sklearn.ensemble import GradientBoostingRegressor
 from sklearn.model_selection import KFold
 
-from analysis.footholds import join_columns
-from analysis.predictors import ClusterModel, ForwardModel, PhysicsModel, WithFallback, _complete, _Model, mae
+from analysis.footholds import complete_rows, join_columns
+from analysis.predictors import ClusterModel, ForwardModel, PhysicsModel, WithFallback, _Model, mae
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
 
@@ -85,7 +85,7 @@ class HybridModel(_Model):
         if kind == "cluster":
             corrector.fit(b["features"], residual)
         else:
-            ok = _complete(b["features"]) & np.isfinite(residual)
+            ok = complete_rows(b["features"]) & np.isfinite(residual)
             corrector.fit(_gbm_inputs(b)[ok], residual[ok])
         return physics, corrector
 
@@ -93,7 +93,7 @@ class HybridModel(_Model):
                         alternatives: Sequence[str] = ()) -> dict[str, float]:
         """Every candidate's MAE over the same folds; an alternative that cannot be fitted on a fold (no
         contacts known, footholds of mixed protocols) is no candidate."""
-        labelled = np.flatnonzero(np.isfinite(y) & _complete(b["features"]) & np.isfinite(b["slope"]))
+        labelled = np.flatnonzero(np.isfinite(y) & complete_rows(b["features"]) & np.isfinite(b["slope"]))
         folds = KFold(min(self.cv, len(labelled)), shuffle=True, random_state=self.random_state)
         errors: dict[str, list[np.ndarray]] = {k: [] for k in (*kinds, *alternatives)}
         truth = []
@@ -124,7 +124,7 @@ class HybridModel(_Model):
             correction = np.nan_to_num(corrector.predict(b["features"]), nan=0.0)  # unknown cluster: physics alone
         else:
             correction = np.zeros(len(base))
-            ok = _complete(b["features"]) & np.isfinite(b["slope"])
+            ok = complete_rows(b["features"]) & np.isfinite(b["slope"])
             if ok.any():
                 correction[ok] = corrector.predict(_gbm_inputs(b)[ok])
         return np.maximum(0.0, base + correction)

@@ -45,7 +45,7 @@ from sklearn.utils import Tags
 from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_data
 
 from analysis.cluster import make_estimator
-from analysis.footholds import Footholds, join_columns, split_columns
+from analysis.footholds import Footholds, complete_rows, join_columns, split_columns
 from analysis.forward import forward_mu_f
 from analysis.validity import INDICES, best_k, evaluate, partition_of
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
@@ -107,10 +107,6 @@ class _Model(RegressorMixin, BaseEstimator):
         return tags
 
 
-def _complete(features: np.ndarray) -> np.ndarray:
-    return np.isfinite(features).all(axis=1) if features.size else np.zeros(len(features), dtype=bool)
-
-
 class ClusterModel(_Model):
     """The paper's near-to-far method (§IV.C) on the patch features (X: the features)."""
 
@@ -125,7 +121,7 @@ class ClusterModel(_Model):
     def fit(self, X: np.ndarray, y: np.ndarray) -> ClusterModel:
         b, y = self._fit_data(X, y)
         features = b["features"]
-        ok = _complete(features)
+        ok = complete_rows(features)
         labelled = ok & np.isfinite(y)
         if labelled.sum() < 2:
             raise ValueError(f"only {int(labelled.sum())} labelled footholds with complete patches to learn from")
@@ -160,7 +156,7 @@ class ClusterModel(_Model):
         """The cluster of each feature row (-1 where the patch has holes)."""
         est = self.fitted_[k or self.k_][0]
         out = np.full(len(X), -1, dtype=np.int32)
-        ok = _complete(X)
+        ok = complete_rows(X)
         if ok.any():
             out[ok] = est.predict(self._scaled(X[ok]))
         return out
@@ -182,7 +178,7 @@ class KnnModel(_Model):
     def fit(self, X: np.ndarray, y: np.ndarray) -> KnnModel:
         b, y = self._fit_data(X, y)
         features = b["features"]
-        ok = _complete(features)
+        ok = complete_rows(features)
         labelled = ok & np.isfinite(y)
         if not labelled.any():
             raise ValueError("no labelled footholds with complete patches to learn from")
@@ -197,7 +193,7 @@ class KnnModel(_Model):
     def predict(self, X: np.ndarray) -> np.ndarray:
         features = self._predict_data(X)["features"]
         out = np.full(len(features), np.nan)
-        ok = _complete(features)
+        ok = complete_rows(features)
         if ok.any():
             out[ok] = self.regressor_.predict(self._scaled(features[ok]))
         return out

@@ -139,9 +139,10 @@ def _covers(table: dict[str, Callable], kinds: object, device: str) -> None:
         raise ImportError(f"rig.registry's {device} factories {sorted(table)} are not rig.kinds' {get_args(kinds)}")
 
 
-for _table, _kinds, _device in ((DRIVES, DrivesKind, "drives"), (FORCETORQUE, ForceTorqueKind, "forcetorque"),
-                                (TRACKERS, TrackerKind, "tracker"), (CAMERAS, DepthKind, "depth")):
-    _covers(_table, _kinds, _device)
+_covers(DRIVES, DrivesKind, "drives")
+_covers(FORCETORQUE, ForceTorqueKind, "forcetorque")
+_covers(TRACKERS, TrackerKind, "tracker")
+_covers(CAMERAS, DepthKind, "depth")
 
 
 def _kind(table: dict[str, Callable], kind: str | None, device: str) -> Callable:

@@ -4,16 +4,7 @@ BAG is a rosbag2 folder (MCAP or sqlite3 storage), a bare `.mcap` or `.db3`, or 
 them (ros.export says why rosbags). MAP.toml says which topic plays which part (`BagMap`). Everything the map
 names is checked against the bag before the log is opened: the topics, their types, the joints, and the chain of
 transforms from the world to the depth camera. The imported log says where it came from in its `footprobe.import`
-metadata (the bag, its topics, the map).
-
-    [topics]
-    wrench = "/ati/ft"              # geometry_msgs/msg/WrenchStamped, sensor frame
-    joint_states = "/joint_states"  # sensor_msgs/msg/JointState
-    foot_pose = "/vicon/foot"       # geometry_msgs/msg/PoseStamped, world frame (or markers = ...)
-    [joints]                        # footprobe's joint = the bag's joint name
-    hip_abduction = "j1"
-    hip_flexion = "j2"
-    knee = "j3"
+metadata (the bag, its topics, the map). `ros.bagmap` shows a map.
 """
 
 from __future__ import annotations

@@ -29,7 +29,6 @@ def _calibrate_arguments(p: argparse.ArgumentParser) -> None:
 @command("calibrate-camera", "the depth camera's extrinsic from a scan and touched points (or a plane)",
          _calibrate_arguments)
 def _cmd_calibrate_camera(args: argparse.Namespace) -> int:
-
     from footprobe.calibrate import calibrate_camera
 
     fit, prior, out = calibrate_camera(Path(args.rig), Path(args.scan), Path(args.output), force=args.force,

@@ -23,7 +23,6 @@ def _campaign_arguments(p: argparse.ArgumentParser) -> None:
 @command("campaign", "many probe sessions on Dask (local by default), resumable, with a manifest",
          _campaign_arguments)
 def _cmd_campaign(args: argparse.Namespace) -> int:
-
     from footprobe.campaign import MANIFEST, CampaignConfig, run_campaign, write_report
 
     if args.report:

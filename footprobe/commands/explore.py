@@ -57,7 +57,6 @@ def _explore_arguments(p: argparse.ArgumentParser) -> None:
 @command("explore", "active exploration: choose each foothold to probe from the DEM and the labels so far",
          _explore_arguments)
 def _cmd_explore(args: argparse.Namespace) -> int:
-
     from analysis.candidates import ExploreParams
     from analysis.dem import Dem
     from footprobe.explore import compare, explore_session, format_compare, format_explore

@@ -35,7 +35,6 @@ def _incline_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("incline", "the incline experiment of Fig. 6", _incline_arguments)
 def _cmd_incline(args: argparse.Namespace) -> int:
-
     from rig.experiment import incline_experiment
 
     cfg = rig_config(args)

@@ -40,7 +40,6 @@ def _probe_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("probe", "a probe session: scan, then probe every foothold", _probe_arguments)
 def _cmd_probe(args: argparse.Namespace) -> int:
-
     from rig.experiment import format_summary, parse_footholds, probe_session
 
     cfg = rig_config(args)

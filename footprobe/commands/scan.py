@@ -32,7 +32,6 @@ def _scan_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("scan", "record a depth scan of the terrain", _scan_arguments)
 def _cmd_scan(args: argparse.Namespace) -> int:
-
     from rig.experiment import scan_session
 
     result = scan_session(rig_config(args), Path(args.output), args.frames, live=live_config(args), force=args.force,

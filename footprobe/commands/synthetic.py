@@ -31,7 +31,6 @@ def _synthetic_arguments(p: argparse.ArgumentParser) -> None:
 
 @command("synthetic", "the paper's Tables I/II and Fig. 5 on the synthetic footholds", _synthetic_arguments)
 def _cmd_synthetic(args: argparse.Namespace) -> int:
-
     from analysis.study import (
         READINGS,
         parse_ks,
