@@ -164,11 +164,14 @@ def test_the_predictors_compose_with_scikit_learns_tools(name: str) -> None:
 
     f = footholds(n=120, seed=6)
     model = make_model(name, protocol=f.protocol)
+    if name == "hybrid":  # its own 5-fold choice among the forward and cluster alternatives, in every fit: kept out
+        model.set_params(alternatives=())
     X, y = f.matrix(model.inputs), f.mu
     scores = cross_val_score(model, X, y, cv=KFold(3, shuffle=True, random_state=0))
     assert scores.shape == (3,) and np.all(scores > -0.2), scores  # -MAE on held-out folds
     grid = {"forward": {"mu_range": [(0.05, 3.0), (0.05, 1.0)]}, "forward_oracle": {"period_s": [1e-3, 2e-3]},
-            "hybrid": {"cluster_k": [4, 8]}, "cluster": {"k": [3, 6]}, "physics": {"mu_range": [(0.05, 3.0)]}}[name]
+            "hybrid": {"correction": ["none", "gbm"]}, "cluster": {"k": [3, 6]},
+            "physics": {"mu_range": [(0.05, 3.0)]}}[name]
     search = GridSearchCV(model, grid, cv=KFold(2, shuffle=True, random_state=0)).fit(X, y)
     assert search.best_params_.keys() == grid.keys()
     pipe = make_pipeline(FunctionTransformer(lambda a: a), clone(model)).fit(X, y)
