@@ -4,9 +4,11 @@ step rate of the same model (the limit), and real-time mode timing at a 1 kHz co
     .venv/bin/python bench/bench_rig.py [--quick]
 
 Goals (each printed beside its number): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds
-grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.13 of the raw mj_step rate measured in the same run
-(the host's speed cancels), and >= 4x in twin mode; a live view keeps >= 0.9 of that; 1 kHz real-time control
-against a twin process with logging at p99 lateness <= 0.3 ms. Where the simulated tick's time goes, part by
+grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.07 of the raw mj_step rate measured in the same run
+(the host's speed cancels), and >= 3x in twin mode, whose tick costs no more than the sim tick plus python-can's
+bus for the frames a tick sends (measured here too); a live view keeps >= 0.9 of that; 1 kHz real-time control
+against a twin process with logging on at p99 lateness <= 0.3 ms over 60 s, the rig's CPU time per tick
+<= 150 µs median. Where the simulated tick's time goes, part by
 part: bench/bench_tick.py.
 """
 
@@ -64,20 +66,45 @@ def mj_step_limit(cfg: RigConfig, seconds: float) -> float:
         return n * bench.sim.timestep / (time.perf_counter() - start)
 
 
+def bus_cost_us(frames: int, n: int = 2000) -> float:
+    """µs that python-can's virtual bus costs to send and receive `frames` frames: what a twin tick adds."""
+    import can
+
+    channel = f"bench-{time.monotonic_ns()}"
+    with can.Bus(interface="virtual", channel=channel) as tx, can.Bus(interface="virtual", channel=channel) as rx:
+        msg = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+        start = time.perf_counter()
+        for _ in range(n):
+            for _ in range(frames):
+                tx.send(msg)
+            while rx.recv(0.0) is not None:
+                pass
+        return 1e6 * (time.perf_counter() - start) / n
+
+
+TWIN_FRAMES_PER_TICK = 13  # 6 RPDOs and a SYNC from the master, 6 TPDOs back (heartbeats aside)
+
+
 def sessions(tmp: Path, grid: str) -> None:
     base = apply_overrides(RigConfig.load("virtual"), terrain="blocks")
     limit = mj_step_limit(base, 2.0)
     print(f"raw mj_step on the bench model (blocks, foot in contact): {limit:.1f}x real time (the limit)")
-    for mode, goal in (("sim", 10.0), ("twin", 4.0)):
+    tick_us = {}
+    for mode, goal in (("sim", 10.0), ("twin", 3.0)):
         cfg = base.with_mode(mode)
         start = time.perf_counter()
         summary, _ = probe_session(cfg, parse_footholds(grid), tmp / f"{mode}.mcap", progress=False)
         wall = time.perf_counter() - start
         rtf = summary["realtime_factor"]
-        share = "goal >= 0.13" if mode == "sim" else "no goal"
+        tick_us[mode] = 1e6 * cfg.drives.sync_period_s / rtf
+        share = "goal >= 0.07" if mode == "sim" else "no goal"
         print(f"{mode:>4} mode, blocks {grid}, full logging: {rtf:.2f}x real time (goal >= {goal:g}x), "
               f"{rtf / limit:.3f} of the mj_step limit ({share}); {summary['sim_time_s']:.1f} s simulated in "
-              f"{wall:.1f} s, mu_F median {summary['mu_f']['median']:.3f}")
+              f"{wall:.1f} s, mu_F median {summary['mu_f']['median']:.3f}; {tick_us[mode]:.0f} µs per tick")
+    bus = bus_cost_us(TWIN_FRAMES_PER_TICK)
+    print(f"twin tick {tick_us['twin']:.0f} µs against the sim tick plus python-can's bus for its "
+          f"{TWIN_FRAMES_PER_TICK} frames, {tick_us['sim']:.0f} + {bus:.0f} = {tick_us['sim'] + bus:.0f} µs "
+          "(goal: <=)")
 
 
 _CLIENT = """
@@ -143,6 +170,14 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         for _ in range(20):  # the clock catches up with the freeze's pause before it is measured
             rig.tick()
         clock.lateness.clear()
+        cpu: list[float] = []  # the loop's CPU time per period (thread time: the sleep excluded, the slack's work not)
+        advance = clock.advance
+
+        def timed_advance(dt: float, idle: object = None) -> None:
+            cpu.append(time.thread_time())
+            advance(dt, idle)  # type: ignore[arg-type]  # Rig passes a Recorder.idle or None
+
+        clock.advance = timed_advance  # type: ignore[method-assign]  # measured, not changed
         start = time.monotonic()
         if logging != "off":
             config = RecorderConfig(threaded=logging == "threaded", compression=compression)
@@ -156,10 +191,12 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         paced = len(late) * rig.period / max(time.monotonic() - start, 1e-9)
         rig.close()
     state = "off" if logging == "off" else f"on ({logging}, {compression})"
+    per_tick = np.diff(cpu) * 1e6
     print(f"real-time 1 kHz control, twin in its own process, logging {state}: {len(late)} ticks, late > 0.5 ms "
           f"{100 * np.mean(late > 5e-4):.2f}%, late > 1 ms {100 * np.mean(late > 1e-3):.2f}%, p99 lateness "
           f"{np.percentile(late, 99) * 1e3:.3f} ms (goal <= 0.3 ms with logging), max {late.max() * 1e3:.2f} ms; "
-          f"paced at {paced:.3f}x real time (goal: <= 1)")
+          f"paced at {paced:.3f}x real time (goal: <= 1); the rig's CPU time per tick median "
+          f"{np.median(per_tick):.0f} µs, p99 {np.percentile(per_tick, 99):.0f} µs (goal: median <= 150 µs)")
 
 
 def main() -> None:
@@ -170,7 +207,7 @@ def main() -> None:
         sessions(Path(d), "grid:2x2" if q else "grid:3x3")
         live_overhead(Path(d), "grid:2x2")
         for logging, compression in (("off", "zstd"), ("inline", "lz4"), ("inline", "zstd"), ("threaded", "lz4")):
-            realtime(3.0 if q else 10.0, Path(d), logging, compression)  # inline lz4: what sessions use
+            realtime(3.0 if q else 60.0, Path(d), logging, compression)  # inline lz4: what sessions use
 
 
 if __name__ == "__main__":

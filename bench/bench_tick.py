@@ -1,7 +1,10 @@
 """Where a simulated tick goes: µs per 1 ms control tick, by part, in a sim-mode probe session (blocks, full
 logging), instrumented.
 
-    .venv/bin/python bench/bench_tick.py [--grid grid:2x2]
+    .venv/bin/python bench/bench_tick.py [--grid grid:2x2] [--against REF]
+
+`--against REF` runs the same measurement on git REF first (a temporary worktree, its own modules) and prints
+the two side by side: the parts before and after a change, on the same host in the same run.
 
 Every function of the per-tick path is wrapped by a timer that charges its own time (its callees' excluded) to
 a part; the wrappers' own cost, measured on an empty function in the same run, is taken off each part per
@@ -13,6 +16,9 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -43,6 +49,9 @@ PARTS: list[tuple[str, str, str]] = [
     ("rig.sim.devices", "SimDrives.send_commands", "drive model"),
     ("rig.sim.devices", "SimDrives.receive", "drive model"),
     ("rig.sim.canopen", "EmulatedDrive.compute_torque", "drive model"),
+    ("rig.sim.motor", "DriveBank.torques", "drive model"),
+    ("rig.sim.motor", "DriveBank.sync", "drive model"),
+    ("rig.sim.motor", "DriveBank.watchdog_expired", "drive model"),
     ("rig.sim.canopen", "EmulatedDrive.tpdo_values", "drive model"),
     ("rig.sim.canopen", "EmulatedDrive.latch", "drive model"),
     ("rig.drives.base", "Drives.set_torques", "drive model"),
@@ -53,7 +62,7 @@ PARTS: list[tuple[str, str, str]] = [
     ("rig.rig", "Rig.tick", "rig tick"),
     ("rig.sim.devices", "SimForceTorque.receive", "rig tick"),
     ("rig.sim.devices", "SimTracker.receive", "rig tick"),
-    ("rig.rig", "foot_from_markers", "rig tick"),
+    ("rig.rig", "foot_pose_from_markers", "rig tick"),
     ("rig.control", "FootController.torques", "controller"),
     ("rig.kinematics", "LegKinematics.foot_position", "controller"),
     ("rig.rig", "Rig.contact_force", "contact force"),
@@ -130,10 +139,7 @@ def session(cfg: RigConfig, grid: str, out: Path) -> dict:
     return summary
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--grid", default="grid:2x2")
-    grid = parser.parse_args().grid
+def measure(grid: str) -> dict:
     cfg = apply_overrides(RigConfig.load("virtual"), terrain="blocks").with_mode("sim")
     with tempfile.TemporaryDirectory() as d:
         plain = session(cfg, grid, Path(d) / "plain.mcap")
@@ -141,8 +147,12 @@ def main() -> None:
         per_call = wrapper_cost(timers)
         originals = []
         for module, qualname, part in PARTS:
-            owner, name = _resolve(module, qualname)
-            originals.append((owner, name, getattr(owner, name)))
+            try:
+                owner, name = _resolve(module, qualname)
+                fn = getattr(owner, name)
+            except (ImportError, AttributeError):  # a part of another version of the tick (--against)
+                continue
+            originals.append((owner, name, fn))
             setattr(owner, name, timers.wrap(getattr(owner, name), part))
         try:
             timed = session(cfg, grid, Path(d) / "timed.mcap")
@@ -152,15 +162,46 @@ def main() -> None:
     ticks = round(timed["sim_time_s"] / cfg.drives.sync_period_s)
     us = {p: 1e6 * (timers.own[p] - per_call * timers.calls[p]) / ticks for p in ORDER}
     wall_tick = 1e6 * plain["wall_time_s"] / ticks
-    print(f"sim mode, blocks {grid}, full logging: {ticks} ticks; uninstrumented {plain['realtime_factor']:.2f}x "
-          f"real time, {wall_tick:.0f} µs per tick (setup and scan included); wrapper cost {1e9 * per_call:.0f} ns "
-          "per call, taken off")
-    print("| part | µs per tick |\n| --- | --- |")
-    for p in ORDER:
-        print(f"| {p} | {us[p]:.1f} |")
-    rest = wall_tick - sum(us.values())
-    print(f"| the rest (setup, scan, session loop, untimed calls) | {rest:.1f} |")
-    print(f"| total | {wall_tick:.0f} |")
+    us["the rest (setup, scan, session loop, untimed calls)"] = wall_tick - sum(us.values())
+    us["total"] = wall_tick
+    return {"ticks": ticks, "realtime_factor": plain["realtime_factor"], "wrapper_ns": 1e9 * per_call, "us": us}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--grid", default="grid:2x2")
+    parser.add_argument("--against", metavar="REF", help="also run this bench on git REF (a worktree), first")
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # how --against reads a run
+    args = parser.parse_args()
+    before = against(args.against, args.grid) if args.against else None
+    now = measure(args.grid)
+    if args.json:
+        print(json.dumps(now))
+        return
+    runs = ([(args.against, before)] if before else []) + [("this tree", now)]
+    print(f"sim mode, blocks {args.grid}, full logging, {now['ticks']} ticks; the wrapper's cost per call taken off; "
+          "each total is the uninstrumented session's µs per tick (setup and scan included)")
+    print("| part | " + " | ".join(f"{name}: µs per tick" for name, _ in runs) + " |")
+    print("| --- |" + " --- |" * len(runs))
+    for part in now["us"]:
+        print(f"| {part} | " + " | ".join(f"{run['us'][part]:.1f}" for _, run in runs) + " |")
+    print("| real-time factor | " + " | ".join(f"{run['realtime_factor']:.2f}x" for _, run in runs) + " |")
+
+
+def against(ref: str, grid: str) -> dict:
+    """This file run in a worktree of `ref` (its own modules; parts it lacks are skipped)."""
+    root = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as d:
+        tree = Path(d) / "tree"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "-q", "--detach", str(tree), ref], check=True)
+        try:
+            env = {**os.environ, "PYTHONPATH": str(tree)}
+            subprocess.run([sys.executable, "-m", "rig.kernels"], cwd=tree, env=env, check=True)  # numba's cache
+            out = subprocess.run([sys.executable, __file__, "--grid", grid, "--json"], cwd=tree, env=env,
+                                 check=True, capture_output=True, text=True).stdout
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], check=True)
+    return json.loads(out.strip().splitlines()[-1])
 
 
 if __name__ == "__main__":

@@ -84,12 +84,12 @@ class RowLayout:
         self._row_bytes = 16 + len(consts) + sum(11 * c + 2 for _, _, _, c in ops)  # the most a row can take
         self.encode([], [], [])  # the kernel compiled (or loaded from numba's cache) now, not in a real-time loop
 
-    def encode(self, stamps: Sequence[int], floats: Sequence[Sequence[float]],
-               ints: Sequence[Sequence[int]]) -> tuple[bytes, list[int]]:
+    def encode(self, stamps: Sequence[int] | np.ndarray, floats: Sequence[Sequence[float]] | np.ndarray,
+               ints: Sequence[Sequence[int]] | np.ndarray) -> tuple[bytes, list[int]]:
         """The messages of these rows: one bytes object and the offsets of each message in it (n + 1)."""
         n = len(stamps)
-        f = np.array(floats, dtype=np.float64).reshape(n, len(self.floats))
-        i = np.array(ints, dtype=np.int64).reshape(n, len(self.ints))
+        f = np.ascontiguousarray(floats, dtype=np.float64).reshape(n, len(self.floats))
+        i = np.ascontiguousarray(ints, dtype=np.int64).reshape(n, len(self.ints))
         out = np.empty(n * self._row_bytes, dtype=np.uint8)
         offsets = np.empty(n + 1, dtype=np.int64)
         end = _encode(np.asarray(stamps, dtype=np.int64), f.view(np.uint64), i, self._ops, self._consts, out, offsets)
@@ -203,35 +203,40 @@ class RowSink(Protocol):
 
 
 class Rows:
-    """A topic logged as rows (`logformat.rows`): `append` gathers one message's values, the recorder
-    encodes and writes them in batches of ROWS_PER_BATCH, and all of them at least every `flush_interval_s` (the
-    crash bound holds as for every other message) and before any other write to the topic."""
+    """A topic logged as rows (`logformat.rows`): `append` copies one message's values into the topic's arrays,
+    the recorder encodes and writes them in batches of ROWS_PER_BATCH, and all of them at least every
+    `flush_interval_s` (the crash bound holds as for every other message) and before any other write to the
+    topic."""
 
-    __slots__ = ("_recorder", "floats", "ints", "layout", "logs", "stamps", "topic")
+    __slots__ = ("_floats", "_ints", "_logs", "_recorder", "_stamps", "count", "layout", "topic")
 
     def __init__(self, recorder: RowSink, topic: str, layout: RowLayout) -> None:
         self.topic, self.layout, self._recorder = topic, layout, recorder
-        self.stamps: list[int] = []
-        self.logs: list[int] = []
-        self.floats: list[Sequence[float]] = []
-        self.ints: list[Sequence[int]] = []
+        self.count = 0  # rows gathered, not yet handed over
+        self._stamps = np.zeros(ROWS_PER_BATCH, dtype=np.int64)
+        self._logs = np.zeros(ROWS_PER_BATCH, dtype=np.int64)
+        self._floats = np.zeros((ROWS_PER_BATCH, len(layout.floats)))
+        self._ints = np.zeros((ROWS_PER_BATCH, len(layout.ints)), dtype=np.int64)
 
-    def append(self, stamp_ns: int, floats: Sequence[float], ints: Sequence[int], log_ns: int | None = None) -> None:
-        """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order),
-        its log time (default: the timestamp)."""
+    def append(self, stamp_ns: int, floats: Sequence[float] | np.ndarray, ints: Sequence[int] | np.ndarray,
+               log_ns: int | None = None) -> None:
+        """One message: its timestamp, its float fields' and its integer fields' values (in the layout's order:
+        a sequence or an array, copied now), its log time (default: the timestamp)."""
         rec = self._recorder
         if not rec.accepting:
             raise RecorderError(f"recorder for {rec.path} is not open")
-        self.stamps.append(stamp_ns)
-        self.logs.append(stamp_ns if log_ns is None else log_ns)
-        self.floats.append(floats)
-        self.ints.append(ints)
-        if len(self.stamps) >= ROWS_PER_BATCH:
+        k = self.count
+        self._stamps[k] = stamp_ns
+        self._logs[k] = stamp_ns if log_ns is None else log_ns
+        self._floats[k] = floats
+        self._ints[k] = ints
+        self.count = k + 1
+        if k + 1 >= ROWS_PER_BATCH:
             rec.hand_over(self)
         elif (now := time.monotonic()) >= rec.next_flush:
             rec.flush_due(now)
 
-    def take(self) -> tuple[list[int], list[int], list[Sequence[float]], list[Sequence[int]]]:
-        out = self.stamps, self.logs, self.floats, self.ints
-        self.stamps, self.logs, self.floats, self.ints = [], [], [], []
-        return out
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The gathered rows (stamps, log times, floats, ints; copies), and the topic's arrays empty again."""
+        n, self.count = self.count, 0
+        return self._stamps[:n].copy(), self._logs[:n].copy(), self._floats[:n].copy(), self._ints[:n].copy()

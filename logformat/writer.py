@@ -30,6 +30,7 @@ from types import TracebackType
 from typing import IO
 
 import foxglove
+import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from google.protobuf.message import Message
 from pydantic import BaseModel
@@ -37,11 +38,11 @@ from pydantic import BaseModel
 from contract.errors import RecorderError
 from contract.output import check_recording, hold_writing_lock, partial_path, publish
 from contract.signals import SigtermExit
+from logformat.channels import Channels
 from logformat.checksum import with_crc
-from logformat.header import PROFILE, RecorderConfig, protobuf_channel, session_message, software_metadata
+from logformat.header import PROFILE, RecorderConfig, session_message, software_metadata
 from logformat.messages.session_pb2 import SessionInfo
 from logformat.rows import RowLayout, Rows
-from logformat.topics import BY_NAME
 
 log = logging.getLogger(__name__)
 
@@ -52,15 +53,6 @@ _COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none"
 _METADATA, _ATTACHMENT, _DEFERRED, _ROWS = object(), object(), object(), object()
 _IDLE_S = 0.002  # writer poll period when the queue is empty; latency here costs nothing
 SWITCH_INTERVAL_S = 0.0002
-
-
-class _Channel:
-    __slots__ = ("count", "has_timestamp", "log")
-
-    def __init__(self, channel: foxglove.Channel, has_timestamp: bool) -> None:
-        self.log = channel.base.log  # (data, log_time, sink_id): the Rust call itself, without a Python wrapper
-        self.has_timestamp = has_timestamp
-        self.count = 0
 
 
 class Recorder:
@@ -102,17 +94,17 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._open = False
         self._inline = not self.config.threaded
+        self._idle = False  # write_in_idle(): the queue is written in the control loop's slack (idle())
+        self._flush_wanted = False
         self.next_flush = 0.0
         self._error: BaseException | None = None
         self._closed = False
         self.accepting = False
         self._stopping = False
-        self._types: dict[str, type[Message]] = {t.name: t.message for t in BY_NAME.values()}
-        self._channels: dict[str, _Channel] = {}
+        self._channels = Channels()
         self._rows: dict[str, Rows] = {}
         self.dropped: Counter[str] = Counter()
         self.max_queue_depth = 0
-        self._taps: list[Callable[[str, Message, int], None]] = []
         self._lock: IO[bytes] | None = None
         self._sigterm: SigtermExit | None = None
         self._metadata_names = {"footprobe.recorder", "footprobe.software", "footprobe.config"}
@@ -124,6 +116,7 @@ class Recorder:
         check_recording(self.path, self.force)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._context = foxglove.Context()  # this log's own channels: recorders (and live views) never mix
+        self._channels.open(self._context)
         options = MCAPWriteOptions(compression=_COMPRESSION[self.config.compression], chunk_size=self.config.chunk_size,
                                    profile=PROFILE, compression_threads=0)
         try:
@@ -162,6 +155,7 @@ class Recorder:
         self._stopping = True
         if self._thread is not None:
             self._thread.join()
+        self._drain_queue()
         try:
             if self.dropped and self._error is None:
                 log.warning("recorder dropped %d messages (queue full): %s", self.dropped.total(),
@@ -179,7 +173,7 @@ class Recorder:
             # the Rust objects go now, while Python runs: a failed writer dropped at interpreter exit panics
             # (typed as always set: every use is between open and here)
             self._writer = self._context = None  # type: ignore[assignment]  # closed: see above
-            self._channels.clear()
+            self._channels.close()
             if self._lock is not None:
                 self._lock.close()
                 self._lock = None
@@ -215,9 +209,9 @@ class Recorder:
         if self._error is not None:  # the writer failed: keep the loop running, the session stops at check()
             self.dropped[topic] += 1
             return False
-        expected = self._types.get(topic)
+        expected = self._channels.types.get(topic)
         if expected is not type(message):
-            self._check_type(topic, message)
+            self._channels.check_type(topic, message)
         if topic in self._rows:  # what its rows gathered goes first: a topic's messages stay in order
             self.hand_over(self._rows[topic])
         if self._inline:
@@ -230,6 +224,7 @@ class Recorder:
         if depth > self.max_queue_depth:
             self.max_queue_depth = depth
         self._queue.append((topic, message, t_ns))
+        self._overdue()
         return True
 
     def check(self) -> None:
@@ -260,17 +255,18 @@ class Recorder:
         if topic in self._rows:
             self.hand_over(self._rows[topic])
         if self._inline:
-            expected = self._types.get(topic)
+            expected = self._channels.types.get(topic)
             for message in build():
                 if type(message) is not expected:
-                    self._check_type(topic, message)
-                    expected = self._types[topic]
+                    self._channels.check_type(topic, message)
+                    expected = self._channels.types[topic]
                 self._write_inline(topic, message, t_ns)
             return True
         if len(self._queue) >= self.config.queue_size:
             self._drop(topic, count)
             return False
         self._queue.append((_DEFERRED, topic, (build, t_ns)))
+        self._overdue()
         return True
 
     def rows(self, topic: str, cls: type[Message], constant: dict[str, object] | None = None,
@@ -282,15 +278,62 @@ class Recorder:
             if rows.layout.cls is not cls:
                 raise TypeError(f"topic {topic!r} has rows of {rows.layout.cls.DESCRIPTOR.full_name}")
             return rows
-        if self._types.get(topic) is not cls:
-            self._check_type(topic, cls())
+        if self._channels.types.get(topic) is not cls:
+            self._channels.check_type(topic, cls())
         rows = self._rows[topic] = Rows(self, topic, RowLayout(cls, constant, repeat))
         return rows
 
+    def write_in_idle(self) -> None:
+        """Real time on one thread: from now on every write waits in the queue until `idle(deadline)`, which the
+        control loop calls in each period's slack (`rig.clock.WallClock`): no tick waits for a batch of rows
+        being encoded, a message being built, a chunk being compressed or the file being flushed. The crash bound
+        holds: a flush that the slack has not reached by the next interval is made at the next write."""
+        if self._thread is None:  # a writer thread drains the queue already
+            self._inline, self._idle = False, True
+
+    def idle(self, deadline: float) -> None:
+        """Write what waits while `time.monotonic()` is before `deadline` (an item started just before it may
+        end after), then flush if one is due."""
+        queue, clock = self._queue, time.monotonic
+        if (now := clock()) >= self.next_flush:
+            self.flush_due(now)
+        while queue and clock() < deadline:
+            self._handle_safely(queue.popleft())
+        if self._flush_wanted and not queue and clock() < deadline:
+            self._flush_now()
+
+    def _overdue(self) -> None:
+        """Idle mode, the loop without slack for a whole flush interval: the crash bound comes first."""
+        if self._idle and time.monotonic() > self.next_flush + self.config.flush_interval_s:
+            self._drain_queue()
+            self._flush_now()
+            self.next_flush = time.monotonic() + self.config.flush_interval_s
+
+    def _drain_queue(self) -> None:
+        if self._idle:
+            while self._queue:
+                self._handle_safely(self._queue.popleft())
+
+    def _flush_now(self) -> None:
+        self._flush_wanted = False
+        if self._error is None:
+            self._flush()
+
+    def _handle_safely(self, item: tuple) -> None:
+        if self._error is not None:
+            return
+        try:
+            self._handle(item)
+        except Exception as exc:  # as the writer thread: keep the loop running, reported at check() and close
+            log.exception("recorder writer failed")
+            self._error = exc
+
     def hand_over_rows(self) -> None:
-        """Every topic's gathered rows to the writer now (so `written` counts them)."""
+        """Every topic's gathered rows to the writer now (so `written` counts them; idle mode: written too)."""
         for rows in self._rows.values():
             self.hand_over(rows)
+        if self._idle:
+            self._drain_queue()
 
     def flush_due(self, now: float) -> None:
         """The crash bound, at least every flush_interval_s: every topic's gathered rows handed over, and inline
@@ -300,10 +343,11 @@ class Recorder:
             self.hand_over(rows)
         if self._inline and self._error is None:
             self._flush()
+        self._flush_wanted = self._idle
 
     def hand_over(self, rows: Rows) -> None:
         """A topic's gathered rows to the writer (inline: written now)."""
-        if not rows.stamps:
+        if not rows.count:
             return
         batch = rows.take()
         if self._inline:
@@ -312,29 +356,18 @@ class Recorder:
             self._drop(rows.topic, len(batch[0]))
         else:
             self._queue.append((_ROWS, rows, batch))
+            self._overdue()
 
-    def _write_rows(self, rows: Rows, stamps: list[int], logs: list[int], floats: list[Sequence[float]],
-                    ints: list[Sequence[int]]) -> None:
+    def _write_rows(self, rows: Rows, stamps: np.ndarray, logs: np.ndarray, floats: np.ndarray,
+                    ints: np.ndarray) -> None:
         if self._error is not None:
             self.dropped[rows.topic] += len(stamps)
             return
-        layout = rows.layout
         try:
-            data, offsets = layout.encode(stamps, floats, ints)
+            self._channels.write_rows(rows, stamps, logs, floats, ints)
         except ValueError as exc:  # a value its field cannot carry: a bug upstream; the session stops at check()
             self._error = exc
             self.dropped[rows.topic] += len(stamps)
-            return
-        ch = self._channels.get(rows.topic) or self._register(rows.topic, layout.cls)
-        log_message = ch.log
-        for t_ns, a, b in zip(logs, offsets, offsets[1:], strict=False):
-            log_message(data[a:b], t_ns, None)
-        ch.count += len(stamps)
-        if self._taps:  # a live view: it takes messages
-            for t_ns, a, b in zip(logs, offsets, offsets[1:], strict=False):
-                message = layout.cls.FromString(data[a:b])
-                for tap in self._taps:
-                    tap(rows.topic, message, t_ns)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """One metadata record. Names are unique in a log (readers key records by name): a second record of a
@@ -369,7 +402,7 @@ class Recorder:
     def _write_inline(self, topic: str, message: Message, t_ns: int | None) -> None:
         if self._error is not None:
             return
-        self._write_message(topic, message, t_ns)
+        self._channels.write_message(topic, message, t_ns)
         now = time.monotonic()
         if now >= self.next_flush:  # the crash guarantee holds inline too: at least every flush_interval_s
             self.flush_due(now)
@@ -391,12 +424,12 @@ class Recorder:
     def add_tap(self, tap: Callable[[str, Message, int], None]) -> None:
         """Call `tap(topic, message, log_time_ns)` with every message as it is written (a live view). It runs
         on the writing thread: it must only hand the message on, never block."""
-        self._taps.append(tap)
+        self._channels.taps.append(tap)
 
     @property
     def written(self) -> Counter[str]:
         """Messages written so far, per topic."""
-        return Counter({topic: ch.count for topic, ch in list(self._channels.items())})
+        return self._channels.written()
 
     def summary(self) -> dict[str, str]:
         return {
@@ -406,14 +439,6 @@ class Recorder:
             "max_queue_depth": str(self.max_queue_depth),
             "queue_size": str(self.config.queue_size),
         }
-
-    def _check_type(self, topic: str, message: Message) -> None:
-        if not isinstance(message, Message):
-            raise TypeError(f"{topic}: expected a protobuf message, got {type(message).__name__}")
-        known = self._types.setdefault(topic, type(message))
-        if known is not type(message):
-            raise TypeError(f"topic {topic!r} carries {known.DESCRIPTOR.full_name}, "
-                            f"not {message.DESCRIPTOR.full_name}")
 
     def _drop(self, topic: str, count: int = 1) -> None:
         if count:
@@ -437,12 +462,8 @@ class Recorder:
                 time.sleep(_IDLE_S)
                 item = None
             if item is not None and self._error is None:
-                try:
-                    self._handle(item)
-                    pending = True
-                except Exception as exc:  # keep draining so producers never block; reported at close
-                    log.exception("recorder writer failed")
-                    self._error = exc
+                self._handle_safely(item)  # keeps draining so producers never block; reported at close
+                pending = True
             now = time.monotonic()
             if now >= next_flush:
                 if pending and self._error is None:
@@ -455,8 +476,8 @@ class Recorder:
         if kind is _DEFERRED:
             build, t_ns = item[2]
             for message in build():
-                self._check_type(item[1], message)
-                self._write_message(item[1], message, t_ns)
+                self._channels.check_type(item[1], message)
+                self._channels.write_message(item[1], message, t_ns)
         elif kind is _ROWS:
             self._write_rows(item[1], *item[2])
         elif kind is _METADATA:
@@ -465,29 +486,7 @@ class Recorder:
             data, media_type, t_ns = item[2]
             self._writer.attach(log_time=t_ns, create_time=t_ns, name=item[1], media_type=media_type, data=data)
         else:
-            self._write_message(*item)
-
-    def _write_message(self, topic: str, message: Message, t_ns: int | None) -> None:
-        ch = self._channels.get(topic) or self._register(topic, type(message))
-        if ch.has_timestamp:
-            if not message.HasField("timestamp"):
-                if t_ns is None:
-                    t_ns = time.time_ns()
-                ts = message.timestamp  # type: ignore[attr-defined]  # HasField above: the message has one
-                ts.seconds, ts.nanos = divmod(t_ns, 1_000_000_000)  # FromNanoseconds is Python, 3x slower
-            elif t_ns is None:
-                t_ns = message.timestamp.ToNanoseconds()  # type: ignore[attr-defined]  # as above
-        if t_ns is None:
-            t_ns = time.time_ns()  # e.g. foxglove.FrameTransforms: its items carry their own timestamps
-        ch.count += 1
-        ch.log(message.SerializeToString(), t_ns, None)
-        for tap in self._taps:
-            tap(topic, message, t_ns)
-
-    def _register(self, topic: str, cls: type[Message]) -> _Channel:
-        channel = protobuf_channel(topic, cls, self._context)
-        ch = self._channels[topic] = _Channel(channel, "timestamp" in cls.DESCRIPTOR.fields_by_name)
-        return ch
+            self._channels.write_message(*item)
 
     def _write_header_records(self) -> None:
         now = time.time_ns()
@@ -497,4 +496,4 @@ class Recorder:
             self._write_metadata("footprobe.config", {"model": type(self._rig_config).__name__, "json": text})
             self._writer.attach(log_time=now, create_time=now, name="rig_config.json", media_type="application/json",
                                 data=text.encode())
-        self._write_message("/session", session_message(self._session, now), None)
+        self._channels.write_message("/session", session_message(self._session, now), None)

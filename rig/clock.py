@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,14 +23,20 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+IDLE_MARGIN_S = 3e-4  # the slack's work stops this long before the next tick: a batch of rows takes up to ~0.3 ms
+Idle = Callable[[float], None]  # work for the period's slack, until a time.monotonic() deadline
+
+
 class Clock(ABC):
+    runs_idle = False  # advance() runs its `idle` work in the period's slack
+
     @abstractmethod
     def now_ns(self) -> int:
         """Acquisition time stamp for logs: ns since the Unix epoch."""
 
     @abstractmethod
-    def advance(self, dt: float) -> None:
-        """Let `dt` seconds pass: one control period."""
+    def advance(self, dt: float, idle: Idle | None = None) -> None:
+        """Let `dt` seconds pass: one control period. A paced clock runs `idle` in the period's slack first."""
 
     def wait_for_devices(self, dt: float) -> None:
         """Start-up, before the session's time begins: let the devices answer (an SDO, say). The wall clock
@@ -40,6 +47,8 @@ class Clock(ABC):
 class WallClock(Clock):
     """Real-time: ticks paced by the wall clock; records how late each tick was."""
 
+    runs_idle = True
+
     def __init__(self) -> None:
         self._next: float | None = None
         self.lateness: list[float] = []
@@ -47,11 +56,14 @@ class WallClock(Clock):
     def now_ns(self) -> int:
         return time.time_ns()
 
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, idle: Idle | None = None) -> None:
         now = time.monotonic()
         if self._next is None:
             self._next = now
         self._next += dt
+        if idle is not None and self._next - now > IDLE_MARGIN_S:
+            idle(self._next - IDLE_MARGIN_S)
+            now = time.monotonic()
         delay = self._next - now
         if delay > 0:
             time.sleep(delay)
@@ -85,7 +97,7 @@ class LockstepClock(Clock):
     def wait_for_devices(self, dt: float) -> None:
         self.twin.answer()
 
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, idle: Idle | None = None) -> None:
         self.twin.step(dt)
         if self.paced:
             if self._start is None:

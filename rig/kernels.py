@@ -14,11 +14,13 @@ import numpy as np
 from contract.contact import compile_kernels, sweep_one_contact
 from rig.kinematics import LegKinematics
 from rig.rig import load_kernels
+from rig.sim.motor import DriveBank
 
 
 def compile_all() -> None:
     compile_kernels()  # the simulator's contacts
     load_kernels(LegKinematics())  # the control tick's: kinematics, the controller's law, Kabsch, the rows' encoder
+    DriveBank.compile()  # the simulated drives'
     # the forward model's dense map (analysis.forward), with the argument types it passes
     sweep_one_contact(np.array([[0.0, 0.0, 1.0]]), 0.8, np.zeros(4), 5.0, 2.0)
 

@@ -85,7 +85,6 @@ class Prober:
         self._q_low = (self.joint_ranges[:, 0] + m).tolist()
         self._q_high = (self.joint_ranges[:, 1] - m).tolist()
         self._can_timeout_ns = int(self.p.can_timeout_s * 1e9)
-        self._feedback = list(rig.drives.feedback.values())
         self.current_phase = ProbePhase.SWING
         self._probe = probes_before
         self._last_ft_t = 0  # time of the latest F/T record, ns
@@ -432,8 +431,7 @@ class Prober:
         return None
 
     def _safety(self, obs: Observation, force: bool = True) -> None:
-        oldest = obs.t_ns - self._can_timeout_ns
-        stale = [fb.joint for fb in self._feedback if fb.t_ns < oldest]
+        stale = self.rig.drives.stale(obs.t_ns - self._can_timeout_ns)
         if stale:
             ms = self.p.can_timeout_s * 1e3
             raise ProbeAbort(f"CAN feedback lost: no TPDO from {', '.join(stale)} for {ms:.0f} ms")

@@ -33,6 +33,7 @@ from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.control import FootController
+from rig.drives.base import LOGGED_COMMANDS
 from rig.forcetorque.base import WrenchSample
 from rig.kinematics import LegKinematics
 from rig.registry import Devices
@@ -82,6 +83,10 @@ class Rig:
     def recorder(self, recorder: Recorder | None) -> None:
         """Where everything read and sent goes (None: nowhere); the raw bus frames too, where there is a bus."""
         self._recorder = recorder
+        self._idle = None
+        if recorder is not None and self.clock.runs_idle:  # logging in the period's slack (Recorder.write_in_idle)
+            recorder.write_in_idle()
+            self._idle = recorder.idle
         self.drives.on_frame = self._on_frame if recorder is not None else None
         if recorder is not None:  # the per-tick topics, as rows (logformat.rows)
             nodes = self.drives.nodes
@@ -147,7 +152,7 @@ class Rig:
         """Send this tick's commands, let one period pass, read everything that arrived."""
         self.drives.send_commands()
         self._log_commands()
-        self.clock.advance(self.period)
+        self.clock.advance(self.period, self._idle)
         t = self.clock.now_ns()
         self.drives.receive(t)
         wrench = self.ft.receive(t)
@@ -277,10 +282,8 @@ class Rig:
     def _log_commands(self) -> None:
         if self.recorder is None:
             return
-        cs = self.drives.ordered_commands
-        zeros = [0.0] * len(cs)  # velocity and current targets: footprobe commands neither
-        self._command_rows.append(self.clock.now_ns(), [c.position for c in cs] + zeros + [c.torque for c in cs]
-                                  + zeros, [c.controlword for c in cs] + [c.mode for c in cs])
+        d = self.drives  # the command arrays are the rows as they are (rig.drives.base)
+        self._command_rows.append(self.clock.now_ns(), d.command[:LOGGED_COMMANDS].ravel(), d.command_words.ravel())
 
     def _log_tick(self, obs: Observation, markers: list[MarkerObservation]) -> None:
         rec = self.recorder
@@ -289,10 +292,7 @@ class Rig:
         if self._frames:
             frames, self._frames = self._frames, []
             rec.write_deferred("/can/frames", lambda: [_can_batch(frames, self.cfg.drives.bus.channel)], obs.t_ns)
-        fbs = self.drives.ordered_feedback
-        self._state_rows.append(obs.t_ns, [f.position for f in fbs] + [f.velocity for f in fbs]
-                                + [f.torque for f in fbs] + [f.current for f in fbs],
-                                [f.statusword for f in fbs] + [f.mode for f in fbs] + [f.error_code for f in fbs])
+        self._state_rows.append(obs.t_ns, self.drives.state.ravel(), self.drives.status.ravel())
         if obs.wrench:
             stamps = wrench_stamps(len(obs.wrench), obs.t_ns, self.cfg.forcetorque.rate_hz, self._last_wrench_ns)
             self._last_wrench_ns = stamps[-1]

@@ -74,7 +74,7 @@ class VirtualRig(SimBench):
         self.drives = DriveNetwork(self.bus, cfg.drives, self.faults.can, drives=self.drive_models)
         self.tracker = NatNetEmulator(cfg.tracker, model=self.markers)
 
-    def _exchange(self, t: float, q: list[float], qd: list[float]) -> None:
+    def _exchange(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
         self.ft.poll_requests()
         self.tracker.poll_requests()
         self.drives.poll(t, q, qd)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import time
 import subprocess
 import sys
 from pathlib import Path
@@ -117,13 +118,16 @@ def test_chunks_close_at_the_configured_size(sample_log: Path) -> None:
     assert max(sizes) <= limit + largest + 1024  # + the message's record header and index
 
 
-@pytest.mark.parametrize("threaded", [False, True])
-def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, threaded: bool) -> None:
+@pytest.mark.parametrize("writer", ["inline", "thread", "idle"])
+def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, writer: str) -> None:
     """Rows gathered in batches and messages written directly, on one topic and beside others: each topic reads
-    back complete, in order, the values the producer gave (past a batch and a chunk, so chunks overlap)."""
+    back complete, in order, the values the producer gave (past a batch and a chunk, so chunks overlap).
+    `idle`: written in the slack a real-time loop leaves (`Recorder.idle`), a little of it every tenth step."""
     path = tmp_path / "rows.mcap"
     t0 = 1_700_000_000_000_000_000
-    with Recorder(path, RecorderConfig(threaded=threaded, chunk_size=4096)) as rec:
+    with Recorder(path, RecorderConfig(threaded=writer == "thread", chunk_size=4096)) as rec:
+        if writer == "idle":
+            rec.write_in_idle()
         rows = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
         assert rec.rows("/ft/wrench", Wrench) is rows
         with pytest.raises(TypeError, match=r"rows of footprobe\.v1\.Wrench"):
@@ -135,6 +139,8 @@ def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, threaded:
             else:
                 rows.append(t, (0.0, 0.0, float(i), 0.0, 0.0, 0.0), (0, i, i, False), t + 5)
             rec.write("/probe/events", ProbeEvent(probe_id=i), t)
+            if writer == "idle" and i % 10 == 0:
+                rec.idle(time.monotonic() + 1e-4)
     with Log.open(path) as log:
         assert len(log.summary.chunk_indexes) > 2
         w = log.series("/ft/wrench", ("fz", "rdt_sequence", "frame_id"))
@@ -170,3 +176,45 @@ def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
         assert log.series("/ft/wrench")["saturated"].tolist() == [1]
     with pytest.raises(RecorderError, match="not open"):  # a closed log takes no more rows
         force.append(10**18 + 9, (1.0, 2.0, 3.0), (7,))
+
+
+def test_in_idle_mode_no_write_waits_for_the_file_until_the_slack(tmp_path: Path) -> None:
+    """`write_in_idle`: rows, messages and the flush wait in the queue; `idle` writes them, and only until its
+    deadline (one past deadline writes nothing)."""
+    with Recorder(tmp_path / "idle.mcap", RecorderConfig(flush_interval_s=1.0)) as rec:
+        rec.write_in_idle()
+        rows = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
+        for i in range(200):  # three batches of rows handed over, and the messages
+            rows.append(10**18 + i, (float(i),) * 6, (0, i, i, False))
+            rec.write("/probe/events", ProbeEvent(probe_id=i), 10**18 + i)
+        assert rec.written["/ft/wrench"] == 0 and rec.written["/probe/events"] == 0
+        rec.idle(time.monotonic() - 1.0)  # no slack left
+        assert rec.written["/probe/events"] == 0
+        rec.idle(time.monotonic() + 60.0)
+        assert rec.written["/ft/wrench"] == 192 and rec.written["/probe/events"] == 200  # 8 rows still gathering
+    with Log.open(tmp_path / "idle.mcap") as log:
+        assert log.series("/ft/wrench")["rdt_sequence"].tolist() == list(range(200))
+
+
+def test_in_idle_mode_the_crash_bound_holds_without_slack(tmp_path: Path) -> None:
+    """A loop that never leaves slack: once a flush interval has passed with none, the next write writes the
+    queue and flushes, and a process killed then loses nothing (recover reads it from the unfinished file)."""
+    import shutil
+
+    from logformat.recover import recover
+
+    path, copy = tmp_path / "bound.mcap", tmp_path / "killed.mcap"
+    rec = Recorder(path, RecorderConfig(flush_interval_s=1e-9)).open()
+    try:
+        rec.write_in_idle()
+        force = rec.rows("/probe/force_command", ForceCommand, {"frame_id": "world"})
+        for i in range(5):
+            force.append(10**18 + i, (1.0, 2.0, float(i)), (7,))
+        rec.write("/probe/events", ProbeEvent(probe_id=3), 10**18 + 5)
+        shutil.copyfile(rec.partial, copy)  # the file as a SIGKILL would leave it now
+    finally:
+        rec.close()
+    recover(copy, tmp_path / "fixed.mcap")
+    with Log.open(tmp_path / "fixed.mcap") as log:
+        assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
+        assert [m.probe_id for _, _, m in log.messages("/probe/events")] == [3]

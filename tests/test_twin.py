@@ -157,8 +157,8 @@ def test_depth_frames_see_the_terrain(bench: tuple[SimBench, Rig]) -> None:
 
 
 def _recording(advance, probe):
-    def wrapped(dt: float) -> None:
-        advance(dt)
+    def wrapped(dt: float, idle: object = None) -> None:
+        advance(dt, idle)
         probe()
     return wrapped
 

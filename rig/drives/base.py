@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,35 +24,82 @@ if TYPE_CHECKING:
 
     from rig.drives.startup import DriveIdentity
 
-_CST = int(co.Mode.CST)
+_CST, _CSP = int(co.Mode.CST), int(co.Mode.CSP)
+# statusword bits of FAULT and FAULT REACTION ACTIVE (under 0x4F), of OPERATION ENABLED (under 0x6F): what
+# co.state_from_statusword reads, without its error for a statusword of no state (which is neither)
+_FAULT_BITS = (0x08, 0x0F)
+_ENABLED_BITS = 0x27
 FrameHook = Callable[["can.Message", bool], None]  # (raw frame, sent) -> log it; drives without a bus never call it
 
 
-@dataclass
-class JointFeedback:
-    node_id: int
-    joint: str
-    position: float = float("nan")  # rad, joint side, from the motor encoder
-    velocity: float = 0.0
-    torque: float = 0.0  # N m
-    current: float = 0.0  # A
-    statusword: int = 0
-    mode: int = 0
-    error_code: int = 0
-    t_ns: int = 0
+# Rows of the feedback and command arrays (`Drives.state`, `.status`, `.command`, `.command_words`): one column
+# per drive in node order, one row per quantity, in the order /drives/state and /drives/command carry them, so
+# that a row of the log is the array as it is (ros2_control's state and command interfaces, as plain values).
+POSITION, VELOCITY, TORQUE, CURRENT = range(4)  # state, float: rad, rad/s, N m, A (joint side)
+STATUSWORD, MODE, ERROR_CODE = range(3)  # status, int
+TARGET_POSITION, TARGET_VELOCITY, TARGET_TORQUE, TARGET_CURRENT, TORQUE_OFFSET = range(5)  # command, float
+CONTROLWORD, COMMAND_MODE = range(2)  # command_words, int
+LOGGED_COMMANDS = 4  # /drives/command carries the first four command rows (footprobe sets no velocity or current)
+
+
+class _Cell:
+    """One drive's value in one row of one of its `Drives`' arrays, as an attribute of its view."""
+
+    __slots__ = ("array", "cast", "row")
+
+    def __init__(self, array: str, row: int, cast: type) -> None:
+        self.array, self.row, self.cast = array, row, cast
+
+    def __get__(self, view: _DriveView, owner: type) -> Any:
+        return self.cast(getattr(view.drives, self.array)[self.row, view.column])
+
+    def __set__(self, view: _DriveView, value: float) -> None:
+        getattr(view.drives, self.array)[self.row, view.column] = value
+
+
+class _DriveView:
+    __slots__ = ("column", "drives", "joint", "node_id")
+
+    def __init__(self, drives: Drives, column: int) -> None:
+        self.drives, self.column = drives, column
+        node = drives.nodes[column]
+        self.node_id, self.joint = node.node_id, node.joint
+
+
+class JointFeedback(_DriveView):
+    """One drive's feedback: its column of `Drives.state`, `.status` and `.feedback_ns`."""
+
+    __slots__ = ()
+    position = _Cell("state", POSITION, float)  # rad, joint side, from the motor encoder; NaN until heard
+    velocity = _Cell("state", VELOCITY, float)
+    torque = _Cell("state", TORQUE, float)  # N m
+    current = _Cell("state", CURRENT, float)  # A
+    statusword = _Cell("status", STATUSWORD, int)
+    mode = _Cell("status", MODE, int)
+    error_code = _Cell("status", ERROR_CODE, int)
+
+    @property
+    def t_ns(self) -> int:
+        return int(self.drives.feedback_ns[self.column])
+
+    @t_ns.setter
+    def t_ns(self, value: int) -> None:
+        self.drives.feedback_ns[self.column] = value
 
     @property
     def state(self) -> co.State:
         return co.state_from_statusword(self.statusword)
 
 
-@dataclass
-class JointCommand:
-    controlword: int = co.CW_DISABLE_VOLTAGE
-    mode: int = int(co.Mode.CST)
-    torque: float = 0.0  # N m
-    position: float = 0.0  # rad
-    torque_offset: float = 0.0
+class JointCommand(_DriveView):
+    """One drive's targets: its column of `Drives.command` and `.command_words`."""
+
+    __slots__ = ()
+    controlword = _Cell("command_words", CONTROLWORD, int)
+    mode = _Cell("command_words", COMMAND_MODE, int)
+    torque = _Cell("command", TARGET_TORQUE, float)  # N m
+    position = _Cell("command", TARGET_POSITION, float)  # rad
+    torque_offset = _Cell("command", TORQUE_OFFSET, float)
 
 
 class Drives(Device):
@@ -65,11 +111,17 @@ class Drives(Device):
         self.cfg = cfg
         self.nodes: list[JointDrive] = list(cfg.nodes)
         self._node_cfg = {n.node_id: n for n in self.nodes}
-        self.feedback = {n.node_id: JointFeedback(n.node_id, n.joint) for n in self.nodes}
-        self.commands = {n.node_id: JointCommand() for n in self.nodes}
-        # the same objects in node order: what the tick reads and sets
-        self.ordered_feedback = [self.feedback[n.node_id] for n in self.nodes]
-        self.ordered_commands = [self.commands[n.node_id] for n in self.nodes]
+        n = len(self.nodes)
+        self.state = np.zeros((4, n))  # POSITION .. CURRENT
+        self.state[POSITION] = np.nan
+        self.status = np.zeros((3, n), dtype=np.int64)  # STATUSWORD, MODE, ERROR_CODE
+        self.feedback_ns = np.zeros(n, dtype=np.int64)  # when each drive's feedback was received; 0: never
+        self.command = np.zeros((5, n))  # TARGET_POSITION .. TORQUE_OFFSET
+        self.command_words = np.zeros((2, n), dtype=np.int64)  # CONTROLWORD, COMMAND_MODE
+        self.command_words[CONTROLWORD] = co.CW_DISABLE_VOLTAGE
+        self.command_words[COMMAND_MODE] = _CST
+        self.feedback = {node.node_id: JointFeedback(self, k) for k, node in enumerate(self.nodes)}
+        self.commands = {node.node_id: JointCommand(self, k) for k, node in enumerate(self.nodes)}
         self.emcy: list[tuple[int, int]] = []  # (node, error code) in the order they arrived
         self.protocol_errors = 0
         self.on_frame: FrameHook | None = None
@@ -108,14 +160,16 @@ class Drives(Device):
 
     # -- commands -------------------------------------------------------------------------------
     def set_torques(self, torques: np.ndarray) -> None:
-        for c, tau in zip(self.ordered_commands, np.asarray(torques, dtype=float).tolist(), strict=True):
-            c.mode, c.torque, c.torque_offset = _CST, tau, 0.0
+        c = self.command
+        c[TARGET_TORQUE] = torques
+        c[TORQUE_OFFSET] = 0.0
+        self.command_words[COMMAND_MODE] = _CST
 
     def set_positions(self, positions: np.ndarray, torque_offsets: np.ndarray | None = None) -> None:
-        offsets = np.zeros(len(self.nodes)) if torque_offsets is None else torque_offsets
-        for n, q, off in zip(self.nodes, positions, offsets, strict=True):
-            c = self.commands[n.node_id]
-            c.mode, c.position, c.torque_offset = int(co.Mode.CSP), float(q), float(off)
+        c = self.command
+        c[TARGET_POSITION] = positions
+        c[TORQUE_OFFSET] = 0.0 if torque_offsets is None else torque_offsets
+        self.command_words[COMMAND_MODE] = _CSP
 
     def request_enable(self) -> bool:
         """Advance each drive one step along shutdown -> switch on -> enable; True once all are enabled."""
@@ -148,40 +202,34 @@ class Drives(Device):
     # -- feedback -------------------------------------------------------------------------------
     def faulted(self) -> list[int]:
         """Nodes in FAULT, by their statusword or by an error report not yet followed by an error reset."""
-        out = []
-        for n in self.nodes:
-            fb = self.feedback[n.node_id]
-            try:
-                in_fault = fb.state in (co.State.FAULT, co.State.FAULT_REACTION_ACTIVE)
-            except co.CanProtocolError:
-                in_fault = False
-            if in_fault or fb.error_code != co.EMCY_NO_ERROR:
-                out.append(n.node_id)
-        return out
+        status = self.status.tolist()
+        return [n.node_id for n, sw, error in zip(self.nodes, status[STATUSWORD], status[ERROR_CODE], strict=True)
+                if sw & 0x4F in _FAULT_BITS or error != co.EMCY_NO_ERROR]
 
     def all_disabled(self) -> bool:
         try:
-            return all(fb.state != co.State.OPERATION_ENABLED for fb in self.feedback.values())
+            return all(co.state_from_statusword(sw) != co.State.OPERATION_ENABLED
+                       for sw in self.status[STATUSWORD].tolist())
         except co.CanProtocolError:
             return False
 
     def all_enabled(self) -> bool:
-        try:
-            return all(fb.state == co.State.OPERATION_ENABLED for fb in self.feedback.values())
-        except co.CanProtocolError:
-            return False
+        return all(sw & 0x6F == _ENABLED_BITS for sw in self.status[STATUSWORD].tolist())
+
+    def stale(self, oldest_ns: int) -> list[str]:
+        """The joints whose drives' latest feedback is older than `oldest_ns` (or never came)."""
+        return [n.joint for n, t in zip(self.nodes, self.feedback_ns.tolist(), strict=True) if t < oldest_ns]
 
     def positions(self) -> np.ndarray:
-        return np.array([f.position for f in self.ordered_feedback])
+        return self.state[POSITION].copy()
 
     def velocities(self) -> np.ndarray:
-        return np.array([f.velocity for f in self.ordered_feedback])
+        return self.state[VELOCITY].copy()
 
     def torques(self) -> np.ndarray:
-        return np.array([f.torque for f in self.ordered_feedback])
+        return self.state[TORQUE].copy()
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """positions(), velocities() and torques() in one array's rows (each contiguous): once a tick."""
-        fbs = self.ordered_feedback
-        q, qd, tau = np.array([[f.position for f in fbs], [f.velocity for f in fbs], [f.torque for f in fbs]])
+        """positions(), velocities() and torques(), each its own array (a copy: the next receive overwrites)."""
+        q, qd, tau = self.state[:3].copy()
         return q, qd, tau

@@ -22,7 +22,7 @@ from can.interfaces.virtual import VirtualBus
 from contract.errors import DriveError
 from rig.drives import canopen as co
 from rig.drives import pdo, startup
-from rig.drives.base import Drives, FrameHook
+from rig.drives.base import CURRENT, MODE, POSITION, STATUSWORD, TORQUE, VELOCITY, Drives, FrameHook
 from rig.drives.config import CanBusConfig, DrivesConfig, JointDrive
 from rig.drives.loopbackbus import LoopbackMulticastBus
 
@@ -137,13 +137,13 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
         raise DriveError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}{hint}") from exc
 
 
-def _decode_plan(lay: pdo.Layout, n: JointDrive) -> tuple[tuple[str, float, float], ...]:
-    """Per mapped object of a TPDO: the feedback field it sets, as v * mul / div (mul 0: as received, an int;
-    field "": not used)."""
-    fields = {0x6041: ("statusword", 0, 1), 0x6064: ("position", 1, n.counts_per_rad),
-              0x606C: ("velocity", 1, n.counts_per_rad), 0x6077: ("torque", n.rated_torque, 1000),
-              0x6078: ("current", n.rated_current, 1000), 0x6061: ("mode", 0, 1)}
-    return tuple(fields.get(index, ("", 0, 1)) for index in lay.objects)
+def _decode_plan(lay: pdo.Layout, n: JointDrive) -> tuple[tuple[str, int, float, float], ...]:
+    """Per mapped object of a TPDO: the feedback array and row it sets (`rig.drives.base`), as v * mul / div
+    (mul 0: as received, an int; array "": not used)."""
+    fields = {0x6041: ("status", STATUSWORD, 0, 1), 0x6064: ("state", POSITION, 1, n.counts_per_rad),
+              0x606C: ("state", VELOCITY, 1, n.counts_per_rad), 0x6077: ("state", TORQUE, n.rated_torque, 1000),
+              0x6078: ("state", CURRENT, n.rated_current, 1000), 0x6061: ("status", MODE, 0, 1)}
+    return tuple(fields.get(index, ("", 0, 0, 1)) for index in lay.objects)
 
 
 class DriveChain(Drives):
@@ -163,6 +163,7 @@ class DriveChain(Drives):
         self.last_heartbeat: dict[int, tuple[int, int]] = {}  # node -> (NMT state, t_ns)
         self._rpdos = [pdo.layout(p, receive=True) for p in cfg.pdo.rpdo]
         tpdos = [pdo.layout(p, receive=False) for p in cfg.pdo.tpdo]
+        self._column = {n.node_id: k for k, n in enumerate(self.nodes)}
         self._tpdo_of = {base + n.node_id: (n.node_id, lay, _decode_plan(lay, n))
                          for base, lay in zip(pdo.TPDO_BASES, tpdos, strict=False) for n in self.nodes}
         self._csp_only = [set(lay.objects) <= {0x607A, 0x60B1} for lay in self._rpdos]
@@ -223,13 +224,13 @@ class DriveChain(Drives):
     def send_commands(self) -> None:
         """The RPDOs per node, then SYNC: the drives latch the targets and answer with TPDOs."""
         i16, i32 = co.i16, co.i32
-        for n in self.nodes:
-            c = self.commands[n.node_id]
+        positions, _, torques, _, offsets = self.command.tolist()
+        for n, controlword, mode, torque, offset, position in zip(self.nodes, *self.command_words.tolist(), torques,
+                                                                  offsets, positions, strict=True):
             per_mille = 1000 / n.rated_torque
-            values = {0x6040: c.controlword & 0xFFFF, 0x6060: c.mode, 0x6071: i16(c.torque * per_mille),
-                      0x60B2: i16(c.torque_offset * per_mille), 0x607A: i32(c.position * n.counts_per_rad),
-                      0x60B1: 0}
-            csp = c.mode == co.Mode.CSP
+            values = {0x6040: controlword & 0xFFFF, 0x6060: mode, 0x6071: i16(torque * per_mille),
+                      0x60B2: i16(offset * per_mille), 0x607A: i32(position * n.counts_per_rad), 0x60B1: 0}
+            csp = mode == co.Mode.CSP
             for base, lay, csp_only in zip(pdo.RPDO_BASES, self._rpdos, self._csp_only, strict=False):
                 if csp or not csp_only:  # the position target only matters in CSP
                     self.send(can.Message(arbitration_id=base + n.node_id, is_extended_id=False,
@@ -293,13 +294,14 @@ class DriveChain(Drives):
                 raise co.CanProtocolError(f"heartbeat of node {node} has {len(msg.data)} bytes")
             self.last_heartbeat[node] = (msg.data[0], t_ns)
 
-    def _tpdo(self, msg: can.Message, node: int, lay: pdo.Layout, plan: tuple[tuple[str, float, float], ...],
+    def _tpdo(self, msg: can.Message, node: int, lay: pdo.Layout, plan: tuple[tuple[str, int, float, float], ...],
               t_ns: int) -> None:
         if msg.is_remote_frame or msg.is_error_frame or len(msg.data) != lay.size:
             raise co.CanProtocolError(f"TPDO 0x{msg.arbitration_id:03X} of drive {node} has {len(msg.data)} bytes, "
                                       f"its mapping {lay.size}")
-        fb = self.feedback[node]
-        for (attr, mul, div), v in zip(plan, lay.codec.unpack(msg.data), strict=True):
-            if attr:
-                setattr(fb, attr, v * mul / div if mul else v)
-        fb.t_ns = t_ns
+        column = self._column[node]
+        arrays = {"state": self.state, "status": self.status}
+        for (array, row, mul, div), v in zip(plan, lay.codec.unpack(msg.data), strict=True):
+            if array:
+                arrays[array][row, column] = v * mul / div if mul else v
+        self.feedback_ns[column] = t_ns

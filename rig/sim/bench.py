@@ -23,6 +23,7 @@ from rig.sim.camera import CameraFactory, VirtualDepthCamera, simulated_camera
 from rig.sim.canopen import EmulatedDrive, FaultInjection, emulated_drives
 from rig.sim.gauge import GaugeModel
 from rig.sim.markers import MarkerModel
+from rig.sim.motor import DriveBank
 from rig.sim.world import Simulation
 from rig.tracker.base import MocapFrame
 
@@ -49,7 +50,8 @@ class SimBench:
         self.terrain = terrain or load_terrain(s.terrain, s.terrain_size_m, seed=s.seed)
         self.sim = Simulation(self.terrain, s, cfg.depth)
         self.faults = faults or Faults()
-        self.drive_models: dict[int, EmulatedDrive] = emulated_drives(cfg.drives)
+        self.drive_bank = DriveBank(list(cfg.drives.nodes))  # every drive's model values, as arrays
+        self.drive_models: dict[int, EmulatedDrive] = emulated_drives(cfg.drives, self.drive_bank)
         self._order = [self.drive_models[n.node_id] for n in cfg.drives.nodes]
         self.gauge = GaugeModel(cfg.forcetorque, seed=s.seed)
         self.markers = MarkerModel(cfg.tracker, seed=s.seed)
@@ -83,10 +85,9 @@ class SimBench:
     def _substep(self) -> None:
         sim = self.sim
         t = sim.time
-        q, qd = sim.joint_positions().tolist(), sim.joint_velocities().tolist()
+        q, qd = sim.joint_positions(), sim.joint_velocities()
         self._exchange(t, q, qd)
-        torques = [d.compute_torque(a, b) for d, a, b in zip(self._order, q, qd, strict=True)]
-        sim.step(np.array(torques))
+        sim.step(self.drive_bank.torques(q, qd))
         self.steps += 1
         self._emit_sensors(sim.time)
 
@@ -95,19 +96,19 @@ class SimBench:
         the leg rests on its stand (a real rig's leg is parked; the twin's disabled one would fall, and the
         enable would catch it mid-swing, just before the tare)."""
         sim = self.sim
-        self._exchange(sim.time, sim.joint_positions().tolist(), [0.0] * len(self._order))
+        self._exchange(sim.time, sim.joint_positions(), np.zeros(len(self._order)))
         sim.hold()
         self._emit_sensors(sim.time)
 
     def answer(self) -> None:
         """The devices handle what reached them, the world held still (the drives' start-up SDOs)."""
         sim = self.sim
-        self._exchange(sim.time, sim.joint_positions().tolist(), sim.joint_velocities().tolist())
+        self._exchange(sim.time, sim.joint_positions(), sim.joint_velocities())
 
-    def _exchange(self, t: float, q: list[float], qd: list[float]) -> None:
+    def _exchange(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
         """Before each physics step: the drives' watchdogs (the twin handles its bus traffic here too)."""
-        for d in self._order:
-            d.check_watchdog(t)
+        for k in self.drive_bank.watchdog_expired(t, self.config.drives.watchdog_s):
+            self._order[k].check_watchdog(t)
 
     def _apply_faults(self) -> None:
         f = self.faults

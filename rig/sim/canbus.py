@@ -13,6 +13,7 @@ import numpy as np
 from rig.drives import canopen as co
 from rig.drives import pdo
 from rig.drives.config import DrivesConfig
+from rig.sim import motor
 from rig.sim.canopen import EmulatedDrive, FaultInjection, emulated_drives
 
 if TYPE_CHECKING:
@@ -36,15 +37,15 @@ class DriveNetwork:
         self.protocol_errors = 0
         self._booted = False
 
-    def poll(self, now: float, q: Sequence[float], qd: Sequence[float]) -> None:
+    def poll(self, now: float, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray) -> None:
         """Handle every frame waiting on the bus; answer SYNCs with the state at time `now`."""
         if not self._booted:  # power-on: boot-up messages
             self._booted = True
             for d in self.drives.values():
                 self._send(co.heartbeat_frame(d.node_id, co.NmtState.BOOTUP))
                 d.nmt = co.NmtState.PRE_OPERATIONAL
-        for node, qi, qdi in zip(self.order, q, qd, strict=True):  # floats or arrays: both iterate
-            self.drives[node].q, self.drives[node].qd = qi, qdi
+        for d in self.drives.values():  # the bank's columns are the nodes' order (emulated_drives)
+            d.bank.f[motor.Q, d.column], d.bank.f[motor.QD, d.column] = q[d.column], qd[d.column]
         # Bounded: a twin starved of CPU would otherwise drain forever while the master keeps sending, answering
         # SYNCs with a frozen world while its sensors fall silent. The rest waits for the next physics step.
         for _ in range(MAX_FRAMES_PER_STEP):
@@ -62,10 +63,6 @@ class DriveNetwork:
             if d.nmt == co.NmtState.OPERATIONAL:
                 for out in d.timed_tpdos(now):
                     self._send(out)
-
-    def torques(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.array([self.drives[n].compute_torque(a, b) for n, a, b in zip(self.order, q.tolist(), qd.tolist(),
-                                                                                  strict=True)])
 
     def _dispatch(self, msg: can.Message, now: float) -> None:
         if msg.is_error_frame or msg.is_extended_id:

@@ -11,10 +11,10 @@ tracks the foot with a camera instead of trusting the joint kinematics.
 from __future__ import annotations
 
 import logging
-import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 import numpy as np
@@ -22,13 +22,13 @@ import numpy as np
 from rig.drives import canopen as co
 from rig.drives import pdo
 from rig.drives.config import DrivesConfig, JointDrive
+from rig.sim import motor
+from rig.sim.motor import DriveBank
 
 log = logging.getLogger(__name__)
 
 DEVICE_TYPE = 0x00020192  # CiA 402 servo drive
-_ENABLED, _CSP, _CST = co.State.OPERATION_ENABLED, int(co.Mode.CSP), int(co.Mode.CST)
-_STATUSWORDS = {state: co.statusword(state) for state in co.State}
-_NEXT_STATE: dict[tuple[co.State, int, int], co.State] = {}  # co.next_state, memoised (it is pure)
+_STATES = tuple(co.State)  # by value
 
 
 @dataclass
@@ -99,35 +99,60 @@ def default_channels(node_id: int, mapping: str, receive: bool) -> list[PdoChann
     return out
 
 
+class _Value:
+    """One of the drive's model values: its cell of the drive bank's arrays (`rig.sim.motor`)."""
+
+    __slots__ = ("array", "cast", "row")
+
+    def __init__(self, array: str, row: int, cast: Callable[[Any], Any]) -> None:
+        self.array, self.row, self.cast = array, row, cast
+
+    def __get__(self, drive: EmulatedDrive, owner: type) -> Any:
+        return self.cast(getattr(drive.bank, self.array)[self.row, drive.column])
+
+    def __set__(self, drive: EmulatedDrive, value: float) -> None:
+        getattr(drive.bank, self.array)[self.row, drive.column] = value
+
+
+def _rpdo_time(v: float) -> float | None:
+    return None if v != v else float(v)  # NaN: none received yet
+
+
 class EmulatedDrive:
-    def __init__(self, cfg: JointDrive, watchdog_s: float, heartbeat_s: float, mapping: str = "footprobe") -> None:
+    """One emulated node: its CANopen protocol (NMT, SDO and object dictionary, PDO channels, heartbeats, EMCY)
+    here, its CiA 402 state and motor model in its column of a `DriveBank`, which runs every drive at once."""
+
+    # the model's values, in the bank
+    state = _Value("i", motor.STATE, _STATES.__getitem__)
+    controlword = _Value("i", motor.CONTROLWORD, int)
+    mode = _Value("i", motor.MODE, int)
+    error_code = _Value("i", motor.ERROR_CODE, int)
+    q = _Value("f", motor.Q, float)
+    qd = _Value("f", motor.QD, float)
+    torque = _Value("f", motor.TORQUE, float)  # applied, N m
+    current = _Value("f", motor.CURRENT, float)
+    _gap = _Value("f", motor.GAP, float)  # motor - link angle inside the backlash, rad
+    target_torque = _Value("f", motor.TARGET_TORQUE, float)  # N m, joint side
+    target_position = _Value("f", motor.TARGET_POSITION, float)  # rad
+    torque_offset = _Value("f", motor.TORQUE_OFFSET, float)
+    last_rpdo_t = _Value("f", motor.LAST_RPDO_T, _rpdo_time)
+
+    def __init__(self, cfg: JointDrive, watchdog_s: float, heartbeat_s: float, mapping: str = "footprobe",
+                 bank: DriveBank | None = None, column: int = 0) -> None:
+        """`bank`, `column`: where the model's values live (default: a bank of this drive alone)."""
+        self.bank = bank if bank is not None else DriveBank([cfg])
+        self.column = column
         self.cfg = cfg
         self.node_id = cfg.node_id
         self.watchdog_s = watchdog_s
         self.heartbeat_s = heartbeat_s
         self.mapping = mapping
         self.nmt = co.NmtState.BOOTUP
-        self.state = co.State.SWITCH_ON_DISABLED
-        self.controlword = 0
-        self.mode = int(co.Mode.NONE)
         self.pending: dict[int, tuple] = {}  # RPDO number -> values, latched at the next SYNC
-        self.target_torque = 0.0  # N m, joint side
-        self.target_position = 0.0  # rad
-        self.torque_offset = 0.0
-        self.error_code = 0
-        self.last_rpdo_t: float | None = None
         self.next_heartbeat_t = 0.0
-        self.q = 0.0
-        self.qd = 0.0
-        self.torque = 0.0  # applied, N m
-        self.current = 0.0
-        self._gap = 0.0  # motor - link angle inside the backlash, rad
-        # the model's constants, read once: this runs every physics step
         self.counts_per_rad = cfg.counts_per_rad
         self.rated_torque = cfg.rated_torque
         self._rated_current = cfg.rated_current
-        self._k = cfg.torque_constant * cfg.gear_ratio
-        self._half_backlash = cfg.backlash / 2.0
         self.reset_communication()
 
     def reset_communication(self) -> None:
@@ -155,48 +180,18 @@ class EmulatedDrive:
                                 for ch in self.tpdo if ch.valid and ch.layout and ch.synchronous]
         return self._sync_tpdos
 
-    # -- motor model ------------------------------------------------------------------------
-    def compute_torque(self, q: float, qd: float) -> float:
-        self.q, self.qd = q, qd
-        cfg = self.cfg
-        if self.state != _ENABLED:
-            demand = 0.0
-        elif self.mode == _CSP:
-            demand = cfg.position_gain * (self.target_position - self.encoder_position()) \
-                - cfg.velocity_gain * qd + self.torque_offset
-        elif self.mode == _CST:
-            demand = self.target_torque + self.torque_offset
-        else:
-            demand = 0.0
-        k, limit = self._k, cfg.max_current
-        current = max(-limit, min(limit, demand / k))
-        torque = current * k
-        if abs(qd) > cfg.max_velocity and torque * qd > 0:
-            torque *= max(0.0, 2.0 - abs(qd) / cfg.max_velocity)  # the drive's speed limiter
-        self.current, self.torque = torque / k, torque
-        b = self._half_backlash
-        self._gap = b * math.tanh(torque / 0.05) if b > 0 else 0.0
-        return torque
-
+    # -- the model's quantities (the motor model itself runs over the whole bank: DriveBank.torques) --
     def encoder_position(self) -> float:
-        return round((self.q + self._gap) * self.counts_per_rad) / self.counts_per_rad
+        return self.bank.encoder_position(self.column)
 
     # -- protocol ---------------------------------------------------------------------------
     def statusword(self, encoder: float | None = None) -> int:
-        sw = _STATUSWORDS[self.state]
-        if self.state == _ENABLED and self.mode == _CSP:
-            position = self.encoder_position() if encoder is None else encoder
-            if abs(self.target_position - position) < 0.01:
-                sw |= co.SW_TARGET_REACHED
-        return sw
+        return self.tpdo_values()[0]
 
     def tpdo_values(self) -> tuple[int, int, int, int, int, int]:
         """What TPDO1 and TPDO2 carry: statusword, mode, torque and current (per mille of rated),
         position and velocity (encoder counts) - quantised exactly as on the wire."""
-        cpr, encoder = self.counts_per_rad, self.encoder_position()
-        i16, i32 = co.i16, co.i32
-        return (self.statusword(encoder), self.mode, i16(1000 * self.torque / self.rated_torque),
-                i16(1000 * self.current / self._rated_current), i32(encoder * cpr), i32(self.qd * cpr))
+        return self.bank.tpdo_values(self.column)
 
     def tpdos(self) -> list[can.Message]:
         """The TPDOs this SYNC triggers (every n-th SYNC for transmission type n; 0 counts as 1)."""
@@ -263,21 +258,9 @@ class EmulatedDrive:
 
     def latch(self, controlword: int, mode: int, torque_pm: int, offset_pm: int) -> bool:
         """What a SYNC does with a received RPDO1 (torques in per mille of rated); True if it cleared a fault."""
-        was_fault = self.state == co.State.FAULT
-        key = (self.state, controlword, self.controlword)
-        state = _NEXT_STATE.get(key)
-        if state is None:  # a few dozen combinations in a session: the walk is looked up, not re-run, every tick
-            if len(_NEXT_STATE) >= 4096:  # any controlword may arrive over the bus: the memo stays small
-                _NEXT_STATE.clear()
-            state = _NEXT_STATE[key] = co.next_state(*key)
-        self.state = state
-        cleared = was_fault and self.state != co.State.FAULT
-        if cleared:
-            self.error_code = 0
-        self.controlword, self.mode = controlword, mode
-        rated = self.rated_torque
-        self.target_torque, self.torque_offset = torque_pm * rated / 1000, offset_pm * rated / 1000
-        return cleared
+        b = self.bank
+        return bool(motor.latch_row(b.f, b.i, b.c, motor.NEXT_STATE, self.column, controlword, mode, torque_pm,
+                                    offset_pm))
 
     def fault(self, code: int) -> can.Message:
         self.state = co.State.FAULT
@@ -470,5 +453,8 @@ class EmulatedDrive:
         return co.sdo_download_response(self.node_id, req.index, req.subindex)
 
 
-def emulated_drives(cfg: DrivesConfig) -> dict[int, EmulatedDrive]:
-    return {n.node_id: EmulatedDrive(n, cfg.watchdog_s, cfg.heartbeat_s, cfg.emulated_mapping) for n in cfg.nodes}
+def emulated_drives(cfg: DrivesConfig, bank: DriveBank | None = None) -> dict[int, EmulatedDrive]:
+    """Every node of `cfg`, their model values in `bank`'s columns in node order (default: a new bank)."""
+    bank = bank if bank is not None else DriveBank(list(cfg.nodes))
+    return {n.node_id: EmulatedDrive(n, cfg.watchdog_s, cfg.heartbeat_s, cfg.emulated_mapping, bank, k)
+            for k, n in enumerate(cfg.nodes)}

@@ -14,14 +14,13 @@ from collections import deque
 from typing import TYPE_CHECKING
 
 from rig.drives import canopen as co
-from rig.drives.base import Drives
+from rig.drives.base import ERROR_CODE, Drives
 from rig.drives.config import DrivesConfig
 from rig.forcetorque.base import ForceTorqueSensor, WrenchSample
 from rig.forcetorque.config import ForceTorqueConfig
+from rig.sim import motor
 from rig.tracker.base import MarkerObservation, MocapFrame, Tracker
 from rig.tracker.config import TrackerConfig
-
-_CSP = int(co.Mode.CSP)
 
 if TYPE_CHECKING:
     from rig.sim.bench import SimBench
@@ -33,15 +32,13 @@ class SimDrives(Drives):
     def __init__(self, cfg: DrivesConfig, bench: SimBench) -> None:
         super().__init__(cfg)
         self.bench = bench
-        self._latched: dict[int, tuple[int, int, int, int, int, int]] = {}
+        self._latched = False  # a SYNC's TPDO values wait in the bank for receive()
 
     def connect(self) -> None:
-        models = self.bench.drive_models
-        # per drive, what the cycle needs, looked up once: it runs every tick
-        self._cycle = [(n.node_id, models[n.node_id], self.commands[n.node_id], self.feedback[n.node_id],
-                        1000 / models[n.node_id].rated_torque, n.rated_torque, n.rated_current, n.counts_per_rad)
-                       for n in self.nodes]
-        for d in models.values():
+        bank = self.bench.drive_bank
+        if [n.node_id for n in bank.nodes] != [n.node_id for n in self.nodes]:
+            raise ValueError("the simulated drives and the bench's drive model have other nodes")
+        for d in self.bench.drive_models.values():
             d.nmt = co.NmtState.OPERATIONAL
         self.connected = True
 
@@ -49,38 +46,34 @@ class SimDrives(Drives):
         self.connected = False
 
     def send_commands(self) -> None:
-        """RPDO1/RPDO2 content per drive, then the SYNC: latch, and capture what the TPDOs would carry."""
+        """RPDO1/RPDO2 content of every drive, then the SYNC: latch, and capture what the TPDOs would carry
+        (`rig.sim.motor.DriveBank.sync`: the PDOs' quantisation, the CiA 402 latch, one call for all)."""
         self.check_connected()
         bench = self.bench
-        now = bench.sim.time
-        q, qd = bench.sim.joint_positions().tolist(), bench.sim.joint_velocities().tolist()
-        i16, i32, csp = co.i16, co.i32, _CSP
-        latched = self._latched
-        for i, (node, d, c, _, pm, _, _, _) in enumerate(self._cycle):
-            d.q, d.qd = q[i], qd[i]
-            d.latch(c.controlword, c.mode, i16(c.torque * pm), i16(c.torque_offset * pm))
-            if c.mode == csp:
-                d.target_position = i32(c.position * d.counts_per_rad) / d.counts_per_rad
-            d.last_rpdo_t = now
-            if bench.faults.can.fault_node == node:
-                bench.faults.can.fault_node = None
-                d.fault(co.EMCY_GENERIC)
-            latched[node] = d.tpdo_values()
+        sim, bank = bench.sim, bench.drive_bank
+        bank.sync(self.command, self.command_words, sim.time, sim.joint_positions(), sim.joint_velocities())
+        node = bench.faults.can.fault_node
+        if node is not None and node in bench.drive_models:
+            bench.faults.can.fault_node = None
+            d = bench.drive_models[node]
+            d.fault(co.EMCY_GENERIC)
+            bank.latched[:, d.column] = d.tpdo_values()
+        self._latched = True
 
     def receive(self, t_ns: int) -> None:
         self.check_connected()
-        latched = self._latched
-        for node, d, _, fb, _, rated_torque, rated_current, counts_per_rad in self._cycle:
-            if d.error_code != fb.error_code:
-                self._record_error(node, d.error_code)  # what an EMCY (or its reset) reports
-            values = latched.pop(node, None)
-            if values is None:
-                continue
-            sw, fb.mode, torque, current, pos, vel = values
-            fb.statusword = sw
-            fb.torque, fb.current = torque * rated_torque / 1000, current * rated_current / 1000
-            fb.position, fb.velocity = pos / counts_per_rad, vel / counts_per_rad
-            fb.t_ns = t_ns
+        bank = self.bench.drive_bank
+        if not self._latched:
+            errors = bank.i[motor.ERROR_CODE]
+            changed = [k for k, (a, b) in enumerate(zip(errors.tolist(), self.status[ERROR_CODE].tolist(),
+                                                        strict=True)) if a != b]
+        else:
+            self._latched = False
+            mask = bank.feedback(self.state, self.status)
+            changed = [k for k in range(len(self.nodes)) if mask >> k & 1] if mask else []
+            self.feedback_ns[:] = t_ns
+        for k in changed:  # what an EMCY (or its reset) reports
+            self._record_error(self.nodes[k].node_id, int(bank.i[motor.ERROR_CODE, k]))
 
 
 class SimForceTorque(ForceTorqueSensor):
