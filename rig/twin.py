@@ -83,8 +83,8 @@ class VirtualRig(SimBench):
         super()._apply_faults()
         self.ft.drop_probability = self.faults.ft_drop_probability
 
-    def _emit_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
-        self.ft.emit(force, torque)
+    def _emit_wrench(self, wrench: np.ndarray) -> None:
+        self.ft.emit(wrench)
 
     def _emit_markers(self, t: float, markers: np.ndarray) -> None:
         self.tracker.emit(t, markers)

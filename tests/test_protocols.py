@@ -49,7 +49,7 @@ def test_rdt_request_layout() -> None:
 
 def _stream(ft: NetFTEmulator, n: int) -> None:
     for _ in range(n):
-        ft.emit(np.array([1.0, -2.0, 25.0]), np.array([0.01, 0.02, -0.03]))
+        ft.emit(np.array([1.0, -2.0, 25.0, 0.01, 0.02, -0.03]))
 
 
 def test_client_scales_counts_and_counts_losses() -> None:
@@ -173,7 +173,7 @@ def test_calibration_is_read_from_the_sensors_web_server() -> None:
         client.connect()
         assert (client.counts_per_force, client.counts_per_torque) == (2_500_000.0, 400_000.0)
         wait_until(lambda: (emu.poll_requests(), emu.client is not None)[1], what="the client's start request")
-        emu.emit(np.array([1.0, -2.0, 12.5]), np.array([0.1, 0.0, -0.05]))
+        emu.emit(np.array([1.0, -2.0, 12.5, 0.1, 0.0, -0.05]))
         w = collect(lambda: client.receive(1), lambda s: len(s) >= 1)[-1]
         np.testing.assert_allclose(w.force, [1.0, -2.0, 12.5], atol=1e-6)
         np.testing.assert_allclose(w.torque, [0.1, 0.0, -0.05], atol=1e-5)

@@ -119,15 +119,14 @@ class SimBench:
 
     def _emit_sensors(self, t: float) -> None:
         while self._ft_due <= t + 1e-12:
-            force, torque = self.sim.wrench_at_sensor()
-            self._emit_wrench(force, torque)
+            self._emit_wrench(self.sim.sensor_wrench())
             self._ft_due += self._ft_period
         if t + 1e-12 >= self._tracker_due:
             self._emit_markers(t, self.sim.marker_positions())
             self._tracker_due += self._tracker_period
 
-    def _emit_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
-        ft_sequence, status, counts = self.gauge.sample(force, torque)
+    def _emit_wrench(self, wrench: np.ndarray) -> None:
+        ft_sequence, status, counts = self.gauge.sample(wrench)
         if self.ft_sink is None:
             return
         self._rdt_sequence += 1

@@ -79,11 +79,12 @@ class NetFTEmulator:
             elif command == CMD_STOP and addr == self.client:
                 self.client = None
             elif command == CMD_SET_BIAS:
-                self.gauge.device_bias = list(self.gauge.last_raw)
+                self.gauge.device_bias = self.gauge.last_raw.copy()
 
-    def emit(self, force: np.ndarray, torque: np.ndarray) -> None:
-        """One sensor sample: noise, offset, saturation, quantisation to counts, sent if streaming."""
-        ft_sequence, status, counts = self.gauge.sample(force, torque)
+    def emit(self, wrench: np.ndarray) -> None:
+        """One sensor sample (force, then torque): noise, offset, saturation, quantisation to counts, sent if
+        streaming."""
+        ft_sequence, status, counts = self.gauge.sample(wrench)
         if self.client is None:
             return
         self.rdt_sequence += 1

@@ -178,6 +178,7 @@ class Simulation:
         self._foot_xpos = self.data.geom_xpos[self._foot_geom]  # a view: where the foot is after each step
         self._markers = [self.model.site(f"marker{i}").id for i in range(len(MARKERS))]
         self._ft_site = self.model.site("ft").id
+        self._sensor_wrench = self.data.sensordata[0:6]
         self.set_joint_positions(HOME)
 
     @property
@@ -223,9 +224,10 @@ class Simulation:
     def joint_velocities(self) -> np.ndarray:
         return self.data.qvel[self._joint_dof].copy()
 
-    def wrench_at_sensor(self) -> tuple[np.ndarray, np.ndarray]:
-        """Force and torque MuJoCo's sensor reads at the F/T site, in the site frame."""
-        return self.data.sensordata[0:3].copy(), self.data.sensordata[3:6].copy()
+    def sensor_wrench(self) -> np.ndarray:
+        """Force, then torque, at the F/T site in the site frame: a view of MuJoCo's sensor data (read it before
+        the next step)."""
+        return self._sensor_wrench
 
     def sensor_rotation(self) -> np.ndarray:
         return self.data.site_xmat[self._ft_site].reshape(3, 3).copy()
