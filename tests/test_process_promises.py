@@ -100,6 +100,31 @@ def test_udp_multicast_can_on_loopback_takes_an_ipv4_group_only() -> None:
         bus.shutdown()
 
 
+def test_udp_multicast_can_on_loopback_hears_the_others_and_not_its_own_echo() -> None:
+    """The kernel loops a group's datagrams back to their sender too; the bus drops its own, before decoding:
+    a master reads the drives' frames, not the RPDOs and SYNC it sent (python-can's bus hands those on)."""
+    import can
+
+    from rig.drives.config import CanBusConfig
+    from rig.drives.master import open_bus
+
+    cfg = CanBusConfig(interface="udp_multicast", channel="239.74.163.10", port=43997)
+    master, drive = open_bus(cfg), open_bus(cfg)
+    try:
+        assert master._multicast.own_address[0] == "127.0.0.1"
+        for k in range(3):
+            master.send(can.Message(arbitration_id=0x200 + k, data=bytes([k]), is_extended_id=False))
+        drive.send(can.Message(arbitration_id=0x181, data=b"\x27\x06", is_extended_id=False))
+        heard = [drive.recv(1.0) for _ in range(3)]
+        assert [m.arbitration_id for m in heard if m is not None] == [0x200, 0x201, 0x202]
+        got = master.recv(1.0)  # its own three come first on its socket, and are skipped
+        assert got is not None and got.arbitration_id == 0x181 and bytes(got.data) == b"\x27\x06"
+        assert master.recv(0.0) is None and drive.recv(0.0) is None
+    finally:
+        master.shutdown()
+        drive.shutdown()
+
+
 # -- 13, 14. configuration files and the scheduler ----------------------------------------------------------
 def test_relative_paths_in_rig_and_campaign_toml_are_beside_the_file(tmp_path: Path,
                                                                       monkeypatch: pytest.MonkeyPatch) -> None:

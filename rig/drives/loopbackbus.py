@@ -14,6 +14,7 @@ import contextlib
 import ipaddress
 import socket
 import struct
+from typing import Any
 
 import can
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus, UdpMulticastBus
@@ -57,10 +58,53 @@ class _LoopbackGroup(GeneralPurposeUdpMulticastBus):
             sock.bind((self.group, self.port))  # the group's datagrams only, never unicast from anywhere
             request = socket.inet_aton(self.group) + socket.inet_aton(LOOPBACK)
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, request)
+            self._sender = self._send_socket()
+            self.own_address = self._sender.getsockname()
             return sock
         except OSError:
             sock.close()
             raise
+
+    def _send_socket(self) -> socket.socket:
+        """Frames go out from a socket of their own (127.0.0.1, an ephemeral port): the kernel loops every
+        datagram sent to the group back to this bus too, and python-can's recv hands those echoes on as frames
+        received (a 3-drive master read 4 of its own frames a tick, a third of its CAN time). By that port they
+        are told apart and dropped before they are decoded."""
+        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", self.hop_limit))
+            out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LOOPBACK))
+            out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)  # the others on this machine hear it
+            out.bind((LOOPBACK, 0))
+            return out
+        except OSError:
+            out.close()
+            raise
+
+    def send(self, data: bytes, timeout: float | None = None) -> None:
+        """python-can's send (its timeout and errors), from the sending socket."""
+        if timeout != self._last_send_timeout:
+            self._last_send_timeout = timeout
+            self._sender.settimeout(timeout)
+        try:
+            if self._sender.sendto(data, self._send_destination) < len(data):
+                raise TimeoutError
+        except TimeoutError:
+            raise can.CanTimeoutError from None
+        except OSError as error:
+            raise can.CanOperationError("failed to send via socket") from error
+
+    def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
+        """The next datagram another sender sent to the group (our own echoes skipped), or None."""
+        while True:
+            result = super().recv(timeout)
+            if result is None or result[1] != self.own_address:
+                return result
+            timeout = 0.0  # an echo of our own: the next datagram, if one is waiting
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._sender.close()
 
 
 class LoopbackMulticastBus(UdpMulticastBus):
