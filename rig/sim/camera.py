@@ -79,6 +79,7 @@ class VirtualDepthCamera(DepthCamera):
         self.backend = ""
         self._renderer: mujoco.Renderer | None = None
         self._raycaster: _Raycaster | None = None
+        self._seen: np.ndarray | None = None  # the noise-free depth: what it sees never moves (see true_depth)
         self.drop_probability = 0.0  # fault injection: frames that never arrive
 
     def connect(self) -> None:
@@ -105,8 +106,16 @@ class VirtualDepthCamera(DepthCamera):
             self._renderer = None
 
     def true_depth(self) -> np.ndarray:
-        """Noise-free depth in metres, NaN where no surface."""
+        """Noise-free depth in metres, NaN where no surface. Rendered (or ray cast) once: the camera sees the
+        terrain only, which no simulation step moves, from a fixed pose (a render took 37 ms of a scan's frame
+        here; each frame's noise is its own)."""
         self.check_connected()
+        if self._seen is None:
+            self._seen = self._look()
+            self._seen.flags.writeable = False
+        return self._seen.copy()
+
+    def _look(self) -> np.ndarray:
         if self._renderer is not None:
             import mujoco
 
