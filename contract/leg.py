@@ -98,11 +98,19 @@ def weight_below_sensor(mass_below_sensor: float = MASS_BELOW_SENSOR) -> np.ndar
 
 
 def sensor_to_contact(R: np.ndarray, force_sensor: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """F_contact = -R F_sensor - m g (`contact_force`), for the control tick's one reading (a 3 x 3 product, a tenth
-    of einsum's cost) or many."""
+    """F_contact = -R F_sensor - m g (`contact_force`), for the control tick's one reading (compiled: numpy's
+    3 x 3 product and the subtractions cost the tick ~5 us) or many."""
     if R.ndim == 2 and force_sensor.ndim == 1:
-        return cast(np.ndarray, -(R @ force_sensor) - weight)
+        out = np.empty(3)
+        _one_contact(R, force_sensor, weight, out)
+        return out
     return cast(np.ndarray, -np.einsum("...ij,...j->...i", R, force_sensor) - weight)
+
+
+@numba.njit(cache=True)
+def _one_contact(R: np.ndarray, f: np.ndarray, weight: np.ndarray, out: np.ndarray) -> None:
+    for i in range(3):
+        out[i] = -(R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]) - weight[i]
 
 
 def marker_centroid(positions: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -16,6 +16,11 @@ from rig.kinematics import LegKinematics, foot_law
 _NONE = np.zeros(3)
 
 
+def _floats(v: np.ndarray) -> np.ndarray:
+    """`v` as float64 (no copy when it is already)."""
+    return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float)
+
+
 class FootController:
     """Hybrid position/force control of the foot. On force axes the command is closed on the F/T: an
     integral term removes what the open-loop Jᵀf misses (model error, backlash, torque quantisation).
@@ -31,8 +36,8 @@ class FootController:
         self.period = period
         self.integral_limit = 8.0  # N
         self._state = np.zeros(6)  # the integral (N) and the foot force of the latest command (N)
-        self._gains = np.zeros(8)
         self._masks: dict[tuple[bool, bool, bool], np.ndarray] = {}
+        self._gains: dict[tuple[float | None, bool, bool], np.ndarray] = {}  # by (force_bound, force, measured)
         self.torques(np.zeros(3), np.zeros(3), np.zeros(3))  # foot_law compiled (or loaded) now, not in a loop
         self._state[:] = 0.0
 
@@ -57,10 +62,11 @@ class FootController:
         mask = self._masks.get(force_axes)
         if mask is None:
             mask = self._masks[force_axes] = np.asarray(force_axes, dtype=float)
-        g = self._gains
-        g[:] = (self.kp, self.kd, self.kd_force, self.ki_force, self.integral_limit,
-                np.inf if force_bound is None else force_bound, force is not None, measured is not None)
-        return foot_law(np.asarray(qd, dtype=float), np.asarray(position, dtype=float),
-                        _NONE if force is None else np.asarray(force, dtype=float), mask,
-                        _NONE if measured is None else np.asarray(measured, dtype=float), self._state, g,
-                        p, J, gravity)
+        key = (force_bound, force is not None, measured is not None)
+        g = self._gains.get(key)
+        if g is None:  # the gains are the constructor's (nothing changes them after)
+            g = self._gains[key] = np.array([self.kp, self.kd, self.kd_force, self.ki_force, self.integral_limit,
+                                             np.inf if force_bound is None else force_bound, key[1], key[2]],
+                                            dtype=float)
+        return foot_law(_floats(qd), _floats(position), _NONE if force is None else _floats(force), mask,
+                        _NONE if measured is None else _floats(measured), self._state, g, p, J, gravity)
