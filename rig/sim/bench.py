@@ -84,12 +84,11 @@ class SimBench:
 
     def _substep(self) -> None:
         sim = self.sim
-        t = sim.time
-        q, qd = sim.joint_positions(), sim.joint_velocities()
-        self._exchange(t, q, qd)
+        q, qd = sim.joint_views()
+        self._exchange(float(sim.data.time), q, qd)
         sim.step(self.drive_bank.torques(q, qd))
         self.steps += 1
-        self._emit_sensors(sim.time)
+        self._emit_sensors(float(sim.data.time))
 
     def _held_substep(self) -> None:
         """A timestep of the wall clock before the drives are first enabled: devices answer and sensors stream,

@@ -51,7 +51,7 @@ class SimDrives(Drives):
         self.check_connected()
         bench = self.bench
         sim, bank = bench.sim, bench.drive_bank
-        bank.sync(self.command, self.command_words, sim.time, sim.joint_positions(), sim.joint_velocities())
+        bank.sync(self.command, self.command_words, float(sim.data.time), *sim.joint_views())
         node = bench.faults.can.fault_node
         if node is not None and node in bench.drive_models:
             bench.faults.can.fault_node = None

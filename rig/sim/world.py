@@ -174,6 +174,7 @@ class Simulation:
         self._parked = self._plane_pos[0].copy()  # where bench_xml put them
         self._joint_qpos = _as_slice([self.model.joint(j).qposadr[0] for j in JOINTS])
         self._joint_dof = _as_slice([self.model.joint(j).dofadr[0] for j in JOINTS])
+        self._views: tuple[np.ndarray, np.ndarray] | None = None
         self._foot_geom = self.model.geom("foot").id
         self._foot_xpos = self.data.geom_xpos[self._foot_geom]  # a view: where the foot is after each step
         self._markers = [self.model.site(f"marker{i}").id for i in range(len(MARKERS))]
@@ -220,6 +221,13 @@ class Simulation:
 
     def joint_positions(self) -> np.ndarray:
         return self.data.qpos[self._joint_qpos].copy()
+
+    def joint_views(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joints' positions and velocities as MuJoCo holds them now: views where the joints' addresses are
+        consecutive (they are in this model), so read them before the next step or copy them."""
+        if self._views is None:
+            self._views = self.data.qpos[self._joint_qpos], self.data.qvel[self._joint_dof]
+        return self._views
 
     def joint_velocities(self) -> np.ndarray:
         return self.data.qvel[self._joint_dof].copy()
