@@ -34,6 +34,8 @@ class DriveNetwork:
         self.faults = faults or FaultInjection()
         self.drives = drives if drives is not None else emulated_drives(cfg)
         self.order = [n.node_id for n in cfg.nodes]
+        banks = {id(d.bank): d.bank for d in self.drives.values()}
+        self._bank = next(iter(banks.values())) if len(banks) == 1 else None  # one bank: its watchdog kernel
         self.protocol_errors = 0
         self._booted = False
 
@@ -56,8 +58,10 @@ class DriveNetwork:
             except co.CanProtocolError as exc:
                 self.protocol_errors += 1
                 log.warning("drive emulator: %s", exc)
+        expired = self._bank.watchdog_expired(now, self.cfg.watchdog_s) if self._bank is not None else None
         for d in self.drives.values():
-            for out in (d.check_watchdog(now), d.check_consumer(now), d.heartbeat(now)):
+            watchdog = d.check_watchdog(now) if expired is None or d.column in expired else None
+            for out in (watchdog, d.check_consumer(now), d.heartbeat(now)):
                 if out is not None:
                     self._send(out)
             if d.nmt == co.NmtState.OPERATIONAL:

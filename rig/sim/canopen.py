@@ -195,7 +195,7 @@ class EmulatedDrive:
 
     def tpdos(self) -> list[can.Message]:
         """The TPDOs this SYNC triggers (every n-th SYNC for transmission type n; 0 counts as 1)."""
-        values = (*self.tpdo_values(), self.error_code)
+        values = (*self.tpdo_values(), int(self.bank.i[motor.ERROR_CODE, self.column]))
         out = []
         for ch, cob, pack, picks in self._synchronous_tpdos():
             ch.syncs += 1
@@ -227,7 +227,7 @@ class EmulatedDrive:
             raise co.CanProtocolError(f"RPDO{number + 1} 0x{msg.arbitration_id:03X} of drive {self.node_id} has "
                                       f"{len(msg.data)} bytes, its mapping {size}")
         values = ch.layout.codec.unpack(msg.data)  # type: ignore[union-attr]  # rx_cobs holds valid channels only
-        self.last_rpdo_t = now
+        self.bank.f[motor.LAST_RPDO_T, self.column] = now
         if ch.synchronous:
             self.pending[number] = values
         else:
@@ -248,10 +248,14 @@ class EmulatedDrive:
         if 0x607A in got:
             self.target_position = got[0x607A] / self.counts_per_rad
         per_mille = 1000 / self.rated_torque
-        torque = got.get(0x6071, round(self.target_torque * per_mille))
-        offset = got.get(0x60B2, round(self.torque_offset * per_mille))
+        # what an RPDO does not carry stays as it was (read only then: each is a read of the bank)
+        torque, offset, mode = got.get(0x6071), got.get(0x60B2), got.get(0x6060)
+        if torque is None:
+            torque = round(self.target_torque * per_mille)
+        if offset is None:
+            offset = round(self.torque_offset * per_mille)
         if 0x6040 in got:
-            return self.latch(got[0x6040], got.get(0x6060, self.mode), torque, offset)
+            return self.latch(got[0x6040], self.mode if mode is None else mode, torque, offset)
         self.mode = got.get(0x6060, self.mode)
         self.target_torque, self.torque_offset = torque / per_mille, offset / per_mille
         return False
