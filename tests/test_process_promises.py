@@ -120,6 +120,10 @@ def test_udp_multicast_can_on_loopback_hears_the_others_and_not_its_own_echo() -
         got = master.recv(1.0)  # its own three come first on its socket, and are skipped
         assert got is not None and got.arbitration_id == 0x181 and bytes(got.data) == b"\x27\x06"
         assert master.recv(0.0) is None and drive.recv(0.0) is None
+        for k in range(2):  # the control tick's drain, recv(0): the echoes skipped there too
+            master.send(can.Message(arbitration_id=0x300 + k, data=b"", is_extended_id=False))
+        assert [drive.recv(1.0).arbitration_id for _ in range(2)] == [0x300, 0x301]  # delivered to every member
+        assert master.recv(0.0) is None
     finally:
         master.shutdown()
         drive.shutdown()

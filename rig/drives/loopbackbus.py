@@ -96,11 +96,32 @@ class _LoopbackGroup(GeneralPurposeUdpMulticastBus):
 
     def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
         """The next datagram another sender sent to the group (our own echoes skipped), or None."""
+        if timeout == 0.0 and self.timestamp_nanosecond:
+            return self._next_waiting()
         while True:
             result = super().recv(timeout)
             if result is None or result[1] != self.own_address:
                 return result
             timeout = 0.0  # an echo of our own: the next datagram, if one is waiting
+
+    def _next_waiting(self) -> tuple[bytes, Any, float] | None:
+        """recv(0): what python-can's recv does (the kernel's SO_TIMESTAMPNS stamp), without its select() per
+        datagram: the control tick drains the socket once a period, a dozen datagrams."""
+        sock, own = self._socket, self.own_address
+        while True:
+            try:
+                data, ancillary, _, sender = sock.recvmsg(self.max_buffer, self.received_ancillary_buffer_size,
+                                                          socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
+            if sender == own:
+                continue
+            if len(ancillary) != 1 or ancillary[0][:2] != (socket.SOL_SOCKET, SO_TIMESTAMPNS):
+                raise can.CanOperationError("received control message type that was not requested")
+            seconds, nanoseconds = struct.unpack(self.received_timestamp_struct, ancillary[0][2])
+            return data, sender, seconds + nanoseconds * 1.0e-9
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -1,4 +1,6 @@
-"""The drives' compiled kernels (`rig.sim.motor`) against the per-object model they replaced.
+"""The simulated devices' compiled kernels against the per-object models they replaced: the drives
+(`rig.sim.motor`) on inputs recorded from the old model, the gauge (`rig.sim.gauge`) against the old per-sample
+code, kept here as the reference.
 
 `data/drive_model_recorded.npz` was recorded from the per-object implementation (`EmulatedDrive.compute_torque`,
 `latch` and `tpdo_values` called drive by drive, commit ba5410a) in a sim session on `blocks` (the first 4 s of
@@ -18,8 +20,10 @@ from hypothesis import strategies as st
 
 from rig.drives import canopen as co
 from rig.drives.config import DrivesConfig
+from rig.forcetorque.config import ForceTorqueConfig
 from rig.sim import motor
 from rig.sim.canopen import emulated_drives
+from rig.sim.gauge import GaugeModel
 
 RECORDED = Path(__file__).parent / "data" / "drive_model_recorded.npz"
 
@@ -86,3 +90,54 @@ def test_the_twins_protocol_objects_read_and_write_the_bank() -> None:
     assert drives[3].latch(co.CW_SHUTDOWN, int(co.Mode.CST), 100, 0) is False
     assert drives[3].state == co.State.READY_TO_SWITCH_ON and bank.i[motor.STATE, 2] == int(co.State.READY_TO_SWITCH_ON)
     assert drives[3].last_rpdo_t is None
+
+
+class _GaugeBefore:
+    """`rig.sim.gauge.GaugeModel.sample` as it was (commit ba5410a), per sample in Python lists."""
+
+    def __init__(self, cfg: ForceTorqueConfig, seed: int) -> None:
+        self.cfg, self.rng, self.ft_sequence, self.force_saturation = cfg, np.random.default_rng(seed), 0, False
+        self.device_bias, self._noise_block = [0.0] * 6, []
+        self._offset = [*cfg.offset_force, 0.0, 0.0, 0.0]
+        self._limits = [cfg.range_force] * 3 + [cfg.range_torque] * 3
+        cpf, cpt = cfg.gauge_counts
+        self._scale = [cpf] * 3 + [cpt] * 3
+
+    def sample(self, force: np.ndarray, torque: np.ndarray) -> tuple[int, int, list[int]]:
+        self.ft_sequence += 1
+        if not self._noise_block:
+            cfg = self.cfg
+            block = self.rng.normal(size=(4096, 6)) * np.array([cfg.noise_force] * 3 + [cfg.noise_torque] * 3)
+            self._noise_block = block.tolist()[::-1]
+        raw = [v + n + o for v, n, o in zip(force.tolist() + torque.tolist(), self._noise_block.pop(), self._offset,
+                                            strict=True)]
+        counts, saturated = [], self.force_saturation
+        for v, b, lim, scale in zip(raw, self.device_bias, self._limits, self._scale, strict=True):
+            v -= b
+            if v > lim or v < -lim:
+                saturated, v = True, max(-lim, min(lim, v))
+            counts.append(round(v * scale))
+        return self.ft_sequence, 0x00020000 if saturated else 0, counts
+
+
+def test_the_gauge_kernel_gives_the_per_sample_codes_counts() -> None:
+    """10,000 samples past two noise blocks, loads from rest to beyond the sensor's range (saturation), and
+    exact half-count ties (Python's round: half to even)."""
+    cfg = ForceTorqueConfig(noise_force=0.0, noise_torque=0.0, offset_force=(0.0, 0.0, 0.0))  # ties stay ties
+    rng = np.random.default_rng(3)
+    for config in (ForceTorqueConfig(), cfg):
+        before, after = _GaugeBefore(config, 5), GaugeModel(config, 5)
+        saturated = 0
+        for k in range(10_000):
+            w = rng.normal(0.0, 200.0 if k % 7 == 0 else 10.0, 6)
+            if config is cfg and k % 3 == 0:
+                w = (np.round(w * 2e6) + 1) / 2e6  # x.5 counts at 1e6 counts per N
+            old, new = before.sample(w[:3], w[3:]), after.sample(w)
+            assert old == new, (k, old, new)
+            saturated += bool(new[1])
+        assert saturated > 100
+
+
+def test_a_non_finite_wrench_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="non-finite wrench"):
+        GaugeModel(ForceTorqueConfig()).sample(np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0]))
