@@ -91,8 +91,10 @@ class Timers:
         self.calls: dict[str, int] = defaultdict(int)
         self._stack: list[list] = []  # [part, start, children's time]
 
-    def wrap(self, fn: Callable, part: str) -> Callable:
+    def wrap(self, fn: Callable, part: str, name: str = "") -> Callable:
+        """`fn` charging its own time to `part` and to `name` (the function's row of --functions)."""
         stack, own, calls, clock = self._stack, self.own, self.calls, time.perf_counter
+        key = f"{part} / {name}" if name else ""
 
         @functools.wraps(fn)
         def timed(*args: object, **kwargs: object) -> object:
@@ -105,6 +107,9 @@ class Timers:
                 spent = clock() - frame[1]
                 own[part] += spent - frame[2]
                 calls[part] += 1
+                if key:
+                    own[key] += spent - frame[2]
+                    calls[key] += 1
                 if stack:
                     stack[-1][2] += spent
         return timed
@@ -153,7 +158,7 @@ def measure(grid: str) -> dict:
             except (ImportError, AttributeError):  # a part of another version of the tick (--against)
                 continue
             originals.append((owner, name, fn))
-            setattr(owner, name, timers.wrap(getattr(owner, name), part))
+            setattr(owner, name, timers.wrap(getattr(owner, name), part, f"{module}.{qualname}"))
         try:
             timed = session(cfg, grid, Path(d) / "timed.mcap")
         finally:
@@ -164,13 +169,16 @@ def measure(grid: str) -> dict:
     wall_tick = 1e6 * plain["wall_time_s"] / ticks
     us["the rest (setup, scan, session loop, untimed calls)"] = wall_tick - sum(us.values())
     us["total"] = wall_tick
-    return {"ticks": ticks, "realtime_factor": plain["realtime_factor"], "wrapper_ns": 1e9 * per_call, "us": us}
+    functions = {k: 1e6 * (timers.own[k] - per_call * timers.calls[k]) / ticks for k in timers.own if " / " in k}
+    return {"ticks": ticks, "realtime_factor": plain["realtime_factor"], "wrapper_ns": 1e9 * per_call, "us": us,
+            "functions": functions, "calls": {k: timers.calls[k] / ticks for k in functions}}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--grid", default="grid:2x2")
     parser.add_argument("--against", metavar="REF", help="also run this bench on git REF (a worktree), first")
+    parser.add_argument("--functions", action="store_true", help="also each timed function's own µs per tick")
     parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # how --against reads a run
     args = parser.parse_args()
     before = against(args.against, args.grid) if args.against else None
@@ -186,6 +194,10 @@ def main() -> None:
     for part in now["us"]:
         print(f"| {part} | " + " | ".join(f"{run['us'][part]:.1f}" for _, run in runs) + " |")
     print("| real-time factor | " + " | ".join(f"{run['realtime_factor']:.2f}x" for _, run in runs) + " |")
+    if args.functions:
+        print("\n| this tree: part / function | µs per tick (own) | calls per tick |\n| --- | --- | --- |")
+        for key, us in sorted(now["functions"].items(), key=lambda kv: -kv[1]):
+            print(f"| {key} | {us:.1f} | {now['calls'][key]:.2f} |")
 
 
 def against(ref: str, grid: str) -> dict:

@@ -9,8 +9,7 @@ by about a millimetre.
 from __future__ import annotations
 
 import logging
-from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +67,47 @@ class ProbeResult:
     slip_impact_force_max: float = 0.0  # largest |F| in the retract's takeover: the slip's own momentum landing
 
 
+class _Track:
+    """The latest complete tracker frames as arrays: stamps (ns) and the markers' centroids, appended one at a
+    time, the oldest let go once more than `keep_ns` older than the newest (what the slip test reads, and the
+    settle's frames)."""
+
+    def __init__(self, keep_ns: float, capacity: int = 1024) -> None:
+        self.keep_ns = keep_ns
+        self._t = np.zeros(capacity, dtype=np.int64)
+        self._xy = np.zeros((capacity, 3))
+        self._lo = self._hi = 0
+
+    def newest(self) -> int:
+        """The newest frame's stamp, or -1 before the first."""
+        return int(self._t[self._hi - 1]) if self._hi > self._lo else -1
+
+    def append(self, t_ns: int, centroid: np.ndarray) -> None:
+        """A frame; one stamped before the newest (a datagram overtaken on the way) is not: the slip test reads
+        the frames in stamp order."""
+        if t_ns < self.newest():
+            return
+        if self._hi == len(self._t):  # full: keep what is held, in front, in an array as large as needed
+            n = self._hi - self._lo
+            t, xy = self._t, self._xy
+            if 2 * n > len(t):
+                self._t, self._xy = np.zeros(2 * len(t), dtype=np.int64), np.zeros((2 * len(t), 3))
+            self._t[:n], self._xy[:n] = t[self._lo:self._hi], xy[self._lo:self._hi]
+            self._lo, self._hi = 0, n
+        self._t[self._hi], self._xy[self._hi] = t_ns, centroid
+        self._hi += 1
+        while t_ns - self._t[self._lo] > self.keep_ns:
+            self._lo += 1
+
+    def between(self, start_ns: int, end_ns: int | None, after: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps, centroids) of the frames from `start_ns` (after it, with `after`) to `end_ns` (None: the
+        newest), both included: views, valid until the next append."""
+        t = self._t[self._lo:self._hi]
+        a = int(np.searchsorted(t, start_ns, side="right" if after else "left"))
+        b = len(t) if end_ns is None else int(np.searchsorted(t, end_ns, side="right"))
+        return t[a:b], self._xy[self._lo + a:self._lo + b]
+
+
 class Prober:
     def __init__(self, rig: Rig, protocol: ProbeProtocol | None = None, probes_before: int = 0) -> None:
         """`probes_before`: probes already in the log (an incline experiment's earlier angles): the ids go on
@@ -90,7 +130,7 @@ class Prober:
         self._last_ft_t = 0  # time of the latest F/T record, ns
         self._last_track_t = 0  # time of the latest frame with every marker visible, ns
         self._ft_lost_at_start = 0
-        self._frames: deque[tuple[int, np.ndarray]] = deque()  # (t_ns, centroid) of the latest complete frames
+        self._frames = _Track(self.p.settle_s * 1e9 + SLIDE_HISTORY_NS)  # the latest complete frames' centroids
         self._tested_ns = 0  # stamp of the newest frame the slip test has read
         self._t_contact = 0  # ns: the settle's frames, from here to the normal ramp, give the stream's noise
         # frames in the slip test's trailing mean, the normal ramp's and the tangential's against their
@@ -334,11 +374,8 @@ class Prober:
         if obs.markers is not None and obs.markers.visible.all():
             self._last_track_t = obs.t_ns
             t = obs.markers.t_ns
-            if not self._frames or self._frames[-1][0] != t:
-                self._frames.append((t, marker_centroid(obs.markers.positions, obs.markers.visible)[0]))
-                keep = self.p.settle_s * 1e9 + SLIDE_HISTORY_NS
-                while t - self._frames[0][0] > keep:
-                    self._frames.popleft()
+            if self._frames.newest() != t:
+                self._frames.append(t, marker_centroid(obs.markers.positions, obs.markers.visible)[0])
         if check:
             self._safety(obs)
         return obs
@@ -376,27 +413,23 @@ class Prober:
         before the phase, whose frames are then its reference (contract.probemaths.slide_reference)."""
         since = self._obs().t_ns
         for _ in range(int(self.p.tracker_timeout_s / self.rig.period) + 1):
-            if self._frames and self._frames[-1][0] >= since:
+            if self._frames.newest() >= since:
+                frames = self._frames
                 if noise_since is not None:
-                    settle = [f for f in self._frames if noise_since < f[0] <= since]
-                    frames = self._frame_arrays(settle) if settle else None
-                    self._smoothing = (1, 1) if frames is None else (
-                        smoothing_frames(*frames, self.p), smoothing_frames(*frames, self.p, REST_REFERENCE_NS))
+                    settle = frames.between(noise_since, since, after=True)
+                    self._smoothing = (1, 1) if not len(settle[0]) else (
+                        smoothing_frames(*settle, self.p), smoothing_frames(*settle, self.p, REST_REFERENCE_NS))
                 self._n = self._smoothing[1] if rested else self._smoothing[0]
                 self._phase_start, self._reference, self._tested_ns = since, None, since - 1
-                rest = [xy[:2] for t, xy in self._frames if since - REST_REFERENCE_NS <= t < since] if rested else []
-                self._rested = bool(rest)
-                if rest:
+                rest = np.array(frames.between(since - REST_REFERENCE_NS, since - 1)[1][:, :2]) if rested \
+                    else np.zeros((0, 2))
+                self._rested = bool(len(rest))
+                if len(rest):
                     self._reference = (np.sum(rest, axis=0), len(rest))
                 self._slide_frames()  # the phase's first frame: no slide yet
                 return
             self._tick()
         raise ProbeAbort("tracker dropout: no foot position")
-
-    @staticmethod
-    def _frame_arrays(frames: Iterable[tuple[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-        times, xy = zip(*frames, strict=True)
-        return np.asarray(times, dtype=np.int64), np.asarray(xy)
 
     def _slipped(self, obs: Observation) -> float | None:
         """Slip direction (rad) if the tracked foot slid (contract.probemaths.find_slip on the phase's newest
@@ -415,14 +448,13 @@ class Prober:
         """The slip test on each of the phase's frames it has not read yet, against the frames before it (the
         latest SLIDE_HISTORY_NS of them and more, as `_tick` keeps them); each frame then joins the reference
         while in its window (contract.probemaths.slide_reference). The first slip found, or None."""
-        if not self._frames or self._frames[-1][0] <= self._tested_ns:
+        if self._frames.newest() <= self._tested_ns:
             return None  # no new frame since the last tick (the tracker runs at 200 Hz, the loop at 1 kHz)
-        phase = [f for f in self._frames if f[0] >= self._phase_start]
-        for k, (t, xy) in enumerate(phase):
-            if t <= self._tested_ns:
-                continue
+        times, points = self._frames.between(self._phase_start, None)
+        for k in range(int(np.searchsorted(times, self._tested_ns, side="right")), len(times)):
+            t, xy = int(times[k]), points[k]
             self._tested_ns, ref = t, self._reference
-            found = find_slip(*self._frame_arrays(phase[:k + 1]), xy if ref is None else ref[0] / ref[1],
+            found = find_slip(times[:k + 1], points[:k + 1], xy if ref is None else ref[0] / ref[1],
                               self._n, self.p, last=True)
             if ref is None or (not self._rested and t < self._phase_start + REFERENCE_NS):  # its first frames
                 self._reference = (xy[:2].copy(), 1) if ref is None else (ref[0] + xy[:2], ref[1] + 1)

@@ -246,3 +246,21 @@ def test_retract_bound_is_at_most_twice_the_probe_force() -> None:
     assert ProbeProtocol().retract_bound_n == 50.0 and ProbeProtocol(fz_max_n=10).retract_bound_n == 20.0
     with pytest.raises(ValidationError, match="retract_force_limit_n"):
         ProbeProtocol(fz_max_n=25.0, retract_force_limit_n=60.0)
+
+
+def test_the_probers_frames_keep_their_window_in_stamp_order() -> None:
+    """`rig.probe._Track`: the frames of the last `keep_ns` (past its first capacity, so it moves and grows), a
+    frame stamped before the newest left out, and the views between two stamps the ones a list would give."""
+    from rig.probe import _Track
+
+    track = _Track(keep_ns=50_000_000, capacity=4)
+    stamps = [5_000_000 * k for k in range(40)]
+    for k, t in enumerate(stamps):
+        track.append(t, np.array([k, -k, 0.5 * k], dtype=float))
+        if k == 20:
+            track.append(t - 1, np.zeros(3))  # overtaken on the way: not taken
+    kept = [t for t in stamps if stamps[-1] - t <= 50_000_000]
+    times, points = track.between(0, None)
+    assert times.tolist() == kept and points[:, 0].tolist() == [t / 5_000_000 for t in kept]
+    times, _ = track.between(kept[2], kept[5], after=True)
+    assert times.tolist() == kept[3:6] and track.newest() == stamps[-1]
