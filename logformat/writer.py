@@ -1,19 +1,15 @@
 """The session log's writer, `Recorder`: every log a session records or `footprobe import` makes is written here
 (`footprobe recover` copies what a damaged log holds with `mcap`'s own writer, `logformat.recover`).
 
-:meth:`Recorder.write` writes on the caller's thread; with ``threaded`` it puts the message on a bounded queue
-that one writer thread drains. Either way the open chunk is closed at least every ``flush_interval_s``, so that a
+Three ways to write, one queue: inline (`write` writes at once: simulated time); in the control loop's slack
+(`write_in_idle`: a session on the wall clock, `Recorder.idle` writes between ticks); or from a writer thread
+(`threaded`: many producers). Either way the open chunk is closed at least every ``flush_interval_s``, so that a
 crash (SIGKILL, power loss) loses at most that much; ``footprobe recover`` reads the rest back.
 
-The MCAP framing, chunking, compression and index are Foxglove's own writer (foxglove-sdk, MIT, Rust):
-it writes a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us, all of it holding the
-GIL the control loop needs. ``mcap`` stays the reader.
-
-Where to write (measured with bench/bench_rig.py, 1 kHz against a twin process on 2 cores): on the caller's
-thread with lz4 chunks, the control loop's p99 lateness is 0.22-0.59 ms; with zstd chunks 0.87-1.7 ms (a zstd
-chunk close holds the GIL 2-4 ms); from a writer thread 0.48-3.5 ms, because Foxglove's writer never releases
-the GIL either and the thread's Python work contends with the loop. So sessions write inline, with lz4 in
-real time and zstd (a third smaller) in simulated time; the writer thread stays for many producers.
+The MCAP framing, chunking, compression and index are Foxglove's own writer (foxglove-sdk, MIT, Rust): it writes
+a message for ~1 us where the pure-Python ``mcap`` writer took ~10 us, all of it holding the GIL the control loop
+needs (so a writer thread's work contends with the loop: p99 lateness 0.48-3.5 ms at 1 kHz, against the slack's
+0.08-0.25 ms, bench/bench_rig.py). ``mcap`` stays the reader.
 """
 from __future__ import annotations
 
@@ -283,17 +279,22 @@ class Recorder:
         rows = self._rows[topic] = Rows(self, topic, RowLayout(cls, constant, repeat))
         return rows
 
-    def write_in_idle(self) -> None:
+    def write_in_idle(self) -> bool:
         """Real time on one thread: from now on every write waits in the queue until `idle(deadline)`, which the
         control loop calls in each period's slack (`rig.clock.WallClock`): no tick waits for a batch of rows
         being encoded, a message being built, a chunk being compressed or the file being flushed. The crash bound
-        holds: a flush that the slack has not reached by the next interval is made at the next write."""
-        if self._thread is None:  # a writer thread drains the queue already
-            self._inline, self._idle = False, True
+        holds: a flush that the slack has not reached by the next interval is made at the next write. False
+        (and nothing changes) for a threaded recorder: its thread writes the queue."""
+        if self.config.threaded:
+            return False
+        self._inline, self._idle = False, True
+        return True
 
     def idle(self, deadline: float) -> None:
         """Write what waits while `time.monotonic()` is before `deadline` (an item started just before it may
-        end after), then flush if one is due."""
+        end after), then flush if one is due. Nothing unless `write_in_idle` is on."""
+        if not self._idle:
+            return
         queue, clock = self._queue, time.monotonic
         if (now := clock()) >= self.next_flush:
             self.flush_due(now)

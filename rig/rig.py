@@ -84,9 +84,8 @@ class Rig:
         """Where everything read and sent goes (None: nowhere); the raw bus frames too, where there is a bus."""
         self._recorder = recorder
         self._idle = None
-        if recorder is not None and self.clock.runs_idle:  # logging in the period's slack (Recorder.write_in_idle)
-            recorder.write_in_idle()
-            self._idle = recorder.idle
+        if recorder is not None and self.clock.runs_idle and recorder.write_in_idle():
+            self._idle = recorder.idle  # logging in the period's slack (Recorder.write_in_idle)
         self.drives.on_frame = self._on_frame if recorder is not None else None
         if recorder is not None:  # the per-tick topics, as rows (logformat.rows)
             nodes = self.drives.nodes

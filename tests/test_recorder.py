@@ -218,3 +218,15 @@ def test_in_idle_mode_the_crash_bound_holds_without_slack(tmp_path: Path) -> Non
     with Log.open(tmp_path / "fixed.mcap") as log:
         assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert [m.probe_id for _, _, m in log.messages("/probe/events")] == [3]
+
+
+def test_a_threaded_recorder_keeps_its_thread_and_ignores_the_slack(tmp_path: Path) -> None:
+    """`write_in_idle` on a threaded recorder: refused (False), its thread alone writes the queue, and `idle`
+    writes nothing (a rig on the wall clock asking it would race the thread)."""
+    with Recorder(tmp_path / "t.mcap", RecorderConfig(threaded=True)) as rec:
+        assert rec.write_in_idle() is False
+        for i in range(500):
+            rec.write("/probe/events", ProbeEvent(probe_id=i), 10**18 + i)
+            rec.idle(time.monotonic() + 1.0)
+    with Log.open(tmp_path / "t.mcap") as log:
+        assert [m.probe_id for _, _, m in log.messages("/probe/events")] == list(range(500))
