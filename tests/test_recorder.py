@@ -151,10 +151,12 @@ def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, writer: s
         assert int(log.metadata()["footprobe.recorder"]["messages_written"]) == 2000 + 1  # and /session
 
 
-def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
+@pytest.mark.parametrize("idle", [False, True])
+def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path, idle: bool) -> None:
     """The crash bound holds for rows: once the flush interval has passed (here at once), an append writes every
     topic's gathered rows and flushes the file; a process killed then loses none of them (recover reads them
-    from the unfinished file)."""
+    from the unfinished file). `idle`: written in the slack, and a loop that never leaves any: the next write
+    writes what waits and flushes."""
     import shutil
 
     from logformat.recover import recover
@@ -162,11 +164,14 @@ def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
     path, copy = tmp_path / "bound.mcap", tmp_path / "killed.mcap"
     rec = Recorder(path, RecorderConfig(flush_interval_s=1e-9)).open()
     try:
+        if idle:
+            rec.write_in_idle()
         force = rec.rows("/probe/force_command", ForceCommand, {"frame_id": "world"})
         wrench = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
         for i in range(5):
             force.append(10**18 + i, (1.0, 2.0, float(i)), (7,))
         wrench.append(10**18 + 5, (0.0,) * 6, (0, 1, 1, True))  # 6 rows in all, far below a batch
+        rec.write("/probe/events", ProbeEvent(probe_id=3), 10**18 + 6)
         shutil.copyfile(rec.partial, copy)  # the file as a SIGKILL would leave it now
     finally:
         rec.close()
@@ -174,6 +179,7 @@ def test_rows_reach_the_file_within_the_flush_interval(tmp_path: Path) -> None:
     with Log.open(tmp_path / "fixed.mcap") as log:
         assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
         assert log.series("/ft/wrench")["saturated"].tolist() == [1]
+        assert [m.probe_id for _, _, m in log.messages("/probe/events")] == [3]
     with pytest.raises(RecorderError, match="not open"):  # a closed log takes no more rows
         force.append(10**18 + 9, (1.0, 2.0, 3.0), (7,))
 
@@ -194,30 +200,6 @@ def test_in_idle_mode_no_write_waits_for_the_file_until_the_slack(tmp_path: Path
         assert rec.written["/ft/wrench"] == 192 and rec.written["/probe/events"] == 200  # 8 rows still gathering
     with Log.open(tmp_path / "idle.mcap") as log:
         assert log.series("/ft/wrench")["rdt_sequence"].tolist() == list(range(200))
-
-
-def test_in_idle_mode_the_crash_bound_holds_without_slack(tmp_path: Path) -> None:
-    """A loop that never leaves slack: once a flush interval has passed with none, the next write writes the
-    queue and flushes, and a process killed then loses nothing (recover reads it from the unfinished file)."""
-    import shutil
-
-    from logformat.recover import recover
-
-    path, copy = tmp_path / "bound.mcap", tmp_path / "killed.mcap"
-    rec = Recorder(path, RecorderConfig(flush_interval_s=1e-9)).open()
-    try:
-        rec.write_in_idle()
-        force = rec.rows("/probe/force_command", ForceCommand, {"frame_id": "world"})
-        for i in range(5):
-            force.append(10**18 + i, (1.0, 2.0, float(i)), (7,))
-        rec.write("/probe/events", ProbeEvent(probe_id=3), 10**18 + 5)
-        shutil.copyfile(rec.partial, copy)  # the file as a SIGKILL would leave it now
-    finally:
-        rec.close()
-    recover(copy, tmp_path / "fixed.mcap")
-    with Log.open(tmp_path / "fixed.mcap") as log:
-        assert log.series("/probe/force_command")["fz"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0]
-        assert [m.probe_id for _, _, m in log.messages("/probe/events")] == [3]
 
 
 def test_a_threaded_recorder_keeps_its_thread_and_ignores_the_slack(tmp_path: Path) -> None:
