@@ -96,7 +96,7 @@ class _Live:
 def _stream(live: _Live, clock: WallClock, cfg: RigConfig, duration_s: float) -> dict[str, int]:
     """Run the cycle (drives disabled) for `duration_s`; count what each stream delivered."""
     counts = {"F/T": 0, "tracker": 0, **{f"drive {n.node_id}": 0 for n in cfg.drives.nodes}}
-    last = {n.node_id: 0 for n in cfg.drives.nodes}
+    answered = live.drives.answers.copy() if live.drives else None
     period = cfg.drives.sync_period_s
     seen: set[int] = set()
     for _ in range(round(duration_s / period)):
@@ -106,16 +106,15 @@ def _stream(live: _Live, clock: WallClock, cfg: RigConfig, duration_s: float) ->
         t = clock.now_ns()
         if live.drives:
             live.drives.receive(t)
-            for node, fb in live.drives.feedback.items():
-                if fb.t_ns != last[node]:
-                    counts[f"drive {node}"] += 1
-                    last[node] = fb.t_ns
         if live.ft:
             counts["F/T"] += len(live.ft.receive(t))
         if live.tracker:
             for obs in live.tracker.receive(t):
                 counts["tracker"] += 1
                 seen |= {i for i, v in enumerate(obs.visible.tolist()) if v}
+    if live.drives and answered is not None:  # SYNCs answered, whichever tick their TPDOs arrived in
+        for n, k in zip(cfg.drives.nodes, (live.drives.answers - answered).tolist(), strict=True):
+            counts[f"drive {n.node_id}"] = k
     counts["markers seen"] = len(seen)
     return counts
 

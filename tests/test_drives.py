@@ -153,3 +153,33 @@ def test_fault_injection_drops_and_corrupts() -> None:
     finally:
         net.bus.shutdown()
         client.shutdown()
+
+
+def test_the_master_counts_each_sync_a_drive_answered_whichever_tick_its_tpdos_arrive_in() -> None:
+    """`Drives.answers`: a SYNC's TPDOs complete (its last TPDO in), two in one receive counted twice, a first
+    TPDO alone not at all (what `footprobe check` reads as the drives' rate; counting the ticks with new
+    feedback read a twin lagging by half a period as half the rate)."""
+    channel = f"t-{uuid.uuid4().hex[:6]}"
+    cfg = DrivesConfig()
+    master_bus, drive = FastVirtualBus(channel=channel), FastVirtualBus(channel=channel)
+    chain = DriveChain(cfg, master_bus)
+    try:
+        chain.connect()
+        lays = [pdo.layout(p, receive=False) for p in cfg.pdo.tpdo]
+        values = {0x6041: 0x0237, 0x6061: 10, 0x6064: 100, 0x606C: 0, 0x6077: 5, 0x6078: 3}
+
+        def tpdo(k: int) -> can.Message:
+            data = lays[k].codec.pack(*[values[i] for i in lays[k].objects])
+            return can.Message(arbitration_id=pdo.TPDO_BASES[k] + 1, data=data, is_extended_id=False)
+
+        for _ in range(2):  # two SYNCs' answers from drive 1, then the first TPDO of a third
+            for k in range(len(lays)):
+                drive.send(tpdo(k))
+        drive.send(tpdo(0))
+        chain.receive(1)
+        assert chain.answers.tolist() == [2, 0, 0]
+        assert chain.feedback[1].statusword == 0x0237 and chain.feedback[1].position == 100 / cfg.nodes[0].counts_per_rad
+    finally:
+        chain.disconnect()
+        master_bus.shutdown()
+        drive.shutdown()

@@ -116,6 +116,7 @@ class Drives(Device):
         self.state[POSITION] = np.nan
         self.status = np.zeros((3, n), dtype=np.int64)  # STATUSWORD, MODE, ERROR_CODE
         self.feedback_ns = np.zeros(n, dtype=np.int64)  # when each drive's feedback was received; 0: never
+        self.answers = np.zeros(n, dtype=np.int64)  # SYNCs each drive has answered (its TPDOs all received)
         self.command = np.zeros((5, n))  # TARGET_POSITION .. TORQUE_OFFSET
         self.command_words = np.zeros((2, n), dtype=np.int64)  # CONTROLWORD, COMMAND_MODE
         self.command_words[CONTROLWORD] = co.CW_DISABLE_VOLTAGE

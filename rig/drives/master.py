@@ -163,6 +163,7 @@ class DriveChain(Drives):
         self.last_heartbeat: dict[int, tuple[int, int]] = {}  # node -> (NMT state, t_ns)
         self._rpdos = [pdo.layout(p, receive=True) for p in cfg.pdo.rpdo]
         tpdos = [pdo.layout(p, receive=False) for p in cfg.pdo.tpdo]
+        self._last_tpdo = {base + n.node_id for n in self.nodes for base in pdo.TPDO_BASES[len(tpdos) - 1:len(tpdos)]}
         self._column = {n.node_id: k for k, n in enumerate(self.nodes)}
         self._tpdo_of = {base + n.node_id: (n.node_id, lay, _decode_plan(lay, n))
                          for base, lay in zip(pdo.TPDO_BASES, tpdos, strict=False) for n in self.nodes}
@@ -305,3 +306,5 @@ class DriveChain(Drives):
             if array:
                 arrays[array][row, column] = v * mul / div if mul else v
         self.feedback_ns[column] = t_ns
+        if msg.arbitration_id in self._last_tpdo:  # a SYNC's last TPDO: the drive has answered it
+            self.answers[column] += 1

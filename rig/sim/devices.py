@@ -72,6 +72,7 @@ class SimDrives(Drives):
             mask = bank.feedback(self.state, self.status)
             changed = [k for k in range(len(self.nodes)) if mask >> k & 1] if mask else []
             self.feedback_ns[:] = t_ns
+            self.answers += 1
         for k in changed:  # what an EMCY (or its reset) reports
             self._record_error(self.nodes[k].node_id, int(bank.i[motor.ERROR_CODE, k]))
 
