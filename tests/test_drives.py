@@ -178,7 +178,8 @@ def test_the_master_counts_each_sync_a_drive_answered_whichever_tick_its_tpdos_a
         drive.send(tpdo(0))
         chain.receive(1)
         assert chain.answers.tolist() == [2, 0, 0]
-        assert chain.feedback[1].statusword == 0x0237 and chain.feedback[1].position == 100 / cfg.nodes[0].counts_per_rad
+        fb = chain.feedback[1]
+        assert fb.statusword == 0x0237 and fb.position == 100 / cfg.nodes[0].counts_per_rad
     finally:
         chain.disconnect()
         master_bus.shutdown()
