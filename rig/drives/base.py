@@ -42,19 +42,21 @@ CONTROLWORD, COMMAND_MODE = range(2)  # command_words, int
 LOGGED_COMMANDS = 4  # /drives/command carries the first four command rows (footprobe sets no velocity or current)
 
 
-class _Cell:
-    """One drive's value in one row of one of its `Drives`' arrays, as an attribute of its view."""
+class Cell:
+    """An attribute of a one-drive view that is that drive's value in arrays of one column per drive: row `row`
+    of the array `array` of the view's `holder` attribute, at the view's `column` (`JointFeedback` and
+    `JointCommand` over `Drives`; the twin's `rig.sim.canopen.EmulatedDrive` over its drive bank)."""
 
-    __slots__ = ("array", "cast", "row")
+    __slots__ = ("array", "cast", "holder", "row")
 
-    def __init__(self, array: str, row: int, cast: type) -> None:
-        self.array, self.row, self.cast = array, row, cast
+    def __init__(self, holder: str, array: str, row: int, cast: Callable[[Any], Any]) -> None:
+        self.holder, self.array, self.row, self.cast = holder, array, row, cast
 
-    def __get__(self, view: _DriveView, owner: type) -> Any:
-        return self.cast(getattr(view.drives, self.array)[self.row, view.column])
+    def __get__(self, view: Any, owner: type) -> Any:
+        return self.cast(getattr(getattr(view, self.holder), self.array)[self.row, view.column])
 
-    def __set__(self, view: _DriveView, value: float) -> None:
-        getattr(view.drives, self.array)[self.row, view.column] = value
+    def __set__(self, view: Any, value: float) -> None:
+        getattr(getattr(view, self.holder), self.array)[self.row, view.column] = value
 
 
 class _DriveView:
@@ -70,13 +72,13 @@ class JointFeedback(_DriveView):
     """One drive's feedback: its column of `Drives.state`, `.status` and `.feedback_ns`."""
 
     __slots__ = ()
-    position = _Cell("state", POSITION, float)  # rad, joint side, from the motor encoder; NaN until heard
-    velocity = _Cell("state", VELOCITY, float)
-    torque = _Cell("state", TORQUE, float)  # N m
-    current = _Cell("state", CURRENT, float)  # A
-    statusword = _Cell("status", STATUSWORD, int)
-    mode = _Cell("status", MODE, int)
-    error_code = _Cell("status", ERROR_CODE, int)
+    position = Cell("drives", "state", POSITION, float)  # rad, joint side, from the motor encoder; NaN until heard
+    velocity = Cell("drives", "state", VELOCITY, float)
+    torque = Cell("drives", "state", TORQUE, float)  # N m
+    current = Cell("drives", "state", CURRENT, float)  # A
+    statusword = Cell("drives", "status", STATUSWORD, int)
+    mode = Cell("drives", "status", MODE, int)
+    error_code = Cell("drives", "status", ERROR_CODE, int)
 
     @property
     def t_ns(self) -> int:
@@ -95,11 +97,11 @@ class JointCommand(_DriveView):
     """One drive's targets: its column of `Drives.command` and `.command_words`."""
 
     __slots__ = ()
-    controlword = _Cell("command_words", CONTROLWORD, int)
-    mode = _Cell("command_words", COMMAND_MODE, int)
-    torque = _Cell("command", TARGET_TORQUE, float)  # N m
-    position = _Cell("command", TARGET_POSITION, float)  # rad
-    torque_offset = _Cell("command", TORQUE_OFFSET, float)
+    controlword = Cell("drives", "command_words", CONTROLWORD, int)
+    mode = Cell("drives", "command_words", COMMAND_MODE, int)
+    torque = Cell("drives", "command", TARGET_TORQUE, float)  # N m
+    position = Cell("drives", "command", TARGET_POSITION, float)  # rad
+    torque_offset = Cell("drives", "command", TORQUE_OFFSET, float)
 
 
 class Drives(Device):

@@ -35,7 +35,10 @@ class DriveNetwork:
         self.drives = drives if drives is not None else emulated_drives(cfg)
         self.order = [n.node_id for n in cfg.nodes]
         banks = {id(d.bank): d.bank for d in self.drives.values()}
-        self._bank = next(iter(banks.values())) if len(banks) == 1 else None  # one bank: its watchdog kernel
+        if len(banks) != 1 or [d.column for d in self.drives.values()] != list(range(len(self.drives))):
+            raise ValueError("the network's drives must be the columns of one drive bank, in node order "
+                             "(rig.sim.canopen.emulated_drives)")
+        self._bank = next(iter(banks.values()))
         self.protocol_errors = 0
         self._booted = False
 
@@ -46,8 +49,7 @@ class DriveNetwork:
             for d in self.drives.values():
                 self._send(co.heartbeat_frame(d.node_id, co.NmtState.BOOTUP))
                 d.nmt = co.NmtState.PRE_OPERATIONAL
-        for d in self.drives.values():  # the bank's columns are the nodes' order (emulated_drives)
-            d.bank.f[motor.Q, d.column], d.bank.f[motor.QD, d.column] = q[d.column], qd[d.column]
+        self._bank.f[motor.Q], self._bank.f[motor.QD] = q, qd  # its columns are the nodes' order
         # Bounded: a twin starved of CPU would otherwise drain forever while the master keeps sending, answering
         # SYNCs with a frozen world while its sensors fall silent. The rest waits for the next physics step.
         for _ in range(MAX_FRAMES_PER_STEP):
@@ -58,9 +60,9 @@ class DriveNetwork:
             except co.CanProtocolError as exc:
                 self.protocol_errors += 1
                 log.warning("drive emulator: %s", exc)
-        expired = self._bank.watchdog_expired(now, self.cfg.watchdog_s) if self._bank is not None else None
+        expired = self._bank.watchdog_expired(now, self.cfg.watchdog_s)
         for d in self.drives.values():
-            watchdog = d.check_watchdog(now) if expired is None or d.column in expired else None
+            watchdog = d.check_watchdog(now) if d.column in expired else None
             for out in (watchdog, d.check_consumer(now), d.heartbeat(now)):
                 if out is not None:
                     self._send(out)

@@ -14,13 +14,13 @@ import logging
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import can
 import numpy as np
 
 from rig.drives import canopen as co
 from rig.drives import pdo
+from rig.drives.base import Cell
 from rig.drives.config import DrivesConfig, JointDrive
 from rig.sim import motor
 from rig.sim.motor import DriveBank
@@ -99,21 +99,6 @@ def default_channels(node_id: int, mapping: str, receive: bool) -> list[PdoChann
     return out
 
 
-class _Value:
-    """One of the drive's model values: its cell of the drive bank's arrays (`rig.sim.motor`)."""
-
-    __slots__ = ("array", "cast", "row")
-
-    def __init__(self, array: str, row: int, cast: Callable[[Any], Any]) -> None:
-        self.array, self.row, self.cast = array, row, cast
-
-    def __get__(self, drive: EmulatedDrive, owner: type) -> Any:
-        return self.cast(getattr(drive.bank, self.array)[self.row, drive.column])
-
-    def __set__(self, drive: EmulatedDrive, value: float) -> None:
-        getattr(drive.bank, self.array)[self.row, drive.column] = value
-
-
 def _rpdo_time(v: float) -> float | None:
     return None if v != v else float(v)  # NaN: none received yet
 
@@ -123,19 +108,17 @@ class EmulatedDrive:
     here, its CiA 402 state and motor model in its column of a `DriveBank`, which runs every drive at once."""
 
     # the model's values, in the bank
-    state = _Value("i", motor.STATE, _STATES.__getitem__)
-    controlword = _Value("i", motor.CONTROLWORD, int)
-    mode = _Value("i", motor.MODE, int)
-    error_code = _Value("i", motor.ERROR_CODE, int)
-    q = _Value("f", motor.Q, float)
-    qd = _Value("f", motor.QD, float)
-    torque = _Value("f", motor.TORQUE, float)  # applied, N m
-    current = _Value("f", motor.CURRENT, float)
-    _gap = _Value("f", motor.GAP, float)  # motor - link angle inside the backlash, rad
-    target_torque = _Value("f", motor.TARGET_TORQUE, float)  # N m, joint side
-    target_position = _Value("f", motor.TARGET_POSITION, float)  # rad
-    torque_offset = _Value("f", motor.TORQUE_OFFSET, float)
-    last_rpdo_t = _Value("f", motor.LAST_RPDO_T, _rpdo_time)
+    state = Cell("bank", "i", motor.STATE, _STATES.__getitem__)
+    controlword = Cell("bank", "i", motor.CONTROLWORD, int)
+    mode = Cell("bank", "i", motor.MODE, int)
+    error_code = Cell("bank", "i", motor.ERROR_CODE, int)
+    qd = Cell("bank", "f", motor.QD, float)
+    torque = Cell("bank", "f", motor.TORQUE, float)  # applied, N m
+    current = Cell("bank", "f", motor.CURRENT, float)
+    target_torque = Cell("bank", "f", motor.TARGET_TORQUE, float)  # N m, joint side
+    target_position = Cell("bank", "f", motor.TARGET_POSITION, float)  # rad
+    torque_offset = Cell("bank", "f", motor.TORQUE_OFFSET, float)
+    last_rpdo_t = Cell("bank", "f", motor.LAST_RPDO_T, _rpdo_time)
 
     def __init__(self, cfg: JointDrive, watchdog_s: float, heartbeat_s: float, mapping: str = "footprobe",
                  bank: DriveBank | None = None, column: int = 0) -> None:
@@ -185,7 +168,7 @@ class EmulatedDrive:
         return self.bank.encoder_position(self.column)
 
     # -- protocol ---------------------------------------------------------------------------
-    def statusword(self, encoder: float | None = None) -> int:
+    def statusword(self) -> int:
         return self.tpdo_values()[0]
 
     def tpdo_values(self) -> tuple[int, int, int, int, int, int]:
@@ -195,7 +178,7 @@ class EmulatedDrive:
 
     def tpdos(self) -> list[can.Message]:
         """The TPDOs this SYNC triggers (every n-th SYNC for transmission type n; 0 counts as 1)."""
-        values = (*self.tpdo_values(), int(self.bank.i[motor.ERROR_CODE, self.column]))
+        values = (*self.tpdo_values(), self.error_code)
         out = []
         for ch, cob, pack, picks in self._synchronous_tpdos():
             ch.syncs += 1
@@ -227,7 +210,7 @@ class EmulatedDrive:
             raise co.CanProtocolError(f"RPDO{number + 1} 0x{msg.arbitration_id:03X} of drive {self.node_id} has "
                                       f"{len(msg.data)} bytes, its mapping {size}")
         values = ch.layout.codec.unpack(msg.data)  # type: ignore[union-attr]  # rx_cobs holds valid channels only
-        self.bank.f[motor.LAST_RPDO_T, self.column] = now
+        self.last_rpdo_t = now
         if ch.synchronous:
             self.pending[number] = values
         else:

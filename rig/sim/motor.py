@@ -60,6 +60,7 @@ class DriveBank:
         self.per_mille = 1000 / self.c[RATED_TORQUE]  # a joint torque in per mille of the rated torque
         self.latched = np.zeros((6, n), dtype=np.int64)  # the last SYNC's TPDO values
         self.torque_out = np.zeros(n)
+        self._tpdo = np.zeros(6, dtype=np.int64)  # tpdo_values' scratch
 
     @classmethod
     def compile(cls) -> None:
@@ -92,9 +93,8 @@ class DriveBank:
     def tpdo_values(self, k: int) -> tuple[int, int, int, int, int, int]:
         """What drive `k`'s TPDO1 and TPDO2 carry now: statusword, mode, torque and current (per mille of
         rated), position and velocity (encoder counts)."""
-        out = np.empty(6, dtype=np.int64)
-        tpdo_row(self.f, self.i, self.c, STATUSWORDS, k, out)
-        sw, mode, torque, current, position, velocity = out.tolist()
+        tpdo_row(self.f, self.i, self.c, STATUSWORDS, k, self._tpdo)
+        sw, mode, torque, current, position, velocity = self._tpdo.tolist()
         return sw, mode, torque, current, position, velocity
 
     def encoder_position(self, k: int) -> float:

@@ -174,7 +174,9 @@ class Simulation:
         self._parked = self._plane_pos[0].copy()  # where bench_xml put them
         self._joint_qpos = _as_slice([self.model.joint(j).qposadr[0] for j in JOINTS])
         self._joint_dof = _as_slice([self.model.joint(j).dofadr[0] for j in JOINTS])
-        self._views: tuple[np.ndarray, np.ndarray] | None = None
+        # views where the addresses are consecutive (a slice): MuJoCo's own state, read without a copy
+        self._views = (self.data.qpos[self._joint_qpos], self.data.qvel[self._joint_dof]) \
+            if isinstance(self._joint_qpos, slice) and isinstance(self._joint_dof, slice) else None
         self._foot_geom = self.model.geom("foot").id
         self._foot_xpos = self.data.geom_xpos[self._foot_geom]  # a view: where the foot is after each step
         self._markers = [self.model.site(f"marker{i}").id for i in range(len(MARKERS))]
@@ -223,10 +225,10 @@ class Simulation:
         return self.data.qpos[self._joint_qpos].copy()
 
     def joint_views(self) -> tuple[np.ndarray, np.ndarray]:
-        """The joints' positions and velocities as MuJoCo holds them now: views where the joints' addresses are
-        consecutive (they are in this model), so read them before the next step or copy them."""
+        """The joints' positions and velocities now: views of MuJoCo's state where the joints' addresses are
+        consecutive (they are in this model; else copies), so read them before the next step."""
         if self._views is None:
-            self._views = self.data.qpos[self._joint_qpos], self.data.qvel[self._joint_dof]
+            return self.joint_positions(), self.joint_velocities()
         return self._views
 
     def joint_velocities(self) -> np.ndarray:
