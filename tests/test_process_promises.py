@@ -177,7 +177,9 @@ def test_a_campaign_report_with_no_finished_session_says_so_without_a_warning(tm
 def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> None:
     """`footprobe demo` killed (SIGKILL: nothing of it runs on) or stopped (SIGTERM, as Ctrl-C): its second process,
     the incline experiment's, stops too, and writes nothing into the report folder after it (it wrote the whole
-    incline log into a killed demo's folder minutes later, and a stopped demo waited for it to finish)."""
+    incline log into a killed demo's folder minutes later, and a stopped demo waited for it to finish). A stopped
+    demo's incline log is closed as the second process unwinds: published, readable, if its rig had connected,
+    discarded if not (which of the two depends on when the signal comes); a killed one's stays partial."""
     import psutil
 
     exe = Path(sys.executable).with_name("footprobe")
@@ -196,4 +198,13 @@ def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> 
     finally:
         if demo.poll() is None:
             demo.kill()
-    assert not (out / "incline.mcap").exists()  # never published by a process that outlived its demo
+    after = sorted(p.name for p in out.iterdir())
+    assert "README.md" not in after  # the demo did not finish
+    if signum == signal.SIGKILL:
+        assert "incline.mcap" not in after  # never published by a process that outlived its demo
+    elif "incline.mcap" in after:  # closed as SIGTERM unwound the second process, before the demo ended
+        from mcap.reader import make_reader
+
+        with (out / "incline.mcap").open("rb") as f:
+            assert make_reader(f).get_summary() is not None
+        assert "incline.mcap.partial" not in after
