@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.dem import Dem
-from contract.contact import Contacts, Surface, capacity, sweep, sweep_directions, sweep_one_contact
+from contract.contact import Contacts, Surface, capacity, sweep_contacts, sweep_directions
 from contract.leg import FOOT_RADIUS
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
@@ -122,18 +122,15 @@ def forward_mu_f(normals: np.ndarray, mu: float | np.ndarray, protocol: ProbePro
     the sweep of `protocol` against their capacity. NaN where a foothold has no contact."""
     normals = np.asarray(normals, dtype=float)
     mu_n = np.broadcast_to(np.asarray(mu, dtype=float), (len(normals),))
+    return forward_table(normals, mu_n[:, None], protocol, period_s)[:, 0]
+
+
+def forward_table(normals: np.ndarray, mu: np.ndarray, protocol: ProbeProtocol,
+                  period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
+    """:func:`forward_mu_f` for m frictions each: `mu` (n, m), or (1, m) for the same ones at every foothold
+    (the forward model's fit tries a grid of them); (n, m) μ_F."""
     theta = sweep_directions(protocol.start_direction_rad, protocol.rotation_hz, period_s)
-    count = np.isfinite(normals[..., 0]).sum(axis=1)
-    out = np.full(len(normals), np.nan)
-    one = count == 1
-    if one.any():
-        out[one] = sweep_one_contact(normals[one, 0], mu_n[one], theta, protocol.tangential_ramp_per_s,
-                                     protocol.max_mu, period_s)
-    many = count > 1
-    if many.any():
-        out[many], _ = sweep(capacity(normals[many], mu_n[many], theta), protocol.tangential_ramp_per_s,
-                             protocol.max_mu, period_s)
-    return out
+    return sweep_contacts(normals, mu, theta, protocol.tangential_ramp_per_s, protocol.max_mu, period_s)
 
 
 def normal_map(foot: Dem) -> np.ndarray:

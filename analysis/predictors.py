@@ -46,7 +46,7 @@ from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_dat
 
 from analysis.cluster import make_estimator
 from analysis.footholds import Footholds, complete_rows, join_columns, split_columns
-from analysis.forward import forward_mu_f
+from analysis.forward import forward_mu_f, forward_table
 from analysis.validity import INDICES, best_k, evaluate, partition_of
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
@@ -282,7 +282,9 @@ class ForwardModel(_Model):
             return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol, period) - labels)))
 
         grid = np.arange(self.mu_range[0], self.mu_range[1], 0.01)
-        g = float(grid[int(np.argmin([loss(m) for m in grid]))])
+        # every friction of the grid in one compiled call; each one's errors contiguous, summed as loss() sums
+        errors = np.ascontiguousarray(np.abs(forward_table(normals, grid[None], protocol, period) - labels[:, None]).T)
+        g = float(grid[int(np.argmin(np.nanmean(errors, axis=1)))])
         res = minimize_scalar(loss, bounds=(max(self.mu_range[0], g - 0.01), min(self.mu_range[1], g + 0.01)),
                               method="bounded", options={"xatol": 1e-4})
         self.friction_ = float(res.x) if res.fun <= loss(g) else g

@@ -16,7 +16,6 @@ has no such edges; this module finds the contacts of the union.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import cast
 
 import numba
 import numpy as np
@@ -347,30 +346,94 @@ CAPACITY_CAP = 1e6  # a capacity beyond any ramp (an upright contact's): finite,
 
 
 def _hull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: int) -> np.ndarray:
-    from scipy.spatial import ConvexHull, QhullError
-
-    beta = np.arctan(mu)
-    phi = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
-    pts = []
-    for n in normals:
-        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < AXIS_NEARLY else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        w = np.cross(n, u)
-        v = np.cos(beta) * n + np.sin(beta) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)
-        vz = np.maximum(v[:, 2], MIN_CONE_Z)
-        pts.append(v[:, :2] / vz[:, None])
-    try:
-        hull = ConvexHull(np.concatenate(pts))
-    except QhullError:  # degenerate (identical contacts): the first one alone
+    out = _hull_reach(np.ascontiguousarray(normals, dtype=float), float(mu), theta, samples)
+    if np.isnan(out[0]):  # degenerate (identical contacts): the first one alone
         return capacity_one_contact(normals[0], mu, theta)
-    a, c0 = hull.equations[:, :2], hull.equations[:, 2]  # a·x + c0 <= 0 inside
-    if (c0 > 0).any():  # the origin, the vertical load, is outside
-        return np.zeros(len(theta))
-    toward = -np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # the reaction opposes the push
-    dots = a @ toward.T  # (facets, D)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        reach = np.where(dots > 0, -c0[:, None] / dots, np.inf)
-    return cast(np.ndarray, reach.min(axis=0))
+    return out
+
+
+# The cones' sections and their convex hull compiled rather than scipy's Qhull: the forward model's fit calls
+# this once per foothold and friction tried (10^5 times in a calibrated prediction), and Qhull's call with
+# the sections' numpy set-up cost ~1 ms each, 90% of `footprobe predict`. In 2-D a hull is the monotone chain.
+@numba.njit(cache=True)
+def _hull_reach(normals: np.ndarray, mu: float, theta: np.ndarray, samples: int) -> np.ndarray:
+    """:func:`_hull_capacity` for K contacts (K, 3): the reach of the cones' sections' hull opposite each θ;
+    all NaN where the hull is degenerate (fewer than three corners), 0 where it leaves out the origin."""
+    k, d = normals.shape[0], len(theta)
+    beta = np.arctan(mu)
+    cb, sb = np.cos(beta), np.sin(beta)
+    pts = np.empty((k * samples, 2))
+    for c in range(k):
+        nx, ny, nz = normals[c, 0], normals[c, 1], normals[c, 2]
+        if abs(nx) < AXIS_NEARLY:  # u = n x (1, 0, 0)
+            ux, uy, uz = 0.0, nz, -ny
+        else:  # u = n x (0, 1, 0)
+            ux, uy, uz = -nz, 0.0, nx
+        norm = np.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux / norm, uy / norm, uz / norm
+        wx, wy, wz = ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux
+        for s in range(samples):
+            phi = 2 * np.pi * s / samples
+            cp, sp = np.cos(phi), np.sin(phi)
+            vx = cb * nx + sb * (cp * ux + sp * wx)
+            vy = cb * ny + sb * (cp * uy + sp * wy)
+            vz = max(cb * nz + sb * (cp * uz + sp * wz), MIN_CONE_Z)
+            pts[c * samples + s, 0] = vx / vz
+            pts[c * samples + s, 1] = vy / vz
+    hull = _monotone_chain(pts)
+    out = np.full(d, np.nan)
+    m = len(hull)
+    if m < 3:
+        return out
+    out[:] = np.inf
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    for e in range(m):  # counter-clockwise: the outward normal of edge p -> q is (dy, -dx)
+        px, py = pts[hull[e], 0], pts[hull[e], 1]
+        qx, qy = pts[hull[(e + 1) % m], 0], pts[hull[(e + 1) % m], 1]
+        ax, ay = qy - py, px - qx
+        norm = np.sqrt(ax * ax + ay * ay)
+        ax, ay = ax / norm, ay / norm
+        c0 = -(ax * px + ay * py)  # a.x + c0 <= 0 inside
+        if c0 > 0:  # the origin, the vertical load, is outside
+            out[:] = 0.0
+            return out
+        for j in range(d):
+            dot = -(ax * cos_t[j] + ay * sin_t[j])  # the reaction opposes the push
+            if dot > 0:
+                out[j] = min(out[j], -c0 / dot)
+    return out
+
+
+@numba.njit(cache=True)
+def _monotone_chain(pts: np.ndarray) -> np.ndarray:
+    """The indices of the convex hull's corners of 2-D points, counter-clockwise (Andrew's monotone chain;
+    collinear points left out)."""
+    by_y = np.argsort(pts[:, 1], kind="mergesort")
+    order = by_y[np.argsort(pts[by_y, 0], kind="mergesort")]  # by x, then y
+    n = len(order)
+    hull = np.empty(2 * n, dtype=np.int64)
+    h = 0
+    for r in range(n):  # the lower chain, left to right
+        h = _push(pts, hull, h, 2, order[r])
+    lower = h + 1
+    for r in range(n - 2, -1, -1):  # the upper one, back
+        h = _push(pts, hull, h, lower, order[r])
+    return hull[: h - 1]
+
+
+@numba.njit(cache=True)
+def _push(pts: np.ndarray, hull: np.ndarray, h: int, floor: int, i: int) -> int:
+    """Point i onto the chain hull[:h], after the corners it makes turn right or run straight on."""
+    while h >= floor and _turn(pts, hull[h - 2], hull[h - 1], i) <= 0:
+        h -= 1
+    hull[h] = i
+    return h + 1
+
+
+@numba.njit(cache=True)
+def _turn(pts: np.ndarray, a: int, b: int, c: int) -> float:
+    """> 0 where a -> b -> c turns left."""
+    return (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0])
 
 
 def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
@@ -419,29 +482,89 @@ def sweep_label(capacity_curve: np.ndarray, ramp_per_s: float, rotation_hz: floa
 
 @numba.njit(cache=True)
 def _sweep_one(normals: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: float, max_mu: float) -> np.ndarray:
-    n, d = normals.shape[0], len(theta)
-    out = np.empty(n)
+    out = np.empty(normals.shape[0])
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    for i in range(normals.shape[0]):
+        out[i] = _one_contact(normals[i, 0], normals[i, 1], normals[i, 2], mu[i], cos_t, sin_t, step, max_mu)
+    return out
+
+
+@numba.njit(cache=True)
+def _one_contact(nx: float, ny: float, nz: float, mu: float, cos_t: np.ndarray, sin_t: np.ndarray, step: float,
+                 max_mu: float) -> float:
+    """μ_F of the sweep (directions cos_t, sin_t) at one contact: `capacity_one_contact` and `sweep` fused."""
+    d = len(cos_t)
+    k = 1.0 + mu * mu
+    qc = 1.0 - k * nz * nz
+    if not (nz > 0 and qc <= 0):
+        return 0.0 if nz == nz else np.nan  # the vertical load alone slides (NaN normal: unknown)
+    first = np.inf
+    for j in range(d):
+        b = -(nx * cos_t[j] + ny * sin_t[j])
+        qa, qb = 1.0 - k * b * b, -2.0 * k * b * nz
+        if qa <= 0:
+            continue  # unbounded in this direction
+        cap = (-qb + np.sqrt(max(qb * qb - 4 * qa * qc, 0.0))) / (2 * qa)
+        if cap >= max_mu:
+            continue
+        turn = max(0.0, np.floor((cap / step - j - 1) / d) + 1)
+        first = min(first, j + 1 + turn * d)
+    return max_mu if first == np.inf else min(max_mu, first * step)
+
+
+@numba.njit(cache=True)
+def _sweep_capacity(cap: np.ndarray, step: float, max_mu: float) -> float:
+    """:func:`sweep` for one foothold's capacity (D,), compiled."""
+    d = len(cap)
+    first, held, slides = np.inf, True, True
+    for k in range(d):
+        c = cap[k]
+        if np.isnan(c):
+            return np.nan
+        held = held and not c < max_mu
+        slides = slides and c <= 0
+        if np.isfinite(c):
+            turn = max(0.0, np.floor((min(c, CAPACITY_CAP) / step - k - 1) / d) + 1)
+            first = min(first, k + 1 + turn * d)
+    if slides:
+        return 0.0
+    return max_mu if held else min(max_mu, first * step)
+
+
+@numba.njit(cache=True)
+def _sweep_contacts(normals: np.ndarray, counts: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: float,
+                    max_mu: float, samples: int) -> np.ndarray:
+    n, m = mu.shape
+    out = np.full((n, m), np.nan)
     cos_t, sin_t = np.cos(theta), np.sin(theta)
     for i in range(n):
-        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-        k = 1.0 + mu[i] * mu[i]
-        qc = 1.0 - k * nz * nz
-        if not (nz > 0 and qc <= 0):
-            out[i] = 0.0 if nz == nz else np.nan  # the vertical load alone slides (NaN normal: unknown)
+        if counts[i] == 0:
             continue
-        first = np.inf
-        for j in range(d):
-            b = -(nx * cos_t[j] + ny * sin_t[j])
-            qa, qb = 1.0 - k * b * b, -2.0 * k * b * nz
-            if qa <= 0:
-                continue  # unbounded in this direction
-            cap = (-qb + np.sqrt(max(qb * qb - 4 * qa * qc, 0.0))) / (2 * qa)
-            if cap >= max_mu:
-                continue
-            turn = max(0.0, np.floor((cap / step - j - 1) / d) + 1)
-            first = min(first, j + 1 + turn * d)
-        out[i] = max_mu if first == np.inf else min(max_mu, first * step)
+        for j in range(m):
+            if counts[i] > 1:
+                reach = _hull_reach(normals[i, : counts[i]], mu[i, j], theta, samples)
+                if not np.isnan(reach[0]):
+                    out[i, j] = _sweep_capacity(reach, step, max_mu)
+                    continue
+            # one contact, or several that make no hull (identical): the first one alone
+            out[i, j] = _one_contact(normals[i, 0, 0], normals[i, 0, 1], normals[i, 0, 2], mu[i, j], cos_t, sin_t,
+                                     step, max_mu)
     return out
+
+
+def sweep_contacts(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, ramp_per_s: float,
+                   max_mu: float, period_s: float = CONTROL_PERIOD_S, samples: int = 64) -> np.ndarray:
+    """:func:`sweep` of :func:`capacity` fused and compiled, for footholds of any number of contacts (n, K, 3),
+    NaN-padded, and any number of frictions each: `mu` (n, m), or what broadcasts to it ((n,) for one each,
+    (1, m) for the same m for all: the forward model's fit tries a grid). Returns μ_F (n, m); NaN where a
+    foothold has no contact."""
+    normals = np.ascontiguousarray(normals, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    mu = mu[:, None] if mu.ndim == 1 else mu
+    mu_nm = np.ascontiguousarray(np.broadcast_to(mu, (len(normals), mu.shape[-1])))
+    counts = np.isfinite(normals[..., 0]).sum(axis=1).astype(np.int64)
+    return _sweep_contacts(normals, counts, mu_nm, np.asarray(theta, dtype=float), ramp_per_s * period_s,
+                           float(max_mu), samples)
 
 
 def sweep_one_contact(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, ramp_per_s: float,

@@ -13,6 +13,7 @@ from contract.contact import (
     capacity,
     capacity_one_contact,
     sweep,
+    sweep_contacts,
     sweep_directions,
     sweep_one_contact,
 )
@@ -177,6 +178,66 @@ def test_the_capacity_is_what_a_linear_programme_over_the_friction_cones_finds(n
         if len(found) == 1:  # one contact: the closed form, and the capacity's minimum is the planar formula's
             alpha = np.arccos(found.normals[0, 2])
             assert got.min() == pytest.approx(max(0.0, np.tan(np.arctan(mu) - alpha)), abs=2e-3)
+
+
+def _qhull_capacity(normals: np.ndarray, mu: float, theta: np.ndarray, samples: int = 64) -> np.ndarray:
+    """The several-contact capacity as footprobe computed it before its hull was compiled: scipy's Qhull of the
+    cones' sections and the facets' equations (the reference the compiled monotone chain replaces)."""
+    from scipy.spatial import ConvexHull
+
+    beta, phi = np.arctan(mu), np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    pts = []
+    for n in normals:
+        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cos(beta) * n + np.sin(beta) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * np.cross(n, u))
+        pts.append(v[:, :2] / np.maximum(v[:, 2], 1e-3)[:, None])
+    hull = ConvexHull(np.concatenate(pts))
+    a, c0 = hull.equations[:, :2], hull.equations[:, 2]
+    if (c0 > 0).any():
+        return np.zeros(len(theta))
+    dots = a @ -np.stack([np.cos(theta), np.sin(theta)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(dots > 0, -c0[:, None] / dots, np.inf).min(axis=0)
+
+
+def _random_contact_sets(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n footholds of one to four contacts around an upright normal (NaN-padded), some far enough apart that
+    the vertical load slides."""
+    out = np.full((n, 4, 3), np.nan)
+    for i in range(n):
+        base = rng.normal([0, 0, 1], [0.3, 0.3, 0.05])
+        for k in range(rng.integers(1, 5)):
+            v = base + rng.normal(0, 0.4, 3) * [1, 1, 0.3]
+            v[2] = abs(v[2]) + 0.05
+            out[i, k] = v / np.linalg.norm(v)
+    return out
+
+
+def test_the_compiled_hull_gives_qhulls_capacity_and_the_fused_sweep_the_sweep_of_it() -> None:
+    """The several-contact capacity against Qhull's, and `sweep_contacts` (any count, a grid of frictions)
+    against `sweep` of `capacity`, footholds of one contact and of none among them."""
+    p = ProbeProtocol()
+    rng = np.random.default_rng(11)
+    normals = _random_contact_sets(rng, 300)
+    normals[:5] = np.nan  # no contact
+    mu = rng.uniform(0.1, 1.5, len(normals))
+    theta = sweep_directions(p.start_direction_rad, p.rotation_hz)
+    got = capacity(normals, mu, theta)
+    many = np.flatnonzero(np.isfinite(normals[:, 1, 0]))
+    want = np.array([_qhull_capacity(normals[i][np.isfinite(normals[i, :, 0])], mu[i], theta) for i in many])
+    assert np.array_equal(np.isinf(got[many]), np.isinf(want)) and (want == 0).all(axis=1).any()
+    finite = np.isfinite(want)
+    assert np.allclose(got[many][finite], want[finite], rtol=1e-12, atol=1e-13)
+    swept, _ = sweep(got, p.tangential_ramp_per_s, p.max_mu)
+    fused = sweep_contacts(normals, mu, theta, p.tangential_ramp_per_s, p.max_mu)
+    assert fused.shape == (len(normals), 1) and np.array_equal(fused[:, 0], swept, equal_nan=True)
+    assert np.isnan(fused[:5]).all() and (fused[5:] == 0).any() and (fused[5:] == p.max_mu).any()
+    grid = np.array([0.2, 0.7, 1.3])
+    table = sweep_contacts(normals, grid[None], theta, p.tangential_ramp_per_s, p.max_mu)
+    for j, m in enumerate(grid):
+        assert np.array_equal(table[:, j], sweep(capacity(normals, m, theta), p.tangential_ramp_per_s, p.max_mu)[0],
+                              equal_nan=True)
 
 
 def test_the_sweep_reads_the_first_tick_the_ramp_exceeds_the_capacity() -> None:
