@@ -433,7 +433,8 @@ def _push(pts: np.ndarray, hull: np.ndarray, h: int, floor: int, i: int) -> int:
 @numba.njit(cache=True)
 def _turn(pts: np.ndarray, a: int, b: int, c: int) -> float:
     """> 0 where a -> b -> c turns left."""
-    return (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0])
+    bx, by, cx, cy = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1], pts[c, 0] - pts[a, 0], pts[c, 1] - pts[a, 1]
+    return float(bx * cy - by * cx)
 
 
 def sweep_directions(start_rad: float, rotation_hz: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
