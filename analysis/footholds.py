@@ -13,10 +13,12 @@ import numpy as np
 from analysis.dem import Dem, DemParams, dem_from_log, foot_surface, ground_truth, terrain_dem
 from analysis.features import FeatureParams, foothold_features
 from analysis.forward import (
+    CONTACT_SCALES,
     MAX_CONTACTS,
     SIM_CONTACT_TOLERANCE_M,
     foothold_contacts,
     no_contacts,
+    scaled_contacts,
 )
 from analysis.labels import label_log, log_control_period_s, log_protocol
 from analysis.prediction import PredictParams
@@ -98,6 +100,9 @@ class Footholds:
     # protocols differ, which only the forward models refuse
     protocol: ProbeProtocol | None = field(default_factory=ProbeProtocol)
     period_s: float = CONTROL_PERIOD_S  # the prober's control tick: the forward model's sweep steps by it
+    # (n, S, K, 3): the contacts on the DEM at each scale of analysis.forward.CONTACT_SCALES, which the forward
+    # model's is chosen from (analysis.predictors.choose_contact_scale); S = 0: not computed
+    scaled_contacts: np.ndarray = field(default_factory=_not_given)
 
     def __post_init__(self) -> None:
         n = len(self.X)
@@ -107,6 +112,8 @@ class Footholds:
         for name in ("contacts", "true_contacts"):
             if getattr(self, name) is None or not np.size(getattr(self, name)):
                 setattr(self, name, no_contacts(n))
+        if self.scaled_contacts is None or self.scaled_contacts.ndim != 4:
+            self.scaled_contacts = np.full((n, 0, MAX_CONTACTS, 3), np.nan)
         if not self.source:
             self.source = [""] * n
         if not self.ids:
@@ -134,7 +141,7 @@ class Footholds:
         return Footholds(self.xy[index], self.X[index], self.mu[index], [self.source[i] for i in index],
                          [self.ids[i] for i in index], self.slope[index], self.true_slope[index],
                          self.friction[index], self.contacts[index], self.true_contacts[index], self.protocol,
-                         self.period_s)
+                         self.period_s, self.scaled_contacts[index])
 
     def unlabelled(self) -> Footholds:
         """The same footholds with their labels hidden (how a tested foothold joins a fit)."""
@@ -150,7 +157,15 @@ class Footholds:
                    np.concatenate([p.true_slope for p in parts]), np.concatenate([p.friction for p in parts]),
                    np.concatenate([p.contacts for p in parts]), np.concatenate([p.true_contacts for p in parts]),
                    parts[0].protocol if len(protocols) == 1 else None,
-                   parts[0].period_s if len({p.period_s for p in parts}) == 1 else float("nan"))
+                   parts[0].period_s if len({p.period_s for p in parts}) == 1 else float("nan"),
+                   _pooled_scales([p.scaled_contacts for p in parts]))
+
+
+def _pooled_scales(parts: Sequence[np.ndarray]) -> np.ndarray:
+    """The footholds' contacts at every scale, pooled; none where a part has none (a log from elsewhere)."""
+    if len({p.shape[1] for p in parts}) == 1:
+        return np.concatenate(parts)
+    return np.full((sum(len(p) for p in parts), 0, MAX_CONTACTS, 3), np.nan)
 
 
 # -- the contact slope --------------------------------------------------------------------------------
@@ -244,7 +259,9 @@ def log_footholds(path: str | Path, params: PredictParams, dem_params: DemParams
                           foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
                                             truth.contact_surface.cell_size, truth.friction) if truth
                           else no_contacts(len(xy)),
-                          protocol, period_s)
+                          protocol, period_s,
+                          scaled_contacts(dem, xy, CONTACT_SCALES, params.foot_radius_m, params.settle_friction)
+                          if params.contact_scale == "cv" else _not_given())
     return footholds, dem, surface, truth
 
 

@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from analysis.dem import Dem
@@ -23,6 +25,11 @@ MAX_CONTACTS = 4
 # bench's natural sessions, analysis.prediction.PredictParams says how)
 DEM_CONTACT_CELL_M = 0.006
 DEM_CONTACT_TOLERANCE_M = 1e-3
+# The scales the contacts on a DEM may be read at, (block width, tolerance): which one fits a DEM depends on its
+# noise and its relief, so `footprobe predict` chooses among them by cross-validation inside the training
+# footholds (analysis.predictors.choose_contact_scale); the fixed default above is one of them.
+CONTACT_SCALES: tuple[tuple[float, float], ...] = tuple(
+    (cell, tolerance) for cell in (0.004, 0.006, 0.008) for tolerance in (5e-4, 1e-3, 2e-3))
 DEM_SETTLE_FRICTION = 0.8  # a ball put down on a DEM slides under this friction until it rests (rubber on wood)
 SIM_CONTACT_TOLERANCE_M = 2e-4  # the simulated ball presses ~0.1 mm in under F_zmax: within this it shares the load
 SETTLE_STEP_M = 5e-4
@@ -74,6 +81,16 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
         if found is not None and len(found):
             k = min(len(found), max_contacts)
             out[n, :k] = found.normals[:k]
+    return out
+
+
+def scaled_contacts(dem: Dem, xy: np.ndarray, scales: Sequence[tuple[float, float]] = CONTACT_SCALES,
+                    radius: float = FOOT_RADIUS, settle_mu: float = DEM_SETTLE_FRICTION) -> np.ndarray:
+    """:func:`foothold_contacts` at each (block width, tolerance) of `scales`: (n, scales, max_contacts, 3)."""
+    xy = np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2)
+    out = np.full((len(xy), len(scales), MAX_CONTACTS, 3), np.nan)
+    for k, (cell, tolerance) in enumerate(scales):
+        out[:, k] = foothold_contacts(dem, xy, radius, tolerance, cell, settle_mu)
     return out
 
 

@@ -43,6 +43,7 @@ from analysis.footholds import (
     slope_map,
 )
 from analysis.forward import (
+    CONTACT_SCALES,
     as_contacts,
     no_contacts,
     normal_map,
@@ -57,6 +58,7 @@ from analysis.predictors import (
     KnnModel,
     WithFallback,
     _Model,
+    choose_contact_scale,
     fit_on,
     mae,
     predict_on,
@@ -67,10 +69,6 @@ from contract.output import same_file, save_figure
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
 __all__ = ["near_to_far", "predict_to_files", "prediction_figure", "run"]
-
-
-
-
 
 
 # -- the methods ------------------------------------------------------------------------------------------
@@ -243,6 +241,28 @@ def predict_map(prediction: Prediction, models: Mapping[str, WithFallback], dem:
     prediction.dem = dem
 
 
+def set_contact_scale(split: Split, params: PredictParams) -> dict:
+    """The forward models' contacts on the DEM at the scale `params.contact_scale` says, for the fit and the
+    tested footholds alike: chosen by cross-validation inside the labelled training footholds (never the
+    tested ones), or the fixed one. What was used and why (empty where no model reads the contacts)."""
+    if not any("contacts" in make_model(m).inputs for m in params.models):
+        return {}
+    fixed = {"cell_m": params.contact_cell_m, "tolerance_m": params.contact_tolerance_m}
+    fit = split.fit
+    if params.contact_scale == "fixed":
+        return fixed | {"chosen_by": "fixed"}
+    if not fit.scaled_contacts.shape[1] or fit.protocol is None or not np.isfinite(fit.period_s):
+        return fixed | {"chosen_by": "fixed: the footholds' contacts at other scales are not known"}
+    default = CONTACT_SCALES.index((params.contact_cell_m, params.contact_tolerance_m)) \
+        if (params.contact_cell_m, params.contact_tolerance_m) in CONTACT_SCALES else 0
+    best, scores, folds = choose_contact_scale(fit.scaled_contacts, fit.mu, fit.protocol, fit.period_s, default,
+                                        random_state=params.random_state)
+    for part in (split.fit, split.test):
+        part.contacts = part.scaled_contacts[:, best].copy()
+    cell, tolerance = CONTACT_SCALES[best]
+    how = "cross_validation" if np.isfinite(scores[best]) else "default: too few labelled footholds to choose"
+    return {"cell_m": cell, "tolerance_m": tolerance, "chosen_by": how, "folds": folds,
+            "scales": [list(sc) for sc in CONTACT_SCALES], "cv_mae": scores}
 
 
 def run(train: Sequence[str | Path], target: str | Path, params: PredictParams | None = None,
@@ -269,6 +289,7 @@ def run(train: Sequence[str | Path], target: str | Path, params: PredictParams |
         target_fh, target_dem, target_surface, truth = log_footholds(target, params, dem_params)
     split = make_split(parts, target_fh, same[0] if same else None, params.split_seed)
     prediction, cluster = near_to_far(split, params)
+    prediction.contact_scale = set_contact_scale(split, params)
     prediction.features = feature_names(params.features)
     models = calibrate_models(split, prediction, {"cluster": cluster} | fit_models(split, prediction, params), params)
     foot = target_surface if params.surface == "foot" else foot_surface(target_dem, params.foot_radius_m)

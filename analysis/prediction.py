@@ -54,6 +54,10 @@ class PredictParams(BaseModel):
                                   "averaged over blocks this wide for the ball's contacts")
     contact_tolerance_m: float = Field(DEM_CONTACT_TOLERANCE_M, gt=0, le=0.005, description="the forward model: a "
                                        "point this close to the resting ball on the DEM shares its load")
+    contact_scale: Literal["cv", "fixed"] = Field(
+        "cv", description="the forward model: the scale (block width, tolerance) of its contacts on the DEM chosen "
+                          "from analysis.forward.CONTACT_SCALES by cross-validation inside the training footholds "
+                          "(cv), or contact_cell_m and contact_tolerance_m as given (fixed)")
     settle_friction: float = Field(DEM_SETTLE_FRICTION, gt=0, le=3, description="the forward model: the friction "
                                    "a ball put down on the DEM slides under until it rests (the oracle: the true one)")
     coverage: float = Field(COVERAGE, gt=0, lt=1, description="every prediction's interval covers a label with "
@@ -101,6 +105,9 @@ class Prediction:
     test_bounds: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
     lower_maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     test_ids: list[str] = field(default_factory=list, repr=False)
+    # the forward model's contacts on the DEM: the scale used, and how it was chosen (analysis.predictors.
+    # choose_contact_scale); empty without a forward model
+    contact_scale: dict = field(default_factory=dict)
     mu_map: np.ndarray | None = None  # the cluster method's map (the paper's Fig. 9)
     cluster_map: np.ndarray | None = None
     dem: Dem | None = field(default=None, repr=False)
@@ -110,7 +117,8 @@ class Prediction:
                            "unknown_fraction": self.unknown_fraction,
                            "n_train": self.n_train, "n_test": self.n_test, "sweep": self.sweep,
                            "baseline": self.baseline, "global_mean_mae": self.global_mean_mae,
-                           "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models})
+                           "cluster_mu": self.cluster_mu.tolist(), "features": self.features, "models": self.models,
+                           "contact_scale": self.contact_scale})
 
     def save(self, path: str | Path, inputs: Sequence[str | Path] = (), force: bool = False) -> Path:
         """Written whole or not at all; `out` becomes out.npz (the path returned)."""
@@ -190,4 +198,19 @@ def format_prediction(p: Prediction) -> str:
         lines.append(f"  {r['k']:4d}  {fmt(r['mae'])}    {fmt(r['unknown_fraction'])}  {fmt(r.get(key))}{mark}")
     if len(d["models"]) > 1:
         lines += ["models on the same tested footholds:", format_models(d["models"])]
+    if d["contact_scale"]:
+        lines.append(format_contact_scale(d["contact_scale"]))
     return "\n".join(lines)
+
+
+def format_contact_scale(c: dict) -> str:
+    """One line: the forward model's contacts on the DEM, and how their scale was chosen."""
+    line = (f"forward model's contacts on the DEM: {1e3 * c['cell_m']:g} mm blocks, "
+            f"{1e3 * c['tolerance_m']:g} mm tolerance")
+    if c.get("chosen_by") == "cross_validation":
+        scores = ", ".join(f"{1e3 * a:g}/{1e3 * b:g} mm " + ("-" if v is None else f"{v:.4f}")
+                           for (a, b), v in zip(c["scales"], c["cv_mae"], strict=True))
+        line += f", chosen by {c['folds']}-fold cross-validation inside the training footholds (CV MAE: {scores})"
+    else:
+        line += f" ({c.get('chosen_by', 'fixed')})"
+    return line

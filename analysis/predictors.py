@@ -281,10 +281,8 @@ class ForwardModel(_Model):
         def loss(mu: float) -> float:
             return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol, period) - labels)))
 
-        grid = np.arange(self.mu_range[0], self.mu_range[1], 0.01)
-        # every friction of the grid in one compiled call; each one's errors contiguous, summed as loss() sums
-        errors = np.ascontiguousarray(np.abs(forward_table(normals, grid[None], protocol, period) - labels[:, None]).T)
-        g = float(grid[int(np.argmin(np.nanmean(errors, axis=1)))])
+        grid = friction_grid(self.mu_range)
+        g = float(grid[grid_friction(forward_table(normals, grid[None], protocol, period), labels)])
         res = minimize_scalar(loss, bounds=(max(self.mu_range[0], g - 0.01), min(self.mu_range[1], g + 0.01)),
                               method="bounded", options={"xatol": 1e-4})
         self.friction_ = float(res.x) if res.fun <= loss(g) else g
@@ -293,6 +291,55 @@ class ForwardModel(_Model):
     def predict(self, X: np.ndarray) -> np.ndarray:
         contacts = self._predict_data(X)["contacts"]
         return forward_mu_f(contacts, self.friction_, *_sweep(self.protocol, self.period_s))
+
+
+def friction_grid(mu_range: tuple[float, float]) -> np.ndarray:
+    """The frictions the forward model's fit tries first, 0.01 apart."""
+    return np.arange(mu_range[0], mu_range[1], 0.01)
+
+
+def grid_friction(table: np.ndarray, labels: np.ndarray) -> int:
+    """The column of `table` (footholds x frictions tried: μ_F) of the least absolute error against `labels`
+    (the first of equal ones); each column's errors contiguous, summed as one friction's alone would be."""
+    errors = np.ascontiguousarray(np.abs(table - labels[:, None]).T)
+    return int(np.argmin(np.nanmean(errors, axis=1)))
+
+
+CONTACT_FOLDS = 5
+# a scale that places the ball at fewer of the labelled training footholds than this share of the best-placing
+# scale's is no candidate: its cross-validation would be scored on the easy footholds only
+MIN_SCALE_PLACED = 0.9
+MIN_SCALE_FOOTHOLDS = 4  # fewer labelled footholds than this keep the default scale (fewer: leave-one-out folds)
+
+
+def choose_contact_scale(scaled: np.ndarray, mu: np.ndarray, protocol: ProbeProtocol, period_s: float,
+                         default: int, folds: int = CONTACT_FOLDS, random_state: int = 0,
+                         mu_range: tuple[float, float] = (0.05, 3.0)) -> tuple[int, list[float], int]:
+    """The scale (index into `scaled`'s second axis: (n, S, K, 3) contacts at S scales) whose forward model
+    predicts the labels `mu` best in `folds`-fold cross-validation inside these footholds, every scale's CV MAE
+    (NaN: no candidate) and the folds used. Each fold fits the friction on the grid (the fit's first step: comparing the
+    scales needs no finer one), on the footholds every candidate places, so they are scored on the same ones;
+    leave-one-out where there are fewer of them than folds. `default` where fewer than MIN_SCALE_FOOTHOLDS."""
+    placed = np.isfinite(scaled[:, :, 0, 2]) & np.isfinite(mu)[:, None]
+    counts = placed.sum(axis=0)
+    candidates = np.flatnonzero(counts >= MIN_SCALE_PLACED * counts.max()) if counts.max() else np.zeros(0, int)
+    common = np.flatnonzero(placed[:, candidates].all(axis=1))
+    scores = [float("nan")] * scaled.shape[1]
+    if len(common) < MIN_SCALE_FOOTHOLDS:
+        return default, scores, 0
+    grid = friction_grid(mu_range)
+    folds = min(folds, len(common))
+    split = list(KFold(folds, shuffle=True, random_state=random_state).split(common))
+    for s in candidates:
+        table = forward_table(scaled[common, s], grid[None], protocol, period_s)
+        errors = [np.abs(table[held, grid_friction(table[train], mu[common][train])] - mu[common][held])
+                  for train, held in split]
+        scores[s] = float(np.nanmean(np.concatenate(errors)))
+    finite = [s for s in candidates if np.isfinite(scores[s])]
+    if not finite:
+        return default, scores, 0
+    best = min(finite, key=lambda s: (scores[s], s != default))  # a tie keeps the default
+    return int(best), scores, folds
 
 
 def _sweep(protocol: ProbeProtocol | None, period_s: float) -> tuple[ProbeProtocol, float]:

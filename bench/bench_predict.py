@@ -1,7 +1,7 @@
 """Prediction benchmarks (issue #13): every model's accuracy on the virtual rig's sessions, and every
 model end to end on a 1 m² map at 1 mm.
 
-    .venv/bin/python bench/bench_predict.py [--quick] [--data logs/bench]
+    .venv/bin/python bench/bench_predict.py [--quick] [--data logs/bench] [--contact-scale cv|fixed|both] [--no-map]
 
 The sessions (`natural`: a 15x15 grid over ±0.10 m in two chessboard sessions; `blocks`: the demo's
 10x10) are probed into `--data` the first time (~3 min) and reused afterwards.
@@ -53,14 +53,15 @@ def sessions(data: Path) -> dict[str, Path]:
     return logs
 
 
-def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
+def accuracy(logs: dict[str, Path], seeds: int, contact_scale: str = "cv") -> tuple[list, object]:
     from analysis.choices import ORACLES
     from analysis.footholds import log_footholds, make_split
-    from analysis.predict import calibrate_models, near_to_far
+    from analysis.predict import calibrate_models, near_to_far, set_contact_scale
     from analysis.predict import fit_models as fit_others
     from analysis.prediction import PredictParams
 
-    params = PredictParams(models=("all",))
+    params = PredictParams(models=("all",), contact_scale=contact_scale)
+    print(f"== the forward models' contacts on the DEM: contact_scale = {contact_scale}")
     cases = {"natural": ([logs["A"], logs["B"]], (0, 1)), "blocks": ([logs["blocks"]], (0,))}
     natural_parts = None
     for terrain, (paths, targets) in cases.items():
@@ -69,10 +70,13 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
         scores: dict[str, list[float]] = {}
         fitted: dict[str, list[float]] = {}
         calib: dict[str, dict[str, list]] = {}
+        chosen: list[str] = []
         for seed in range(seeds):
             for t in targets:
                 split = make_split(parts, None, t, seed)
                 prediction, cluster = near_to_far(split, params)
+                scale = set_contact_scale(split, params)
+                chosen.append(f"{1e3 * scale['cell_m']:g}/{1e3 * scale['tolerance_m']:g} mm")
                 models = {"cluster": cluster} | fit_others(split, prediction, params)
                 calibrate_models(split, prediction, models, params)
                 for m in prediction.models:
@@ -87,7 +91,8 @@ def accuracy(logs: dict[str, Path], seeds: int) -> tuple[list, object]:
                     c["all"].append(m["mae_with_fallback"])
         oracle = np.mean(scores["oracle"])
         best = min((np.mean(v), k) for k, v in scores.items() if k not in ORACLES)
-        print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets)")
+        print(f"{terrain}: {len(scores['cluster'])} splits ({seeds} seeds x {len(targets)} targets); the forward "
+              f"models' contact scale per split (block width / tolerance): {', '.join(chosen)}")
         for name, v in scores.items():
             print(f"  {name:8s} MAE mean {np.mean(v):.4f}, range {min(v):.4f}-{max(v):.4f}, "
                   f"{np.mean(v) / oracle:.2f}x the oracle")
@@ -163,10 +168,17 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="2 seeds and a 0.5 m map")
     ap.add_argument("--data", type=Path, default=ROOT / "logs" / "bench")
+    ap.add_argument("--contact-scale", choices=("cv", "fixed", "both"), default="both",
+                    help="the forward models' contacts on the DEM: chosen by cross-validation, the fixed 6 mm / 1 mm, "
+                         "or both, the fixed first")
+    ap.add_argument("--no-map", action="store_true", help="the accuracy only, not the 1e6-cell map's speed")
     args = ap.parse_args()
     logs = sessions(args.data)
-    parts, params = accuracy(logs, 2 if args.quick else 4)
-    map_speed(parts, params, 0.5 if args.quick else 1.0)
+    if args.contact_scale == "both":  # the fixed scale first: the baseline of the same run
+        accuracy(logs, 2 if args.quick else 4, "fixed")
+    parts, params = accuracy(logs, 2 if args.quick else 4, "cv" if args.contact_scale == "both" else args.contact_scale)
+    if not args.no_map:
+        map_speed(parts, params, 0.5 if args.quick else 1.0)
 
 
 if __name__ == "__main__":

@@ -211,6 +211,10 @@ def test_predict_every_model(session: Path, tmp_path: Path) -> None:
     assert 0.3 < models["physics"]["friction"] < 2.0
     assert models["hybrid"]["correction"] in ("none", "cluster", "gbm", "forward", "near_to_far")
     assert models["forward"]["friction"] == pytest.approx(0.8, abs=0.05)  # the sweep and contacts: no bias left
+    scale = d["contact_scale"]  # the forward models' contacts, at the scale cross-validation chose, recorded
+    assert scale["chosen_by"] == "cross_validation" and [scale["cell_m"], scale["tolerance_m"]] in scale["scales"]
+    chosen = scale["cv_mae"][scale["scales"].index([scale["cell_m"], scale["tolerance_m"]])]
+    assert chosen == min(v for v in scale["cv_mae"] if v is not None)
     # the session's terrain is flat for x < 0 and a 25° slope for x > 0
     with np.load(out) as p:
         for name in ("knn", "physics", "hybrid", "oracle", "forward", "forward_oracle"):

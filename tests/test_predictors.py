@@ -187,3 +187,26 @@ def test_no_footholds_to_predict_is_no_prediction() -> None:
     for name in MODELS:
         model = fit_on(make_model(name, protocol=train.protocol), train)
         assert predict_on(model, none).shape == (0,), name
+
+
+def test_the_contact_scale_is_the_one_whose_forward_model_fits_the_labels_in_cross_validation() -> None:
+    """`choose_contact_scale`: the labels come from the contacts at scale 1 (friction 0.8, label noise); the
+    other scales' contacts are tilted at random. Scale 1 wins; a scale that places the ball at a few footholds
+    only is no candidate (NaN), however well it fits those; too few labels for the folds keep the default."""
+    from analysis.forward import as_contacts, forward_mu_f
+    from analysis.predictors import choose_contact_scale
+    from contract.probemaths import ProbeProtocol
+
+    rng = np.random.default_rng(5)
+    n, protocol = 60, ProbeProtocol()
+    a, phi = rng.uniform(0, 0.5, n), rng.uniform(0, 2 * np.pi, n)
+    true = np.stack([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a)], axis=-1)
+    mu = forward_mu_f(as_contacts(true), 0.8, protocol) + rng.normal(0, 0.01, n)
+    scaled = np.repeat(as_contacts(true)[:, None], 4, axis=1)
+    for s in (0, 2):
+        tilted = true + rng.normal(0, 0.15, (n, 3))
+        scaled[:, s, 0] = tilted / np.linalg.norm(tilted, axis=1, keepdims=True)
+    scaled[10:, 3] = np.nan  # scale 3: the true contacts, but placed at 10 footholds of 60
+    best, scores, folds = choose_contact_scale(scaled, mu, protocol, 1e-3, default=0)
+    assert best == 1 and scores[1] < min(scores[0], scores[2]) and np.isnan(scores[3]) and folds == 5
+    assert choose_contact_scale(scaled[:3], mu[:3], protocol, 1e-3, default=2)[0] == 2

@@ -21,6 +21,9 @@ def _predict_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the half split")
     p.add_argument("--surface", choices=("foot", "terrain"), default="foot",
                    help="describe the DEM as the ball foot meets it, or the bare DEM (the paper)")
+    p.add_argument("--contact-scale", choices=("cv", "fixed"), default="cv",
+                   help="the forward models' contacts on the DEM: their scale chosen by cross-validation inside the "
+                        "training footholds (cv), or the fixed 6 mm blocks and 1 mm tolerance")
     p.add_argument("--model", action="append", choices=(*MODELS, "all"),
                    help="predictor to run and compare (repeatable; all: every one); cluster, the paper's, always runs")
     p.add_argument("-o", "--output", default="logs/prediction.npz", help="the prediction (.npz is added if missing)")
@@ -40,7 +43,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     except ValueError:
         raise ValueError(f"--k is a cluster count or auto, got {args.k!r}") from None
     params = PredictParams(features=tuple(args.features.split(",")), method=args.method, k=k, index=args.index,
-                           split_seed=args.seed, surface=args.surface, models=tuple(args.model or ("cluster",)))
+                           split_seed=args.seed, surface=args.surface, models=tuple(args.model or ("cluster",)),
+                           contact_scale=args.contact_scale)
     prediction, out, png = predict_campaigns(args.train, args.target, params, args.output, args.png, args.force,
                                              args.workers, args.scheduler)
     if args.json:
