@@ -60,6 +60,19 @@ class Observation:
         return self.wrench[-1] if self.wrench else None
 
 
+# The tare's samples may see the weight below the sensor (2 N) turn by this much (N, 25 mrad): its bias is then
+# off by 0.05 N at most, 0.002 in mu_F under 25 N. It is the pose that counts, not the joints' speed: against a
+# twin process the position loops keep a ripple of 0.02-0.05 rad/s through the backlash (0.3-8 mN over the 100
+# ms) and a late TPDO reads as a speed spike; a leg really moving (0.5 rad/s) turns the reading by 0.1 N.
+TARE_MOTION_N = 0.05
+
+
+def tare_motion(kinematics: LegKinematics, poses: np.ndarray, q: np.ndarray) -> float:
+    """How far (N) the weight's reading at the tare's poses (ticks, joints) strays from its reading at q."""
+    expected = kinematics.expected_unloaded_reading(q)
+    return max(float(np.linalg.norm(kinematics.expected_unloaded_reading(p) - expected)) for p in poses)
+
+
 class Rig:
     def __init__(self, cfg: RigConfig, clock: Clock, devices: Devices, recorder: Recorder | None = None) -> None:
         self.cfg = cfg
@@ -230,19 +243,21 @@ class Rig:
             still = still + 1 if np.abs(self.tick().qd).max() < 0.005 else 0
             if still >= 20:
                 break
+        poses = []
         for k in range(10 * ticks):  # `ticks` of samples; longer only while the stream has delivered none
             if k >= ticks and samples:
                 break
             obs = self.tick()
-            # After the move home on the wall clock, against a twin process, the position loops keep a slow
-            # ripple of 0.02-0.03 rad/s through the backlash: the weight's direction changes by a few mrad over
-            # the samples then, a few mN. A leg really moving is far faster.
-            if np.abs(obs.qd).max() > 0.05:
-                raise DeviceError(f"tare needs the leg held still (joint speeds {np.round(obs.qd, 3)} rad/s)")
+            poses.append(obs.q)
             samples += obs.wrench
         if not samples:
             raise DeviceError(f"tare: no F/T sample in {10 * ticks} control periods ({self.ft.describe()})")
         q = self.drives.positions()
+        moved = tare_motion(self.kinematics, np.array(poses), q)
+        log.debug("tare: the weight's reading moved %.2f mN over %d ticks", 1e3 * moved, len(poses))
+        if moved > TARE_MOTION_N:
+            raise DeviceError(f"tare needs the leg held still: the weight's reading moved {1e3 * moved:.0f} mN "
+                              f"over the samples (at most {1e3 * TARE_MOTION_N:.0f} mN)")
         expected = np.concatenate([self.kinematics.expected_unloaded_reading(q), np.zeros(3)])
         self.ft.tare(samples)
         self.ft.bias = self.ft.bias - expected

@@ -264,3 +264,19 @@ def test_the_probers_frames_keep_their_window_in_stamp_order() -> None:
     assert times.tolist() == kept and points[:, 0].tolist() == [t / 5_000_000 for t in kept]
     times, _ = track.between(kept[2], kept[5], after=True)
     assert times.tolist() == kept[3:6] and track.newest() == stamps[-1]
+
+
+def test_the_tare_refuses_a_moving_leg_by_its_pose_not_by_a_speed_spike() -> None:
+    """A leg held at home with the position loops' ripple (0.05 rad/s at 5 Hz) and one late TPDO's jump passes;
+    a leg turning at 0.5 rad/s through the tare's 100 ticks does not."""
+    from contract.leg import HOME
+    from rig.kinematics import LegKinematics
+    from rig.rig import TARE_MOTION_N, tare_motion
+
+    kin = LegKinematics()
+    t = np.arange(100) * 1e-3
+    ripple = HOME + np.outer(0.05 / (2 * np.pi * 5) * np.sin(2 * np.pi * 5 * t), [0.0, 1.0, 1.0])
+    ripple[40] = ripple[38]  # a TPDO two ticks late: the speed reads 0 then 2x
+    assert tare_motion(kin, ripple, ripple[-1]) < 0.2 * TARE_MOTION_N
+    moving = HOME + np.outer(0.5 * t, [0.0, 1.0, 0.0])
+    assert tare_motion(kin, moving, moving[-1]) > 1.5 * TARE_MOTION_N
