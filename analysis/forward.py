@@ -48,7 +48,8 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
                       settle_mu: float | np.ndarray = DEM_SETTLE_FRICTION,
                       max_contacts: int = MAX_CONTACTS) -> np.ndarray:
     """The contact normals (n, max_contacts, 3) of a ball resting at each foothold (x, y) on the DEM's surface,
-    closest first, NaN-padded; all NaN where the ball's footprint holds a hole or leaves the DEM.
+    closest first, NaN-padded; all NaN where a block the ball can touch (its radius and the settle's slide) is
+    a hole in the DEM or off it.
 
     Where the contacts cannot bear the vertical load with friction `settle_mu` (a ball put down on a block's
     edge), the ball slides as the probe's settle lets it, downhill along its contacts' mean normal in 0.5 mm
@@ -63,17 +64,18 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
     f = max(1, int(round(cell_m / cell)))
     coarse = f * cell
     w = (int(np.ceil((radius + SETTLE_SLIP_M) / coarse)) + 2) * f  # DEM cells each side, whole blocks
+    size = 2 * w + f
+    # the blocks the ball can touch: its radius, the settle's slide and one step past it, and the two blocks
+    # whose triangles reach in; holes beyond them cannot change where it rests
+    offsets = (np.arange(size // f) * f + 0.5 * (f - 1) - w) * cell
+    touch = np.hypot(*np.meshgrid(offsets, offsets)) <= radius + SETTLE_SLIP_M + SETTLE_STEP_M + 2 * coarse
     settle = np.broadcast_to(np.asarray(settle_mu, dtype=float), (len(xy),))
     for n, (x, y) in enumerate(xy):
         j, i = int(round((x - dem.origin[0]) / cell)), int(round((y - dem.origin[1]) / cell))
         i0, j0 = i - w, j - w
-        if i0 < 0 or j0 < 0 or i + w + f > h.shape[0] or j + w + f > h.shape[1]:
+        blocks = _blocks(h, i0, j0, size, f, touch)
+        if blocks is None:
             continue
-        size = 2 * w + f
-        patch = h[i0:i0 + size, j0:j0 + size]
-        if not np.isfinite(patch).all():
-            continue
-        blocks = patch.reshape(size // f, f, size // f, f).mean(axis=(1, 3))
         x0 = dem.origin[0] + (j0 + 0.5 * (f - 1)) * cell
         y0 = dem.origin[1] + (i0 + 0.5 * (f - 1)) * cell
         surface = Surface(blocks, coarse, x0, y0, radius, max_reach=max(tolerance, 3 * coarse))
@@ -82,6 +84,26 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
             k = min(len(found), max_contacts)
             out[n, :k] = found.normals[:k]
     return out
+
+
+def _blocks(h: np.ndarray, i0: int, j0: int, size: int, f: int, touch: np.ndarray) -> np.ndarray | None:
+    """The DEM's (size, size) window at rows i0, columns j0 as the means of f x f blocks; None where a block the
+    ball can touch (`touch`) has no height. A block partly in a hole is the mean of what it has; a block out of
+    reach that is a hole, or off the DEM, takes the window's lowest height (any height not above the surface
+    the ball rests on reads the same)."""
+    rows, cols = slice(max(i0, 0), min(i0 + size, h.shape[0])), slice(max(j0, 0), min(j0 + size, h.shape[1]))
+    patch = h[rows, cols]
+    if patch.shape == (size, size) and np.isfinite(patch).all():
+        return patch.reshape(size // f, f, size // f, f).mean(axis=(1, 3))
+    window = np.full((size, size), np.nan)
+    window[rows.start - i0:rows.stop - i0, cols.start - j0:cols.stop - j0] = patch
+    cells = window.reshape(size // f, f, size // f, f)
+    found = np.isfinite(cells).sum(axis=(1, 3))
+    blocks = np.where(found > 0, np.where(np.isfinite(cells), cells, 0.0).sum(axis=(1, 3)) / np.maximum(found, 1),
+                      np.nan)
+    if not np.isfinite(blocks[touch]).all():
+        return None
+    return np.where(np.isfinite(blocks), blocks, blocks[touch].min())
 
 
 def scaled_contacts(dem: Dem, xy: np.ndarray, scales: Sequence[tuple[float, float]] = CONTACT_SCALES,

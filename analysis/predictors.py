@@ -292,6 +292,10 @@ class ForwardModel(_Model):
         contacts = self._predict_data(X)["contacts"]
         return forward_mu_f(contacts, self.friction_, *_sweep(self.protocol, self.period_s))
 
+    def grid_table(self, contacts: np.ndarray) -> np.ndarray:
+        """μ_F of the contact sets (n, K, 3) at every friction of the fit's first grid (`friction_grid`): (n, G)."""
+        return forward_table(contacts, friction_grid(self.mu_range)[None], *_sweep(self.protocol, self.period_s))
+
 
 def friction_grid(mu_range: tuple[float, float]) -> np.ndarray:
     """The frictions the forward model's fit tries first, 0.01 apart."""
@@ -319,7 +323,8 @@ def choose_contact_scale(scaled: np.ndarray, mu: np.ndarray, protocol: ProbeProt
     predicts the labels `mu` best in `folds`-fold cross-validation inside these footholds, every scale's CV MAE
     (NaN: no candidate) and the folds used. Each fold fits the friction on the grid (the fit's first step: comparing the
     scales needs no finer one), on the footholds every candidate places, so they are scored on the same ones;
-    leave-one-out where there are fewer of them than folds. `default` where fewer than MIN_SCALE_FOOTHOLDS."""
+    leave-one-out where there are fewer of them than folds. `default` where fewer than MIN_SCALE_FOOTHOLDS, and
+    unless the best is better by more than two standard errors (`_clearly_better`)."""
     placed = np.isfinite(scaled[:, :, 0, 2]) & np.isfinite(mu)[:, None]
     counts = placed.sum(axis=0)
     candidates = np.flatnonzero(counts >= MIN_SCALE_PLACED * counts.max()) if counts.max() else np.zeros(0, int)
@@ -330,16 +335,29 @@ def choose_contact_scale(scaled: np.ndarray, mu: np.ndarray, protocol: ProbeProt
     grid = friction_grid(mu_range)
     folds = min(folds, len(common))
     split = list(KFold(folds, shuffle=True, random_state=random_state).split(common))
-    for s in candidates:
+    errors: dict[int, np.ndarray] = {}
+    for s in candidates.tolist():
         table = forward_table(scaled[common, s], grid[None], protocol, period_s)
-        errors = [np.abs(table[held, grid_friction(table[train], mu[common][train])] - mu[common][held])
-                  for train, held in split]
-        scores[s] = float(np.nanmean(np.concatenate(errors)))
+        errors[s] = np.concatenate([np.abs(table[held, grid_friction(table[train], mu[common][train])]
+                                           - mu[common][held]) for train, held in split])
+        scores[s] = float(np.nanmean(errors[s]))
     finite = [s for s in candidates if np.isfinite(scores[s])]
     if not finite:
         return default, scores, 0
-    best = min(finite, key=lambda s: (scores[s], s != default))  # a tie keeps the default
+    best = int(min(finite, key=lambda s: (scores[s], s != default)))  # a tie keeps the default
+    if best != default and default in finite and not _clearly_better(errors[best], errors[default]):
+        best = default
     return int(best), scores, folds
+
+
+def _clearly_better(errors: np.ndarray, default: np.ndarray) -> bool:
+    """Whether a scale's paired per-foothold CV errors beat the default's by more than two standard errors of
+    their difference. The least of nine CV scores is optimistic: with a hundred labels their differences are
+    mostly the folds' noise, and on the bench's sessions the plain minimum chose scales that tested worse than
+    the default on both terrains. One standard error (the usual rule) still switched between two equally good
+    scales in a third of seeded trials, two in a tenth."""
+    diff = (default - errors)[np.isfinite(default) & np.isfinite(errors)]
+    return len(diff) > 1 and float(diff.mean()) > 2 * float(diff.std(ddof=1)) / np.sqrt(len(diff))
 
 
 def _sweep(protocol: ProbeProtocol | None, period_s: float) -> tuple[ProbeProtocol, float]:

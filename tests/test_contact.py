@@ -291,3 +291,38 @@ def test_the_forward_model_fits_the_friction_that_made_the_labels() -> None:
     model = clone(ForwardModel(protocol=p)).fit(fh.matrix(ForwardModel.inputs), fh.mu)
     assert model.friction_ == pytest.approx(0.6, abs=0.003)
     assert np.abs(model.predict(fh.matrix(ForwardModel.inputs)) - mu).max() < 0.005
+
+
+def test_a_hole_the_ball_cannot_touch_leaves_its_contacts_and_one_it_can_touch_leaves_none() -> None:
+    """A 1 mm DEM of rough ground with a step: holes (an occlusion's shadow) and the DEM's edge beyond the ball's
+    reach give the contacts of the whole DEM exactly; a hole under the ball gives none (its fallback predicts)."""
+    from analysis.dem import Dem
+    from analysis.forward import foothold_contacts
+
+    rng = np.random.default_rng(3)
+    ax = (np.arange(301) - 150) * 1e-3  # ±15 cm
+    xx, yy = np.meshgrid(ax, ax)
+    heights = 0.004 * np.sin(40 * xx) * np.cos(30 * yy) + np.where(xx > 0.012, 0.006, 0.0)
+    heights += rng.normal(0, 3e-4, heights.shape)
+    whole = Dem(heights, 1e-3, (ax[0], ax[0]))
+    xy = np.array([[0.0, 0.0], [0.05, -0.03], [-0.06, 0.04]])
+    reference = foothold_contacts(whole, xy)
+    assert np.isfinite(reference[:, 0]).all()
+
+    holed = heights.copy()
+    for x, y in xy:  # a 6 mm hole 38-44 mm from each foothold, and one 1 mm cell under each ball's rim
+        j, i = 150 + int(round(x * 1e3)), 150 + int(round(y * 1e3))
+        holed[i - 3:i + 3, j + 38:j + 44] = np.nan
+        holed[i + 12, j] = np.nan
+    got = foothold_contacts(Dem(holed, 1e-3, (ax[0], ax[0])), xy)
+    np.testing.assert_allclose(got, reference, rtol=0, atol=2e-3)  # one block's mean lost one of 36 cells
+    assert np.isfinite(got[:, 0]).all()
+
+    # a DEM that ends 37 mm from a foothold: the ball rests as on the whole DEM
+    cut = Dem(heights[:, :188], 1e-3, (ax[0], ax[0]))
+    np.testing.assert_array_equal(foothold_contacts(cut, xy[:1]), reference[:1])
+
+    under = heights.copy()
+    under[148:156, 150:158] = np.nan  # an 8 mm hole under the first foothold
+    got = foothold_contacts(Dem(under, 1e-3, (ax[0], ax[0])), xy)
+    assert np.isnan(got[0]).all() and np.isfinite(got[1:, 0]).all()

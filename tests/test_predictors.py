@@ -192,7 +192,8 @@ def test_no_footholds_to_predict_is_no_prediction() -> None:
 def test_the_contact_scale_is_the_one_whose_forward_model_fits_the_labels_in_cross_validation() -> None:
     """`choose_contact_scale`: the labels come from the contacts at scale 1 (friction 0.8, label noise); the
     other scales' contacts are tilted at random. Scale 1 wins; a scale that places the ball at a few footholds
-    only is no candidate (NaN), however well it fits those; too few labels for the folds keep the default."""
+    only is no candidate (NaN), however well it fits those; too few labels for the folds keep the default, and
+    so does a scale no better than it by more than the noise."""
     from analysis.forward import as_contacts, forward_mu_f
     from analysis.predictors import choose_contact_scale
     from contract.probemaths import ProbeProtocol
@@ -210,3 +211,12 @@ def test_the_contact_scale_is_the_one_whose_forward_model_fits_the_labels_in_cro
     best, scores, folds = choose_contact_scale(scaled, mu, protocol, 1e-3, default=0)
     assert best == 1 and scores[1] < min(scores[0], scores[2]) and np.isnan(scores[3]) and folds == 5
     assert choose_contact_scale(scaled[:3], mu[:3], protocol, 1e-3, default=2)[0] == 2
+    # two scales as good as each other (each the true contacts tilted by 1 deg of its own noise): whichever is
+    # the default stays, though one of them has the lower CV score
+    twins = np.repeat(as_contacts(true)[:, None], 2, axis=1)
+    for s in (0, 1):
+        tilted = true + rng.normal(0, 0.017, (n, 3))
+        twins[:, s, 0] = tilted / np.linalg.norm(tilted, axis=1, keepdims=True)
+    _, scores, _ = choose_contact_scale(twins, mu, protocol, 1e-3, default=0)
+    assert scores[0] != scores[1]
+    assert [choose_contact_scale(twins, mu, protocol, 1e-3, default=d)[0] for d in (0, 1)] == [0, 1]
