@@ -282,7 +282,7 @@ class ForwardModel(_Model):
             return float(np.nanmean(np.abs(forward_mu_f(normals, mu, protocol, period) - labels)))
 
         grid = friction_grid(self.mu_range)
-        g = float(grid[grid_friction(forward_table(normals, grid[None], protocol, period), labels)])
+        g = float(grid[grid_friction(self.grid_rows(normals), labels)])
         res = minimize_scalar(loss, bounds=(max(self.mu_range[0], g - 0.01), min(self.mu_range[1], g + 0.01)),
                               method="bounded", options={"xatol": 1e-4})
         self.friction_ = float(res.x) if res.fun <= loss(g) else g
@@ -292,9 +292,16 @@ class ForwardModel(_Model):
         contacts = self._predict_data(X)["contacts"]
         return forward_mu_f(contacts, self.friction_, *_sweep(self.protocol, self.period_s))
 
-    def grid_table(self, contacts: np.ndarray) -> np.ndarray:
-        """μ_F of the contact sets (n, K, 3) at every friction of the fit's first grid (`friction_grid`): (n, G)."""
-        return forward_table(contacts, friction_grid(self.mu_range)[None], *_sweep(self.protocol, self.period_s))
+    def grid_rows(self, contacts: np.ndarray) -> np.ndarray:
+        """The fit's first step's table: μ_F of the contact sets (n, K, 3) at every friction of its grid."""
+        return self.grid_table(contacts)
+
+    def grid_table(self, contacts: np.ndarray, columns: np.ndarray | None = None) -> np.ndarray:
+        """μ_F of the contact sets (n, K, 3) at the frictions of the fit's first grid (`friction_grid`; those of
+        `columns`, or all): (n, G)."""
+        grid = friction_grid(self.mu_range)
+        grid = grid if columns is None else grid[columns]
+        return forward_table(contacts, grid[None], *_sweep(self.protocol, self.period_s))
 
 
 def friction_grid(mu_range: tuple[float, float]) -> np.ndarray:

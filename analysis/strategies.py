@@ -24,11 +24,12 @@ from analysis.predictors import (
     _Model,
     fit_on,
     friction_angle_grid,
+    friction_grid,
     group_mean,
     planar_residuals,
     predict_on,
 )
-from contract.probemaths import planar_mu_f
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f
 
 
 # -- the state strategies see ---------------------------------------------------------------------------
@@ -40,6 +41,7 @@ class ExploreState:
     mu: list[float] = field(default_factory=list)  # their labels (NaN: aborted)
     model: _Model | None = None  # fitted on the labels so far (None before two labels)
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
+    _columns: dict[int, np.ndarray] = field(default_factory=dict, repr=False)  # the forward model's look-ups
 
     @property
     def labelled(self) -> int:
@@ -53,6 +55,15 @@ class ExploreState:
             d2 = ((xy[:, None, :] - xy[self.probed][None, :, :]) ** 2).sum(-1).min(axis=1)
             ok &= d2 >= self.params.min_distance_m ** 2 - 1e-12
         return ok
+
+    def forward_columns(self, model: ForwardModel, columns: np.ndarray) -> np.ndarray:
+        """(len(columns), candidates) μ_F of the forward model at the frictions `columns` of its grid: each
+        column computed once (20 ms for 1681 candidates), as the candidates' contacts never change."""
+        todo = [int(k) for k in np.unique(columns) if int(k) not in self._columns]
+        if todo:
+            table = model.grid_table(self.candidates.footholds.contacts, np.array(todo))
+            self._columns.update(zip(todo, table.T, strict=True))
+        return np.stack([self._columns[int(k)] for k in columns])
 
     def training(self) -> Footholds:
         """The probed footholds with their labels, then every map cell unlabelled (the cluster model
@@ -259,13 +270,34 @@ def make_explore_model(params: ExploreParams, footholds: Footholds) -> _Model:
     if params.model == "knn":
         return KnnModel()
     if params.model == "forward":
-        return ForwardModel(protocol=footholds.protocol, period_s=footholds.period_s)
+        return ExploreForward(protocol=footholds.protocol, period_s=footholds.period_s)
     return ExploreClusters(k=params.cluster_k, random_state=params.seed)
+
+
+class ExploreForward(ForwardModel):
+    """The forward model refitted after every probe: a foothold's μ_F over the fit's friction grid is computed
+    once (its contacts do not change), so a refit's first step, and each bootstrap resample's, is a look-up
+    (4 ms a new foothold; at 100 labels a refit took 0.3 s without)."""
+
+    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0), protocol: ProbeProtocol | None = None,
+                 period_s: float = CONTROL_PERIOD_S) -> None:
+        super().__init__(mu_range, protocol, period_s)
+        self._rows: dict[bytes, np.ndarray] = {}
+
+    def grid_rows(self, contacts: np.ndarray) -> np.ndarray:
+        keys = [c.tobytes() for c in np.ascontiguousarray(contacts)]
+        new = {k: i for i, k in enumerate(keys) if k not in self._rows}
+        if new:
+            self._rows.update(zip(new, self.grid_table(contacts[list(new.values())]), strict=True))
+        if not keys:
+            return np.empty((0, len(friction_grid(self.mu_range))))
+        return np.stack([self._rows[k] for k in keys])
 
 
 def bootstrap_predictions(state: ExploreState) -> np.ndarray:
     """(B, n candidates) μ_F predictions of the model refitted on bootstrap resamples of the labels. The
-    physics model has one parameter: its B fits are one matrix product over a grid of frictions."""
+    physics and the forward model have one parameter: their B fits are one matrix product over a grid of
+    frictions (the forward model's μ_F of every candidate on that grid computed once)."""
     c, p = state.candidates, state.params
     idx = np.array([i for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)], dtype=int)
     y = np.array([m for m in state.mu if np.isfinite(m)])
@@ -275,6 +307,11 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
         counts = counts * np.isfinite(alpha)  # as the fit: a foothold without a slope does not count
         frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, state.model.mu_range)
         return planar_mu_f(frictions[:, None], c.footholds.slope[None, :])
+    if isinstance(state.model, ForwardModel):  # as the fit's first step: the grid friction of least error
+        counts = counts * np.isfinite(c.footholds.contacts[idx, 0, 2])  # as the fit: no contacts, no count
+        errors = np.nan_to_num(np.abs(state.model.grid_rows(c.footholds.contacts[idx]) - y[:, None]), nan=0.0)
+        loss = counts @ errors / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+        return state.forward_columns(state.model, np.argmin(loss, axis=1))
     if isinstance(state.model, ExploreClusters):  # the clusters stay; their means are resampled
         labels = state.model.clusters(c.footholds.X)
         X = c.footholds.X[idx]

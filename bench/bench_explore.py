@@ -1,10 +1,11 @@
 """Exploration benchmarks (issue #15): the learning curves of every strategy, and the time a choice takes
 against the probe it precedes.
 
-    .venv/bin/python bench/bench_explore.py [--seeds 0,1,2,3] [--budget 50] [--grid-budget 100] [--holdout 12]
-                                            [--data logs/bench/explore]
+    .venv/bin/python bench/bench_explore.py [--terrains natural,blocks] [--model forward] [--seeds 0,1,2,3]
+                                            [--budget 50] [--grid-budget 100] [--holdout 12] [--data logs/bench/explore]
 
-Each seed runs `footprobe explore --compare` on `natural` (the sessions go to `--data`, replaced each run).
+Each terrain and seed runs `footprobe explore --compare` (the sessions go to `--data`, replaced each run; two
+at a time); `--model` is the predictor refitted after each probe (default: explore's own default).
 
 Goals:
 - the best strategy reaches, within `--budget` probes (#37: within 25), the MAE the grid reaches with
@@ -21,24 +22,26 @@ import argparse
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from analysis.candidates import ExploreParams
 from footprobe.explore import settled_at
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run(seed: int, args: argparse.Namespace) -> dict:
-    out = Path(args.data) / f"seed{seed}.mcap"
+def run(terrain: str, seed: int, args: argparse.Namespace) -> dict:
+    out = Path(args.data) / terrain / f"seed{seed}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "footprobe", "explore", "--compare", "--terrain", "natural", "--seed", str(seed),
+    cmd = [sys.executable, "-m", "footprobe", "explore", "--compare", "--terrain", terrain, "--seed", str(seed),
            "--budget", str(args.budget), "--grid-budget", str(args.grid_budget), "--holdout", str(args.holdout),
-           "-o", str(out), "--force", "--json"]
+           "-o", str(out), "--force", "--json"] + (["--model", args.model] if args.model else [])
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode:
-        raise SystemExit(f"seed {seed}: {proc.stderr.strip().splitlines()[-1]}")
+        raise SystemExit(f"{terrain} seed {seed}: {proc.stderr.strip().splitlines()[-1]}")
     out.with_suffix(".json").write_text(proc.stdout)  # kept beside the logs: a summary that fails loses no run
     return json.loads(proc.stdout)
 
@@ -55,10 +58,12 @@ def summarise(results: dict[int, dict], budget: int) -> None:
         if not any(c.get(key) is not None for r in results.values() for s in r["strategies"] for c in s["curve"]):
             continue  # --holdout 0: no held-out probes
         print(f"\nMAE {what}: mean (min-max) over seeds {sorted(results)}")
-        print("  strategy       @10                   @25                   @50                   @last")
+        print("  strategy     first fit             @10                   @25                   @50"
+              "                   @last")
         for name in names:
             rows = [next(s for s in r["strategies"] if s["name"] == name)["curve"] for r in results.values()]
-            cells = []
+            first = np.array([next((c[key] for c in curve if c.get(key) is not None), np.nan) for curve in rows])
+            cells = [f"{np.nanmean(first):.4f} ({np.nanmin(first):.4f}-{np.nanmax(first):.4f})"]
             for n in (10, 25, 50, 10_000):
                 v = np.array([at(c, n, key) for c in rows])
                 cells.append(f"{np.nanmean(v):.4f} ({np.nanmin(v):.4f}-{np.nanmax(v):.4f})")
@@ -91,6 +96,8 @@ def timing(results: dict[int, dict]) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--terrains", default="natural,blocks")
+    p.add_argument("--model", default=None, help="the explore model (default: footprobe explore's default)")
     p.add_argument("--seeds", default="0,1,2,3")
     p.add_argument("--budget", type=int, default=50)
     p.add_argument("--grid-budget", type=int, default=100)
@@ -100,9 +107,15 @@ def main() -> None:
     args = p.parse_args()
     if args.quick:
         args.seeds, args.budget, args.grid_budget, args.holdout = "0", 12, 16, 4
-    results = {int(s): run(int(s), args) for s in args.seeds.split(",")}
-    summarise(results, args.budget)
-    timing(results)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    jobs = [(terrain, seed) for terrain in args.terrains.split(",") for seed in seeds]
+    with ThreadPoolExecutor(2) as pool:  # each session is one process; two share the machine's cores
+        done = dict(zip(jobs, pool.map(lambda job: run(*job, args), jobs), strict=True))
+    for terrain in args.terrains.split(","):
+        results = {seed: done[terrain, seed] for seed in seeds}
+        print(f"\n== {terrain}, model {args.model or ExploreParams().model}")
+        summarise(results, args.budget)
+        timing(results)
 
 
 if __name__ == "__main__":

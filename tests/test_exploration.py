@@ -138,6 +138,37 @@ def test_friction_bootstrap_is_the_friction_fit_of_each_resample() -> None:
         assert np.arctan(got[b]) == pytest.approx(np.arctan(fit_friction(alpha[take], mu[take])), abs=1.5e-3)
 
 
+def test_the_forward_models_bootstrap_is_the_grid_fit_of_each_resample() -> None:
+    """The forward model's bootstrap looks its μ_F up in rows and columns computed once: each resample's map is
+    the forward model's at the grid friction a refit on that resample starts from."""
+    from analysis.forward import forward_mu_f, forward_table
+    from analysis.predictors import friction_grid, grid_friction
+    from analysis.strategies import bootstrap_predictions
+
+    dem = wavy_dem()
+    params = ExploreParams(spacing_m=0.02, budget=6, strategy="uncertainty", model="forward")
+    c = candidate_set(dem, params, Truth(FRICTION, foot_surface(dem), dem))
+    state = explore(c, params).state
+    state.rng = np.random.default_rng(4)
+    got = bootstrap_predictions(state)
+    state.rng = np.random.default_rng(4)
+    np.testing.assert_array_equal(bootstrap_predictions(state), got)  # the second from the look-ups alone
+    idx = np.array(state.probed)
+    counts = np.random.default_rng(4).multinomial(len(idx), np.full(len(idx), 1 / len(idx)), size=params.bootstrap)
+    grid, fh = friction_grid(state.model.mu_range), c.footholds
+    assert got.shape == (params.bootstrap, len(c)) and np.isfinite(got[:, np.isfinite(fh.contacts[:, 0, 2])]).all()
+    for b in range(params.bootstrap):
+        take = np.repeat(idx, counts[b])
+        mu = np.repeat(np.array(state.mu), counts[b])
+        k = grid_friction(forward_table(fh.contacts[take], grid[None], fh.protocol, fh.period_s), mu)
+        np.testing.assert_array_equal(got[b], forward_mu_f(fh.contacts, grid[k], fh.protocol, fh.period_s))
+    assert len(np.unique(got[:, 0])) > 1  # the resamples differ
+    # the explorer's refit, from its look-ups, is the forward model's fit
+    from analysis.predictors import ForwardModel, fit_on
+    plain = fit_on(ForwardModel(protocol=fh.protocol, period_s=fh.period_s), state.training())
+    assert state.model.friction_ == plain.friction_
+
+
 def test_the_curve_falls_to_the_oracle_and_the_map_change_rule_stops_early(candidates: object) -> None:
     ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random"))
     maes = [p.mae for p in ex.curve]
