@@ -13,6 +13,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from analysis.choices import EXPLORE_MODEL
 from analysis.dem import Dem, foot_surface
 from analysis.features import FeatureParams, FeatureSet, foothold_features
 from analysis.footholds import Footholds, Truth, contact_slope
@@ -28,8 +29,8 @@ class ExploreParams(BaseModel):
 
     budget: int = Field(50, ge=1, le=10_000, description="probes at most")
     strategy: Literal["grid", "random", "coverage", "uncertainty", "spread"] = "spread"
-    model: Literal["physics", "hybrid", "knn", "cluster", "forward"] = Field(
-        "physics", description="the predictor refitted after each probe (analysis.predictors)")
+    model: Literal["physics", "hybrid", "knn", "cluster", "forward", "auto"] = Field(
+        EXPLORE_MODEL, description="the predictor refitted after each probe (analysis.predictors)")
     seed: int = 0
     reach_m: float = Field(0.10, gt=0, le=0.2, description="candidates within |x|, |y| <= reach")
     spacing_m: float = Field(0.005, ge=0.001, le=0.05, description="candidate lattice spacing")
@@ -101,7 +102,8 @@ def describe(dem: Dem, xy: np.ndarray, params: ExploreParams, truth: Truth | Non
         friction = np.full(len(xy), truth.friction)
         true_contacts = foothold_contacts(truth.contact_surface, xy, params.foot_radius_m, SIM_CONTACT_TOLERANCE_M,
                                           truth.contact_surface.cell_size, truth.friction)
-    contacts = foothold_contacts(dem, xy, params.foot_radius_m) if params.model == "forward" else no_contacts(len(xy))
+    contacts = foothold_contacts(dem, xy, params.foot_radius_m) if params.model in ("forward", "auto") \
+        else no_contacts(len(xy))
     fh = Footholds(xy, X, np.full(len(xy), np.nan), ["explore"] * len(xy), list(ids), slope, true_slope, friction,
                    contacts, true_contacts, protocol or ProbeProtocol(), period_s)
     return fh, _sample(foot, xy)

@@ -30,6 +30,7 @@ from sklearn.model_selection import KFold
 from analysis.candidates import Candidates, ExploreParams
 from analysis.footholds import Footholds
 from analysis.forward import forward_mu_f
+from analysis.intervals import conformal_half_width
 from analysis.predictors import _Model, fit_on, mae, predict_on
 from analysis.strategies import Choice, ExploreState, NoCandidateError, make_explore_model, make_strategy
 from contract.probemaths import ProbeProtocol, planar_mu_f
@@ -44,6 +45,8 @@ class CurvePoint:
     mae_kind: str  # ground_truth or cross_validation
     map_change: float  # mean |change| of the predicted map since the previous refit (NaN at first)
     mae_holdout: float = float("nan")  # MAE on the held-out probed footholds (with a holdout)
+    interval: float = float("nan")  # the 90% interval's half-width (a model that cross-validates itself; inf: too few)
+    interval_covers: float = float("nan")  # the share of the ground-truth map within it (virtual rig)
 
 
 def true_map(cells: Footholds) -> np.ndarray | None:
@@ -107,7 +110,8 @@ class Explorer:
         change = float(np.nanmean(np.abs(new_map - self._map))) if new_map is not None and self._map is not None \
             else float("nan")
         self._map = new_map
-        point = CurvePoint(len(s.probed), s.labelled, *self._score(new_map), change, self._holdout_mae())
+        point = CurvePoint(len(s.probed), s.labelled, *self._score(new_map), change, self._holdout_mae(),
+                           *self._interval(new_map))
         self.curve.append(point)
         self._check_stop()
         return point
@@ -124,6 +128,20 @@ class Explorer:
         if self._truth_map is not None:
             return (mae(new_map, self._truth_map) if new_map is not None else float("nan")), "ground_truth"
         return self.cross_validated(), "cross_validation"
+
+    def _interval(self, new_map: np.ndarray | None) -> tuple[float, float]:
+        """The split-conformal half-width of the model's cross-validation residuals on the labels so far
+        (analysis.intervals), and on a virtual rig the share of the true map it covers; NaN for a model that
+        does not cross-validate itself at each refit (only `auto` does: its folds are look-ups)."""
+        residuals = getattr(self.state.model, "cv_residuals_", None)
+        if residuals is None:
+            return float("nan"), float("nan")
+        half = conformal_half_width(residuals)
+        if self._truth_map is None or new_map is None:
+            return half, float("nan")
+        known = np.isfinite(new_map) & np.isfinite(self._truth_map)
+        return half, float(np.mean(np.abs(new_map[known] - self._truth_map[known]) <= half)) if known.any() \
+            else float("nan")
 
     def _holdout_mae(self) -> float:
         if self.holdout is None or not len(self.holdout) or self.state.model is None:
@@ -166,4 +184,5 @@ class Explorer:
 def curve_json(curve: Sequence[CurvePoint]) -> list[dict]:
     clean = lambda v: None if not np.isfinite(v) else round(float(v), 5)  # noqa: E731
     return [{"n": c.n, "labelled": c.labelled, "mae": clean(c.mae), "mae_kind": c.mae_kind,
-             "map_change": clean(c.map_change), "mae_holdout": clean(c.mae_holdout)} for c in curve]
+             "map_change": clean(c.map_change), "mae_holdout": clean(c.mae_holdout), "interval": clean(c.interval),
+             "interval_covers": clean(c.interval_covers)} for c in curve]

@@ -10,6 +10,7 @@ from typing import Protocol
 import numpy as np
 from sklearn.base import clone
 from sklearn.cluster import KMeans
+from sklearn.model_selection import KFold
 from sklearn.preprocessing import MinMaxScaler
 
 from analysis.candidates import Candidates, ExploreParams
@@ -25,6 +26,7 @@ from analysis.predictors import (
     fit_on,
     friction_angle_grid,
     friction_grid,
+    grid_friction,
     group_mean,
     planar_residuals,
     predict_on,
@@ -271,6 +273,8 @@ def make_explore_model(params: ExploreParams, footholds: Footholds) -> _Model:
         return KnnModel()
     if params.model == "forward":
         return ExploreForward(protocol=footholds.protocol, period_s=footholds.period_s)
+    if params.model == "auto":
+        return ExploreAuto(protocol=footholds.protocol, period_s=footholds.period_s, random_state=params.seed)
     return ExploreClusters(k=params.cluster_k, random_state=params.seed)
 
 
@@ -294,6 +298,72 @@ class ExploreForward(ForwardModel):
         return np.stack([self._rows[k] for k in keys])
 
 
+class ExploreAuto(_Model):
+    """The physics or the forward model, whichever predicts the labels so far better in `folds`-fold cross-
+    validation (`choice_`, every refit). Both fit one friction, so each fold is a look-up on the grid their fits
+    start from. The forward model reads what the DEM's contacts say of steps and edges (bench_explore's `blocks`:
+    0.075 against the physics' 0.105), the physics only the slope; where the forward model's contacts at their
+    fixed scale misread a surface (smooth hills on an exact DEM, tests/test_exploration.py) the physics
+    cross-validates better. Where the forward model places no ball, the physics predicts."""
+
+    name = "auto"
+    inputs = ("slope", "contacts")
+
+    def __init__(self, mu_range: tuple[float, float] = (0.05, 3.0), protocol: ProbeProtocol | None = None,
+                 period_s: float = CONTROL_PERIOD_S, folds: int = 5, random_state: int = 0) -> None:
+        self.mu_range, self.protocol, self.period_s = mu_range, protocol, period_s
+        self.folds, self.random_state = folds, random_state
+        self._forward = ExploreForward(mu_range, protocol, period_s)  # one throughout: its look-ups stay
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ExploreAuto:
+        b, y = self._fit_data(X, y)
+        slope, contacts = b["slope"], b["contacts"]
+        self.physics_ = PhysicsModel(self.mu_range).fit(slope[:, None], y)
+        placed = np.isfinite(contacts[:, 0, 2])
+        residuals = self._cross_validate(slope, contacts, y)
+        self.cv_mae_ = {name: float(np.nanmean(np.abs(r))) if np.isfinite(r).any() else float("nan")
+                        for name, r in residuals.items()}
+        forward = np.isfinite(y) & placed
+        # the plain minimum: favouring the forward model unless the physics is better by two standard errors kept
+        # it on smooth hills where the physics predicts the map a third better (0.050 against 0.036, 40 labels)
+        self.choice_ = "forward" if forward.any() and self.cv_mae_["forward"] < self.cv_mae_["physics"] else "physics"
+        self.cv_residuals_ = residuals[self.choice_]  # the explorer's interval (analysis.intervals)
+        self.forward_ = self._forward.fit(contacts[forward].reshape(forward.sum(), -1), y[forward]) \
+            if self.choice_ == "forward" else None
+        return self
+
+    def _cross_validate(self, slope: np.ndarray, contacts: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+        """Each model's out-of-fold residuals (μ̂_F - μ_F) over the same folds of the labelled footholds both can
+        predict (none: fewer than 3), each fold's friction from the grid its fit starts on."""
+        both = np.flatnonzero(np.isfinite(y) & np.isfinite(slope) & np.isfinite(contacts[:, 0, 2]))
+        if len(both) < 3:
+            return {"physics": np.empty(0), "forward": np.empty(0)}
+        mu, alpha = y[both], slope[both]
+        angles = friction_angle_grid(self.mu_range)
+        planar = planar_mu_f(np.tan(angles)[None, :], alpha[:, None])  # (n, G)
+        rows = self._forward.grid_rows(contacts[both])  # (n, G')
+        errors = {"physics": np.zeros(len(both)), "forward": np.zeros(len(both))}
+        split = KFold(min(self.folds, len(both)), shuffle=True, random_state=self.random_state).split(both)
+        for train, held in split:
+            for name, table in (("physics", planar), ("forward", rows)):
+                k = grid_friction(table[train], mu[train])
+                errors[name][held] = table[held, k] - mu[held]
+        return errors
+
+    @property
+    def chosen(self) -> _Model:
+        """The fitted model this refit chose."""
+        return self.forward_ if self.forward_ is not None else self.physics_
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        b = self._predict_data(X)
+        pred = self.physics_.predict(b["slope"][:, None])
+        if self.forward_ is not None:
+            forward = self.forward_.predict(b["contacts"].reshape(len(pred), -1))
+            pred = np.where(np.isfinite(forward), forward, pred)
+        return pred
+
+
 def bootstrap_predictions(state: ExploreState) -> np.ndarray:
     """(B, n candidates) μ_F predictions of the model refitted on bootstrap resamples of the labels. The
     physics and the forward model have one parameter: their B fits are one matrix product over a grid of
@@ -302,20 +372,21 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
     idx = np.array([i for i, m in zip(state.probed, state.mu, strict=True) if np.isfinite(m)], dtype=int)
     y = np.array([m for m in state.mu if np.isfinite(m)])
     counts = state.rng.multinomial(len(idx), np.full(len(idx), 1 / len(idx)), size=p.bootstrap)
-    if isinstance(state.model, PhysicsModel):
+    model = state.model.chosen if isinstance(state.model, ExploreAuto) else state.model  # the refit's choice
+    if isinstance(model, PhysicsModel):
         alpha = c.footholds.slope[idx]
         counts = counts * np.isfinite(alpha)  # as the fit: a foothold without a slope does not count
-        frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, state.model.mu_range)
+        frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, model.mu_range)
         return planar_mu_f(frictions[:, None], c.footholds.slope[None, :])
-    if isinstance(state.model, ForwardModel):  # as the fit's first step: the grid friction of least error
+    if isinstance(model, ForwardModel):  # as the fit's first step: the grid friction of least error
         counts = counts * np.isfinite(c.footholds.contacts[idx, 0, 2])  # as the fit: no contacts, no count
-        errors = np.nan_to_num(np.abs(state.model.grid_rows(c.footholds.contacts[idx]) - y[:, None]), nan=0.0)
+        errors = np.nan_to_num(np.abs(model.grid_rows(c.footholds.contacts[idx]) - y[:, None]), nan=0.0)
         loss = counts @ errors / np.maximum(counts.sum(axis=1, keepdims=True), 1)
-        return state.forward_columns(state.model, np.argmin(loss, axis=1))
-    if isinstance(state.model, ExploreClusters):  # the clusters stay; their means are resampled
-        labels = state.model.clusters(c.footholds.X)
+        return state.forward_columns(model, np.argmin(loss, axis=1))
+    if isinstance(model, ExploreClusters):  # the clusters stay; their means are resampled
+        labels = model.clusters(c.footholds.X)
         X = c.footholds.X[idx]
-        means = np.stack([cluster_means(state.model, np.repeat(X, n, axis=0), np.repeat(y, n)) for n in counts])
+        means = np.stack([cluster_means(model, np.repeat(X, n, axis=0), np.repeat(y, n)) for n in counts])
         return np.where(labels >= 0, means[:, np.maximum(labels, 0)], np.nan)
     out = np.full((min(p.bootstrap, 8), len(c)), np.nan)  # a refit each: a few suffice for a spread
     for b in range(len(out)):
@@ -323,10 +394,10 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
         fit = c.footholds.take(idx[take])
         fit.mu = y[take]
         try:
-            model = fit_on(clone(state.model), Footholds.concat([fit, c.map_cells()]))
+            fitted = fit_on(clone(model), Footholds.concat([fit, c.map_cells()]))
         except ValueError:
             continue
-        out[b] = predict_on(model, c.footholds)
+        out[b] = predict_on(fitted, c.footholds)
     return out
 
 

@@ -81,6 +81,21 @@ def summarise(results: dict[int, dict], budget: int) -> None:
                       + ", ".join(f"{k} {v:.4f}" for k, v in at_budget.items()))
 
 
+def intervals(results: dict[int, dict]) -> None:
+    """The 90% interval after the last refit (a model that cross-validates itself: auto) and the share of the true
+    map it covers (#37: 87-93%)."""
+    rows = {s["name"]: [next(x for x in r["strategies"] if x["name"] == s["name"])["curve"][-1]
+                        for r in results.values()] for s in next(iter(results.values()))["strategies"]}
+    if not any(c.get("interval") is not None for last in rows.values() for c in last):
+        return
+    print("\n90% interval after the last refit: half-width and the share of the true map it covers, mean (min-max)")
+    for name, last in rows.items():
+        half = np.array([c.get("interval") if c.get("interval") is not None else np.nan for c in last])
+        cover = np.array([c.get("interval_covers") if c.get("interval_covers") is not None else np.nan for c in last])
+        print(f"  {name:<12} +-{np.nanmean(half):.3f} ({np.nanmin(half):.3f}-{np.nanmax(half):.3f})  covers "
+              f"{np.nanmean(cover):.1%} ({np.nanmin(cover):.1%}-{np.nanmax(cover):.1%})")
+
+
 def timing(results: dict[int, dict]) -> None:
     print("\ndecision time per probe (mean, max) against the probe's duration, measured in the same sessions:")
     for name in [s["name"] for s in next(iter(results.values()))["strategies"]]:
@@ -115,6 +130,7 @@ def main() -> None:
         results = {seed: done[terrain, seed] for seed in seeds}
         print(f"\n== {terrain}, model {args.model or ExploreParams().model}")
         summarise(results, args.budget)
+        intervals(results)
         timing(results)
 
 

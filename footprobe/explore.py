@@ -68,6 +68,7 @@ class ExploreResult:
         wall = float(np.mean(self.probe_wall_s)) if self.probe_wall_s else float("nan")
         return {"probes": len(self.choices), "strategy": self.strategy, "model": self.model,
                 "curve": [{"n": c["n"], "mae": c["mae"]} | ({"mae_holdout": c["mae_holdout"]} if self.holdout else {})
+                          | {"interval": c["interval"], "interval_covers": c["interval_covers"]}
                           for c in self.curve], "log": self.log,
                 "mae_kind": self.mae_kind, "stop_reason": self.stop_reason,
                 "timing": {"decision_first_s": round(first, 5), "decision_mean_s": round(float(decision.mean()), 5),
@@ -208,7 +209,8 @@ def _log_progress(rig: Rig, rec: Recorder, point: CurvePoint) -> None:
     t_ns = rig.clock.now_ns()
     rec.write("/explore/progress", ExploreProgress(
         timestamp=_stamp(t_ns), probes=point.n, labelled=point.labelled, mae=point.mae, mae_kind=point.mae_kind,
-        map_change=point.map_change, mae_holdout=point.mae_holdout), t_ns)
+        map_change=point.map_change, mae_holdout=point.mae_holdout, interval_half_width=point.interval,
+        interval_covers=point.interval_covers), t_ns)
 
 
 def _probe_holdout(prober: Prober, held: Footholds, z: np.ndarray, progress: bool) -> np.ndarray:
@@ -239,10 +241,11 @@ def format_explore(r: dict) -> str:
              f"  decision {1e3 * t['decision_mean_s']:.1f} ms between probes on average (max "
              f"{1e3 * t['decision_max_s']:.1f}), {100 * (t['decision_over_probe_rig'] or 0):.2f}% of a probe's "
              f"{t['probe_rig_mean_s']:.1f} s of rig time; the first choice {1e3 * t['decision_first_s']:.0f} ms",
-             "     n     MAE"]
+             "     n     MAE  90% interval +-  covers"]
     marks = {1, 2, 5, 10, 20, 30, 40, 50, 75, 100, r["probes"]}
-    lines += [f"  {c['n']:4d}  " + ("     -" if c["mae"] is None else f"{c['mae']:.4f}")
-              for c in r["curve"] if c["n"] in marks]
+    cell = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
+    lines += [f"  {c['n']:4d}  {cell(c['mae'], '.4f'):>6}  {cell(c.get('interval'), '.3f'):>15}  "
+              f"{cell(c.get('interval_covers'), '.0%'):>6}" for c in r["curve"] if c["n"] in marks]
     return "\n".join(lines)
 
 

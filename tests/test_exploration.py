@@ -15,7 +15,7 @@ from analysis.choices import STRATEGIES
 from analysis.dem import Dem, foot_surface
 from analysis.exploration import Explorer, true_map
 from analysis.footholds import Truth
-from analysis.predictors import PhysicsModel, fit_friction
+from analysis.predictors import PhysicsModel, fit_friction, predict_on
 from analysis.strategies import (
     CoverageStrategy,
     ExploreState,
@@ -170,16 +170,47 @@ def test_the_forward_models_bootstrap_is_the_grid_fit_of_each_resample() -> None
 
 
 def test_the_curve_falls_to_the_oracle_and_the_map_change_rule_stops_early(candidates: object) -> None:
-    ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random"))
+    ex = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random", model="physics"))
     maes = [p.mae for p in ex.curve]
     # one label fits nothing; the physics then converges, to its own limit against the true map (the forward
     # oracle: the planar formula misses what the sweep reads on the slopes, 0.036 here)
     assert np.isnan(maes[0]) and maes[-1] < 0.05 < maes[1] and maes[-1] < 0.5 * maes[1]
     assert isinstance(ex.state.model, PhysicsModel) and ex.state.model.friction_ == pytest.approx(FRICTION, abs=0.05)
     early = explore(candidates, ExploreParams(spacing_m=0.01, budget=40, strategy="random", stop="map_change",
-                                              stop_tolerance=0.01, stop_window=3))
+                                              stop_tolerance=0.01, stop_window=3, model="physics"))
     assert 10 <= len(early.state.probed) < 40 and "moved less than" in early.stop_reason
     assert all(p.map_change < 0.01 for p in early.curve[-3:])
+
+
+@pytest.mark.parametrize(("truth", "other"), [("physics", "forward"), ("forward", "physics")])
+def test_auto_explores_with_the_model_that_cross_validates_better(truth: str, other: str) -> None:
+    """explore's default model refits the physics and the forward model and predicts with the one whose
+    cross-validation on the labels so far is better: labels that follow the one are predicted by it."""
+    from analysis.forward import forward_mu_f
+    from analysis.strategies import ExploreAuto, bootstrap_predictions
+
+    c = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01))
+    fh, rng = c.footholds, np.random.default_rng(1)
+    exact = {"physics": planar_mu_f(FRICTION, fh.slope), "forward": forward_mu_f(fh.contacts, FRICTION, fh.protocol,
+                                                                                 fh.period_s)}
+    assert np.nanmean(np.abs(exact["physics"] - exact["forward"])) > 0.03  # the two models disagree here
+    ex = Explorer(c, ExploreParams(spacing_m=0.01, budget=20, strategy="spread"))
+    while not ex.done:
+        choice = ex.choose()
+        ex.observe(choice.index, float(exact[truth][choice.index] + rng.normal(0, 0.01)))
+    model = ex.state.model
+    assert isinstance(model, ExploreAuto) and model.choice_ == truth
+    assert model.cv_mae_[truth] < model.cv_mae_[other]
+    assert model.chosen.friction_ == pytest.approx(FRICTION, abs=0.03)
+    pred = predict_on(model, fh)
+    assert np.nanmean(np.abs(pred - exact[truth])) < 0.5 * np.nanmean(np.abs(pred - exact[other]))
+    assert np.isfinite(pred).all()  # where the forward model places no ball, the physics predicts
+    assert np.isfinite(bootstrap_predictions(ex.state)[:, np.isfinite(exact[truth])]).all()
+    # its interval: the conformal quantile of the CV residuals, none with too few, and it covers the map it learnt
+    assert ex.curve[5].interval == np.inf and len(model.cv_residuals_) == 20
+    half = ex.curve[-1].interval
+    assert half == np.sort(np.abs(model.cv_residuals_))[18]  # the ceil(21 x 0.9) = 19th of 20
+    assert np.mean(np.abs(pred - exact[truth]) <= half) > 0.85
 
 
 def test_without_a_ground_truth_the_curve_is_cross_validated() -> None:
@@ -220,6 +251,8 @@ def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
     assert [c["n"] for c in out["curve"]] == list(range(1, 7)) and out["mae_kind"] == "ground_truth"
     assert out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3
     assert "mae_holdout" in out["curve"][-1]
+    # the default model gives an interval, none yet with 6 labels (inf: the 90% quantile needs 19)
+    assert out["model"] == "auto" and out["curve"][-1]["interval"] is None and "interval_covers" in out["curve"][-1]
     assert out["timing"]["decision_over_probe_rig"] > 0  # reported; its budget is bench_explore's
     with Log.open(log) as lg:
         choices = [m for _, _, m in lg.messages("/explore/choices")]
@@ -228,6 +261,8 @@ def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
         meta = json.loads(lg.metadata()["footprobe.explore"]["json"])
     assert [c.index for c in choices] == list(range(1, 7)) and {c.strategy for c in choices} == {"spread"}
     assert [p.probes for p in progress] == list(range(1, 7))
+    assert np.isnan(progress[0].interval_half_width)  # one label: no model yet
+    assert all(p.interval_half_width == np.inf for p in progress[1:])  # too few residuals for a 90% quantile
     # 4 held-out probes first, then the 6 chosen ones with the chosen ids, each choice logged before its probe
     assert [e.foothold_id for e in results][4:] == [c.foothold_id for c in choices]
     assert all(c.timestamp.ToNanoseconds() <= r.timestamp.ToNanoseconds() for c, r in zip(choices, results[4:],

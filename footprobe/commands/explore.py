@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from analysis.choices import EXPLORE_MODELS, STRATEGIES
+from analysis.choices import EXPLORE_MODEL, EXPLORE_MODELS, STRATEGIES
 from footprobe.commands import command
 from footprobe.options import (
     POSITIVE,
@@ -28,8 +28,8 @@ def _explore_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=number(int, 1, 10_000), default=50, help="probes at most (default 50)")
     p.add_argument("--strategy", choices=STRATEGIES, default="spread",
                    help="how the next foothold is chosen (analysis.exploration; default spread)")
-    p.add_argument("--model", choices=EXPLORE_MODELS, default="physics",
-                   help="the predictor refitted after each probe")
+    p.add_argument("--model", choices=EXPLORE_MODELS, default=EXPLORE_MODEL,
+                   help=f"the predictor refitted after each probe (default {EXPLORE_MODEL})")
     p.add_argument("--stop", choices=("budget", "map_change"), default="budget",
                    help="map_change: stop before the budget once the predicted map moves less than --stop-tolerance "
                         "(mean |change| of mu_F) in each of --stop-window refits in a row, with at least 10 labels")

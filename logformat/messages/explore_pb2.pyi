@@ -37,7 +37,7 @@ class ExploreChoice(_message.Message):
     def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., index: _Optional[int] = ..., foothold_id: _Optional[str] = ..., strategy: _Optional[str] = ..., score: _Optional[float] = ..., target_x: _Optional[float] = ..., target_y: _Optional[float] = ..., target_z: _Optional[float] = ..., predicted_mu_f: _Optional[float] = ..., candidates: _Optional[int] = ..., decision_time_s: _Optional[float] = ..., model: _Optional[str] = ...) -> None: ...
 
 class ExploreProgress(_message.Message):
-    __slots__ = ("timestamp", "probes", "labelled", "mae", "mae_kind", "map_change", "mae_holdout")
+    __slots__ = ("timestamp", "probes", "labelled", "mae", "mae_kind", "map_change", "mae_holdout", "interval_half_width", "interval_covers")
     TIMESTAMP_FIELD_NUMBER: _ClassVar[int]
     PROBES_FIELD_NUMBER: _ClassVar[int]
     LABELLED_FIELD_NUMBER: _ClassVar[int]
@@ -45,6 +45,8 @@ class ExploreProgress(_message.Message):
     MAE_KIND_FIELD_NUMBER: _ClassVar[int]
     MAP_CHANGE_FIELD_NUMBER: _ClassVar[int]
     MAE_HOLDOUT_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_HALF_WIDTH_FIELD_NUMBER: _ClassVar[int]
+    INTERVAL_COVERS_FIELD_NUMBER: _ClassVar[int]
     timestamp: _timestamp_pb2.Timestamp
     probes: int
     labelled: int
@@ -52,4 +54,6 @@ class ExploreProgress(_message.Message):
     mae_kind: str
     map_change: float
     mae_holdout: float
-    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., probes: _Optional[int] = ..., labelled: _Optional[int] = ..., mae: _Optional[float] = ..., mae_kind: _Optional[str] = ..., map_change: _Optional[float] = ..., mae_holdout: _Optional[float] = ...) -> None: ...
+    interval_half_width: float
+    interval_covers: float
+    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., probes: _Optional[int] = ..., labelled: _Optional[int] = ..., mae: _Optional[float] = ..., mae_kind: _Optional[str] = ..., map_change: _Optional[float] = ..., mae_holdout: _Optional[float] = ..., interval_half_width: _Optional[float] = ..., interval_covers: _Optional[float] = ...) -> None: ...

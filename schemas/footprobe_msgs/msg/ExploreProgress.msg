@@ -6,3 +6,5 @@ float64 mae
 string mae_kind
 float64 map_change
 float64 mae_holdout
+float64 interval_half_width
+float64 interval_covers
