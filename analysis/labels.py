@@ -374,6 +374,9 @@ FORCE_SLIP_N = 0.3  # without tracking: F_z leaving F_zmax by this fraction of i
 FORCE_SLIP_MU = 0.1  # ... |F_T|/F_z this far below what the ramp asks, is the foot giving way
 JOINT_SLIDE_M = 0.0003  # ... and its direction the joints' foot's slide over 20 ms, once that is this long
 FORCE_SLIP_S = 0.01  # for this long (a transient as the ball rolls onto an edge lasts a few ms)
+# ... unless the forces then follow the ramp again for a quarter turn before it ends: on natural a foot that hopped
+# 1 mm (F_z 36 N, then 3 N) bore the next turn, and slipped only one turn later, where the tracker saw it
+FORCE_RECOVER_TURNS = 0.25
 
 
 def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential: bool) -> tuple[int, float] | None:
@@ -396,9 +399,13 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
     else:  # below the ramp's own F_z (a landing's bounce above it is no slip)
         asked_n = np.minimum(p.fz_max_n, p.contact_threshold_n + p.normal_ramp_n_per_s * (t - start) * 1e-9)
         bad = f[:, 2] < asked_n - FORCE_SLIP_N * p.fz_max_n
-    run = max(1, round(FORCE_SLIP_S / sample_period_s(t)))
-    hits = np.flatnonzero(np.convolve(bad.astype(np.int32), np.ones(run, dtype=np.int32), mode="full")[: len(bad)]
-                          >= run)
+    period = sample_period_s(t)
+    run = max(1, round(FORCE_SLIP_S / period))
+    hits = _runs_ending(bad, run)
+    if tangential and len(hits):  # a foot that gave way and then bore the turning ramp again hopped; it did not slip
+        recovered = _runs_ending(~bad, max(1, round(FORCE_RECOVER_TURNS / max(p.rotation_hz, 1e-3) / period)))
+        if len(recovered):
+            hits = hits[hits - run + 1 > recovered[-1]]
     if not len(hits):
         return None
     i = max(0, int(hits[0]) - run + 1)  # the run's first sample
@@ -410,6 +417,12 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
         if np.hypot(*moved) >= JOINT_SLIDE_M:
             direction = float(np.arctan2(moved[1], moved[0]))
     return int(t[i]), direction
+
+
+def _runs_ending(flags: np.ndarray, n: int) -> np.ndarray:
+    """The indices at which `n` flags in a row are True (each run's n-th sample and every one after it)."""
+    counts = np.convolve(flags.astype(np.int32), np.ones(n, dtype=np.int32), mode="full")[: len(flags)]
+    return np.flatnonzero(counts >= n)
 
 
 def _tracked_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, n: int, last: bool = False,

@@ -345,3 +345,30 @@ def test_a_landing_that_bounces_on_an_edge_keeps_its_normal_ramp() -> None:
     start, end = found
     assert abs(start - t[ramp_start]) < 3_000_000
     assert abs(end - (t[ramp_start] + (P.fz_max_n - P.contact_threshold_n) / P.normal_ramp_n_per_s * 1e9)) < 3_000_000
+
+
+def test_without_tracking_a_hop_the_foot_recovers_from_is_not_its_slip() -> None:
+    """From the forces alone, the foot giving way (F_z off its plateau for 20 ms) and then bearing the turning
+    ramp again hopped: the slip is where it gave way for good (on natural a 1 mm hop, which the tracker saw within
+    its 3 mm, had been read as the slip a turn early and 0.04-0.05 low). A probe whose only hop it recovered
+    from did not slip."""
+    from analysis.labels import _force_slip, _Streams
+
+    p = ProbeProtocol()
+    t = np.arange(0, 3_000_000_000, 1_000_000, dtype=np.int64)  # a 1 kHz F/T over a 3 s tangential ramp
+    ratio = p.tangential_ramp_per_s * t * 1e-9
+    angle = 2 * np.pi * p.rotation_hz * t * 1e-9
+    fz = np.full(len(t), p.fz_max_n)
+
+    def streams(fz: np.ndarray, ratio: np.ndarray) -> _Streams:
+        force = np.column_stack([fz * ratio * np.cos(angle), fz * ratio * np.sin(angle), fz])
+        return _Streams(t, force, np.empty(0, np.int64), np.empty((0, 3)), np.zeros((len(t), 3)), tracked=False)
+
+    hop = (t >= 800_000_000) & (t < 820_000_000)
+    fz_hop = np.where(hop, np.where(t < 810_000_000, 36.0, 3.0), fz)
+    gone = t >= 1_500_000_000  # gave way for good: the prober stopped the ramp and lifted the foot
+    slipped = _force_slip(streams(np.where(gone, 0.5, fz_hop), ratio), 0, int(t[-1]), p, tangential=True)
+    assert slipped is not None and slipped[0] == 1_500_000_000
+    assert _force_slip(streams(fz_hop, ratio), 0, int(t[-1]), p, tangential=True) is None  # it bore the rest
+    ended = _force_slip(streams(fz_hop, ratio), 0, 840_000_000, p, tangential=True)  # less than a quarter turn after
+    assert ended is not None and ended[0] == 800_000_000
