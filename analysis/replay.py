@@ -409,8 +409,12 @@ def _log_choices(rec: RecordingStream, log: Log) -> None:
         rec.log("/events", rr.TextLog(f"explore {text[k]}: predicted μ_F {c.predicted_mu_f:.3f}, "
                                       f"{1e3 * c.decision_time_s:.1f} ms to choose"))
     if "/explore/progress" in log.topics:
-        p = log.series("/explore/progress", ("mae", "mae_holdout"))
-        for key, name in (("mae", "MAE of the predicted map"), ("mae_holdout", "MAE on the held-out footholds")):
+        p = dict(log.series("/explore/progress", ("mae", "mae_holdout", "interval_half_width")))
+        # a log from before the interval reads 0 (proto3's default); infinite: too few labels for one yet
+        half = p.pop("interval_half_width")
+        p["interval"] = np.where(np.isfinite(half) & (half > 0), half, np.nan)
+        for key, name in (("mae", "MAE of the predicted map"), ("mae_holdout", "MAE on the held-out footholds"),
+                          ("interval", "half-width of the 90% interval")):
             if np.isfinite(p[key]).any():
                 rec.send_columns(f"/plots/explore/{key}", indexes=[_times(p["t_ns"])],
                                  columns=rr.Scalars.columns(scalars=p[key]))

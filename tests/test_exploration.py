@@ -239,7 +239,7 @@ def test_holdout_points_lie_between_the_grids() -> None:
 @pytest.fixture(scope="module")
 def explored(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     log = tmp_path_factory.mktemp("explore") / "explore.mcap"
-    proc = run_cli("explore", "--terrain", "natural", "--budget", "6", "--holdout", "2", "-o", str(log), "--json",
+    proc = run_cli("explore", "--terrain", "natural", "--budget", "20", "--holdout", "2", "-o", str(log), "--json",
                    timeout=600)
     assert proc.returncode == 0, proc.stderr
     return log, json.loads(proc.stdout)
@@ -247,22 +247,26 @@ def explored(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
     log, out = explored
-    assert out["probes"] == 6 and out["strategy"] == "spread" and out["log"] == str(log)
-    assert [c["n"] for c in out["curve"]] == list(range(1, 7)) and out["mae_kind"] == "ground_truth"
+    assert out["probes"] == 20 and out["strategy"] == "spread" and out["log"] == str(log)
+    assert [c["n"] for c in out["curve"]] == list(range(1, 21)) and out["mae_kind"] == "ground_truth"
     assert out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3
     assert "mae_holdout" in out["curve"][-1]
-    # the default model gives an interval, none yet with 6 labels (inf: the 90% quantile needs 19)
-    assert out["model"] == "auto" and out["curve"][-1]["interval"] is None and "interval_covers" in out["curve"][-1]
+    # the default model gives an interval once the 90% quantile of its CV residuals exists (9 labels)
+    assert out["model"] == "auto" and out["curve"][6]["interval"] is None
+    last = out["curve"][-1]
+    assert 0 < last["interval"] < 1 and 0 < last["interval_covers"] <= 1
     assert out["timing"]["decision_over_probe_rig"] > 0  # reported; its budget is bench_explore's
     with Log.open(log) as lg:
         choices = [m for _, _, m in lg.messages("/explore/choices")]
         progress = [m for _, _, m in lg.messages("/explore/progress")]
         results = [e for e in lg.events() if e.kind == e.RESULT]
         meta = json.loads(lg.metadata()["footprobe.explore"]["json"])
-    assert [c.index for c in choices] == list(range(1, 7)) and {c.strategy for c in choices} == {"spread"}
-    assert [p.probes for p in progress] == list(range(1, 7))
+    assert [c.index for c in choices] == list(range(1, 21)) and {c.strategy for c in choices} == {"spread"}
+    assert [p.probes for p in progress] == list(range(1, 21))
     assert np.isnan(progress[0].interval_half_width)  # one label: no model yet
-    assert all(p.interval_half_width == np.inf for p in progress[1:])  # too few residuals for a 90% quantile
+    assert all(p.interval_half_width == np.inf for p in progress[1:7])  # too few residuals for a 90% quantile
+    assert progress[-1].interval_half_width == pytest.approx(last["interval"], abs=1e-5)  # JSON: 5 decimals
+    assert progress[-1].interval_covers == pytest.approx(last["interval_covers"], abs=1e-5)
     # 4 held-out probes first, then the 6 chosen ones with the chosen ids, each choice logged before its probe
     assert [e.foothold_id for e in results][4:] == [c.foothold_id for c in choices]
     assert all(c.timestamp.ToNanoseconds() <= r.timestamp.ToNanoseconds() for c, r in zip(choices, results[4:],
@@ -286,6 +290,7 @@ def test_explore_refuses_to_overwrite_and_replays_its_choices(explored: tuple[Pa
     assert {"Points3D:positions", "Points3D:colors"} <= comps["/world/explore/targets"]
     assert "LineStrips3D:strips" in comps["/world/explore/path"]
     assert "Scalars:scalars" in comps["/plots/explore/mae"]
+    assert "Scalars:scalars" in comps["/plots/explore/interval"]  # the 90% interval's half-width, once it has one
 
 
 def test_compare_writes_every_curve_and_the_plot(tmp_path: Path) -> None:
