@@ -192,17 +192,18 @@ def explore_report(folder: Path, force: bool = False) -> list[str]:
     from analysis.candidates import ExploreParams
     from footprobe.explore import compare, format_compare
 
-    result = compare(RigConfig(sim=SimConfig(terrain="natural", friction=FRICTION)),
-                     ExploreParams(budget=EXPLORE_BUDGET, holdout=EXPLORE_HOLDOUT), folder / "explore.mcap",
+    params = ExploreParams(budget=EXPLORE_BUDGET, holdout=EXPLORE_HOLDOUT)
+    result = compare(RigConfig(sim=SimConfig(terrain="natural", friction=FRICTION)), params, folder / "explore.mcap",
                      grid_budget=EXPLORE_GRID, progress=False, force=force)
     text = format_compare(result)
     print(f"== active exploration on natural (footprobe explore --compare)\n{text}", flush=True)
     return ["## Active exploration on natural", "",
             f"`footprobe explore --compare --terrain natural --budget {EXPLORE_BUDGET} --grid-budget {EXPLORE_GRID} "
             f"--holdout {EXPLORE_HOLDOUT}`: each strategy chooses its footholds from the scan's DEM and refits the "
-            "physics model after every probe. The MAE is against the ground-truth map (the oracle: the simulated "
-            "friction on the true contact slope) and on the held-out probed footholds. One log per strategy "
-            "(`explore-<strategy>.mcap`).", "", "```", text, "```", "",
+            f"{params.model} model after every probe (the physics or the forward model, whichever cross-validates "
+            "better on the labels so far). The MAE is against the ground-truth map (the forward oracle: what the "
+            "probe reads with the simulated friction where the simulated ball rests) and on the held-out probed "
+            "footholds. One log per strategy (`explore-<strategy>.mcap`).", "", "```", text, "```", "",
             f"![learning curves]({Path(result['plot']).name})", ""]
 
 
