@@ -137,8 +137,8 @@ class Explorer:
         if residuals is None:
             return float("nan"), float("nan")
         half = conformal_half_width(residuals)
-        if self._truth_map is None or new_map is None:
-            return half, float("nan")
+        if self._truth_map is None or new_map is None or not np.isfinite(half):
+            return half, float("nan")  # an infinite interval covers everything and says nothing
         known = np.isfinite(new_map) & np.isfinite(self._truth_map)
         return half, float(np.mean(np.abs(new_map[known] - self._truth_map[known]) <= half)) if known.any() \
             else float("nan")

@@ -252,7 +252,7 @@ def test_explore_json_and_log(explored: tuple[Path, dict]) -> None:
     assert out["curve"][-1]["mae"] is not None and 0 < out["curve"][-1]["mae"] < 0.3
     assert "mae_holdout" in out["curve"][-1]
     # the default model gives an interval once the 90% quantile of its CV residuals exists (9 labels)
-    assert out["model"] == "auto" and out["curve"][6]["interval"] is None
+    assert out["model"] == "auto" and out["curve"][6]["interval"] is None and out["curve"][6]["interval_covers"] is None
     last = out["curve"][-1]
     assert 0 < last["interval"] < 1 and 0 < last["interval_covers"] <= 1
     assert out["timing"]["decision_over_probe_rig"] > 0  # reported; its budget is bench_explore's

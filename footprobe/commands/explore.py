@@ -29,7 +29,8 @@ def _explore_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strategy", choices=STRATEGIES, default="spread",
                    help="how the next foothold is chosen (analysis.exploration; default spread)")
     p.add_argument("--model", choices=EXPLORE_MODELS, default=EXPLORE_MODEL,
-                   help=f"the predictor refitted after each probe (default {EXPLORE_MODEL})")
+                   help=f"the predictor refitted after each probe (default {EXPLORE_MODEL}: the physics or the forward "
+                        "model, whichever cross-validates better on the labels so far)")
     p.add_argument("--stop", choices=("budget", "map_change"), default="budget",
                    help="map_change: stop before the budget once the predicted map moves less than --stop-tolerance "
                         "(mean |change| of mu_F) in each of --stop-window refits in a row, with at least 10 labels")
