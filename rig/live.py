@@ -197,7 +197,10 @@ class RerunLive(LiveView):
             now = time.monotonic()
             try:
                 if topic:
-                    scene = now >= next_scene and topic in ("/drives/state", "/tracker/markers")
+                    # the leg's scene at rate_hz out of the plots' faster drive states; the markers come at
+                    # rate_hz already (tap): each is drawn (sharing the leg's schedule, they were drawn only when
+                    # they came first after it, and under load not once in a session)
+                    scene = topic == "/tracker/markers" or (topic == "/drives/state" and now >= next_scene)
                     self._handle(topic, payload, t_ns, scene)
                     if scene and topic == "/drives/state":
                         next_scene = now + 1.0 / self.cfg.rate_hz

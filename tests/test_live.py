@@ -151,6 +151,9 @@ def test_rerun_live_view_streams_the_replay_entities(tmp_path: Path) -> None:
     for entity in ("/plots/force", "/world/leg/links", "/world/leg/contact_force", "/plots/joints/knee/position",
                    "/world/tracker/markers", "/events"):
         assert rows.get(entity, 0) > 0, entity
+    # the markers at the scene's rate, as the leg (drawn only when they came first after the leg's scene, they were
+    # 9 of the leg's 29 here, and 0 once under load)
+    assert rows["/world/tracker/markers"] >= rows["/world/leg/links"] // 2
     assert not listening(web) and not listening(grpc)  # the viewer's servers went with the session
 
 
