@@ -316,6 +316,16 @@ def grid_friction(table: np.ndarray, labels: np.ndarray) -> int:
     return int(np.argmin(np.nanmean(errors, axis=1)))
 
 
+def grid_cv_residuals(table: np.ndarray, mu: np.ndarray, split: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Out-of-fold residuals μ̂_F - μ_F of a one-friction fit on a grid: `table` (n, G) holds each foothold's μ_F
+    at every friction tried, and each fold of `split` predicts its held-out footholds with the column of least
+    error on its training ones (`grid_friction`)."""
+    out = np.full(len(mu), np.nan)
+    for train, held in split:
+        out[held] = table[held, grid_friction(table[train], mu[train])] - mu[held]
+    return out
+
+
 CONTACT_FOLDS = 5
 # a scale that places the ball at fewer of the labelled training footholds than this share of the best-placing
 # scale's is no candidate: its cross-validation would be scored on the easy footholds only
@@ -345,8 +355,7 @@ def choose_contact_scale(scaled: np.ndarray, mu: np.ndarray, protocol: ProbeProt
     errors: dict[int, np.ndarray] = {}
     for s in candidates.tolist():
         table = forward_table(scaled[common, s], grid[None], protocol, period_s)
-        errors[s] = np.concatenate([np.abs(table[held, grid_friction(table[train], mu[common][train])]
-                                           - mu[common][held]) for train, held in split])
+        errors[s] = np.abs(grid_cv_residuals(table, mu[common], split))
         scores[s] = float(np.nanmean(errors[s]))
     finite = [s for s in candidates if np.isfinite(scores[s])]
     if not finite:

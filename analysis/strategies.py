@@ -26,12 +26,12 @@ from analysis.predictors import (
     fit_on,
     friction_angle_grid,
     friction_grid,
-    grid_friction,
+    grid_cv_residuals,
     group_mean,
     planar_residuals,
     predict_on,
 )
-from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f
+from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol, planar_mu_f, planar_mu_f_at_angle
 
 
 # -- the state strategies see ---------------------------------------------------------------------------
@@ -338,17 +338,11 @@ class ExploreAuto(_Model):
         both = np.flatnonzero(np.isfinite(y) & np.isfinite(slope) & np.isfinite(contacts[:, 0, 2]))
         if len(both) < 3:
             return {"physics": np.empty(0), "forward": np.empty(0)}
-        mu, alpha = y[both], slope[both]
-        angles = friction_angle_grid(self.mu_range)
-        planar = planar_mu_f(np.tan(angles)[None, :], alpha[:, None])  # (n, G)
-        rows = self._forward.grid_rows(contacts[both])  # (n, G')
-        errors = {"physics": np.zeros(len(both)), "forward": np.zeros(len(both))}
-        split = KFold(min(self.folds, len(both)), shuffle=True, random_state=self.random_state).split(both)
-        for train, held in split:
-            for name, table in (("physics", planar), ("forward", rows)):
-                k = grid_friction(table[train], mu[train])
-                errors[name][held] = table[held, k] - mu[held]
-        return errors
+        mu = y[both]
+        planar = planar_mu_f_at_angle(friction_angle_grid(self.mu_range)[None, :], slope[both, None])  # fit_friction's
+        split = list(KFold(min(self.folds, len(both)), shuffle=True, random_state=self.random_state).split(both))
+        return {"physics": grid_cv_residuals(planar, mu, split),
+                "forward": grid_cv_residuals(self._forward.grid_rows(contacts[both]), mu, split)}
 
     @property
     def chosen(self) -> _Model:

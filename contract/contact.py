@@ -482,18 +482,10 @@ def sweep_label(capacity_curve: np.ndarray, ramp_per_s: float, rotation_hz: floa
 
 
 @numba.njit(cache=True)
-def _sweep_one(normals: np.ndarray, mu: np.ndarray, theta: np.ndarray, step: float, max_mu: float) -> np.ndarray:
-    out = np.empty(normals.shape[0])
-    cos_t, sin_t = np.cos(theta), np.sin(theta)
-    for i in range(normals.shape[0]):
-        out[i] = _one_contact(normals[i, 0], normals[i, 1], normals[i, 2], mu[i], cos_t, sin_t, step, max_mu)
-    return out
-
-
-@numba.njit(cache=True)
 def _one_contact(nx: float, ny: float, nz: float, mu: float, cos_t: np.ndarray, sin_t: np.ndarray, step: float,
                  max_mu: float) -> float:
-    """μ_F of the sweep (directions cos_t, sin_t) at one contact: `capacity_one_contact` and `sweep` fused."""
+    """μ_F of the sweep (directions cos_t, sin_t) at one contact: `capacity_one_contact` and `sweep` fused (no
+    (n, D) capacity array: a dense map has a million footholds of one contact)."""
     d = len(cos_t)
     k = 1.0 + mu * mu
     qc = 1.0 - k * nz * nz
@@ -566,12 +558,3 @@ def sweep_contacts(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarra
     counts = np.isfinite(normals[..., 0]).sum(axis=1).astype(np.int64)
     return _sweep_contacts(normals, counts, mu_nm, np.asarray(theta, dtype=float), ramp_per_s * period_s,
                            float(max_mu), samples)
-
-
-def sweep_one_contact(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarray, ramp_per_s: float,
-                      max_mu: float, period_s: float = CONTROL_PERIOD_S) -> np.ndarray:
-    """:func:`sweep` of :func:`capacity_one_contact` fused and compiled, for footholds of one contact (n, 3):
-    a dense map has a million of them, and the (n, D) capacity array alone would take gigabytes."""
-    normals = np.ascontiguousarray(normals, dtype=float).reshape(-1, 3)
-    mu_n = np.ascontiguousarray(np.broadcast_to(np.asarray(mu, dtype=float), (len(normals),)))
-    return _sweep_one(normals, mu_n, np.asarray(theta, dtype=float), ramp_per_s * period_s, float(max_mu))

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from contract.contact import compile_kernels, sweep_one_contact
+from contract.contact import compile_kernels, sweep_contacts
 from rig.forcetorque.config import ForceTorqueConfig
 from rig.kinematics import LegKinematics
 from rig.rig import load_kernels
@@ -24,8 +24,8 @@ def compile_all() -> None:
     load_kernels(LegKinematics())  # the control tick's: kinematics, the controller's law, Kabsch, the rows' encoder
     DriveBank.compile()  # the simulated drives'
     GaugeModel(ForceTorqueConfig()).sample(np.zeros(6))  # the simulated F/T's
-    # the forward model's dense map (analysis.forward), with the argument types it passes
-    sweep_one_contact(np.array([[0.0, 0.0, 1.0]]), 0.8, np.zeros(4), 5.0, 2.0)
+    # the forward model's sweep (analysis.forward.forward_table), with the argument types it passes
+    sweep_contacts(np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.8]]), np.zeros(4), 5.0, 2.0)
 
 
 if __name__ == "__main__":

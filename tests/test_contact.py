@@ -15,7 +15,6 @@ from contract.contact import (
     sweep,
     sweep_contacts,
     sweep_directions,
-    sweep_one_contact,
 )
 from contract.leg import FOOT_RADIUS, HOME
 from contract.probemaths import ProbeProtocol
@@ -262,7 +261,8 @@ def test_the_sweep_reads_the_first_tick_the_ramp_exceeds_the_capacity() -> None:
 
 
 def test_the_compiled_one_contact_sweep_is_the_sweep_of_the_closed_form() -> None:
-    """`sweep_one_contact` fuses `capacity_one_contact` and `sweep` for the dense map: the same numbers."""
+    """`sweep_contacts` at one contact fuses `capacity_one_contact` and `sweep` (the dense map's): the same
+    numbers."""
     p = ProbeProtocol()
     rng = np.random.default_rng(3)
     a, phi = rng.uniform(0, 0.9, 500), rng.uniform(0, 2 * np.pi, 500)
@@ -270,7 +270,7 @@ def test_the_compiled_one_contact_sweep_is_the_sweep_of_the_closed_form() -> Non
     mu = rng.uniform(0.2, 1.5, 500)
     theta = sweep_directions(p.start_direction_rad, p.rotation_hz)
     want, _ = sweep(capacity_one_contact(normals, mu, theta), p.tangential_ramp_per_s, p.max_mu)
-    got = sweep_one_contact(normals, mu, theta, p.tangential_ramp_per_s, p.max_mu)
+    got = sweep_contacts(normals[:, None], mu, theta, p.tangential_ramp_per_s, p.max_mu)[:, 0]
     assert np.array_equal(got, want) and (want == 0).any() and (want == p.max_mu).any()
 
 
