@@ -58,7 +58,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/explore/choices", ExploreChoice, "per probe (explore)", "m, s",
           "why each foothold was probed: strategy, score, candidates, decision time"),
     Topic("/explore/progress", ExploreProgress, "per probe (explore)", "-",
-          "the learning curve: MAE of the predicted map after each refit"),
+          "the learning curve: MAE of the predicted map after each refit, and the 90% interval's half-width (`auto`)"),
     Topic("/probe/force_command", ForceCommand, "1 kHz", "N", "desired foot force, world frame"),
     Topic("/foot/pose", PoseInFrame, "200 Hz", "m", "tracked foot centre (foxglove.PoseInFrame)"),
     Topic("/depth/image", RawImage, "30 Hz", "mm (16UC1, 0 = no return)", "Kinect-like depth frames"),
