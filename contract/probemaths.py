@@ -280,13 +280,13 @@ def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p
     ref = ref[i] if ref.ndim == 2 else ref
     s = smoothed(np.asarray(xy)[max(0, i - n):i + 1], n)[-2:]  # frames i - 1 and i, as the trailing mean has them
     d = s[-1] - ref
-    stamp = float(t_ns[i])
+    back = 0.0  # ns before frame i; the stamp stays an integer: a float of ns since the epoch steps by 256 ns
     if i > 0:
         threshold = p.slip_distance_m if dist[i] > p.slip_distance_m else 0.5 * p.slip_distance_m
         before, frame = float(np.hypot(*(s[0] - ref))), float(t_ns[i] - t_ns[i - 1])
         crossing = (threshold - before) / (dist[i] - before) if dist[i] > before else 1.0
-        stamp -= frame * (1.0 - min(1.0, max(0.0, crossing)) + 0.5 * (n - 1))
-    return i, int(round(stamp)), float(np.arctan2(d[1], d[0]))
+        back = frame * (1.0 - min(1.0, max(0.0, crossing)) + 0.5 * (n - 1))
+    return i, int(t_ns[i]) - int(round(back)), float(np.arctan2(d[1], d[0]))
 
 
 SLIDE_HISTORY_NS = 2 * MAX_SMOOTHING_NS + SPEED_SPAN_NS + 50_000_000  # what find_slip looks back at most
@@ -318,7 +318,8 @@ def onset_mu(mu: np.ndarray, direction: np.ndarray, t_ns: np.ndarray, slip_direc
     win = peak_window(sample_period_s(t_ns))
     means = trailing_means(mu, win)
     end = t_slip_ns - 30_000_000
-    keep = (t_ns <= end) & (t_ns > end - 1e9 / max(rotation_hz, 1e-3)) & np.isfinite(means)
+    before_end = t_ns - end  # ns, small integers: compared as floats, stamps since the epoch would round to 256 ns
+    keep = (before_end <= 0) & (before_end > -1e9 / max(rotation_hz, 1e-3)) & np.isfinite(means)
     middle = np.clip(np.arange(len(t_ns)) - win // 2, 0, max(0, len(t_ns) - 1))
     off = np.angle(np.exp(1j * (np.asarray(direction, dtype=float)[middle] - slip_direction)))
     aimed = np.flatnonzero(keep & (np.abs(off) <= sector))

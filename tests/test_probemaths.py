@@ -74,6 +74,25 @@ def test_onset_mu_takes_the_push_towards_the_slip() -> None:
     assert onset_mu(mu, direction, t, -np.pi / 2, int(t[-1]), 5.0) == pytest.approx(0.9)
 
 
+def test_slip_stamp_and_onset_do_not_depend_on_the_epoch() -> None:
+    """The same frames and samples stamped from 0 or from a date give the same slip stamp (relative) and the same
+    μ_F, to the bit: as floats, ns since 1970 step by 256 ns, which moved sim labels between runs by up to 1e-6."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 400_000_000, 5_000_000) + rng.integers(0, 40_000, 80)  # 200 Hz, jittered
+    xy = np.stack([np.where(t > 200_000_000, 0.04 * (t - 200_000_000) * 1e-9, 0.0), np.zeros(len(t))], axis=-1)
+    xy += rng.normal(0, 5e-5, xy.shape)
+    ts = np.arange(0, 400_000_000, 1_000_000) + 333  # the F/T's samples, 1 kHz
+    mu = 0.3 + 0.2 * ts * 1e-9 + rng.normal(0, 0.01, len(ts))
+    direction = 2 * np.pi * 5 * ts * 1e-9
+    results = []
+    for epoch in (0, 1_798_164_084_964_200_123):
+        found = find_slip(t + epoch, xy, slide_reference(t + epoch, xy, epoch), 3, P)
+        assert found is not None
+        results.append((found[0], found[1] - epoch, found[2],
+                        onset_mu(mu, direction, ts + epoch, found[2], found[1], 5.0)))
+    assert results[0] == results[1]
+
+
 @pytest.fixture(scope="module")
 def kin() -> LegKinematics:
     return LegKinematics()
