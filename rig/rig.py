@@ -290,8 +290,7 @@ class Rig:
     # write_deferred: with a threaded recorder the messages are built on its thread from the plain values
     # captured here; inline (what sessions use) they are built at once.
     def _on_frame(self, msg: can.Message, sent: bool) -> None:  # installed only with a recorder
-        self._frames.append((self.clock.now_ns(), msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
-                             msg.is_error_frame, msg.dlc, bytes(msg.data), sent))
+        self._frames.append(frame_row(self.clock.now_ns(), msg, sent))
 
     def _log_commands(self) -> None:
         if self.recorder is None:
@@ -341,16 +340,15 @@ def load_kernels(kinematics: LegKinematics) -> None:
     RowLayout(Wrench, {"frame_id": SENSOR_FRAME})  # the logging rows' encoder
 
 
-def _can_batch(frames: list[tuple], channel: str) -> CanFrameBatch:
-    t, cob, ext, remote, err, dlc, data, sent = zip(*frames, strict=True)
-    batch = CanFrameBatch(channel=str(channel))
-    batch.t_ns.extend(t)
-    batch.arbitration_id.extend(cob)
-    batch.dlc.extend(dlc)
-    batch.data.extend(data)
-    batch.tx.extend(sent)
-    batch.flags.extend(int(e) | int(r) << 1 | int(x) << 2 for e, r, x in zip(ext, remote, err, strict=True))
-    return batch
+def frame_row(t_ns: int, msg: can.Message, sent: bool) -> tuple[int, int, int, bytes, bool, int]:
+    """One frame as the /can/frames batch's columns take it: t_ns, arbitration_id, dlc, data, tx, flags."""
+    flags = msg.is_extended_id | msg.is_remote_frame << 1 | msg.is_error_frame << 2  # CanFrameBatch.flags
+    return t_ns, msg.arbitration_id, msg.dlc, bytes(msg.data), sent, flags
+
+
+def _can_batch(frames: list[tuple[int, int, int, bytes, bool, int]], channel: str) -> CanFrameBatch:
+    t, cob, dlc, data, sent, flags = zip(*frames, strict=True)
+    return CanFrameBatch(channel=str(channel), t_ns=t, arbitration_id=cob, dlc=dlc, data=data, tx=sent, flags=flags)
 
 
 def wrench_stamps(n: int, t_ns: int, rate_hz: float, previous_ns: int) -> list[int]:

@@ -184,3 +184,22 @@ def test_the_master_counts_each_sync_a_drive_answered_whichever_tick_its_tpdos_a
         chain.disconnect()
         master_bus.shutdown()
         drive.shutdown()
+
+
+def test_raw_frames_are_logged_as_the_schema_says() -> None:
+    """/can/frames columns: every frame's bytes and flags as can.proto defines them (bit 0 extended id, bit 1
+    remote, bit 2 error), read back from the message's wire bytes."""
+    from logformat.messages.can_pb2 import CanFrameBatch
+    from rig.rig import _can_batch, frame_row
+
+    frames = [can.Message(arbitration_id=0x181, data=b"\x27\x06", is_extended_id=False),
+              can.Message(arbitration_id=0x1ABCDE, data=bytes(range(8)), is_extended_id=True),
+              can.Message(arbitration_id=0x281, is_remote_frame=True, dlc=8, is_extended_id=False),
+              can.Message(arbitration_id=0x7FF, is_error_frame=True, is_extended_id=True, dlc=0)]
+    rows = [frame_row(1_000 + k, m, sent=k % 2 == 0) for k, m in enumerate(frames)]
+    batch = CanFrameBatch.FromString(_can_batch(rows, "can0").SerializeToString())
+    assert batch.channel == "can0" and list(batch.t_ns) == [1_000, 1_001, 1_002, 1_003]
+    assert list(batch.arbitration_id) == [0x181, 0x1ABCDE, 0x281, 0x7FF] and list(batch.dlc) == [2, 8, 8, 0]
+    assert list(batch.data) == [b"\x27\x06", bytes(range(8)), b"", b""]
+    assert list(batch.tx) == [True, False, True, False]
+    assert list(batch.flags) == [0b000, 0b001, 0b010, 0b101]

@@ -129,6 +129,45 @@ def test_udp_multicast_can_on_loopback_hears_the_others_and_not_its_own_echo() -
         drive.shutdown()
 
 
+def test_udp_multicast_can_on_loopback_speaks_python_cans_own_frames() -> None:
+    """The loopback bus's short path writes python-can's udp_multicast bytes (utils.pack_message) and reads them
+    back as python-can does, every flag kept; a datagram that is no frame is python-can's CanOperationError."""
+    import socket
+
+    import can
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    from rig.drives.config import CanBusConfig
+    from rig.drives.master import open_bus
+
+    cfg = CanBusConfig(interface="udp_multicast", channel="239.74.163.11", port=43996)
+    sent = [can.Message(arbitration_id=0x181, data=b"\x27\x06", is_extended_id=False),
+            can.Message(arbitration_id=0x1ABCDE, data=bytes(range(8)), is_extended_id=True),
+            can.Message(arbitration_id=0x281, is_remote_frame=True, dlc=8, is_extended_id=False),
+            can.Message(arbitration_id=0x80, data=b"", is_extended_id=False, channel="leg"),
+            can.Message(arbitration_id=0x7FF, data=bytes(64), is_fd=True, bitrate_switch=True, is_extended_id=False)]
+    a, b = open_bus(cfg), open_bus(cfg)
+    try:
+        for m in sent:
+            a.send(m)
+            data, _, _ = b._multicast.recv(1.0)
+            assert data == pack_message(m)  # the wire bytes, key for key
+        for m in sent:
+            a.send(m)
+        got = [b.recv(0.0) for _ in sent]
+        for m, g in zip(sent, got, strict=True):
+            assert g is not None and g.equals(m, timestamp_delta=None)
+        with pytest.raises(BlockingIOError):  # the sender's own echoes never reached its socket (the kernel's filter)
+            a._multicast._socket.recvmsg(4096, 1024, socket.MSG_DONTWAIT)
+        a._multicast.send(b"\x81\xa3foo\x01")  # msgpack, not a frame
+        with pytest.raises(can.CanOperationError, match="could not unpack"):
+            b.recv(0.0)
+        assert b.recv(0.0) is None  # nothing lost or left behind
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
 # -- 13, 14. configuration files and the scheduler ----------------------------------------------------------
 def test_relative_paths_in_rig_and_campaign_toml_are_beside_the_file(tmp_path: Path,
                                                                       monkeypatch: pytest.MonkeyPatch) -> None:

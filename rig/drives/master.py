@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 
 import can
+import numpy as np
 from can.interfaces.virtual import VirtualBus
 
 from contract.errors import DriveError
@@ -137,13 +138,18 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
         raise DriveError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}{hint}") from exc
 
 
-def _decode_plan(lay: pdo.Layout, n: JointDrive) -> tuple[tuple[str, int, float, float], ...]:
+def _decode_plan(lay: pdo.Layout, n: JointDrive, state: np.ndarray,
+                 status: np.ndarray) -> tuple[tuple[np.ndarray | None, int, float, float], ...]:
     """Per mapped object of a TPDO: the feedback array and row it sets (`rig.drives.base`), as v * mul / div
-    (mul 0: as received, an int; array "": not used)."""
-    fields = {0x6041: ("status", STATUSWORD, 0, 1), 0x6064: ("state", POSITION, 1, n.counts_per_rad),
-              0x606C: ("state", VELOCITY, 1, n.counts_per_rad), 0x6077: ("state", TORQUE, n.rated_torque, 1000),
-              0x6078: ("state", CURRENT, n.rated_current, 1000), 0x6061: ("status", MODE, 0, 1)}
-    return tuple(fields.get(index, ("", 0, 0, 1)) for index in lay.objects)
+    (mul 0: as received, an int; array None: not used)."""
+    fields = {0x6041: (status, STATUSWORD, 0, 1), 0x6064: (state, POSITION, 1, n.counts_per_rad),
+              0x606C: (state, VELOCITY, 1, n.counts_per_rad), 0x6077: (state, TORQUE, n.rated_torque, 1000),
+              0x6078: (state, CURRENT, n.rated_current, 1000), 0x6061: (status, MODE, 0, 1)}
+    return tuple(fields.get(index, (None, 0, 0, 1)) for index in lay.objects)
+
+
+# where each RPDO object's value sits in the tuple send_commands builds per drive
+_RPDO_SLOTS = {0x6040: 0, 0x6060: 1, 0x6071: 2, 0x60B2: 3, 0x607A: 4, 0x60B1: 5}
 
 
 class DriveChain(Drives):
@@ -165,9 +171,14 @@ class DriveChain(Drives):
         tpdos = [pdo.layout(p, receive=False) for p in cfg.pdo.tpdo]
         self._last_tpdo = {base + n.node_id for n in self.nodes for base in pdo.TPDO_BASES[len(tpdos) - 1:len(tpdos)]}
         self._column = {n.node_id: k for k, n in enumerate(self.nodes)}
-        self._tpdo_of = {base + n.node_id: (n.node_id, lay, _decode_plan(lay, n))
+        self._tpdo_of = {base + n.node_id: (n.node_id, lay, _decode_plan(lay, n, self.state, self.status))
                          for base, lay in zip(pdo.TPDO_BASES, tpdos, strict=False) for n in self.nodes}
-        self._csp_only = [set(lay.objects) <= {0x607A, 0x60B1} for lay in self._rpdos]
+        # per drive: its torque and position scales, and per RPDO its COB-ID, packer, value slots, CSP only
+        self._rpdo_plan = [(1000 / n.rated_torque, n.counts_per_rad,
+                            [(base + n.node_id, lay.codec.pack, [_RPDO_SLOTS[i] for i in lay.objects],
+                              set(lay.objects) <= {0x607A, 0x60B1})
+                             for base, lay in zip(pdo.RPDO_BASES, self._rpdos, strict=False)])
+                           for n in self.nodes]
         self._heartbeat_every = max(1, round(cfg.heartbeat_s / cfg.sync_period_s))
         self._timeout_ns = int(cfg.heartbeat_timeout_s * 1e9)
         self._ticks = 0
@@ -224,31 +235,36 @@ class DriveChain(Drives):
     # -- cyclic exchange ----------------------------------------------------------------------
     def send_commands(self) -> None:
         """The RPDOs per node, then SYNC: the drives latch the targets and answer with TPDOs."""
-        i16, i32 = co.i16, co.i32
+        self.check_connected()
+        i16, i32, message, send = co.i16, co.i32, can.Message, self._send
         positions, _, torques, _, offsets = self.command.tolist()
-        for n, controlword, mode, torque, offset, position in zip(self.nodes, *self.command_words.tolist(), torques,
-                                                                  offsets, positions, strict=True):
-            per_mille = 1000 / n.rated_torque
-            values = {0x6040: controlword & 0xFFFF, 0x6060: mode, 0x6071: i16(torque * per_mille),
-                      0x60B2: i16(offset * per_mille), 0x607A: i32(position * n.counts_per_rad), 0x60B1: 0}
+        controlwords, modes = self.command_words.tolist()
+        for k, (per_mille, counts, rpdos) in enumerate(self._rpdo_plan):
+            mode = modes[k]
+            values = (controlwords[k] & 0xFFFF, mode, i16(torques[k] * per_mille), i16(offsets[k] * per_mille),
+                      i32(positions[k] * counts), 0)
             csp = mode == co.Mode.CSP
-            for base, lay, csp_only in zip(pdo.RPDO_BASES, self._rpdos, self._csp_only, strict=False):
+            for cob, pack, slots, csp_only in rpdos:
                 if csp or not csp_only:  # the position target only matters in CSP
-                    self.send(can.Message(arbitration_id=base + n.node_id, is_extended_id=False,
-                                          data=lay.codec.pack(*[values[i] for i in lay.objects])))
-        self.send(co.sync_frame())
+                    send(message(arbitration_id=cob, is_extended_id=False, data=pack(*[values[i] for i in slots])))
+        send(co.sync_frame())
         self._ticks += 1
         if self.started and self._ticks % self._heartbeat_every == 0:
-            self.send(co.heartbeat_frame(self.cfg.master_node_id, co.NmtState.OPERATIONAL))
+            send(co.heartbeat_frame(self.cfg.master_node_id, co.NmtState.OPERATIONAL))
 
     def receive(self, t_ns: int) -> None:
         """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped."""
         self.check_connected()
-        while (msg := self.bus.recv(0.0)) is not None:  # type: ignore[union-attr]  # connected: the bus is open
-            if self.on_frame:
-                self.on_frame(msg, False)
+        recv, hook, tpdo_of = self.bus.recv, self.on_frame, self._tpdo_of  # type: ignore[union-attr]  # connected
+        while (msg := recv(0.0)) is not None:
+            if hook:
+                hook(msg, False)
             try:
-                self._handle(msg, t_ns)
+                tpdo = tpdo_of.get(msg.arbitration_id)
+                if tpdo is not None:
+                    self._tpdo(msg, *tpdo, t_ns)
+                else:
+                    self._handle(msg, t_ns)
             except co.CanProtocolError as exc:
                 self.protocol_errors += 1
                 log.warning("CAN: %s", exc)
@@ -272,6 +288,9 @@ class DriveChain(Drives):
 
     def send(self, msg: can.Message) -> None:
         self.check_connected()
+        self._send(msg)
+
+    def _send(self, msg: can.Message) -> None:
         self.bus.send(msg)  # type: ignore[union-attr]  # connected: the bus is open
         if self.on_frame:
             self.on_frame(msg, True)
@@ -295,16 +314,15 @@ class DriveChain(Drives):
                 raise co.CanProtocolError(f"heartbeat of node {node} has {len(msg.data)} bytes")
             self.last_heartbeat[node] = (msg.data[0], t_ns)
 
-    def _tpdo(self, msg: can.Message, node: int, lay: pdo.Layout, plan: tuple[tuple[str, int, float, float], ...],
-              t_ns: int) -> None:
+    def _tpdo(self, msg: can.Message, node: int, lay: pdo.Layout,
+              plan: tuple[tuple[np.ndarray | None, int, float, float], ...], t_ns: int) -> None:
         if msg.is_remote_frame or msg.is_error_frame or len(msg.data) != lay.size:
             raise co.CanProtocolError(f"TPDO 0x{msg.arbitration_id:03X} of drive {node} has {len(msg.data)} bytes, "
                                       f"its mapping {lay.size}")
         column = self._column[node]
-        arrays = {"state": self.state, "status": self.status}
         for (array, row, mul, div), v in zip(plan, lay.codec.unpack(msg.data), strict=True):
-            if array:
-                arrays[array][row, column] = v * mul / div if mul else v
+            if array is not None:
+                array[row, column] = v * mul / div if mul else v
         self.feedback_ns[column] = t_ns
         if msg.arbitration_id in self._last_tpdo:  # a SYNC's last TPDO: the drive has answered it
             self.answers[column] += 1
