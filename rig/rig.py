@@ -13,6 +13,7 @@ cannot tell which implementation is behind each. Everything read and sent goes t
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -353,10 +354,11 @@ def _can_batch(frames: list[tuple[int, int, int, bytes, bool, int]], channel: st
 
 def wrench_stamps(n: int, t_ns: int, rate_hz: float, previous_ns: int) -> list[int]:
     """Times of `n` records that arrived together at `t_ns`: one sample period apart, ending at `t_ns`, and
-    always after the previous record's (a restarted stream's backlog is spread over the time since it)."""
+    always after the previous record's (a restarted stream's backlog is spread over the time since it). Integer
+    ns throughout: a float of ns since 1970 steps by 256 ns."""
     period = 1e9 / rate_hz
-    first = t_ns - (n - 1) * period
-    if first <= previous_ns:
-        period = (t_ns - previous_ns) / n
-        first = previous_ns + period
-    return [int(first + k * period) for k in range(n)]
+    back = [math.ceil((n - 1 - k) * period) for k in range(n)]  # ns before t_ns, as int(t_ns - x) took them
+    if t_ns - back[0] > previous_ns:
+        return [t_ns - b for b in back]
+    period = (t_ns - previous_ns) / n
+    return [previous_ns + max(k + 1, int((k + 1) * period)) for k in range(n)]

@@ -275,6 +275,11 @@ def test_wrench_stamps_never_repeat_or_go_back(probe_log: Path) -> None:
     assert wrench_stamps(3, 10_000_000, 1000.0, 0) == [8_000_000, 9_000_000, 10_000_000]
     # a restarted stream's backlog arriving 1 ms after the last record: spread over that 1 ms, not before it
     assert wrench_stamps(2, 10_000_000, 1000.0, 9_000_000) == [9_500_000, 10_000_000]
+    epoch = 1_798_164_084_964_200_123  # a date: the same stamps after it, to the ns (a float of it steps by 256 ns)
+    for n, rate, previous in ((3, 7000.0, 0), (4, 1000.0, 9_000_000), (3, 7000.0, 9_900_000)):
+        assert [s - epoch for s in wrench_stamps(n, epoch + 10_000_000, rate, epoch + previous)] == \
+            wrench_stamps(n, 10_000_000, rate, previous)
+    assert np.all(np.diff([9_999_999, *wrench_stamps(3, 10_000_000, 1000.0, 9_999_999)]) > 0)  # 3 in 1 ns: still after
     with Log.open(probe_log) as log:
         stamps = [m.timestamp.ToNanoseconds() for _, _, m in log.messages("/ft/wrench")]
         seq = log.series("/ft/wrench", ["rdt_sequence"])["rdt_sequence"]
