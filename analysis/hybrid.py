@@ -1,5 +1,6 @@
 """The hybrid predictor: physics plus a learned correction of its residual, or the forward model, or the cluster
-method, whichever cross-validates best on the training footholds (`HybridModel`).
+method, or the mean of the forward and the physics model, whichever cross-validates best on the training footholds
+(`HybridModel`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from analysis.footholds import complete_rows, join_columns
 from analysis.predictors import ClusterModel, ForwardModel, PhysicsModel, WithFallback, _Model, mae
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
+BLEND = "forward+physics"  # the hybrid's alternative: the mean of the forward and the physics model
+
 
 class HybridModel(_Model):
     """The model that cross-validates best on the training footholds: physics plus a learned correction of its
@@ -25,16 +28,16 @@ class HybridModel(_Model):
     one), "gbm" (scikit-learn's gradient boosting, small and regularised), "none", or "auto": the one
     with the smallest cross-validated MAE over the labelled training footholds (``cv`` folds; physics
     refitted in every fold), so a correction that does not help is not used. With "auto", the
-    ``alternatives`` ("forward", "near_to_far") join the same folds, and the smallest MAE of all is used
-    (``correction_`` names it). ``cv_mae_`` holds every candidate's. `protocol`, `period_s`: the forward
+    ``alternatives`` ("forward", "near_to_far", "forward+physics") join the same folds, and the smallest MAE of
+    all is used (``correction_`` names it). ``cv_mae_`` holds every candidate's. `protocol`, `period_s`: the forward
     alternative's sweep."""
 
     name = "hybrid"
     inputs = ("features", "slope", "contacts")
 
     def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12,
-                 alternatives: tuple[str, ...] = ("forward", "near_to_far"), protocol: ProbeProtocol | None = None,
-                 period_s: float = CONTROL_PERIOD_S) -> None:
+                 alternatives: tuple[str, ...] = ("forward", "near_to_far", BLEND),
+                 protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> None:
         self.correction, self.cv, self.random_state, self.cluster_k = correction, cv, random_state, cluster_k
         self.alternatives, self.protocol, self.period_s = alternatives, protocol, period_s
 
@@ -54,7 +57,9 @@ class HybridModel(_Model):
             return ForwardModel(protocol=self.protocol, period_s=self.period_s)
         if kind == "near_to_far":
             return ClusterModel(random_state=self.random_state)
-        raise ValueError(f"alternatives must be forward or near_to_far, got {kind!r}")
+        if kind == BLEND:
+            return ForwardPhysicsMean(protocol=self.protocol, period_s=self.period_s)
+        raise ValueError(f"alternatives must be forward, near_to_far or {BLEND}, got {kind!r}")
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> HybridModel:
         b, y = self._fit_data(X, y)
@@ -106,12 +111,21 @@ class HybridModel(_Model):
             for kind in kinds:
                 physics, corrector = self._fit_once(b, y_fold, kind)
                 errors[kind].append(self._combine(physics, corrector, kind, test))
+            fold: dict[str, np.ndarray] = {}
             for kind in alternatives:
+                if kind == BLEND and {"forward", "none"} <= {*kinds, *alternatives}:
+                    continue  # the mean of the two's predictions of this fold, as the fitted blend's are
                 try:
                     model = self._fit_alternative(kind, b, y_fold)
-                    errors[kind].append(model.predict(join_columns(test, model.inputs)))
+                    fold[kind] = model.predict(join_columns(test, model.inputs))
+                    errors[kind].append(fold[kind])
                 except ValueError:
                     failed.add(kind)
+            if BLEND in alternatives and {"forward", "none"} <= {*kinds, *alternatives}:
+                if "forward" in fold:
+                    errors[BLEND].append(0.5 * (fold["forward"] + errors["none"][-1]))
+                else:
+                    failed.add(BLEND)
         t = np.concatenate(truth)
         return {k: mae(np.concatenate(v), t) for k, v in errors.items() if k not in failed}
 
@@ -134,6 +148,29 @@ class HybridModel(_Model):
         if self.alternative_ is not None:
             return self.alternative_.predict(join_columns(b, self.alternative_.inputs))
         return self._combine(self.physics_, self.corrector_, self.correction_, b)
+
+
+class ForwardPhysicsMean(_Model):
+    """The mean of the forward model (with the physics model where it cannot place the ball) and the physics
+    model, each fitted on the same labels. X: α and the contacts."""
+
+    name = BLEND
+    inputs = ("slope", "contacts")
+
+    def __init__(self, protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> None:
+        self.protocol, self.period_s = protocol, period_s
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ForwardPhysicsMean:
+        b, y = self._fit_data(X, y)
+        forward = WithFallback(ForwardModel(protocol=self.protocol, period_s=self.period_s))
+        self.forward_ = forward.fit(join_columns(b, forward.inputs), y)
+        self.physics_ = PhysicsModel().fit(join_columns(b, PhysicsModel.inputs), y)
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        b = self._predict_data(X)
+        return 0.5 * (self.forward_.predict(join_columns(b, self.forward_.inputs))
+                      + self.physics_.predict(join_columns(b, PhysicsModel.inputs)))
 
 
 class _NoCorrection(BaseEstimator):

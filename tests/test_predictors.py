@@ -12,7 +12,7 @@ from analysis.choices import MODELS
 from analysis.dem import Dem, foot_surface
 from analysis.footholds import Footholds, contact_slope, slope_map
 from analysis.forward import as_contacts
-from analysis.hybrid import HybridModel
+from analysis.hybrid import BLEND, HybridModel
 from analysis.models import make_model
 from analysis.predictors import ClusterModel, KnnModel, OracleModel, PhysicsModel, WithFallback, fit_on, mae, predict_on
 from contract.probemaths import planar_mu_f
@@ -57,6 +57,33 @@ def test_hybrid_learns_what_the_slope_does_not_show() -> None:
     assert mae(predict_on(hybrid, test), test.mu) < 0.6 * mae(predict_on(physics, test), test.mu)
     with pytest.raises(ValueError, match="correction"):
         fit_on(HybridModel(correction="forest"), train)
+
+
+def test_hybrid_averages_forward_and_physics_where_their_errors_differ() -> None:
+    """The slope the physics model reads and the contact the forward model reads each off by its own 4° (a DEM's
+    normals and its foot surface): their mean cross-validates best, and predicts new footholds better than
+    either alone; where one of them is right, the mean is not chosen (the test above, and blocks in the bench)."""
+    def seen(seed: int, n: int = 240) -> Footholds:
+        f = footholds(n=n, seed=seed)
+        rng = np.random.default_rng(seed + 100)
+        slope = f.true_slope + rng.normal(0, np.radians(4), n)
+        alpha = np.clip(f.true_slope + rng.normal(0, np.radians(4), n), 0, None)
+        phi = rng.uniform(0, 2 * np.pi, n)
+        normals = as_contacts(np.column_stack([np.sin(alpha) * np.cos(phi), np.sin(alpha) * np.sin(phi),
+                                               np.cos(alpha)]))
+        return Footholds(f.xy, rng.random(f.X.shape), f.mu, slope=slope, true_slope=f.true_slope,
+                         friction=f.friction, contacts=normals, true_contacts=f.true_contacts)
+
+    train, test = seen(3), seen(4)
+    hybrid = fit_on(HybridModel(protocol=train.protocol), train)
+    assert hybrid.correction_ == BLEND and hybrid.cv_mae_[BLEND] < min(hybrid.cv_mae_["forward"],
+                                                                        hybrid.cv_mae_["none"])
+    physics = predict_on(fit_on(PhysicsModel(), train), test)
+    forward = predict_on(fit_on(WithFallback(make_model("forward", protocol=train.protocol)), train), test)
+    np.testing.assert_allclose(predict_on(hybrid, test), 0.5 * (physics + forward))
+    assert mae(predict_on(hybrid, test), test.mu) < 0.8 * min(mae(physics, test.mu), mae(forward, test.mu))
+    without = fit_on(HybridModel(protocol=train.protocol, alternatives=("forward", "near_to_far")), train)
+    assert BLEND not in without.cv_mae_ and without.correction_ != BLEND
 
 
 def test_cluster_model_is_the_paper_method() -> None:
