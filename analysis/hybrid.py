@@ -16,7 +16,10 @@ from analysis.footholds import complete_rows, join_columns
 from analysis.predictors import ClusterModel, ForwardModel, PhysicsModel, WithFallback, _Model, mae
 from contract.probemaths import CONTROL_PERIOD_S, ProbeProtocol
 
-BLEND = "forward+physics"  # the hybrid's alternative: the mean of the forward and the physics model
+# the hybrid's means: the forward model's with the physics model's everywhere, or with the cluster method's where
+# that knows the foothold's cluster (the forward model's alone elsewhere)
+BLEND, CLUSTER_BLEND = "forward+physics", "forward+cluster"
+_BLENDS = {BLEND: "physics", CLUSTER_BLEND: "near_to_far"}
 
 
 class HybridModel(_Model):
@@ -36,7 +39,7 @@ class HybridModel(_Model):
     inputs = ("features", "slope", "contacts")
 
     def __init__(self, correction: str = "auto", cv: int = 5, random_state: int = 0, cluster_k: int = 12,
-                 alternatives: tuple[str, ...] = ("forward", "near_to_far", BLEND),
+                 alternatives: tuple[str, ...] = ("forward", "near_to_far", BLEND, CLUSTER_BLEND),
                  protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> None:
         self.correction, self.cv, self.random_state, self.cluster_k = correction, cv, random_state, cluster_k
         self.alternatives, self.protocol, self.period_s = alternatives, protocol, period_s
@@ -57,9 +60,9 @@ class HybridModel(_Model):
             return ForwardModel(protocol=self.protocol, period_s=self.period_s)
         if kind == "near_to_far":
             return ClusterModel(random_state=self.random_state)
-        if kind == BLEND:
-            return ForwardPhysicsMean(protocol=self.protocol, period_s=self.period_s)
-        raise ValueError(f"alternatives must be forward, near_to_far or {BLEND}, got {kind!r}")
+        if kind in _BLENDS:
+            return ForwardMean(_BLENDS[kind], self.random_state, self.protocol, self.period_s)
+        raise ValueError(f"alternatives must be forward, near_to_far, {BLEND} or {CLUSTER_BLEND}, got {kind!r}")
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> HybridModel:
         b, y = self._fit_data(X, y)
@@ -111,21 +114,25 @@ class HybridModel(_Model):
             for kind in kinds:
                 physics, corrector = self._fit_once(b, y_fold, kind)
                 errors[kind].append(self._combine(physics, corrector, kind, test))
-            fold: dict[str, np.ndarray] = {}
+            fold: dict[str, np.ndarray] = {"physics": errors["none"][-1]} if "none" in kinds else {}
+            known: dict[str, np.ndarray] = {}
             for kind in alternatives:
-                if kind == BLEND and {"forward", "none"} <= {*kinds, *alternatives}:
-                    continue  # the mean of the two's predictions of this fold, as the fitted blend's are
+                if kind in _BLENDS:
+                    continue  # the mean of its two's predictions of this fold, below, as the fitted mean's are
                 try:
                     model = self._fit_alternative(kind, b, y_fold)
-                    fold[kind] = model.predict(join_columns(test, model.inputs))
+                    fold[kind], source = model.predict_with_source(join_columns(test, model.inputs))
+                    known[kind] = source == "model"
                     errors[kind].append(fold[kind])
                 except ValueError:
                     failed.add(kind)
-            if BLEND in alternatives and {"forward", "none"} <= {*kinds, *alternatives}:
-                if "forward" in fold:
-                    errors[BLEND].append(0.5 * (fold["forward"] + errors["none"][-1]))
-                else:
-                    failed.add(BLEND)
+            for kind in set(alternatives) & set(_BLENDS):
+                other = _BLENDS[kind]
+                if "forward" not in fold or other not in fold:
+                    failed.add(kind)
+                    continue
+                mean = 0.5 * (fold["forward"] + fold[other])
+                errors[kind].append(np.where(known[other], mean, fold["forward"]) if other in known else mean)
         t = np.concatenate(truth)
         return {k: mae(np.concatenate(v), t) for k, v in errors.items() if k not in failed}
 
@@ -150,27 +157,36 @@ class HybridModel(_Model):
         return self._combine(self.physics_, self.corrector_, self.correction_, b)
 
 
-class ForwardPhysicsMean(_Model):
-    """The mean of the forward model (with the physics model where it cannot place the ball) and the physics
-    model, each fitted on the same labels. X: α and the contacts."""
+class ForwardMean(_Model):
+    """The mean of the forward model (with the physics model where it cannot place the ball) and `other`: the
+    physics model ("physics"), or the cluster method ("near_to_far") where it knows the foothold's cluster, the
+    forward model's alone elsewhere. Each fitted on the same labels. X: the features, α and the contacts."""
 
-    name = BLEND
-    inputs = ("slope", "contacts")
+    name = "forward mean"
+    inputs = ("features", "slope", "contacts")
 
-    def __init__(self, protocol: ProbeProtocol | None = None, period_s: float = CONTROL_PERIOD_S) -> None:
-        self.protocol, self.period_s = protocol, period_s
+    def __init__(self, other: str = "physics", random_state: int = 0, protocol: ProbeProtocol | None = None,
+                 period_s: float = CONTROL_PERIOD_S) -> None:
+        self.other, self.random_state, self.protocol, self.period_s = other, random_state, protocol, period_s
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> ForwardPhysicsMean:
+    def fit(self, X: np.ndarray, y: np.ndarray) -> ForwardMean:
         b, y = self._fit_data(X, y)
+        if self.other not in ("physics", "near_to_far"):
+            raise ValueError(f"other must be physics or near_to_far, got {self.other!r}")
         forward = WithFallback(ForwardModel(protocol=self.protocol, period_s=self.period_s))
+        other: _Model = PhysicsModel() if self.other == "physics" else \
+            WithFallback(ClusterModel(random_state=self.random_state))
         self.forward_ = forward.fit(join_columns(b, forward.inputs), y)
-        self.physics_ = PhysicsModel().fit(join_columns(b, PhysicsModel.inputs), y)
+        self.other_ = other.fit(join_columns(b, other.inputs), y)
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         b = self._predict_data(X)
-        return 0.5 * (self.forward_.predict(join_columns(b, self.forward_.inputs))
-                      + self.physics_.predict(join_columns(b, PhysicsModel.inputs)))
+        forward = self.forward_.predict(join_columns(b, self.forward_.inputs))
+        if isinstance(self.other_, WithFallback):
+            other, source = self.other_.predict_with_source(join_columns(b, self.other_.inputs))
+            return np.where(source == "model", 0.5 * (forward + other), forward)
+        return 0.5 * (forward + self.other_.predict(join_columns(b, PhysicsModel.inputs)))
 
 
 class _NoCorrection(BaseEstimator):

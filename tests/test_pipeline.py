@@ -209,7 +209,8 @@ def test_predict_every_model(session: Path, tmp_path: Path) -> None:
         fell_back = [i for i, v in zip(ids, own, strict=True) if not np.isfinite(v)]
         assert sorted(m["fallback"]["footholds"] + m["fallback"]["mean"]) == sorted(fell_back)
     assert 0.3 < models["physics"]["friction"] < 2.0
-    assert models["hybrid"]["correction"] in ("none", "cluster", "gbm", "forward", "near_to_far", "forward+physics")
+    assert models["hybrid"]["correction"] in ("none", "cluster", "gbm", "forward", "near_to_far",
+                                                  "forward+physics", "forward+cluster")
     assert models["forward"]["friction"] == pytest.approx(0.8, abs=0.05)  # the sweep and contacts: no bias left
     scale = d["contact_scale"]  # the forward models' contacts, at the scale cross-validation chose, recorded
     assert scale["chosen_by"] == "cross_validation" and [scale["cell_m"], scale["tolerance_m"]] in scale["scales"]

@@ -12,7 +12,7 @@ from analysis.choices import MODELS
 from analysis.dem import Dem, foot_surface
 from analysis.footholds import Footholds, contact_slope, slope_map
 from analysis.forward import as_contacts
-from analysis.hybrid import BLEND, HybridModel
+from analysis.hybrid import BLEND, ForwardMean, HybridModel
 from analysis.models import make_model
 from analysis.predictors import ClusterModel, KnnModel, OracleModel, PhysicsModel, WithFallback, fit_on, mae, predict_on
 from contract.probemaths import planar_mu_f
@@ -84,6 +84,26 @@ def test_hybrid_averages_forward_and_physics_where_their_errors_differ() -> None
     assert mae(predict_on(hybrid, test), test.mu) < 0.8 * min(mae(physics, test.mu), mae(forward, test.mu))
     without = fit_on(HybridModel(protocol=train.protocol, alternatives=("forward", "near_to_far")), train)
     assert BLEND not in without.cv_mae_ and without.correction_ != BLEND
+
+
+def test_the_forward_and_cluster_mean_keeps_the_forward_model_where_no_cluster_is_known() -> None:
+    """forward+cluster: the mean where the cluster method knows the foothold's cluster, the forward model's own
+    prediction where it does not (a patch with holes), never the physics fallback's mean with it."""
+    train, test = footholds(seed=6), footholds(seed=7)
+    test.X[::3, 0] = np.nan  # patches with holes: no cluster
+    inputs = ("features", "slope", "contacts")
+    blend = ForwardMean("near_to_far", protocol=train.protocol).fit(train.matrix(inputs), train.mu)
+    forward = fit_on(WithFallback(make_model("forward", protocol=train.protocol)), train)
+    cluster = fit_on(WithFallback(ClusterModel()), train)
+    c, source = cluster.predict_with_source(test.matrix(cluster.inputs))
+    f = predict_on(forward, test)
+    got = blend.predict(test.matrix(inputs))
+    known = source == "model"
+    assert known.sum() and (~known).sum()
+    np.testing.assert_allclose(got[known], 0.5 * (f[known] + c[known]))
+    np.testing.assert_array_equal(got[~known], f[~known])
+    with pytest.raises(ValueError, match="other"):
+        ForwardMean("knn", protocol=train.protocol).fit(train.matrix(inputs), train.mu)
 
 
 def test_cluster_model_is_the_paper_method() -> None:
