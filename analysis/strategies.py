@@ -16,7 +16,7 @@ from sklearn.preprocessing import MinMaxScaler
 from analysis.candidates import Candidates, ExploreParams
 from analysis.choices import STRATEGIES
 from analysis.footholds import Footholds
-from analysis.hybrid import HybridModel
+from analysis.hybrid import BLEND, HybridModel
 from analysis.predictors import (
     ClusterModel,
     ForwardModel,
@@ -299,12 +299,13 @@ class ExploreForward(ForwardModel):
 
 
 class ExploreAuto(_Model):
-    """The physics or the forward model, whichever predicts the labels so far better in `folds`-fold cross-
-    validation (`choice_`, every refit). Both fit one friction, so each fold is a look-up on the grid their fits
-    start from. The forward model reads what the DEM's contacts say of steps and edges (bench_explore's `blocks`:
-    0.075 against the physics' 0.105), the physics only the slope; where the forward model's contacts at their
-    fixed scale misread a surface (smooth hills on an exact DEM, tests/test_exploration.py) the physics
-    cross-validates better. Where the forward model places no ball, the physics predicts."""
+    """The physics model, the forward model or their mean (`BLEND`, as `hybrid`'s), whichever predicts the labels
+    so far best in `folds`-fold cross-validation (`choice_`, every refit). Both fit one friction, so each fold is a
+    look-up on the grid their fits start from, and the mean's out-of-fold predictions are theirs. The forward
+    model reads what the DEM's contacts say of steps and edges (bench_explore's `blocks`: 0.075 against the
+    physics' 0.105), the physics only the slope; where the forward model's contacts at their fixed scale misread a
+    surface (smooth hills on an exact DEM, tests/test_exploration.py) the physics cross-validates better, and where
+    both err, differently, their mean. Where the forward model places no ball, the physics predicts."""
 
     name = "auto"
     inputs = ("slope", "contacts")
@@ -324,12 +325,15 @@ class ExploreAuto(_Model):
         self.cv_mae_ = {name: float(np.nanmean(np.abs(r))) if np.isfinite(r).any() else float("nan")
                         for name, r in residuals.items()}
         forward = np.isfinite(y) & placed
-        # the plain minimum: favouring the forward model unless the physics is better by two standard errors kept
-        # it on smooth hills where the physics predicts the map a third better (0.050 against 0.036, 40 labels)
-        self.choice_ = "forward" if forward.any() and self.cv_mae_["forward"] < self.cv_mae_["physics"] else "physics"
+        # the plain minimum, the physics first on a tie: favouring the forward model unless the physics is better
+        # by two standard errors kept it on smooth hills where the physics predicts the map a third better (0.050
+        # against 0.036, 40 labels)
+        scores = [(self.cv_mae_[k], n, k) for n, k in enumerate(("physics", "forward", BLEND))
+                  if np.isfinite(self.cv_mae_[k])]
+        self.choice_ = min(scores)[2] if forward.any() and scores else "physics"
         self.cv_residuals_ = residuals[self.choice_]  # the explorer's interval (analysis.intervals)
         self.forward_ = self._forward.fit(contacts[forward].reshape(forward.sum(), -1), y[forward]) \
-            if self.choice_ == "forward" else None
+            if self.choice_ != "physics" else None
         return self
 
     def _cross_validate(self, slope: np.ndarray, contacts: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
@@ -337,16 +341,19 @@ class ExploreAuto(_Model):
         predict (none: fewer than 3), each fold's friction from the grid its fit starts on."""
         both = np.flatnonzero(np.isfinite(y) & np.isfinite(slope) & np.isfinite(contacts[:, 0, 2]))
         if len(both) < 3:
-            return {"physics": np.empty(0), "forward": np.empty(0)}
+            return {"physics": np.empty(0), "forward": np.empty(0), BLEND: np.empty(0)}
         mu = y[both]
         planar = planar_mu_f_at_angle(friction_angle_grid(self.mu_range)[None, :], slope[both, None])  # fit_friction's
         split = list(KFold(min(self.folds, len(both)), shuffle=True, random_state=self.random_state).split(both))
-        return {"physics": grid_cv_residuals(planar, mu, split),
-                "forward": grid_cv_residuals(self._forward.grid_rows(contacts[both]), mu, split)}
+        physics = grid_cv_residuals(planar, mu, split)
+        forward = grid_cv_residuals(self._forward.grid_rows(contacts[both]), mu, split)
+        return {"physics": physics, "forward": forward, BLEND: 0.5 * (physics + forward)}  # the mean's residual
 
     @property
     def chosen(self) -> _Model:
-        """The fitted model this refit chose."""
+        """The fitted model this refit chose (the mean: this model itself)."""
+        if self.choice_ == BLEND:
+            return self
         return self.forward_ if self.forward_ is not None else self.physics_
 
     def predict(self, X: np.ndarray) -> np.ndarray:
@@ -354,7 +361,8 @@ class ExploreAuto(_Model):
         pred = self.physics_.predict(b["slope"][:, None])
         if self.forward_ is not None:
             forward = self.forward_.predict(b["contacts"].reshape(len(pred), -1))
-            pred = np.where(np.isfinite(forward), forward, pred)
+            forward = np.where(np.isfinite(forward), forward, pred)
+            pred = 0.5 * (forward + pred) if self.choice_ == BLEND else forward
         return pred
 
 
@@ -367,16 +375,14 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
     y = np.array([m for m in state.mu if np.isfinite(m)])
     counts = state.rng.multinomial(len(idx), np.full(len(idx), 1 / len(idx)), size=p.bootstrap)
     model = state.model.chosen if isinstance(state.model, ExploreAuto) else state.model  # the refit's choice
+    if isinstance(model, ExploreAuto):  # the mean: both resampled alike, as its refit fits both on the labels
+        physics = _physics_bootstrap(state, model.physics_, idx, y, counts)
+        forward = _forward_bootstrap(state, model.forward_, idx, y, counts)  # type: ignore[arg-type]  # fitted
+        return 0.5 * (np.where(np.isfinite(forward), forward, physics) + physics)
     if isinstance(model, PhysicsModel):
-        alpha = c.footholds.slope[idx]
-        counts = counts * np.isfinite(alpha)  # as the fit: a foothold without a slope does not count
-        frictions = friction_bootstrap(np.nan_to_num(alpha), y, counts, model.mu_range)
-        return planar_mu_f(frictions[:, None], c.footholds.slope[None, :])
-    if isinstance(model, ForwardModel):  # as the fit's first step: the grid friction of least error
-        counts = counts * np.isfinite(c.footholds.contacts[idx, 0, 2])  # as the fit: no contacts, no count
-        errors = np.nan_to_num(np.abs(model.grid_rows(c.footholds.contacts[idx]) - y[:, None]), nan=0.0)
-        loss = counts @ errors / np.maximum(counts.sum(axis=1, keepdims=True), 1)
-        return state.forward_columns(model, np.argmin(loss, axis=1))
+        return _physics_bootstrap(state, model, idx, y, counts)
+    if isinstance(model, ForwardModel):
+        return _forward_bootstrap(state, model, idx, y, counts)
     if isinstance(model, ExploreClusters):  # the clusters stay; their means are resampled
         labels = model.clusters(c.footholds.X)
         X = c.footholds.X[idx]
@@ -393,6 +399,24 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
             continue
         out[b] = predict_on(fitted, c.footholds)
     return out
+
+
+def _physics_bootstrap(state: ExploreState, model: PhysicsModel, idx: np.ndarray, y: np.ndarray,
+                       counts: np.ndarray) -> np.ndarray:
+    slope = state.candidates.footholds.slope
+    counts = counts * np.isfinite(slope[idx])  # as the fit: a foothold without a slope does not count
+    frictions = friction_bootstrap(np.nan_to_num(slope[idx]), y, counts, model.mu_range)
+    return planar_mu_f(frictions[:, None], slope[None, :])
+
+
+def _forward_bootstrap(state: ExploreState, model: ForwardModel, idx: np.ndarray, y: np.ndarray,
+                       counts: np.ndarray) -> np.ndarray:
+    """As the fit's first step: each resample's grid friction of least error."""
+    contacts = state.candidates.footholds.contacts
+    counts = counts * np.isfinite(contacts[idx, 0, 2])  # as the fit: no contacts, no count
+    errors = np.nan_to_num(np.abs(model.grid_rows(contacts[idx]) - y[:, None]), nan=0.0)
+    loss = counts @ errors / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+    return state.forward_columns(model, np.argmin(loss, axis=1))
 
 
 def friction_bootstrap(alpha: np.ndarray, mu: np.ndarray, counts: np.ndarray,

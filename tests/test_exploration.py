@@ -182,6 +182,32 @@ def test_the_curve_falls_to_the_oracle_and_the_map_change_rule_stops_early(candi
     assert all(p.map_change < 0.01 for p in early.curve[-3:])
 
 
+def test_auto_explores_with_the_mean_where_labels_lie_between_the_models() -> None:
+    """Labels half way between the physics and the forward model (each off by its own error): the mean cross-
+    validates best, predicts, and its bootstrap resamples both models alike."""
+    from analysis.forward import forward_mu_f
+    from analysis.hybrid import BLEND
+    from analysis.strategies import ExploreAuto, bootstrap_predictions
+
+    c = candidate_set(wavy_dem(), ExploreParams(spacing_m=0.01))
+    fh, rng = c.footholds, np.random.default_rng(2)
+    physics = planar_mu_f(FRICTION, fh.slope)
+    forward = forward_mu_f(fh.contacts, FRICTION, fh.protocol, fh.period_s)
+    mean = 0.5 * (np.where(np.isfinite(forward), forward, physics) + physics)
+    ex = Explorer(c, ExploreParams(spacing_m=0.01, budget=20, strategy="spread"))
+    while not ex.done:
+        choice = ex.choose()
+        ex.observe(choice.index, float(mean[choice.index] + rng.normal(0, 0.005)))
+    model = ex.state.model
+    assert isinstance(model, ExploreAuto) and model.choice_ == BLEND and model.chosen is model
+    assert model.cv_mae_[BLEND] < min(model.cv_mae_["physics"], model.cv_mae_["forward"])
+    pred = predict_on(model, fh)
+    assert np.nanmean(np.abs(pred - mean)) < 0.5 * min(np.nanmean(np.abs(pred - physics)),
+                                                      np.nanmean(np.abs(pred - forward)))
+    boot = bootstrap_predictions(ex.state)
+    assert np.isfinite(boot).all() and len(np.unique(boot[:, 0])) > 1
+
+
 @pytest.mark.parametrize(("truth", "other"), [("physics", "forward"), ("forward", "physics")])
 def test_auto_explores_with_the_model_that_cross_validates_better(truth: str, other: str) -> None:
     """explore's default model refits the physics and the forward model and predicts with the one whose
