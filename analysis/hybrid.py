@@ -1,6 +1,6 @@
 """The hybrid predictor: physics plus a learned correction of its residual, or the forward model, or the cluster
-method, or the mean of the forward and the physics model, whichever cross-validates best on the training footholds
-(`HybridModel`).
+method, or the mean of the forward model and the physics model or the cluster method, whichever cross-validates
+best on the training footholds (`HybridModel`).
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ class HybridModel(_Model):
     one), "gbm" (scikit-learn's gradient boosting, small and regularised), "none", or "auto": the one
     with the smallest cross-validated MAE over the labelled training footholds (``cv`` folds; physics
     refitted in every fold), so a correction that does not help is not used. With "auto", the
-    ``alternatives`` ("forward", "near_to_far", "forward+physics") join the same folds, and the smallest MAE of
-    all is used (``correction_`` names it). ``cv_mae_`` holds every candidate's. `protocol`, `period_s`: the forward
-    alternative's sweep."""
+    ``alternatives`` ("forward", "near_to_far", "forward+physics", "forward+cluster") join the same folds, and
+    the smallest MAE of all is used (``correction_`` names it). ``cv_mae_`` holds every candidate's. `protocol`,
+    `period_s`: the forward alternative's sweep."""
 
     name = "hybrid"
     inputs = ("features", "slope", "contacts")
@@ -183,10 +183,11 @@ class ForwardMean(_Model):
     def predict(self, X: np.ndarray) -> np.ndarray:
         b = self._predict_data(X)
         forward = self.forward_.predict(join_columns(b, self.forward_.inputs))
-        if isinstance(self.other_, WithFallback):
-            other, source = self.other_.predict_with_source(join_columns(b, self.other_.inputs))
+        X_other = join_columns(b, self.other_.inputs)
+        if isinstance(self.other_, WithFallback):  # the cluster method: only where it knows the cluster
+            other, source = self.other_.predict_with_source(X_other)
             return np.where(source == "model", 0.5 * (forward + other), forward)
-        return 0.5 * (forward + self.other_.predict(join_columns(b, PhysicsModel.inputs)))
+        return 0.5 * (forward + self.other_.predict(X_other))
 
 
 class _NoCorrection(BaseEstimator):

@@ -194,8 +194,8 @@ def _streams(log: Log) -> _Streams:
                                                                               ("orientation", "xyzw")) for a in axes))
         mk_t, centroid = pose["t_ns"], np.stack([pose[f"pose.position.{a}"] for a in "xyz"], axis=-1)
         quat = np.stack([pose[f"pose.orientation.{a}"] for a in "xyzw"], axis=-1)
-        loaded = np.interp(mk_t - ft_t[0], ft_t - ft_t[0], force[:, 2]) > log_protocol(log).contact_threshold_n \
-            if len(ft_t) else np.zeros(len(mk_t), dtype=bool)  # ns from a stamp of the log: exact as floats
+        loaded = interp_ns(mk_t, ft_t, force[:, 2]) > log_protocol(log).contact_threshold_n if len(ft_t) \
+            else np.zeros(len(mk_t), dtype=bool)
         centroid = steadiest_point(centroid, quat, loaded)
     else:
         mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
@@ -259,13 +259,19 @@ def joint_angles(st: Mapping[str, np.ndarray], t: np.ndarray, source: object) ->
     with `joint` and `position` (of the log `source`, named in the error)."""
     joints = st["joint"].astype(str)
     out = np.empty((len(t), len(JOINTS)))
-    origin = st["t_ns"][0] if len(st["t_ns"]) else 0  # ns since the first stamp: exact floats (since 1970: 256 ns)
     for k, name in enumerate(JOINTS):
         m = joints == name
         if not m.any():
             raise LogError(f"{source}: no /drives/state feedback from joint {name!r}")
-        out[:, k] = np.interp(np.asarray(t) - origin, st["t_ns"][m] - origin, st["position"][m])
+        out[:, k] = interp_ns(t, st["t_ns"][m], st["position"][m])
     return out
+
+
+def interp_ns(t: np.ndarray, tp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """np.interp at ns stamps `t` of the samples `fp` at ns stamps `tp` (not empty), counted from tp's first: ns
+    since then are exact as floats, where ns since 1970 step by 256 ns."""
+    origin = tp[0]
+    return np.interp(np.asarray(t) - origin, np.asarray(tp) - origin, fp)
 
 
 MARKER_COLUMNS = ("marker_id", "x", "y", "z", "visible")

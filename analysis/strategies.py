@@ -361,9 +361,15 @@ class ExploreAuto(_Model):
         pred = self.physics_.predict(b["slope"][:, None])
         if self.forward_ is not None:
             forward = self.forward_.predict(b["contacts"].reshape(len(pred), -1))
-            forward = np.where(np.isfinite(forward), forward, pred)
-            pred = 0.5 * (forward + pred) if self.choice_ == BLEND else forward
+            pred = forward_physics_mean(forward, pred) if self.choice_ == BLEND else \
+                np.where(np.isfinite(forward), forward, pred)
         return pred
+
+
+def forward_physics_mean(forward: np.ndarray, physics: np.ndarray) -> np.ndarray:
+    """`auto`'s mean of the forward model's and the physics model's μ_F (the physics alone where the forward model
+    placed no ball)."""
+    return 0.5 * (np.where(np.isfinite(forward), forward, physics) + physics)
 
 
 def bootstrap_predictions(state: ExploreState) -> np.ndarray:
@@ -378,7 +384,7 @@ def bootstrap_predictions(state: ExploreState) -> np.ndarray:
     if isinstance(model, ExploreAuto):  # the mean: both resampled alike, as its refit fits both on the labels
         physics = _physics_bootstrap(state, model.physics_, idx, y, counts)
         forward = _forward_bootstrap(state, model.forward_, idx, y, counts)  # type: ignore[arg-type]  # fitted
-        return 0.5 * (np.where(np.isfinite(forward), forward, physics) + physics)
+        return forward_physics_mean(forward, physics)
     if isinstance(model, PhysicsModel):
         return _physics_bootstrap(state, model, idx, y, counts)
     if isinstance(model, ForwardModel):

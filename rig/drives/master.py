@@ -255,16 +255,12 @@ class DriveChain(Drives):
     def receive(self, t_ns: int) -> None:
         """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped."""
         self.check_connected()
-        recv, hook, tpdo_of = self.bus.recv, self.on_frame, self._tpdo_of  # type: ignore[union-attr]  # connected
+        recv, hook, handle = self.bus.recv, self.on_frame, self._handle  # type: ignore[union-attr]  # connected
         while (msg := recv(0.0)) is not None:
             if hook:
                 hook(msg, False)
             try:
-                tpdo = tpdo_of.get(msg.arbitration_id)
-                if tpdo is not None:
-                    self._tpdo(msg, *tpdo, t_ns)
-                else:
-                    self._handle(msg, t_ns)
+                handle(msg, t_ns)
             except co.CanProtocolError as exc:
                 self.protocol_errors += 1
                 log.warning("CAN: %s", exc)
