@@ -258,6 +258,33 @@ def slide(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int = 1) -
     return np.hypot(d[:, 0], d[:, 1]), speed
 
 
+def _slide_newest(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int) -> tuple[float, float]:
+    """:func:`slide` of the newest frame alone, the same floating-point operations on the same values (so the same
+    bits): the prober's slip test, which asks only that frame, in O(1) for markers (n = 1)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    i = len(t) - 1
+    xy = np.asarray(xy, dtype=float)
+    if n <= 1:
+        spread = 0
+        def at(k: int) -> np.ndarray:
+            return xy[k, :2]
+    else:  # smoothed()'s cumulative sum over the phase's frames, as it has it
+        c = np.cumsum(np.vstack([np.zeros((1, 2)), xy[:, :2]]), axis=0)
+        spread = int((n - 1) * sample_period_s(t, fallback_s=0.0) * 1e9)
+        def at(k: int) -> np.ndarray:
+            lo = max(k + 1 - n, 0)
+            return (c[k + 1] - c[lo]) / np.float64(k + 1 - lo)
+    ref = np.asarray(reference, dtype=float)[..., :2]
+    s = at(i)
+    d = s - (ref[i] if ref.ndim == 2 else ref)
+    old = int(np.searchsorted(t, t[i] - SPEED_SPAN_NS - spread, side="right")) - 1
+    speed = 0.0
+    if old >= 0:
+        step = s - at(old)
+        speed = float(np.hypot(step[0], step[1]) / (int(t[i] - t[old] - spread) * 1e-9))
+    return float(np.hypot(d[0], d[1])), speed
+
+
 def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p: ProbeProtocol,
               last: bool = False) -> tuple[int, int, float] | None:
     """The first of a phase's tracked frames (t_ns, xy) where the foot has slid (:func:`is_slip` of
@@ -270,21 +297,27 @@ def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p
     rule looks back: SLIDE_HISTORY_NS). The prober and the labeller: one rule."""
     if len(t_ns) < 1:
         return None
-    dist, speed = slide(t_ns, xy, reference, n)
-    lo = len(t_ns) - 1 if last else 0
-    hit = np.flatnonzero(is_slip(dist[lo:], speed[lo:], p))
-    if not len(hit):
-        return None
-    i = lo + int(hit[0])
+    if last:  # the newest frame's values alone: the prober asks at 200 Hz over a phase of up to 15 s of frames
+        i = len(t_ns) - 1
+        dist_i, speed_i = _slide_newest(t_ns, xy, reference, n)
+        if not is_slip(dist_i, speed_i, p):
+            return None
+    else:
+        dist, speed = slide(t_ns, xy, reference, n)
+        hit = np.flatnonzero(is_slip(dist, speed, p))
+        if not len(hit):
+            return None
+        i = int(hit[0])
+        dist_i = dist[i]
     ref = np.asarray(reference, dtype=float)[..., :2]
     ref = ref[i] if ref.ndim == 2 else ref
     s = smoothed(np.asarray(xy)[max(0, i - n):i + 1], n)[-2:]  # frames i - 1 and i, as the trailing mean has them
     d = s[-1] - ref
     back = 0.0  # ns before frame i; the stamp stays an integer: a float of ns since the epoch steps by 256 ns
     if i > 0:
-        threshold = p.slip_distance_m if dist[i] > p.slip_distance_m else 0.5 * p.slip_distance_m
+        threshold = p.slip_distance_m if dist_i > p.slip_distance_m else 0.5 * p.slip_distance_m
         before, frame = float(np.hypot(*(s[0] - ref))), float(t_ns[i] - t_ns[i - 1])
-        crossing = (threshold - before) / (dist[i] - before) if dist[i] > before else 1.0
+        crossing = (threshold - before) / (dist_i - before) if dist_i > before else 1.0
         back = frame * (1.0 - min(1.0, max(0.0, crossing)) + 0.5 * (n - 1))
     return i, int(t_ns[i]) - int(round(back)), float(np.arctan2(d[1], d[0]))
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from contract.probemaths import (
+    _slide_newest,
     SPEED_SPAN_NS,
     ProbeProtocol,
     find_slip,
@@ -91,6 +92,28 @@ def test_slip_stamp_and_onset_do_not_depend_on_the_epoch() -> None:
         results.append((found[0], found[1] - epoch, found[2],
                         onset_mu(mu, direction, ts + epoch, found[2], found[1], 5.0)))
     assert results[0] == results[1]
+
+
+@pytest.mark.parametrize("n", [1, 4])
+def test_the_newest_frame_test_is_the_whole_phase_test_to_the_bit(n: int) -> None:
+    """The prober asks each new frame alone (`last`); its slide, speed and slip are the bits the whole phase's
+    arrays give for that frame, one point or one reference a frame, through a slide that starts in the phase."""
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.integers(4_000_000, 6_000_000, 160)) + 1_798_164_084_964_200_123
+    walk = np.cumsum(rng.normal(0, 2e-5, (160, 3)), axis=0)
+    walk[100:, 0] += 0.03 * (t[100:] - t[100]) * 1e-9  # it slides from frame 100 on
+    per_frame = slide_reference(t, walk, int(t[0]))
+    first: dict[bool, int] = {}
+    for k in range(1, len(t) + 1):
+        for one_point, reference in ((True, walk[0]), (False, per_frame[:k])):
+            dist, speed = slide(t[:k], walk[:k], reference, n)
+            assert (dist[-1], speed[-1]) == _slide_newest(t[:k], walk[:k], reference, n)
+            found = find_slip(t[:k], walk[:k], reference, n, P, last=True)
+            assert (found is not None) == bool(is_slip(dist[-1], speed[-1], P))
+            if found is not None and one_point not in first:  # the prober stops here: the whole test agrees
+                first[one_point] = k
+                assert found == find_slip(t[:k], walk[:k], reference, n, P)
+    assert all(100 < k < 160 for k in first.values()) and len(first) == 2  # it slid after frame 100
 
 
 @pytest.fixture(scope="module")
