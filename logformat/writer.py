@@ -114,7 +114,8 @@ class Recorder:
         self._context = foxglove.Context()  # this log's own channels: recorders (and live views) never mix
         self._channels.open(self._context)
         options = MCAPWriteOptions(compression=_COMPRESSION[self.config.compression], chunk_size=self.config.chunk_size,
-                                   profile=PROFILE, compression_threads=0)
+                                   profile=PROFILE, compression_threads=0,
+                                   compression_level=self.config.zstd_level if self.config.compression == "zstd" else 0)
         try:
             self._writer = foxglove.open_mcap(str(self.partial), allow_overwrite=False, context=self._context,
                                               writer_options=options)

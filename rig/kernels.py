@@ -12,8 +12,10 @@ import time
 import numpy as np
 
 from contract.contact import compile_kernels, sweep_contacts
+from rig.drives.base import _sound
 from rig.forcetorque.config import ForceTorqueConfig
 from rig.kinematics import LegKinematics
+from rig.probe import _within
 from rig.rig import load_kernels
 from rig.sim.gauge import GaugeModel
 from rig.sim.motor import DriveBank
@@ -23,6 +25,8 @@ def compile_all() -> None:
     compile_kernels()  # the simulator's contacts
     load_kernels(LegKinematics())  # the control tick's: kinematics, the controller's law, Kabsch, the rows' encoder
     DriveBank.compile()  # the simulated drives'
+    _sound(np.zeros(1, np.int64), 0, np.zeros((3, 1), np.int64))  # the safety checks': the drives', the prober's
+    _within(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(0), 0.0)
     GaugeModel(ForceTorqueConfig()).sample(np.zeros(6))  # the simulated F/T's
     # the forward model's sweep (analysis.forward.forward_table), with the argument types it passes
     sweep_contacts(np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.8]]), np.zeros(4), 5.0, 2.0)

@@ -12,6 +12,7 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from contract.leg import FOOT_RADIUS, marker_centroid
@@ -35,11 +36,24 @@ from logformat.rows import Rows
 from logformat.topics import OUTCOMES
 from logformat.writer import Recorder
 from rig.control import FootController
+from rig.forcetorque.base import STATUS_SATURATED, WrenchSample
 from rig.rig import Observation, Rig
 
 __all__ = ["ProbeAbort", "ProbeResult", "Prober"]
 
 log = logging.getLogger(__name__)
+
+
+_NO_FORCE = np.zeros(0)
+
+
+@numba.njit(cache=True)
+def _within(q: np.ndarray, low: np.ndarray, high: np.ndarray, force: np.ndarray, limit_sq: float) -> bool:
+    """Every joint inside [low, high] and, unless `force` is empty, |force|² at most `limit_sq`."""
+    for i in range(len(q)):
+        if q[i] < low[i] or q[i] > high[i]:
+            return False
+    return len(force) == 0 or force[0] * force[0] + force[1] * force[1] + force[2] * force[2] <= limit_sq
 
 
 class ProbeAbort(Exception):
@@ -122,8 +136,10 @@ class Prober:
         kin = rig.kinematics
         self.joint_ranges = kin.joint_ranges
         m = self.p.joint_limit_margin_rad
-        self._q_low = (self.joint_ranges[:, 0] + m).tolist()
-        self._q_high = (self.joint_ranges[:, 1] - m).tolist()
+        self._q_low = self.joint_ranges[:, 0] + m
+        self._q_high = self.joint_ranges[:, 1] - m
+        self._force_limit_sq = self.p.force_limit_n ** 2
+        _within(self._q_low, self._q_low, self._q_high, _NO_FORCE, 0.0)  # compiled (or loaded) now, not in a loop
         self._can_timeout_ns = int(self.p.can_timeout_s * 1e9)
         self.current_phase = ProbePhase.SWING
         self._probe = probes_before
@@ -463,6 +479,21 @@ class Prober:
         return None
 
     def _safety(self, obs: Observation, force: bool = True) -> None:
+        """The bounds of every tick: drives' feedback fresh and none faulted, the F/T streaming and not over the
+        force limit (with `force`), the joints inside their limits. The sound case is two compiled calls; the
+        messages are made where a bound is broken."""
+        drives = self.rig.drives
+        if not drives.sound(obs.t_ns - self._can_timeout_ns):
+            self._drive_fault(obs)
+        lost = self.rig.ft.lost - self._ft_lost_at_start
+        if obs.t_ns - self._last_ft_t > self.p.ft_timeout_s * 1e9 or lost > self.p.max_ft_lost:
+            raise ProbeAbort(f"F/T stream lost ({lost} records missing in this probe)")
+        w = obs.latest_wrench if force else None
+        if (w is not None and w.status & STATUS_SATURATED) or not _within(
+                obs.q, self._q_low, self._q_high, _NO_FORCE if w is None else w.force, self._force_limit_sq):
+            self._bound_broken(obs, w)
+
+    def _drive_fault(self, obs: Observation) -> None:
         stale = self.rig.drives.stale(obs.t_ns - self._can_timeout_ns)
         if stale:
             ms = self.p.can_timeout_s * 1e3
@@ -471,21 +502,19 @@ class Prober:
         if faulted:
             raise ProbeAbort(f"drive fault on node(s) {faulted} (EMCY {self.rig.drives.emcy[-1][1]:#06x})"
                              if self.rig.drives.emcy else f"drive fault on node(s) {faulted}")
-        lost = self.rig.ft.lost - self._ft_lost_at_start
-        if obs.t_ns - self._last_ft_t > self.p.ft_timeout_s * 1e9 or lost > self.p.max_ft_lost:
-            raise ProbeAbort(f"F/T stream lost ({lost} records missing in this probe)")
-        w = obs.latest_wrench
-        if force and w is not None:
+
+    def _bound_broken(self, obs: Observation, w: WrenchSample | None) -> None:
+        """The force limit first (with `w`, the reading it checks), then the joints'."""
+        if w is not None:
             fx, fy, fz = w.force.tolist()
-            if w.saturated or fx * fx + fy * fy + fz * fz > self.p.force_limit_n ** 2:
+            if w.saturated or fx * fx + fy * fy + fz * fz > self._force_limit_sq:
                 raise ProbeAbort(f"force limit: |F| = {np.linalg.norm(w.force):.1f} N"
                                  + (" (sensor saturated)" if w.saturated else ""))
         self._check_joint_limits(obs.q)
 
     def _check_joint_limits(self, q: np.ndarray) -> None:
-        for v, lo, hi in zip(q.tolist(), self._q_low, self._q_high, strict=True):
-            if v < lo or v > hi:
-                raise ProbeAbort(f"joint limit: q = {np.round(q, 3)}")
+        if not _within(q, self._q_low, self._q_high, _NO_FORCE, 0.0):
+            raise ProbeAbort(f"joint limit: q = {np.round(q, 3)}")
 
     def _ensure_enabled(self) -> None:
         if self.rig.drives.faulted():

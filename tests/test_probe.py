@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -103,6 +104,22 @@ def test_sensor_faults_abort_safely(fault: Faults, reason: str, tmp_path: Path) 
     with Log.open(log) as lg:
         aborts = [e for e in lg.events() if e.kind == ProbeEvent.ABORT]
         assert len(aborts) == 1 and reason in aborts[0].reason
+
+
+@pytest.mark.parametrize("bound, reason", [({"force_limit_n": 15.0}, r"approach: force limit: \|F\| = (\d+\.\d) N$"),
+                                           ({"joint_limit_margin_rad": 0.9}, r"swing: joint limit: q = ")])
+def test_the_force_and_joint_bounds_abort_with_the_drives_off(bound: dict[str, float], reason: str) -> None:
+    """A force limit below the contact's impact (20-25 N on landing) stops the approach at the record over it;
+    joint limits narrowed past the leg's pose stop it where it stands. Either way the drives end disabled."""
+    cfg = RigConfig(sim=SimConfig(friction=0.8))
+    with open_rig(cfg) as (rig, _):
+        rig.enable()
+        rig.tare(50)
+        res = Prober(rig, ProbeProtocol(**bound)).probe(0.0, 0.0, surface_z=0.0)
+        found = re.match(reason, res.reason)
+        assert res.outcome == "aborted" and found, res.reason
+        assert not found.groups() or 15.0 < float(found[1]) < 30.0  # the first record over the limit
+        assert rig.drives.all_disabled()
 
 
 @pytest.mark.parametrize("mode, what, reason", [("sim", "drive", "drive fault"), ("twin", "drive", "drive fault"),

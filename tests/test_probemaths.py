@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from contract.probemaths import (
-    _slide_newest,
     SPEED_SPAN_NS,
     ProbeProtocol,
+    _slide_newest,
     find_slip,
     force_ratio,
     is_slip,

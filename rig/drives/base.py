@@ -12,6 +12,7 @@ from abc import abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 
 from contract.errors import DriveError
@@ -127,6 +128,7 @@ class Drives(Device):
         self.commands = {node.node_id: JointCommand(self, k) for k, node in enumerate(self.nodes)}
         self.emcy: list[tuple[int, int]] = []  # (node, error code) in the order they arrived
         self.protocol_errors = 0
+        self.sound(0)  # the check compiled (or loaded from numba's cache) now, not in a real-time loop
         self.on_frame: FrameHook | None = None
         self.identities: dict[int, DriveIdentity] = {}  # node -> what it said at start-up
 
@@ -219,6 +221,11 @@ class Drives(Device):
     def all_enabled(self) -> bool:
         return all(sw & 0x6F == _ENABLED_BITS for sw in self.status[STATUSWORD].tolist())
 
+    def sound(self, oldest_ns: int) -> bool:
+        """Every drive's feedback at or after `oldest_ns` and none faulted: the safety check of every tick, one
+        compiled call (`stale` and `faulted` name the drives when it fails)."""
+        return bool(_sound(self.feedback_ns, oldest_ns, self.status))
+
     def stale(self, oldest_ns: int) -> list[str]:
         """The joints whose drives' latest feedback is older than `oldest_ns` (or never came)."""
         return [n.joint for n, t in zip(self.nodes, self.feedback_ns.tolist(), strict=True) if t < oldest_ns]
@@ -236,3 +243,14 @@ class Drives(Device):
         """positions(), velocities() and torques(), each its own array (a copy: the next receive overwrites)."""
         q, qd, tau = self.state[:3].copy()
         return q, qd, tau
+
+
+@numba.njit(cache=True)
+def _sound(feedback_ns: np.ndarray, oldest_ns: int, status: np.ndarray) -> bool:
+    """`Drives.stale` and `Drives.faulted` both empty."""
+    for k in range(len(feedback_ns)):
+        masked = status[STATUSWORD, k] & 0x4F
+        if feedback_ns[k] < oldest_ns or masked == _FAULT_BITS[0] or masked == _FAULT_BITS[1] \
+                or status[ERROR_CODE, k] != co.EMCY_NO_ERROR:
+            return False
+    return True
