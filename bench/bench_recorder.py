@@ -261,6 +261,39 @@ def read(tmp: Path) -> None:
               f"MB/s raw)")
 
 
+def zstd_levels(tmp: Path, ticks: int, repeats: int = 3) -> None:
+    """A sim session's rows (the drives' state, one wrench a tick; smooth signals with sensor noise) at zstd level
+    1 (the default) and 3 (zstd's own default, the one before): µs per message in the loop, and the file's size."""
+    k = np.arange(ticks)[:, None]
+    rng = np.random.default_rng(0)
+    joints = {"node_id": [1, 2, 3], "joint": ["hip_aa", "hip_fe", "knee_fe"]}
+    result = {}
+    for level in (3, 1):
+        best, size = np.inf, 0
+        for r in range(repeats):
+            path = tmp / f"zstd{level}-{r}.mcap"
+            with Recorder(path, RecorderConfig(compression="zstd", zstd_level=level), handle_sigterm=False) as rec:
+                state = rec.rows("/drives/state", DriveStates, joints, 3)
+                ft = rec.rows("/ft/wrench", Wrench, {"frame_id": "ft_sensor"})
+                floats = np.sin(k * 1e-3 * np.arange(1, len(state.layout.floats) + 1))
+                floats += np.round(rng.normal(0, 1e-4, floats.shape), 6)
+                ints = np.full((ticks, len(state.layout.ints)), 0x1237)
+                forces = 20 * np.sin(k * 1e-3 * np.arange(1, 7)) + rng.normal(0, 0.02, (ticks, 6))
+                start = time.perf_counter()
+                for i in range(ticks):
+                    t = T0 + i * 1_000_000
+                    state.append(t, floats[i], ints[i])
+                    ft.append(t, forces[i], (0, i, i, 0))
+                rec.hand_over_rows()
+                best = min(best, (time.perf_counter() - start) / (2 * ticks))
+            size = path.stat().st_size
+        result[level] = (best, size)
+        print(f"zstd level {level}: {1e6 * best:.2f} us per row message in the loop (encode, write, compress), "
+              f"{size / 1e6:.1f} MB")
+    (t1, s1), (t3, s3) = result[1], result[3]
+    print(f"zstd level 1 against 3: {t1 / t3:.2f}x the time per message, {s1 / s3:.3f}x the size")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
@@ -273,6 +306,7 @@ def main() -> None:
         throughput("depth frames 640x480 16UC1 zstd", "/depth/image",
                    lambda i: wk.depth_image(T0 + i * 33_000_000, depth, "depth_camera"), int(150 * scale), tmp)
         loop_cost(tmp, int(20_000 * scale))
+        zstd_levels(tmp, int(40_000 * scale))
         stall(tmp, seconds=5.0 * scale)
         read(tmp)
 

@@ -27,8 +27,8 @@ class RecorderConfig(BaseModel):
 
     chunk_size: int = Field(1 << 20, gt=0, le=1 << 20, description="max uncompressed chunk size, bytes")
     compression: Literal["zstd", "lz4", "none"] = "zstd"
-    # zstd's level 1, not its default 3: on a session's messages (~100 bytes, smooth signals) the chunks come out
-    # the same size (blocks 3x3) and a message costs the loop ~2 us less of its ~4 (bench/bench_recorder.py)
+    # zstd's level 1, not its default 3: on a session's messages (~100 bytes, smooth signals) a row message costs
+    # the loop 0.77x (2.0 against 2.6 us, bench/bench_recorder.py) for 1.00x the size there, 1.03x on blocks 3x3
     zstd_level: int = Field(1, ge=1, le=19, description="zstd compression level (1 fastest)")
     flush_interval_s: float = Field(
         0.5, gt=0.0, le=1.0, description="close the open chunk and flush to the OS at least this often"
