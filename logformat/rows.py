@@ -236,6 +236,25 @@ class Rows:
         elif (now := time.monotonic()) >= rec.next_flush:
             rec.flush_due(now)
 
+    def extend(self, stamp_ns: int, floats: np.ndarray, ints: np.ndarray) -> None:
+        """Messages of one stamp, a row each of `floats` and `ints` (arrays, copied now): a tracker frame's
+        markers in one call."""
+        rec = self._recorder
+        if not rec.accepting:
+            raise RecorderError(f"recorder for {rec.path} is not open")
+        done = 0
+        while done < len(floats):
+            k = self.count
+            m = min(len(floats) - done, ROWS_PER_BATCH - k)
+            self._stamps[k:k + m] = self._logs[k:k + m] = stamp_ns
+            self._floats[k:k + m] = floats[done:done + m]
+            self._ints[k:k + m] = ints[done:done + m]
+            self.count, done = k + m, done + m
+            if k + m >= ROWS_PER_BATCH:
+                rec.hand_over(self)
+        if (now := time.monotonic()) >= rec.next_flush:
+            rec.flush_due(now)
+
     def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The gathered rows (stamps, log times, floats, ints; copies), and the topic's arrays empty again."""
         n, self.count = self.count, 0

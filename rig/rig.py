@@ -108,6 +108,7 @@ class Rig:
             self._command_rows = recorder.rows("/drives/command", DriveCommands, joints, len(nodes))
             self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": SENSOR_FRAME})
             self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": WORLD_FRAME})
+            self._marker_ints = marker_ints(len(self.kinematics.marker_model))
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self, timeout_s: float = 2.0) -> None:
@@ -312,12 +313,13 @@ class Rig:
             self._last_wrench_ns = stamps[-1]
             rows = self._wrench_rows
             for w, t_ns in zip(obs.wrench, stamps, strict=True):  # logged at the tick that received them
-                rows.append(t_ns, w.force.tolist() + w.torque.tolist(),
-                            (w.status, w.rdt_sequence, w.ft_sequence, w.saturated), obs.t_ns)
-        for m in markers:
-            rows, n = self._marker_rows, m.frame_number
-            for i, (p, vis) in enumerate(zip(m.positions.tolist(), m.visible.tolist(), strict=True)):
-                rows.append(m.t_ns, p, (i, vis, n))
+                rows.append(t_ns, w.values, (w.status, w.rdt_sequence, w.ft_sequence, w.saturated), obs.t_ns)
+        for m in markers:  # a row per marker: its index, visibility and the frame's number
+            if len(m.visible) > len(self._marker_ints):  # a tracker that reports more markers than the model's
+                self._marker_ints = marker_ints(len(m.visible))
+            ints = self._marker_ints[:len(m.visible)]
+            ints[:, 1], ints[:, 2] = m.visible, m.frame_number
+            self._marker_rows.extend(m.t_ns, m.positions, ints)
         if obs.foot_tracked is not None and obs.markers is not None:
             pose = wk.pose_in_frame(obs.markers.t_ns, WORLD_FRAME, obs.foot_tracked, obs.foot_rotation)
             rec.write("/foot/pose", pose, obs.markers.t_ns)
@@ -341,6 +343,14 @@ def load_kernels(kinematics: LegKinematics) -> None:
     RowLayout(Wrench, {"frame_id": SENSOR_FRAME})  # the logging rows' encoder
 
 
+def marker_ints(n: int) -> np.ndarray:
+    """The /tracker/markers rows' integer columns for a frame of n markers: index, visible, frame number (the
+    last two filled per frame)."""
+    ints = np.zeros((n, 3), dtype=np.int64)
+    ints[:, 0] = np.arange(n)
+    return ints
+
+
 def frame_row(t_ns: int, msg: can.Message, sent: bool) -> tuple[int, int, int, bytes, bool, int]:
     """One frame as the /can/frames batch's columns take it: t_ns, arbitration_id, dlc, data, tx, flags."""
     flags = msg.is_extended_id | msg.is_remote_frame << 1 | msg.is_error_frame << 2  # CanFrameBatch.flags
@@ -356,6 +366,8 @@ def wrench_stamps(n: int, t_ns: int, rate_hz: float, previous_ns: int) -> list[i
     """Times of `n` records that arrived together at `t_ns`: one sample period apart, ending at `t_ns`, and
     always after the previous record's (a restarted stream's backlog is spread over the time since it). Integer
     ns throughout: a float of ns since 1970 steps by 256 ns."""
+    if n == 1 and t_ns > previous_ns:  # the sim's and a 1 kHz stream's every tick
+        return [t_ns]
     period = 1e9 / rate_hz
     back = [math.ceil((n - 1 - k) * period) for k in range(n)]  # ns before t_ns, as int(t_ns - x) took them
     if t_ns - back[0] > previous_ns:

@@ -9,12 +9,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 
 from contract.errors import RecorderError
 from logformat.header import RecorderConfig
 from logformat.messages.drive_pb2 import DriveState
+from logformat.messages.markers_pb2 import MarkerSample
 from logformat.messages.probe_pb2 import ForceCommand, ProbeEvent
 from logformat.messages.wrench_pb2 import Wrench
 from logformat.reader import Log
@@ -149,6 +151,33 @@ def test_rows_and_messages_of_a_topic_keep_their_order(tmp_path: Path, writer: s
         assert all(t == t0 + i * 1_000_000 + (0 if i % 97 == 0 else 5) for i, t in enumerate(w["t_ns"].tolist()))
         assert [m.probe_id for _, _, m in log.messages("/probe/events")] == list(range(1000))
         assert int(log.metadata()["footprobe.recorder"]["messages_written"]) == 2000 + 1  # and /session
+
+
+def test_a_block_of_rows_of_one_stamp_reads_back_across_batches(tmp_path: Path) -> None:
+    """`Rows.extend` (a tracker frame's markers in one call): blocks of 5 rows of a stamp, beside single rows, fill
+    and cross the 64-row batches and read back in order with their values."""
+    path = tmp_path / "markers.mcap"
+    t0 = 1_700_000_000_000_000_000
+    with Recorder(path) as rec:
+        rows = rec.rows("/tracker/markers", MarkerSample, {"frame_id": "world"})
+        for frame in range(40):
+            t = t0 + frame * 5_000_000
+            index = np.arange(5)
+            rows.extend(t, np.column_stack([index, np.full(5, frame), np.zeros(5)]) * 1e-3,
+                        np.column_stack([index, index % 2, np.full(5, frame)]))
+            rows.append(t + 1, (9e-3, frame * 1e-3, 0.0), (9, 1, frame))
+        with pytest.raises(RecorderError, match="not open"):
+            rec.close()
+            rows.extend(t0, np.zeros((1, 3)), np.zeros((1, 3), dtype=np.int64))
+    with Log.open(path) as log:
+        m = log.series("/tracker/markers")
+    assert len(m["t_ns"]) == 40 * 6
+    frames = np.repeat(np.arange(40), 6)
+    assert m["t_ns"].tolist() == (t0 + frames * 5_000_000 + np.tile([0, 0, 0, 0, 0, 1], 40)).tolist()
+    assert m["marker_id"].tolist() == np.tile([0, 1, 2, 3, 4, 9], 40).tolist()
+    np.testing.assert_array_equal(m["y"], frames * 1e-3)
+    assert m["visible"].tolist() == np.tile([False, True, False, True, False, True], 40).tolist()
+    assert m["frame_number"].tolist() == frames.tolist()
 
 
 @pytest.mark.parametrize("idle", [False, True])

@@ -29,6 +29,15 @@ class WrenchSample:
     ft_sequence: int
 
     @property
+    def values(self) -> np.ndarray:
+        """fx, fy, fz, tx, ty, tz: the one array force and torque are views of (`_sample` makes them so), or a
+        copy of both."""
+        six = self.force.base
+        if six is not None and six.shape == (6,) and self.torque.base is six:
+            return six
+        return np.concatenate([self.force, self.torque])
+
+    @property
     def saturated(self) -> bool:
         return bool(self.status & STATUS_SATURATED)
 
