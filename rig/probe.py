@@ -9,6 +9,7 @@ by about a millimetre.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -274,30 +275,42 @@ class Prober:
         self._tracked(rested=True)
         fz = self.p.fz_max_n
         t = 0.0
-        while True:
-            t += self.rig.period
-            mu_cmd = min(self.p.max_mu, self.p.tangential_ramp_per_s * t)
-            phi = self.p.start_direction_rad + 2 * np.pi * self.p.rotation_hz * t
-            ft = mu_cmd * fz
-            obs = self._force_tick(np.array([ft * np.cos(phi), ft * np.sin(phi), -fz]), res)
-            f = self._contact(obs)
-            # while the foot slides the normal force collapses and the ratio means nothing: NaN there
-            res.mu_trace.append(float(force_ratio(f, self.p.loaded_n)))
-            res.dir_trace.append(float(push_direction(f)))
-            res.t_trace.append(obs.t_ns)
-            slip = self._slipped(obs)
-            if slip is None:
-                self._safety(obs)
-            else:
-                res.outcome, res.mu_f, res.slip_direction = Outcome.SLIPPED, self._onset_mu(res, slip), slip
-                self._event(ProbeEvent.SLIP, ProbePhase.TANGENTIAL_RAMP, res)
-                return
-            if mu_cmd >= self.p.max_mu and t > self.p.tangential_ramp_s:
-                res.outcome, res.mu_f, res.held, res.slip_direction = Outcome.HELD, self._peak_mu(res.mu_trace), True, \
-                    float(phi)
-                return
-            if t > self.p.phase_timeout_s:
-                raise ProbeAbort("tangential ramp timed out")
+        forces: list[np.ndarray] = []  # the contact force of each tick: the traces of μ and direction, at the end
+        try:
+            while True:
+                t += self.rig.period
+                mu_cmd = min(self.p.max_mu, self.p.tangential_ramp_per_s * t)
+                phi = self.p.start_direction_rad + 2 * math.pi * self.p.rotation_hz * t
+                ft = mu_cmd * fz
+                obs = self._force_tick(np.array([ft * math.cos(phi), ft * math.sin(phi), -fz]), res)
+                forces.append(self._contact(obs))
+                res.t_trace.append(obs.t_ns)
+                slip = self._slipped(obs)
+                if slip is None:
+                    self._safety(obs)
+                else:
+                    self._traces(res, forces)
+                    res.outcome, res.mu_f, res.slip_direction = Outcome.SLIPPED, self._onset_mu(res, slip), slip
+                    self._event(ProbeEvent.SLIP, ProbePhase.TANGENTIAL_RAMP, res)
+                    return
+                if mu_cmd >= self.p.max_mu and t > self.p.tangential_ramp_s:
+                    self._traces(res, forces)
+                    res.outcome, res.mu_f, res.held, res.slip_direction = Outcome.HELD, \
+                        self._peak_mu(res.mu_trace), True, float(phi)
+                    return
+                if t > self.p.phase_timeout_s:
+                    raise ProbeAbort("tangential ramp timed out")
+        finally:  # an abort keeps what the ramp measured
+            self._traces(res, forces)
+
+    def _traces(self, res: ProbeResult, forces: list[np.ndarray]) -> None:
+        """The ramp's μ and push direction per tick from its contact forces, all at once (once: the same values
+        as one a tick). While the foot slides the normal force collapses and the ratio means nothing: NaN."""
+        if len(res.mu_trace) == len(forces):
+            return
+        f = np.array(forces).reshape(-1, 3)
+        res.mu_trace = force_ratio(f, self.p.loaded_n).tolist()
+        res.dir_trace = push_direction(f).tolist()
 
     def _retract(self, hover: float, res: ProbeResult) -> None:
         """Unload in force control, then lift the foot off along the contact normal and up to the swing height,
