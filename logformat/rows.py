@@ -2,7 +2,7 @@
 kernel straight to protobuf's wire bytes.
 
 Built as protobuf objects, the tick's messages (the wrench, the drives' state and command, the force command,
-the markers) cost the control loop ~6 us each: upb's constructor and the recorder's checks, in Python. A row
+the markers, the tracked foot's pose) cost the control loop ~6 us each: upb's constructor and the recorder's checks, in Python. A row
 costs an `append` of its values; every batch (`Recorder.rows`) the kernel writes the bytes of all of them, and
 the recorder hands each to Foxglove's writer. The bytes are the ones upb writes for the same message, field for
 field (tests/test_schemas.py compares them for every message logged this way), so a log is the same whichever
@@ -10,7 +10,9 @@ wrote it; the layout is read from the message's descriptor, so a schema change c
 
 A layout takes a timestamp first (always written, as the recorder sets it), then scalar fields (double, bool,
 uint32, int32: proto3 leaves out zeros, -0.0 is written) and repeated ones of a fixed count per message (packed,
-never empty), and strings only as constants of the topic (a frame id, the joint names).
+never empty), messages of scalars (always written, as a builder that assigns their fields sets them: a
+PoseInFrame's pose, its position and orientation; their columns are named pose.position.x and so on), and strings
+only as constants of the topic (a frame id, the joint names).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from google.protobuf.message import Message
 from contract.errors import RecorderError
 
 # the kernel's operations: (kind, key byte, first column, count)
-_CONST, _DOUBLE, _UINT32, _INT32, _BOOL, _PACKED_DOUBLES, _PACKED_UINT32, _PACKED_INT32 = range(8)
+_CONST, _DOUBLE, _UINT32, _INT32, _BOOL, _PACKED_DOUBLES, _PACKED_UINT32, _PACKED_INT32, _BEGIN, _END = range(10)
+_MAX_DEPTH = 4  # nested messages within a row's message
 _SCALAR = {FieldDescriptor.TYPE_DOUBLE: _DOUBLE, FieldDescriptor.TYPE_UINT32: _UINT32,
            FieldDescriptor.TYPE_INT32: _INT32, FieldDescriptor.TYPE_BOOL: _BOOL}
 _PACKED = {_DOUBLE: _PACKED_DOUBLES, _UINT32: _PACKED_UINT32, _INT32: _PACKED_INT32}
@@ -54,35 +57,49 @@ class RowLayout:
         unknown = (set(constant) | set(repeat)) - {f.name for f in fields}
         if unknown:
             raise ValueError(f"{cls.DESCRIPTOR.full_name} has no field {', '.join(sorted(unknown))}")
-        ops: list[tuple[int, int, int, int]] = []
-        consts = bytearray()
+        self._op_list: list[tuple[int, int, int, int]] = []
+        self._const_bytes = bytearray()
         self.floats: list[str] = []  # column names, in row order
         self.ints: list[str] = []
         for f in fields[1:]:
             if f.name in constant:  # upb's own bytes of the field alone: left out where it is the default
                 data = cls(**{f.name: constant[f.name]}).SerializeToString()
                 if data:
-                    ops.append((_CONST, 0, len(consts), len(data)))
-                    consts += data
+                    self._op_list.append((_CONST, 0, len(self._const_bytes), len(data)))
+                    self._const_bytes += data
                 continue
-            kind = _SCALAR.get(f.type)
-            if kind is None or f.number > 15:
-                raise TypeError(f"{cls.DESCRIPTOR.full_name}.{f.name}: rows take double, bool, uint32 and int32 "
-                                "fields numbered below 16 (strings only as constants)")
-            names = self.floats if kind == _DOUBLE else self.ints
-            if f.is_repeated:
-                n = repeat.get(f.name)
-                if not n or kind == _BOOL:
-                    raise TypeError(f"{cls.DESCRIPTOR.full_name}.{f.name}: repeated; give its count in `repeat`")
-                ops.append((_PACKED[kind], f.number << 3 | 2, len(names), n))
-                names += [f"{f.name}[{k}]" for k in range(n)]
-            else:
-                ops.append((kind, f.number << 3 | _WIRE[kind], len(names), 1))
-                names.append(f.name)
+            self._add_field(cls.DESCRIPTOR.full_name, f, repeat.get(f.name), "", 0)
+        ops, consts = self._op_list, self._const_bytes
         self._ops = np.array(ops, dtype=np.int64).reshape(-1, 4)
         self._consts = np.frombuffer(bytes(consts), dtype=np.uint8) if consts else np.zeros(1, np.uint8)
-        self._row_bytes = 16 + len(consts) + sum(11 * c + 2 for _, _, _, c in ops)  # the most a row can take
+        self._row_bytes = 16 + len(consts) + sum(11 * c + 3 for _, _, _, c in ops)  # the most a row can take
         self.encode([], [], [])  # the kernel compiled (or loaded from numba's cache) now, not in a real-time loop
+
+    def _add_field(self, owner: str, f: Any, count: int | None, prefix: str, depth: int) -> None:
+        """The ops of field `f` (its columns named `prefix` + its name); a message field's own fields within it,
+        the message always written (set, as a builder that assigns its fields sets it), its scalars as columns."""
+        name = f"{prefix}{f.name}"
+        if f.number > 15:
+            raise TypeError(f"{owner}.{name}: rows take fields numbered below 16")
+        if f.type == FieldDescriptor.TYPE_MESSAGE and not f.is_repeated and depth < _MAX_DEPTH:
+            self._op_list.append((_BEGIN, f.number << 3 | 2, 0, 0))
+            for sub in sorted(f.message_type.fields, key=lambda g: g.number):
+                self._add_field(owner, sub, None, f"{name}.", depth + 1)
+            self._op_list.append((_END, 0, 0, 0))
+            return
+        kind = _SCALAR.get(f.type)
+        if kind is None:
+            raise TypeError(f"{owner}.{name}: rows take double, bool, uint32 and int32 fields and messages of them "
+                            "(strings only as constants)")
+        names = self.floats if kind == _DOUBLE else self.ints
+        if f.is_repeated:
+            if not count or kind == _BOOL or depth:
+                raise TypeError(f"{owner}.{name}: repeated; give its count in `repeat`")
+            self._op_list.append((_PACKED[kind], f.number << 3 | 2, len(names), count))
+            names += [f"{name}[{k}]" for k in range(count)]
+        else:
+            self._op_list.append((kind, f.number << 3 | _WIRE[kind], len(names), 1))
+            names.append(name)
 
     def encode(self, stamps: Sequence[int] | np.ndarray, floats: Sequence[Sequence[float]] | np.ndarray,
                ints: Sequence[Sequence[int]] | np.ndarray) -> tuple[bytes, list[int]]:
@@ -133,6 +150,8 @@ def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, c
     `f`: the float columns' bits (uint64)."""
     k = 0
     scratch = np.empty(16, dtype=np.uint8)
+    opened = np.empty(_MAX_DEPTH, dtype=np.int64)  # where each open nested message's key is
+    depth = 0
     for r in range(len(stamps)):
         offsets[r] = k
         t = stamps[r]
@@ -151,7 +170,15 @@ def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, c
         k += 2 + m
         for op in range(len(ops)):
             kind, key, col, count = ops[op, 0], ops[op, 1], ops[op, 2], ops[op, 3]
-            if kind == _CONST:
+            if kind == _BEGIN:  # its key and one byte for its length, which _END writes
+                out[k] = key
+                opened[depth] = k
+                depth += 1
+                k += 2
+            elif kind == _END:
+                depth -= 1
+                k = _close_nested(out, opened[depth], k)
+            elif kind == _CONST:
                 out[k:k + count] = consts[col:col + count]
                 k += count
             elif kind == _DOUBLE:
@@ -185,6 +212,21 @@ def _encode(stamps: np.ndarray, f: np.ndarray, i: np.ndarray, ops: np.ndarray, c
                 k += m
     offsets[len(stamps)] = k
     return k
+
+
+@numba.njit(cache=True)
+def _close_nested(out: np.ndarray, start: int, end: int) -> int:
+    """The length of the nested message whose key is at `start` and whose body ends at `end`, as a varint after
+    the key: in its one reserved byte, or with the body moved up for a longer one. The new end."""
+    body = end - start - 2
+    size = 1
+    while body >> (7 * size):
+        size += 1
+    if size > 1:
+        for b in range(end - 1, start + 1, -1):  # from the top: the body moves up over itself
+            out[b + size - 1] = out[b]
+    _varint(out, start + 1, np.uint64(body))
+    return end + size - 1
 
 
 ROWS_PER_BATCH = 64  # rows a topic gathers before they are written: at 1 kHz a 64 ms lag, and ~70 us of writing

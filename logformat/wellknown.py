@@ -93,6 +93,12 @@ def pose_in_frame(t_ns: int, frame_id: str, position: np.ndarray,
     return msg
 
 
+def pose_values(position: np.ndarray, R: np.ndarray | None = None) -> list[float]:
+    """A PoseInFrame's floats as its rows take them (`logformat.rows`, the pose's fields in number order): the
+    position's x, y, z, then the orientation's x, y, z, w, as `pose_in_frame` sets them."""
+    return [*np.asarray(position, dtype=float).tolist(), *_rotation_to_quaternion(np.eye(3) if R is None else R)]
+
+
 def depth_from_message(msg: RawImage) -> np.ndarray:
     """(H, W) depth in metres, NaN where the sensor had no return."""
     if msg.encoding != "16UC1":

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
 from contract.errors import DeviceError, DriveError
 from contract.leg import HOME, foot_pose_from_markers
@@ -109,6 +110,7 @@ class Rig:
             self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": SENSOR_FRAME})
             self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": WORLD_FRAME})
             self._marker_ints = marker_ints(len(self.kinematics.marker_model))
+            self._pose_rows = recorder.rows("/foot/pose", PoseInFrame, {"frame_id": WORLD_FRAME})
 
     # -- lifecycle ----------------------------------------------------------------------------
     def connect(self, timeout_s: float = 2.0) -> None:
@@ -321,8 +323,7 @@ class Rig:
             ints[:, 1], ints[:, 2] = m.visible, m.frame_number
             self._marker_rows.extend(m.t_ns, m.positions, ints)
         if obs.foot_tracked is not None and obs.markers is not None:
-            pose = wk.pose_in_frame(obs.markers.t_ns, WORLD_FRAME, obs.foot_tracked, obs.foot_rotation)
-            rec.write("/foot/pose", pose, obs.markers.t_ns)
+            self._pose_rows.append(obs.markers.t_ns, wk.pose_values(obs.foot_tracked, obs.foot_rotation), ())
 
     def _log_depth(self, frame: DepthObservation) -> None:
         rec = self.recorder

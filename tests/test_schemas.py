@@ -33,10 +33,12 @@ def test_the_docs_document_every_topic() -> None:
 def test_rows_are_the_bytes_upb_writes() -> None:
     """Every message the control tick logs as rows encodes, for any values, to what upb writes for the same
     message: NaN, inf, -0.0 and 0.0 (left out), negative int32, uint32 past a byte, bools, zero time parts."""
+    import functools
     import itertools
     import math
 
     import numpy as np
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
     from logformat.messages.drive_pb2 import DriveCommands, DriveStates
     from logformat.messages.markers_pb2 import MarkerSample
@@ -47,7 +49,7 @@ def test_rows_are_the_bytes_upb_writes() -> None:
     rng = np.random.default_rng(7)
     joints = {"node_id": [1, 2, 3], "joint": ["hip_abduction", "hip_flexion", "knee"]}
     layouts = [RowLayout(Wrench, {"frame_id": "ft_sensor"}), RowLayout(ForceCommand, {"frame_id": "world"}),
-               RowLayout(MarkerSample, {"frame_id": ""}),
+               RowLayout(MarkerSample, {"frame_id": ""}), RowLayout(PoseInFrame, {"frame_id": "world"}),
                RowLayout(DriveStates, joints, 3),
                RowLayout(DriveCommands, joints, {f: 3 for f in ("target_position", "target_velocity",
                                                                  "target_torque", "target_current", "controlword",
@@ -69,13 +71,14 @@ def test_rows_are_the_bytes_upb_writes() -> None:
             msg = layout.cls()
             for names, values in ((layout.floats, f), (layout.ints, i)):
                 for name, v in zip(names, values, strict=True):
-                    base = name.split("[")[0]
+                    *path, base = name.split("[")[0].split(".")  # a nested message's field: pose.position.x
+                    owner = functools.reduce(getattr, path, msg)
                     if "[" in name:
-                        getattr(msg, base).append(v)
+                        getattr(owner, base).append(v)
                     else:
-                        setattr(msg, base, v)
+                        setattr(owner, base, v)  # sets the messages around it too, as a builder does
             for name, v in (("frame_id", "ft_sensor" if layout.cls is Wrench else "world"),):
-                if name in fields and layout.cls in (Wrench, ForceCommand):
+                if name in fields and layout.cls in (Wrench, ForceCommand, PoseInFrame):
                     setattr(msg, name, v)
             if "node_id" in fields:
                 msg.node_id.extend(joints["node_id"])
@@ -88,6 +91,17 @@ def test_rows_are_the_bytes_upb_writes() -> None:
         data, offsets = layout.encode(stamps, floats, ints)
         got = [data[a:b] for a, b in itertools.pairwise(offsets)]
         assert got == want, layout.cls.__name__
+    # a nested message's body of 128 bytes or more takes a longer length: the body moves up behind it
+    from google.protobuf.internal.encoder import _VarintBytes
+
+    from logformat.rows import _close_nested
+
+    for size in (127, 128, 300, 20_000):
+        body = rng.integers(0, 256, size).astype(np.uint8)
+        out = np.zeros(size + 8, dtype=np.uint8)
+        out[0], out[2:2 + size] = 0x1A, body
+        end = _close_nested(out, 0, 2 + size)
+        assert out[:end].tobytes() == b"\x1a" + _VarintBytes(size) + body.tobytes()  # protobuf's own varint
     wrench = layouts[0]
     for ints in ([0, 2**32, 0, 0], [0, 0, 0, 2], [-1, 0, 0, 0]):  # uint32 past its range, a bool of 2, a uint32 < 0
         with pytest.raises(ValueError, match="outside its field's range"):
@@ -96,3 +110,4 @@ def test_rows_are_the_bytes_upb_writes() -> None:
         wrench.encode([-1], [[0.0] * 6], [[0] * 4])
     with pytest.raises(TypeError, match="strings only as constants"):
         RowLayout(Wrench)
+
