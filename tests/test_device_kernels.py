@@ -141,3 +141,31 @@ def test_the_gauge_kernel_gives_the_per_sample_codes_counts() -> None:
 def test_a_non_finite_wrench_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="non-finite wrench"):
         GaugeModel(ForceTorqueConfig()).sample(np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_the_simulated_markers_as_arrays_observe_what_their_frames_do() -> None:
+    """The in-process tracker takes the marker model's frames as arrays (`MarkerModel.draw`); the twin's NatNet
+    server sends them as objects (`frame_of`). Two models of one seed, one read each way, with occlusions and
+    skipped frame numbers: the same positions (the last known where occluded), visibility and frames lost."""
+    from rig.sim.devices import SimTracker
+    from rig.sim.markers import MarkerModel
+    from rig.tracker.config import TrackerConfig
+
+    cfg = TrackerConfig(dropout_probability=0.3)
+    by_arrays, by_frames = SimTracker(cfg, None), SimTracker(cfg, None)  # type: ignore[arg-type]  # no bench
+    a, b = MarkerModel(cfg, seed=4), MarkerModel(cfg, seed=4)
+    rng = np.random.default_rng(0)
+    hidden = 0
+    for k in range(300):
+        markers = rng.normal(0, 0.1, (3, 3))
+        if k % 37 == 5:  # a frame lost on the way
+            a.draw(markers), b.frame_of(0.0, markers)
+            continue
+        got = by_arrays._observe_arrays(*a.draw(markers), 1_000_000 * k)
+        want = by_frames._observe(b.frame_of(0.0, markers), 1_000_000 * k)
+        np.testing.assert_array_equal(got.positions, want.positions)
+        assert got.visible.tolist() == want.visible.tolist() and got.frame_number == want.frame_number
+        assert got.t_ns == want.t_ns
+        hidden += int((~got.visible).sum())
+    assert by_arrays.frames_lost == by_frames.frames_lost == 8
+    assert 200 < hidden < 400  # about 0.3 of 3 markers in 292 frames

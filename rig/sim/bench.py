@@ -25,7 +25,6 @@ from rig.sim.gauge import GaugeModel
 from rig.sim.markers import MarkerModel
 from rig.sim.motor import DriveBank
 from rig.sim.world import Simulation
-from rig.tracker.base import MocapFrame
 
 
 @dataclass
@@ -58,7 +57,7 @@ class SimBench:
         self.camera: DepthCamera = camera(cfg, self.sim)  # the config allows simulated kinds or none here
         self.epoch_ns = epoch_ns or time.time_ns()  # log time of simulated t = 0
         self.ft_sink: deque | None = None  # where F/T records go once a sensor streams
-        self.tracker_sink: deque[MocapFrame] | None = None
+        self.tracker_sink: deque[tuple[int, np.ndarray, np.ndarray]] | None = None  # MarkerModel.draw's frames
         self._rdt_sequence = 0
         self._ft_sent = 0
         self._ft_period = 1.0 / cfg.forcetorque.rate_hz
@@ -140,7 +139,7 @@ class SimBench:
         return self._rdt_sequence, self._ft_sent
 
     def _emit_markers(self, t: float, markers: np.ndarray) -> None:
-        frame = self.markers.frame_of(t, markers)
+        frame = self.markers.draw(markers)  # drawn with no tracker too: the noise is the same with or without one
         if self.tracker_sink is not None:
             self.tracker_sink.append(frame)
 

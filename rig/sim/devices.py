@@ -13,13 +13,15 @@ from __future__ import annotations
 from collections import deque
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from rig.drives import canopen as co
 from rig.drives.base import ERROR_CODE, Drives
 from rig.drives.config import DrivesConfig
 from rig.forcetorque.base import ForceTorqueSensor, WrenchSample
 from rig.forcetorque.config import ForceTorqueConfig
 from rig.sim import motor
-from rig.tracker.base import MarkerObservation, MocapFrame, Tracker
+from rig.tracker.base import MarkerObservation, Tracker
 from rig.tracker.config import TrackerConfig
 
 if TYPE_CHECKING:
@@ -111,7 +113,7 @@ class SimTracker(Tracker):
     def __init__(self, cfg: TrackerConfig, bench: SimBench, n_markers: int = 3) -> None:
         super().__init__(cfg, n_markers)
         self.bench = bench
-        self.frames: deque[MocapFrame] = deque()
+        self.frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque()  # rig.sim.markers.MarkerModel.draw's
 
     def connect(self) -> None:
         self.bench.tracker_sink = self.frames
@@ -126,5 +128,5 @@ class SimTracker(Tracker):
         self.check_connected()
         out = []
         while self.frames:
-            out.append(self._observe(self.frames.popleft(), t_ns))
+            out.append(self._observe_arrays(*self.frames.popleft(), t_ns))
         return out

@@ -16,10 +16,15 @@ class MarkerModel:
         self.frame = 0
         self.dropout_override: float | None = None  # fault injection
 
-    def frame_of(self, t: float, markers: np.ndarray) -> MocapFrame:
+    def draw(self, markers: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+        """The next frame as arrays: its number, the markers' noisy positions (n, 3) and which are occluded."""
         self.frame += 1
         p_drop = self.cfg.dropout_probability if self.dropout_override is None else self.dropout_override
-        noisy = (markers + self.rng.normal(0.0, self.cfg.noise_m, markers.shape)).tolist()
-        occluded = (self.rng.random(len(markers)) < p_drop).tolist()
-        return MocapFrame(self.frame, t, tuple(LabeledMarker(i, tuple(p), o)
-                                               for i, (p, o) in enumerate(zip(noisy, occluded, strict=True))))
+        noisy = markers + self.rng.normal(0.0, self.cfg.noise_m, markers.shape)
+        return self.frame, noisy, self.rng.random(len(markers)) < p_drop
+
+    def frame_of(self, t: float, markers: np.ndarray) -> MocapFrame:
+        """The next frame as NatNet carries it (the twin's server)."""
+        frame, noisy, occluded = self.draw(markers)
+        return MocapFrame(frame, t, tuple(LabeledMarker(i, tuple(p), o) for i, (p, o)
+                                          in enumerate(zip(noisy.tolist(), occluded.tolist(), strict=True))))

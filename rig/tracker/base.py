@@ -76,9 +76,7 @@ class Tracker(Device):
         """Every frame that arrived since the last call, oldest first."""
 
     def _observe(self, frame: MocapFrame, t_ns: int) -> MarkerObservation:
-        if self.last_frame is not None and frame.frame_number > self.last_frame + 1:
-            self.frames_lost += frame.frame_number - self.last_frame - 1
-        self.last_frame = frame.frame_number
+        self._count(frame.frame_number)
         self.visible[:] = False
         for m in frame.markers:
             if 0 <= m.marker_id < self.n_markers and not m.occluded:
@@ -86,3 +84,19 @@ class Tracker(Device):
                 self.visible[m.marker_id] = True
         return MarkerObservation(t_ns - self._latency_ns, frame.frame_number, self.positions.copy(),
                                  self.visible.copy())
+
+    def _observe_arrays(self, frame_number: int, positions: np.ndarray, occluded: np.ndarray,
+                        t_ns: int) -> MarkerObservation:
+        """`_observe` of a frame given as arrays, marker ids 0 .. n - 1 (the simulated markers' frames)."""
+        self._count(frame_number)
+        n = min(len(positions), self.n_markers)
+        self.visible[:] = False
+        self.visible[:n] = ~occluded[:n]
+        self.positions[self.visible] = positions[:n][self.visible[:n]]
+        return MarkerObservation(t_ns - self._latency_ns, frame_number, self.positions.copy(), self.visible.copy())
+
+    def _count(self, frame_number: int) -> None:
+        """Frames lost: the numbers skipped since the last frame."""
+        if self.last_frame is not None and frame_number > self.last_frame + 1:
+            self.frames_lost += frame_number - self.last_frame - 1
+        self.last_frame = frame_number
