@@ -6,7 +6,8 @@ the markers, the tracked foot's pose) cost the control loop ~6 us each: upb's co
 checks, in Python. A row costs an `append` of its values; every batch (`Recorder.rows`) the kernel writes the
 bytes of all of them, and the recorder hands each to Foxglove's writer. The bytes are the ones upb writes for the
 same message, field for field (tests/test_schemas.py compares them for every message logged this way), so a log
-is the same whichever wrote it; the layout is read from the message's descriptor, so a schema change cannot drift from it.
+is the same whichever wrote it; the layout is read from the message's descriptor, so a schema change cannot
+drift from it.
 
 A layout takes a timestamp first (always written, as the recorder sets it), then scalar fields (double, bool,
 uint32, int32: proto3 leaves out zeros, -0.0 is written) and repeated ones of a fixed count per message (packed,
