@@ -262,27 +262,29 @@ def _slide_newest(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: in
     """:func:`slide` of the newest frame alone, the same floating-point operations on the same values (so the same
     bits): the prober's slip test, which asks only that frame, in O(1) for markers (n = 1)."""
     t = np.asarray(t_ns, dtype=np.int64)
+    xy = np.asarray(xy, dtype=float)[:, :2]
     i = len(t) - 1
-    xy = np.asarray(xy, dtype=float)
-    if n <= 1:
-        spread = 0
-        def at(k: int) -> np.ndarray:
-            return xy[k, :2]
-    else:  # smoothed()'s cumulative sum over the phase's frames, as it has it
-        c = np.cumsum(np.vstack([np.zeros((1, 2)), xy[:, :2]]), axis=0)
+    spread, cumulative = 0, None
+    if n > 1:  # smoothed()'s cumulative sum over the phase's frames, as it has it
         spread = int((n - 1) * sample_period_s(t, fallback_s=0.0) * 1e9)
-        def at(k: int) -> np.ndarray:
-            lo = max(k + 1 - n, 0)
-            return (c[k + 1] - c[lo]) / np.float64(k + 1 - lo)
+        cumulative = np.cumsum(np.vstack([np.zeros((1, 2)), xy]), axis=0)
     ref = np.asarray(reference, dtype=float)[..., :2]
-    s = at(i)
+    s = _mean_at(xy, cumulative, i, n)
     d = s - (ref[i] if ref.ndim == 2 else ref)
     old = int(np.searchsorted(t, t[i] - SPEED_SPAN_NS - spread, side="right")) - 1
     speed = 0.0
     if old >= 0:
-        step = s - at(old)
+        step = s - _mean_at(xy, cumulative, old, n)
         speed = float(np.hypot(step[0], step[1]) / (int(t[i] - t[old] - spread) * 1e-9))
     return float(np.hypot(d[0], d[1])), speed
+
+
+def _mean_at(xy: np.ndarray, cumulative: np.ndarray | None, k: int, n: int) -> np.ndarray:
+    """smoothed(xy, n)[k] from smoothed()'s own cumulative sum (None: n = 1, the frame itself)."""
+    if cumulative is None:
+        return cast(np.ndarray, xy[k])
+    lo = max(k + 1 - n, 0)
+    return cast(np.ndarray, (cumulative[k + 1] - cumulative[lo]) / np.float64(k + 1 - lo))
 
 
 def find_slip(t_ns: np.ndarray, xy: np.ndarray, reference: np.ndarray, n: int, p: ProbeProtocol,
