@@ -4,8 +4,8 @@ step rate of the same model (the limit), and real-time mode timing at a 1 kHz co
     .venv/bin/python bench/bench_rig.py [--quick]
 
 Goals (each printed beside its number): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds
-grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.07 of the raw mj_step rate measured in the same run
-(the host's speed cancels), and >= 3x in twin mode, whose tick costs no more than the sim tick plus python-can's
+grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.07 of the raw mj_step rate measured around it (three
+runs, each between two measurements of the limit, the median printed: the host's speed cancels), and >= 3x in twin mode, whose tick costs no more than the sim tick plus python-can's
 bus for the frames a tick sends (measured here too); a live view keeps >= 0.9 of that; 1 kHz real-time control
 against a twin process with logging on at p99 lateness <= 0.3 ms over 60 s, the rig's CPU time per tick
 <= 150 µs median. Where the simulated tick's time goes, part by
@@ -85,26 +85,47 @@ def bus_cost_us(frames: int, n: int = 2000) -> float:
 TWIN_FRAMES_PER_TICK = 13  # 6 RPDOs and a SYNC from the master, 6 TPDOs back (heartbeats aside)
 
 
-def sessions(tmp: Path, grid: str) -> None:
+def sessions(tmp: Path, grid: str, repeats: int = 3) -> None:
+    """The sim session `repeats` times, each between two measurements of the raw mj_step rate (this host's speed
+    swings by up to 1.8x within minutes: a ratio holds only against the limit measured around it); the median
+    pair is the one printed against the goals. Then the twin session once, against the last limit."""
     base = apply_overrides(RigConfig.load("virtual"), terrain="blocks")
-    limit = mj_step_limit(base, 2.0)
-    print(f"raw mj_step on the bench model (blocks, foot in contact): {limit:.1f}x real time (the limit)")
-    tick_us = {}
-    for mode, goal in (("sim", 10.0), ("twin", 3.0)):
-        cfg = base.with_mode(mode)
-        start = time.perf_counter()
-        summary, _ = probe_session(cfg, parse_footholds(grid), tmp / f"{mode}.mcap", progress=False)
-        wall = time.perf_counter() - start
-        rtf = summary["realtime_factor"]
-        tick_us[mode] = 1e6 * cfg.drives.sync_period_s / rtf
-        share = "goal >= 0.07" if mode == "sim" else "no goal"
-        print(f"{mode:>4} mode, blocks {grid}, full logging: {rtf:.2f}x real time (goal >= {goal:g}x), "
-              f"{rtf / limit:.3f} of the mj_step limit ({share}); {summary['sim_time_s']:.1f} s simulated in "
-              f"{wall:.1f} s, mu_F median {summary['mu_f']['median']:.3f}; {tick_us[mode]:.0f} µs per tick")
+    pairs = []
+    for _ in range(repeats):
+        before = mj_step_limit(base, 1.0)
+        summary, wall = _session(base.with_mode("sim"), grid, tmp / f"sim{len(pairs)}.mcap")
+        limit = 0.5 * (before + mj_step_limit(base, 1.0))
+        pairs.append((summary["realtime_factor"] / limit, limit, summary, wall))
+        print(f"  sim run {len(pairs)}: {summary['realtime_factor']:.2f}x real time against mj_step {limit:.1f}x "
+              f"around it: {pairs[-1][0]:.3f} of the limit")
+    _, limit, summary, wall = sorted(pairs, key=lambda p: p[0])[len(pairs) // 2]
+    print(f"raw mj_step on the bench model (blocks, foot in contact): {limit:.1f}x real time (the limit, around the "
+          "median run)")
+    tick_us = {"sim": _report("sim", 10.0, base.with_mode("sim"), grid, summary, wall, limit)}
+    twin = base.with_mode("twin")
+    summary, wall = _session(twin, grid, tmp / "twin.mcap")
+    tick_us["twin"] = _report("twin", 3.0, twin, grid, summary, wall, limit)
     bus = bus_cost_us(TWIN_FRAMES_PER_TICK)
     print(f"twin tick {tick_us['twin']:.0f} µs against the sim tick plus python-can's bus for its "
           f"{TWIN_FRAMES_PER_TICK} frames, {tick_us['sim']:.0f} + {bus:.0f} = {tick_us['sim'] + bus:.0f} µs "
           "(goal: <=)")
+
+
+def _session(cfg: RigConfig, grid: str, path: Path) -> tuple[dict, float]:
+    start = time.perf_counter()
+    summary, _ = probe_session(cfg, parse_footholds(grid), path, progress=False)
+    return summary, time.perf_counter() - start
+
+
+def _report(mode: str, goal: float, cfg: RigConfig, grid: str, summary: dict, wall: float, limit: float) -> float:
+    """The session's line against its goals; its µs per tick."""
+    rtf = summary["realtime_factor"]
+    share = "goal >= 0.07" if mode == "sim" else "no goal"
+    tick_us = 1e6 * cfg.drives.sync_period_s / rtf
+    print(f"{mode:>4} mode, blocks {grid}, full logging: {rtf:.2f}x real time (goal >= {goal:g}x), "
+          f"{rtf / limit:.3f} of the mj_step limit ({share}); {summary['sim_time_s']:.1f} s simulated in "
+          f"{wall:.1f} s, mu_F median {summary['mu_f']['median']:.3f}; {tick_us:.0f} µs per tick")
+    return tick_us
 
 
 _CLIENT = """
@@ -204,7 +225,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     q = parser.parse_args().quick
     with tempfile.TemporaryDirectory() as d:
-        sessions(Path(d), "grid:2x2" if q else "grid:3x3")
+        sessions(Path(d), "grid:2x2" if q else "grid:3x3", 1 if q else 3)
         live_overhead(Path(d), "grid:2x2")
         for logging, compression in (("off", "zstd"), ("inline", "lz4"), ("inline", "zstd"), ("threaded", "lz4")):
             realtime(3.0 if q else 60.0, Path(d), logging, compression)  # inline lz4: what sessions use
