@@ -4,12 +4,12 @@ step rate of the same model (the limit), and real-time mode timing at a 1 kHz co
     .venv/bin/python bench/bench_rig.py [--quick]
 
 Goals (each printed beside its number): the blocks 3x3 session (`footprobe probe --terrain blocks --footholds
-grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.07 of the raw mj_step rate measured around it (three
-runs, each between two measurements of the limit, the median printed: the host's speed cancels), and >= 3x in twin mode, whose tick costs no more than the sim tick plus python-can's
-bus for the frames a tick sends (measured here too); a live view keeps >= 0.9 of that; 1 kHz real-time control
-against a twin process with logging on at p99 lateness <= 0.3 ms over 60 s, the rig's CPU time per tick
-<= 150 µs median. Where the simulated tick's time goes, part by
-part: bench/bench_tick.py.
+grid:3x3`, full logging) at >= 10x real time in sim mode, >= 0.07 of the raw mj_step rate measured around it
+(three runs, each between two measurements of the limit, the median printed: the host's speed cancels), and >= 3x
+in twin mode, whose tick costs no more than the sim tick plus python-can's bus for the frames a tick sends
+(measured here too); a live view keeps >= 0.9 of that; 1 kHz real-time control against a twin process with
+logging on at p99 lateness <= 0.3 ms over 60 s, the rig's CPU time per tick <= 150 µs median. Where the simulated
+tick's time goes, part by part: bench/bench_tick.py.
 """
 
 from __future__ import annotations
