@@ -186,9 +186,12 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
         clock = WallClock()
         rig = Rig(cfg, clock, make_devices(cfg))
         rig.connect(10.0)
+        # as open_rig does on the wall clock, before the drives are enabled: a full collection of the numba-sized
+        # heap takes ~0.1 s, and an enabled drive that misses its RPDOs for 50 ms faults (it did here, until
+        # 2026-12-25: the runs before measured a rig whose drives had faulted at the start)
+        freeze_heap()
         rig.enable(2.0)
-        freeze_heap()  # as open_rig does on the wall clock: a full collection of the numba-sized heap takes ~0.1 s
-        for _ in range(20):  # the clock catches up with the freeze's pause before it is measured
+        for _ in range(20):  # the clock settles before it is measured
             rig.tick()
         clock.lateness.clear()
         cpu: list[float] = []  # the loop's CPU time per period (thread time: the sleep excluded, the slack's work not)
@@ -208,6 +211,9 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
                 rig.recorder = None
         else:
             probe_motion(rig, int(seconds / rig.period))
+        if rig.drives.faulted() or not rig.drives.all_enabled():
+            raise RuntimeError(f"the drives did not stay enabled through the run (faulted: {rig.drives.faulted()}, "
+                               f"EMCY {rig.drives.emcy}): its numbers would be a stopped rig's")
         late = np.asarray(clock.lateness)
         paced = len(late) * rig.period / max(time.monotonic() - start, 1e-9)
         rig.close()
