@@ -5,7 +5,7 @@ numba compiles a kernel at its first call and caches the machine code beside its
 by the first session, the first twin process and every test process that gets there first. Here it is paid once,
 at setup; afterwards each process loads the cache in about 0.1 s. numba compiles on one thread, so the two halves
 (the contacts and the sweep; the control tick's) compile in two processes where there are two cores: 32 s cold
-becomes about 17 s on this project's 2-core machine, the larger part of a fresh clone's `make demo` setup."""
+became 22 s on this project's 2-core machine, a third of a fresh clone's `make demo` setup."""
 
 from __future__ import annotations
 

@@ -300,14 +300,13 @@ class Prober:
                     return
                 if t > self.p.phase_timeout_s:
                     raise ProbeAbort("tangential ramp timed out")
-        finally:  # an abort keeps what the ramp measured
+        except BaseException:  # an abort (or Ctrl-C) keeps what the ramp measured
             self._traces(res, forces)
+            raise
 
     def _traces(self, res: ProbeResult, forces: list[np.ndarray]) -> None:
-        """The ramp's μ and push direction per tick from its contact forces, all at once (once: the same values
-        as one a tick). While the foot slides the normal force collapses and the ratio means nothing: NaN."""
-        if len(res.mu_trace) == len(forces):
-            return
+        """The ramp's μ and push direction per tick from its contact forces, all at once: the same values as one a
+        tick. While the foot slides the normal force collapses and the ratio means nothing: NaN."""
         f = np.array(forces).reshape(-1, 3)
         res.mu_trace = force_ratio(f, self.p.loaded_n).tolist()
         res.dir_trace = push_direction(f).tolist()

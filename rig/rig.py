@@ -109,7 +109,7 @@ class Rig:
             self._command_rows = recorder.rows("/drives/command", DriveCommands, joints, len(nodes))
             self._wrench_rows = recorder.rows("/ft/wrench", Wrench, {"frame_id": SENSOR_FRAME})
             self._marker_rows = recorder.rows("/tracker/markers", MarkerSample, {"frame_id": WORLD_FRAME})
-            self._marker_ints = marker_ints(len(self.kinematics.marker_model))
+            self._marker_ints = marker_ints(self.tracker.n_markers)  # every observation has the tracker's markers
             self._pose_rows = recorder.rows("/foot/pose", PoseInFrame, {"frame_id": WORLD_FRAME})
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -317,9 +317,7 @@ class Rig:
             for w, t_ns in zip(obs.wrench, stamps, strict=True):  # logged at the tick that received them
                 rows.append(t_ns, w.values, (w.status, w.rdt_sequence, w.ft_sequence, w.saturated), obs.t_ns)
         for m in markers:  # a row per marker: its index, visibility and the frame's number
-            if len(m.visible) > len(self._marker_ints):  # a tracker that reports more markers than the model's
-                self._marker_ints = marker_ints(len(m.visible))
-            ints = self._marker_ints[:len(m.visible)]
+            ints = self._marker_ints
             ints[:, 1], ints[:, 2] = m.visible, m.frame_number
             self._marker_rows.extend(m.t_ns, m.positions, ints)
         if obs.foot_tracked is not None and obs.markers is not None:
