@@ -31,6 +31,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from contract.errors import LogError
 from logformat.checksum import CRC_KEY, crc_matches
+from logformat.columns import Program
 from logformat.messages.probe_pb2 import ProbeEvent
 from logformat.records import (
     DAMAGE,
@@ -259,6 +260,12 @@ class Log:
         (legal MCAP: a writer that batches one topic while writing others) are merged as one.
         """
         (cid,) = [c for c, ch in self.summary.channels.items() if ch.topic == topic]
+        for group in self._chunk_groups(cid):
+            yield from self._chunk_group_messages(group, cid)
+
+    def _chunk_groups(self, cid: int) -> list[list[ChunkIndex]]:
+        """The chunks holding channel `cid`, in the order of the channel's first time in each; chunks whose times
+        for it overlap in one group."""
         chunks = []
         for chunk in self.summary.chunk_indexes:
             if cid in chunk.message_index_offsets:
@@ -266,34 +273,70 @@ class Log:
                 if len(times):
                     chunks.append((int(times.min()), int(times.max()), chunk.chunk_start_offset, chunk))
         chunks.sort(key=lambda c: (c[0], c[2]))
-        group: list[ChunkIndex] = []
+        groups: list[list[ChunkIndex]] = []
         group_end = 0
         for first, last, _, chunk in chunks:
-            if group and first < group_end:  # overlaps the group: merged with it
-                group.append(chunk)
+            if groups and first < group_end:  # overlaps the group: merged with it
+                groups[-1].append(chunk)
             else:
-                yield from self._chunk_group_messages(group, cid)
-                group = [chunk]
-            group_end = max(group_end, last) if len(group) > 1 else last
-        yield from self._chunk_group_messages(group, cid)
+                groups.append([chunk])
+            group_end = max(group_end, last) if len(groups[-1]) > 1 else last
+        return groups
 
     def _chunk_group_messages(self, group: list[ChunkIndex], cid: int) -> Iterator[tuple[int, bytes]]:
         """The channel's messages of these chunks, sorted by (log time, chunk's place in the file, offset)."""
-        entries: list[tuple[int, int, int, bytes, int, int]] = []
-        for chunk in group:
+        if not group:
+            return
+        data, times, starts, ends = self._chunk_group_arrays(group, cid)
+        for t_ns, a, b in zip(times.tolist(), starts.tolist(), ends.tolist(), strict=True):
+            yield t_ns, data[a:b]
+
+    def _chunk_group_arrays(self, group: list[ChunkIndex], cid: int) -> tuple[bytes, np.ndarray, np.ndarray,
+                                                                              np.ndarray]:
+        """The records of these chunks (one after another in file order) and the channel's messages in them:
+        log times, payload starts and ends, sorted by (log time, place in the file)."""
+        datas, times, starts, ends = [], [], [], []
+        base = 0
+        for chunk in sorted(group, key=lambda c: c.chunk_start_offset):
             data = chunk_data(self._stream, chunk, self._verified)
             index, sizes = message_index(self._stream, chunk, cid, data)
-            if len(group) == 1:
-                order = np.lexsort((index[:, 1], index[:, 0]))
-                for (t_ns, offset), size in zip(index[order].tolist(), sizes[order].tolist(), strict=True):
-                    yield t_ns, data[offset + MESSAGE_DATA: offset + RECORD_HEAD + size]
-                return
-            entries += [(t_ns, chunk.chunk_start_offset, offset, data, offset + MESSAGE_DATA,
-                         offset + RECORD_HEAD + size)
-                        for (t_ns, offset), size in zip(index.tolist(), sizes.tolist(), strict=True)]
-        entries.sort(key=lambda e: (e[0], e[1], e[2]))
-        for t_ns, _, _, data, a, b in entries:
-            yield t_ns, data[a:b]
+            offsets = index[:, 1].astype(np.int64) + base
+            datas.append(data)
+            times.append(index[:, 0].astype(np.int64))
+            starts.append(offsets + MESSAGE_DATA)
+            ends.append(offsets + RECORD_HEAD + sizes.astype(np.int64))
+            base += len(data)
+        t, a, b = np.concatenate(times), np.concatenate(starts), np.concatenate(ends)
+        order = np.lexsort((a, t))
+        return datas[0] if len(datas) == 1 else b"".join(datas), t[order], a[order], b[order]
+
+    def _decoded(self, topic: str, cls: type[Message], names: list[str], rows: bool,
+                 stamped: bool) -> TimeSeries | None:
+        """`series` by the compiled decoder (`logformat.columns`); None where it does not take the topic or its
+        bytes (protobuf's parser then reads them, and says what is wrong)."""
+        program = Program.build(cls.DESCRIPTOR, names, rows, stamped)
+        cids = [c for c, ch in self.summary.channels.items() if ch.topic == topic]
+        if program is None or not self.summary.chunk_indexes or len(cids) != 1:
+            return None
+        times: list[np.ndarray] = []
+
+        def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:  # one in memory at a time
+            with self._damage_is_an_error():
+                for group in self._chunk_groups(cids[0]):
+                    data, t, a, b = self._chunk_group_arrays(group, cids[0])
+                    times.append(t)
+                    yield np.frombuffer(data, np.uint8), a, b
+
+        decoded = program.decode(chunks(), rows)
+        if decoded is None:
+            return None
+        values, stamps, counts = decoded
+        t_ns = np.concatenate(times) if times else np.zeros(0, np.int64)
+        columns = {"t_ns": np.repeat(t_ns, counts) if rows else t_ns}
+        if stamped:
+            assert stamps is not None
+            columns[STAMP] = stamps
+        return TimeSeries(topic, columns | values)
 
     def series(self, topic: str, fields: Iterable[str] | None = None) -> TimeSeries:
         """All messages of one topic as numpy columns (all scalar fields, or only `fields`: much quicker on
@@ -308,6 +351,9 @@ class Log:
         if is_rows(cls.DESCRIPTOR):
             return self._row_series(topic, cls, fields, stamped)
         every = selected(topic, scalar_descriptors(cls.DESCRIPTOR), fields)
+        decoded = self._decoded(topic, cls, [name for name, _ in every], False, stamped)
+        if decoded is not None:
+            return decoded
         paths = [tuple(name.split(".")) for name, _ in every]
         flat = all(len(p) == 1 for p in paths)
         values: list[list] = [[] for _ in every]
@@ -337,6 +383,9 @@ class Log:
         at its message's log time, as the one-message-per-joint layout of older logs reads."""
         arrays: list[tuple[str, Any]] = [(fd.name, fd) for fd in cls.DESCRIPTOR.fields if fd.is_repeated]
         every = selected(topic, arrays, fields)
+        decoded = self._decoded(topic, cls, [name for name, _ in every], True, stamped)
+        if decoded is not None:
+            return decoded
         first, *others = [name for name, _ in arrays]
         values: list[list] = [[] for _ in every]
         times: list[int] = []

@@ -1,11 +1,11 @@
 """Compile every numba kernel footprobe runs into numba's cache: ``python -m rig.kernels`` (``make setup`` runs it).
 
 numba compiles a kernel at its first call and caches the machine code beside its source (``__pycache__``). On a
-2-core machine the first compile of the contact, kinematics, logging and sweep kernels takes tens of seconds, paid
-by the first session, the first twin process and every test process that gets there first. Here it is paid once,
-at setup; afterwards each process loads the cache in about 0.1 s. numba compiles on one thread, so the two halves
-(the contacts and the sweep; the control tick's) compile in two processes where there are two cores: 32 s cold
-became 22 s on this project's 2-core machine, a third of a fresh clone's `make demo` setup."""
+2-core machine the first compile of the contact, kinematics, logging, log reading and sweep kernels takes tens of
+seconds, paid by the first session, the first twin process and every test process that gets there first. Here it
+is paid once, at setup; afterwards each process loads the cache in about 0.1 s. numba compiles on one thread, so
+the two halves (the contacts, the sweep and the log reader's: 13 s cold; the control tick's: 11 s) compile in two
+processes where there are two cores."""
 
 from __future__ import annotations
 
@@ -18,12 +18,14 @@ import numpy as np
 
 from contract.contact import compile_kernels, sweep_contacts
 from contract.viewer import die_with_parent
+from logformat.columns import compile_kernels as compile_columns
 
 
 def compile_contacts() -> None:
     compile_kernels()  # the simulator's contacts
     # the forward model's sweep (analysis.forward.forward_table), with the argument types it passes
     sweep_contacts(np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.8]]), np.zeros(4), 5.0, 2.0)
+    compile_columns()  # the logs' column decoder (Log.series)
 
 
 def compile_tick() -> None:
