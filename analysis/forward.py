@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
@@ -47,6 +49,32 @@ def foothold_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
                       tolerance: float = DEM_CONTACT_TOLERANCE_M, cell_m: float = DEM_CONTACT_CELL_M,
                       settle_mu: float | np.ndarray = DEM_SETTLE_FRICTION,
                       max_contacts: int = MAX_CONTACTS) -> np.ndarray:
+    """:func:`resting_contacts`, remembered for the last few DEMs and footholds by their contents: `footprobe
+    explore --compare` runs every strategy on the same scan's DEM and lattice (a second each, of a session's
+    seven at 20 probes)."""
+    xy = np.ascontiguousarray(np.atleast_2d(np.asarray(xy, dtype=float)).reshape(-1, 2))
+    settle = np.ascontiguousarray(np.broadcast_to(np.asarray(settle_mu, dtype=float), (len(xy),)))
+    digest = hashlib.blake2b(digest_size=16)
+    for part in (np.ascontiguousarray(dem.heights), xy, settle,
+                 np.array([dem.cell_size, *dem.origin, radius, tolerance, cell_m, max_contacts, *dem.heights.shape])):
+        digest.update(part.tobytes())
+    key = digest.digest()
+    if key not in _CONTACTS_SEEN:
+        _CONTACTS_SEEN[key] = resting_contacts(dem, xy, radius, tolerance, cell_m, settle, max_contacts)
+        while len(_CONTACTS_SEEN) > _CONTACTS_KEPT:
+            _CONTACTS_SEEN.popitem(last=False)
+    _CONTACTS_SEEN.move_to_end(key)
+    return _CONTACTS_SEEN[key].copy()
+
+
+_CONTACTS_KEPT = 8
+_CONTACTS_SEEN: OrderedDict[bytes, np.ndarray] = OrderedDict()
+
+
+def resting_contacts(dem: Dem, xy: np.ndarray, radius: float = FOOT_RADIUS,
+                     tolerance: float = DEM_CONTACT_TOLERANCE_M, cell_m: float = DEM_CONTACT_CELL_M,
+                     settle_mu: float | np.ndarray = DEM_SETTLE_FRICTION,
+                     max_contacts: int = MAX_CONTACTS) -> np.ndarray:
     """The contact normals (n, max_contacts, 3) of a ball resting at each foothold (x, y) on the DEM's surface,
     closest first, NaN-padded; all NaN where a block the ball can touch (its radius and the settle's slide) is
     a hole in the DEM or off it.

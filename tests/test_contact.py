@@ -326,3 +326,24 @@ def test_a_hole_the_ball_cannot_touch_leaves_its_contacts_and_one_it_can_touch_l
     under[148:156, 150:158] = np.nan  # an 8 mm hole under the first foothold
     got = foothold_contacts(Dem(under, 1e-3, (ax[0], ax[0])), xy)
     assert np.isnan(got[0]).all() and np.isfinite(got[1:, 0]).all()
+
+
+def test_the_contacts_of_the_same_dem_and_footholds_are_remembered_and_of_another_are_not() -> None:
+    """`explore --compare` asks for the contacts of one scan's DEM once per strategy: the same contents give the
+    same contacts (a caller changing its copy changes nothing), one height more gives the DEM's own."""
+    from analysis.dem import Dem
+    from analysis.forward import foothold_contacts, resting_contacts
+
+    ax = (np.arange(121) - 60) * 1e-3
+    xx, yy = np.meshgrid(ax, ax)
+    heights = 0.004 * np.sin(60 * xx) * np.cos(50 * yy)
+    xy = np.array([[0.0, 0.0], [0.01, -0.012]])
+    first = foothold_contacts(Dem(heights, 1e-3, (ax[0], ax[0])), xy)
+    first[:] = 0.0
+    again = foothold_contacts(Dem(heights.copy(), 1e-3, (ax[0], ax[0])), xy.copy())
+    np.testing.assert_array_equal(again, resting_contacts(Dem(heights, 1e-3, (ax[0], ax[0])), xy))
+    bumped = heights.copy()
+    bumped[60, 60] += 0.003  # a pebble under the first foothold
+    other = foothold_contacts(Dem(bumped, 1e-3, (ax[0], ax[0])), xy)
+    np.testing.assert_array_equal(other, resting_contacts(Dem(bumped, 1e-3, (ax[0], ax[0])), xy))
+    assert not np.array_equal(other[0], again[0])
