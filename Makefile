@@ -13,8 +13,9 @@ export UV_PYTHON := $(PYTHON)
 export UV_PYTHON_DOWNLOADS := never
 # the platform's certificate store too, as pip does: labs behind a TLS-inspecting proxy add their CA there
 export UV_SYSTEM_CERTS ?= 1
-# bytecode at install, as pip does: the first import of each package is not paid by a session or a test
-export UV_COMPILE_BYTECODE := 1
+# no bytecode at install: compiling all 12,600 files of the locked packages took 15 s of a fresh clone's setup, while
+# the few thousand modules a session imports compile on first import in 4 s (and are cached in __pycache__ then)
+export UV_COMPILE_BYTECODE := 0
 export MUJOCO_GL ?= egl
 export RERUN_ANALYTICS := false
 
