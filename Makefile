@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.footprobe-installed
-# uv, pinned, in a small venv of its own: it installs exactly uv.lock into .venv (`make lock` moves the lock).
+# uv, pinned, in .uv/ of its own: it installs exactly uv.lock into .venv (`make lock` moves the lock).
 UV_VERSION := 0.13.15
 UV := .uv/bin/uv
 UV_STAMP := .uv/uv-$(UV_VERSION).installed
@@ -45,10 +45,12 @@ schemas: $(STAMP)
 
 setup: $(STAMP)
 
+# uv's wheel into .uv/ with the system's pip (3 s); where the system has no pip, a venv of its own (8 s: ensurepip)
 $(UV_STAMP):
 	@rm -rf .uv
-	$(PYTHON) -m venv .uv
-	.uv/bin/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
+	$(PYTHON) -m pip install -q --disable-pip-version-check --target .uv uv==$(UV_VERSION) 2>/dev/null || \
+	  { rm -rf .uv && $(PYTHON) -m venv .uv && .uv/bin/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION); }
+	@test -x $(UV) || { echo "error: uv $(UV_VERSION) did not install into .uv/" >&2; exit 1; }
 	@touch $@
 
 # Fails when pyproject.toml and uv.lock disagree: a dependency changed without `make lock`.
