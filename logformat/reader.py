@@ -100,6 +100,10 @@ class DepthFrame:
 class Log:
     """An indexed footprobe log. Use :meth:`open`; it fails clearly on truncated or foreign files."""
 
+    # `series` through the compiled column decoder (logformat.columns); False: every topic through protobuf's
+    # objects, the reference it is tested and benchmarked against
+    column_decoder = True
+
     def __init__(self, path: Path, stream: io.BufferedReader, summary: Summary) -> None:
         self.path = path
         self._stream = stream
@@ -314,6 +318,8 @@ class Log:
                  stamped: bool) -> TimeSeries | None:
         """`series` by the compiled decoder (`logformat.columns`); None where it does not take the topic or its
         bytes (protobuf's parser then reads them, and says what is wrong)."""
+        if not self.column_decoder:
+            return None
         program = Program.build(cls.DESCRIPTOR, names, rows, stamped)
         cids = [c for c, ch in self.summary.channels.items() if ch.topic == topic]
         if program is None or not self.summary.chunk_indexes or len(cids) != 1:

@@ -267,9 +267,8 @@ def _protobuf_series(log: Any, topic: str, fields: list[str] | None) -> dict[str
     from logformat.reader import Log
 
     assert isinstance(log, Log)
-    decoded = Log._decoded
+    log.column_decoder = False
     try:
-        Log._decoded = lambda *args, **kwargs: None  # type: ignore[method-assign]
         return dict(log.series(topic, fields))
     finally:
-        Log._decoded = decoded  # type: ignore[method-assign]
+        log.column_decoder = True
