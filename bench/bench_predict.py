@@ -71,6 +71,7 @@ def accuracy(logs: dict[str, Path], seeds: int, contact_scale: str = "cv") -> tu
         fitted: dict[str, list[float]] = {}
         calib: dict[str, dict[str, list]] = {}
         chosen: list[str] = []
+        pooled: dict[str, list[np.ndarray]] = {"mu": []}
         for seed in range(seeds):
             for t in targets:
                 split = make_split(parts, None, t, seed)
@@ -79,6 +80,9 @@ def accuracy(logs: dict[str, Path], seeds: int, contact_scale: str = "cv") -> tu
                 chosen.append(f"{1e3 * scale['cell_m']:g}/{1e3 * scale['tolerance_m']:g} mm")
                 models = {"cluster": cluster} | fit_others(split, prediction, params)
                 calibrate_models(split, prediction, models, params)
+                pooled["mu"].append(split.test.mu)
+                for name, pred in prediction.filled_preds.items():
+                    pooled.setdefault(name, []).append(np.asarray(pred, dtype=float))
                 for m in prediction.models:
                     scores.setdefault(m["name"], []).append(m["mae"])
                     if "friction" in m:
@@ -107,7 +111,22 @@ def accuracy(logs: dict[str, Path], seeds: int, contact_scale: str = "cv") -> tu
             print(f"  {name} fits friction {np.mean(v):.3f} ({min(v):.3f}-{max(v):.3f}; simulated 0.8, "
                   "goal within 0.03)")
         goals_37(terrain, scores, calib)
+        hindsight_blend({k: np.concatenate(v) for k, v in pooled.items()})
     return natural_parts, params
+
+
+def hindsight_blend(pooled: dict[str, np.ndarray]) -> None:
+    """The best mean of two non-oracle models (with their fallbacks), its weight chosen on the tested labels
+    themselves: a bound on what any blend chosen by cross-validation on the training footholds can reach."""
+    from analysis.choices import ORACLES
+
+    mu = pooled.pop("mu")
+    names = [n for n in pooled if n not in ORACLES]
+    best = min((float(np.mean(np.abs(w * pooled[a] + (1 - w) * pooled[b] - mu))), a, b, float(w))
+               for i, a in enumerate(names) for b in names[i + 1:] for w in np.linspace(0, 1, 21))
+    oracle = float(np.mean(np.abs(pooled["forward_oracle"] - mu)))
+    print(f"  the best blend in hindsight (weights chosen on the tested labels): {best[3]:.2f} {best[1]} + "
+          f"{1 - best[3]:.2f} {best[2]}, MAE {best[0]:.4f} = {best[0] / oracle:.2f}x forward_oracle")
 
 
 def goals_37(terrain: str, scores: dict[str, list[float]], calib: dict[str, dict[str, list]]) -> None:
