@@ -6,10 +6,10 @@
    simulated ground truth), the near-to-far prediction with its cluster sweep, and every other predictor
    (knn, physics, hybrid, oracle) on the same split, one map each;
 3. the whole session replayed into a rerun recording, with the prediction;
-4. meanwhile, in a second process (this machine has two cores): the incline experiment of Fig. 6 with a
-   few cycles per angle, the paper's Tables I/II and Fig. 5 on the synthetic footholds, in the paper's
-   reading and in the robust one, and the exploration strategies' learning curves on `natural` (a small
-   `footprobe explore --compare`).
+4. the incline experiment of Fig. 6 with a few cycles per angle, and the paper's Tables I/II and Fig. 5 on the
+   synthetic footholds, in the paper's reading and in the robust one;
+5. meanwhile, in a second process (this machine has two cores): the exploration strategies' learning curves on
+   `natural` (a small `footprobe explore --compare`, about as long as the rest).
 
 Everything lands in one report folder with a README.md that has the tables and figures.
 """
@@ -52,12 +52,12 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
     # hang on a worker stopped mid-task, so it is one plain process and a pipe)
     ctx = multiprocessing.get_context("spawn")
     receive, send = ctx.Pipe(duplex=False)
-    side = ctx.Process(target=_side_process, args=(send, str(out), incline_cycles, force), name="demo-side")
+    side = ctx.Process(target=_side_process, args=(send, str(out), force), name="demo-side")
     side.start()
     send.close()
     try:
-        print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the incline "
-              "experiment and the synthetic study run in a second process", flush=True)
+        print(f"== probe session on `blocks`: {len(grid)} footholds (virtual rig: sim mode, lock-step); the "
+              "exploration strategies run in a second process", flush=True)
         log = out / "blocks.mcap"
         summary, _ = probe_session(RigConfig(sim=SimConfig(terrain="blocks", friction=FRICTION)), grid, log,
                                    scan_frames=10, force=force)
@@ -67,7 +67,8 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
         report = ["# footprobe demo", "", f"Virtual rig, simulated friction {FRICTION}. Every file named here is in "
                   "this folder.", "", "## Probe session on blocks", "", "```", format_summary(summary), "```", ""]
         report += analyse_session(log, out, force)
-        print("== waiting for the incline experiment and the synthetic study", flush=True)
+        report += incline_report(out, incline_cycles, force) + study_report(out, force)
+        print("== waiting for the exploration strategies", flush=True)
         report += _side_result(receive, side)
     except BaseException:
         _stop(side)
@@ -83,13 +84,13 @@ def run_demo(out: str | Path, footholds: str = "grid:10x10", incline_cycles: int
     return 0
 
 
-def _side_process(send: Connection, out: str, incline_cycles: int, force: bool) -> None:
-    """The second process: `side_jobs`, its report's lines (or its error) back through the pipe. It is killed
+def _side_process(send: Connection, out: str, force: bool) -> None:
+    """The second process: `explore_report`, its report's lines (or its error) back through the pipe. It is killed
     outright when the demo dies (it runs simulated sessions only: nothing to disable, and its log stays recoverable);
     a demo that is only stopped first asks it with SIGTERM (`_stop`), which closes its logs."""
     die_with_parent(signal.SIGKILL)
     try:
-        send.send(("lines", side_jobs(out, incline_cycles, force)))
+        send.send(("lines", explore_report(Path(out), force)))
     except Exception as exc:
         send.send(("error", exc))
 
@@ -99,7 +100,7 @@ def _side_result(receive: Connection, side: BaseProcess) -> list[str]:
         kind, value = receive.recv()
     except EOFError:  # it died without a word (killed)
         side.join()
-        raise RuntimeError(f"the demo's second process (incline, synthetic study) died: exit {side.exitcode}") from None
+        raise RuntimeError(f"the demo's second process (exploration) died: exit {side.exitcode}") from None
     if kind == "error":
         raise value
     return list(value)
@@ -152,26 +153,33 @@ def analyse_session(log: Path, out: Path, force: bool = False) -> list[str]:
             "`prediction.npz`, and the session in rerun: `blocks.rrd`", ""]
 
 
-def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
-    """The incline experiment and the synthetic study (run in their own process); the report's lines."""
-    from analysis.study import shape_recovery, silhouette_figures, synthetic_study
-    from analysis.tables import format_sweep
+def incline_report(folder: Path, cycles: int, force: bool = False) -> list[str]:
+    """The incline experiment (Fig. 6); the report's lines."""
     from rig.experiment import incline_experiment
 
-    folder = Path(out)
-    incline = incline_experiment(RigConfig(sim=SimConfig(friction=FRICTION)), [0, 10, 20, 30, 40], incline_cycles,
+    print("== incline experiment (Fig. 6)", flush=True)
+    incline = incline_experiment(RigConfig(sim=SimConfig(friction=FRICTION)), [0, 10, 20, 30, 40], cycles,
                                  folder / "incline.mcap", progress=False, force=force)
     rows = ["| angle | cycles | mu_F median | mu median | ideal mu_F | outcomes |",
             "| --- | --- | --- | --- | --- | --- |"]
     for a in incline["angles"]:
         rows.append(f"| {a['angle_deg']:g} | {a['cycles']} | {_num(a['mu_f_median'])} | {_num(a['mu_median'])} | "
                     f"{a['expected_mu_f']:.3f} | {a['outcomes']} |")
-    print("== incline experiment (Fig. 6)\n" + "\n".join(rows), flush=True)
-    lines = []
+    print("\n".join(rows), flush=True)
+    return ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({Path(incline['plot']).name})",
+            ""]
+
+
+def study_report(folder: Path, force: bool = False) -> list[str]:
+    """The paper's Tables I/II and Fig. 5 on the synthetic footholds, in both readings; the report's lines."""
+    from analysis.study import shape_recovery, silhouette_figures, synthetic_study
+    from analysis.tables import format_sweep
+
+    lines = ["## Synthetic footholds", ""]
     for reading in ("paper", "robust"):
         sweeps = synthetic_study("F2", ("kmeans", "fcm"), reading=reading)
         tables = "\n\n".join(format_sweep(sw, f"{name}: {sw.method} on the synthetic footholds, F2, {reading} reading")
-                             for name, sw in zip(("Table I", "Table II"), sweeps, strict=True))
+                              for name, sw in zip(("Table I", "Table II"), sweeps, strict=True))
         ari = shape_recovery(reading)
         ari_line = ("Fig. 5, adjusted Rand index of K-means k = 6 against the true shapes: "
                     + ", ".join(f"{fs} {v:.2f}" for fs, v in ari.items()))
@@ -179,8 +187,7 @@ def side_jobs(out: str, incline_cycles: int, force: bool = False) -> list[str]:
         print(f"== synthetic footholds, {reading} reading: Tables I/II and Fig. 5\n{tables}\n{ari_line}", flush=True)
         lines += [f"### The {reading} reading", "", READING_TEXT[reading], "", "```", tables, "```", "", ari_line, "",
                   *[f"![{f.stem}]({f.name})" for f in figures], ""]
-    return ["## Incline experiment (simulated mu = 0.8)", "", *rows, "", f"![box plot]({Path(incline['plot']).name})",
-            "", "## Synthetic footholds", "", *lines, *explore_report(folder, force)]
+    return lines
 
 
 EXPLORE_BUDGET, EXPLORE_GRID, EXPLORE_HOLDOUT = 20, 36, 6

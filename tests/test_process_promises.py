@@ -215,10 +215,10 @@ def test_a_campaign_report_with_no_finished_session_says_so_without_a_warning(tm
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
 def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> None:
     """`footprobe demo` killed (SIGKILL: nothing of it runs on) or stopped (SIGTERM, as Ctrl-C): its second process,
-    the incline experiment's, stops too, and writes nothing into the report folder after it (it wrote the whole
-    incline log into a killed demo's folder minutes later, and a stopped demo waited for it to finish). A stopped
-    demo's incline log is closed as the second process unwinds: published, readable, if its rig had connected,
-    discarded if not (which of the two depends on when the signal comes); a killed one's stays partial."""
+    the exploration's, stops too, and writes nothing into the report folder after it (it wrote a whole log into a
+    killed demo's folder minutes later, and a stopped demo waited for it to finish). A stopped demo's exploration
+    log is closed as the second process unwinds: published, readable, if its rig had connected, discarded if not
+    (which of the two depends on when the signal comes); a killed one's stays partial."""
     import psutil
 
     exe = Path(sys.executable).with_name("footprobe")
@@ -227,7 +227,7 @@ def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> 
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         parent = psutil.Process(demo.pid)
-        wait_until(lambda: (out / "incline.mcap.partial").exists(), 120, "the second process's incline log")
+        wait_until(lambda: (out / "explore-grid.mcap.partial").exists(), 120, "the second process's exploration log")
         children = parent.children(recursive=True)
         assert children, "the demo started no second process"
         os.kill(demo.pid, signum)
@@ -240,10 +240,10 @@ def test_the_demos_second_process_stops_with_it(tmp_path: Path, signum: int) -> 
     after = sorted(p.name for p in out.iterdir())
     assert "README.md" not in after  # the demo did not finish
     if signum == signal.SIGKILL:
-        assert "incline.mcap" not in after  # never published by a process that outlived its demo
-    elif "incline.mcap" in after:  # closed as SIGTERM unwound the second process, before the demo ended
+        assert "explore-grid.mcap" not in after  # never published by a process that outlived its demo
+    elif "explore-grid.mcap" in after:  # closed as SIGTERM unwound the second process, before the demo ended
         from mcap.reader import make_reader
 
-        with (out / "incline.mcap").open("rb") as f:
+        with (out / "explore-grid.mcap").open("rb") as f:
             assert make_reader(f).get_summary() is not None
-        assert "incline.mcap.partial" not in after
+        assert "explore-grid.mcap.partial" not in after
