@@ -1,14 +1,17 @@
-"""Compile every numba kernel footprobe runs into numba's cache: ``python -m rig.kernels`` (``make setup`` runs it).
+"""Compile every numba kernel footprobe runs into numba's cache, and the analysis' bytecode: ``python -m rig.kernels``
+(``make setup`` runs it).
 
 numba compiles a kernel at its first call and caches the machine code beside its source (``__pycache__``). On a
 2-core machine the first compile of the contact, kinematics, logging, log reading and sweep kernels takes tens of
 seconds, paid by the first session, the first twin process and every test process that gets there first. Here it
 is paid once, at setup; afterwards each process loads the cache in about 0.1 s. numba compiles on one thread, so
-the two halves (the contacts, the sweep and the log reader's: 13 s cold; the control tick's: 11 s) compile in two
-processes where there are two cores."""
+three parts compile in processes of their own where there are two cores: the contacts and the sweep (11 s cold
+here), the control tick's (12 s), and the log reader's (4 s) with the bytecode of the modules the analysis imports
+(uv compiles none at install; 4 s), so that the demo's two processes do not both compile it at first import."""
 
 from __future__ import annotations
 
+import importlib
 import os
 import subprocess
 import sys
@@ -25,7 +28,18 @@ def compile_contacts() -> None:
     compile_kernels()  # the simulator's contacts
     # the forward model's sweep (analysis.forward.forward_table), with the argument types it passes
     sweep_contacts(np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.8]]), np.zeros(4), 5.0, 2.0)
+
+
+# what the analysis, the demo and the viewers import: their bytecode is compiled here (uv installs none), once,
+# not by the demo's two processes both at their first import
+ANALYSIS_MODULES = ("footprobe.cli", "footprobe.demo", "footprobe.explore", "analysis.labels", "analysis.dem",
+                    "analysis.predict", "analysis.replay", "analysis.study", "analysis.candidates", "matplotlib.pyplot")
+
+
+def compile_reader() -> None:
     compile_columns()  # the logs' column decoder (Log.series)
+    for name in ANALYSIS_MODULES:
+        importlib.import_module(name)
 
 
 def compile_tick() -> None:
@@ -46,22 +60,26 @@ def compile_tick() -> None:
 
 
 def compile_all(parallel: bool | None = None) -> None:
-    """Every kernel; the contacts in a second process when `parallel` (default: more than one core)."""
+    """Every kernel and the analysis' bytecode; the contacts and the reader each in a process of its own when
+    `parallel` (default: more than one core)."""
     if not (parallel if parallel is not None else (os.cpu_count() or 1) > 1):
         compile_contacts()
+        compile_reader()
         compile_tick()
         return
-    child = subprocess.Popen([sys.executable, "-c", "from rig.kernels import compile_contacts; compile_contacts()"],
-                             preexec_fn=die_with_parent)
+    children = {what: subprocess.Popen([sys.executable, "-c", f"from rig.kernels import {what}; {what}()"],
+                                       preexec_fn=die_with_parent) for what in ("compile_contacts", "compile_reader")}
     try:
         compile_tick()
     except BaseException:
-        child.kill()
+        for child in children.values():
+            child.kill()
         raise
     finally:
-        code = child.wait()
-    if code != 0:
-        raise RuntimeError(f"compiling the contact kernels failed (exit {code})")
+        codes = {what: child.wait() for what, child in children.items()}
+    failed = [what for what, code in codes.items() if code != 0]
+    if failed:
+        raise RuntimeError(f"{', '.join(failed)} failed (exit {', '.join(str(codes[w]) for w in failed)})")
 
 
 if __name__ == "__main__":
