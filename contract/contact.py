@@ -554,7 +554,9 @@ def sweep_contacts(normals: np.ndarray, mu: float | np.ndarray, theta: np.ndarra
     normals = np.ascontiguousarray(normals, dtype=float)
     mu = np.asarray(mu, dtype=float)
     mu = mu[:, None] if mu.ndim == 1 else mu
-    mu_nm = np.ascontiguousarray(np.broadcast_to(mu, (len(normals), mu.shape[-1])))
+    # always a writable copy: a broadcast view of one row stays read-only, a type of its own to numba (compiled
+    # at run time once more, after `python -m rig.kernels`)
+    mu_nm = np.array(np.broadcast_to(mu, (len(normals), mu.shape[-1])), dtype=float, order="C")
     counts = np.isfinite(normals[..., 0]).sum(axis=1).astype(np.int64)
     return _sweep_contacts(normals, counts, mu_nm, np.asarray(theta, dtype=float), ramp_per_s * period_s,
                            float(max_mu), samples)

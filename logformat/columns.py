@@ -379,5 +379,5 @@ def compile_kernels() -> None:
 
     program = Program.build(timestamp_pb2.Timestamp.DESCRIPTOR, ["seconds"], False, False)
     assert program is not None
-    for rows in (False, True):
-        program.decode([(np.zeros(0, np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64))], rows)
+    for rows in (False, True):  # a chunk's bytes reach it read-only (np.frombuffer): a type of its own to numba
+        program.decode([(np.frombuffer(b"", np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64))], rows)

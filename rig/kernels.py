@@ -19,14 +19,17 @@ import time
 
 import numpy as np
 
-from contract.contact import compile_kernels, sweep_contacts
+from contract.contact import Surface, capacity, compile_kernels, sweep_contacts
 from contract.viewer import die_with_parent
 from logformat.columns import compile_kernels as compile_columns
 
 
 def compile_contacts() -> None:
     compile_kernels()  # the simulator's contacts
-    # the forward model's sweep (analysis.forward.forward_table), with the argument types it passes
+    # the forward model's: where the ball rests on a DEM, what several contacts bear (analysis.forward), the sweep
+    # (forward_table), with the argument types they pass
+    Surface(np.zeros((8, 8)), 1e-3, 0.0, 0.0, 0.02, max_reach=0.005).contacts(np.array([4e-3, 4e-3, 0.02]), 1e-3)
+    capacity(np.array([[[0.0, 0.0, 1.0], [0.0, 0.6, 0.8]]]), 0.8, np.zeros(4))
     sweep_contacts(np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.8]]), np.zeros(4), 5.0, 2.0)
 
 

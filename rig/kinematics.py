@@ -173,6 +173,7 @@ class LegKinematics:
         self._q = b""
         self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         self.update(np.zeros(3))  # compiles (or loads numba's cache) now, not in the first tick
+        self.contact_force(np.zeros(3), np.zeros(3))  # its kernel too (it was compiled by the first tick)
 
     def update(self, q: np.ndarray) -> None:
         """Kinematics at q; the control loop asks several questions per tick at the same q: computed once."""

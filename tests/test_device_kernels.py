@@ -169,3 +169,41 @@ def test_the_simulated_markers_as_arrays_observe_what_their_frames_do() -> None:
         hidden += int((~got.visible).sum())
     assert by_arrays.frames_lost == by_frames.frames_lost == 8
     assert 200 < hidden < 400  # about 0.3 of 3 markers in 292 frames
+
+
+def test_setup_compiles_every_kernel_a_session_and_its_analysis_run(tmp_path: Path) -> None:
+    """After `python -m rig.kernels`'s three parts, a sim session, its labels, its DEM, the forward models' fit and
+    the log's columns compile nothing more: a kernel with a type setup did not compile (a read-only array, one it
+    never called) was compiled by the first session of a fresh clone, in its first tick or the demo's prediction."""
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    from analysis.dem import dem_from_log
+    from analysis.forward import foothold_contacts, forward_mu_f, forward_table
+    from analysis.labels import label_log
+    from contract.probemaths import ProbeProtocol
+    from logformat.reader import Log
+    from rig.config import RigConfig, SimConfig
+    from rig.experiment import parse_footholds, probe_session
+    from rig.kernels import compile_contacts, compile_reader, compile_tick
+
+    compile_contacts(), compile_reader(), compile_tick()
+
+    def signatures() -> dict[str, int]:
+        return {f"{name}.{k}": len(v.signatures) for name, mod in list(sys.modules.items())
+                if name.split(".")[0] in ("rig", "contract", "analysis", "logformat", "footprobe")
+                for k, v in list(vars(mod).items()) if isinstance(v, CPUDispatcher)}
+
+    before = signatures()
+    log = tmp_path / "s.mcap"
+    probe_session(RigConfig(sim=SimConfig(terrain="blocks")), parse_footholds("grid:1x2"), log, scan_frames=2,
+                  progress=False)
+    label_log(log)
+    contacts = foothold_contacts(dem_from_log(log), np.array([[0.0, 0.0], [0.02, 0.01], [-0.03, 0.02]]))
+    forward_table(contacts, np.linspace(0.3, 1.2, 7)[None], ProbeProtocol())  # the forward model's fit
+    forward_mu_f(contacts, 0.8, ProbeProtocol())  # its prediction
+    with Log.open(log) as reader:
+        reader.series("/drives/state", ["position", "stamp_ns"])
+    after = signatures()
+    assert {k: (before.get(k, 0), n) for k, n in after.items() if n > before.get(k, 0)} == {}
