@@ -46,6 +46,7 @@ _DTYPE = {_DOUBLE: np.float64, _FLOAT: np.float32, _INT64: np.int64, _UINT64: np
           _FIXED64: np.uint64, _SFIXED64: np.int64, _BOOL: np.bool_}
 # the kernel's result
 OK, UNSUPPORTED = 0, 1
+_MAX_STAMP_S = (2**63 - 1) // 1_000_000_000 - 1  # seconds whose ns, nanos added, still fit in an int64
 
 
 class Program:
@@ -155,7 +156,10 @@ class Program:
                 columns[name] = ints[:, k].astype(_DTYPE[code])
         stamps = None
         if self.stamp is not None:
-            stamps = columns.pop("__seconds").astype(np.int64) * 1_000_000_000 + columns.pop("__nanos")
+            seconds, nanos = columns.pop("__seconds").astype(np.int64), columns.pop("__nanos").astype(np.int64)
+            if len(seconds) and np.abs(seconds).max() >= _MAX_STAMP_S:
+                return None  # past int64 ns (the year 2262): protobuf's reading says so
+            stamps = seconds * 1_000_000_000 + nanos
         return columns, stamps, counts
 
 

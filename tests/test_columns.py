@@ -272,3 +272,11 @@ def _protobuf_series(log: Any, topic: str, fields: list[str] | None) -> dict[str
         return dict(log.series(topic, fields))
     finally:
         log.column_decoder = True
+
+
+def test_a_stamp_past_int64_nanoseconds_is_left_to_protobuf() -> None:
+    m = Sample(d=1.0)
+    m.timestamp.seconds = 2**40  # the year 36812: its ns do not fit an int64
+    assert _decode([m.SerializeToString()], Sample.DESCRIPTOR, rows=False) is None
+    m.timestamp.seconds = 2**32
+    assert _decode([m.SerializeToString()], Sample.DESCRIPTOR, rows=False) is not None
