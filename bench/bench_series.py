@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -22,15 +21,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.bench_replay import session  # noqa: E402  # the same 10x10 blocks log, probed once
 from logformat.reader import Log  # noqa: E402
-
-
-def session(log: Path) -> Path:
-    if not log.exists():
-        log.parent.mkdir(parents=True, exist_ok=True)
-        subprocess.run([sys.executable, "-m", "footprobe", "probe", "--terrain", "blocks", "--footholds",
-                        "grid:10x10", "-o", str(log)], check=True, stdout=subprocess.DEVNULL)
-    return log
 
 
 def timed(fn: object) -> tuple[float, object]:

@@ -118,7 +118,7 @@ class Program:
         wires = np.array([_WIRE.get(int(c), 0) for c in table[:, 1]], np.int64)
         return lookup, table, wires
 
-    def decode(self, chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], rows: bool
+    def decode(self, chunks: Iterable[tuple[bytes, np.ndarray, np.ndarray]], rows: bool
                ) -> tuple[dict[str, np.ndarray], np.ndarray | None, np.ndarray] | None:
         """Columns of the messages in `chunks` (each its bytes and the messages' start and end offsets, in log
         order): ({name: column}, the stamps in ns or None, each message's row count); None where the kernel
@@ -126,11 +126,11 @@ class Program:
         lookup, table, wires = self.tables()
         parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         text: dict[int, list[np.ndarray]] = {k: [] for k, (_, code) in enumerate(self.columns) if code in _TEXT}
-        for data, starts, ends in chunks:
-            values, ints, counts, status = _decode(data, starts, ends, lookup, table, wires, len(self.columns), rows)
+        for raw, starts, ends in chunks:
+            values, ints, counts, status = _decode(np.frombuffer(raw, np.uint8), starts, ends, lookup, table, wires,
+                                                   len(self.columns), rows)
             if status != OK:
                 return None
-            raw = data.tobytes() if text else b""
             for k, column in text.items():  # sliced from this chunk's bytes while they are here
                 items = [raw[a:a + n] for a, n in zip(ints[:, k].tolist(), values[:, k].astype(np.int64).tolist(),
                                                       strict=True)]
@@ -207,22 +207,18 @@ def _ieee(raw: np.uint64, mantissa_bits: int, exponent_bits: int) -> float:
 @numba.njit(cache=True)
 def _value(data: np.ndarray, pos: int, end: int, code: int) -> tuple[float, np.int64, int]:
     """The scalar of value code `code` at `pos`: (as float, as int64 bits, position after; -1: truncated)."""
-    if code in (_DOUBLE, _FIXED64, _SFIXED64):
-        if pos + 8 > end:
+    width = 8 if code in (_DOUBLE, _FIXED64, _SFIXED64) else 4 if code in (_FLOAT, _FIXED32, _SFIXED32) else 0
+    if width:  # little-endian fixed width
+        if pos + width > end:
             return 0.0, np.int64(0), -1
-        raw = _fixed(data, pos, 8)
+        raw = _fixed(data, pos, width)
         if code == _DOUBLE:
-            return _ieee(raw, 52, 11), np.int64(0), pos + 8
-        return 0.0, np.int64(raw), pos + 8
-    if code in (_FLOAT, _FIXED32, _SFIXED32):
-        if pos + 4 > end:
-            return 0.0, np.int64(0), -1
-        raw = _fixed(data, pos, 4)
+            return _ieee(raw, 52, 11), np.int64(0), pos + width
         if code == _FLOAT:
-            return _ieee(raw, 23, 8), np.int64(0), pos + 4
+            return _ieee(raw, 23, 8), np.int64(0), pos + width
         if code == _SFIXED32:
-            return 0.0, np.int64(np.int32(np.uint32(raw))), pos + 4
-        return 0.0, np.int64(raw), pos + 4
+            return 0.0, np.int64(np.int32(np.uint32(raw))), pos + width
+        return 0.0, np.int64(raw), pos + width
     raw, pos = _varint(data, pos, end)
     if pos < 0:
         return 0.0, np.int64(0), -1
@@ -383,5 +379,5 @@ def compile_kernels() -> None:
 
     program = Program.build(timestamp_pb2.Timestamp.DESCRIPTOR, ["seconds"], False, False)
     assert program is not None
-    for rows in (False, True):  # a chunk's bytes reach it read-only (np.frombuffer): a type of its own to numba
-        program.decode([(np.frombuffer(b"", np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64))], rows)
+    for rows in (False, True):  # the chunk's bytes read-only, as `decode` views them: a type of its own to numba
+        program.decode([(b"", np.zeros(0, np.int64), np.zeros(0, np.int64))], rows)

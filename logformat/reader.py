@@ -289,8 +289,6 @@ class Log:
 
     def _chunk_group_messages(self, group: list[ChunkIndex], cid: int) -> Iterator[tuple[int, bytes]]:
         """The channel's messages of these chunks, sorted by (log time, chunk's place in the file, offset)."""
-        if not group:
-            return
         data, times, starts, ends = self._chunk_group_arrays(group, cid)
         for t_ns, a, b in zip(times.tolist(), starts.tolist(), ends.tolist(), strict=True):
             yield t_ns, data[a:b]
@@ -326,12 +324,12 @@ class Log:
             return None
         times: list[np.ndarray] = []
 
-        def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:  # one in memory at a time
+        def chunks() -> Iterator[tuple[bytes, np.ndarray, np.ndarray]]:  # one in memory at a time
             with self._damage_is_an_error():
                 for group in self._chunk_groups(cids[0]):
                     data, t, a, b = self._chunk_group_arrays(group, cids[0])
                     times.append(t)
-                    yield np.frombuffer(data, np.uint8), a, b
+                    yield data, a, b
 
         decoded = program.decode(chunks(), rows)
         if decoded is None:

@@ -37,22 +37,24 @@ def _classes() -> tuple[type, type]:
     mid = f.message_type.add(name="Mid")
     mid.field.add(name="inner", number=1, type=_T.TYPE_MESSAGE, type_name=".ct.Inner", label=_T.LABEL_OPTIONAL)
     mid.field.add(name="y", number=7, type=_T.TYPE_FLOAT, label=_T.LABEL_OPTIONAL)
-    sample = f.message_type.add(name="Sample")
-    sample.field.add(name="timestamp", number=1, type=_T.TYPE_MESSAGE, type_name=".google.protobuf.Timestamp",
-                     label=_T.LABEL_OPTIONAL)
-    for k, (name, t) in enumerate(SCALARS.items()):
-        sample.field.add(name=name, number=2 + k, type=t, label=_T.LABEL_OPTIONAL)
+    sample = _stamped_scalars(f, "Sample", _T.LABEL_OPTIONAL)
     sample.field.add(name="mid", number=40, type=_T.TYPE_MESSAGE, type_name=".ct.Mid", label=_T.LABEL_OPTIONAL)
     sample.field.add(name="skipped", number=41, type=_T.TYPE_DOUBLE, label=_T.LABEL_REPEATED)
     sample.field.add(name="far", number=900, type=_T.TYPE_UINT32, label=_T.LABEL_OPTIONAL)
-    arrays = f.message_type.add(name="Arrays")
-    arrays.field.add(name="timestamp", number=1, type=_T.TYPE_MESSAGE, type_name=".google.protobuf.Timestamp",
-                     label=_T.LABEL_OPTIONAL)
-    for k, (name, t) in enumerate(SCALARS.items()):
-        arrays.field.add(name=name, number=2 + k, type=t, label=_T.LABEL_REPEATED)
+    _stamped_scalars(f, "Arrays", _T.LABEL_REPEATED)
     pool.Add(f)
     return (message_factory.GetMessageClass(pool.FindMessageTypeByName("ct.Sample")),
             message_factory.GetMessageClass(pool.FindMessageTypeByName("ct.Arrays")))
+
+
+def _stamped_scalars(f: Any, name: str, label: int) -> Any:
+    """Message `name` in file `f`: a timestamp, then a field of every scalar type (numbers 2, 3, ...)."""
+    message = f.message_type.add(name=name)
+    message.field.add(name="timestamp", number=1, type=_T.TYPE_MESSAGE, type_name=".google.protobuf.Timestamp",
+                      label=_T.LABEL_OPTIONAL)
+    for k, (field, t) in enumerate(SCALARS.items()):
+        message.field.add(name=field, number=2 + k, type=t, label=label)
+    return message
 
 
 Sample, Arrays = _classes()
@@ -75,7 +77,7 @@ def _values(rng: np.random.Generator) -> dict:
             "s": pick(["", "ab", "Gelenk ü 関節"]), "by": pick([b"", b"\x00\xff", b"xyz"])}
 
 
-def _chunk(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _chunk(payloads: list[bytes]) -> tuple[bytes, np.ndarray, np.ndarray]:
     """The payloads one after another with a few bytes between them, as in a chunk's records."""
     data, starts, ends = b"", [], []
     for p in payloads:
@@ -83,7 +85,7 @@ def _chunk(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         starts.append(len(data))
         data += p
         ends.append(len(data))
-    return np.frombuffer(data, np.uint8), np.array(starts, np.int64), np.array(ends, np.int64)
+    return data, np.array(starts, np.int64), np.array(ends, np.int64)
 
 
 def _expected(messages: list, desc: Any, rows: bool) -> dict[str, np.ndarray]:

@@ -188,7 +188,8 @@ def test_setup_compiles_every_kernel_a_session_and_its_analysis_run(tmp_path: Pa
     from rig.experiment import parse_footholds, probe_session
     from rig.kernels import compile_contacts, compile_reader, compile_tick
 
-    compile_contacts(), compile_reader(), compile_tick()
+    for compile_part in (compile_contacts, compile_reader, compile_tick):
+        compile_part()
 
     def signatures() -> dict[str, int]:
         return {f"{name}.{k}": len(v.signatures) for name, mod in list(sys.modules.items())
