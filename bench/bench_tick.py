@@ -67,6 +67,8 @@ PARTS: list[tuple[str, str, str]] = [
     ("rig.kinematics", "LegKinematics.foot_position", "controller"),
     ("rig.rig", "Rig.contact_force", "contact force"),
     ("rig.probe", "Prober._contact", "contact force"),
+    ("rig.probe", "Prober._sense", "contact force"),  # the kinematics, the contact force and the bounds, compiled
+    ("rig.probe", "force_command", "controller"),  # the force-controlled phases' law, compiled
     ("rig.probe", "Prober._safety", "safety"),
     ("rig.probe", "Prober._force_tick", "slip and ramp maths"),
     ("rig.probe", "Prober._tick", "slip and ramp maths"),

@@ -53,6 +53,22 @@ class FootController:
     def reset(self) -> None:
         self._state[0:3] = 0.0
 
+    def gains(self, force_bound: float | None = None, force: bool = False, measured: bool = False) -> np.ndarray:
+        """The law's gains (`rig.kinematics.foot_law`) for a command with or without a force target and a measured
+        force: the constructor's (nothing changes them after)."""
+        key = (force_bound, force, measured)
+        g = self._gains.get(key)
+        if g is None:
+            g = self._gains[key] = np.array([self.kp, self.kd, self.kd_force, self.ki_force, self.integral_limit,
+                                             np.inf if force_bound is None else force_bound, force, measured],
+                                            dtype=float)
+        return g
+
+    @property
+    def state(self) -> np.ndarray:
+        """The law's state, updated in place by each command: the integral (N, 0:3), the latest foot force (N, 3:6)."""
+        return self._state
+
     def torques(self, q: np.ndarray, qd: np.ndarray, position: np.ndarray, force: np.ndarray | None = None,
                 force_axes: tuple[bool, bool, bool] = (False, False, False),
                 measured: np.ndarray | None = None, force_bound: float | None = None) -> np.ndarray:
@@ -64,9 +80,7 @@ class FootController:
             mask = self._masks[force_axes] = np.asarray(force_axes, dtype=float)
         key = (force_bound, force is not None, measured is not None)
         g = self._gains.get(key)
-        if g is None:  # the gains are the constructor's (nothing changes them after)
-            g = self._gains[key] = np.array([self.kp, self.kd, self.kd_force, self.ki_force, self.integral_limit,
-                                             np.inf if force_bound is None else force_bound, key[1], key[2]],
-                                            dtype=float)
+        if g is None:
+            g = self.gains(*key)
         return foot_law(_floats(qd), _floats(position), _NONE if force is None else _floats(force), mask,
                         _NONE if measured is None else _floats(measured), self._state, g, p, J, gravity)

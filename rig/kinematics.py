@@ -39,6 +39,10 @@ from contract.leg import (
 _PARENT, _JOINT, _POS, _COM, _MASS, _AXIS = 0, 1, 2, 5, 8, 9
 CHAIN_BODIES = ("base", "hip", "thigh", "shank", "lower_shank", "foot")  # the MJCF's names (`rig.sim.world`)
 FT_BODY = CHAIN_BODIES.index("lower_shank")  # the F/T site sits at this body's origin
+# the layout of `LegKinematics.workspace`: foot position, Jacobian (row-major), the sensor's rotation (row-major),
+# gravity torques
+KIN_P, KIN_J, KIN_R, KIN_G = slice(0, 3), slice(3, 12), slice(12, 21), slice(21, 24)
+KIN_SIZE = 24
 
 
 def chain_table() -> np.ndarray:
@@ -171,7 +175,11 @@ class LegKinematics:
         self.gravity = GRAVITY
         self._weight = weight_below_sensor(self.mass_below_sensor)
         self._q = b""
-        self._p, self._J, self._R, self._g = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
+        # the kinematics at the cached q in one array (foot position, Jacobian, sensor rotation, gravity torques):
+        # the per-tick update (`rig.update`) computes them in the same compiled call as the contact force
+        self.workspace = np.zeros(KIN_SIZE)
+        w = self.workspace
+        self._p, self._J, self._R, self._g = w[KIN_P], w[KIN_J].reshape(3, 3), w[KIN_R].reshape(3, 3), w[KIN_G]
         self.update(np.zeros(3))  # compiles (or loads numba's cache) now, not in the first tick
         self.contact_force(np.zeros(3), np.zeros(3))  # its kernel too (it was compiled by the first tick)
 
@@ -183,6 +191,10 @@ class LegKinematics:
             return
         self._q = key
         _chain(q, self.table, self.leaf, self.site, self.gravity, self._p, self._J, self._R, self._g)
+
+    def cached(self, q: np.ndarray) -> None:
+        """`workspace` now holds the kinematics at q (computed there by a compiled call of `rig.update`)."""
+        self._q = q.tobytes()
 
     def at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(foot position, Jacobian, gravity torques) at q: the cache itself, valid until the next question at

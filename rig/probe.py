@@ -39,6 +39,7 @@ from logformat.writer import Recorder
 from rig.control import FootController
 from rig.forcetorque.base import STATUS_SATURATED, WrenchSample
 from rig.rig import Observation, Rig
+from rig.update import FORCE_OVER, JOINT_OUTSIDE, READING, READING_NEW, Bounds, force_command, sense
 
 __all__ = ["ProbeAbort", "ProbeResult", "Prober"]
 
@@ -46,6 +47,7 @@ log = logging.getLogger(__name__)
 
 
 _NO_FORCE = np.zeros(0)
+_NO_READING = np.zeros(3)
 
 
 @numba.njit(cache=True)
@@ -141,6 +143,10 @@ class Prober:
         self._q_high = self.joint_ranges[:, 1] - m
         self._force_limit_sq = self.p.force_limit_n ** 2
         _within(self._q_low, self._q_low, self._q_high, _NO_FORCE, 0.0)  # compiled (or loaded) now, not in a loop
+        self._bounds = Bounds(kin, self._q_low, self._q_high, self.p.force_limit_n)  # `rig.update.sense`'s
+        self._sensed: Observation | None = None  # the latest observation `_sense` read
+        self._broken = 0  # and the bounds it broke
+        self._force_gains = self.ctl.gains(None, force=True, measured=True)
         self._can_timeout_ns = int(self.p.can_timeout_s * 1e9)
         self.current_phase = ProbePhase.SWING
         self._probe = probes_before
@@ -377,10 +383,13 @@ class Prober:
 
     # -- helpers ------------------------------------------------------------------------------
     def _force_tick(self, force: np.ndarray, res: ProbeResult) -> Observation:
+        """Command the foot force `force` (every axis on force, closed on the contact force), then tick."""
         obs = self._obs()
-        measured = -self._contact(obs)
-        self.rig.drives.set_torques(self.ctl.torques(obs.q, obs.qd, self._foot(), force, (True, True, True),
-                                                     measured))
+        contact = self._contact(obs)
+        kin, drives = self.rig.kinematics, self.rig.drives
+        kin.update(obs.q)  # the workspace holds obs's kinematics (sense put them there, unless a move asked others)
+        force_command(obs.qd, force, contact, self.ctl.state, self._force_gains, kin.workspace, drives.command,
+                      drives.command_words)
         self._log_force_command(force, res)
         return self._tick(check=False)  # the ramps check slip first: a slipping foot spikes the force
 
@@ -397,6 +406,7 @@ class Prober:
     def _tick(self, check: bool = True) -> Observation:
         obs = self.rig.tick()
         self.obs = obs
+        self._sense(obs)
         if obs.wrench:
             self._last_ft_t = obs.t_ns
         if obs.markers is not None and obs.markers.visible.all():
@@ -407,6 +417,24 @@ class Prober:
         if check:
             self._safety(obs)
         return obs
+
+    def _sense(self, obs: Observation) -> None:
+        """What every phase asks of a tick, in one compiled call (`rig.update.sense`): the kinematics at its joint
+        angles, the contact force (from its latest F/T record, or without one this tick from the latest before:
+        it still describes the contact) and the bounds it broke."""
+        if obs.wrench:
+            w, flags = obs.wrench[-1], READING | READING_NEW
+        else:
+            w = self.rig.ft.latest
+            flags = 0 if w is None else READING
+        kin, bounds = self.rig.kinematics, self._bounds
+        contact = np.empty(3)
+        self._broken = sense(obs.q, _NO_READING if w is None else w.force, flags, bounds.table, bounds.values,
+                             kin.workspace, contact)
+        kin.cached(obs.q)
+        contact.flags.writeable = False
+        self._contact_at = (obs, contact)
+        self._sensed = obs
 
     def _obs(self) -> Observation:
         return self.obs if self.obs is not None else self._tick()
@@ -501,8 +529,12 @@ class Prober:
         if obs.t_ns - self._last_ft_t > self.p.ft_timeout_s * 1e9 or lost > self.p.max_ft_lost:
             raise ProbeAbort(f"F/T stream lost ({lost} records missing in this probe)")
         w = obs.latest_wrench if force else None
-        if (w is not None and w.status & STATUS_SATURATED) or not _within(
-                obs.q, self._q_low, self._q_high, _NO_FORCE if w is None else w.force, self._force_limit_sq):
+        if obs is self._sensed:  # the bounds are known
+            broken = self._broken & (JOINT_OUTSIDE | FORCE_OVER) if force else self._broken & JOINT_OUTSIDE
+        else:
+            broken = not _within(obs.q, self._q_low, self._q_high, _NO_FORCE if w is None else w.force,
+                                 self._force_limit_sq)
+        if broken or (w is not None and w.status & STATUS_SATURATED):
             self._bound_broken(obs, w)
 
     def _drive_fault(self, obs: Observation) -> None:

@@ -31,6 +31,7 @@ from logformat.messages.markers_pb2 import MarkerSample
 from logformat.messages.wrench_pb2 import Wrench
 from logformat.rows import RowLayout
 from logformat.writer import Recorder
+from rig import update
 from rig.camera.base import DepthObservation
 from rig.clock import Clock
 from rig.config import RigConfig
@@ -338,6 +339,7 @@ def load_kernels(kinematics: LegKinematics) -> None:
     """Every numba kernel of the tick compiled, or loaded from numba's cache (~0.1 s), before the rig connects:
     on the wall clock a load in the loop would stall it past the drives' watchdog."""
     FootController(kinematics)  # foot_law (LegKinematics loaded its own)
+    update.load(kinematics)  # the prober's per-tick update
     foot_pose_from_markers(np.eye(3), np.ones(3, bool), np.eye(3))
     RowLayout(Wrench, {"frame_id": SENSOR_FRAME})  # the logging rows' encoder
 
