@@ -39,16 +39,22 @@ MIN_FIT_SAMPLES = 10  # F/T records a ramp's line and its plateau's median are f
 MIN_PHASE_SAMPLES = 20  # ... and the rotating force's phase is read from
 MIN_PROBES_FOR_LAG = 5  # probes whose phase and ramp end give the force loop's lag
 MAX_PHASE_JUMP_S = 0.004  # a probe whose phase start is further than this from the log's lag keeps its ramp end
+LANDING_S = 0.02  # the foot's velocity before it touched is read over this long ...
+LANDING_TOLERANCE = 0.25  # ... and is the approach's within this fraction of its speed, on each axis
 
 Events = list[tuple[int, ProbeEvent]]
 
 
-def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tuple[int, int, bool]]:
+def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol,
+                  foot_xyz: np.ndarray | None = None) -> list[tuple[int, int, bool]]:
     """(first, last, ended) sample indices of each stretch on the ground long enough to be a probe: on at the first
     record above the contact threshold (as the prober decides it), off once the smoothed F_z has stayed below half
     of it for OFF_S; `ended` False for the stretch the log ends in (the foot never came off). Not a probe: a
     stretch loaded for less than MIN_LOADED_S (a foot dragged in a swing), or one that begins beyond the force
-    limit (a leg that starts its session on the ground: 272 N as the simulation settles)."""
+    limit (a leg that starts its session on the ground: 272 N as the simulation settles); unless, with the foot's
+    positions at the same times (`foot_xyz`, from the joints), it is a landing (`is_landing`) that bore nothing:
+    the foot met an edge and slid off it before any load (the prober's `slipped_normal`). Such a span lasts until
+    the foot rose above where it landed (`landing_end`)."""
     if len(t_ns) < 2:
         return []
     period = sample_period_s(t_ns)
@@ -71,7 +77,32 @@ def contact_spans(t_ns: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> list[tu
         if ((t_ns[b] - t_ns[a]) * 1e-9 >= p.settle_s or j >= len(off)) and loaded >= MIN_LOADED_S \
                 and landing.max() <= p.force_limit_n:
             spans.append((a, b, j < len(off)))
+        elif foot_xyz is not None and is_landing(t_ns, foot_xyz, a, p):
+            b = landing_end(t_ns, foot_xyz, a, p)
+            spans.append((a, b, b < len(fz) - 1))
         i = b + 1
+
+
+def is_landing(t_ns: np.ndarray, foot_xyz: np.ndarray, a: int, p: ProbeProtocol) -> bool:
+    """The foot reached sample `a` as the prober's approach brings it down: straight down at the approach speed
+    over the LANDING_S before it (within LANDING_TOLERANCE of that speed, on each axis). A drag in a swing moves
+    sideways or up at tens of cm/s, and a foot sliding off an edge falls faster."""
+    k = int(np.searchsorted(t_ns, int(t_ns[a]) - int(LANDING_S * 1e9)))
+    dt = (int(t_ns[a]) - int(t_ns[k])) * 1e-9
+    if dt < 0.5 * LANDING_S:
+        return False
+    v = (foot_xyz[a] - foot_xyz[k]) / dt
+    slack = LANDING_TOLERANCE * p.approach_speed_m_s
+    return bool(np.hypot(v[0], v[1]) <= slack and abs(v[2] + p.approach_speed_m_s) <= slack)
+
+
+def landing_end(t_ns: np.ndarray, foot_xyz: np.ndarray, a: int, p: ProbeProtocol) -> int:
+    """The sample at which a foot that landed at `a` and bore nothing was lifted: first back above where it landed
+    by the retract's clearance (the prober lifts it off along the contact normal by that much, then up), at most
+    one phase timeout after the settle; the log's last sample if neither comes."""
+    last = int(np.searchsorted(t_ns, int(t_ns[a]) + int((p.settle_s + p.phase_timeout_s) * 1e9)))
+    above = np.flatnonzero(foot_xyz[a:last, 2] >= foot_xyz[a, 2] + p.retract_clearance_m)
+    return a + int(above[0]) if len(above) else min(last, len(t_ns) - 1)
 
 
 def normal_ramp(t_ns: np.ndarray, fz: np.ndarray, a: int, b: int, p: ProbeProtocol) -> tuple[int, int] | None:
@@ -163,7 +194,7 @@ def find_probes(t_ns: np.ndarray, force: np.ndarray, foot_xyz: np.ndarray, p: Pr
     MIN_PROBES_FOR_LAG probes or more, that delay is the log's median of (phase start - ramp end), and each probe's
     start is its phase start less it."""
     fz = force[:, 2]
-    spans = contact_spans(t_ns, fz, p)
+    spans = contact_spans(t_ns, fz, p, foot_xyz)
     ramps = [normal_ramp(t_ns, fz, a, b, p) for a, b, _ in spans]
     starts = {k: r[1] + control_period_ns for k, r in enumerate(ramps) if r and r[1] < t_ns[spans[k][1]]}
     phases = {k: rotation_start(t_ns, force, t, p) for k, t in starts.items()}

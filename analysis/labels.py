@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.detect import find_probes
+from analysis.detect import OFF_FRACTION, PLATEAU_FRACTION, SMOOTH_S, find_probes
 from contract.errors import LogError
 from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
 from contract.probemaths import (
@@ -403,9 +403,17 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = np.where(f[:, 2] > p.loaded_n, np.hypot(f[:, 0], f[:, 1]) / f[:, 2], 0.0)
         bad = (np.abs(f[:, 2] - p.fz_max_n) > FORCE_SLIP_N * p.fz_max_n) | (asked - ratio > FORCE_SLIP_MU)
-    else:  # below the ramp's own F_z (a landing's bounce above it is no slip)
+    else:  # below the ramp's own F_z (a landing's bounce above it is no slip) ...
         asked_n = np.minimum(p.fz_max_n, p.contact_threshold_n + p.normal_ramp_n_per_s * (t - start) * 1e-9)
         bad = f[:, 2] < asked_n - FORCE_SLIP_N * p.fz_max_n
+        # ... or off the ground (the probe detector's "off") from some sample to the phase's end, the ramp never
+        # near F_zmax: a foot that slid off an edge as the ramp began bore ~1 N until it was lifted, which the first
+        # 40 ms of a 60 N/s ramp leave inside the margin above. A foot that bounces off and lands again is loaded
+        # after, and one lifted after the plateau (a probe whose tangential ramp is not found) had reached it.
+        win = max(1, round(SMOOTH_S / sample_period_s(t)))  # the detector's trailing mean: a scrape's spike is no load
+        off = np.convolve(f[:, 2], np.ones(win) / win, mode="full")[: len(f)] < OFF_FRACTION * p.contact_threshold_n
+        if off[-1] and f[:, 2].max() < PLATEAU_FRACTION * p.fz_max_n:
+            bad[int(np.flatnonzero(~off)[-1]) + 1 if (~off).any() else 0:] = True
     period = sample_period_s(t)
     run = max(1, round(FORCE_SLIP_S / period))
     hits = _runs_ending(bad, run)
@@ -416,6 +424,10 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
     if not len(hits):
         return None
     i = max(0, int(hits[0]) - run + 1)  # the run's first sample
+    if tangential:
+        joints = _joint_slip(s, start, int(t[i]), p)
+        if joints is not None:
+            return joints
     direction = float(push_direction(f[max(0, i - 1)]))
     if tangential:  # the slide over the latest SPEED_SPAN_NS, as its speed is read: the leg's give under the
         # turning load (backlash, stiffness) grows with the load, and from the rest before the ramp a foot pushed at
@@ -424,6 +436,30 @@ def _force_slip(s: _Streams, start: int, end: int, p: ProbeProtocol, tangential:
         if np.hypot(*moved) >= JOINT_SLIDE_M:
             direction = float(np.arctan2(moved[1], moved[0]))
     return int(t[i]), direction
+
+
+def _joint_slip(s: _Streams, start: int, t_force: int, p: ProbeProtocol) -> tuple[int, float] | None:
+    """The tangential slip the forces found at `t_force`, stamped and aimed as a tracker would have: the tracker's
+    rule (find_slip against the rest before the ramp, `slide_reference`) on the joints' foot, from SPEED_SPAN_NS
+    before the force's run began (the slide its 10 ms confirm started within one speed span of it) to that run's
+    end. The joints misplace the foot by their backlash, which jumps as a joint's torque changes sign, so they
+    are read only where the forces say the foot gave way; None where they do not show the slide's crossing inside
+    that window (it crossed before it: the leg's give under the load), and the forces' own stamp stands.
+
+    Why: the forces' stamp is where their run began, 2-8 ms after the tracker's crossing, and μ_F at onset reads
+    the force's turn up to 30 ms before the stamp, so it moved by up to 0.05; the push's direction at that instant
+    aimed it at the wrong turn where the foot slid off an edge across the push (on `blocks`, 1-3 rad off)."""
+    lo = int(np.searchsorted(s.ft_t, start - REST_REFERENCE_NS))
+    phase = int(np.searchsorted(s.ft_t, start))
+    a = max(phase, int(np.searchsorted(s.ft_t, t_force - SPEED_SPAN_NS - int(FORCE_SLIP_S * 1e9))))
+    b = int(np.searchsorted(s.ft_t, t_force + int(FORCE_SLIP_S * 1e9), side="right"))
+    if phase <= lo or b - a < 2:  # no rest before the ramp to measure from, or no window
+        return None
+    ref = slide_reference(s.ft_t[lo:b], s.foot[lo:b], start, rested=True)  # one row per sample of the phase
+    found = find_slip(s.ft_t[a:b], s.foot[a:b], ref[a - phase:], 1, p)
+    if found is None or found[0] == 0:
+        return None
+    return found[1], found[2]
 
 
 def _runs_ending(flags: np.ndarray, n: int) -> np.ndarray:

@@ -67,6 +67,32 @@ def test_bounces_on_landing_join_one_span_and_a_drag_in_a_swing_is_none() -> Non
     assert contact_spans(_t(len(drag)), drag, P) == []
 
 
+def _edge_landing(sideways_m_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """A foot that comes down at the approach speed (plus `sideways_m_s` along x), touches an edge (F_z above
+    the contact threshold for 3 ms), slides off it bearing nothing, and is lifted 0.9 s later: F_z, the foot's
+    positions, the touch's and the lift's samples."""
+    n, touch, lift = 3000, 1000, 1900
+    t = np.arange(n) / RATE_HZ
+    fz = np.zeros(n)
+    fz[touch:touch + 3] = P.contact_threshold_n + 1.5
+    foot = np.zeros((n, 3))
+    foot[:, 2] = 0.05 - P.approach_speed_m_s * np.minimum(t, t[touch])
+    foot[:, 0] = sideways_m_s * np.minimum(t, t[touch])
+    foot[touch:lift, 2] -= 0.004 * np.minimum(1.0, (t[touch:lift] - t[touch]) / 0.05)  # slid 4 mm down the edge
+    foot[lift:, 2] += 0.1 * (t[lift:] - t[lift])  # the retract lifts it
+    return fz, foot, touch, lift
+
+
+def test_a_foot_that_lands_on_an_edge_and_slides_off_bearing_nothing_is_a_probe() -> None:
+    fz, foot, touch, lift = _edge_landing()
+    assert contact_spans(_t(len(fz)), fz, P) == []  # the forces alone: 3 ms of contact, a drag's
+    (a, b, ended), = contact_spans(_t(len(fz)), fz, P, foot)  # the joints: it came down as the approach does
+    lifted = touch + np.flatnonzero(foot[touch:, 2] >= foot[touch, 2] + P.retract_clearance_m)[0]
+    assert a == touch and b == lifted and lift < b and ended
+    fz, foot, _, _ = _edge_landing(sideways_m_s=0.2)  # the same touch while moving sideways: a drag in a swing
+    assert contact_spans(_t(len(fz)), fz, P, foot) == []
+
+
 def test_a_leg_that_starts_on_the_ground_beyond_the_force_limit_is_no_probe() -> None:
     fz = np.full(3000, P.force_limit_n + 50.0)
     fz[1000:] = 0.0

@@ -372,3 +372,61 @@ def test_without_tracking_a_hop_the_foot_recovers_from_is_not_its_slip() -> None
     assert _force_slip(streams(fz_hop, ratio), 0, int(t[-1]), p, tangential=True) is None  # it bore the rest
     ended = _force_slip(streams(fz_hop, ratio), 0, 840_000_000, p, tangential=True)  # less than a quarter turn after
     assert ended is not None and ended[0] == 800_000_000
+
+
+def test_without_tracking_a_foot_that_slid_off_as_the_normal_ramp_began_slipped_normal() -> None:
+    """From the forces alone, a foot that slid off an edge as the normal ramp began bears ~1 N (a scrape's spikes
+    of a few N) until it is lifted: a slip under the normal load, though the ramp's first 40 ms ask too little for
+    its margin to see it. A foot that bounced off at the ramp's start and then bore the ramp did not slip."""
+    from analysis.labels import _force_slip, _Streams
+
+    p = ProbeProtocol()
+    t = np.arange(0, 200_000_000, 1_000_000, dtype=np.int64)  # 1 kHz over the normal ramp's first 0.2 s
+
+    def normal(fz: np.ndarray) -> tuple[int, float] | None:
+        force = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), fz])
+        s = _Streams(t, force, np.empty(0, np.int64), np.empty((0, 3)), np.zeros((len(t), 3)), tracked=False)
+        return _force_slip(s, 0, int(t[-1]), p, tangential=False)
+
+    ramp = p.contact_threshold_n + p.normal_ramp_n_per_s * t * 1e-9
+    slid = np.where(t < 8_000_000, ramp, 0.5)
+    slid[[60, 90, 120]] = (3.0, 2.0, 2.0)  # the ball scraping the edge's flank
+    found = normal(slid)
+    assert found is not None and found[0] <= 12_000_000
+    bounced = ramp.copy()
+    bounced[:20] = 0.3  # in the air for 20 ms, then landed: the ramp goes on
+    assert normal(bounced) is None
+    assert normal(ramp) is None
+
+
+def test_without_tracking_the_joints_date_and_aim_the_slip_the_forces_found() -> None:
+    """Where the forces say the foot gave way, the joints' foot read by the tracker's rule gives the slip's stamp
+    and direction: the forces' run begins after the slide crossed the slip distance, and their push turns with
+    the ramp while a foot sliding off an edge goes where the edge sends it. The joints are read only around the
+    forces' slip: a backlash jump after it (1.4 mm in 4 ms) is not read, and joints that show no slide leave the
+    forces' own stamp."""
+    from analysis.labels import _force_slip, _Streams
+
+    p = ProbeProtocol()
+    t = np.arange(-100_000_000, 2_000_000_000, 1_000_000, dtype=np.int64)  # the rest before, then the ramp
+    tt = np.maximum(t, 0) * 1e-9
+    ratio = p.tangential_ramp_per_s * tt
+    angle = 2 * np.pi * p.rotation_hz * tt
+    slide_at, heading, speed = 1_200_000_000, 1.0, 0.08  # m/s: sliding off an edge
+    gave_way = slide_at + 20_000_000  # the forces give way 20 ms into the slide
+    fz = np.where(t >= gave_way, 0.5, p.fz_max_n)
+    force = np.column_stack([fz * ratio * np.cos(angle), fz * ratio * np.sin(angle), fz])
+    foot = np.zeros((len(t), 3))
+    moved = speed * np.clip(t - slide_at, 0, None) * 1e-9
+    foot[:, 0], foot[:, 1] = moved * np.cos(heading), moved * np.sin(heading)
+    jump = t >= slide_at + 60_000_000
+    foot[jump, 0] += 1.4e-3  # the backlash's jump as the retract unloads the leg
+    s = _Streams(t, force, np.empty(0, np.int64), np.empty((0, 3)), foot, tracked=False)
+    stamp, direction = _force_slip(s, 0, int(t[-1]), p, tangential=True)
+    crossing = slide_at + 0.5 * p.slip_distance_m / speed * 1e9  # half the distance, faster than the slip speed
+    assert abs(stamp - crossing) <= 1_000_000
+    assert abs(direction - heading) < 1e-6
+    pushed = float(np.arctan2(-force[t == gave_way - 1_000_000, 1], -force[t == gave_way - 1_000_000, 0])[0])
+    assert abs(np.angle(np.exp(1j * (pushed - heading)))) > 1.0  # the push pointed elsewhere
+    s.foot[:] = 0.0  # joints that show no slide: the forces' own stamp stands
+    assert _force_slip(s, 0, int(t[-1]), p, tangential=True)[0] == gave_way
