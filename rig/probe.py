@@ -422,11 +422,8 @@ class Prober:
         """What every phase asks of a tick, in one compiled call (`rig.update.sense`): the kinematics at its joint
         angles, the contact force (from its latest F/T record, or without one this tick from the latest before:
         it still describes the contact) and the bounds it broke."""
-        if obs.wrench:
-            w, flags = obs.wrench[-1], READING | READING_NEW
-        else:
-            w = self.rig.ft.latest
-            flags = 0 if w is None else READING
+        w: WrenchSample | None = obs.wrench[-1] if obs.wrench else self.rig.ft.latest
+        flags = 0 if w is None else READING | READING_NEW if obs.wrench else READING
         kin, bounds = self.rig.kinematics, self._bounds
         contact = np.empty(3)
         self._broken = sense(obs.q, _NO_READING if w is None else w.force, flags, bounds.table, bounds.values,
