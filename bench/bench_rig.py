@@ -177,9 +177,11 @@ def live_overhead(tmp: Path, grid: str) -> None:
           f"streamed); --live rerun {rer['realtime_factor']:.2f}x ({rer['realtime_factor'] / b:.2f}) (goal >= 0.9)")
 
 
-def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: str = "zstd") -> None:
+def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: str = "zstd",
+             by_part: bool = False) -> None:
     """1 kHz on the wall clock against a twin process; `logging`: off, threaded (the writer thread builds and
-    writes while the loop sleeps) or inline (the loop writes its own messages)."""
+    writes while the loop sleeps) or inline (the loop writes its own messages). `by_part`: also the CPU of each
+    device call (their timers add a few µs a tick to the total)."""
     with twin_process(tmp, duration_s=seconds + 60) as toml:
         cfg = RigConfig.load(toml)
         cfg.depth.kind = "none"
@@ -202,6 +204,7 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
             advance(dt, idle)  # type: ignore[arg-type]  # Rig passes a Recorder.idle or None
 
         clock.advance = timed_advance  # type: ignore[method-assign]  # measured, not changed
+        parts = cpu_parts(rig) if by_part else {}
         start = time.monotonic()
         if logging != "off":
             config = RecorderConfig(threaded=logging == "threaded", compression=compression)
@@ -224,6 +227,38 @@ def realtime(seconds: float, tmp: Path, logging: str = "threaded", compression: 
           f"{np.percentile(late, 99) * 1e3:.3f} ms (goal <= 0.3 ms with logging), max {late.max() * 1e3:.2f} ms; "
           f"paced at {paced:.3f}x real time (goal: <= 1); the rig's CPU time per tick median "
           f"{np.median(per_tick):.0f} µs, p99 {np.percentile(per_tick, 99):.0f} µs (goal: median <= 150 µs)")
+    ticks = max(1, len(late))
+    if parts:
+        print("  the rig's CPU per tick, mean µs, by part (each call timed, its timer's cost included): "
+              + ", ".join(f"{name} {1e6 * seconds / ticks:.1f}" for name, seconds in parts.items()))
+
+
+def cpu_parts(rig: Rig) -> dict[str, float]:
+    """Each device call of the tick wrapped in thread-time counters (the sleep is the clock's wait, the logging
+    what the recorder does on the loop's thread): {part: CPU seconds}, filled as the rig ticks."""
+    parts: dict[str, float] = {}
+
+    def timed(owner: object, name: str, part: str) -> None:
+        fn = getattr(owner, name)
+        parts.setdefault(part, 0.0)
+
+        def wrapper(*args: object, **kwargs: object) -> object:
+            t0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                parts[part] += time.thread_time() - t0
+
+        setattr(owner, name, wrapper)
+
+    for owner, name, part in ((rig.drives, "send_commands", "CAN send (RPDOs, SYNC)"),
+                              (rig.drives, "receive", "CAN receive (TPDOs, heartbeats)"),
+                              (rig.ft, "receive", "F/T (RDT datagrams)"),
+                              (rig.tracker, "receive", "tracker (NatNet frames)"),
+                              (rig, "_log_commands", "logging"), (rig, "_log_tick", "logging"),
+                              (rig.clock, "advance", "the clock's wait (the sleep's system calls, idle logging)")):
+        timed(owner, name, part)
+    return parts
 
 
 def main() -> None:
@@ -235,6 +270,7 @@ def main() -> None:
         live_overhead(Path(d), "grid:2x2")
         for logging, compression in (("off", "zstd"), ("inline", "lz4"), ("inline", "zstd"), ("threaded", "lz4")):
             realtime(3.0 if q else 60.0, Path(d), logging, compression)  # inline lz4: what sessions use
+        realtime(3.0 if q else 20.0, Path(d), "inline", "lz4", by_part=True)  # where the rig's CPU goes
 
 
 if __name__ == "__main__":
