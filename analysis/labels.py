@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.detect import OFF_FRACTION, PLATEAU_FRACTION, SMOOTH_S, find_probes
+from analysis.detect import OFF_FRACTION, PLATEAU_FRACTION, PLATEAU_TOLERANCE, SMOOTH_S, find_probes
 from contract.errors import LogError
 from contract.leg import JOINTS, MASS_BELOW_SENSOR, contact_force, foot_position, marker_centroid
 from contract.probemaths import (
@@ -184,9 +184,14 @@ def _streams(log: Log) -> _Streams:
     log._require_topics(["/ft/wrench", "/drives/state"])
     ft = log.series("/ft/wrench", ("fx", "fy", "fz"))
     ft_t = ft["t_ns"]
-    q = joint_angles(log.series("/drives/state", ("joint", "position")), ft_t, log.path)
+    drives = log.series("/drives/state", ("joint", "position", "torque"))
+    q = joint_angles(drives, ft_t, log.path)
     sensor = np.stack([ft["fx"], ft["fy"], ft["fz"]], axis=-1)
     force = contact_force(q, sensor, log_leg_mass(log)).reshape(-1, 3)  # the closed-form leg: no MuJoCo offline
+    if tracked is None:  # the joints are the only foot there is: their backlash taken out (what the found probes'
+        # targets read too); a tracked log's foot is the tracker's, and its found targets stay the encoders'
+        signs = np.sign(joint_torques(drives, ft_t))
+        q = q - 0.5 * encoder_backlash(q, signs, force[:, 2], log_protocol(log)) * signs
     if tracked == "/tracker/markers":
         mk_t, centroid = marker_centroids(log.series("/tracker/markers", MARKER_COLUMNS))
     elif tracked == "/foot/pose":
@@ -201,6 +206,56 @@ def _streams(log: Log) -> _Streams:
         mk_t, centroid = np.empty(0, dtype=np.int64), np.empty((0, 3))
     foot = foot_position(q)  # the foothold a found probe is at: the tracked point may sit anywhere on the foot
     return _Streams(ft_t, force, mk_t, centroid, foot, tracked is not None, control_period_ns(log))
+
+
+BACKLASH_MIN_FLIPS = 20  # a joint's torque changes sign on the plateau this often, or its backlash is not fitted
+BACKLASH_MAX_RAD = 0.02  # ... and a fit beyond this (1.1 deg: no gear of a probing leg) is no backlash
+
+
+def joint_torques(st: Mapping[str, np.ndarray], t: np.ndarray) -> np.ndarray:
+    """Each joint's latest torque feedback at times t (N, 3), held, not interpolated: its sign flips where the
+    feedback's did. Zero where the log carries none (a bag's joint states without efforts)."""
+    joints = st["joint"].astype(str)
+    out = np.zeros((len(t), len(JOINTS)))
+    for k, name in enumerate(JOINTS):
+        m = joints == name
+        if m.any():
+            tp, fp = st["t_ns"][m], np.nan_to_num(st["torque"][m])
+            out[:, k] = fp[np.clip(np.searchsorted(tp, t, side="right") - 1, 0, len(tp) - 1)]
+    return out
+
+
+def encoder_backlash(q: np.ndarray, signs: np.ndarray, fz: np.ndarray, p: ProbeProtocol) -> np.ndarray:
+    """Each joint's gear backlash (rad) as its encoder shows it, fitted to the log itself: the encoders sit on the
+    motors, so a joint's reading moves by its backlash where its torque changes sign (q_encoder = q + b/2 sign τ),
+    while a foot on the F_zmax plateau is held by the ground. The encoders' foot's steps between the F/T records
+    on the plateau where a torque changed sign are fitted by the Jacobian times those sign changes (least
+    squares, residuals beyond 5 MADs out dropped twice: a slip's few records). 0 for a joint that flips fewer
+    than BACKLASH_MIN_FLIPS times there, or whose fit is negative or beyond BACKLASH_MAX_RAD.
+
+    Why: without tracking the slip's stamp and direction come from the joints' foot (`_joint_slip`); on `natural`
+    and on flat ground at μ 1 the rotating load flips the hip's torque through the ramp, and its backlash jumped
+    the foot by ~1 mm, aiming the slip 0.3-3 rad off the tracker's."""
+    plateau = np.abs(fz - p.fz_max_n) <= PLATEAU_TOLERANCE * p.fz_max_n
+    flips = np.diff(signs, axis=0) / 2.0  # +-1 where a joint's torque changed sign, else 0
+    pair = plateau[1:] & plateau[:-1] & np.any(flips != 0, axis=1)  # the pairs that say something of b
+    flips = flips[pair]
+    counted = np.count_nonzero(flips, axis=0) >= BACKLASH_MIN_FLIPS
+    b = np.zeros(len(JOINTS))
+    if not counted.any():
+        return b
+    foot = foot_position(q)
+    h = 1e-6  # the Jacobian by differences of the closed-form leg
+    J = np.stack([(foot_position(q[1:][pair] + h * np.eye(3)[j]) - foot[1:][pair]) / h for j in range(3)], axis=-1)
+    A = (J[:, :, counted] * flips[:, None, counted]).reshape(-1, int(counted.sum()))
+    y = np.diff(foot, axis=0)[pair].reshape(-1)
+    keep = np.ones(len(y), dtype=bool)
+    for _ in range(3):
+        fit = np.linalg.lstsq(A[keep], y[keep], rcond=None)[0]
+        r = np.abs(y - A @ fit)
+        keep = r <= np.median(r) + 5 * 1.4826 * np.median(np.abs(r - np.median(r)))
+    b[counted] = np.where((fit > 0) & (fit <= BACKLASH_MAX_RAD), fit, 0.0)
+    return b
 
 
 STEADY_GAIN = 0.8  # the steadiest point is tracked if its frame-to-frame noise is below 0.8 of the origin's

@@ -430,3 +430,29 @@ def test_without_tracking_the_joints_date_and_aim_the_slip_the_forces_found() ->
     assert abs(np.angle(np.exp(1j * (pushed - heading)))) > 1.0  # the push pointed elsewhere
     s.foot[:] = 0.0  # joints that show no slide: the forces' own stamp stands
     assert _force_slip(s, 0, int(t[-1]), p, tangential=True)[0] == gave_way
+
+
+def test_the_encoders_backlash_is_fitted_from_the_log_and_taken_out() -> None:
+    """The encoders read each joint plus half its backlash on the side its torque pushes: a foot held on the
+    plateau steps by J b where a torque changes sign. The fit finds b from those steps alone, leaves a joint that
+    never flips at 0, and taking it out leaves the held foot still; a slip's steps do not move it."""
+    from analysis.labels import encoder_backlash
+    from contract.leg import HOME, foot_position
+
+    p = ProbeProtocol()
+    rng = np.random.default_rng(3)
+    n = 4000
+    q = np.tile(np.asarray(HOME, dtype=float), (n, 1)) + rng.normal(0.0, 1e-6, (n, 3))
+    t = np.arange(n) * 1e-3
+    signs = np.column_stack([np.sign(np.sin(2 * np.pi * 5 * t + 0.3)), np.sign(np.cos(2 * np.pi * 5 * t)),
+                             np.ones(n)])  # the rotating load flips the first two; the knee always pushes one way
+    truth = np.array([0.004, 0.003, 0.005])
+    encoders = q + 0.5 * truth * signs
+    encoders[3000:3020] += np.linspace(0, 0.01, 20)[:, None]  # a slip on the plateau: steps no backlash makes
+    encoders[3020:] += 0.01
+    fz = np.full(n, p.fz_max_n)
+    b = encoder_backlash(encoders, signs, fz, p)
+    assert np.allclose(b[:2], truth[:2], rtol=0.02) and b[2] == 0.0
+    held = foot_position(encoders[:3000] - 0.5 * b * signs[:3000])
+    assert np.ptp(held[:, :2], axis=0).max() < 0.05e-3 < np.ptp(foot_position(encoders[:3000])[:, :2], axis=0).max()
+    assert np.array_equal(encoder_backlash(encoders, signs, np.zeros(n), p), np.zeros(3))  # never on the plateau
