@@ -108,6 +108,10 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
     if dem is not None:  # a DEM that gives no candidate fails here, before the log is opened
         check_candidates(dem, params)
     check_outputs(out, force, None, cfg, inputs=inputs)
+    # A real rig's candidates come before it connects: their contacts take seconds, and a connected rig that does
+    # not tick sends no heartbeat, which its drives' consumer takes for a dead master (EMCY 0x8130, then no enable)
+    early = candidate_set(dem, params, None, protocol=protocol, period_s=cfg.drives.sync_period_s) \
+        if dem is not None and cfg.mode == "hardware" else None
     with session_log(cfg, out, "explore", realtime=realtime, force=force) as rec, \
             open_rig(cfg, rec, realtime=realtime) as (rig, bench):
         rec.add_metadata("footprobe.protocol", {"json": protocol.model_dump_json()})
@@ -116,7 +120,8 @@ def explore_session(cfg: RigConfig, params: ExploreParams, out: Path, protocol: 
             dem = dem_from_frames(depth_frames(rig.scan(scan_frames)), DemParams())
         truth = sim_truth(bench.terrain, cfg.sim.friction, cfg.sim.collision_cell_m, params.foot_radius_m) \
             if bench is not None else None
-        candidates = candidate_set(dem, params, truth, protocol=protocol, period_s=cfg.drives.sync_period_s)
+        candidates = early if early is not None else \
+            candidate_set(dem, params, truth, protocol=protocol, period_s=cfg.drives.sync_period_s)
         prepare(rig)
         prober = Prober(rig, protocol)
         held = None
