@@ -50,6 +50,7 @@ def load(kinematics: LegKinematics) -> None:
     bounds = Bounds(kinematics, np.full(3, -np.inf), np.full(3, np.inf), 1.0)
     kin, contact, gains = np.zeros(KIN_SIZE), np.zeros(3), np.zeros(8)
     sense(np.zeros(3), np.zeros(3), READING | READING_NEW, bounds.table, bounds.values, kin, contact)
+    contact.flags.writeable = False  # as the prober hands it on (its memo is read-only): another type to numba
     force_command(np.zeros(3), np.zeros(3), contact, np.zeros(6), gains, kin, np.zeros((5, 3)),
                   np.zeros((2, 3), dtype=np.int64))
 

@@ -105,3 +105,28 @@ def test_force_command_gives_the_controllers_torques_and_the_drives_command(samp
     assert np.any(ctl.integral != 0)
     assert np.all(drives.command[TORQUE_OFFSET] == 0) and np.all(drives.command_words[COMMAND_MODE] != 0)
     assert np.any(drives.command[TARGET_TORQUE] != 0)
+
+
+def test_a_probe_compiles_no_update_kernel_after_the_rig_loaded_them(tmp_path: Path) -> None:
+    """In a fresh interpreter: after `rig.rig.load_kernels` (what a rig runs before it connects), a probe session
+    calls both kernels with the types they were loaded for. A type they were not (the prober's read-only contact
+    force) is a compile in the loop, 0.2-1 s without a tick: on the wall clock the drives' watchdog trips."""
+    import subprocess
+    import sys
+
+    script = f"""
+from pathlib import Path
+from rig import update
+from rig.config import RigConfig, SimConfig
+from rig.experiment import parse_footholds, probe_session
+from rig.kinematics import LegKinematics
+from rig.rig import load_kernels
+load_kernels(LegKinematics())
+before = [len(update.sense.signatures), len(update.force_command.signatures)]
+probe_session(RigConfig(sim=SimConfig(terrain="flat")), parse_footholds("grid:1x1"), Path({str(tmp_path / "s.mcap")!r}),
+              scan_frames=0, progress=False)
+print(before, [len(update.sense.signatures), len(update.force_command.signatures)])
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True)
+    before, after = out.stdout.strip().splitlines()[-1].split("] [")
+    assert before + "]" == "[" + after, out.stdout
