@@ -7,12 +7,21 @@ code, kept here as the reference.
 `grid:1x2`: enable, home, tare on the position loops, swing, approach and force control to the current limit):
 every SYNC's commands, joint state and the TPDO values it latched, and every physics step's applied torque,
 current and backlash gap. The kernels replayed on the same inputs give the same numbers, bit for bit.
+
+`data/drive_network_recorded*.npz` were recorded from the twin's CAN bus when each node still ran its own cyclic
+exchange (`EmulatedDrive.on_rpdo`, `on_sync` and `tpdos`, commit fc22389), in lock-step twin sessions on `blocks`
+(`grid:1x2`): with footprobe's mapping, 4200 polls (start-up SDOs, enable, home, tare, swing, approach, the normal
+and tangential ramps; a drive fault injected on node 2 at poll 3900, then the rig's disable), and with the
+alternate mapping the master remaps, 1500 polls (event-timed TPDOs before the remap). Per poll: its time, the
+joints' state, the frames the bus delivered, the physics steps after it; and every frame the network sent. The
+network on the bank's arrays (`DriveNetwork`, `motor.sync_received`) sends the same frames, byte for byte.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -20,8 +29,10 @@ from hypothesis import strategies as st
 
 from rig.drives import canopen as co
 from rig.drives.config import DrivesConfig
+from rig.drives.master import FastVirtualBus
 from rig.forcetorque.config import ForceTorqueConfig
 from rig.sim import motor
+from rig.sim.canbus import DriveNetwork
 from rig.sim.canopen import emulated_drives
 from rig.sim.gauge import GaugeModel
 
@@ -56,6 +67,63 @@ def test_the_drive_kernels_give_the_per_object_models_numbers_bit_for_bit() -> N
     # the comparison can fail: what was recorded moves (the current limit clips 23 steps; the loops hold the leg)
     assert np.abs(recorded_steps[:, 3:6]).max() == pytest.approx(0.832)
     assert len(np.unique(recorded_latched[:, 4])) > 100
+
+
+def replay_network(path: Path, mapping: str, channel: str) -> tuple[int, list[list[tuple[int, bytes]]]]:
+    """The recorded frames through a fresh network on a real virtual bus: per poll, the frames it sent."""
+    data = np.load(path)
+    polls = data["polls"]  # t, q (3), qd (3), the node a fault was injected on (-1: none), physics steps after it
+    ins = np.searchsorted(data["in_poll"], np.arange(len(polls) + 1))
+    master = FastVirtualBus(channel=channel)
+    net = DriveNetwork(FastVirtualBus(channel=channel), DrivesConfig(emulated_mapping=mapping))
+    sent = []
+    try:
+        for k, row in enumerate(polls):
+            for j in range(ins[k], ins[k + 1]):
+                f = int(data["in_flags"][j])
+                master.send(can.Message(arbitration_id=int(data["in_id"][j]), is_extended_id=bool(f & 2),
+                                        is_remote_frame=bool(f & 1), is_error_frame=bool(f & 4),
+                                        data=bytes(data["in_data"][j][:data["in_dlc"][j]])))
+            if row[7] >= 0:
+                net.faults.fault_node = int(row[7])
+            net.poll(float(row[0]), row[1:4], row[4:7])
+            for _ in range(int(row[8])):
+                net._bank.torques(row[1:4], row[4:7])
+            out = []
+            while (msg := master.recv(0.0)) is not None:
+                out.append((msg.arbitration_id, bytes(msg.data)))
+            sent.append(out)
+    finally:
+        master.shutdown()
+        net.bus.shutdown()
+    return net.protocol_errors, sent
+
+
+def recorded_output(path: Path) -> list[list[tuple[int, bytes]]]:
+    data = np.load(path)
+    out: list[list[tuple[int, bytes]]] = [[] for _ in data["polls"]]
+    for k, cob, dlc, raw in zip(data["out_poll"], data["out_id"], data["out_dlc"], data["out_data"], strict=True):
+        out[k].append((int(cob), bytes(raw[:dlc])))
+    return out
+
+
+@pytest.mark.parametrize("mapping", ["footprobe", "alternate"])
+def test_the_twins_bus_on_the_bank_sends_the_per_node_emulations_frames(mapping: str, tmp_path: Path) -> None:
+    path = RECORDED.parent / ("drive_network_recorded.npz" if mapping == "footprobe"
+                              else "drive_network_recorded_alternate.npz")
+    errors, sent = replay_network(path, mapping, f"replay-{tmp_path.name}")
+    want = recorded_output(path)
+    assert errors == 0
+    first = next((k for k, (a, b) in enumerate(zip(sent, want, strict=True)) if a != b), None)
+    assert first is None, (first, sent[first], want[first])
+    # the comparison can fail: what was recorded covers the start-up, the cyclic exchange and, with footprobe's
+    # mapping, a fault and its report
+    frames = [f for poll in want for f in poll]
+    cobs = {cob & 0x780 for cob, _ in frames}
+    assert {0x580, 0x700, 0x180, 0x280} <= cobs  # SDO responses, heartbeats, TPDO1, TPDO2
+    assert len({data for cob, data in frames if cob == 0x282}) > 500  # node 2's position and velocity move
+    if mapping == "footprobe":
+        assert (0x82, bytes([0x00, 0x10, 0x01, 0, 0, 0, 0, 0])) in frames  # node 2's EMCY 0x1000 (the fault)
 
 
 def test_the_state_machine_table_is_cia402s_walk() -> None:

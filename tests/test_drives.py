@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Callable
 
 import can
 import numpy as np
@@ -17,7 +18,7 @@ from rig.drives import pdo
 from rig.drives.config import DrivesConfig
 from rig.drives.master import DriveChain, FastVirtualBus
 from rig.sim.canbus import DriveNetwork
-from rig.sim.canopen import EmulatedDrive, FaultInjection
+from rig.sim.canopen import FaultInjection
 from tests.conftest import wait_until
 
 S = co.State
@@ -43,17 +44,25 @@ frames = st.builds(lambda i, d: can.Message(arbitration_id=i, data=d, is_extende
 @settings(deadline=None)
 @given(frames)
 def test_codecs_reject_malformed_frames_clearly(msg: can.Message) -> None:
-    drive = EmulatedDrive(DrivesConfig().nodes[0], 0.05, 0.1)
+    net = DriveNetwork(FastVirtualBus(channel=f"t-{uuid.uuid4().hex[:6]}"), DrivesConfig())
+    net.drives[1].nmt = co.NmtState.OPERATIONAL  # it takes PDOs
+
+    def as_rpdo(cob: int) -> Callable[[can.Message], None]:  # the frame's bytes as drive 1's RPDO1 or RPDO2
+        return lambda m: net._dispatch(can.Message(arbitration_id=cob, data=m.data, is_extended_id=False,
+                                                   is_remote_frame=m.is_remote_frame, check=False), 0.0)
+
     master = DriveChain(DrivesConfig())  # decoding needs no bus
     master.started = True
-    decoders = (lambda m: drive.on_rpdo(0, m, 0.0), lambda m: drive.on_rpdo(1, m, 0.0),
-                lambda m: master._handle(m, 0), co.decode_emcy, co.decode_sdo_request,
-                lambda m: co.decode_sdo_response(m, 0x6041, 0))
-    for decode in decoders:
-        try:
-            decode(msg)
-        except co.CanProtocolError as exc:
-            assert str(exc)
+    decoders = (as_rpdo(0x201), as_rpdo(0x301), lambda m: master._handle(m, 0), co.decode_emcy,
+                co.decode_sdo_request, lambda m: co.decode_sdo_response(m, 0x6041, 0))
+    try:
+        for decode in decoders:
+            try:
+                decode(msg)
+            except co.CanProtocolError as exc:
+                assert str(exc)
+    finally:
+        net.bus.shutdown()
 
 
 @settings(deadline=None)

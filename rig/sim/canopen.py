@@ -1,7 +1,9 @@
 """Emulated CiA 402 drives: CANopen slaves (on the bus of `rig.sim.canbus`), driving the MuJoCo joints.
 
 Each node answers like a real drive: NMT, heartbeat, expedited SDO on its object dictionary, RPDOs
-latched on SYNC, TPDOs after every SYNC, EMCY on faults. The motor model: current = torque /
+latched on SYNC, TPDOs after every SYNC, EMCY on faults. A node here is its protocol configuration (the
+object dictionary, its PDOs' communication and mapping, NMT, heartbeats); the bus's cyclic exchange runs every
+node's PDOs at once on the drive bank's arrays (`rig.sim.canbus.DriveNetwork`). The motor model: current = torque /
 (k_t * gear), clipped to the current limit; torque fades to zero above the velocity limit; the encoder
 reads the motor side, quantised to its counts, and the gear's backlash puts the motor up to ±b/2
 away from the link, on the flank the torque pushes against. That last effect is why the paper
@@ -105,7 +107,8 @@ def _rpdo_time(v: float) -> float | None:
 
 class EmulatedDrive:
     """One emulated node: its CANopen protocol (NMT, SDO and object dictionary, PDO channels, heartbeats, EMCY)
-    here, its CiA 402 state and motor model in its column of a `DriveBank`, which runs every drive at once."""
+    here, its CiA 402 state and motor model in its column of a `DriveBank`, which runs every drive at once (and
+    `DriveNetwork` every node's RPDOs and TPDOs)."""
 
     # the model's values, in the bank
     state = Cell("bank", "i", motor.STATE, _STATES.__getitem__)
@@ -131,7 +134,6 @@ class EmulatedDrive:
         self.heartbeat_s = heartbeat_s
         self.mapping = mapping
         self.nmt = co.NmtState.BOOTUP
-        self.pending: dict[int, tuple] = {}  # RPDO number -> values, latched at the next SYNC
         self.next_heartbeat_t = 0.0
         self.counts_per_rad = cfg.counts_per_rad
         self.rated_torque = cfg.rated_torque
@@ -155,9 +157,9 @@ class EmulatedDrive:
         self._sync_tpdos: list[tuple[PdoChannel, int, Callable[..., bytes], tuple[int, ...]]] | None = None
         self._timed_tpdos: list[PdoChannel] | None = None
 
-    def _synchronous_tpdos(self) -> list[tuple[PdoChannel, int, Callable[..., bytes], tuple[int, ...]]]:
-        """The valid, mapped, SYNC-triggered TPDOs with what sending one needs; rebuilt after any PDO write
-        (this runs at every SYNC)."""
+    def synchronous_tpdos(self) -> list[tuple[PdoChannel, int, Callable[..., bytes], tuple[int, ...]]]:
+        """The valid, mapped, SYNC-triggered TPDOs with what sending one needs (`DriveNetwork` sends them); rebuilt
+        after any PDO write."""
         if self._sync_tpdos is None:
             self._sync_tpdos = [(ch, ch.cob_id & 0x7FF, ch.layout.codec.pack, ch.picks)
                                 for ch in self.tpdo if ch.valid and ch.layout and ch.synchronous]
@@ -176,17 +178,6 @@ class EmulatedDrive:
         position and velocity (encoder counts) - quantised exactly as on the wire."""
         return self.bank.tpdo_values(self.column)
 
-    def tpdos(self) -> list[can.Message]:
-        """The TPDOs this SYNC triggers (every n-th SYNC for transmission type n; 0 counts as 1)."""
-        values = (*self.tpdo_values(), self.error_code)
-        out = []
-        for ch, cob, pack, picks in self._synchronous_tpdos():
-            ch.syncs += 1
-            if ch.transmission <= 1 or ch.syncs % ch.transmission == 0:
-                out.append(can.Message(arbitration_id=cob, data=pack(*[values[i] for i in picks]),
-                                       is_extended_id=False))
-        return out
-
     def timed_tpdos(self, now: float) -> list[can.Message]:
         """Event-driven TPDOs (types 254/255) on their event timer (0x1800+n:5)."""
         if self._timed_tpdos is None:  # rebuilt after any PDO write, as the SYNC list is (this runs every step)
@@ -202,46 +193,6 @@ class EmulatedDrive:
     def _tpdo_frame(ch: PdoChannel, values: tuple) -> can.Message:
         data = ch.layout.codec.pack(*[values[i] for i in ch.picks])  # type: ignore[union-attr]  # only valid channels, which have a layout, send
         return can.Message(arbitration_id=ch.cob_id & 0x7FF, data=data, is_extended_id=False)
-
-    def on_rpdo(self, number: int, msg: can.Message, now: float) -> None:
-        ch = self.rpdo[number]
-        size = ch.layout.size  # type: ignore[union-attr]  # as in _tpdo_frame
-        if len(msg.data) != size or msg.is_remote_frame:
-            raise co.CanProtocolError(f"RPDO{number + 1} 0x{msg.arbitration_id:03X} of drive {self.node_id} has "
-                                      f"{len(msg.data)} bytes, its mapping {size}")
-        values = ch.layout.codec.unpack(msg.data)  # type: ignore[union-attr]  # rx_cobs holds valid channels only
-        self.last_rpdo_t = now
-        if ch.synchronous:
-            self.pending[number] = values
-        else:
-            self._apply({number: values})
-
-    def on_sync(self) -> list[can.Message]:
-        """Latch the RPDOs; returns an EMCY 0x0000 (error reset) when a fault was just cleared."""
-        if not self.pending:
-            return []
-        pending, self.pending = self.pending, {}
-        return [co.emcy_frame(self.node_id, co.EMCY_NO_ERROR, 0)] if self._apply(pending) else []
-
-    def _apply(self, received: dict[int, tuple]) -> bool:
-        """What the mapped objects of the received RPDOs do; True if the controlword cleared a fault."""
-        got: dict[int, int] = {}
-        for number in sorted(received):
-            got.update(zip(self.rpdo[number].layout.objects, received[number], strict=True))  # type: ignore[union-attr]  # as above
-        if 0x607A in got:
-            self.target_position = got[0x607A] / self.counts_per_rad
-        per_mille = 1000 / self.rated_torque
-        # what an RPDO does not carry stays as it was (read only then: each is a read of the bank)
-        torque, offset, mode = got.get(0x6071), got.get(0x60B2), got.get(0x6060)
-        if torque is None:
-            torque = round(self.target_torque * per_mille)
-        if offset is None:
-            offset = round(self.torque_offset * per_mille)
-        if 0x6040 in got:
-            return self.latch(got[0x6040], self.mode if mode is None else mode, torque, offset)
-        self.mode = got.get(0x6060, self.mode)
-        self.target_torque, self.torque_offset = torque / per_mille, offset / per_mille
-        return False
 
     def latch(self, controlword: int, mode: int, torque_pm: int, offset_pm: int) -> bool:
         """What a SYNC does with a received RPDO1 (torques in per mille of rated); True if it cleared a fault."""
@@ -285,6 +236,18 @@ class EmulatedDrive:
             return None
         self.next_heartbeat_t = now + self.heartbeat_s
         return co.heartbeat_frame(self.node_id, self.nmt)
+
+    def next_due(self) -> float:
+        """The earliest time at which `check_consumer`, `heartbeat` or `timed_tpdos` can send anything (until an
+        SDO, an NMT command or a consumed heartbeat changes their timing)."""
+        due = self.next_heartbeat_t
+        if self.consumer & 0xFFFF and self.last_consumed_t is not None:
+            due = min(due, self.last_consumed_t + (self.consumer & 0xFFFF) / 1000 - 1e-9)  # checked early: > exact
+        if self.nmt == co.NmtState.OPERATIONAL:
+            for ch in self.tpdo:
+                if ch.valid and ch.layout and not ch.synchronous and ch.event_timer_ms:
+                    due = min(due, ch.next_event_t)
+        return due
 
     def on_nmt(self, command: int) -> list[can.Message]:
         if command == co.Nmt.START:

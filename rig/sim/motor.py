@@ -3,8 +3,9 @@
 One column per drive (node order), one row per quantity: the CiA 402 state machine's state and latched targets,
 the motor's applied torque and current, the gear's backlash gap, the encoder. ``sim`` mode's drives
 (`rig.sim.devices.SimDrives`) run a whole SYNC cycle here in one call (`DriveBank.sync`), and both ``sim`` and the
-twin run the motor model for every physics step in one call (`DriveBank.torques`). The twin's CANopen emulation
-(`rig.sim.canopen.EmulatedDrive`) reads and writes the same arrays through its protocol objects.
+twin run the motor model for every physics step in one call (`DriveBank.torques`). The twin's CAN bus
+(`rig.sim.canbus.DriveNetwork`) latches every drive's received RPDOs at a SYNC in one call (`sync_received`); its
+nodes' protocol objects (`rig.sim.canopen.EmulatedDrive`) read and write the same arrays for their SDOs.
 
 The maths are the per-drive Python model's, operation for operation (the same IEEE results: the labels of a
 session do not move): current = torque / (k_t gear), clipped to the current limit; the torque fades to zero above
@@ -73,6 +74,11 @@ class DriveBank:
         bank.watchdog_expired(0.0, 0.05)
         bank.tpdo_values(0)
         latch_row(bank.f, bank.i, bank.c, NEXT_STATE, 0, 0, 0, 0, 0)
+        received, present = np.zeros((1, 4, 8), dtype=np.int64), np.zeros((1, 4), dtype=np.bool_)
+        slots, counts = np.full((1, 4, 8), -1, dtype=np.int64), np.zeros((1, 4), dtype=np.int64)
+        apply_received(bank.f, bank.i, bank.c, bank.per_mille, NEXT_STATE, received, present, slots, counts, 0)
+        sync_received(bank.f, bank.i, bank.c, bank.per_mille, NEXT_STATE, STATUSWORDS, received, present, slots,
+                      counts, np.ones(1, dtype=np.bool_), bank.latched, np.zeros(1, dtype=np.bool_))
 
     def torques(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The torque every drive applies for the joints' positions and velocities now (one physics step)."""
@@ -192,6 +198,59 @@ def tpdo_row(f: np.ndarray, i: np.ndarray, c: np.ndarray, statuswords: np.ndarra
     out[TPDO_TORQUE] = _i16(1000 * f[TORQUE, k] / c[RATED_TORQUE, k])
     out[TPDO_CURRENT] = _i16(1000 * f[CURRENT, k] / c[RATED_CURRENT, k])
     out[TPDO_POSITION], out[TPDO_VELOCITY] = _i32(encoder * cpr), _i32(f[QD, k] * cpr)
+
+
+# what the twin's RPDOs carry, as `received` codes an object (`RPDO_SLOT`): -1 for what a SYNC does not latch
+RX_CONTROLWORD, RX_MODE, RX_TORQUE, RX_OFFSET, RX_POSITION = range(5)
+RPDO_SLOT = {0x6040: RX_CONTROLWORD, 0x6060: RX_MODE, 0x6071: RX_TORQUE, 0x60B2: RX_OFFSET, 0x607A: RX_POSITION}
+
+
+@numba.njit(cache=True)
+def apply_received(f: np.ndarray, i: np.ndarray, c: np.ndarray, per_mille: np.ndarray, next_state: np.ndarray,
+                   values: np.ndarray, present: np.ndarray, slots: np.ndarray, counts: np.ndarray, k: int) -> bool:
+    """What drive `k`'s received RPDOs do (`present[k, n]`: RPDO n's `values[k, n]`, its objects' `slots`), merged
+    in RPDO order as CiA 301 maps them; what an RPDO does not carry stays as it was. True if the controlword
+    cleared a fault. The present flags are cleared."""
+    has = np.zeros(5, dtype=np.bool_)
+    got = np.zeros(5, dtype=np.int64)
+    for n in range(present.shape[1]):
+        if present[k, n]:
+            present[k, n] = False
+            for e in range(counts[k, n]):
+                slot = slots[k, n, e]
+                if slot >= 0:
+                    has[slot], got[slot] = True, values[k, n, e]
+    if has[RX_POSITION]:
+        f[TARGET_POSITION, k] = got[RX_POSITION] / c[COUNTS_PER_RAD, k]
+    pm = per_mille[k]
+    torque = got[RX_TORQUE] if has[RX_TORQUE] else int(np.rint(f[TARGET_TORQUE, k] * pm))
+    offset = got[RX_OFFSET] if has[RX_OFFSET] else int(np.rint(f[TORQUE_OFFSET, k] * pm))
+    if has[RX_CONTROLWORD]:
+        mode = got[RX_MODE] if has[RX_MODE] else i[MODE, k]
+        return latch_row(f, i, c, next_state, k, got[RX_CONTROLWORD], mode, torque, offset)
+    if has[RX_MODE]:
+        i[MODE, k] = got[RX_MODE]
+    f[TARGET_TORQUE, k], f[TORQUE_OFFSET, k] = torque / pm, offset / pm
+    return False
+
+
+@numba.njit(cache=True)
+def sync_received(f: np.ndarray, i: np.ndarray, c: np.ndarray, per_mille: np.ndarray, next_state: np.ndarray,
+                  statuswords: np.ndarray, values: np.ndarray, present: np.ndarray, slots: np.ndarray,
+                  counts: np.ndarray, answering: np.ndarray, latched: np.ndarray, cleared: np.ndarray) -> None:
+    """A SYNC on the twin's bus: every answering drive (NMT OPERATIONAL) latches the RPDOs it received since the
+    last (`apply_received`; `cleared[k]`: it cleared a fault), and `latched` holds what its TPDOs carry."""
+    out = np.empty(6, dtype=np.int64)
+    for k in range(f.shape[1]):
+        cleared[k] = False
+        if not answering[k]:
+            continue
+        for n in range(present.shape[1]):
+            if present[k, n]:
+                cleared[k] = apply_received(f, i, c, per_mille, next_state, values, present, slots, counts, k)
+                break
+        tpdo_row(f, i, c, statuswords, k, out)
+        latched[:, k] = out
 
 
 @numba.njit(cache=True)
