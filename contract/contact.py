@@ -168,40 +168,41 @@ def _place(h: np.ndarray, cell: float, x0: float, y0: float, radius: float, px: 
 
 
 # Compiled: the simulator asks once per physics step while the foot is near the ground, ~50-300 triangles
-# each time; as numpy array operations the same query took 340 us, ten times MuJoCo's whole step.
+# each time; as numpy array operations the same query took 340 us, ten times MuJoCo's whole step. The vertices
+# are scalars, not rows of an array: a view per vertex made the query twice as slow (5.0 against 2.5 us).
 @numba.njit(cache=True)
-def _closest(px: float, py: float, pz: float, a: np.ndarray, b: np.ndarray,
-             c: np.ndarray) -> tuple[float, float, float, int]:
+def _closest(px: float, py: float, pz: float, a0: float, a1: float, a2: float, b0: float, b1: float, b2: float,
+             c0: float, c1: float, c2: float) -> tuple[float, float, float, int]:
     """The closest point on triangle (a, b, c) to p, and its region (Ericson 5.1.5)."""
-    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-    d1 = abx * (px - a[0]) + aby * (py - a[1]) + abz * (pz - a[2])
-    d2 = acx * (px - a[0]) + acy * (py - a[1]) + acz * (pz - a[2])
+    abx, aby, abz = b0 - a0, b1 - a1, b2 - a2
+    acx, acy, acz = c0 - a0, c1 - a1, c2 - a2
+    d1 = abx * (px - a0) + aby * (py - a1) + abz * (pz - a2)
+    d2 = acx * (px - a0) + acy * (py - a1) + acz * (pz - a2)
     if d1 <= 0 and d2 <= 0:
-        return a[0], a[1], a[2], _VA
-    d3 = abx * (px - b[0]) + aby * (py - b[1]) + abz * (pz - b[2])
-    d4 = acx * (px - b[0]) + acy * (py - b[1]) + acz * (pz - b[2])
+        return a0, a1, a2, _VA
+    d3 = abx * (px - b0) + aby * (py - b1) + abz * (pz - b2)
+    d4 = acx * (px - b0) + acy * (py - b1) + acz * (pz - b2)
     if d3 >= 0 and d4 <= d3:
-        return b[0], b[1], b[2], _VB
+        return b0, b1, b2, _VB
     vc = d1 * d4 - d3 * d2
     if vc <= 0 and d1 >= 0 and d3 <= 0:
         t = d1 / (d1 - d3)
-        return a[0] + t * abx, a[1] + t * aby, a[2] + t * abz, _EAB
-    d5 = abx * (px - c[0]) + aby * (py - c[1]) + abz * (pz - c[2])
-    d6 = acx * (px - c[0]) + acy * (py - c[1]) + acz * (pz - c[2])
+        return a0 + t * abx, a1 + t * aby, a2 + t * abz, _EAB
+    d5 = abx * (px - c0) + aby * (py - c1) + abz * (pz - c2)
+    d6 = acx * (px - c0) + acy * (py - c1) + acz * (pz - c2)
     if d6 >= 0 and d5 <= d6:
-        return c[0], c[1], c[2], _VC
+        return c0, c1, c2, _VC
     vb = d5 * d2 - d1 * d6
     if vb <= 0 and d2 >= 0 and d6 <= 0:
         t = d2 / (d2 - d6)
-        return a[0] + t * acx, a[1] + t * acy, a[2] + t * acz, _EAC
+        return a0 + t * acx, a1 + t * acy, a2 + t * acz, _EAC
     va = d3 * d6 - d5 * d4
     if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
         t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return b[0] + t * (c[0] - b[0]), b[1] + t * (c[1] - b[1]), b[2] + t * (c[2] - b[2]), _EBC
+        return b0 + t * (c0 - b0), b1 + t * (c1 - b1), b2 + t * (c2 - b2), _EBC
     denom = 1.0 / (va + vb + vc)
     v, w = vb * denom, vc * denom
-    return a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w, _FACE
+    return a0 + abx * v + acx * w, a1 + aby * v + acy * w, a2 + abz * v + acz * w, _FACE
 
 
 @numba.njit(cache=True)
@@ -238,36 +239,36 @@ def _contacts(h: np.ndarray, cell: float, x0: float, y0: float, radius: float, p
     kv = np.empty(m, np.int64)
     pts = np.empty((m, 3))
     gaps = np.empty(m)
-    tri = np.empty((3, 3))
     n = 0
     far2 = (radius + reach) ** 2
     for r in range(i0, i1):
         dy = max(0.0, abs(y0 + (r + 0.5) * cell - py) - 0.5 * cell)
+        ya, yb = y0 + r * cell, y0 + (r + 1) * cell
         for c in range(j0, j1):
             # the cell is out of reach if even its highest corner, at its nearest point, is further than
             # the radius and the reach from the centre
             dx = max(0.0, abs(x0 + (c + 0.5) * cell - px) - 0.5 * cell)
-            dz = max(0.0, pz - max(max(h[r, c], h[r, c + 1]), max(h[r + 1, c], h[r + 1, c + 1])))
+            h00, h01, h10, h11 = h[r, c], h[r, c + 1], h[r + 1, c], h[r + 1, c + 1]
+            dz = max(0.0, pz - max(max(h00, h01), max(h10, h11)))
             if dx * dx + dy * dy + dz * dz > far2:
                 continue
+            xa, xb = x0 + c * cell, x0 + (c + 1) * cell
             for second in range(2):
-                # grid_triangles: (r,c) (r,c+1) (r+1,c), then (r,c+1) (r+1,c+1) (r+1,c)
-                rows = (r, r, r + 1) if second == 0 else (r, r + 1, r + 1)
-                cols = (c, c + 1, c) if second == 0 else (c + 1, c + 1, c)
-                for k in range(3):
-                    tri[k, 0] = x0 + cols[k] * cell
-                    tri[k, 1] = y0 + rows[k] * cell
-                    tri[k, 2] = h[rows[k], cols[k]]
-                qx, qy, qz, region = _closest(px, py, pz, tri[0], tri[1], tri[2])
+                # grid_triangles: (r,c) (r,c+1) (r+1,c), then (r,c+1) (r+1,c+1) (r+1,c); vertex ids r nx + c
+                if second == 0:
+                    qx, qy, qz, region = _closest(px, py, pz, xa, ya, h00, xb, ya, h01, xa, yb, h10)
+                    id0, id1, id2 = r * nx + c, r * nx + c + 1, (r + 1) * nx + c
+                else:
+                    qx, qy, qz, region = _closest(px, py, pz, xb, ya, h01, xb, yb, h11, xa, yb, h10)
+                    id0, id1, id2 = r * nx + c + 1, (r + 1) * nx + c + 1, (r + 1) * nx + c
                 gap = np.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2) - radius
                 if gap > reach:
                     continue
-                ids = (rows[0] * nx + cols[0], rows[1] * nx + cols[1], rows[2] * nx + cols[2])
                 if region <= _VC:
-                    kind[n], ku[n], kv[n] = _VERTEX, ids[region], 0
+                    kind[n], ku[n], kv[n] = _VERTEX, id0 if region == _VA else (id1 if region == _VB else id2), 0
                 elif region < _FACE:
-                    e0, e1 = (0, 1) if region == _EAB else ((0, 2) if region == _EAC else (1, 2))
-                    kind[n], ku[n], kv[n] = _EDGE, min(ids[e0], ids[e1]), max(ids[e0], ids[e1])
+                    e0, e1 = (id0, id1) if region == _EAB else ((id0, id2) if region == _EAC else (id1, id2))
+                    kind[n], ku[n], kv[n] = _EDGE, min(e0, e1), max(e0, e1)
                 else:
                     kind[n], ku[n], kv[n] = _TRIANGLE, r * nx + c, second
                 pts[n, 0], pts[n, 1], pts[n, 2] = qx, qy, qz
