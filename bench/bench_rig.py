@@ -82,7 +82,41 @@ def bus_cost_us(frames: int, n: int = 2000) -> float:
         return 1e6 * (time.perf_counter() - start) / n
 
 
+def udp_cost_us(sizes: dict[int, float], n: int = 2000) -> float:
+    """µs that loopback UDP costs to send and receive what a twin tick streams: {datagram bytes: datagrams a tick}
+    (the F/T's RDT records, the tracker's NatNet frames), sendto() on one socket and recv() on another."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        rx.bind(("127.0.0.1", 0))
+        rx.setblocking(False)
+        address = rx.getsockname()
+        total = 0.0
+        for size, per_tick in sizes.items():
+            data = bytes(size)
+            start = time.perf_counter()
+            for _ in range(n):
+                tx.sendto(data, address)
+                rx.recv(65536)
+            total += per_tick * 1e6 * (time.perf_counter() - start) / n
+        return total
+
+
 TWIN_FRAMES_PER_TICK = 13  # 6 RPDOs and a SYNC from the master, 6 TPDOs back (heartbeats aside)
+
+
+def twin_datagrams(cfg: RigConfig) -> dict[int, float]:
+    """What a twin tick streams over UDP: an RDT record per F/T sample, a NatNet frame per tracker frame (their
+    encoders' sizes), per control tick."""
+    from contract.leg import MARKERS
+    from rig.forcetorque.rdt import RdtRecord, encode_record
+    from rig.tracker.base import LabeledMarker, MocapFrame
+    from rig.tracker.natnet import encode_frame, parse_version
+
+    period = cfg.drives.sync_period_s
+    frame = MocapFrame(1, 0.0, tuple(LabeledMarker(i, (0.0, 0.0, 0.0), False) for i in range(len(MARKERS))))
+    return {len(encode_record(RdtRecord(1, 1, 0, (0,) * 6))): cfg.forcetorque.rate_hz * period,
+            len(encode_frame(frame, parse_version(cfg.tracker.natnet_version))): cfg.tracker.rate_hz * period}
 
 
 def sessions(tmp: Path, grid: str, repeats: int = 3) -> None:
@@ -106,9 +140,11 @@ def sessions(tmp: Path, grid: str, repeats: int = 3) -> None:
     summary, wall = _session(twin, grid, tmp / "twin.mcap")
     tick_us["twin"] = _report("twin", 3.0, twin, grid, summary, wall, limit)
     bus = bus_cost_us(TWIN_FRAMES_PER_TICK)
+    udp = udp_cost_us(twin_datagrams(twin))
     print(f"twin tick {tick_us['twin']:.0f} µs against the sim tick plus python-can's bus for its "
           f"{TWIN_FRAMES_PER_TICK} frames, {tick_us['sim']:.0f} + {bus:.0f} = {tick_us['sim'] + bus:.0f} µs "
-          "(goal: <=)")
+          f"(goal: <=); loopback UDP for its F/T and tracker datagrams (not in the goal) {udp:.0f} µs more: "
+          f"{tick_us['sim'] + bus + udp:.0f} µs")
 
 
 def _session(cfg: RigConfig, grid: str, path: Path) -> tuple[dict, float]:
