@@ -71,7 +71,8 @@ def test_the_drive_kernels_give_the_per_object_models_numbers_bit_for_bit() -> N
 
 def replay_network(path: Path, mapping: str, channel: str) -> tuple[int, list[list[tuple[int, bytes]]]]:
     """The recorded frames through a fresh network on a real virtual bus: per poll, the frames it sent."""
-    data = np.load(path)
+    with np.load(path) as npz:  # each array read once: an NpzFile reads an array anew at every access
+        data = {name: npz[name] for name in npz.files}
     polls = data["polls"]  # t, q (3), qd (3), the node a fault was injected on (-1: none), physics steps after it
     ins = np.searchsorted(data["in_poll"], np.arange(len(polls) + 1))
     master = FastVirtualBus(channel=channel)
@@ -100,7 +101,8 @@ def replay_network(path: Path, mapping: str, channel: str) -> tuple[int, list[li
 
 
 def recorded_output(path: Path) -> list[list[tuple[int, bytes]]]:
-    data = np.load(path)
+    with np.load(path) as npz:
+        data = {name: npz[name] for name in npz.files}
     out: list[list[tuple[int, bytes]]] = [[] for _ in data["polls"]]
     for k, cob, dlc, raw in zip(data["out_poll"], data["out_id"], data["out_dlc"], data["out_data"], strict=True):
         out[k].append((int(cob), bytes(raw[:dlc])))
