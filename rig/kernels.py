@@ -48,6 +48,8 @@ def compile_reader() -> None:
 def compile_tick() -> None:
     # imported here: the contacts' process needs none of the device stack
     from rig.drives.base import _sound
+    from rig.drives.config import DrivesConfig
+    from rig.drives.master import DriveChain
     from rig.forcetorque.config import ForceTorqueConfig
     from rig.kinematics import LegKinematics
     from rig.probe import _within
@@ -57,6 +59,7 @@ def compile_tick() -> None:
 
     load_kernels(LegKinematics())  # the control tick's: kinematics, the controller's law, Kabsch, the rows' encoder
     DriveBank.compile()  # the simulated drives'
+    DriveChain(DrivesConfig())  # the CANopen master's TPDO decoder (twin and hardware modes)
     _sound(np.zeros(1, np.int64), 0, np.zeros((3, 1), np.int64))  # the safety checks': the drives', the prober's
     _within(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(0), 0.0)
     GaugeModel(ForceTorqueConfig()).sample(np.zeros(6))  # the simulated F/T's

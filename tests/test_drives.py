@@ -77,6 +77,66 @@ def test_pdo_round_trip(cw: int, mode: int, torque: int, position: int) -> None:
             assert lay.codec.unpack(lay.codec.pack(*sent)) == sent and lay.size <= 8
 
 
+_TPDO_CODES = {0x6041: "H", 0x6061: "b", 0x6077: "h", 0x6078: "h", 0x6064: "i", 0x606C: "i", 0x603F: "H",
+               0x0002: "b", 0x0003: "h", 0x0005: "B", 0x0006: "H"}  # objects and dummies a TPDO may map
+_BITS = {"b": 8, "B": 8, "h": 16, "H": 16, "i": 32}
+
+
+@st.composite
+def tpdo_mappings(draw: st.DrawFn) -> list[int]:
+    """A TPDO mapping of up to 8 bytes: objects once each, dummies anywhere."""
+    entries, size = [], 0
+    for index in draw(st.lists(st.sampled_from(sorted(_TPDO_CODES)), min_size=1, max_size=6)):
+        bits = _BITS[_TPDO_CODES[index]]
+        if size + bits // 8 > 8 or (index not in pdo.DUMMIES and any(e >> 16 == index for e in entries)):
+            continue
+        entries.append(pdo.entry(index, 0, bits))
+        size += bits // 8
+    return entries
+
+
+@settings(deadline=None, max_examples=200)
+@given(st.lists(tpdo_mappings(), min_size=1, max_size=4), st.data())
+def test_the_compiled_tpdo_decoder_reads_what_struct_reads(mappings: list[list[int]], data: st.DataObject) -> None:
+    """`_decode_tpdos` against the per-object Python decode it replaced (commit fc22389, kept here): struct's
+    little-endian fields, v * mul / div for the state (the same double operations), the status as received."""
+    from rig.drives.base import CURRENT, MODE, POSITION, STATUSWORD, TORQUE, VELOCITY
+    from rig.drives.master import FRAME_BYTES, _decode_table, _decode_tpdos
+
+    nodes = DrivesConfig().nodes
+    slots = [(0x180 + 0x100 * n + node.node_id, pdo.layout(m, receive=False), node)
+             for n, m in enumerate(mappings) for node in nodes]
+    frames = [(k, data.draw(st.binary(min_size=lay.size, max_size=lay.size)))
+              for k in data.draw(st.lists(st.integers(0, len(slots) - 1), min_size=1, max_size=12))
+              for lay in [slots[k][1]]]
+    state, status = np.full((4, 3), -1.0), np.full((3, 3), -1, dtype=np.int64)
+    feedback, answers = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
+    buf = np.zeros(FRAME_BYTES * len(frames), dtype=np.uint8)
+    for f, (k, raw) in enumerate(frames):
+        buf[FRAME_BYTES * f] = k
+        buf[FRAME_BYTES * f + 1:FRAME_BYTES * f + 1 + len(raw)] = np.frombuffer(raw, dtype=np.uint8)
+    columns = np.array([k % 3 for k in range(len(slots))], dtype=np.int64)
+    last = np.array([k >= len(slots) - 3 for k in range(len(slots))], dtype=np.bool_)
+    _decode_tpdos(buf, len(frames), *_decode_table(slots), columns, last, state, status, feedback, answers, 7)
+
+    want_state, want_status = np.full((4, 3), -1.0), np.full((3, 3), -1, dtype=np.int64)
+    want_answers = np.zeros(3, dtype=np.int64)
+    for k, raw in frames:
+        _, lay, node = slots[k]
+        fields = {0x6041: (want_status, STATUSWORD, 0, 1), 0x6064: (want_state, POSITION, 1, node.counts_per_rad),
+                  0x606C: (want_state, VELOCITY, 1, node.counts_per_rad),
+                  0x6077: (want_state, TORQUE, node.rated_torque, 1000),
+                  0x6078: (want_state, CURRENT, node.rated_current, 1000), 0x6061: (want_status, MODE, 0, 1)}
+        for index, v in zip(lay.objects, lay.codec.unpack(raw), strict=True):
+            if index in fields:
+                array, row, mul, div = fields[index]
+                array[row, k % 3] = v * mul / div if mul else v
+        want_answers[k % 3] += k >= len(slots) - 3
+    assert np.array_equal(state, want_state) and np.array_equal(status, want_status)
+    assert np.array_equal(answers, want_answers)
+    assert all(feedback[k % 3] == 7 for k, _ in frames)
+
+
 @pytest.fixture
 def network() -> tuple[str, DriveNetwork]:
     channel = f"t-{uuid.uuid4().hex[:6]}"

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable
 
 import can
+import numba
 import numpy as np
 from can.interfaces.virtual import VirtualBus
 
@@ -138,14 +139,73 @@ def open_bus(cfg: CanBusConfig) -> can.BusABC:
         raise DriveError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}{hint}") from exc
 
 
-def _decode_plan(lay: pdo.Layout, n: JointDrive, state: np.ndarray,
-                 status: np.ndarray) -> tuple[tuple[np.ndarray | None, int, float, float], ...]:
-    """Per mapped object of a TPDO: the feedback array and row it sets (`rig.drives.base`), as v * mul / div
-    (mul 0: as received, an int; array None: not used)."""
-    fields = {0x6041: (status, STATUSWORD, 0, 1), 0x6064: (state, POSITION, 1, n.counts_per_rad),
-              0x606C: (state, VELOCITY, 1, n.counts_per_rad), 0x6077: (state, TORQUE, n.rated_torque, 1000),
-              0x6078: (state, CURRENT, n.rated_current, 1000), 0x6061: (status, MODE, 0, 1)}
-    return tuple(fields.get(index, (None, 0, 0, 1)) for index in lay.objects)
+# what a TPDO's mapped objects set in `rig.drives.base`'s arrays, as `_decode_tpdos` codes it
+_TO_STATE, _TO_STATUS = 1, 2
+FRAME_BYTES = 9  # a received TPDO in the tick's buffer: its slot (which TPDO of which drive), then its 8 bytes
+MAX_BATCH = 64  # TPDOs decoded in one call at most (a tick's are 6; more wait for the next call)
+
+
+DecodeTable = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _decode_table(tpdos: list[tuple[int, pdo.Layout, JointDrive]]) -> DecodeTable:
+    """Per TPDO slot and mapped object: its byte offset and size, whether signed, the array it sets (0: none,
+    `_TO_STATE`, `_TO_STATUS`), the row, and the scale v * mul / div (`Drives.state`'s units; status: as received)."""
+    n = len(tpdos)
+    if n > 255:
+        raise ValueError(f"{n} TPDOs: the master decodes at most 255")  # a slot is a byte of the tick's buffer
+    offset, size, signed, target, row = (np.zeros((n, 8), dtype=np.int64) for _ in range(5))
+    mul, div = np.zeros((n, 8)), np.ones((n, 8))
+    count = np.zeros(n, dtype=np.int64)
+    for slot, (_, lay, node) in enumerate(tpdos):
+        fields = {0x6041: (_TO_STATUS, STATUSWORD, 0.0, 1.0), 0x6061: (_TO_STATUS, MODE, 0.0, 1.0),
+                  0x6064: (_TO_STATE, POSITION, 1.0, node.counts_per_rad),
+                  0x606C: (_TO_STATE, VELOCITY, 1.0, node.counts_per_rad),
+                  0x6077: (_TO_STATE, TORQUE, node.rated_torque, 1000.0),
+                  0x6078: (_TO_STATE, CURRENT, node.rated_current, 1000.0)}
+        at, e = 0, 0
+        for value in lay.entries:
+            index, _, bits = pdo.split(value)
+            if index not in pdo.DUMMIES:
+                code = pdo.TPDO_OBJECTS[index]
+                offset[slot, e], size[slot, e], signed[slot, e] = at, bits // 8, code.islower()
+                target[slot, e], row[slot, e], mul[slot, e], div[slot, e] = fields.get(index, (0, 0, 0.0, 1.0))
+                e += 1
+            at += bits // 8
+        count[slot] = e
+    return offset, size, signed, target, row, mul, div, count
+
+
+@numba.njit(cache=True)
+def _decode_tpdos(frames: np.ndarray, n: int, offset: np.ndarray, size: np.ndarray, signed: np.ndarray,
+                  target: np.ndarray, row: np.ndarray, mul: np.ndarray, div: np.ndarray, count: np.ndarray,
+                  columns: np.ndarray, last: np.ndarray, state: np.ndarray, status: np.ndarray,
+                  feedback_ns: np.ndarray, answers: np.ndarray, t_ns: int) -> None:
+    """The tick's `n` received TPDOs (`FRAME_BYTES` each in `frames`, in arrival order) into the drives' arrays:
+    each object little-endian as its struct code reads it, scaled as v * mul / div (the master's Python did the
+    same double operations); each drive's feedback time, and one more SYNC answered at its last TPDO. Compiled:
+    decoding a TPDO object by object in Python took 3 us, six a tick."""
+    for f in range(n):
+        base = f * FRAME_BYTES
+        slot = frames[base]
+        k = columns[slot]
+        for e in range(count[slot]):
+            where = target[slot, e]
+            if where == 0:
+                continue
+            at, width = base + 1 + offset[slot, e], size[slot, e]
+            v = np.int64(0)
+            for byte in range(width):
+                v |= np.int64(frames[at + byte]) << (8 * byte)
+            if signed[slot, e] and v >= np.int64(1) << (8 * width - 1):
+                v -= np.int64(1) << (8 * width)
+            if where == _TO_STATE:
+                state[row[slot, e], k] = v * mul[slot, e] / div[slot, e]
+            else:
+                status[row[slot, e], k] = v
+        feedback_ns[k] = t_ns
+        if last[slot]:
+            answers[k] += 1
 
 
 # where each RPDO object's value sits in the tuple send_commands builds per drive
@@ -171,8 +231,16 @@ class DriveChain(Drives):
         tpdos = [pdo.layout(p, receive=False) for p in cfg.pdo.tpdo]
         self._last_tpdo = {base + n.node_id for n in self.nodes for base in pdo.TPDO_BASES[len(tpdos) - 1:len(tpdos)]}
         self._column = {n.node_id: k for k, n in enumerate(self.nodes)}
-        self._tpdo_of = {base + n.node_id: (n.node_id, lay, _decode_plan(lay, n, self.state, self.status))
-                         for base, lay in zip(pdo.TPDO_BASES, tpdos, strict=False) for n in self.nodes}
+        slots = [(base + n.node_id, lay, n) for base, lay in zip(pdo.TPDO_BASES, tpdos, strict=False)
+                 for n in self.nodes]
+        self._tpdo_of = {cob: (slot, n.node_id, lay.size) for slot, (cob, lay, n) in enumerate(slots)}
+        self._decode = _decode_table(slots)
+        self._slot_column = np.array([self._column[n.node_id] for _, _, n in slots], dtype=np.int64)
+        self._slot_last = np.array([cob in self._last_tpdo for cob, _, _ in slots], dtype=np.bool_)
+        self._frames = bytearray(FRAME_BYTES * MAX_BATCH)  # the TPDOs received, decoded together (_flush)
+        self._frames_view = np.frombuffer(self._frames, dtype=np.uint8)
+        self._pending = 0
+        self._flush_now(0, 0)  # the decoder compiled, or loaded from numba's cache, before any tick needs it
         # per drive: its torque and position scales, and per RPDO its COB-ID, packer, value slots, CSP only
         self._rpdo_plan = [(1000 / n.rated_torque, n.counts_per_rad,
                             [(base + n.node_id, lay.codec.pack, [_RPDO_SLOTS[i] for i in lay.objects],
@@ -253,17 +321,24 @@ class DriveChain(Drives):
             send(co.heartbeat_frame(self.cfg.master_node_id, co.NmtState.OPERATIONAL))
 
     def receive(self, t_ns: int) -> None:
-        """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped."""
+        """Drain the bus: TPDOs, EMCY, heartbeats. Malformed frames are counted and skipped. The TPDOs are
+        decoded together (`_decode_tpdos`), before any other frame is handled and at the end."""
         self.check_connected()
-        recv, hook, handle = self.bus.recv, self.on_frame, self._handle  # type: ignore[union-attr]  # connected
+        recv, hook, tpdo_of = self.bus.recv, self.on_frame, self._tpdo_of  # type: ignore[union-attr]  # connected
         while (msg := recv(0.0)) is not None:
             if hook:
                 hook(msg, False)
             try:
-                handle(msg, t_ns)
+                tpdo = tpdo_of.get(msg.arbitration_id)
+                if tpdo is not None:
+                    self._take_tpdo(msg, *tpdo, t_ns)
+                else:
+                    self._flush(t_ns)
+                    self._handle(msg, t_ns)
             except co.CanProtocolError as exc:
                 self.protocol_errors += 1
                 log.warning("CAN: %s", exc)
+        self._flush(t_ns)
         if self.started:
             if self._started_ns is None:
                 self._started_ns = t_ns
@@ -294,7 +369,8 @@ class DriveChain(Drives):
     def _handle(self, msg: can.Message, t_ns: int) -> None:
         tpdo = self._tpdo_of.get(msg.arbitration_id)
         if tpdo is not None:
-            self._tpdo(msg, *tpdo, t_ns)
+            self._take_tpdo(msg, *tpdo, t_ns)
+            self._flush(t_ns)
             return
         base, node = co.node_of(msg.arbitration_id)
         fb = self.feedback.get(node)
@@ -310,15 +386,23 @@ class DriveChain(Drives):
                 raise co.CanProtocolError(f"heartbeat of node {node} has {len(msg.data)} bytes")
             self.last_heartbeat[node] = (msg.data[0], t_ns)
 
-    def _tpdo(self, msg: can.Message, node: int, lay: pdo.Layout,
-              plan: tuple[tuple[np.ndarray | None, int, float, float], ...], t_ns: int) -> None:
-        if msg.is_remote_frame or msg.is_error_frame or len(msg.data) != lay.size:
+    def _take_tpdo(self, msg: can.Message, slot: int, node: int, size: int, t_ns: int) -> None:
+        """A TPDO into the tick's buffer, checked; decoded at the next `_flush`."""
+        if msg.is_remote_frame or msg.is_error_frame or len(msg.data) != size:
             raise co.CanProtocolError(f"TPDO 0x{msg.arbitration_id:03X} of drive {node} has {len(msg.data)} bytes, "
-                                      f"its mapping {lay.size}")
-        column = self._column[node]
-        for (array, row, mul, div), v in zip(plan, lay.codec.unpack(msg.data), strict=True):
-            if array is not None:
-                array[row, column] = v * mul / div if mul else v
-        self.feedback_ns[column] = t_ns
-        if msg.arbitration_id in self._last_tpdo:  # a SYNC's last TPDO: the drive has answered it
-            self.answers[column] += 1
+                                      f"its mapping {size}")
+        if self._pending == MAX_BATCH:
+            self._flush(t_ns)
+        at = FRAME_BYTES * self._pending
+        self._frames[at] = slot
+        self._frames[at + 1:at + 1 + size] = msg.data
+        self._pending += 1
+
+    def _flush(self, t_ns: int) -> None:
+        if self._pending:
+            n, self._pending = self._pending, 0
+            self._flush_now(n, t_ns)
+
+    def _flush_now(self, n: int, t_ns: int) -> None:
+        _decode_tpdos(self._frames_view, n, *self._decode, self._slot_column, self._slot_last, self.state,
+                      self.status, self.feedback_ns, self.answers, t_ns)
