@@ -12,7 +12,7 @@ current and backlash gap. The kernels replayed on the same inputs give the same 
 exchange (`EmulatedDrive.on_rpdo`, `on_sync` and `tpdos`, commit fc22389), in lock-step twin sessions on `blocks`
 (`grid:1x2`): with footprobe's mapping, 4200 polls (start-up SDOs, enable, home, tare, swing, approach, the normal
 and tangential ramps; a drive fault injected on node 2 at poll 3900, then the rig's disable), and with the
-alternate mapping the master remaps, 1500 polls (event-timed TPDOs before the remap). Per poll: its time, the
+alternate mapping the master remaps, 1500 polls (its TPDOs event-driven, silent until remapped). Per poll: its time, the
 joints' state, the frames the bus delivered, the physics steps after it; and every frame the network sent. The
 network on the bank's arrays (`DriveNetwork`, `motor.sync_received`) sends the same frames, byte for byte.
 """
