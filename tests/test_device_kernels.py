@@ -157,7 +157,8 @@ def test_the_twins_protocol_objects_read_and_write_the_bank() -> None:
     assert all(d.bank is bank for d in drives.values())
     drives[2].target_torque = 1.5
     assert bank.f[motor.TARGET_TORQUE].tolist() == [0.0, 1.5, 0.0]
-    assert drives[3].latch(co.CW_SHUTDOWN, int(co.Mode.CST), 100, 0) is False
+    answer = drives[3].on_sdo(co.sdo_download_request(3, 0x6040, 0, co.CW_SHUTDOWN.to_bytes(2, "little")))
+    assert answer.arbitration_id == 0x583 and answer.data[0] == 0x60  # the download taken
     assert drives[3].state == co.State.READY_TO_SWITCH_ON and bank.i[motor.STATE, 2] == int(co.State.READY_TO_SWITCH_ON)
     assert drives[3].last_rpdo_t is None
 

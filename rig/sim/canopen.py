@@ -194,12 +194,6 @@ class EmulatedDrive:
         data = ch.layout.codec.pack(*[values[i] for i in ch.picks])  # type: ignore[union-attr]  # only valid channels, which have a layout, send
         return can.Message(arbitration_id=ch.cob_id & 0x7FF, data=data, is_extended_id=False)
 
-    def latch(self, controlword: int, mode: int, torque_pm: int, offset_pm: int) -> bool:
-        """What a SYNC does with a received RPDO1 (torques in per mille of rated); True if it cleared a fault."""
-        b = self.bank
-        return bool(motor.latch_row(b.f, b.i, b.c, motor.NEXT_STATE, self.column, controlword, mode, torque_pm,
-                                    offset_pm))
-
     def fault(self, code: int) -> can.Message:
         self.state = co.State.FAULT
         self.error_code = code
